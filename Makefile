@@ -1,0 +1,65 @@
+# rigsync: the front door. `make help` lists the targets.
+SHELL := /bin/bash
+TOP := $(abspath .)
+VENV := $(TOP)/.venv
+PY := $(VENV)/bin/python
+BUILD := $(TOP)/build
+LCM_DIR_CMD = $$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/lib/lcm/cmake
+JOBS ?= $(shell nproc)
+PREFIX ?= /usr/local
+DESTDIR ?=
+FUZZ_SECONDS ?= 300
+
+export PATH := $(VENV)/bin:$(PATH)
+
+.PHONY: all build deps test test-unit test-py demo bench fuzz install clean help soak
+
+all: build
+
+help:
+	@echo "rigsync make targets:"
+	@echo "  make deps     install Debian packages and the Python venv (.venv) when missing"
+	@echo "  make          build everything into build/ (services in build/bin/)"
+	@echo "  make test     deps + build + every test that runs on this machine"
+	@echo "  make demo     deps + build + the whole rig, simulated, for about 20 s"
+	@echo "  make bench    print the timing, throughput and CPU figures"
+	@echo "  make fuzz     run the libFuzzer targets for FUZZ_SECONDS (default $(FUZZ_SECONDS)) each"
+	@echo "  make install  install into DESTDIR/PREFIX (default $(PREFIX))"
+	@echo "  make clean    remove build/ (keeps .venv)"
+
+deps:
+	@bash tools/setup/deps.sh
+
+$(BUILD)/CMakeCache.txt:
+	@$(MAKE) --no-print-directory deps
+	cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=RelWithDebInfo -Dlcm_DIR=$(LCM_DIR_CMD) \
+	  -DCMAKE_INSTALL_PREFIX=$(PREFIX)
+
+build: $(BUILD)/CMakeCache.txt
+	cmake --build $(BUILD) -j $(JOBS)
+
+test: deps build
+	cd $(BUILD) && ctest --output-on-failure -j $(JOBS)
+	$(PY) -m pytest -q tests
+
+demo: deps build
+	$(PY) -m rigsync.cli sim --duration 20
+
+bench: deps build
+	$(PY) tests/bench/bench_all.py
+
+fuzz: deps
+	cmake -S . -B $(BUILD)-fuzz -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
+	  -DRIGSYNC_FUZZ=ON -Dlcm_DIR=$(LCM_DIR_CMD)
+	cmake --build $(BUILD)-fuzz -j $(JOBS) --target fuzz_targets
+	bash tests/fuzz/run.sh $(BUILD)-fuzz $(FUZZ_SECONDS)
+
+install: build
+	DESTDIR=$(DESTDIR) cmake --install $(BUILD) --prefix $(PREFIX)
+	install -d $(DESTDIR)$(PREFIX)/lib/systemd/system $(DESTDIR)/etc/udev/rules.d $(DESTDIR)/etc/sysctl.d
+	-cp systemd/*.service systemd/*.target $(DESTDIR)$(PREFIX)/lib/systemd/system/ 2>/dev/null
+	-cp systemd/*.rules $(DESTDIR)/etc/udev/rules.d/ 2>/dev/null
+	-cp systemd/*.conf $(DESTDIR)/etc/sysctl.d/ 2>/dev/null
+
+clean:
+	rm -rf $(BUILD) $(BUILD)-fuzz

@@ -1,0 +1,294 @@
+/* rs_clock: passive synchronisation of a device clock to host time by the lower convex hull. */
+#include "rs_clock.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define RS_CLOCK_MAX_BINS 512
+
+typedef struct {
+    double x;   /* device time relative to the anchor, ns */
+    double d;   /* host minus device time relative to the anchor, ns */
+} rs_point_t;
+
+struct rs_clock {
+    rs_clock_config_t cfg;
+    int     started;
+    int64_t dev0_ticks;       /* anchor: first device tick */
+    int64_t host0_ns;         /* anchor: host time of the first pair */
+    /* ring of bin minima, oldest first */
+    rs_point_t bins[RS_CLOCK_MAX_BINS];
+    int64_t bin_index[RS_CLOCK_MAX_BINS];
+    int     nbins;
+    int     head;
+    /* the model: d = a + b * x */
+    double  a, b;
+    double  last_b;           /* skew kept across a reset or a long gap */
+    double  last_residual;
+    int64_t resets;
+    int64_t above_since_host_ns; /* host time since every pair was far above the line, or -1 */
+    double  last_x;
+};
+
+rs_clock_config_t rs_clock_config_default(int64_t tick_ns)
+{
+    rs_clock_config_t c;
+    c.tick_ns = tick_ns > 0 ? tick_ns : 1;
+    c.bin_ns = 500000000LL;
+    c.window_ns = 60000000000LL;
+    c.reset_below_ns = 5000000LL;
+    c.reset_above_ns = 100000000LL;
+    c.reset_hold_ns = 2000000000LL;
+    c.max_skew_ppm = 1000.0;
+    return c;
+}
+
+rs_clock_t *rs_clock_new(const rs_clock_config_t *config)
+{
+    rs_clock_t *c = calloc(1, sizeof(*c));
+    if (!c)
+        return NULL;
+    c->cfg = config ? *config : rs_clock_config_default(1);
+    if (c->cfg.bin_ns <= 0)
+        c->cfg.bin_ns = 500000000LL;
+    if (c->cfg.window_ns / c->cfg.bin_ns > RS_CLOCK_MAX_BINS - 2)
+        c->cfg.window_ns = c->cfg.bin_ns * (RS_CLOCK_MAX_BINS - 2);
+    rs_clock_reset(c);
+    c->last_b = 0.0;
+    c->resets = 0;
+    return c;
+}
+
+void rs_clock_free(rs_clock_t *clock)
+{
+    free(clock);
+}
+
+void rs_clock_reset(rs_clock_t *c)
+{
+    c->started = 0;
+    c->nbins = 0;
+    c->head = 0;
+    c->a = 0.0;
+    c->b = c->last_b;
+    c->last_residual = 0.0;
+    c->above_since_host_ns = -1;
+    c->last_x = 0.0;
+}
+
+static rs_point_t *bin_at(rs_clock_t *c, int i)
+{
+    return &c->bins[(c->head + i) % RS_CLOCK_MAX_BINS];
+}
+
+static int64_t *bin_index_at(rs_clock_t *c, int i)
+{
+    return &c->bin_index[(c->head + i) % RS_CLOCK_MAX_BINS];
+}
+
+static double cross(rs_point_t o, rs_point_t p, rs_point_t q)
+{
+    return (p.x - o.x) * (q.d - o.d) - (p.d - o.d) * (q.x - o.x);
+}
+
+/* refit a, b from the bin minima: lower hull edge supporting the centroid */
+static void refit(rs_clock_t *c)
+{
+    rs_point_t hull[RS_CLOCK_MAX_BINS];
+    int h = 0;
+    double xsum = 0.0;
+    for (int i = 0; i < c->nbins; i++) {
+        rs_point_t p = *bin_at(c, i);
+        xsum += p.x;
+        while (h >= 2 && cross(hull[h - 2], hull[h - 1], p) <= 0.0)
+            h--;
+        hull[h++] = p;
+    }
+    double max_b = c->cfg.max_skew_ppm * 1e-6;
+    if (h == 1) {
+        /* one bin: keep the last skew, pass through the point */
+        c->b = c->last_b;
+        c->a = hull[0].d - c->b * hull[0].x;
+        return;
+    }
+    double xbar = xsum / c->nbins;
+    int k = 0;
+    while (k < h - 2 && hull[k + 1].x < xbar)
+        k++;
+    double dx = hull[k + 1].x - hull[k].x;
+    double b = dx > 0.0 ? (hull[k + 1].d - hull[k].d) / dx : c->last_b;
+    if (b > max_b)
+        b = max_b;
+    if (b < -max_b)
+        b = -max_b;
+    /* the line through the lower of the two hull vertices with the clamped slope stays below all */
+    double a = hull[k].d - b * hull[k].x;
+    double a2 = hull[k + 1].d - b * hull[k + 1].x;
+    c->b = b;
+    c->a = a < a2 ? a : a2;
+    c->last_b = b;
+}
+
+static double rel_x(const rs_clock_t *c, int64_t t_dev_ticks)
+{
+    return (double)(t_dev_ticks - c->dev0_ticks) * (double)c->cfg.tick_ns;
+}
+
+static void start(rs_clock_t *c, int64_t t_dev_ticks, int64_t t_host_ns)
+{
+    rs_clock_reset(c);
+    c->started = 1;
+    c->dev0_ticks = t_dev_ticks;
+    c->host0_ns = t_host_ns;
+}
+
+int64_t rs_clock_update(rs_clock_t *c, int64_t t_dev_ticks, int64_t t_host_ns)
+{
+    if (!c->started)
+        start(c, t_dev_ticks, t_host_ns);
+
+    double x = rel_x(c, t_dev_ticks);
+    double d = (double)(t_host_ns - c->host0_ns) - x;
+
+    if (c->nbins > 0) {
+        double resid = d - (c->a + c->b * x);
+        int jumped = 0;
+        if (x < c->last_x - (double)c->cfg.bin_ns)
+            jumped = 1;                       /* device time went back */
+        else if (resid < -(double)c->cfg.reset_below_ns)
+            jumped = 1;                       /* arrived before it was sent */
+        else if (resid > (double)c->cfg.reset_above_ns) {
+            if (c->above_since_host_ns < 0)
+                c->above_since_host_ns = t_host_ns;
+            else if (t_host_ns - c->above_since_host_ns > c->cfg.reset_hold_ns)
+                jumped = 1;                   /* persistently late: device time jumped ahead */
+        } else {
+            c->above_since_host_ns = -1;
+        }
+        if (jumped) {
+            c->resets++;
+            start(c, t_dev_ticks, t_host_ns);
+            x = 0.0;
+            d = 0.0;
+        }
+    }
+    c->last_x = x;
+
+    /* add the point to its bin, keeping the minimum */
+    int64_t bi = (int64_t)floor(x / (double)c->cfg.bin_ns);
+    if (c->nbins > 0 && *bin_index_at(c, c->nbins - 1) == bi) {
+        rs_point_t *p = bin_at(c, c->nbins - 1);
+        if (d < p->d) {
+            p->x = x;
+            p->d = d;
+        }
+    } else if (c->nbins == 0 || bi > *bin_index_at(c, c->nbins - 1)) {
+        if (c->nbins == RS_CLOCK_MAX_BINS) {
+            c->head = (c->head + 1) % RS_CLOCK_MAX_BINS;
+            c->nbins--;
+        }
+        rs_point_t *p = bin_at(c, c->nbins);
+        p->x = x;
+        p->d = d;
+        *bin_index_at(c, c->nbins) = bi;
+        c->nbins++;
+    } else {
+        /* a point for an older bin (reordered input): merge into the minimum it belongs to */
+        for (int i = c->nbins - 1; i >= 0; i--) {
+            if (*bin_index_at(c, i) == bi) {
+                rs_point_t *p = bin_at(c, i);
+                if (d < p->d) {
+                    p->x = x;
+                    p->d = d;
+                }
+                break;
+            }
+        }
+    }
+    /* expire bins older than the window */
+    while (c->nbins > 1 && x - bin_at(c, 0)->x > (double)c->cfg.window_ns) {
+        c->head = (c->head + 1) % RS_CLOCK_MAX_BINS;
+        c->nbins--;
+    }
+    refit(c);
+    c->last_residual = d - (c->a + c->b * x);
+    return rs_clock_map(c, t_dev_ticks);
+}
+
+int64_t rs_clock_map(const rs_clock_t *c, int64_t t_dev_ticks)
+{
+    if (!c->started)
+        return 0;
+    double x = rel_x(c, t_dev_ticks);
+    double d = c->a + c->b * x;
+    return c->host0_ns + (int64_t)llround(x + d);
+}
+
+double rs_clock_skew_ppm(const rs_clock_t *c)
+{
+    return c->b * 1e6;
+}
+
+double rs_clock_residual_ns(const rs_clock_t *c)
+{
+    return c->last_residual;
+}
+
+int64_t rs_clock_resets(const rs_clock_t *c)
+{
+    return c->resets;
+}
+
+int rs_clock_ready(const rs_clock_t *c)
+{
+    return c->started && c->nbins > 0;
+}
+
+void rs_unwrap_init(rs_unwrap_t *u, int bits, int64_t tick_ns)
+{
+    memset(u, 0, sizeof(*u));
+    u->bits = bits < 1 ? 1 : (bits > 63 ? 63 : bits);
+    u->tick_ns = tick_ns > 0 ? tick_ns : 1;
+    u->tolerance_ticks = -1;
+}
+
+int rs_unwrap_update(rs_unwrap_t *u, uint64_t raw, int64_t t_host_ns, int64_t *out)
+{
+    uint64_t mask = (1ULL << u->bits) - 1ULL;
+    int64_t modulus = (int64_t)(1ULL << u->bits);
+    raw &= mask;
+    if (!u->started) {
+        u->started = 1;
+        u->last_raw = raw;
+        u->last_unwrapped = (int64_t)raw;
+        u->last_host_ns = t_host_ns;
+        *out = u->last_unwrapped;
+        return 0;
+    }
+    int64_t delta = (int64_t)((raw - u->last_raw) & mask);  /* 0 .. modulus-1 */
+    int64_t elapsed_ns = t_host_ns - u->last_host_ns;
+    if (elapsed_ns < 0)
+        elapsed_ns = 0;
+    double expected = (double)elapsed_ns / (double)u->tick_ns;
+    /* the number of whole wraps that best fits the elapsed host time */
+    double nwrap = floor((expected - (double)delta) / (double)modulus + 0.5);
+    if (nwrap < 0)
+        nwrap = 0;
+    int64_t step = delta + (int64_t)nwrap * modulus;
+    /* host arrival jitter (tens of ms) and clock skew (well under 0.1 %) bound the mismatch */
+    double tol = u->tolerance_ticks >= 0 ? (double)u->tolerance_ticks
+                                         : 8.0 + 50e6 / (double)u->tick_ns + 1e-3 * expected;
+    int reset = fabs((double)step - expected) > tol;
+    if (reset) {
+        /* continue from the host prediction so t_dev stays monotonic */
+        step = (int64_t)llround(expected);
+        if (step < 1)
+            step = 1;
+    }
+    u->last_unwrapped += step;
+    u->last_raw = raw;
+    u->last_host_ns = t_host_ns;
+    *out = u->last_unwrapped;
+    return reset;
+}

@@ -1,0 +1,81 @@
+/* rs_clock: device clock -> host CLOCK_MONOTONIC by passive synchronisation (lower envelope). */
+#ifndef RS_CLOCK_H
+#define RS_CLOCK_H
+
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/*
+ * Transport delay is never negative, so every (t_dev, t_host) pair lies on or
+ * above the line t_host = offset + (1 + skew) * t_dev. rs_clock keeps the
+ * lowest pair of each bin of device time over a sliding window, takes the
+ * lower convex hull of those minima and picks the hull edge that supports the
+ * window's centroid (the linear programme of Olson, IROS 2010: the line below
+ * all points with the least total residual). Jitter, USB bursts and
+ * scheduling delays only ever lift points, so they do not reach the map.
+ *
+ * Times are int64 ns. The device clock is given in ticks with a nominal tick
+ * period; skew is estimated, so the nominal period only has to be close.
+ */
+typedef struct rs_clock rs_clock_t;
+
+typedef struct rs_clock_config {
+    int64_t tick_ns;          /* nominal device tick period, ns (200 Hz counter: 5000000) */
+    int64_t bin_ns;           /* width of a bin of device time, ns (default 500 ms) */
+    int64_t window_ns;        /* span of device time kept, ns (default 60 s) */
+    int64_t reset_below_ns;   /* a pair this far below the envelope means the device clock jumped (default 5 ms) */
+    int64_t reset_above_ns;   /* every pair this far above for reset_hold_ns means a jump too (default 100 ms) */
+    int64_t reset_hold_ns;    /* default 2 s of host time */
+    double  max_skew_ppm;     /* skews beyond this are clamped (default 1000 ppm) */
+} rs_clock_config_t;
+
+/* defaults for a device clock of the given nominal tick */
+rs_clock_config_t rs_clock_config_default(int64_t tick_ns);
+
+rs_clock_t *rs_clock_new(const rs_clock_config_t *config);
+void rs_clock_free(rs_clock_t *clock);
+void rs_clock_reset(rs_clock_t *clock);
+
+/*
+ * Adds one pair: device ticks (already unwrapped) and the host time the
+ * sample arrived. Returns the estimated host time of the device instant
+ * (on the lower envelope). Detects a device clock jump (reset) and restarts.
+ */
+int64_t rs_clock_update(rs_clock_t *clock, int64_t t_dev_ticks, int64_t t_host_ns);
+
+/* host time of a device instant under the current model (no update) */
+int64_t rs_clock_map(const rs_clock_t *clock, int64_t t_dev_ticks);
+
+double  rs_clock_skew_ppm(const rs_clock_t *clock);      /* device rate error against host, ppm */
+double  rs_clock_residual_ns(const rs_clock_t *clock);   /* last pair above the envelope, ns */
+int64_t rs_clock_resets(const rs_clock_t *clock);        /* jumps detected since creation */
+int     rs_clock_ready(const rs_clock_t *clock);         /* at least one pair seen */
+
+/*
+ * Counter unwrapping: a device counter of `bits` bits (1..63) is extended to
+ * 64 bits. Host time resolves any number of wraps across a long gap. A
+ * counter that does not fit the elapsed host time (device reset) is reported
+ * by a return of 1 from rs_unwrap_update; the unwrapped value then continues
+ * from the host-predicted count so that t_dev stays monotonic.
+ */
+typedef struct rs_unwrap {
+    int bits;
+    int64_t tick_ns;          /* nominal tick period, ns */
+    int     started;
+    uint64_t last_raw;
+    int64_t last_unwrapped;
+    int64_t last_host_ns;
+    int64_t tolerance_ticks;  /* allowed mismatch between counter and host, ticks (-1: 8 + 50 ms + 0.1 % of elapsed) */
+} rs_unwrap_t;
+
+void rs_unwrap_init(rs_unwrap_t *u, int bits, int64_t tick_ns);
+/* returns 0 normally, 1 when the counter jumped (reset); *out gets the 64-bit count */
+int  rs_unwrap_update(rs_unwrap_t *u, uint64_t raw, int64_t t_host_ns, int64_t *out);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Installs what rigsync needs on Debian 12 (apt packages, the project venv), only what is missing.
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+top=$(cd "$here/../.." && pwd)
+venv="${VENV:-$top/.venv}"
+
+apt_pkgs=(build-essential cmake pkg-config libserialport-dev libaravis-dev aravis-tools
+          libopencv-dev libapriltag-dev libeigen3-dev libgpiod-dev libgeographiclib-dev
+          libsystemd-dev clang gcc-arm-none-eabi libnewlib-arm-none-eabi
+          default-jdk-headless xvfb socat iproute2 util-linux procps)
+
+missing=()
+for p in "${apt_pkgs[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+# a JDK counts as present when javac is already on the machine
+if command -v javac >/dev/null 2>&1; then
+  keep=(); for p in "${missing[@]}"; do [ "$p" = default-jdk-headless ] || keep+=("$p"); done
+  missing=("${keep[@]}")
+fi
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "deps: installing Debian packages: ${missing[*]}"
+  sudo_cmd=(); [ "$(id -u)" -eq 0 ] || sudo_cmd=(sudo)
+  "${sudo_cmd[@]}" apt-get update -q
+  DEBIAN_FRONTEND=noninteractive "${sudo_cmd[@]}" apt-get install -y -q --no-install-recommends "${missing[@]}"
+fi
+
+req="$top/tools/requirements.txt"
+stamp="$venv/.rigsync-deps-$(sha1sum "$req" "$top/tools/pyproject.toml" | sha1sum | cut -c1-12)"
+if [ ! -f "$stamp" ]; then
+  echo "deps: setting up the Python venv in $venv"
+  [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
+  "$venv/bin/pip" install -q --disable-pip-version-check -r "$req"
+  "$venv/bin/pip" install -q --disable-pip-version-check --no-deps --no-build-isolation -e "$top/tools"
+  rm -f "$venv"/.rigsync-deps-*
+  touch "$stamp"
+fi
