@@ -1,0 +1,132 @@
+"""Integration: DMU-11 simulator -> pty -> rigsync-dmu11 (real libserialport) -> LCM udpm loopback -> subscribers."""
+import math
+import os
+import time
+
+import lcm
+import pytest
+
+import rigsync
+from rigsync import paths
+from rigtest import Collector, lcm_url, python_module, quantiles, read_truth, start, stop, wait_path
+
+PORT = 7700
+URL = lcm_url(PORT)
+
+
+def run_rig(tmp_path, duration, sim_args=(), logger=False):
+    """Runs simulator + service (+ lcm-logger) for `duration` s; returns (imu msgs, health msgs, truth, log path)."""
+    link = str(tmp_path / "dmu11")
+    truth = str(tmp_path / "truth.csv")
+    col = Collector(URL, {"IMU": rigsync.imu_t, "HEALTH": rigsync.health_t})
+    logfile = str(tmp_path / "rig.lcm")
+    procs = []
+    try:
+        if logger:
+            procs.append(start([paths.lcm_logger(), "--quiet", f"--lcm-url={URL}", "--channel=IMU|HEALTH",
+                                logfile], log=str(tmp_path / "logger.log")))
+        start_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_500_000_000
+        sim = start(python_module("rigsync.sim.dmu11", "--link", link, "--truth", truth, "--duration",
+                                  str(duration), "--start-ns", str(start_ns), *sim_args),
+                    log=str(tmp_path / "sim.log"))
+        procs.append(sim)
+        assert wait_path(link), "simulator did not create its pty link"
+        svc = start([paths.service("rigsync-dmu11"), "--port", link, "--lcm", URL],
+                    log=str(tmp_path / "service.log"), preload_shim=True)
+        procs.append(svc)
+        sim.wait(timeout=duration + 30)
+        time.sleep(0.5)
+        assert svc.poll() is None, "service died: " + open(tmp_path / "service.log").read()
+        assert stop(svc) == 0, "service did not exit cleanly on SIGTERM"
+        time.sleep(0.3)
+    finally:
+        for p in procs:
+            stop(p, timeout=3)
+        col.close()
+    return col.get("IMU"), [h for h in col.get("HEALTH") if h.service == "rigsync-dmu11"], read_truth(truth), logfile
+
+
+def errors_us(imu, truth, skip_s=2.0):
+    by_k = {int(r["k"]): r for r in truth}
+    first = imu[0]
+    k0 = next(int(r["k"]) for r in truth if r["status"] != "unplugged" and int(r["counter"]) == first.counter)
+    errs = []
+    for m in imu:
+        r = by_k[m.header.t_dev - first.header.t_dev + k0]
+        if int(r["k"]) >= skip_s * 200:
+            errs.append((m.header.t_ns - int(r["t_sample_ns"])) / 1e3)
+    return errs
+
+
+def test_dmu11_every_sample_arrives_once_in_order_with_exact_values(tmp_path):
+    imu, health, truth, logfile = run_rig(tmp_path, 6.0, logger=True)
+    assert len(truth) == 1200
+    assert len(imu) == len(truth), f"{len(imu)} of {len(truth)} samples arrived"
+    assert [m.header.seq for m in imu] == list(range(len(imu)))
+    assert [m.counter for m in imu] == [int(r["counter"]) for r in truth]
+    assert [m.header.t_dev for m in imu] == list(range(len(imu)))
+    for m, r in zip(imu, truth):
+        want_gyro = [math.radians(float(r[f"rate_{a}_dps"])) for a in "xyz"]
+        want_acc = [float(r[f"accel_{a}_g"]) * 9.80665 for a in "xyz"]
+        assert list(m.gyro_rad_s) == want_gyro
+        assert list(m.accel_m_s2) == want_acc
+        assert m.header.sync == 0
+    # t_ns is the sample instant on the host base: within tens of us of the truth once the envelope has formed
+    med, p99, mx = quantiles([abs(e) for e in errors_us(imu, truth)])
+    print(f"t_ns error vs truth: median {med:.1f} us, p99 {p99:.1f} us, max {mx:.1f} us")
+    assert p99 < 200.0, f"p99 {p99:.1f} us"
+    # the naive stamp (arrival) is milliseconds off under the USB-like delays
+    naive = [(m.header.t_host_ns - int(r["t_sample_ns"])) / 1e3 for m, r in zip(imu, truth)]
+    assert quantiles(naive)[1] > 5000.0
+    assert health and health[-1].samples == len(imu)
+    assert health[-1].checksum_errors == 0 and health[-1].dropped == 0
+    # lcm-logger recorded the stream and lcm.EventLog reads it back
+    log = lcm.EventLog(logfile, "r")
+    logged = [rigsync.imu_t.decode(e.data) for e in log if e.channel == "IMU"]
+    assert len(logged) == len(imu)
+    assert [m.header.t_ns for m in logged] == [m.header.t_ns for m in imu]
+
+
+def test_dmu11_corrupted_frames_are_counted_good_ones_kept(tmp_path):
+    imu, health, truth, _ = run_rig(tmp_path, 5.0, ("--corrupt-rate", "0.05", "--seed", "3"))
+    good = [r for r in truth if r["status"] in ("ok", "garbage_before")]
+    bad = [r for r in truth if r["status"] in ("flipped", "truncated")]
+    assert bad, "the simulator corrupted nothing"
+    got = [m.counter for m in imu]
+    assert got == [int(r["counter"]) for r in good], "a good frame was lost or a bad one published"
+    h = health[-1]
+    assert h.checksum_errors >= len(bad)
+    assert h.dropped == len(bad)
+    assert h.samples == len(good)
+    assert h.resyncs > 0
+
+
+def test_dmu11_service_reconnects_after_unplug_and_resumes(tmp_path):
+    imu, health, truth, _ = run_rig(tmp_path, 7.0, ("--unplug-at", "2.5", "--unplug-for", "1.5"))
+    log = open(tmp_path / "service.log").read()
+    assert "vanished" in log and "is back" in log, log
+    assert health[-1].reconnects == 1
+    unplugged = [r for r in truth if r["status"] == "unplugged"]
+    assert len(unplugged) >= 250
+    after = [int(r["counter"]) for r in truth if int(r["k"]) > int(unplugged[-1]["k"])]
+    got = [m.counter for m in imu]
+    # every sample sent after the cable came back arrived, in order
+    assert got[-len(after):] == after
+    # the gap shows up as dropped samples, and t_dev kept counting through it
+    assert health[-1].dropped >= len(unplugged)
+    tdev = [m.header.t_dev for m in imu]
+    assert all(b > a for a, b in zip(tdev, tdev[1:]))
+    assert tdev[-1] - tdev[0] == len(truth) - 1 - next(int(r["k"]) for r in truth if r["status"] == "ok")
+
+
+def test_dmu11_service_rejects_bad_arguments_with_clear_errors(tmp_path):
+    import subprocess
+    exe = paths.service("rigsync-dmu11")
+    r = subprocess.run([exe, "--baud", "fast", "--port", "/dev/null"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--baud" in r.stderr and "fast" in r.stderr
+    r = subprocess.run([exe], capture_output=True, text=True)
+    assert r.returncode == 2 and "--port" in r.stderr
+    r = subprocess.run([exe, "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "--lcm URL" in r.stdout and "460800" in r.stdout
+    r = subprocess.run([exe, "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.startswith("rigsync-dmu11 ")

@@ -1,0 +1,114 @@
+"""Test helpers: start real processes, collect LCM messages on udpm loopback, read truth files."""
+import csv
+import os
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import lcm
+
+import rigsync
+from rigsync import paths
+
+REPO = paths.REPO
+SHARED_DATA = os.path.join(REPO, "..", "shared", "data")
+
+
+def lcm_url(port):
+    return f"udpm://239.255.76.67:{port}?ttl=0"
+
+
+class Collector:
+    """Subscribes to channels on an LCM URL in a background thread and keeps (recv_ns, channel, msg)."""
+
+    def __init__(self, url, channels):
+        self.lc = lcm.LCM(url)
+        self.msgs = {}
+        self.lock = threading.Lock()
+        self._stop = False
+        for ch, typ in channels.items():
+            self.msgs[ch] = []
+            self.lc.subscribe(ch, self._handler(ch, typ))
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _handler(self, ch, typ):
+        def h(channel, data):
+            m = typ.decode(data)
+            with self.lock:
+                self.msgs[ch].append((time.clock_gettime_ns(time.CLOCK_MONOTONIC), m))
+        return h
+
+    def _run(self):
+        fd = self.lc.fileno()
+        while not self._stop:
+            r, _, _ = select.select([fd], [], [], 0.05)
+            if r:
+                self.lc.handle()
+
+    def get(self, ch):
+        with self.lock:
+            return [m for _, m in self.msgs[ch]]
+
+    def wait_for(self, ch, pred, timeout):
+        end = time.time() + timeout
+        while time.time() < end:
+            if any(pred(m) for m in self.get(ch)):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def close(self):
+        self._stop = True
+        self.thread.join(timeout=2)
+
+
+def start(cmd, env=None, log=None, preload_shim=False):
+    """Starts a real process; its output goes to the file `log` (kept for failure messages)."""
+    e = dict(os.environ)
+    if env:
+        e.update(env)
+    if preload_shim:
+        e["LD_PRELOAD"] = paths.pty_shim()
+    out = open(log, "w") if log else subprocess.DEVNULL
+    return subprocess.Popen(cmd, env=e, stdout=out, stderr=subprocess.STDOUT)
+
+
+def stop(proc, sig=signal.SIGTERM, timeout=5):
+    """Stops a process with a signal; returns its exit code (kills it after timeout)."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def wait_path(path, timeout=5):
+    end = time.time() + timeout
+    while time.time() < end:
+        if os.path.lexists(path):
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def read_truth(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def python_module(mod, *args):
+    return [sys.executable, "-m", mod, *args]
+
+
+def quantiles(values, qs=(0.5, 0.99, 1.0)):
+    v = sorted(values)
+    if not v:
+        return [float("nan")] * len(qs)
+    return [v[min(len(v) - 1, int(q * (len(v) - 1) + 0.5))] for q in qs]

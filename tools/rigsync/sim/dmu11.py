@@ -1,0 +1,266 @@
+"""DMU-11 simulator: real 68-byte frames at 200 Hz into a pseudo-terminal, with clock drift, USB-like delays,
+corruption and unplugs, and the true instant of every sample (CLOCK_MONOTONIC) in a side file."""
+import argparse
+import errno
+import math
+import os
+import random
+import struct
+import sys
+import time
+import tty
+
+FRAME_BYTES = 68
+HEADER = 0x55AA
+G = 9.80665
+
+
+def encode_frame(counter, rate_dps, accel_g, dtheta_deg, dvel_m_s, aux_v=5.0, temp_c=30.0,
+                 startup=0, operation=0, bit=0):
+    """One DMU-11 frame (34 big-endian words, checksum makes all words sum to 0 mod 65536)."""
+    body = struct.pack(
+        ">HH" + "ff" * 3 + "ff" + "ff" * 3 + "HHH",
+        HEADER, counter & 0xFFFF,
+        rate_dps[0], accel_g[0], rate_dps[1], accel_g[1], rate_dps[2], accel_g[2],
+        aux_v, temp_c,
+        dtheta_deg[0], dvel_m_s[0], dtheta_deg[1], dvel_m_s[1], dtheta_deg[2], dvel_m_s[2],
+        startup, operation, bit)
+    words = struct.unpack(">33H", body)
+    checksum = (-sum(words)) & 0xFFFF
+    return body + struct.pack(">H", checksum)
+
+
+def f32(x):
+    return struct.unpack(">f", struct.pack(">f", x))[0]
+
+
+class StaticMotion:
+    """A rig standing still and level, body z down: specific force -1 g on z, Earth rate ignored; seeded noise."""
+
+    def __init__(self, seed=0, gyro_noise_dps=0.01, accel_noise_g=0.0005):
+        self.rng = random.Random(seed)
+        self.gn = gyro_noise_dps
+        self.an = accel_noise_g
+
+    def sample(self, t_s, dt_s):
+        r = [self.rng.gauss(0.0, self.gn) for _ in range(3)]
+        a = [self.rng.gauss(0.0, self.an), self.rng.gauss(0.0, self.an), -1.0 + self.rng.gauss(0.0, self.an)]
+        return r, a
+
+
+class DelayModel:
+    """Host-side delivery delay after the last byte left the wire: a floor, scheduler jitter,
+    USB latency-timer holds (up to 16 ms) and a rare heavy tail (up to 20 ms)."""
+
+    def __init__(self, seed=0, kind="usb", floor_us=0.0, jitter_us=100.0, hold_prob=0.3, hold_max_ms=16.0,
+                 tail_prob=0.01):
+        self.rng = random.Random(seed + 1000)
+        self.kind = kind
+        self.floor_us = floor_us
+        self.jitter_us = jitter_us
+        self.hold_prob = hold_prob
+        self.hold_max_ms = hold_max_ms
+        self.tail_prob = tail_prob
+
+    def delay_ns(self):
+        if self.kind == "none":
+            return 0
+        d = self.floor_us * 1e3 + self.rng.expovariate(1.0 / (self.jitter_us * 1e3))
+        if self.kind == "usb":
+            if self.rng.random() < self.hold_prob:
+                d += self.rng.random() * self.hold_max_ms * 1e6
+            if self.rng.random() < self.tail_prob:
+                d += min(20e6, 1e6 / (1.0 - self.rng.random()) ** (1 / 1.2))
+        return int(d)
+
+
+class Dmu11Sim:
+    """Writes DMU-11 frames into a pty whose slave is reachable through the symlink `link`."""
+
+    def __init__(self, link, truth_path=None, rate_hz=200.0, baud=460800, drift_ppm=0.0, delay=None,
+                 motion=None, corrupt_rate=0.0, unplug_at=(), unplug_for_s=1.0, seed=0, start_counter=0,
+                 reset_at=()):
+        self.link = link
+        self.truth_path = truth_path
+        self.period_ns = 1e9 / rate_hz * (1.0 + drift_ppm * 1e-6)
+        self.wire_ns = int(FRAME_BYTES * 10 * 1e9 / baud)
+        self.delay = delay or DelayModel(seed)
+        self.motion = motion or StaticMotion(seed)
+        self.corrupt_rate = corrupt_rate
+        self.unplug_at = sorted(unplug_at)
+        self.unplug_for_s = unplug_for_s
+        self.reset_at = sorted(reset_at)
+        self.rng = random.Random(seed + 2000)
+        self.counter0 = start_counter
+        self.master = None
+        self.slave = None
+        self.stats = {"sent": 0, "corrupted": 0, "unplugged": 0, "overflow": 0, "unplugs": 0}
+
+    # --- the pty ---
+    def _plug(self):
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        name = os.ttyname(slave)
+        tmp = self.link + ".tmp"
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        os.symlink(name, tmp)
+        os.replace(tmp, self.link)
+        self.master, self.slave = master, slave
+
+    def _unplug(self):
+        try:
+            os.unlink(self.link)
+        except FileNotFoundError:
+            pass
+        for fd in (self.master, self.slave):
+            if fd is not None:
+                os.close(fd)
+        self.master = self.slave = None
+        self.stats["unplugs"] += 1
+
+    def _write(self, data):
+        try:
+            n = os.write(self.master, data)
+            return n == len(data)
+        except OSError as e:
+            if e.errno in (errno.EAGAIN, errno.EIO):
+                return False
+            raise
+
+    def _corrupt(self, frame):
+        kind = self.rng.choice(("flip", "garbage", "truncate"))
+        if kind == "flip":
+            b = bytearray(frame)
+            i = self.rng.randrange(2, FRAME_BYTES)
+            b[i] ^= 1 << self.rng.randrange(8)
+            return bytes(b), "flipped"
+        if kind == "garbage":
+            # garbage without 0x55 cannot fake a header, so the frame after it is kept for sure
+            g = bytes(self.rng.choice([x for x in range(256) if x != 0x55]) for _ in range(self.rng.randrange(1, 40)))
+            return g + frame, "garbage_before"
+        return frame[: self.rng.randrange(4, FRAME_BYTES - 4)], "truncated"
+
+    def run(self, duration_s, t_start_ns=None):
+        """Runs for duration_s; every sample's true instant goes to the truth file. Returns the stats."""
+        self._plug()
+        truth = open(self.truth_path, "w") if self.truth_path else None
+        if truth:
+            truth.write("k,counter,t_sample_ns,t_release_ns,status,rate_x_dps,rate_y_dps,rate_z_dps,"
+                        "accel_x_g,accel_y_g,accel_z_g\n")
+        t0 = t_start_ns or (time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 200_000_000)
+        n = int(duration_s * 1e9 / self.period_ns)
+        last_release = 0
+        unplug = list(self.unplug_at)
+        resets = list(self.reset_at)
+        plugged_again_at = None
+        counter = self.counter0
+        pending = []   # (release_ns, bytes)
+        dt = self.period_ns * 1e-9
+        try:
+            for k in range(n):
+                t_sample = t0 + int(k * self.period_ns)
+                t_s = (t_sample - t0) * 1e-9
+                if resets and t_s >= resets[0]:
+                    resets.pop(0)
+                    counter = 0
+                r, a = self.motion.sample(t_s, dt)
+                r = [f32(x) for x in r]
+                a = [f32(x) for x in a]
+                frame = encode_frame(counter, r, a, [x * dt for x in r], [x * G * dt for x in a])
+                status = "ok"
+                if self.corrupt_rate and self.rng.random() < self.corrupt_rate:
+                    frame, status = self._corrupt(frame)
+                    self.stats["corrupted"] += 1
+                release = max(t_sample + self.wire_ns + self.delay.delay_ns(), last_release)
+                last_release = release
+                # unplug windows
+                if unplug and t_s >= unplug[0]:
+                    self._flush(pending)
+                    pending = []
+                    unplug.pop(0)
+                    self._unplug()
+                    plugged_again_at = t_s + self.unplug_for_s
+                if plugged_again_at is not None:
+                    if t_s < plugged_again_at:
+                        status = "unplugged"
+                        self.stats["unplugged"] += 1
+                    else:
+                        self._plug()
+                        plugged_again_at = None
+                if status != "unplugged":
+                    pending.append((release, frame, status))
+                if truth:
+                    truth.write(f"{k},{counter},{t_sample},{release},{status},{r[0]!r},{r[1]!r},{r[2]!r},"
+                                f"{a[0]!r},{a[1]!r},{a[2]!r}\n")
+                counter = (counter + 1) & 0xFFFF
+                # write out everything due before the next sample's release could be
+                next_sample = t0 + int((k + 1) * self.period_ns)
+                while pending and pending[0][0] <= next_sample + self.wire_ns:
+                    pending = self._release_due(pending)
+            self._flush(pending)
+        finally:
+            if truth:
+                truth.close()
+        time.sleep(0.3)
+        self._unplug()
+        return self.stats
+
+    def _sleep_until(self, t_ns):
+        while True:
+            now = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+            left = t_ns - now
+            if left <= 0:
+                return
+            if left > 1_500_000:
+                time.sleep((left - 1_000_000) * 1e-9)
+            # spin the last millisecond: sleep() overshoots by tens of us
+
+    def _release_due(self, pending):
+        """Waits for the first pending release and writes every frame due then in one burst."""
+        t = pending[0][0]
+        self._sleep_until(t)
+        now = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+        burst = b""
+        i = 0
+        while i < len(pending) and pending[i][0] <= now:
+            burst += pending[i][1]
+            if pending[i][2] == "ok":
+                self.stats["sent"] += 1
+            i += 1
+        if self.master is not None and burst and not self._write(burst):
+            self.stats["overflow"] += 1
+        return pending[i:]
+
+    def _flush(self, pending):
+        while pending:
+            pending = self._release_due(pending)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m rigsync.sim.dmu11", description=__doc__)
+    p.add_argument("--link", required=True, help="symlink to create, pointing at the pty slave")
+    p.add_argument("--truth", help="CSV side file with the true instant of every sample")
+    p.add_argument("--duration", type=float, default=10.0, help="seconds (default 10)")
+    p.add_argument("--drift-ppm", type=float, default=0.0, help="device clock rate error, ppm")
+    p.add_argument("--delay", choices=("usb", "jitter", "none"), default="usb", help="host delivery delay model")
+    p.add_argument("--corrupt-rate", type=float, default=0.0, help="fraction of frames corrupted")
+    p.add_argument("--unplug-at", type=float, action="append", default=[], help="unplug at this second (repeat)")
+    p.add_argument("--unplug-for", type=float, default=1.0, help="seconds each unplug lasts")
+    p.add_argument("--start-counter", type=int, default=0, help="first message counter (to test wraps)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first sample (default now + 0.2 s)")
+    a = p.parse_args(argv)
+    sim = Dmu11Sim(a.link, a.truth, drift_ppm=a.drift_ppm, delay=DelayModel(a.seed, kind=a.delay),
+                   corrupt_rate=a.corrupt_rate, unplug_at=a.unplug_at, unplug_for_s=a.unplug_for,
+                   seed=a.seed, start_counter=a.start_counter)
+    stats = sim.run(a.duration, a.start_ns)
+    print("dmu11-sim: " + ", ".join(f"{k} {v}" for k, v in stats.items()), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
