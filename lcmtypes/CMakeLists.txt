@@ -15,15 +15,21 @@ foreach(f ${RIGSYNC_LCM_FILES})
   list(APPEND gen_java ${GEN}/java/rigsync/${n}.java)
 endforeach()
 
-add_custom_command(
-  OUTPUT ${gen_c} ${gen_h} ${gen_hpp} ${gen_py} ${gen_java}
-  COMMAND ${CMAKE_COMMAND} -E rm -rf ${GEN}/c ${GEN}/cpp ${GEN}/python ${GEN}/java
-  COMMAND ${CMAKE_COMMAND} -E make_directory ${GEN}/c ${GEN}/cpp ${GEN}/python ${GEN}/java
-  COMMAND lcm-gen --lazy -c --c-cpath ${GEN}/c --c-hpath ${GEN}/c
+# lcm-gen runs when CMake configures, and again whenever a .lcm file changes (CMAKE_CONFIGURE_DEPENDS):
+# one generation step for every language, so parallel targets never race on the same files.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${RIGSYNC_LCM_FILES})
+get_target_property(LCM_GEN lcm-gen IMPORTED_LOCATION_RELEASE)
+file(REMOVE_RECURSE ${GEN}/c ${GEN}/cpp ${GEN}/python ${GEN}/java)
+file(MAKE_DIRECTORY ${GEN}/c ${GEN}/cpp ${GEN}/python ${GEN}/java)
+execute_process(
+  COMMAND ${LCM_GEN} -c --c-cpath ${GEN}/c --c-hpath ${GEN}/c
           -x --cpp-hpath ${GEN}/cpp -p --ppath ${GEN}/python -j --jpath ${GEN}/java
           ${RIGSYNC_LCM_FILES}
-  DEPENDS ${RIGSYNC_LCM_FILES}
-  COMMENT "lcm-gen: rigsync types for C, C++, Python, Java")
+  RESULT_VARIABLE lcm_gen_rc OUTPUT_VARIABLE lcm_gen_out ERROR_VARIABLE lcm_gen_out)
+if(NOT lcm_gen_rc EQUAL 0)
+  message(FATAL_ERROR "lcm-gen failed on lcmtypes/*.lcm:\n${lcm_gen_out}")
+endif()
+message(STATUS "lcm-gen: rigsync types for C, C++, Python, Java in ${GEN}")
 
 add_library(rigsync_lcmtypes STATIC ${gen_c})
 target_include_directories(rigsync_lcmtypes PUBLIC ${GEN}/c)
@@ -33,8 +39,6 @@ target_link_libraries(rigsync_lcmtypes PUBLIC lcm)
 add_library(rigsync_lcmtypes_cpp INTERFACE)
 target_include_directories(rigsync_lcmtypes_cpp INTERFACE ${GEN}/cpp)
 target_link_libraries(rigsync_lcmtypes_cpp INTERFACE lcm)
-add_custom_target(rigsync_lcmtypes_gen ALL DEPENDS ${gen_hpp} ${gen_py})
-add_dependencies(rigsync_lcmtypes_cpp rigsync_lcmtypes_gen)
 
 # the jar lcm-spy scans for types
 find_package(Java COMPONENTS Development)
