@@ -1,0 +1,461 @@
+// rigsync-tags: CAMERA frames -> AprilTag detections on TAGS and camera fixes on FIX; or offline on image files.
+#include <lcm/lcm-cpp.hpp>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <ctime>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "rigsync/camera_fix_t.hpp"
+#include "rigsync/health_t.hpp"
+#include "rigsync/image_t.hpp"
+#include "rigsync/tag_detections_t.hpp"
+#include "tags_image.hpp"
+#include "tags_pipeline.hpp"
+
+#ifdef RS_HAVE_SYSTEMD
+#include <systemd/sd-daemon.h>
+#endif
+
+using namespace rigsync;
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+void on_signal(int) { g_stop = true; }
+
+int64_t mono_ns()
+{
+    timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+struct Args {
+    std::string rig_path;
+    std::string lcm_url;
+    std::string in_channel = "CAMERA";
+    std::string tags_channel = "TAGS";
+    std::string fix_channel = "FIX";
+    std::vector<std::string> images;
+    TagsDetectorOptions det;
+    TagsFixOptions fix;
+    int repeat = 1;
+};
+
+void usage(FILE *f)
+{
+    std::fprintf(f,
+                 "usage: rigsync-tags [--rig RIG.yaml] [--lcm URL] [options]\n"
+                 "       rigsync-tags [--rig RIG.yaml] [options] --images FILE... (offline: one JSON line per file)\n"
+                 "  --rig FILE            camera model, extrinsics and tag map (without it: detections only)\n"
+                 "  --lcm URL             LCM provider (default: LCM's default)\n"
+                 "  --in CH / --tags CH / --fix CH   channels (default CAMERA, TAGS, FIX)\n"
+                 "  --family NAME         tag family (default: the rig's, else tag36h11)\n"
+                 "  --quad-decimate X     quad search decimation (default 1 = full resolution)\n"
+                 "  --quad-sigma X        blur before the quad search, px (default 0)\n"
+                 "  --threads N           detector threads (default: all cores)\n"
+                 "  --refine-edges 0|1    snap quad edges to gradients (default 1)\n"
+                 "  --decode-sharpening X (default 0.25)\n"
+                 "  --max-hamming N       bits corrected (default 2)\n"
+                 "  --min-margin X        drop detections with a lower decision margin (default 0)\n"
+                 "  --max-reproj-px X     reject fixes reprojecting worse (default 4)\n"
+                 "  --pixel-noise-px X    corner 1-sigma for the covariance (default: the rig's)\n"
+                 "  --repeat N            offline: detect each image N times (timing)\n");
+}
+
+bool parse_double(const char *s, double lo, double hi, double &out)
+{
+    char *end = nullptr;
+    double v = std::strtod(s, &end);
+    if (!s[0] || *end || !(v >= lo && v <= hi)) return false;
+    out = v;
+    return true;
+}
+
+int parse_args(int argc, char **argv, Args &a)
+{
+    bool family_set = false;
+    for (int i = 1; i < argc; i++) {
+        std::string k = argv[i];
+        auto need = [&](const char *what) -> const char * {
+            if (i + 1 >= argc) {
+                std::fprintf(stderr, "rigsync-tags: %s needs %s\n", k.c_str(), what);
+                std::exit(2);
+            }
+            return argv[++i];
+        };
+        auto num = [&](double lo, double hi) {
+            const char *s = need("a number");
+            double v;
+            if (!parse_double(s, lo, hi, v)) {
+                std::fprintf(stderr, "rigsync-tags: %s: '%s' is not a number in [%g, %g]\n", k.c_str(), s, lo, hi);
+                std::exit(2);
+            }
+            return v;
+        };
+        if (k == "-h" || k == "--help") {
+            usage(stdout);
+            std::exit(0);
+        } else if (k == "--rig") a.rig_path = need("a file");
+        else if (k == "--lcm") a.lcm_url = need("a URL");
+        else if (k == "--in") a.in_channel = need("a channel");
+        else if (k == "--tags") a.tags_channel = need("a channel");
+        else if (k == "--fix") a.fix_channel = need("a channel");
+        else if (k == "--family") { a.det.family = need("a family name"); family_set = true; }
+        else if (k == "--quad-decimate") a.det.quad_decimate = (float)num(1, 8);
+        else if (k == "--quad-sigma") a.det.quad_sigma = (float)num(0, 10);
+        else if (k == "--threads") a.det.nthreads = (int)num(1, 64);
+        else if (k == "--refine-edges") a.det.refine_edges = num(0, 1) != 0;
+        else if (k == "--decode-sharpening") a.det.decode_sharpening = num(0, 10);
+        else if (k == "--max-hamming") a.det.max_hamming = (int)num(0, 3);
+        else if (k == "--min-margin") a.det.min_decision_margin = (float)num(0, 1e6);
+        else if (k == "--max-reproj-px") a.fix.max_reproj_rms_px = num(0, 1e6);
+        else if (k == "--pixel-noise-px") a.fix.pixel_noise_px = num(1e-6, 1e3);
+        else if (k == "--repeat") a.repeat = (int)num(1, 1e6);
+        else if (k == "--images") {
+            while (i + 1 < argc && std::strncmp(argv[i + 1], "--", 2) != 0) a.images.push_back(argv[++i]);
+            if (a.images.empty()) { std::fprintf(stderr, "rigsync-tags: --images needs files\n"); std::exit(2); }
+        } else {
+            std::fprintf(stderr, "rigsync-tags: unknown option '%s'\n", k.c_str());
+            usage(stderr);
+            return 2;
+        }
+    }
+    return family_set ? 1 : 0;
+}
+
+void json_q(std::string &s, const Eigen::Quaterniond &q)
+{
+    char b[160];
+    std::snprintf(b, sizeof b, "[%.9f, %.9f, %.9f, %.9f]", q.w(), q.x(), q.y(), q.z());
+    s += b;
+}
+void json_v(std::string &s, const double *v, int n)
+{
+    s += "[";
+    char b[40];
+    for (int i = 0; i < n; i++) {
+        std::snprintf(b, sizeof b, "%s%.9g", i ? ", " : "", v[i]);
+        s += b;
+    }
+    s += "]";
+}
+std::string json_escape(const std::string &in)
+{
+    std::string o;
+    for (char c : in) {
+        if (c == '"' || c == '\\') o += '\\';
+        if ((unsigned char)c < 0x20) continue;
+        o += c;
+    }
+    return o;
+}
+
+std::string result_json(const std::string &file, const TagsFrameResult &r, double detect_ms_min)
+{
+    std::string s = "{\"file\": \"" + json_escape(file) + "\", ";
+    char b[256];
+    std::snprintf(b, sizeof b, "\"detect_ms\": %.3f, \"detect_ms_min\": %.3f, \"solve_ms\": %.3f, \"detections\": [",
+                  r.detect_ms, detect_ms_min, r.solve_ms);
+    s += b;
+    for (size_t i = 0; i < r.detections.size(); i++) {
+        const auto &d = r.detections[i];
+        std::snprintf(b, sizeof b, "%s{\"id\": %d, \"hamming\": %d, \"margin\": %.3f, \"corners_px\": [", i ? ", " : "",
+                      d.id, d.hamming, d.decision_margin);
+        s += b;
+        for (int k = 0; k < 4; k++) {
+            std::snprintf(b, sizeof b, "%s[%.4f, %.4f]", k ? ", " : "", d.corners_px[k][0], d.corners_px[k][1]);
+            s += b;
+        }
+        s += "]";
+        const auto &p = r.tag_poses[i];
+        if (p.ok) {
+            s += ", \"p_tag_in_cam_m\": ";
+            json_v(s, p.p_tag_in_cam_m.data(), 3);
+            s += ", \"q_cam_from_tag\": ";
+            json_q(s, p.q_cam_from_tag);
+        }
+        s += "}";
+    }
+    s += "], \"fix\": ";
+    if (r.fix.ok) {
+        const auto &f = r.fix;
+        s += "{\"p_body_m\": ";
+        json_v(s, f.p_body_in_site_m.data(), 3);
+        s += ", \"q_site_from_body\": ";
+        json_q(s, f.q_site_from_body);
+        s += ", \"p_cam_m\": ";
+        json_v(s, f.p_cam_in_site_m.data(), 3);
+        s += ", \"q_site_from_cam\": ";
+        json_q(s, f.q_site_from_cam);
+        Eigen::Matrix3d cp = f.cov_p_body_m2.transpose();  // row-major out
+        Eigen::Matrix3d ca = f.cov_att_rad2.transpose();
+        s += ", \"cov_p_m2\": ";
+        json_v(s, cp.data(), 9);
+        s += ", \"cov_att_rad2\": ";
+        json_v(s, ca.data(), 9);
+        std::snprintf(b, sizeof b, ", \"reproj_rms_px\": %.4f, \"npoints\": %d, \"tag_ids\": ", f.reproj_rms_px, f.npoints);
+        s += b;
+        std::vector<double> ids(f.tag_ids.begin(), f.tag_ids.end());
+        json_v(s, ids.data(), (int)ids.size());
+        s += "}";
+    } else {
+        s += "null, \"why\": \"" + json_escape(r.fix.why) + "\"";
+    }
+    s += "}";
+    return s;
+}
+
+int run_offline(TagsPipeline &pipe, const Args &a)
+{
+    int bad = 0;
+    for (const auto &f : a.images) {
+        cv::Mat m = cv::imread(f, cv::IMREAD_GRAYSCALE);
+        if (m.empty()) {
+            std::fprintf(stderr, "rigsync-tags: %s: cannot read the image\n", f.c_str());
+            bad++;
+            continue;
+        }
+        TagsFrameResult r;
+        double best = 1e300;
+        for (int k = 0; k < a.repeat; k++) {
+            r = pipe.process(m.data, m.cols, m.rows, (int)m.step);
+            best = std::min(best, r.detect_ms);
+        }
+        std::printf("%s\n", result_json(f, r, best).c_str());
+        std::fflush(stdout);
+    }
+    return bad ? 1 : 0;
+}
+
+void copy_header(header_t &dst, const header_t &src, int64_t seq)
+{
+    dst = src;
+    dst.seq = seq;
+}
+
+// The live service: a one-slot mailbox between the LCM thread and the detection worker, so a frame that
+// arrives while detection is busy replaces the waiting one (counted as skipped) instead of queueing.
+class TagsService {
+public:
+    TagsService(lcm::LCM &lcm, TagsPipeline &pipe, const Args &a) : lcm_(lcm), pipe_(pipe), a_(a) {}
+
+    void on_image(const lcm::ReceiveBuffer *, const std::string &, const image_t *msg)
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        received_++;
+        if (pending_) skipped_++;
+        pending_ = *msg;
+        cv_.notify_one();
+    }
+
+    void worker()
+    {
+        int64_t tags_seq = 0, fix_seq = 0;
+        while (true) {
+            image_t img;
+            {
+                std::unique_lock<std::mutex> lk(mu_);
+                cv_.wait(lk, [&] { return pending_.has_value() || g_stop; });
+                if (g_stop) return;
+                img = std::move(*pending_);
+                pending_.reset();
+                busy_ = true;
+            }
+            cv::Mat gray;
+            std::string why;
+            if (!tags_image_to_gray(img, gray, why)) {
+                std::lock_guard<std::mutex> lk(mu_);
+                errors_++;
+                last_error_ = why;
+                busy_ = false;
+                continue;
+            }
+            TagsFrameResult r = pipe_.process(gray.data, gray.cols, gray.rows, (int)gray.step);
+            tag_detections_t td;
+            copy_header(td.header, img.header, tags_seq++);
+            td.image_seq = img.header.seq;
+            td.family = pipe_.detector_options().family;
+            td.detect_ms = (float)r.detect_ms;
+            {
+                std::lock_guard<std::mutex> lk(mu_);
+                td.skipped_frames = skipped_;
+            }
+            td.ndetections = (int32_t)r.detections.size();
+            for (size_t i = 0; i < r.detections.size(); i++) {
+                const auto &d = r.detections[i];
+                tag_detection_t o{};
+                o.id = d.id;
+                for (int k = 0; k < 4; k++) {
+                    o.corners_px[k][0] = d.corners_px[k][0];
+                    o.corners_px[k][1] = d.corners_px[k][1];
+                }
+                o.center_px[0] = d.center_px[0];
+                o.center_px[1] = d.center_px[1];
+                o.decision_margin = d.decision_margin;
+                o.hamming = d.hamming;
+                const auto &p = r.tag_poses[i];
+                o.has_pose = p.ok;
+                for (int k = 0; k < 3; k++) o.p_tag_in_cam_m[k] = p.ok ? p.p_tag_in_cam_m[k] : 0.0;
+                o.q_cam_from_tag[0] = p.ok ? p.q_cam_from_tag.w() : 1.0;
+                o.q_cam_from_tag[1] = p.ok ? p.q_cam_from_tag.x() : 0.0;
+                o.q_cam_from_tag[2] = p.ok ? p.q_cam_from_tag.y() : 0.0;
+                o.q_cam_from_tag[3] = p.ok ? p.q_cam_from_tag.z() : 0.0;
+                td.detections.push_back(o);
+            }
+            {
+                std::lock_guard<std::mutex> lk(pub_mu_);
+                lcm_.publish(a_.tags_channel, &td);
+            }
+            if (r.fix.ok) {
+                camera_fix_t f{};
+                copy_header(f.header, img.header, fix_seq++);  // t_ns stays the frame's instant
+                const auto &x = r.fix;
+                for (int k = 0; k < 3; k++) f.p_body_m[k] = x.p_body_in_site_m[k];
+                for (int i = 0; i < 3; i++)
+                    for (int j = 0; j < 3; j++) {
+                        f.cov_p_m2[3 * i + j] = x.cov_p_body_m2(i, j);
+                        f.cov_att_rad2[3 * i + j] = x.cov_att_rad2(i, j);
+                    }
+                f.has_attitude = 1;
+                f.q_site_from_body[0] = x.q_site_from_body.w();
+                f.q_site_from_body[1] = x.q_site_from_body.x();
+                f.q_site_from_body[2] = x.q_site_from_body.y();
+                f.q_site_from_body[3] = x.q_site_from_body.z();
+                f.reproj_rms_px = x.reproj_rms_px;
+                f.ntags = (int32_t)x.tag_ids.size();
+                f.tag_ids = x.tag_ids;
+                std::lock_guard<std::mutex> lk(pub_mu_);
+                lcm_.publish(a_.fix_channel, &f);
+            }
+            std::lock_guard<std::mutex> lk(mu_);
+            processed_++;
+            if (r.fix.ok) fixes_++;
+            else if (!r.detections.empty()) no_fix_++;
+            detect_ms_sum_ += r.detect_ms;
+            detect_ms_max_ = std::max(detect_ms_max_, r.detect_ms);
+            busy_ = false;
+        }
+    }
+
+    void wake() { cv_.notify_all(); }
+
+    void publish_health(int64_t seq)
+    {
+        health_t h{};
+        std::lock_guard<std::mutex> lk(mu_);
+        const int64_t now = mono_ns();
+        h.header.t_ns = now;
+        h.header.t_host_ns = now;
+        h.header.seq = seq;
+        h.header.sync = header_t::SYNC_FREE;
+        h.service = "rigsync-tags";
+        h.channel = a_.tags_channel;
+        h.device = a_.in_channel;
+        h.connected = received_ > 0;
+        h.samples = processed_;
+        h.errors = errors_;
+        h.skipped = skipped_;
+        h.sync = header_t::SYNC_FREE;
+        char st[256];
+        std::snprintf(st, sizeof st, "frames %lld, fixes %lld, skipped %lld, detect mean %.1f ms max %.1f ms%s%s",
+                      (long long)processed_, (long long)fixes_, (long long)skipped_,
+                      processed_ ? detect_ms_sum_ / processed_ : 0.0, detect_ms_max_,
+                      last_error_.empty() ? "" : ", last error: ", last_error_.c_str());
+        h.status = st;
+        const char *names[] = {"received", "fixes", "frames_without_fix", "detect_ms_mean", "detect_ms_max"};
+        int64_t vals[] = {received_, fixes_, no_fix_, (int64_t)(processed_ ? detect_ms_sum_ / processed_ : 0),
+                          (int64_t)detect_ms_max_};
+        h.nextra = 5;
+        for (int i = 0; i < 5; i++) {
+            h.extra_names.push_back(names[i]);
+            h.extra_values.push_back(vals[i]);
+        }
+        std::lock_guard<std::mutex> lp(pub_mu_);
+        lcm_.publish("HEALTH", &h);
+    }
+
+private:
+    lcm::LCM &lcm_;
+    TagsPipeline &pipe_;
+    const Args &a_;
+    std::mutex mu_, pub_mu_;
+    std::condition_variable cv_;
+    std::optional<image_t> pending_;
+    bool busy_ = false;
+    int64_t received_ = 0, processed_ = 0, skipped_ = 0, errors_ = 0, fixes_ = 0, no_fix_ = 0;
+    double detect_ms_sum_ = 0, detect_ms_max_ = 0;
+    std::string last_error_;
+};
+
+}  // namespace
+
+int main(int argc, char **argv)
+{
+    Args a;
+    a.det.nthreads = std::max(1u, std::thread::hardware_concurrency());
+    int pr = parse_args(argc, argv, a);
+    if (pr == 2) return 2;
+    std::optional<Rig> rig;
+    if (!a.rig_path.empty()) {
+        try {
+            rig = rig_load(a.rig_path);
+        } catch (const std::exception &e) {
+            std::fprintf(stderr, "rigsync-tags: %s\n", e.what());
+            return 2;
+        }
+        if (pr == 0) a.det.family = rig->tags.family;
+    }
+    std::optional<TagsPipeline> pipe;
+    try {
+        pipe.emplace(a.det, rig, a.fix);
+    } catch (const std::exception &e) {
+        std::fprintf(stderr, "rigsync-tags: %s\n", e.what());
+        return 2;
+    }
+    if (!a.images.empty()) return run_offline(*pipe, a);
+
+    lcm::LCM lcm(a.lcm_url);
+    if (!lcm.good()) {
+        std::fprintf(stderr, "rigsync-tags: cannot open LCM '%s'\n", a.lcm_url.c_str());
+        return 1;
+    }
+    std::signal(SIGINT, on_signal);
+    std::signal(SIGTERM, on_signal);
+    TagsService svc(lcm, *pipe, a);
+    lcm.subscribe(a.in_channel, &TagsService::on_image, &svc);
+    std::thread worker([&] { svc.worker(); });
+    std::fprintf(stderr, "rigsync-tags: %s -> %s, %s (%s, %d threads, decimate %g)%s\n", a.in_channel.c_str(),
+                 a.tags_channel.c_str(), a.fix_channel.c_str(), a.det.family.c_str(), a.det.nthreads,
+                 a.det.quad_decimate, rig ? "" : ", no rig: detections only");
+#ifdef RS_HAVE_SYSTEMD
+    sd_notify(0, "READY=1");
+#endif
+    int64_t next_health = mono_ns(), health_seq = 0;
+    while (!g_stop) {
+        if (lcm.handleTimeout(100) < 0) break;
+        if (mono_ns() >= next_health) {
+            svc.publish_health(health_seq++);
+            next_health += 1000000000LL;
+#ifdef RS_HAVE_SYSTEMD
+            sd_notify(0, "WATCHDOG=1");
+#endif
+        }
+    }
+    g_stop = true;
+    svc.wake();
+    worker.join();
+    return 0;
+}

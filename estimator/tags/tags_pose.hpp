@@ -1,0 +1,56 @@
+// Tag poses in the camera frame and the camera/IMU fix in the site frame (solvePnP), with covariance.
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <string>
+#include <vector>
+
+#include "rig.hpp"
+#include "tags_camera.hpp"
+#include "tags_detector.hpp"
+
+namespace rigsync {
+
+// Corner k of a tag of edge size_m in the tag frame (x right, y up, z out of the printed face), m.
+Eigen::Vector3d tags_corner_in_tag(int k, double size_m);
+
+struct TagsTagPose {
+    bool ok = false;
+    Eigen::Quaterniond q_cam_from_tag = Eigen::Quaterniond::Identity();
+    Eigen::Vector3d p_tag_in_cam_m = Eigen::Vector3d::Zero();
+    double reproj_rms_px = 0.0;
+};
+
+// One tag's pose from its four corners (IPPE for a square, the lower-error solution).
+TagsTagPose tags_tag_pose(const TagsCamera &cam, const TagsDetection &det, double size_m);
+
+struct TagsFixOptions {
+    double max_reproj_rms_px = 4.0;  // reject a solution whose corners reproject worse than this
+    double pixel_noise_px = -1.0;    // corner 1-sigma; < 0: the rig's camera.pixel_noise_px
+};
+
+struct TagsFix {
+    bool ok = false;
+    std::string why;                          // reason when !ok
+    std::vector<int> tag_ids;                 // mapped tags used
+    int npoints = 0;                          // corners used
+    double reproj_rms_px = 0.0;               // RMS over the corners used, px (distorted image)
+    Eigen::Vector3d p_cam_in_site_m = Eigen::Vector3d::Zero();
+    Eigen::Quaterniond q_site_from_cam = Eigen::Quaterniond::Identity();
+    Eigen::Vector3d p_body_in_site_m = Eigen::Vector3d::Zero();
+    Eigen::Quaterniond q_site_from_body = Eigen::Quaterniond::Identity();
+    // covariance of [attitude error (site-frame small angles, rad), camera position (m)]
+    Eigen::Matrix<double, 6, 6> cov_cam = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix3d cov_p_body_m2 = Eigen::Matrix3d::Zero();
+    Eigen::Matrix3d cov_att_rad2 = Eigen::Matrix3d::Zero();
+};
+
+// Solves the camera pose in the site frame from the corners of every mapped tag seen (unmapped tags ignored),
+// then the IMU's pose through the extrinsics. Covariance: Gauss-Newton information of the corner reprojection
+// with the corner noise mapped through the undistortion.
+TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::Quaterniond &q_body_from_cam,
+                       const Eigen::Vector3d &p_cam_in_body_m, const std::vector<TagsDetection> &dets,
+                       const TagsFixOptions &opt = {});
+
+}  // namespace rigsync

@@ -1,0 +1,68 @@
+"""Golden test of the AprilTag detector wrapper on real photos (../shared/data/apriltag-photos): every listed tag found, corners within 1 px."""
+import json
+import os
+import re
+import subprocess
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+PHOTOS = os.path.join(REPO, "..", "shared", "data", "apriltag-photos")
+TAGS = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin", "rigsync-tags")
+STEMS = ["33369213973_9d9bb4cc96_c", "34085369442_304b6bafd9_c", "34139872896_defdb2f8d9_c"]
+# The listed corners come from tag36h11 with quad_decimate 1 and no edge refinement (refine_edges moves
+# corners of small, blurred tags by up to 2 px on these photos and loses one tag).
+DETECT_ARGS = ["--family", "tag36h11", "--quad-decimate", "1", "--quad-sigma", "0", "--refine-edges", "0"]
+LINE = re.compile(r"^\s*(\d+)\s*,\s*" + r"\s*,\s*".join([r"\(\s*([-\d.]+)\s+([-\d.]+)\s*\)"] * 4) + r"\s*$")
+
+
+def expected(stem):
+    out = []
+    with open(os.path.join(PHOTOS, stem + ".txt")) as f:
+        for n, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            m = LINE.match(line)
+            assert m, f"{stem}.txt:{n}: unparsable expectation {line!r}"
+            v = [float(x) for x in m.groups()[1:]]
+            out.append((int(m.group(1)), [(v[2 * k], v[2 * k + 1]) for k in range(4)]))
+    return out
+
+
+def detect(stem, *extra):
+    if not os.path.exists(TAGS):
+        pytest.fail(f"{TAGS} not built: run `make build`")
+    r = subprocess.run([TAGS, *DETECT_ARGS, *extra, "--images", os.path.join(PHOTOS, stem + ".jpg")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.splitlines()[0])["detections"]
+
+
+def corner_error_px(want, got):
+    return max(max(abs(a[0] - b[0]), abs(a[1] - b[1])) for a, b in zip(want, got))
+
+
+@pytest.mark.parametrize("stem", STEMS)
+def test_golden_tags_every_listed_tag_found_within_one_pixel(stem):
+    want = expected(stem)
+    got = detect(stem, "--threads", "1")
+    assert want, f"{stem}: no expectations"
+    unused = list(got)
+    worst = 0.0
+    for tag_id, corners in want:
+        cands = [d for d in unused if d["id"] == tag_id]
+        assert cands, f"{stem}: tag {tag_id} at {corners[0]} not found"
+        best = min(cands, key=lambda d: corner_error_px(corners, d["corners_px"]))
+        err = corner_error_px(corners, best["corners_px"])
+        assert err <= 1.0, f"{stem}: tag {tag_id} at {corners[0]}: corner off by {err:.3f} px"
+        worst = max(worst, err)
+        unused.remove(best)
+    assert not unused, f"{stem}: {len(unused)} detections not listed: {[d['corners_px'][0] for d in unused]}"
+    print(f"{stem}: {len(want)} tags, worst corner {worst:.3f} px")
+
+
+def test_golden_tags_two_threads_give_the_same_detections():
+    one = detect(STEMS[1], "--threads", "1")
+    two = detect(STEMS[1], "--threads", "2")
+    key = lambda d: (d["id"], d["corners_px"][0][0])
+    assert sorted(one, key=key) == sorted(two, key=key)
