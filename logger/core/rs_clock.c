@@ -41,6 +41,7 @@ rs_clock_config_t rs_clock_config_default(int64_t tick_ns)
     c.reset_above_ns = 100000000LL;
     c.reset_hold_ns = 2000000000LL;
     c.max_skew_ppm = 1000.0;
+    c.recent_ns = 15000000000LL;
     return c;
 }
 
@@ -122,11 +123,23 @@ static void refit(rs_clock_t *c)
         b = max_b;
     if (b < -max_b)
         b = -max_b;
-    /* the line through the lower of the two hull vertices with the clamped slope stays below all */
-    double a = hull[k].d - b * hull[k].x;
-    double a2 = hull[k + 1].d - b * hull[k + 1].x;
+    /*
+     * The slope comes from the long baseline; the offset from the lowest recent bin. Evaluated at the
+     * newest sample, a line touching the hull near the centroid would carry the slope error over half the
+     * window; touching it within the last few seconds keeps that error to microseconds.
+     */
+    double x_last = bin_at(c, c->nbins - 1)->x;
+    double a = INFINITY;
+    for (int i = c->nbins - 1; i >= 0; i--) {
+        rs_point_t p = *bin_at(c, i);
+        if (i < c->nbins - 1 && x_last - p.x > (double)c->cfg.recent_ns)
+            break;
+        double ai = p.d - b * p.x;
+        if (ai < a)
+            a = ai;
+    }
     c->b = b;
-    c->a = a < a2 ? a : a2;
+    c->a = a;
     c->last_b = b;
 }
 

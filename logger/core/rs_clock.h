@@ -14,7 +14,9 @@ extern "C" {
  * lowest pair of each bin of device time over a sliding window, takes the
  * lower convex hull of those minima and picks the hull edge that supports the
  * window's centroid (the linear programme of Olson, IROS 2010: the line below
- * all points with the least total residual). Jitter, USB bursts and
+ * all points with the least total residual) for the skew; the offset comes
+ * from the lowest of the recent bins, so that the map at the newest sample
+ * does not carry the skew error across the window. Jitter, USB bursts and
  * scheduling delays only ever lift points, so they do not reach the map.
  *
  * Times are int64 ns. The device clock is given in ticks with a nominal tick
@@ -30,6 +32,7 @@ typedef struct rs_clock_config {
     int64_t reset_above_ns;   /* every pair this far above for reset_hold_ns means a jump too (default 100 ms) */
     int64_t reset_hold_ns;    /* default 2 s of host time */
     double  max_skew_ppm;     /* skews beyond this are clamped (default 1000 ppm) */
+    int64_t recent_ns;        /* the offset is taken from the lowest bin this recent, ns (default 15 s) */
 } rs_clock_config_t;
 
 /* defaults for a device clock of the given nominal tick */
