@@ -1,0 +1,187 @@
+"""Synthetic rigsync logs for the tools tests: IMU, PPS, INS, POSE, TRUTH, FIX, IMAGE, TRIGGER, HEALTH with truth."""
+import math
+import os
+
+import lcm
+import numpy as np
+
+import rigsync
+from rigsync.export.timefit import OnlineClock
+
+GPS0_NS = 1_400_000_000 * 1_000_000_000        # GPS time at host time 0 (a 2024 epoch)
+HOST_RATE_ERR = 3e-6                             # host clock runs 3 ppm slow against GPS
+IMU_TICK_NS = 5_000_000
+IMU_SKEW = 40e-6                                 # IMU crystal 40 ppm slow against host
+WIRE_NS = 400_000
+
+
+def host_to_gps(h):
+    return GPS0_NS + np.round(np.asarray(h, np.float64) * (1 + HOST_RATE_ERR)).astype(np.int64)
+
+
+def gps_to_host(g):
+    return np.round((np.asarray(g, np.int64) - GPS0_NS) / (1 + HOST_RATE_ERR)).astype(np.int64)
+
+
+def _header(t_ns, t_host, t_dev, seq, sync, sigma=0.0):
+    h = rigsync.header_t()
+    h.t_ns, h.t_host_ns, h.t_dev, h.seq, h.sync, h.t_sigma_ns = int(t_ns), int(t_host), int(t_dev), int(seq), \
+        int(sync), float(sigma)
+    return h
+
+
+def truth_pose(t_s):
+    """Circle of radius 5 m at 0.2 rad/s, yaw along the track: (p, v, yaw)."""
+    w = 0.2
+    p = np.array([5 * math.cos(w * t_s), 5 * math.sin(w * t_s), 1.0])
+    v = np.array([-5 * w * math.sin(w * t_s), 5 * w * math.cos(w * t_s), 0.0])
+    return p, v, w * t_s + math.pi / 2
+
+
+def quat_yaw(yaw):
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, image_hz=2.0, pose_noise_m=0.05,
+                 imu=True):
+    """Writes a log; returns a dict of truth (true GPS instants of the IMU samples, ...)."""
+    rng = np.random.default_rng(seed)
+    events = []          # (arrival host ns, channel, bytes)
+    h_start = 5_000_000_000
+    lock_host = h_start + int(lock_after_s * 1e9)
+    truth = {}
+
+    # IMU at 200 Hz on its own crystal, through the C online fit like the service
+    n_imu = int(duration_s * 200) if imu else 0
+    k = np.arange(n_imu, dtype=np.int64)
+    true_host = h_start + np.round(k * IMU_TICK_NS * (1 + IMU_SKEW)).astype(np.int64)
+    delay = rng.exponential(150_000, n_imu).astype(np.int64)
+    burst = rng.random(n_imu) < 0.03
+    delay[burst] += rng.integers(2_000_000, 8_000_000, burst.sum())
+    arrival = true_host + WIRE_NS + delay
+    if n_imu:
+        clk = OnlineClock(IMU_TICK_NS)
+        env = clk.update(k, arrival)
+        clk.close()
+        sample_host = env - WIRE_NS
+        online_gps_err = np.cumsum(rng.normal(0, 30, n_imu)).astype(np.int64)   # online host->GPS wander, ns
+        t_ns_online = np.where(sample_host >= lock_host, host_to_gps(sample_host) + online_gps_err, sample_host)
+        sync = np.where(sample_host >= lock_host, 1, 0)
+        truth["imu_true_ns"] = np.where(sync == 1, host_to_gps(true_host), true_host)
+        truth["imu_online_ns"] = t_ns_online
+        truth["imu_sync"] = sync
+        for i in range(n_imu):
+            m = rigsync.imu_t()
+            m.header = _header(t_ns_online[i], arrival[i], k[i], i, sync[i], 50_000)
+            t_s = (true_host[i] - h_start) / 1e9
+            m.gyro_rad_s = [0.001, -0.002, 0.2]
+            m.accel_m_s2 = [0.0, 1.0, 9.80665]
+            m.dtheta_rad = [x * 0.005 for x in m.gyro_rad_s]
+            m.dvel_m_s = [x * 0.005 for x in m.accel_m_s2]
+            m.temperature_c = 25.0 + 0.01 * t_s
+            m.aux_voltage_v = 5.0
+            m.counter = int(k[i] & 0xFFFF)
+            events.append((int(arrival[i]), "IMU", m.encode()))
+
+    # PPS edges at every GPS second after lock, kernel-stamped with 200 ns jitter
+    if pps:
+        g_first = (host_to_gps(h_start) // 1_000_000_000 + 1)
+        g_last = host_to_gps(h_start + int(duration_s * 1e9)) // 1_000_000_000
+        for s, gs in enumerate(range(int(g_first), int(g_last) + 1)):
+            edge = int(gps_to_host(gs * 1_000_000_000)) + int(rng.normal(0, 200))
+            m = rigsync.pps_t()
+            locked = edge >= lock_host
+            m.header = _header(gs * 1_000_000_000 if locked else edge, edge, gs, s, 1 if locked else 0)
+            m.edge_host_ns, m.gps_s, m.leap_s = edge, gs, 18
+            m.state = 1 if locked else 0
+            m.source = "fifo:test"
+            events.append((edge + 50_000, "PPS", m.encode()))
+
+    # TRUTH and POSE at 100 Hz, INS at 10 Hz, FIX/IMAGE/TRIGGER at image_hz, HEALTH at 1 Hz
+    def gps_at(h):
+        return int(host_to_gps(h))
+
+    for i, h in enumerate(range(h_start, h_start + int(duration_s * 1e9), 10_000_000)):
+        t_s = (h - h_start) / 1e9
+        p, v, yaw = truth_pose(t_s)
+        tr = rigsync.pose_t()
+        tr.header = _header(gps_at(h), h, 0, i, 1)
+        tr.p_m, tr.v_m_s, tr.q_site_from_body = p.tolist(), v.tolist(), quat_yaw(yaw)
+        events.append((h + 1000, "TRUTH", tr.encode()))
+        po = rigsync.pose_t()
+        po.header = _header(gps_at(h), h + 2_000_000, 0, i, 1)
+        po.p_m = (p + rng.normal(0, pose_noise_m, 3)).tolist()
+        po.v_m_s = v.tolist()
+        po.q_site_from_body = quat_yaw(yaw + rng.normal(0, 0.01))
+        po.cov_p_m2 = (np.eye(3) * pose_noise_m ** 2).ravel().tolist()
+        po.reliable = True
+        events.append((h + 2_000_000, "POSE", po.encode()))
+        if i % 10 == 0:
+            ins = rigsync.ins_t()
+            ins.header = _header(gps_at(h), h + 3_000_000, (h - h_start) // 100_000, i // 10, 1)
+            ins.p_local_enu_m = (p + rng.normal(0, 0.01, 3)).tolist()
+            ins.has_local = 1
+            ins.q_nav_from_body = quat_yaw(yaw)
+            ins.v_enu_m_s = v.tolist()
+            ins.heading_deg = (90 - math.degrees(yaw)) % 360
+            ins.navigation = True
+            ins.blocks = ["attitude", "position"]
+            ins.nblocks = 2
+            events.append((h + 3_000_000, "INS", ins.encode()))
+        if i % 100 == 0:
+            hm = rigsync.health_t()
+            hm.header = _header(gps_at(h), h, 0, i // 100, 1)
+            hm.service, hm.channel, hm.device = "rigsync-dmu11", "IMU", "/dev/ttyIMU"
+            hm.connected, hm.samples, hm.dropped = True, i * 2, 0
+            hm.status = "ok"
+            events.append((h + 500, "HEALTH", hm.encode()))
+    if image_hz > 0:
+        step = int(1e9 / image_hz)
+        for j, h in enumerate(range(h_start + step, h_start + int(duration_s * 1e9), step)):
+            t_s = (h - h_start) / 1e9
+            p, v, yaw = truth_pose(t_s)
+            tg = rigsync.trigger_t()
+            tg.header = _header(gps_at(h), h + 100_000, j * 1000, j, 1)
+            tg.trigger_seq, tg.rate_hz = j, image_hz
+            events.append((h + 100_000, "TRIGGER", tg.encode()))
+            im = rigsync.image_t()
+            im.header = _header(gps_at(h), h + 30_000_000, j * 777, j, 1)
+            im.width, im.height, im.stride, im.pixel_format, im.encoding = 64, 48, 64, "Mono8", 0
+            img = (np.add.outer(np.arange(48), np.arange(64)) * 2 + j).astype(np.uint8)
+            im.data = img.tobytes()
+            im.size = len(im.data)
+            im.trigger_seq = j
+            events.append((h + 30_000_000, "IMAGE", im.encode()))
+            fx = rigsync.camera_fix_t()
+            fx.header = _header(gps_at(h), h + 60_000_000, 0, j, 1)
+            fx.p_body_m = (p + rng.normal(0, 0.03, 3)).tolist()
+            fx.has_attitude = 1
+            fx.q_site_from_body = quat_yaw(yaw)
+            fx.tag_ids = [1, 2, 3][: 1 + j % 3]
+            fx.ntags = len(fx.tag_ids)
+            events.append((h + 60_000_000, "FIX", fx.encode()))
+    events.sort(key=lambda e: e[0])
+    log = lcm.EventLog(path, "w", overwrite=True)
+    for t, ch, data in events:
+        log.write_event(t // 1000 + 1_700_000_000_000_000, ch, data)
+    log.close()
+    truth["counts"] = {}
+    for _, ch, _ in events:
+        truth["counts"][ch] = truth["counts"].get(ch, 0) + 1
+    return truth
+
+
+def event_offsets(path):
+    """Byte offset and size of every event, by walking the documented format (for corruption tests)."""
+    import struct
+    out = []
+    with open(path, "rb") as f:
+        b = f.read()
+    pos = 0
+    while pos + 28 <= len(b):
+        sync, num, ts, cl, dl = struct.unpack(">IqqiI", b[pos:pos + 28])
+        assert sync == 0xEDA1DA01
+        size = 28 + cl + dl
+        out.append((pos, size, b[pos + 28:pos + 28 + cl].decode()))
+        pos += size
+    return out
