@@ -9,6 +9,7 @@ JOBS ?= $(shell nproc)
 PREFIX ?= /usr/local
 DESTDIR ?=
 FUZZ_SECONDS ?= 300
+TEST_FUZZ_SECONDS ?= 10
 
 export PATH := $(VENV)/bin:$(PATH)
 
@@ -40,7 +41,8 @@ build: $(BUILD)/CMakeCache.txt
 
 test: deps build
 	cd $(BUILD) && ctest --output-on-failure -j $(JOBS)
-	$(PY) -m pytest -q tests
+	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(TEST_FUZZ_SECONDS)
+	$(PY) -m pytest -q -p no:cacheprovider tests
 
 demo: deps build
 	$(PY) -m rigsync.cli sim --duration 20
@@ -57,9 +59,11 @@ fuzz: deps
 install: build
 	DESTDIR=$(DESTDIR) cmake --install $(BUILD) --prefix $(PREFIX)
 	install -d $(DESTDIR)$(PREFIX)/lib/systemd/system $(DESTDIR)/etc/udev/rules.d $(DESTDIR)/etc/sysctl.d
-	-cp systemd/*.service systemd/*.target $(DESTDIR)$(PREFIX)/lib/systemd/system/ 2>/dev/null
-	-cp systemd/*.rules $(DESTDIR)/etc/udev/rules.d/ 2>/dev/null
-	-cp systemd/*.conf $(DESTDIR)/etc/sysctl.d/ 2>/dev/null
+	install -m 644 systemd/*.service systemd/*.target $(DESTDIR)$(PREFIX)/lib/systemd/system/
+	install -m 644 systemd/*.rules $(DESTDIR)/etc/udev/rules.d/
+	if ls systemd/*.conf >/dev/null 2>&1; then install -m 644 systemd/*.conf $(DESTDIR)/etc/sysctl.d/; fi
+	install -d $(DESTDIR)$(PREFIX)/lib/rigsync
+	install -m 755 "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/bin/lcm-logger" $(DESTDIR)$(PREFIX)/lib/rigsync/lcm-logger
 
 clean:
 	rm -rf $(BUILD) $(BUILD)-fuzz
