@@ -26,6 +26,11 @@ pkg_check_modules(GPIOD IMPORTED_TARGET libgpiod)
 pkg_check_modules(ARAVIS IMPORTED_TARGET aravis-0.8)
 
 option(RIGSYNC_FUZZ "build libFuzzer targets (needs clang)" OFF)
+if(RIGSYNC_FUZZ)
+  # everything is instrumented, so the fuzzers see coverage inside the parsers they drive
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 enable_testing()
 add_subdirectory(lcmtypes)
