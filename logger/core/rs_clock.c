@@ -93,54 +93,62 @@ static double cross(rs_point_t o, rs_point_t p, rs_point_t q)
     return (p.x - o.x) * (q.d - o.d) - (p.d - o.d) * (q.x - o.x);
 }
 
-/* refit a, b from the bin minima: lower hull edge supporting the centroid */
-static void refit(rs_clock_t *c)
+/*
+ * Fits d = a + b * x to bin minima pts[0..n-1] (ascending x): the slope from the lower-hull edge that
+ * supports the centroid (long baseline), the offset from the lowest bin within `near` of x_eval (so that
+ * the map at x_eval does not carry the slope error across the window). One bin: the prior slope.
+ */
+static void fit_points(const rs_point_t *pts, int n, double x_eval, double near, double max_b, double prior_b,
+                       double *a_out, double *b_out)
 {
     rs_point_t hull[RS_CLOCK_MAX_BINS];
     int h = 0;
     double xsum = 0.0;
-    for (int i = 0; i < c->nbins; i++) {
-        rs_point_t p = *bin_at(c, i);
+    for (int i = 0; i < n; i++) {
+        rs_point_t p = pts[i];
         xsum += p.x;
         while (h >= 2 && cross(hull[h - 2], hull[h - 1], p) <= 0.0)
             h--;
         hull[h++] = p;
     }
-    double max_b = c->cfg.max_skew_ppm * 1e-6;
-    if (h == 1) {
-        /* one bin: keep the last skew, pass through the point */
-        c->b = c->last_b;
-        c->a = hull[0].d - c->b * hull[0].x;
-        return;
+    double b = prior_b;
+    if (h >= 2) {
+        double xbar = xsum / n;
+        int k = 0;
+        while (k < h - 2 && hull[k + 1].x < xbar)
+            k++;
+        double dx = hull[k + 1].x - hull[k].x;
+        if (dx > 0.0)
+            b = (hull[k + 1].d - hull[k].d) / dx;
     }
-    double xbar = xsum / c->nbins;
-    int k = 0;
-    while (k < h - 2 && hull[k + 1].x < xbar)
-        k++;
-    double dx = hull[k + 1].x - hull[k].x;
-    double b = dx > 0.0 ? (hull[k + 1].d - hull[k].d) / dx : c->last_b;
     if (b > max_b)
         b = max_b;
     if (b < -max_b)
         b = -max_b;
-    /*
-     * The slope comes from the long baseline; the offset from the lowest recent bin. Evaluated at the
-     * newest sample, a line touching the hull near the centroid would carry the slope error over half the
-     * window; touching it within the last few seconds keeps that error to microseconds.
-     */
-    double x_last = bin_at(c, c->nbins - 1)->x;
-    double a = INFINITY;
-    for (int i = c->nbins - 1; i >= 0; i--) {
-        rs_point_t p = *bin_at(c, i);
-        if (i < c->nbins - 1 && x_last - p.x > (double)c->cfg.recent_ns)
-            break;
-        double ai = p.d - b * p.x;
-        if (ai < a)
+    double a = INFINITY, a_any = INFINITY, closest = INFINITY;
+    for (int i = 0; i < n; i++) {
+        double ai = pts[i].d - b * pts[i].x;
+        double dist = fabs(pts[i].x - x_eval);
+        if (dist <= near && ai < a)
             a = ai;
+        if (dist < closest) {
+            closest = dist;
+            a_any = ai;
+        }
     }
-    c->b = b;
-    c->a = a;
-    c->last_b = b;
+    *a_out = isfinite(a) ? a : a_any;
+    *b_out = b;
+}
+
+/* refit a, b from the ring of bin minima, for the newest sample */
+static void refit(rs_clock_t *c)
+{
+    rs_point_t pts[RS_CLOCK_MAX_BINS];
+    for (int i = 0; i < c->nbins; i++)
+        pts[i] = *bin_at(c, i);
+    fit_points(pts, c->nbins, pts[c->nbins - 1].x, (double)c->cfg.recent_ns, c->cfg.max_skew_ppm * 1e-6,
+               c->last_b, &c->a, &c->b);
+    c->last_b = c->b;
 }
 
 static double rel_x(const rs_clock_t *c, int64_t t_dev_ticks)
@@ -304,4 +312,98 @@ int rs_unwrap_update(rs_unwrap_t *u, uint64_t raw, int64_t t_host_ns, int64_t *o
     u->last_host_ns = t_host_ns;
     *out = u->last_unwrapped;
     return reset;
+}
+
+int rs_clock_fit_offline(const rs_clock_config_t *config, const int64_t *t_dev_ticks, const int64_t *t_host_ns,
+                         size_t n, int64_t *t_out_ns)
+{
+    if (n == 0)
+        return 0;
+    rs_clock_config_t cfg = config ? *config : rs_clock_config_default(1);
+    int64_t bin_ns = cfg.bin_ns > 0 ? cfg.bin_ns : 500000000LL;
+    int64_t half = cfg.window_ns / 2;
+    int64_t dev0 = t_dev_ticks[0], host0 = t_host_ns[0];
+    /* bin minima over the whole log */
+    size_t cap = 1024, nb = 0;
+    rs_point_t *bins = malloc(cap * sizeof(*bins));
+    int64_t *bidx = malloc(cap * sizeof(*bidx));
+    size_t *bin_of = malloc(n * sizeof(*bin_of));
+    if (!bins || !bidx || !bin_of) {
+        free(bins);
+        free(bidx);
+        free(bin_of);
+        return -1;
+    }
+    for (size_t i = 0; i < n; i++) {
+        if (i > 0 && t_dev_ticks[i] < t_dev_ticks[i - 1]) {
+            free(bins);
+            free(bidx);
+            free(bin_of);
+            return -2;    /* device time must not go back: split the log at resets first */
+        }
+        double x = (double)(t_dev_ticks[i] - dev0) * (double)cfg.tick_ns;
+        double d = (double)(t_host_ns[i] - host0) - x;
+        int64_t bi = (int64_t)floor(x / (double)bin_ns);
+        if (nb == 0 || bidx[nb - 1] != bi) {
+            if (nb == cap) {
+                cap *= 2;
+                rs_point_t *nbins = realloc(bins, cap * sizeof(*bins));
+                int64_t *nbidx = realloc(bidx, cap * sizeof(*bidx));
+                if (!nbins || !nbidx) {
+                    free(nbins ? nbins : bins);
+                    free(nbidx ? nbidx : bidx);
+                    free(bin_of);
+                    return -1;
+                }
+                bins = nbins;
+                bidx = nbidx;
+            }
+            bins[nb] = (rs_point_t){x, d};
+            bidx[nb] = bi;
+            nb++;
+        } else if (d < bins[nb - 1].d) {
+            bins[nb - 1] = (rs_point_t){x, d};
+        }
+        bin_of[i] = nb - 1;
+    }
+    /* per bin, a fit over the bins within half a window on either side (two-sided) */
+    double *fa = malloc(nb * sizeof(double)), *fb = malloc(nb * sizeof(double));
+    if (!fa || !fb) {
+        free(fa);
+        free(fb);
+        free(bins);
+        free(bidx);
+        free(bin_of);
+        return -1;
+    }
+    size_t lo = 0, hi = 0;
+    double prior = 0.0;
+    for (size_t k = 0; k < nb; k++) {
+        double xk = bins[k].x;
+        while (bins[lo].x < xk - (double)half)
+            lo++;
+        while (hi + 1 < nb && bins[hi + 1].x <= xk + (double)half)
+            hi++;
+        size_t cnt = hi - lo + 1;
+        if (cnt > RS_CLOCK_MAX_BINS) {
+            size_t skip = (cnt - RS_CLOCK_MAX_BINS + 1) / 2;
+            fit_points(bins + lo + skip, RS_CLOCK_MAX_BINS, xk, (double)cfg.recent_ns / 2,
+                       cfg.max_skew_ppm * 1e-6, prior, &fa[k], &fb[k]);
+        } else {
+            fit_points(bins + lo, (int)cnt, xk, (double)cfg.recent_ns / 2, cfg.max_skew_ppm * 1e-6, prior,
+                       &fa[k], &fb[k]);
+        }
+        prior = fb[k];
+    }
+    for (size_t i = 0; i < n; i++) {
+        double x = (double)(t_dev_ticks[i] - dev0) * (double)cfg.tick_ns;
+        size_t k = bin_of[i];
+        t_out_ns[i] = host0 + (int64_t)llround(x + fa[k] + fb[k] * x);
+    }
+    free(fa);
+    free(fb);
+    free(bins);
+    free(bidx);
+    free(bin_of);
+    return 0;
 }

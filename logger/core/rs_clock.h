@@ -2,6 +2,7 @@
 #ifndef RS_CLOCK_H
 #define RS_CLOCK_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 #ifdef __cplusplus
@@ -56,6 +57,15 @@ double  rs_clock_skew_ppm(const rs_clock_t *clock);      /* device rate error ag
 double  rs_clock_residual_ns(const rs_clock_t *clock);   /* last pair above the envelope, ns */
 int64_t rs_clock_resets(const rs_clock_t *clock);        /* jumps detected since creation */
 int     rs_clock_ready(const rs_clock_t *clock);         /* at least one pair seen */
+
+/*
+ * Offline, two-sided: maps every pair of a whole log at once, each from the bins within half a window on
+ * either side of it (strictly better than the causal online fit). Device ticks must not decrease (split a
+ * log at device resets). t_out_ns[i] is the envelope host time of t_dev_ticks[i]. Returns 0, or -1 when
+ * out of memory, -2 when device time goes back.
+ */
+int rs_clock_fit_offline(const rs_clock_config_t *config, const int64_t *t_dev_ticks, const int64_t *t_host_ns,
+                         size_t n, int64_t *t_out_ns);
 
 /*
  * Counter unwrapping: a device counter of `bits` bits (1..63) is extended to

@@ -78,6 +78,19 @@ def test_dmu11_every_sample_arrives_once_in_order_with_exact_values(tmp_path):
     # the naive stamp (arrival) is milliseconds off under the USB-like delays
     naive = [(m.header.t_host_ns - int(r["t_sample_ns"])) / 1e3 for m, r in zip(imu, truth)]
     assert quantiles(naive)[1] > 5000.0
+    # the Python binding runs the very same C time core: it reproduces the service's online t_ns exactly
+    from rigsync import clock
+    wire_ns = 68 * 10 * 1_000_000_000 // 460800
+    online = clock.causal_map([m.header.t_dev for m in imu], [m.header.t_host_ns for m in imu], 5_000_000)
+    assert list(online - wire_ns) == [m.header.t_ns for m in imu]
+    # and the two-sided offline re-fit is at least as good, also in the first seconds
+    offline = clock.two_sided_map([m.header.t_dev for m in imu], [m.header.t_host_ns for m in imu], 5_000_000)
+    off_err = sorted(abs(o - wire_ns - int(r["t_sample_ns"])) / 1e3 for o, r in zip(offline, truth))
+    on_err = sorted(abs(m.header.t_ns - int(r["t_sample_ns"])) / 1e3 for m, r in zip(imu, truth))
+    print(f"whole run p99: online {on_err[int(0.99 * len(on_err))]:.1f} us, "
+          f"offline {off_err[int(0.99 * len(off_err))]:.1f} us")
+    assert off_err[int(0.99 * len(off_err))] <= on_err[int(0.99 * len(on_err))] + 5.0
+    assert off_err[-1] < 300.0
     assert health and health[-1].samples == len(imu)
     assert health[-1].checksum_errors == 0 and health[-1].dropped == 0
     # lcm-logger recorded the stream and lcm.EventLog reads it back
