@@ -58,7 +58,7 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
     delay = rng.exponential(150_000, n_imu).astype(np.int64)
     burst = rng.random(n_imu) < 0.03
     delay[burst] += rng.integers(2_000_000, 8_000_000, burst.sum())
-    arrival = true_host + WIRE_NS + delay
+    arrival = np.maximum.accumulate(true_host + WIRE_NS + delay)   # a late sample delays the next ones
     if n_imu:
         clk = OnlineClock(IMU_TICK_NS)
         env = clk.update(k, arrival)

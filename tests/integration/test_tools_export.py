@@ -1,0 +1,156 @@
+"""Export round trips: simulated log -> parquet/csv/tum/euroc -> pandas/pyarrow/evo, and the offline time re-fit."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from rigsync import export, logread
+from rigsync.export import traj
+
+import conftest_tools as ct
+
+REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    d = tmp_path_factory.mktemp("export")
+    log = str(d / "rig.lcm")
+    truth = ct.make_rig_log(log, duration_s=90.0, seed=7, image_hz=1.0)
+    out = str(d / "out")
+    man = export.export(log, out, ["parquet", "csv", "tum", "euroc"])
+    return log, out, truth, man
+
+
+def test_export_parquet_has_every_message_with_units_in_column_names(exported):
+    log, out, truth, man = exported
+    tables, _, _ = logread.read_log(log)
+    for ch, n in truth["counts"].items():
+        t = pq.read_table(os.path.join(out, "parquet", ch + ".parquet"))
+        assert t.num_rows == n, ch
+        assert t.column_names[:3] == ["t_ns", "t_ns_online", "t_refit"]
+        assert t.schema.metadata[b"rigsync.channel"] == ch.encode()
+        df = t.to_pandas()
+        assert np.array_equal(df["t_ns_online"].to_numpy(), tables[ch]["t_ns"]), ch
+    imu = pd.read_parquet(os.path.join(out, "parquet", "IMU.parquet"))
+    for c in ("gyro_x_rad_s", "accel_z_m_s2", "dtheta_y_rad", "dvel_x_m_s", "temperature_c"):
+        assert c in imu.columns
+    assert np.allclose(imu["accel_z_m_s2"], 9.80665)
+    fix = pd.read_parquet(os.path.join(out, "parquet", "FIX.parquet"))
+    assert list(fix["tag_ids"].iloc[2]) == [1, 2, 3]
+    assert man["channels"]["IMU"]["t_ns_refitted"] == truth["counts"]["IMU"]
+    assert man["channels"]["POSE"]["t_ns_refitted"] == 0
+    assert man["channels"]["POSE"]["clock_refit"]["refit"] is False
+
+
+def test_export_refit_times_beat_the_online_times(exported):
+    log, out, truth, man = exported
+    imu = pd.read_parquet(os.path.join(out, "parquet", "IMU.parquet"))
+    assert imu["t_refit"].all()
+    true_ns = truth["imu_true_ns"]
+    for sync in (0, 1):
+        m = truth["imu_sync"] == sync
+        e_on = imu["t_ns_online"].to_numpy()[m] - true_ns[m]
+        e_re = imu["t_ns"].to_numpy()[m] - true_ns[m]
+        rms_on, rms_re = np.sqrt(np.mean(e_on ** 2.0)), np.sqrt(np.mean(e_re ** 2.0))
+        assert rms_re < 1000.0, (sync, rms_re)           # within 1 us of the true sample instants
+        assert rms_re < rms_on / 5, (sync, rms_on, rms_re)
+    cr = man["channels"]["IMU"]["clock_refit"]
+    assert abs(cr["tick_ns"] - ct.IMU_TICK_NS * (1 + ct.IMU_SKEW)) < 1.0
+    assert "delay 400000 ns" in cr["offset_from"]
+    assert man["pps_refit"]["ok"] and man["pps_refit"]["residual_rms_ns"] < 400
+
+
+def test_export_csv_reads_back_like_parquet(exported):
+    log, out, truth, man = exported
+    for ch in ("IMU", "INS", "HEALTH"):
+        c = pd.read_csv(os.path.join(out, "csv", ch + ".csv"))
+        p = pd.read_parquet(os.path.join(out, "parquet", ch + ".parquet"))
+        assert list(c.columns) == list(p.columns)
+        for col in p.columns:
+            if p[col].dtype.kind in "if":
+                assert np.array_equal(c[col].to_numpy(), p[col].to_numpy(), equal_nan=True), (ch, col)
+    ins = pd.read_csv(os.path.join(out, "csv", "INS.csv"))
+    assert ins["blocks"].iloc[0] == "attitude;position"
+
+
+def test_export_tum_matches_evo_ape(exported):
+    log, out, truth, man = exported
+    pytest.importorskip("evo", reason="evo not installed (tools/requirements.txt)")
+    from evo.core import metrics, sync
+    from evo.tools import file_interface
+    ape = man["tum"]["ape"]["POSE"]
+    assert ape["reference"] == "TRUTH" and ape["pairs"] == truth["counts"]["POSE"]
+    ref = file_interface.read_tum_trajectory_file(os.path.join(out, "tum", "TRUTH.txt"))
+    est = file_interface.read_tum_trajectory_file(os.path.join(out, "tum", "POSE.txt"))
+    ref, est = sync.associate_trajectories(ref, est, max_diff=0.005)
+    m = metrics.APE(metrics.PoseRelation.translation_part)
+    m.process_data((ref, est))
+    rmse = m.get_statistic(metrics.StatisticsType.rmse)
+    assert abs(rmse - ape["rmse_m"]) < 1e-6, (rmse, ape)
+    assert 0.05 < ape["rmse_m"] < 0.12          # the simulated estimate has 0.05 m per axis of noise
+    # the evo_ape command line agrees too
+    evo_ape = os.path.join(os.path.dirname(sys.executable), "evo_ape")
+    r = subprocess.run([evo_ape, "tum", os.path.join(out, "tum", "TRUTH.txt"), os.path.join(out, "tum", "POSE.txt"),
+                        "--t_max_diff", "0.005", "--no_warnings"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    line = [ln for ln in r.stdout.splitlines() if ln.strip().startswith("rmse")][0]
+    assert abs(float(line.split()[1]) - ape["rmse_m"]) < 1e-5
+
+
+def _read_cv_yaml(path):
+    with open(path) as f:
+        text = f.read()
+    assert text.startswith("%YAML:1.0")
+    return yaml.safe_load(text.split("\n", 1)[1])
+
+
+def test_export_euroc_layout(exported):
+    log, out, truth, man = exported
+    from PIL import Image
+    mav = os.path.join(out, "euroc", "mav0")
+    imu = pd.read_csv(os.path.join(mav, "imu0", "data.csv"))
+    assert len(imu) == truth["counts"]["IMU"] and imu.columns[0] == "#timestamp [ns]"
+    p = pd.read_parquet(os.path.join(out, "parquet", "IMU.parquet"))
+    assert np.array_equal(imu["#timestamp [ns]"].to_numpy(), p["t_ns"].to_numpy())
+    cam = pd.read_csv(os.path.join(mav, "cam0", "data.csv"))
+    assert len(cam) == truth["counts"]["IMAGE"]
+    img = np.array(Image.open(os.path.join(mav, "cam0", "data", cam["filename"].iloc[4])))
+    want = (np.add.outer(np.arange(48), np.arange(64)) * 2 + 4).astype(np.uint8)
+    assert np.array_equal(img, want)
+    gt = pd.read_csv(os.path.join(mav, "state_groundtruth_estimate0", "data.csv"))
+    assert len(gt) == truth["counts"]["INS"] and man["euroc"]["reference"] == "INS"
+    assert gt.columns[1].strip() == "p_RS_R_x [m]"
+    s = _read_cv_yaml(os.path.join(mav, "cam0", "sensor.yaml"))
+    assert s["sensor_type"] == "camera" and len(s["T_BS"]["data"]) == 16
+    assert _read_cv_yaml(os.path.join(mav, "imu0", "sensor.yaml"))["sensor_type"] == "imu"
+
+
+def test_export_of_corrupt_log_keeps_intact_events_and_names_the_skipped(exported, tmp_path):
+    log, out, truth, man = exported
+    with open(log, "rb") as f:
+        b = f.read()
+    evs = ct.event_offsets(log)
+    cut = evs[4000][0]
+    last_off, last_size, last_ch = evs[-1]
+    bad = b[:cut] + b"\x5a" * 1234 + b[cut:last_off + last_size - 7]
+    p = str(tmp_path / "bad.lcm")
+    with open(p, "wb") as f:
+        f.write(bad)
+    o = str(tmp_path / "out")
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "export", p, "-o", o, "-f", "parquet,csv", "--quiet"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert f"skipped corrupt bytes {cut}..{cut + 1234}" in r.stderr
+    assert f"truncated last event at byte {last_off + 1234}" in r.stderr
+    m = json.load(open(os.path.join(o, "rigsync_export.json")))
+    want = dict(truth["counts"])
+    want[last_ch] -= 1
+    assert {ch: c["messages"] for ch, c in m["channels"].items()} == want
+    assert m["reader"]["skipped"] == [[cut, cut + 1234]]

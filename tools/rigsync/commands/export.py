@@ -1,0 +1,42 @@
+"""`rigsync export LOG -o OUT --format ...`: synchronised datasets in analysis formats, after the offline time re-fit."""
+import sys
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser("export", help="export a log to parquet, csv, euroc, tum, mcap, rosbag2",
+                              description="Export a rigsync LCM log. Every clock model is re-fitted over the "
+                                          "whole log first (two-sided); t_ns holds the re-fitted time where "
+                                          "t_refit is true, t_ns_online the time the service stamped.")
+    p.add_argument("log", help="LCM log file")
+    p.add_argument("-o", "--out", required=True, help="output directory (one sub-directory per format)")
+    p.add_argument("-f", "--format", action="append", default=None,
+                   help="parquet, csv, euroc, tum, mcap, rosbag2 (repeat or comma-separate; default parquet)")
+    p.add_argument("--no-refit", action="store_true", help="keep the online times only")
+    p.add_argument("--channel", action="append", help="export only these channels")
+    p.add_argument("--camera-yaml", help="camera intrinsics/extrinsics for euroc (keys intrinsics, "
+                                         "distortion_coefficients, T_BS, resolution)")
+    p.add_argument("--reference", help="reference trajectory channel for euroc (default INS, else POSE)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args):
+    from .. import export as ex
+    fmts = []
+    for f in args.format or ["parquet"]:
+        fmts += [x.strip() for x in f.split(",") if x.strip()]
+    opts = {"camera_yaml": args.camera_yaml, "reference": args.reference}
+    man = ex.export(args.log, args.out, fmts, refit=not args.no_refit, progress=not args.quiet,
+                    options=opts, channels=set(args.channel) if args.channel else None)
+    rep = man["reader"]
+    for ch, c in sorted(man["channels"].items()):
+        print(f"{ch:12s} {c['type']:18s} {c['messages']:9d} messages, {c['t_ns_refitted']:9d} re-fitted times")
+    if rep["skipped"]:
+        for s, e in rep["skipped"]:
+            print(f"skipped corrupt bytes {s}..{e} ({e - s} bytes)", file=sys.stderr)
+    if rep["truncated"]:
+        off, have, want = rep["truncated"]
+        print(f"truncated last event at byte {off} ({have} of {want} bytes) not exported", file=sys.stderr)
+    print(f"wrote {', '.join(fmts)} to {args.out}")
+    return 0

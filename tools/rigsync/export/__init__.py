@@ -1,0 +1,155 @@
+"""Export a rigsync LCM log to analysis formats, streaming, after a two-sided re-fit of every clock model."""
+import collections
+import datetime
+import json
+import os
+
+import numpy as np
+
+from .. import logread
+from . import timefit
+
+FORMATS = ("parquet", "csv", "euroc", "tum", "mcap", "rosbag2")
+
+TIME_NOTE = ("t_ns: best time of the sample on the rig time base (re-fitted offline where t_refit is true, "
+             "else the online value); t_ns_online: as the service stamped it (causal online fit); "
+             "t_host_ns: host arrival; t_dev: device clock.")
+
+
+def _writer_class(fmt):
+    if fmt == "parquet":
+        from .tables import ParquetWriter
+        return ParquetWriter
+    if fmt == "csv":
+        from .tables import CsvWriter
+        return CsvWriter
+    if fmt == "tum":
+        from .traj import TumWriter
+        return TumWriter
+    if fmt == "euroc":
+        from .traj import EurocWriter
+        return EurocWriter
+    if fmt == "mcap":
+        from .mcapout import McapWriter
+        return McapWriter
+    if fmt == "rosbag2":
+        from .rosbag2out import Rosbag2Writer
+        return Rosbag2Writer
+    raise ValueError(f"unknown export format {fmt!r} (choose from {', '.join(FORMATS)})")
+
+
+class ExportContext:
+    """What every writer may need: options, channel types, the time re-fit, the log report."""
+
+    def __init__(self, log, out, options):
+        self.log = log
+        self.out = out
+        self.options = options          # dict: camera_yaml, reference, ...
+        self.channel_types = {}         # channel -> type name
+        self.refits = {}                # channel -> DeviceClockRefit
+        self.pps = None
+        self.report = None
+
+
+def _pass_time_models(log, ctx, refit_types, progress):
+    """Pass 1: per-bin aggregates of every re-fittable channel and all PPS edges (bounded memory)."""
+    rd = logread.LogReader(log, progress=progress)
+    dec = logread.ChannelDecoder(tail=False)
+    pps = timefit.PpsRefit()
+    have_pps = False
+    for batch in rd.batches():
+        for ch, idx in batch.channel_groups().items():
+            cls = dec.type_of(batch, ch, idx)
+            if cls is None:
+                continue
+            name = cls.__name__
+            if name == "pps_t":
+                cols, _ = dec.decode(batch, ch, idx)
+                pps.add(cols["edge_host_ns"], cols["gps_s"])
+                have_pps = True
+            elif name in refit_types:
+                cols, _ = dec.decode(batch, ch, idx)
+                if ch not in ctx.refits:
+                    ctx.refits[ch] = timefit.DeviceClockRefit(ch)
+                ctx.refits[ch].add(cols["t_dev"], cols["t_host_ns"], cols["t_ns"], cols["sync"])
+    ctx.pps = pps.finish() if have_pps else None
+    for r in ctx.refits.values():
+        r.finish(ctx.pps if ctx.pps is not None and ctx.pps.ok else None)
+    return rd.report
+
+
+def export(log, out, formats, refit=True, progress=False, options=None, channels=None):
+    """Writes the log in every format asked into out/<format>/; returns the manifest dict."""
+    if not os.path.isfile(log):
+        raise FileNotFoundError(f"log {log} not found")
+    for f in formats:
+        _writer_class(f)          # fail early on a bad name or a missing package
+    os.makedirs(out, exist_ok=True)
+    ctx = ExportContext(log, out, dict(options or {}))
+    if refit:
+        _pass_time_models(log, ctx, timefit.REFIT_TYPES, progress)
+    writers = [_writer_class(f)(os.path.join(out, f), ctx) for f in formats]
+    rd = logread.LogReader(log, progress=progress)
+    dec = logread.ChannelDecoder()
+    counts = collections.Counter()
+    refitted = collections.Counter()
+    want_images = any(getattr(w, "wants_images", False) for w in writers)
+    for batch in rd.batches():
+        for ch, idx in batch.channel_groups().items():
+            if channels is not None and ch not in channels:
+                continue
+            cls = dec.type_of(batch, ch, idx)
+            if cls is None:
+                dec.undecodable[ch] += len(idx)
+                continue
+            cols, _ = dec.decode(batch, ch, idx, skip_tail=("data",))
+            if cols is None or len(cols["log_t_us"]) == 0:
+                continue
+            name = cls.__name__
+            ctx.channel_types[ch] = name
+            cols = _with_times(cols, ctx.refits.get(ch))
+            counts[ch] += len(cols["t_ns"])
+            refitted[ch] += int(np.count_nonzero(cols["t_refit"])) if "t_refit" in cols else 0
+            images = None
+            if name == "image_t" and want_images:
+                _, ok = dec.decoders[cls].decode_rows(batch, idx)
+                images = dec.decoders[cls].decode_tail(batch, idx[ok], ["data"])["data"]
+            for w in writers:
+                w.write(ch, name, cols, images)
+    ctx.report = rd.report
+    manifest = {
+        "log": os.path.abspath(log),
+        "exported_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "formats": list(formats),
+        "times": TIME_NOTE,
+        "channels": {ch: {"type": ctx.channel_types[ch], "messages": counts[ch], "t_ns_refitted": refitted[ch],
+                          "t_ns_online_only": counts[ch] - refitted[ch],
+                          "clock_refit": ctx.refits[ch].stats if ch in ctx.refits else
+                          {"refit": False, "reason": "no device clock model for this type"}}
+                     for ch in counts},
+        "pps_refit": ctx.pps.stats if ctx.pps is not None else None,
+        "reader": rd.report.as_dict(),
+        "undecodable": dict(dec.undecodable),
+    }
+    for w in writers:
+        w.close(manifest)
+    with open(os.path.join(out, "rigsync_export.json"), "w") as f:
+        json.dump(manifest, f, indent=2)
+    return manifest
+
+
+def _with_times(cols, refit):
+    """Columns with t_ns first (best), then t_ns_online and t_refit."""
+    online = cols["t_ns"]
+    if refit is not None and refit.ready:
+        best, done = refit.apply(cols["t_dev"], cols["t_host_ns"], online, cols["sync"])
+    else:
+        best, done = online, np.zeros(len(online), bool)
+    out = collections.OrderedDict()
+    out["t_ns"] = best
+    out["t_ns_online"] = online
+    out["t_refit"] = done
+    for k, v in cols.items():
+        if k != "t_ns":
+            out[k] = v
+    return out

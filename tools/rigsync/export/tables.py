@@ -1,0 +1,116 @@
+"""Parquet and CSV export: one table per channel, SI columns with units in their names, t_ns first."""
+import json
+import os
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+ROWS_PER_GROUP = 1 << 16
+
+
+def _safe(channel):
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in channel)
+
+
+def _to_arrow(cols):
+    arrays, names = [], []
+    for k, v in cols.items():
+        if isinstance(v, np.ndarray):
+            arrays.append(pa.array(v))
+        else:
+            vals = [list(x) if isinstance(x, (list, tuple)) else x for x in v]
+            arrays.append(pa.array(vals))
+        names.append(k)
+    return pa.Table.from_arrays(arrays, names=names)
+
+
+class ParquetWriter:
+    """out/parquet/<channel>.parquet, written in row groups as the log streams past."""
+
+    def __init__(self, out, ctx):
+        self.out = out
+        self.ctx = ctx
+        os.makedirs(out, exist_ok=True)
+        self.writers = {}
+        self.pending = {}
+        self.pending_rows = {}
+
+    def write(self, channel, type_name, cols, images):
+        self.pending.setdefault(channel, []).append((type_name, cols))
+        self.pending_rows[channel] = self.pending_rows.get(channel, 0) + len(cols["t_ns"])
+        if self.pending_rows[channel] >= ROWS_PER_GROUP:
+            self._flush(channel)
+
+    def _flush(self, channel):
+        parts = self.pending.pop(channel, [])
+        self.pending_rows[channel] = 0
+        if not parts:
+            return
+        table = pa.concat_tables([_to_arrow(c) for _, c in parts], promote_options="permissive")
+        w = self.writers.get(channel)
+        if w is None:
+            meta = {b"rigsync.channel": channel.encode(), b"rigsync.type": parts[0][0].encode(),
+                    b"rigsync.times": self.ctx_note().encode()}
+            schema = table.schema.with_metadata(meta)
+            w = pq.ParquetWriter(os.path.join(self.out, _safe(channel) + ".parquet"), schema,
+                                 compression="snappy")
+            self.writers[channel] = w
+        w.write_table(table.cast(w.schema))
+
+    def ctx_note(self):
+        from . import TIME_NOTE
+        return TIME_NOTE
+
+    def close(self, manifest):
+        for ch in list(self.pending):
+            self._flush(ch)
+        for w in self.writers.values():
+            w.close()
+        with open(os.path.join(self.out, "channels.json"), "w") as f:
+            json.dump({ch: _safe(ch) + ".parquet" for ch in self.writers}, f, indent=2)
+
+
+def _csv_cell(v):
+    if isinstance(v, (list, tuple)):
+        return '"' + ";".join(str(x) for x in v) + '"'
+    if v is None:
+        return ""
+    s = str(v)
+    if "," in s or '"' in s or "\n" in s:
+        s = '"' + s.replace('"', '""') + '"'
+    return s
+
+
+class CsvWriter:
+    """out/csv/<channel>.csv with a header row; variable-length fields as ';'-joined quoted cells."""
+
+    def __init__(self, out, ctx):
+        self.out = out
+        os.makedirs(out, exist_ok=True)
+        self.files = {}
+
+    def write(self, channel, type_name, cols, images):
+        f = self.files.get(channel)
+        if f is None:
+            f = open(os.path.join(self.out, _safe(channel) + ".csv"), "w", newline="")
+            f.write(",".join(cols.keys()) + "\n")
+            self.files[channel] = f
+        n = len(cols["t_ns"])
+        strs = []
+        for k, v in cols.items():
+            if isinstance(v, np.ndarray):
+                if v.dtype.kind == "f":
+                    strs.append(np.char.mod("%.17g", v) if n else np.zeros(0, str))
+                elif v.dtype.kind == "b":
+                    strs.append(v.astype(np.int8).astype(str))
+                else:
+                    strs.append(v.astype(str))
+            else:
+                strs.append(np.array([_csv_cell(x) for x in v], dtype=object))
+        rows = np.stack([s.astype(object) for s in strs], axis=1) if n else []
+        f.write("".join(",".join(r) + "\n" for r in rows))
+
+    def close(self, manifest):
+        for f in self.files.values():
+            f.close()

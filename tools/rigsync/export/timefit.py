@@ -1,0 +1,420 @@
+"""Offline two-sided re-fit of the clock models (device->host lower envelope, host->GPS from PPS) over a whole log."""
+import numpy as np
+
+
+SYNC_FREE, SYNC_LOCKED, SYNC_HOLDOVER = 0, 1, 2
+REFIT_TYPES = ("imu_t", "ins_t", "trigger_t")   # types whose t_ns comes from the device clock through rs_clock
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the C time core (the online causal fit), through the shared ctypes binding
+
+
+class OnlineClock:
+    """The online causal device->host fit, exactly as the services run it (rs_clock through rigsync.clock)."""
+
+    def __init__(self, tick_ns):
+        from .. import clock
+        self._c = clock.PassiveSync(int(tick_ns))
+
+    def update(self, t_dev, t_host_ns):
+        """Host time of each device instant on the causal envelope (arrays in, int64 array out)."""
+        up = self._c.update
+        return np.array([up(d, h) for d, h in zip(np.asarray(t_dev).tolist(), np.asarray(t_host_ns).tolist())],
+                        np.int64)
+
+    def skew_ppm(self):
+        return self._c.skew_ppm
+
+    def close(self):
+        self._c = None
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# geometry: the line under all points with the least total residual (lower hull edge at the centroid)
+
+
+def lower_envelope_line(x, y):
+    """(a, b) of y = a + b x below every point, supporting the points' centroid; x sorted ascending."""
+    n = len(x)
+    if n == 1:
+        return float(y[0]), 0.0
+    hull = []
+    for px, py in zip(x.tolist(), y.tolist()):
+        while len(hull) >= 2:
+            (x1, y1), (x2, y2) = hull[-2], hull[-1]
+            if (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1) <= 0:
+                hull.pop()
+            else:
+                break
+        hull.append((px, py))
+    xc = float(np.mean(x))
+    for (x1, y1), (x2, y2) in zip(hull[:-1], hull[1:]):
+        if x1 <= xc <= x2 or (x2, y2) == hull[-1]:
+            if x2 == x1:
+                return y1, 0.0
+            b = (y2 - y1) / (x2 - x1)
+            return y1 - b * x1, b
+    return float(y[0]), 0.0
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# device clock -> host, per channel, streamed in two passes
+
+
+class DeviceClockRefit:
+    """Two-sided re-fit of one channel's device->host map, with bounded memory (per-bin aggregates only).
+
+    pass 1: add(t_dev, t_host_ns, t_ns_online, sync) per batch; then finish(pps); pass 2: apply(...).
+    Model: t_host_refit = host0 + E(x) + o(x), x = (t_dev - dev0) * tick_ns; E is the lower envelope of the
+    (x, t_host - host0 - x) pairs fitted over a window centred on each instant (both directions in time), and
+    o the offset between the online t_ns (taken to host time) and the envelope: its median over the segment
+    keeps the constant delays the service subtracts (wire time, latency) and drops the causal fit's wander.
+    (LOCKED samples of a log without PPS keep the online host->GPS map: there o is a centred running median.) LOCKED samples then go through the re-fitted host->GPS map when PPS is in the log.
+    """
+
+    def __init__(self, channel, bin_ns=500_000_000, window_ns=60_000_000_000, offset_window_ns=20_000_000_000,
+                 jump_ns=1_000_000_000):
+        self.channel = channel
+        self.bin_ns = bin_ns
+        self.window_ns = window_ns
+        self.offset_window_ns = offset_window_ns
+        self.jump_ns = jump_ns
+        self.tick_ns = None
+        self._pending = []          # pass-1 batches held until the tick is known
+        self._pending_n = 0
+        self.segments = []          # (dev0, host0) per segment
+        self._last = None           # (dev, host, seg) of the previous sample (segmenting state)
+        self._min = {}              # (seg, bin) -> (y_min, x_at_min)
+        self._off = {}              # (seg, bin, sync) -> [n, sum_x, r0, sum_dr]
+        self.samples = 0
+        self.ready = False
+        self.stats = {}
+        self._seg_state_pass2 = None
+        self.delay_ns = None
+
+    # -- segmentation (identical in both passes)
+    def _segment(self, dev, host, state):
+        """Segment index for every sample; state is [(dev, host, seg)] of the previous sample or None."""
+        seg = np.empty(len(dev), np.int64)
+        if len(dev) == 0:
+            return seg, state
+        prev_dev = np.concatenate([[state[0] if state else dev[0]], dev[:-1]])
+        prev_host = np.concatenate([[state[1] if state else host[0]], host[:-1]])
+        ddev = dev - prev_dev
+        dhost = host - prev_host
+        brk = (ddev < 0) | (np.abs(dhost - ddev * self.tick_ns) > self.jump_ns)
+        if state is None:
+            brk[0] = True
+        else:
+            brk[0] = brk[0]
+        base = state[2] if state else -1
+        seg[:] = base + np.cumsum(brk)
+        return seg, (int(dev[-1]), int(host[-1]), int(seg[-1]))
+
+    def add(self, t_dev, t_host_ns, t_ns_online, sync):
+        t_dev = np.asarray(t_dev, np.int64)
+        if self.tick_ns is None:
+            self._pending.append((t_dev, np.asarray(t_host_ns, np.int64), np.asarray(t_ns_online, np.int64),
+                                  np.asarray(sync, np.int8)))
+            self._pending_n += len(t_dev)
+            d = np.concatenate([p[0] for p in self._pending])
+            h = np.concatenate([p[1] for p in self._pending])
+            if self._pending_n >= 20 and h[-1] - h[0] >= 5_000_000_000 and d[-1] > d[0]:
+                # nominal tick from the lower envelope of the first seconds (arrival jitter only lifts points)
+                tick0 = (h[-1] - h[0]) / (d[-1] - d[0])
+                m = np.concatenate([[True], np.diff(d) > 0])
+                x = (d[m] - d[0]) * tick0
+                a, b = lower_envelope_line(x, (h[m] - h[0]) - x)
+                self.tick_ns = float(tick0 * (1 + b))
+                self._learn_delay(d, h, np.concatenate([p[2] for p in self._pending]),
+                                  np.concatenate([p[3] for p in self._pending]))
+                pend, self._pending = self._pending, []
+                for p in pend:
+                    self._add(*p)
+            return
+        self._add(t_dev, np.asarray(t_host_ns, np.int64), np.asarray(t_ns_online, np.int64),
+                  np.asarray(sync, np.int8))
+
+    def _learn_delay(self, d, h, tns, sync):
+        """The service's constant delay (wire time + latency) from its FREE start, replaying rs_clock exactly."""
+        self.delay_ns = None
+        nominal = float(f"{self.tick_ns:.2g}")          # the driver's nominal tick (5 ms, 100 us, ...)
+        free = np.flatnonzero(sync != SYNC_FREE)
+        n = int(free[0]) if len(free) else len(d)
+        if n < 10 or np.any(np.diff(d[:n]) < 0):
+            return
+        clk = OnlineClock(int(round(nominal)))
+        env = clk.update(d[:n], h[:n])
+        clk.close()
+        k = env - tns[:n]
+        self.delay_ns = int(np.median(k))
+        self.delay_spread_ns = int(k.max() - k.min())
+
+    def _add(self, dev, host, tns, sync):
+        self.samples += len(dev)
+        seg, self._last = self._segment(dev, host, self._last)
+        for s in np.unique(seg):
+            s = int(s)
+            if s >= len(self.segments):
+                first = int(np.flatnonzero(seg == s)[0])
+                self.segments.append((int(dev[first]), int(host[first])))
+        dev0 = np.array([self.segments[s][0] for s in range(len(self.segments))], np.int64)[seg]
+        host0 = np.array([self.segments[s][1] for s in range(len(self.segments))], np.int64)[seg]
+        x = (dev - dev0).astype(np.float64) * self.tick_ns
+        xi = np.round(x).astype(np.int64)
+        y = (host - host0 - xi).astype(np.float64)
+        b = np.floor(x / self.bin_ns).astype(np.int64)
+        # per-bin minimum of y
+        key = seg * (1 << 40) + b
+        order = np.lexsort((y, key))
+        ks = key[order]
+        first = np.concatenate([[True], ks[1:] != ks[:-1]])
+        for k, yy, xx in zip(ks[first].tolist(), y[order][first].tolist(), x[order][first].tolist()):
+            kk = (k >> 40, k & ((1 << 40) - 1))
+            cur = self._min.get(kk)
+            if cur is None or yy < cur[0]:
+                self._min[kk] = (yy, xx)
+        # per-bin, per-sync sums of the online offset r = t_ns_online - host0 - x (int64 base per key)
+        r = tns - host0 - xi
+        key2 = key * 4 + sync.astype(np.int64)
+        uk, firstidx, inv = np.unique(key2, return_index=True, return_inverse=True)
+        inv = inv.ravel()
+        cnt = np.bincount(inv)
+        sx = np.bincount(inv, weights=x)
+        r0 = r[firstidx]
+        sdr = np.bincount(inv, weights=(r - r0[inv]).astype(np.float64))
+        for j, k2 in enumerate(uk.tolist()):
+            sy, k = k2 & 3, k2 >> 2
+            kk = (k >> 40, k & ((1 << 40) - 1), sy)
+            cur = self._off.get(kk)
+            if cur is None:
+                self._off[kk] = [int(cnt[j]), float(sx[j]), int(r0[j]), float(sdr[j])]
+            else:
+                cur[0] += int(cnt[j])
+                cur[1] += float(sx[j])
+                cur[3] += float(sdr[j]) + float(int(r0[j]) - cur[2]) * int(cnt[j])
+
+    def finish(self, pps=None):
+        """Fits E and o from the pass-1 aggregates; pps is a fitted PpsRefit or None."""
+        if self.tick_ns is None:
+            self.stats = {"refit": False, "reason": "too few samples to learn the device tick"}
+            return
+        self.env = {}
+        skews = []
+        for s in range(len(self.segments)):
+            pts = sorted((xx, yy) for (ss, _), (yy, xx) in self._min.items() if ss == s)
+            if not pts:
+                continue
+            px = np.array([p[0] for p in pts])
+            py = np.array([p[1] for p in pts])
+            ex, ey = [], []
+            half = self.window_ns / 2
+            step = max(1, int(len(px) // 4000))     # at most ~4000 local fits per segment
+            lo = hi = 0
+            for k in range(0, len(px), step):
+                while px[lo] < px[k] - half:
+                    lo += 1
+                while hi < len(px) and px[hi] <= px[k] + half:
+                    hi += 1
+                a, bb = lower_envelope_line(px[lo:hi], py[lo:hi])
+                ex.append(px[k])
+                ey.append(a + bb * px[k])
+                skews.append(bb)
+            if ex[-1] != px[-1]:
+                a, bb = lower_envelope_line(px[lo:hi], py[lo:hi])
+                ex.append(px[-1])
+                ey.append(a + bb * px[-1])
+            self.env[s] = (np.array(ex), np.array(ey))
+        # offsets per (seg, sync): o = h_online - host0 - x - E(x) at each bin, then a centred running median
+        self.off = {}
+        groups = {}
+        for (s, b, sy), (n, sx, r0, sdr) in self._off.items():
+            groups.setdefault((s, sy), []).append((b, n, sx, r0, sdr))
+        for (s, sy), rows in groups.items():
+            if s not in self.env:
+                continue
+            rows.sort()
+            xm = np.array([r[2] / r[1] for r in rows])
+            r0 = np.array([r[3] for r in rows], np.int64)
+            dr = np.array([r[4] / r[1] for r in rows])
+            host0 = self.segments[s][1]
+            if sy != SYNC_FREE:
+                if pps is None or not pps.ok:
+                    ref = int(np.median(r0))          # stays on the online GPS base: offset relative to ref
+                    o = (r0 - ref).astype(np.float64) + dr - np.interp(xm, *self.env[s])
+                    self.off[(s, sy)] = (xm, _running_median(xm, o, self.offset_window_ns), ref, False)
+                    continue
+                # online GPS time of the bin mean -> host through the re-fitted PPS map
+                tns = host0 + np.round(xm).astype(np.int64) + r0 + np.round(dr).astype(np.int64)
+                h = pps.to_host(tns)
+                o = (h - host0 - np.round(xm).astype(np.int64)).astype(np.float64) - np.interp(xm, *self.env[s])
+                self.off[(s, sy)] = (xm, np.full(len(xm), np.median(o)), 0, True)
+            else:
+                o = r0.astype(np.float64) + dr - np.interp(xm, *self.env[s])
+                self.off[(s, sy)] = (xm, np.full(len(xm), np.median(o)), 0, True)
+        # the offset is the channel's constant delay (wire time, latency): where FREE samples exist their
+        # offset is clean (no host->GPS map in it), so it serves the LOCKED ones of every segment too
+        self.offset_source = "online LOCKED samples through the PPS re-fit"
+        if getattr(self, "delay_ns", None) is not None:
+            o_free = -float(self.delay_ns)
+            self.offset_source = "FREE start replayed through rs_clock (delay %d ns, spread %d ns)" % (
+                self.delay_ns, self.delay_spread_ns)
+            for key, (xm, om, ref, on_host) in list(self.off.items()):
+                if on_host:
+                    self.off[key] = (xm, np.full(len(xm), o_free), ref, on_host)
+        self.pps = pps
+        self.ready = True
+        self._min.clear()
+        self._off.clear()
+        self.stats = {"refit": True, "tick_ns": self.tick_ns, "segments": len(self.segments),
+                      "samples": self.samples,
+                      "skew_ppm_median": float(np.median(skews) * 1e6) if skews else 0.0,
+                      "window_s": self.window_ns / 1e9, "bin_s": self.bin_ns / 1e9,
+                      "offset_from": getattr(self, "offset_source", None),
+                      "host_to_gps": "pps two-sided re-fit" if pps is not None and pps.ok else "online (no PPS in log)"}
+
+    def apply(self, t_dev, t_host_ns, t_ns_online, sync):
+        """(t_ns re-fitted, mask of samples that were re-fitted) for one batch, in pass-2 order."""
+        dev = np.asarray(t_dev, np.int64)
+        host = np.asarray(t_host_ns, np.int64)
+        tns = np.asarray(t_ns_online, np.int64)
+        sync = np.asarray(sync, np.int8)
+        out = tns.copy()
+        done = np.zeros(len(dev), bool)
+        if not self.ready or len(dev) == 0:
+            return out, done
+        seg, self._seg_state_pass2 = self._segment(dev, host, self._seg_state_pass2)
+        for s in np.unique(seg).tolist():
+            if s not in self.env or s >= len(self.segments):
+                continue
+            dev0, host0 = self.segments[s]
+            m = seg == s
+            x = (dev[m] - dev0).astype(np.float64) * self.tick_ns
+            xi = np.round(x).astype(np.int64)
+            e = np.interp(x, *self.env[s])
+            sy = sync[m]
+            res = out[m]
+            dn = done[m]
+            for v in np.unique(sy).tolist():
+                key = (s, v)
+                if key not in self.off:
+                    continue
+                xm, om, ref, on_host = self.off[key]
+                mm = sy == v
+                o = np.interp(x[mm], xm, om)
+                h = host0 + xi[mm] + np.round(e[mm] + o).astype(np.int64)
+                if v == SYNC_FREE:
+                    res[mm] = h
+                    dn[mm] = True
+                elif on_host:
+                    g, inside = self.pps.to_gps(h)
+                    res[mm] = np.where(inside, g, res[mm])
+                    dn[mm] = inside
+                else:
+                    res[mm] = h + ref
+                    dn[mm] = True
+            out[m] = res
+            done[m] = dn
+        return out, done
+
+
+def _running_median(x, y, window):
+    """Centred running median of y over |x - x_k| <= window / 2 (x sorted)."""
+    if len(x) == 0:
+        return y
+    lo = np.searchsorted(x, x - window / 2, "left")
+    hi = np.searchsorted(x, x + window / 2, "right")
+    return np.array([np.median(y[a:b]) for a, b in zip(lo, hi)])
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# host -> GPS from the PPS channel
+
+
+class PpsRefit:
+    """Two-sided fit of GPS time against host time from labelled PPS edges (robust local lines)."""
+
+    def __init__(self, window_ns=30_000_000_000, holdover_ns=60_000_000_000):
+        self.window_ns = window_ns
+        self.holdover_ns = holdover_ns
+        self._h = []
+        self._g = []
+        self.ok = False
+        self.stats = {}
+
+    def add(self, edge_host_ns, gps_s):
+        edge_host_ns = np.asarray(edge_host_ns, np.int64)
+        gps_s = np.asarray(gps_s, np.int64)
+        m = gps_s >= 0
+        self._h.append(edge_host_ns[m])
+        self._g.append(gps_s[m])
+
+    def finish(self):
+        h = np.concatenate(self._h) if self._h else np.zeros(0, np.int64)
+        g = np.concatenate(self._g) * 1_000_000_000 if self._g else np.zeros(0, np.int64)
+        order = np.argsort(h, kind="stable")
+        h, g = h[order], g[order]
+        if len(h) < 3:
+            self.stats = {"edges": int(len(h)), "ok": False}
+            return self
+        self.h0, self.g0 = int(h[0]), int(g[0])
+        hx = (h - self.h0).astype(np.float64)
+        gy = (g - self.g0 - (h - self.h0)).astype(np.float64)    # GPS minus host drift, ns (small numbers)
+        lo = np.searchsorted(hx, hx - self.window_ns / 2, "left")
+        hi = np.searchsorted(hx, hx + self.window_ns / 2, "right")
+        fit = np.empty(len(hx))
+        keep = np.ones(len(hx), bool)
+        for k in range(len(hx)):
+            xs, ys = hx[lo[k]:hi[k]], gy[lo[k]:hi[k]]
+            a, b = _robust_line(xs, ys)
+            fit[k] = a + b * hx[k]
+        resid = gy - fit
+        mad = float(np.median(np.abs(resid - np.median(resid)))) * 1.4826
+        keep = np.abs(resid) <= max(5 * mad, 2000.0)
+        self.hx, self.fit = hx[keep], fit[keep]
+        self.ok = len(self.hx) >= 3
+        if self.ok:
+            n = min(len(self.hx), 20)
+            self.slope_lo = np.polyfit(self.hx[:n], self.fit[:n], 1)[0]
+            self.slope_hi = np.polyfit(self.hx[-n:], self.fit[-n:], 1)[0]
+        self.stats = {"ok": self.ok, "edges": int(len(hx)), "rejected": int((~keep).sum()),
+                      "residual_rms_ns": float(np.sqrt(np.mean(resid[keep] ** 2))) if keep.any() else None,
+                      "window_s": self.window_ns / 1e9, "holdover_s": self.holdover_ns / 1e9}
+        return self
+
+    def _drift(self, hx):
+        d = np.interp(hx, self.hx, self.fit)
+        lo, hi = hx < self.hx[0], hx > self.hx[-1]
+        d[lo] = self.fit[0] + self.slope_lo * (hx[lo] - self.hx[0])
+        d[hi] = self.fit[-1] + self.slope_hi * (hx[hi] - self.hx[-1])
+        return d
+
+    def to_gps(self, h):
+        """(GPS ns, inside coverage) for host ns."""
+        h = np.asarray(h, np.int64)
+        hx = (h - self.h0).astype(np.float64)
+        g = self.g0 + (h - self.h0) + np.round(self._drift(hx)).astype(np.int64)
+        inside = (hx >= self.hx[0] - self.holdover_ns) & (hx <= self.hx[-1] + self.holdover_ns)
+        return g, inside
+
+    def to_host(self, g):
+        """host ns for GPS ns (inverse map, two fixed-point steps)."""
+        g = np.asarray(g, np.int64)
+        h = self.h0 + (g - self.g0)
+        for _ in range(3):
+            hx = (h - self.h0).astype(np.float64)
+            h = self.h0 + (g - self.g0) - np.round(self._drift(hx)).astype(np.int64)
+        return h
+
+
+def _robust_line(x, y):
+    if len(x) < 2:
+        return (float(y[0]) if len(y) else 0.0), 0.0
+    b, a = np.polyfit(x, y, 1)
+    r = y - (a + b * x)
+    s = max(float(np.median(np.abs(r))) * 1.4826 * 4, 1000.0)
+    m = np.abs(r) <= s
+    if m.sum() >= 2 and not m.all():
+        b, a = np.polyfit(x[m], y[m], 1)
+    return a, b
