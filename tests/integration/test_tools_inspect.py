@@ -1,0 +1,53 @@
+"""rigsync inspect: counts, rates, gaps, sequence drops, health and residuals of a log with known defects."""
+import os
+import subprocess
+import sys
+
+import lcm
+
+from rigsync.commands import inspect as insp
+
+import conftest_tools as ct
+
+
+def test_inspect_finds_drops_gaps_and_corruption(tmp_path):
+    src = str(tmp_path / "rig.lcm")
+    truth = ct.make_rig_log(src, duration_s=40.0, seed=11, image_hz=1.0)
+    # drop 7 IMU messages in a row (a sequence gap of 7) and 1 s of INS (a gap), then add garbage
+    bad = str(tmp_path / "bad.lcm")
+    rd = lcm.EventLog(src, "r")
+    wr = lcm.EventLog(bad, "w", overwrite=True)
+    imu_k = ins_k = 0
+    for ev in rd:
+        if ev.channel == "IMU":
+            imu_k += 1
+            if 3000 <= imu_k < 3007:
+                continue
+        if ev.channel == "INS":
+            ins_k += 1
+            if 200 <= ins_k < 210:
+                continue
+        wr.write_event(ev.timestamp, ev.channel, ev.data)
+    wr.close()
+    with open(bad, "ab") as f:
+        f.write(b"\x00garbage" * 10)
+    res = insp.analyse(bad)
+    ch = res["channels"]
+    assert ch["IMU"]["count"] == truth["counts"]["IMU"] - 7
+    assert ch["IMU"]["seq_drops"] == 7 and ch["IMU"]["gaps"] == 1
+    assert abs(ch["IMU"]["rate_hz"] - 200.0) < 0.5
+    assert ch["INS"]["seq_drops"] == 10 and ch["INS"]["gaps"] == 1
+    assert 1.0 < ch["INS"]["largest_gap_s"] < 1.2
+    assert ch["IMU"]["sync_fraction"]["FREE"] > 0 and ch["IMU"]["sync_transitions"] == 1
+    assert ch["IMU"]["online_minus_refit_ns"]["rms"] > 0
+    assert res["health"]["rigsync-dmu11"]["channel"] == "IMU"
+    assert len(res["reader"]["skipped"]) == 1
+    # the command line writes the one-page report
+    out = str(tmp_path / "report")
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "inspect", bad, "-o", out, "--quiet"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "CORRUPT bytes" in r.stdout and "IMU" in r.stdout
+    with open(out + ".png", "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    assert os.path.getsize(out + ".txt") > 200

@@ -1,0 +1,194 @@
+"""`rigsync inspect LOG`: per-channel counts, rates, gaps, drops, health, sync state and time residuals (text + PNG)."""
+import collections
+import json
+import os
+
+import numpy as np
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser("inspect", help="summarise a log: rates, gaps, drops, health, sync, residuals",
+                              description="One-page report of a rigsync LCM log: a text summary on stdout "
+                                          "(and in OUT.txt) and PNG plots (OUT.png).")
+    p.add_argument("log", help="LCM log file")
+    p.add_argument("-o", "--out", help="report path without extension (default: LOG.inspect)")
+    p.add_argument("--no-plot", action="store_true", help="text only")
+    p.add_argument("--json", action="store_true", help="also write OUT.json with the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+    return p
+
+
+SYNC_NAMES = {0: "FREE", 1: "LOCKED", 2: "HOLDOVER"}
+
+
+def analyse(log, progress=False):
+    """Per-channel statistics of a log, as a dict (also used by the tests)."""
+    from .. import export, logread
+    from ..export import timefit
+    ctx = export.ExportContext(log, None, {})
+    export._pass_time_models(log, ctx, timefit.REFIT_TYPES, progress)
+    rd = logread.LogReader(log, progress=progress)
+    dec = logread.ChannelDecoder(tail=False)
+    cols = collections.defaultdict(lambda: collections.defaultdict(list))
+    health = {}
+    types = {}
+    for batch in rd.batches():
+        for ch, idx in batch.channel_groups().items():
+            cls = dec.type_of(batch, ch, idx)
+            if cls is None:
+                dec.undecodable[ch] += len(idx)
+                continue
+            types[ch] = cls.__name__
+            c, _ = dec.decode(batch, ch, idx)
+            if c is None or len(c["log_t_us"]) == 0:
+                continue
+            if cls.__name__ == "health_t":
+                tail = dec.decoders[cls].decode_tail(batch, idx)
+                for k in range(len(tail["service"])):
+                    if tail["service"][k] is None:
+                        continue
+                    key = tail["service"][k] or ch
+                    health[key] = {f: int(tail[f][k]) for f in ("samples", "bytes", "checksum_errors", "resyncs",
+                                                                "dropped", "reconnects", "errors", "skipped")}
+                    health[key].update(channel=tail["channel"][k], status=tail["status"][k],
+                                       connected=bool(tail["connected"][k]),
+                                       sync=SYNC_NAMES.get(int(tail["sync"][k])),
+                                       clock_skew_ppm=float(tail["clock_skew_ppm"][k]),
+                                       clock_residual_ns=float(tail["clock_residual_ns"][k]))
+            d = cols[ch]
+            for f in ("log_t_us", "t_ns", "t_host_ns", "seq", "sync"):
+                d[f].append(c[f])
+            r = ctx.refits.get(ch)
+            if r is not None and r.ready:
+                best, done = r.apply(c["t_dev"], c["t_host_ns"], c["t_ns"], c["sync"])
+                d["resid_ns"].append(np.where(done, c["t_ns"] - best, 0))
+                d["refit"].append(done)
+    chans = {}
+    t0_us = None
+    for ch, d in cols.items():
+        a = {k: np.concatenate(v) for k, v in d.items()}
+        if t0_us is None or a["log_t_us"][0] < t0_us:
+            t0_us = int(a["log_t_us"][0])
+        chans[ch] = a
+    stats = {}
+    for ch, a in sorted(chans.items()):
+        n = len(a["t_host_ns"])
+        st = {"type": types.get(ch), "count": n}
+        th = np.sort(a["t_host_ns"])
+        dt = np.diff(th) / 1e9
+        dur = (th[-1] - th[0]) / 1e9 if n > 1 else 0.0
+        st["duration_s"] = dur
+        if n > 1 and dur > 0:
+            med = float(np.median(dt))
+            st["rate_hz"] = (n - 1) / dur
+            st["median_interval_s"] = med
+            gaps = dt > max(3 * med, 1e-3)
+            st["gaps"] = int(gaps.sum())
+            st["largest_gap_s"] = float(dt.max())
+        seq = a["seq"]
+        ds = np.diff(seq)
+        st["seq_drops"] = int(np.sum(ds[ds > 1] - 1))
+        st["seq_resets"] = int(np.sum(ds <= 0))
+        sy = a["sync"]
+        st["sync_fraction"] = {SYNC_NAMES.get(int(v), str(v)): float(np.mean(sy == v)) for v in np.unique(sy)}
+        st["sync_transitions"] = int(np.sum(np.diff(sy.astype(np.int64)) != 0))
+        lat = (a["t_host_ns"] - a["t_ns"])[sy == 0]
+        if len(lat):
+            st["free_host_minus_t_ns_us"] = {"median": float(np.median(lat) / 1e3), "max": float(lat.max() / 1e3)}
+        if "resid_ns" in a and a["refit"].any():
+            r = a["resid_ns"][a["refit"]].astype(np.float64)
+            st["online_minus_refit_ns"] = {"rms": float(np.sqrt(np.mean(r ** 2))), "p50": float(np.median(r)),
+                                           "p99_abs": float(np.percentile(np.abs(r), 99)),
+                                           "max_abs": float(np.abs(r).max())}
+        stats[ch] = st
+    return {"log": log, "reader": rd.report.as_dict(), "channels": stats, "health": health,
+            "undecodable": dict(dec.undecodable), "pps_refit": ctx.pps.stats if ctx.pps else None,
+            "_series": chans, "_t0_us": t0_us}
+
+
+def summary_text(res):
+    lines = [f"log {res['log']}: {res['reader']['events']} events, {res['reader']['file_bytes']} bytes"]
+    for s, e in res["reader"]["skipped"]:
+        lines.append(f"  CORRUPT bytes {s}..{e} skipped ({e - s} bytes)")
+    if res["reader"]["truncated"]:
+        off, have, want = res["reader"]["truncated"]
+        lines.append(f"  TRUNCATED last event at byte {off} ({have} of {want} bytes)")
+    lines.append("")
+    lines.append(f"{'channel':12s} {'type':16s} {'count':>8s} {'rate Hz':>9s} {'gaps':>5s} {'max gap s':>9s} "
+                 f"{'drops':>6s} {'sync':24s} {'resid rms ns':>12s}")
+    for ch, st in res["channels"].items():
+        sync = ",".join(f"{k} {100 * v:.0f}%" for k, v in st["sync_fraction"].items())
+        rr = st.get("online_minus_refit_ns", {}).get("rms")
+        lines.append(f"{ch:12s} {str(st['type']):16s} {st['count']:8d} {st.get('rate_hz', 0):9.2f} "
+                     f"{st.get('gaps', 0):5d} {st.get('largest_gap_s', 0):9.3f} {st['seq_drops']:6d} "
+                     f"{sync:24s} {'' if rr is None else f'{rr:12.0f}'}")
+    if res["health"]:
+        lines.append("")
+        lines.append("health (last report per service):")
+        for svc, h in sorted(res["health"].items()):
+            lines.append(f"  {svc}: {h['channel']} connected={h['connected']} samples={h['samples']} "
+                         f"checksum_errors={h['checksum_errors']} resyncs={h['resyncs']} dropped={h['dropped']} "
+                         f"reconnects={h['reconnects']} errors={h['errors']} sync={h['sync']} "
+                         f"skew={h['clock_skew_ppm']:.2f} ppm status='{h['status']}'")
+    if res["pps_refit"]:
+        p = res["pps_refit"]
+        lines.append("")
+        lines.append(f"PPS re-fit: {p.get('edges')} edges, {p.get('rejected')} rejected, "
+                     f"residual rms {p.get('residual_rms_ns') or 0:.0f} ns")
+    if res["undecodable"]:
+        lines.append(f"undecodable events: {res['undecodable']}")
+    return "\n".join(lines)
+
+
+def plot(res, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    series = res["_series"]
+    t0 = res["_t0_us"] or 0
+    fig, ax = plt.subplots(4, 1, figsize=(11, 14))
+    for k, (ch, a) in enumerate(sorted(series.items())):
+        t = (a["log_t_us"] - t0) / 1e6
+        if len(t) > 1:
+            edges = np.arange(0, max(t.max(), 1) + 1.0, 1.0)
+            h, _ = np.histogram(t, edges)
+            ax[0].step(edges[:-1], h, where="post", label=ch)
+        ax[1].plot(t, a["sync"] + 0.02 * (k % 7), ".", ms=2, label=ch)
+        if "resid_ns" in a:
+            m = a["refit"]
+            ax[2].plot(t[m], a["resid_ns"][m] / 1e3, ".", ms=1, label=ch)
+        if len(t) > 1:
+            ax[3].plot(t[1:], np.diff(a["t_host_ns"]) / 1e6, ".", ms=1, label=ch)
+    ax[0].set_ylabel("messages / s")
+    ax[0].set_title("message rate per channel")
+    ax[1].set_yticks([0, 1, 2], ["FREE", "LOCKED", "HOLDOVER"])
+    ax[1].set_title("sync state over time")
+    ax[2].set_ylabel("online - re-fit, us")
+    ax[2].set_title("timestamp residual of the online fit against the two-sided re-fit")
+    ax[3].set_yscale("log")
+    ax[3].set_ylabel("host interval, ms")
+    ax[3].set_title("arrival intervals (gaps stand out)")
+    for a in ax:
+        a.set_xlabel("log time, s")
+        a.grid(True, alpha=0.3)
+        a.legend(fontsize=7, loc="upper right", ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def run(args):
+    res = analyse(args.log, progress=not args.quiet)
+    out = args.out or (args.log + ".inspect")
+    text = summary_text(res)
+    print(text)
+    with open(out + ".txt", "w") as f:
+        f.write(text + "\n")
+    if args.json:
+        with open(out + ".json", "w") as f:
+            json.dump({k: v for k, v in res.items() if not k.startswith("_")}, f, indent=2)
+    if not args.no_plot:
+        plot(res, out + ".png")
+        print(f"report: {out}.txt, {out}.png")
+    return 0
