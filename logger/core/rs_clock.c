@@ -6,6 +6,8 @@
 #include <string.h>
 
 #define RS_CLOCK_MAX_BINS 512
+/* bins within this of the hull line take part in the least-squares slope, ns */
+#define RS_CLOCK_LS_BAND_NS 50000.0
 
 typedef struct {
     double x;   /* device time relative to the anchor, ns */
@@ -120,6 +122,30 @@ static void fit_points(const rs_point_t *pts, int n, double x_eval, double near,
         double dx = hull[k + 1].x - hull[k].x;
         if (dx > 0.0)
             b = (hull[k + 1].d - hull[k].d) / dx;
+    }
+    /*
+     * Refine the slope by least squares over the bins that lie close to that hull line: two hull
+     * vertices carry all their noise into the slope, a hundred bin minima average it out.
+     */
+    if (h >= 2 && n >= 8) {
+        double a_h = INFINITY;
+        for (int i = 0; i < n; i++)
+            if (pts[i].d - b * pts[i].x < a_h)
+                a_h = pts[i].d - b * pts[i].x;
+        double sw = 0, sx = 0, sd = 0, sxx = 0, sxd = 0;
+        for (int i = 0; i < n; i++) {
+            double r = pts[i].d - (a_h + b * pts[i].x);
+            if (r > RS_CLOCK_LS_BAND_NS)
+                continue;
+            sw += 1;
+            sx += pts[i].x;
+            sd += pts[i].d;
+            sxx += pts[i].x * pts[i].x;
+            sxd += pts[i].x * pts[i].d;
+        }
+        double den = sw * sxx - sx * sx;
+        if (sw >= 6 && den > 0.0)
+            b = (sw * sxd - sx * sd) / den;
     }
     if (b > max_b)
         b = max_b;

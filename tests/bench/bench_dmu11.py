@@ -27,9 +27,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--lcm", default="udpm://239.255.76.67:7790?ttl=0")
+    ap.add_argument("--no-realtime", action="store_true", help="do not run simulator and service under SCHED_FIFO")
     a = ap.parse_args()
     out = tempfile.mkdtemp(prefix="rigsync-bench-dmu11-")
-    r = rig.Rig(out, a.lcm, ("dmu11",), seed=11, drift_ppm=-42.0, quiet=True)
+    r = rig.Rig(out, a.lcm, ("dmu11",), seed=11, drift_ppm=-42.0, quiet=True, realtime=not a.no_realtime)
     r.start(a.duration)
     svc = next(p for p in r.procs if p.name == "rigsync-dmu11")
     time.sleep(2.0)
@@ -39,7 +40,8 @@ def main():
     r.stop()
     lines, errs = rig.summarise(r.log_path, r.truth)
     e_rs, e_naive = errs["IMU"]
-    print(f"== DMU-11 timestamps: {len(e_rs)} samples at 200 Hz, device drift -42 ppm, USB-like delays ==")
+    print(f"== DMU-11 timestamps: {len(e_rs)} samples at 200 Hz, device drift -42 ppm, USB-like delays, "
+          f"{'SCHED_FIFO' if r.realtime else 'normal priority'} ==")
     for label, e in (("naive (arrival)", e_naive), ("rigsync t_ns", e_rs)):
         m, p99, mx = quant(e)
         print(f"  {label:<16} median {m:9.1f} us  p99 {p99:9.1f} us  max {mx:9.1f} us")

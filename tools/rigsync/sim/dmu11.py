@@ -215,9 +215,9 @@ class Dmu11Sim:
             left = t_ns - now
             if left <= 0:
                 return
-            if left > 1_500_000:
-                time.sleep((left - 1_000_000) * 1e-9)
-            # spin the last millisecond: sleep() overshoots by tens of us
+            if left > 700_000:
+                time.sleep((left - 500_000) * 1e-9)
+            # spin the last half millisecond: sleep() overshoots by tens of us
 
     def _release_due(self, pending):
         """Waits for the first pending release and writes every frame due then in one burst."""
@@ -253,7 +253,14 @@ def main(argv=None):
     p.add_argument("--start-counter", type=int, default=0, help="first message counter (to test wraps)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first sample (default now + 0.2 s)")
+    p.add_argument("--realtime", action="store_true",
+                   help="run under SCHED_FIFO (root) so that a loaded machine does not delay the writes")
     a = p.parse_args(argv)
+    if a.realtime:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
+        except (PermissionError, OSError) as e:
+            print(f"dmu11-sim: --realtime not granted ({e}); running at normal priority", file=sys.stderr)
     sim = Dmu11Sim(a.link, a.truth, drift_ppm=a.drift_ppm, delay=DelayModel(a.seed, kind=a.delay),
                    corrupt_rate=a.corrupt_rate, unplug_at=a.unplug_at, unplug_for_s=a.unplug_for,
                    seed=a.seed, start_counter=a.start_counter)

@@ -46,13 +46,16 @@ def _wait_link(path, timeout=10):
 class Rig:
     """Starts simulators and services for the sensors asked for; records everything with lcm-logger."""
 
-    def __init__(self, out_dir, url=DEFAULT_URL, sensors=("dmu11",), seed=0, drift_ppm=35.0, quiet=False):
+    def __init__(self, out_dir, url=DEFAULT_URL, sensors=("dmu11",), seed=0, drift_ppm=35.0, quiet=False,
+                 realtime=False):
         self.out = out_dir
         self.url = url
         self.sensors = sensors
         self.seed = seed
         self.drift_ppm = drift_ppm
         self.quiet = quiet
+        # SCHED_FIFO for simulators and services (as the appliance's units ask), when we may
+        self.realtime = realtime and os.geteuid() == 0 and shutil.which("chrt") is not None
         self.procs = []
         self.sims = []
         self.log_path = os.path.join(out_dir, "rig.lcm")
@@ -63,6 +66,8 @@ class Rig:
             print(msg, flush=True)
 
     def _start(self, name, cmd, env=None):
+        if self.realtime and name.startswith(("rigsync-", "sim-")):
+            cmd = ["chrt", "-f", "20", *cmd]
         p = Proc(name, cmd, os.path.join(self.out, name + ".log"), env)
         self.procs.append(p)
         return p
