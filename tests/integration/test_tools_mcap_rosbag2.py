@@ -1,0 +1,83 @@
+"""MCAP (Foxglove schemas) and rosbag2 (rosbags) exports read back with their own readers."""
+import base64
+import json
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rigsync import export
+
+import conftest_tools as ct
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    d = tmp_path_factory.mktemp("mcap")
+    log = str(d / "rig.lcm")
+    truth = ct.make_rig_log(log, duration_s=20.0, seed=5, image_hz=2.0)
+    out = str(d / "out")
+    man = export.export(log, out, ["mcap", "rosbag2", "parquet"])
+    return log, out, truth, man
+
+
+def test_export_mcap_reads_back_with_foxglove_schemas(exported):
+    log, out, truth, man = exported
+    from mcap.reader import make_reader
+    counts, schemas = {}, {}
+    first = {}
+    with open(os.path.join(out, "mcap", "rigsync.mcap"), "rb") as f:
+        r = make_reader(f)
+        for schema, channel, msg in r.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            schemas.setdefault(channel.topic, set()).add(schema.name)
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            if channel.topic not in first:
+                first[channel.topic] = (msg.log_time, json.loads(msg.data))
+    for ch in ("POSE", "TRUTH", "IMU", "IMAGE", "INS", "HEALTH", "PPS", "TRIGGER", "FIX"):
+        assert counts["/" + ch] == truth["counts"][ch], ch
+    assert schemas["/POSE"] == {"foxglove.PoseInFrame"} and schemas["/IMAGE"] == {"foxglove.RawImage"}
+    assert schemas["/tf"] == {"foxglove.FrameTransform"} and schemas["/INS/fix"] == {"foxglove.LocationFix"}
+    assert schemas["/IMU"] == {"rigsync.imu_t"}
+    pose = pd.read_parquet(os.path.join(out, "parquet", "TRUTH.parquet"))
+    t, m = first["/TRUTH"]
+    assert t == pose["t_ns"].iloc[0]
+    assert m["timestamp"] == {"sec": int(t) // 10**9, "nsec": int(t) % 10**9}
+    assert m["pose"]["position"]["x"] == pose["p_x_m"].iloc[0]
+    assert m["pose"]["orientation"]["w"] == pose["q_site_from_body_w"].iloc[0]
+    t, img = first["/IMAGE"]
+    px = np.frombuffer(base64.b64decode(img["data"]), np.uint8).reshape(img["height"], img["step"])
+    assert img["encoding"] == "mono8" and px[10, 20] == (10 + 20) * 2 + 0
+    t, imu = first["/IMU"]
+    assert imu["accel_z_m_s2"] == 9.80665 and imu["t_ns"] == t
+
+
+def test_export_rosbag2_reads_back_with_rosbags(exported):
+    log, out, truth, man = exported
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    imu_p = pd.read_parquet(os.path.join(out, "parquet", "IMU.parquet"))
+    counts = {}
+    with Reader(os.path.join(out, "rosbag2")) as r:
+        types = {c.topic: c.msgtype for c in r.connections}
+        assert types["/rigsync/IMU"] == "sensor_msgs/msg/Imu"
+        assert types["/rigsync/IMAGE"] == "sensor_msgs/msg/Image"
+        assert types["/rigsync/POSE"] == "geometry_msgs/msg/PoseStamped"
+        k_imu = 0
+        for conn, t, raw in r.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == "/rigsync/IMU" and k_imu < 50:
+                m = ts.deserialize_cdr(raw, conn.msgtype)
+                assert t == imu_p["t_ns"].iloc[k_imu]
+                assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t
+                assert m.angular_velocity.z == imu_p["gyro_z_rad_s"].iloc[k_imu]
+                assert m.linear_acceleration.z == 9.80665 and m.orientation_covariance[0] == -1
+                k_imu += 1
+            if conn.topic == "/rigsync/IMAGE" and counts[conn.topic] == 3:
+                m = ts.deserialize_cdr(raw, conn.msgtype)
+                px = np.asarray(m.data).reshape(m.height, m.step)
+                assert m.encoding == "mono8" and px[5, 7] == (5 + 7) * 2 + 2
+    for ch in ("IMU", "IMAGE", "POSE", "TRUTH", "FIX", "INS"):
+        assert counts["/rigsync/" + ch] == truth["counts"][ch], ch
