@@ -132,6 +132,22 @@ def test_dmu11_service_reconnects_after_unplug_and_resumes(tmp_path):
     assert tdev[-1] - tdev[0] == len(truth) - 1 - next(int(r["k"]) for r in truth if r["status"] == "ok")
 
 
+def test_dmu11_device_reset_and_counter_wrap_keep_t_dev_monotonic_and_t_ns_right(tmp_path):
+    # the counter starts just below the wrap and the device restarts it from 0 at 3.5 s
+    imu, health, truth, _ = run_rig(tmp_path, 7.0, ("--start-counter", "65000", "--reset-at", "3.5"))
+    assert len(imu) == len(truth)
+    assert [m.counter for m in imu] == [int(r["counter"]) for r in truth]
+    assert any(m.counter == 0 for m in imu[:800]), "the counter did not wrap"
+    tdev = [m.header.t_dev for m in imu]
+    assert all(b > a for a, b in zip(tdev, tdev[1:])), "t_dev went back at the wrap or the reset"
+    assert "device reset" in open(tmp_path / "service.log").read()
+    # after the reset the clock is learnt again: t_ns is back within tens of microseconds 2 s later
+    errs = [(m.header.t_ns - int(r["t_sample_ns"])) / 1e3 for m, r in zip(imu, truth) if int(r["k"]) >= 1100]
+    _, p99, _ = quantiles([abs(e) for e in errs])
+    assert p99 < 200.0, f"p99 {p99:.1f} us after the reset"
+    assert health[-1].dropped == 0
+
+
 def test_dmu11_service_rejects_bad_arguments_with_clear_errors(tmp_path):
     import subprocess
     exe = paths.service("rigsync-dmu11")

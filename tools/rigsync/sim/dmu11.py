@@ -251,6 +251,8 @@ def main(argv=None):
     p.add_argument("--unplug-at", type=float, action="append", default=[], help="unplug at this second (repeat)")
     p.add_argument("--unplug-for", type=float, default=1.0, help="seconds each unplug lasts")
     p.add_argument("--start-counter", type=int, default=0, help="first message counter (to test wraps)")
+    p.add_argument("--reset-at", type=float, action="append", default=[],
+                   help="the device restarts its counter from 0 at this second (repeat)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first sample (default now + 0.2 s)")
     p.add_argument("--realtime", action="store_true",
@@ -263,7 +265,7 @@ def main(argv=None):
             print(f"dmu11-sim: --realtime not granted ({e}); running at normal priority", file=sys.stderr)
     sim = Dmu11Sim(a.link, a.truth, drift_ppm=a.drift_ppm, delay=DelayModel(a.seed, kind=a.delay),
                    corrupt_rate=a.corrupt_rate, unplug_at=a.unplug_at, unplug_for_s=a.unplug_for,
-                   seed=a.seed, start_counter=a.start_counter)
+                   seed=a.seed, start_counter=a.start_counter, reset_at=a.reset_at)
     stats = sim.run(a.duration, a.start_ns)
     print("dmu11-sim: " + ", ".join(f"{k} {v}" for k, v in stats.items()), file=sys.stderr)
     return 0
