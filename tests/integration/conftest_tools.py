@@ -185,3 +185,47 @@ def event_offsets(path):
         out.append((pos, size, b[pos + 28:pos + 28 + cl].decode()))
         pos += size
     return out
+
+
+def write_fast_log(path, channel, cls, columns, arrival_ns, append=False):
+    """Writes many fixed-layout messages at once (numpy, no per-message objects) in the documented event format.
+
+    columns: {field path as in the structured dtype, e.g. ("header", "t_ns") or "gyro_rad_s": array}.
+    """
+    from rigsync.logread import LCM_SYNC_WORD, TypeDecoder
+    dec = TypeDecoder(cls)
+    assert dec.fixed, cls
+    n = len(arrival_ns)
+    ch = channel.encode()
+    ev = np.dtype([("sync", ">u4"), ("num", ">i8"), ("ts", ">i8"), ("cl", ">i4"), ("dl", ">i4"),
+                   ("ch", f"S{len(ch)}"), ("data", dec.dtype)])
+    a = np.zeros(n, ev)
+    a["sync"] = LCM_SYNC_WORD
+    a["num"] = np.arange(n)
+    a["ts"] = np.asarray(arrival_ns, np.int64) // 1000 + 1_700_000_000_000_000
+    a["cl"] = len(ch)
+    a["dl"] = dec.dtype.itemsize
+    a["ch"] = ch
+    a["data"]["_fingerprint"] = struct_fp(dec.fingerprint)
+    for key, val in columns.items():
+        if isinstance(key, tuple):
+            a["data"][key[0]][key[1]] = val
+        else:
+            a["data"][key] = val
+    with open(path, "ab" if append else "wb") as f:
+        a.tofile(f)
+    return n
+
+
+def struct_fp(fp):
+    import struct
+    return struct.unpack(">Q", fp)[0]
+
+
+def imu_columns(t_host_ns, gyro, accel, t_ns=None, sync=0, dt_s=0.005):
+    """Column dict for write_fast_log of imu_t samples (t_dev = sample index)."""
+    n = len(t_host_ns)
+    return {("header", "t_ns"): t_host_ns if t_ns is None else t_ns, ("header", "t_host_ns"): t_host_ns,
+            ("header", "t_dev"): np.arange(n), ("header", "seq"): np.arange(n), ("header", "sync"): sync,
+            "gyro_rad_s": gyro, "accel_m_s2": accel, "dtheta_rad": gyro * dt_s, "dvel_m_s": accel * dt_s,
+            "temperature_c": 25.0, "counter": np.arange(n) & 0xFFFF}

@@ -1,0 +1,83 @@
+"""`rigsync calibrate imu|cam-imu LOG`: IMU multi-position calibration and camera-IMU rotation/time offset."""
+import os
+
+import yaml
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser("calibrate", help="calibrate the IMU (multi-position) or camera-IMU rotation/time",
+                              description="Calibrations from a rigsync log.")
+    sub = p.add_subparsers(dest="what", metavar="WHAT")
+    pi = sub.add_parser("imu", help="accel bias, scale, misalignment and gyro bias from static poses",
+                        description="Accelerometer bias, scale factor and misalignment, and gyro bias, from "
+                                    "static poses spread over the sphere (found automatically): the calibrated "
+                                    "specific force must have the local gravity's magnitude in every pose.")
+    pi.add_argument("log")
+    pi.add_argument("-o", "--out", help="result YAML (default LOG.imu_calib.yaml)")
+    pi.add_argument("--channel", default="IMU")
+    pi.add_argument("--gravity", type=float, help="local gravity magnitude, m/s^2 (default: normal gravity at "
+                                                  "--lat/--height, else 9.80665)")
+    pi.add_argument("--lat", type=float, help="site latitude, deg (normal gravity; vertical Earth rate removed "
+                                              "from the gyro bias)")
+    pi.add_argument("--height", type=float, default=0.0, help="site height, m")
+    pi.add_argument("--window-s", type=float, default=1.0, help="static detector window, s")
+    pi.add_argument("--min-static-s", type=float, default=3.0, help="shortest static pose kept, s")
+    pi.set_defaults(func=run_imu)
+    pc = sub.add_parser("cam-imu", help="camera-to-IMU rotation, gyro bias/scale and time offset",
+                        description="Matches the rotation between consecutive camera poses (from a tag seen "
+                                    "by the camera) with the integrated gyro in a Levenberg-Marquardt fit of "
+                                    "the camera-to-IMU rotation, gyro bias and scale, and the time offset "
+                                    "(t_imu = t_cam + t_offset). Also writes Kalibr's camchain-imucam YAML.")
+    pc.add_argument("log")
+    pc.add_argument("-o", "--out", help="result YAML (default LOG.cam_imu.yaml; Kalibr layout beside it)")
+    pc.add_argument("--imu-channel", default="IMU")
+    pc.add_argument("--tags-channel", default="TAGS")
+    pc.add_argument("--tag-id", type=int, help="tag to use (default: the one seen most)")
+    pc.add_argument("--max-offset-ms", type=float, default=50.0, help="search range of the time offset, ms")
+    pc.set_defaults(func=run_cam_imu)
+    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
+    return p
+
+
+def _default_out(log, suffix):
+    return log + suffix
+
+
+def run_imu(args):
+    from ..calib import imu
+    t, g, a = imu.read_imu(args.log, args.channel)
+    grav = args.gravity
+    if grav is None:
+        grav = imu.normal_gravity_m_s2(args.lat, args.height) if args.lat is not None else imu.G_STANDARD_M_S2
+    res = imu.calibrate(t, g, a, gravity_m_s2=grav, lat_deg=args.lat, window_s=args.window_s,
+                        min_s=args.min_static_s)
+    out = args.out or _default_out(args.log, ".imu_calib.yaml")
+    with open(out, "w") as f:
+        f.write("# rigsync calibrate imu: accelerometer model and gyro bias from static poses\n")
+        yaml.safe_dump(res, f, sort_keys=False)
+    print(f"{res['poses']} static poses, residual {res['residual_rms_m_s2'] * 1e3 / imu.G_STANDARD_M_S2:.4f} mg rms")
+    print("accel bias mg:      " + " ".join(f"{v:9.4f}" for v in res["accel_bias_mg"]))
+    print("accel scale ppm:    " + " ".join(f"{v:9.1f}" for v in res["accel_scale_ppm"]))
+    print("misalignment deg:   " + " ".join(f"{k}={v:.4f}" for k, v in res["accel_misalignment_deg"].items()))
+    print("gyro bias deg/h:    " + " ".join(f"{v:9.3f}" for v in res["gyro_bias_deg_h"]))
+    print(f"wrote {out}")
+    return 0
+
+
+def run_cam_imu(args):
+    from ..calib import camimu
+    res = camimu.calibrate_log(args.log, imu_channel=args.imu_channel, tags_channel=args.tags_channel,
+                               tag_id=args.tag_id, max_offset_s=args.max_offset_ms / 1e3)
+    out = args.out or _default_out(args.log, ".cam_imu.yaml")
+    with open(out, "w") as f:
+        f.write("# rigsync calibrate cam-imu: t_imu = t_cam + t_offset_s; R_cam_from_imu maps IMU-frame vectors "
+                "into the camera frame\n")
+        yaml.safe_dump(res, f, sort_keys=False)
+    kal = os.path.splitext(out)[0] + ".kalibr-camchain-imucam.yaml"
+    with open(kal, "w") as f:
+        yaml.safe_dump(camimu.kalibr_layout(res), f, sort_keys=False, default_flow_style=None)
+    print(f"R_cam_from_imu (deg, rotation vector): {res['rotvec_cam_from_imu_deg']}")
+    print(f"time offset t_imu - t_cam: {res['t_offset_s'] * 1e3:.4f} ms")
+    print(f"gyro bias rad/s: {res['gyro_bias_rad_s']}, scale ppm: {res['gyro_scale_ppm']}")
+    print(f"wrote {out} and {kal}")
+    return 0
