@@ -58,6 +58,7 @@ static void on_signal(int sig)
 lcm_t *rs_service_lcm(rs_service_t *svc) { return svc->lcm; }
 const char *rs_service_channel(const rs_service_t *svc) { return svc->channel; }
 int rs_service_baud(const rs_service_t *svc) { return svc->spec.baud; }
+int rs_service_input_kind(const rs_service_t *svc) { return svc->spec.kind; }
 rs_counters_t *rs_service_counters(rs_service_t *svc) { return &svc->counters; }
 rs_clock_t *rs_service_clock(rs_service_t *svc) { return svc->clock; }
 const rs_timebase_t *rs_service_timebase(const rs_service_t *svc) { return svc->timebase; }

@@ -67,6 +67,7 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv);
 lcm_t         *rs_service_lcm(rs_service_t *svc);
 const char    *rs_service_channel(const rs_service_t *svc);
 int            rs_service_baud(const rs_service_t *svc);
+int            rs_service_input_kind(const rs_service_t *svc); /* RS_INPUT_* of the input in use */
 rs_counters_t *rs_service_counters(rs_service_t *svc);
 rs_clock_t    *rs_service_clock(rs_service_t *svc);
 const rs_timebase_t *rs_service_timebase(const rs_service_t *svc);
