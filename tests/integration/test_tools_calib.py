@@ -72,3 +72,39 @@ def test_calibrate_imu_needs_enough_poses(tmp_path):
     t, g, a = cimu.read_imu(log)
     with pytest.raises(ValueError, match="static poses"):
         cimu.calibrate(t, g, a)
+
+
+def test_allan_reads_random_walks_off_simulated_noise(tmp_path):
+    from rigsync.calib import allan
+    rng = np.random.default_rng(4)
+    rate_hz, dur_s = 100.0, 1200.0
+    n = int(rate_hz * dur_s)
+    dt = 1 / rate_hz
+    arw = np.array([0.4, 0.3, 0.5])                     # deg/sqrt(h)
+    n_gyro = np.radians(arw) / 60                       # rad/sqrt(s)
+    k_gyro = 3 * n_gyro / 20                            # crossover near 20 s
+    vrw = np.array([0.05, 0.06, 0.04])                  # m/s/sqrt(h)
+    n_acc = vrw / 60
+    gyro = rng.normal(size=(n, 3)) * n_gyro / math.sqrt(dt)
+    gyro += np.cumsum(rng.normal(size=(n, 3)), 0) * k_gyro * math.sqrt(dt)
+    acc = rng.normal(size=(n, 3)) * n_acc / math.sqrt(dt) + np.array([0, 0, G])
+    t = 1_000_000_000 + np.arange(n) * int(1e9 * dt)
+    log = str(tmp_path / "static.lcm")
+    ct.write_fast_log(log, "IMU", rigsync.imu_t, ct.imu_columns(t, gyro, acc, dt_s=dt), t)
+    pre = str(tmp_path / "allan")
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "allan", log, "-o", pre],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    det = yaml.safe_load(open(pre + ".yaml"))
+    for k, ax in enumerate("xyz"):
+        g = det["axes"][f"gyro_{ax}"]
+        assert abs(g["arw_deg_sqrt_h"] / arw[k] - 1) < 0.05, (ax, g["arw_deg_sqrt_h"])
+        assert abs(g["rate_random_walk"] / k_gyro[k] - 1) < 0.35, (ax, g["rate_random_walk"], k_gyro[k])
+        assert 5 < g["bias_tau_s"] < 60
+        a = det["axes"][f"accel_{ax}"]
+        assert abs(a["vrw_m_s_sqrt_h"] / vrw[k] - 1) < 0.05, (ax, a["vrw_m_s_sqrt_h"])
+    noise = yaml.safe_load(open(pre + ".noise.yaml"))
+    assert set(noise) == {"imu"}
+    assert abs(noise["imu"]["arw_deg_sqrt_h"] / 0.5 - 1) < 0.05 and noise["imu"]["rate_hz"] == 100.0
+    with open(pre + ".png", "rb") as f:
+        assert f.read(4) == b"\x89PNG"
