@@ -6,7 +6,7 @@ top=$(cd "$here/../.." && pwd)
 venv="${VENV:-$top/.venv}"
 
 apt_pkgs=(build-essential cmake pkg-config libserialport-dev libaravis-dev libusb-1.0-0-dev aravis-tools
-          libopencv-dev libapriltag-dev libeigen3-dev libgpiod-dev libgeographiclib-dev libyaml-cpp-dev
+          libopencv-dev libapriltag-dev libeigen3-dev libgpiod-dev pps-tools libgeographiclib-dev libyaml-cpp-dev
           libsystemd-dev clang libclang-rt-14-dev gcc-arm-none-eabi libnewlib-arm-none-eabi
           default-jdk-headless xvfb socat iproute2 util-linux procps)
 
