@@ -1,8 +1,10 @@
 # estimator/: the rig parser, the error-state EKF library and the rigsync-estimator service (and the tags service).
 add_subdirectory(rig)
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/ekf/CMakeLists.txt)
-  add_subdirectory(ekf)
-endif()
+add_subdirectory(ekf)
+add_executable(rigsync-estimator service/estimator_main.cpp service/estimator_lcm.cpp)
+target_link_libraries(rigsync-estimator PRIVATE rigsync_ekf rigsync_lcmtypes_cpp lcm)
+target_compile_options(rigsync-estimator PRIVATE -O2)
+install(TARGETS rigsync-estimator RUNTIME DESTINATION bin)
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tags/CMakeLists.txt)
   add_subdirectory(tags)
 endif()

@@ -71,11 +71,12 @@ std::vector<TagsDetection> TagsDetector::detect(const uint8_t *gray, int width, 
         t.id = d->id;
         t.hamming = d->hamming;
         t.decision_margin = d->decision_margin;
+        // libapriltag puts pixel centres at +0.5; we use OpenCV's convention (centres at integers)
         for (int k = 0; k < 4; k++) {
-            t.corners_px[k][0] = d->p[k][0];
-            t.corners_px[k][1] = d->p[k][1];
+            t.corners_px[k][0] = d->p[k][0] - kTagsApriltagPixelCentre;
+            t.corners_px[k][1] = d->p[k][1] - kTagsApriltagPixelCentre;
         }
-        t.center_px = {d->c[0], d->c[1]};
+        t.center_px = {d->c[0] - kTagsApriltagPixelCentre, d->c[1] - kTagsApriltagPixelCentre};
         out.push_back(t);
     }
     apriltag_detections_destroy(dets);

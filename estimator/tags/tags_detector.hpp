@@ -20,11 +20,14 @@ struct TagsDetectorOptions {
     float min_decision_margin = 0.0f;  // drop weaker detections
 };
 
+// Where libapriltag puts the centre of pixel (0, 0): its corners are shifted by this to OpenCV's convention.
+constexpr double kTagsApriltagPixelCentre = 0.5;
+
 struct TagsDetection {
     int id = 0;
     int hamming = 0;
     float decision_margin = 0.0f;
-    // corner pixels (x right, y down, pixel centres at integers) in the family's order:
+    // corner pixels (x right, y down, OpenCV convention: pixel centres at integers) in the family's order:
     // [0] (-s/2,-s/2), [1] (+s/2,-s/2), [2] (+s/2,+s/2), [3] (-s/2,+s/2) in the tag frame (x right, y up, z out)
     std::array<std::array<double, 2>, 4> corners_px{};
     std::array<double, 2> center_px{};

@@ -143,29 +143,57 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
     const Eigen::Matrix3d K = cam.K();
     const cv::Mat Kcv = k_cv(cam);
 
-    // candidates: each tag's IPPE solutions carried to the site frame, and SQPnP on all corners
-    Eigen::Matrix3d best_R = Eigen::Matrix3d::Identity();
-    Eigen::Vector3d best_t = Eigen::Vector3d::Zero();
-    double best_e = std::numeric_limits<double>::infinity();
-    auto consider = [&](const Eigen::Matrix3d &R, const Eigen::Vector3d &t) {
-        double e = rms_ideal(K, R, t, X, u);
-        if (e < best_e) {
-            best_e = e;
-            best_R = R;
-            best_t = t;
+    // candidates: each tag's IPPE solutions carried to the site frame, and SQPnP on all corners; each one
+    // refined on all corners together (Levenberg-Marquardt), the lowest reprojection error wins
+    struct Cand {
+        Eigen::Matrix3d R;
+        Eigen::Vector3d t;
+        double rms;
+    };
+    std::vector<Cand> cands;
+    std::vector<cv::Point3d> obj;
+    std::vector<cv::Point2d> img;
+    for (size_t i = 0; i < X.size(); i++) {
+        obj.emplace_back(X[i].x(), X[i].y(), X[i].z());
+        img.emplace_back(u[i].x(), u[i].y());
+    }
+    auto consider = [&](const Eigen::Matrix3d &R0, const Eigen::Vector3d &t0) {
+        if (!std::isfinite(rms_ideal(K, R0, t0, X, u))) return;
+        Eigen::Matrix3d R = R0;
+        Eigen::Vector3d t = t0;
+        {
+            cv::Mat rv, tv;
+            rt_to_cv(R0, t0, rv, tv);
+            try {
+                cv::solvePnPRefineLM(obj, img, Kcv, cv::noArray(), rv, tv,
+                                     cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 1e-12));
+                rt_from_cv(rv, tv, R, t);
+            } catch (const cv::Exception &) {
+            }
         }
+        double e = rms_ideal(K, R, t, X, u);
+        double e0 = rms_ideal(K, R0, t0, X, u);
+        if (e0 < e) {  // the refinement made it worse: keep the start
+            R = R0;
+            t = t0;
+            e = e0;
+        }
+        if (!std::isfinite(e)) return;
+        for (const auto &c : cands)  // the same minimum reached twice
+            if ((c.t - t).norm() < 1e-6 * (1 + t.norm()) && (c.R - R).norm() < 1e-6) return;
+        cands.push_back({R, t, e});
     };
     for (size_t i = 0; i < used.size(); i++) {
-        std::vector<cv::Point3d> obj;
-        std::vector<cv::Point2d> img;
+        std::vector<cv::Point3d> o;
+        std::vector<cv::Point2d> im;
         for (int k = 3; k >= 0; k--) {
             Eigen::Vector3d c = tags_corner_in_tag(k, used[i]->size_m);
-            obj.emplace_back(c.x(), c.y(), c.z());
-            img.emplace_back(u[4 * i + k].x(), u[4 * i + k].y());
+            o.emplace_back(c.x(), c.y(), c.z());
+            im.emplace_back(u[4 * i + k].x(), u[4 * i + k].y());
         }
         std::vector<cv::Mat> rvecs, tvecs;
         try {
-            cv::solvePnPGeneric(obj, img, Kcv, cv::noArray(), rvecs, tvecs, false, cv::SOLVEPNP_IPPE_SQUARE);
+            cv::solvePnPGeneric(o, im, Kcv, cv::noArray(), rvecs, tvecs, false, cv::SOLVEPNP_IPPE_SQUARE);
         } catch (const cv::Exception &) {
             continue;
         }
@@ -179,12 +207,6 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
             consider(R_cs, t_ct - R_cs * used[i]->p_tag_in_site_m);
         }
     }
-    std::vector<cv::Point3d> obj;
-    std::vector<cv::Point2d> img;
-    for (size_t i = 0; i < X.size(); i++) {
-        obj.emplace_back(X[i].x(), X[i].y(), X[i].z());
-        img.emplace_back(u[i].x(), u[i].y());
-    }
     if (used.size() >= 2) {
         try {
             cv::Mat rv, tv;
@@ -197,24 +219,15 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
         } catch (const cv::Exception &) {
         }
     }
-    if (!std::isfinite(best_e)) {
+    if (cands.empty()) {
         fix.why = "no pose solution in front of the camera";
         return fix;
     }
-    // refine on all corners together
-    {
-        cv::Mat rv, tv;
-        rt_to_cv(best_R, best_t, rv, tv);
-        try {
-            cv::solvePnPRefineLM(obj, img, Kcv, cv::noArray(), rv, tv,
-                                 cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 1e-12));
-            Eigen::Matrix3d R;
-            Eigen::Vector3d t;
-            rt_from_cv(rv, tv, R, t);
-            consider(R, t);
-        } catch (const cv::Exception &) {
-        }
-    }
+    size_t ib = 0;
+    for (size_t i = 1; i < cands.size(); i++)
+        if (cands[i].rms < cands[ib].rms) ib = i;
+    const Eigen::Matrix3d best_R = cands[ib].R;
+    const Eigen::Vector3d best_t = cands[ib].t;
     const Eigen::Matrix3d R_cs = best_R;
     const Eigen::Vector3d t_cs = best_t;
     const Eigen::Matrix3d R_sc = R_cs.transpose();
@@ -263,6 +276,22 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
     Eigen::Matrix<double, 3, 6> Jb;
     Jb.leftCols<3>() = skew(v);
     Jb.rightCols<3>() = Eigen::Matrix3d::Identity();
+    // another local minimum that the corners do not clearly reject (the planar flip of a lone tag seen
+    // obliquely): widen the covariance to cover it rather than claim the first one is certain
+    const double ss_best = cands[ib].rms * cands[ib].rms * X.size();
+    for (size_t i = 0; i < cands.size(); i++) {
+        if (i == ib) continue;
+        const double dchi2 = (cands[i].rms * cands[i].rms * X.size() - ss_best) / (sigma_px * sigma_px);
+        if (dchi2 > opt.ambiguity_chi2) continue;
+        const Eigen::Matrix3d R_sc_i = cands[i].R.transpose();
+        const Eigen::Vector3d p_c_i = -R_sc_i * cands[i].t;
+        Eigen::Matrix<double, 6, 1> d;
+        d.head<3>() = Eigen::AngleAxisd(R_sc_i * R_sc.transpose()).angle() *
+                      Eigen::AngleAxisd(R_sc_i * R_sc.transpose()).axis();
+        d.tail<3>() = p_c_i - p_c;
+        fix.cov_cam += d * d.transpose();
+        fix.ambiguous = true;
+    }
     fix.cov_p_body_m2 = Jb * fix.cov_cam * Jb.transpose();
     fix.cov_p_body_m2 = 0.5 * (fix.cov_p_body_m2 + fix.cov_p_body_m2.transpose()).eval();
     fix.cov_att_rad2 = fix.cov_cam.topLeftCorner<3, 3>();

@@ -28,6 +28,7 @@ TagsTagPose tags_tag_pose(const TagsCamera &cam, const TagsDetection &det, doubl
 struct TagsFixOptions {
     double max_reproj_rms_px = 4.0;  // reject a solution whose corners reproject worse than this
     double pixel_noise_px = -1.0;    // corner 1-sigma; < 0: the rig's camera.pixel_noise_px
+    double ambiguity_chi2 = 16.0;     // a second pose this close in chi-square widens the covariance to cover it
 };
 
 struct TagsFix {
@@ -36,6 +37,7 @@ struct TagsFix {
     std::vector<int> tag_ids;                 // mapped tags used
     int npoints = 0;                          // corners used
     double reproj_rms_px = 0.0;               // RMS over the corners used, px (distorted image)
+    bool ambiguous = false;                   // a second pose fits nearly as well (covariance widened)
     Eigen::Vector3d p_cam_in_site_m = Eigen::Vector3d::Zero();
     Eigen::Quaterniond q_site_from_cam = Eigen::Quaterniond::Identity();
     Eigen::Vector3d p_body_in_site_m = Eigen::Vector3d::Zero();

@@ -1,0 +1,103 @@
+// Camera fix fusion: p_cam = p + C l (lever arm), Joseph update through the generic EKF update, gating and reset.
+#include "aid_camera.hpp"
+
+#include <algorithm>
+
+namespace rigsync {
+
+CameraAid::CameraAid(const EstimatorConfig &c, const Rig &rig) : cfg_(c), lever_m_(rig.camera.p_cam_in_body_m) {}
+
+static Mat3 fix_cov(const Mat3 &c_in, double floor_m)
+{
+    Mat3 c = 0.5 * (c_in + c_in.transpose());
+    if (!c.allFinite() || c.trace() <= 0.0)
+        c = Mat3::Identity() * 0.05 * 0.05;  // a fix without covariance: 5 cm per axis
+    for (int i = 0; i < 3; i++)
+        c(i, i) = std::max(c(i, i), floor_m * floor_m);
+    return c;
+}
+
+bool CameraAid::median_ok(const FixInput &fix)
+{
+    if (cfg_.camera_median_window <= 0)
+        return true;
+    recent_m_.push_back(fix.p_body_m);
+    while ((int)recent_m_.size() > cfg_.camera_median_window)
+        recent_m_.pop_front();
+    if ((int)recent_m_.size() < cfg_.camera_median_window)
+        return true;
+    Vec3 med;
+    for (int a = 0; a < 3; a++) {
+        std::vector<double> v;
+        for (const auto &p : recent_m_)
+            v.push_back(p(a));
+        std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+        med(a) = v[v.size() / 2];
+    }
+    return (fix.p_body_m - med).norm() <= cfg_.camera_median_max_dev_m;
+}
+
+bool CameraAid::apply(Ekf &ekf, const FixInput &fix, std::vector<InnovationRecord> &out)
+{
+    const Mat3 c = ekf.x.q_site_from_body.toRotationMatrix();
+    Measurement m;
+    m.init(3);
+    m.r = fix_cov(fix.cov_p_m2, cfg_.camera_pos_sigma_floor_m);
+    m.gate_chi2 = cfg_.camera_gate_chi2;
+    const bool lever = cfg_.camera_lever_arm && fix.has_attitude && lever_m_.squaredNorm() > 0.0;
+    if (lever) {
+        // the camera centre is what the tags measured; the fix moved it to the IMU with the camera's own attitude
+        const Vec3 p_cam_meas = fix.p_body_m + fix.q_site_from_body.toRotationMatrix() * lever_m_;
+        const Vec3 l_site = c * lever_m_;
+        m.residual = p_cam_meas - (ekf.x.p_m + l_site);
+        m.jac(Block::pos) = Mat3::Identity();
+        m.jac(Block::att) = -skew(l_site);
+    } else {
+        m.residual = fix.p_body_m - ekf.x.p_m;
+        m.jac(Block::pos) = Mat3::Identity();
+    }
+    UpdateResult r = ekf.update(m);
+    InnovationRecord rec = innovation_record(fix.t_ns, "camera", m, r);
+    bool used = r.accepted;
+    if (r.accepted) {
+        consecutive_rejected_ = 0;
+    } else {
+        if (consecutive_rejected_ == 0)
+            first_rejected_ns_ = fix.t_ns;
+        consecutive_rejected_++;
+        // persistent disagreement: the filter, not the camera, is wrong; restart position and velocity
+        if (cfg_.camera_reset_after_rejections > 0 && consecutive_rejected_ >= cfg_.camera_reset_after_rejections &&
+            (fix.t_ns - first_rejected_ns_) * 1e-9 >= cfg_.camera_reset_min_s) {
+            ekf.x.p_m = fix.p_body_m;
+            ekf.reset_block(Block::pos, m.r);
+            ekf.reset_block(Block::vel, Mat3::Identity() * cfg_.init_vel_sigma_m_s * cfg_.init_vel_sigma_m_s);
+            rec.accepted = true;
+            rec.reason = "reset";
+            consecutive_rejected_ = 0;
+            used = true;
+        }
+    }
+    out.push_back(rec);
+
+    if (used && cfg_.camera_use_attitude && fix.has_attitude) {
+        Measurement a;
+        a.init(3);
+        Mat3 ca = 0.5 * (fix.cov_att_rad2 + fix.cov_att_rad2.transpose());
+        if (!ca.allFinite() || ca.trace() <= 0.0) {
+            const double s = cfg_.camera_att_sigma_deg * M_PI / 180.0;
+            ca = Mat3::Identity() * s * s;
+        }
+        a.r = ca;
+        a.gate_chi2 = cfg_.camera_att_gate_chi2;
+        const Quat q_pred = ekf.x.q_site_from_body * ekf.x.q_body_from_camfix;
+        a.residual = quat_log(fix.q_site_from_body * q_pred.conjugate());  // sign-continuous: w >= 0 branch
+        a.jac(Block::att) = Mat3::Identity();
+        if (ekf.layout().has(Block::cam_misalign))
+            a.jac(Block::cam_misalign) = q_pred.toRotationMatrix();
+        UpdateResult ra = ekf.update(a);
+        out.push_back(innovation_record(fix.t_ns, "camera_attitude", a, ra));
+    }
+    return used;
+}
+
+}  // namespace rigsync

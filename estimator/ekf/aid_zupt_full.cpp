@@ -1,0 +1,68 @@
+// Full ZUPT: GLRT stationary detector on the IMU window, then zero velocity and zero Earth-relative rate.
+#include "aid_zupt.hpp"
+
+namespace rigsync {
+
+GlrtDetector::GlrtDetector(int window, double accel_sigma_m_s2, double gyro_sigma_rad_s, double threshold)
+    : window_(window), inv_var_a_(1.0 / (accel_sigma_m_s2 * accel_sigma_m_s2)),
+      inv_var_g_(1.0 / (gyro_sigma_rad_s * gyro_sigma_rad_s)), threshold_(threshold)
+{
+}
+
+bool GlrtDetector::add(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2)
+{
+    gyro_.push_back(gyro_rad_s);
+    accel_.push_back(accel_m_s2);
+    sum_gyro_ += gyro_rad_s;
+    sum_accel_ += accel_m_s2;
+    if ((int)gyro_.size() > window_) {
+        sum_gyro_ -= gyro_.front();
+        sum_accel_ -= accel_.front();
+        gyro_.pop_front();
+        accel_.pop_front();
+    }
+    if ((int)gyro_.size() < window_) {
+        stat_ = 0.0;
+        return false;
+    }
+    // T = 1/W sum( |a_k - g u|^2 / sa^2 + |w_k|^2 / sg^2 ), u = mean specific force direction, g its magnitude
+    const Vec3 mean_a = sum_accel_ / (double)window_;
+    const double g = mean_a.norm();
+    if (!(g > 0.0)) {
+        stat_ = 1e300;
+        return false;
+    }
+    const Vec3 gu = mean_a;  // g * unit(mean_a)
+    double t = 0.0;
+    for (int k = 0; k < window_; k++)
+        t += (accel_[k] - gu).squaredNorm() * inv_var_a_ + gyro_[k].squaredNorm() * inv_var_g_;
+    stat_ = t / window_;
+    return stat_ < threshold_;
+}
+
+bool zupt_full_apply(Ekf &ekf, const EstimatorConfig &cfg, const EarthModel &earth, int64_t t_ns,
+                     const Vec3 &mean_gyro_rad_s, std::vector<InnovationRecord> &out)
+{
+    Measurement m;
+    m.init(6);
+    // velocity: z = 0
+    m.residual.head<3>() = -ekf.x.v_m_s;
+    m.jac(Block::vel).topRows<3>() = Mat3::Identity();
+    // rate: the gyros should read bias + Earth rate; the rest is bias error
+    const Mat3 c = ekf.x.q_site_from_body.toRotationMatrix();
+    const Vec3 w_ie_body = c.transpose() * earth.omega_ie_site_rad_s;
+    const Vec3 w_corr = mean_gyro_rad_s.cwiseQuotient(Vec3::Ones() + ekf.x.gyro_scale);
+    m.residual.tail<3>() = w_corr - w_ie_body - ekf.x.gyro_bias_rad_s;
+    m.jac(Block::gyro_bias).bottomRows<3>() = Mat3::Identity();
+    const double sv = cfg.zupt_full_vel_sigma_m_s, sw = cfg.zupt_full_rate_sigma_rad_s;
+    for (int i = 0; i < 3; i++) {
+        m.r(i, i) = sv * sv;
+        m.r(i + 3, i + 3) = sw * sw;
+    }
+    m.gate_chi2 = cfg.zupt_full_gate_chi2;
+    const UpdateResult r = ekf.update(m);
+    out.push_back(innovation_record(t_ns, "zupt_full", m, r));
+    return r.accepted;
+}
+
+}  // namespace rigsync

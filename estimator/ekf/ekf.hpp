@@ -1,0 +1,97 @@
+// The error-state EKF core: strapdown propagation with block-sparse covariance, one generic Joseph-form update.
+#pragma once
+
+#include <memory>
+
+#include "earth.hpp"
+#include "ekf_state.hpp"
+
+namespace rigsync {
+
+constexpr int kMaxMeasDim = 6;
+constexpr int kMaxStateDim = 3 * kBlockCount;
+
+using MeasVec = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxMeasDim, 1>;
+using MeasMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxMeasDim, kMaxMeasDim>;
+using MeasJac = Eigen::Matrix<double, Eigen::Dynamic, 3, 0, kMaxMeasDim, 3>;
+
+// A linearised measurement: residual = z - h(x), with the Jacobian given per named state block.
+struct Measurement {
+    struct Part {
+        Block block;
+        MeasJac h;  // d residual prediction / d error block (dim x 3)
+    };
+    int dim = 0;
+    MeasVec residual;
+    MeasMat r;                  // measurement noise covariance
+    std::array<Part, 4> parts;  // the blocks this measurement touches
+    int nparts = 0;
+    double gate_chi2 = 0.0;     // reject when NIS > gate_chi2 (0: never)
+
+    void init(int d)
+    {
+        dim = d;
+        residual.setZero(d);
+        r.setZero(d, d);
+        nparts = 0;
+    }
+    MeasJac &jac(Block b)
+    {
+        parts[nparts].block = b;
+        parts[nparts].h.setZero(dim, 3);
+        return parts[nparts++].h;
+    }
+};
+
+struct UpdateResult {
+    bool accepted = false;
+    double nis = 0.0;          // residual' S^-1 residual
+    double test_ratio = 0.0;   // nis / gate (0 when not gated)
+    MeasVec s_diag;            // diagonal of S
+    bool numeric_failure = false;
+};
+
+// Process noise and bias models, SI units (see tuning file).
+struct ProcessNoise {
+    double arw_rad_sqrt_s = 0.0;          // angle random walk
+    double vrw_m_s_sqrt_s = 0.0;          // velocity random walk
+    double gyro_bias_sigma_rad_s = 0.0;   // bias instability (Gauss-Markov steady-state sigma)
+    double gyro_bias_tau_s = 300.0;
+    double accel_bias_sigma_m_s2 = 0.0;
+    double accel_bias_tau_s = 300.0;
+    double scale_rw_per_sqrt_s = 1e-7;    // scale factors drift as a slow random walk
+    double misalign_rw_rad_sqrt_s = 1e-7;
+    double pos_rw_m_sqrt_s = 0.0;         // extra position noise (unmodelled second-order terms)
+};
+
+// Saved filter (nominal + covariance) for the late-fix history.
+struct EkfSnapshot {
+    NominalState x;
+    Eigen::Matrix<double, kMaxStateDim, kMaxStateDim> p;
+};
+
+class Ekf {
+public:
+    virtual ~Ekf() = default;
+    NominalState x;  // the nominal state; aiding code reads it to build measurements
+
+    const StateLayout &layout() const { return layout_; }
+    // Propagates the nominal state and covariance over one IMU interval (or a split part of one).
+    virtual void propagate(const ImuInterval &imu) = 0;
+    // The generic update: gate, Kalman gain, Joseph-form covariance, error injection.
+    virtual UpdateResult update(const Measurement &m) = 0;
+    virtual Mat3 cov(Block a, Block b) const = 0;
+    // Sets a block's covariance and clears its correlations with the rest (initialisation, resets).
+    virtual void reset_block(Block b, const Mat3 &c) = 0;
+    virtual void save(EkfSnapshot &s) const = 0;
+    virtual void restore(const EkfSnapshot &s) = 0;
+    virtual bool covariance_finite() const = 0;
+
+protected:
+    StateLayout layout_;
+};
+
+// Builds the filter for a layout (dimension 15 to 24) with the site's Earth model.
+std::unique_ptr<Ekf> ekf_create(const StateLayout &layout, const EarthModel &earth, const ProcessNoise &noise);
+
+}  // namespace rigsync

@@ -1,0 +1,112 @@
+// EKF state: named 3-wide error-state blocks, their layout, the nominal state and quaternion helpers.
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <array>
+#include <cstdint>
+
+namespace rigsync {
+
+using Vec3 = Eigen::Vector3d;
+using Mat3 = Eigen::Matrix3d;
+using Quat = Eigen::Quaterniond;
+
+// Error-state blocks. Every block is 3 wide; fusion code names blocks, never indices.
+enum class Block : int {
+    pos = 0,        // position error, site frame (ENU), m
+    vel,            // velocity error, site frame, m/s
+    att,            // attitude error phi, site frame small angles: C_true = (I + [phi]x) C_est
+    accel_bias,     // accelerometer bias error, body frame, m/s^2
+    gyro_bias,      // gyro bias error, body frame, rad/s
+    accel_scale,    // accelerometer scale-factor error, body axes, unitless (option)
+    gyro_scale,     // gyro scale-factor error, body axes, unitless (option)
+    cam_misalign,   // camera-IMU misalignment, body frame small angles, rad (option)
+    count
+};
+constexpr int kBlockCount = (int)Block::count;
+const char *block_name(Block b);
+
+// Which blocks are in the filter and where; inactive blocks have offset -1.
+struct StateLayout {
+    std::array<int, kBlockCount> offset{};
+    int dim = 0;
+    static StateLayout make(bool accel_scale, bool gyro_scale, bool cam_misalign);
+    bool has(Block b) const { return offset[(int)b] >= 0; }
+    int at(Block b) const { return offset[(int)b]; }
+};
+
+// Nominal (total) state.
+struct NominalState {
+    Vec3 p_m = Vec3::Zero();               // IMU origin, site frame (ENU), m
+    Vec3 v_m_s = Vec3::Zero();             // site frame, m/s
+    Quat q_site_from_body = Quat::Identity();
+    Vec3 accel_bias_m_s2 = Vec3::Zero();   // body frame
+    Vec3 gyro_bias_rad_s = Vec3::Zero();   // body frame
+    Vec3 accel_scale = Vec3::Zero();       // measured = (1 + s) * true + bias
+    Vec3 gyro_scale = Vec3::Zero();
+    Quat q_body_from_camfix = Quat::Identity();  // misalignment of the camera attitude fix w.r.t. the body
+};
+
+// One IMU interval, as the DMU-11 reports it: increments over (t_ns - dt_s, t_ns].
+struct ImuInterval {
+    int64_t t_ns = 0;          // end of the interval (the sample instant)
+    double dt_s = 0.0;
+    Vec3 dtheta_rad = Vec3::Zero();
+    Vec3 dvel_m_s = Vec3::Zero();
+};
+
+inline Mat3 skew(const Vec3 &v)
+{
+    Mat3 m;
+    m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
+    return m;
+}
+
+// Rotation vector -> quaternion (exact, safe near zero).
+inline Quat quat_exp(const Vec3 &rv)
+{
+    const double a = rv.norm();
+    if (a < 1e-8) {
+        Quat q(1.0, 0.5 * rv.x(), 0.5 * rv.y(), 0.5 * rv.z());
+        return q.normalized();
+    }
+    const double s = std::sin(0.5 * a) / a;
+    return Quat(std::cos(0.5 * a), s * rv.x(), s * rv.y(), s * rv.z());
+}
+
+// Quaternion -> rotation vector, taking the sign with w >= 0 (shortest rotation).
+inline Vec3 quat_log(const Quat &q_in)
+{
+    Quat q = q_in.w() < 0 ? Quat(-q_in.w(), -q_in.x(), -q_in.y(), -q_in.z()) : q_in;
+    const Vec3 u(q.x(), q.y(), q.z());
+    const double s = u.norm();
+    if (s < 1e-12)
+        return 2.0 * u;
+    return 2.0 * std::atan2(s, q.w()) / s * u;
+}
+
+// Heading of the body x axis, rad, counter-clockwise from east (ENU yaw).
+inline double yaw_of(const Quat &q)
+{
+    const Mat3 c = q.toRotationMatrix();
+    return std::atan2(c(1, 0), c(0, 0));
+}
+
+// C = Rz(yaw) * Ry(pitch) * Rx(roll), body FLU in site ENU.
+inline Quat quat_from_ypr(double yaw_rad, double pitch_rad, double roll_rad)
+{
+    return Quat(Eigen::AngleAxisd(yaw_rad, Vec3::UnitZ()) * Eigen::AngleAxisd(pitch_rad, Vec3::UnitY()) *
+                Eigen::AngleAxisd(roll_rad, Vec3::UnitX()));
+}
+
+inline double wrap_pi(double a)
+{
+    while (a > M_PI)
+        a -= 2 * M_PI;
+    while (a < -M_PI)
+        a += 2 * M_PI;
+    return a;
+}
+
+}  // namespace rigsync

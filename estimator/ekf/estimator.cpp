@@ -1,0 +1,368 @@
+// Estimator orchestration: start rule, split IMU intervals at aiding instants, history and re-propagation.
+#include "estimator.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace rigsync {
+
+Estimator::Estimator(const EstimatorConfig &cfg, const Rig &rig)
+    : cfg_(cfg), rig_(rig), earth_(earth_at(rig.origin.lat_deg, rig.origin.alt_m)), camera_(cfg_, rig_),
+      glrt_(cfg.glrt_window, cfg.glrt_accel_sigma_m_s2, cfg.glrt_gyro_sigma_rad_s, cfg.glrt_threshold)
+{
+    zupt_v_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.zupt_vertical_rate_hz));
+    zupt_f_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.zupt_full_rate_hz));
+    history_max_ = (size_t)std::ceil(cfg_.max_fix_latency_s * cfg_.imu_rate_hz) + 4;
+}
+
+void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov)
+{
+    const double nominal_dt = 1.0 / cfg_.imu_rate_hz;
+    double dt = nominal_dt;
+    if (have_imu_) {
+        if (in.t_ns <= t_last_imu_ns_) {
+            n_.imu_rejected++;  // not after the previous sample: out of order or duplicate
+            return;
+        }
+        dt = (in.t_ns - t_last_imu_ns_) * 1e-9;
+    }
+    if (!in.dtheta_rad.allFinite() || !in.dvel_m_s.allFinite()) {
+        n_.imu_rejected++;
+        return;
+    }
+    ImuInterval imu;
+    imu.t_ns = in.t_ns;
+    imu.dt_s = dt;
+    imu.dtheta_rad = in.dtheta_rad;
+    imu.dvel_m_s = in.dvel_m_s;
+    if (dt > 1.5 * nominal_dt) {
+        // samples lost: the increments cover one nominal interval; hold the rates over the gap
+        n_.imu_gaps++;
+        imu.dtheta_rad *= dt / nominal_dt;
+        imu.dvel_m_s *= dt / nominal_dt;
+    }
+    have_imu_ = true;
+    t_last_imu_ns_ = in.t_ns;
+    n_.imu_samples++;
+    const Vec3 gyro = in.dtheta_rad / nominal_dt, accel = in.dvel_m_s / nominal_dt;
+    const bool stationary = glrt_.add(gyro, accel);
+
+    if (!ekf_) {
+        const size_t nwin = std::max<size_t>(2, (size_t)std::lround(cfg_.still_window_s * cfg_.imu_rate_hz));
+        still_accel_.push_back(accel);
+        still_gyro_.push_back(gyro);
+        while (still_accel_.size() > nwin) {
+            still_accel_.pop_front();
+            still_gyro_.pop_front();
+        }
+        // a fix that came before the IMU reached it starts the filter now
+        if (!pending_.empty()) {
+            std::vector<Event> p;
+            p.swap(pending_);
+            for (auto &e : p) {
+                if (e.is_fix && !ekf_ && e.t_ns <= in.t_ns)
+                    start(e.fix, innov);
+                else if (!ekf_)
+                    pending_.push_back(e);
+            }
+        }
+        if (!ekf_)
+            return;
+        poses.push_back(pose_now(in.t_ns));
+        return;
+    }
+
+    Step s;
+    s.imu = imu;
+    s.index = step_index_++;
+    s.stationary = stationary;
+    s.mean_gyro_rad_s = glrt_.mean_gyro_rad_s();
+    // aiding whose instant falls inside this interval is applied there
+    const int64_t t0 = in.t_ns - (int64_t)std::llround(dt * 1e9);
+    std::vector<Event> later;
+    for (auto &e : pending_) {
+        if (e.t_ns <= in.t_ns)
+            s.events.push_back(e);
+        else
+            later.push_back(e);
+    }
+    pending_.swap(later);
+    for (auto &e : s.events)
+        if (e.t_ns <= t0)
+            e.t_ns = t0;  // (cannot happen for queued events; kept safe)
+    std::stable_sort(s.events.begin(), s.events.end(), [](const Event &a, const Event &b) { return a.t_ns < b.t_ns; });
+    ekf_->save(s.before);
+    run_step(s, innov);
+    history_.push_back(std::move(s));
+    while (history_.size() > history_max_)
+        history_.pop_front();
+    poses.push_back(pose_now(in.t_ns));
+}
+
+void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
+{
+    const int64_t t1 = s.imu.t_ns;
+    int64_t t_cur = t1 - (int64_t)std::llround(s.imu.dt_s * 1e9);
+    ImuInterval rest = s.imu;
+    for (auto &e : s.events) {
+        const int64_t span = t1 - t_cur;
+        if (span > 0 && e.t_ns > t_cur) {
+            const double a = std::min(1.0, (double)(e.t_ns - t_cur) / (double)span);
+            ImuInterval part = rest;
+            part.dt_s = rest.dt_s * a;
+            part.dtheta_rad = rest.dtheta_rad * a;
+            part.dvel_m_s = rest.dvel_m_s * a;
+            ekf_->propagate(part);
+            rest.dt_s -= part.dt_s;
+            rest.dtheta_rad -= part.dtheta_rad;
+            rest.dvel_m_s -= part.dvel_m_s;
+            t_cur = e.t_ns;
+        }
+        apply_event(e, e.published ? scratch_ : innov);
+        e.published = true;
+    }
+    ekf_->propagate(rest);
+    scratch_.clear();
+    const bool replaying = &innov == &scratch_;
+    std::vector<InnovationRecord> &zout = replaying ? scratch_ : innov;
+    if (cfg_.zupt_full_enabled && s.stationary && s.index % zupt_f_every_ == 0) {
+        if (zupt_full_apply(*ekf_, cfg_, earth_, t1, s.mean_gyro_rad_s, zout))
+            last_zupt_full_ns_ = t1;
+    } else if (cfg_.zupt_vertical_enabled && s.index % zupt_v_every_ == 0) {
+        zupt_vertical_apply(*ekf_, cfg_, t1, zout);
+    }
+    scratch_.clear();
+}
+
+void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
+{
+    const bool first = !e.published;
+    if (e.is_fix) {
+        if (!first && e.did_reset) {
+            ekf_->x.p_m = e.fix.p_body_m;  // repeat the reset this fix caused the first time
+            ekf_->reset_block(Block::pos, e.fix.cov_p_m2);
+            return;
+        }
+        const size_t before = innov.size();
+        const bool used = camera_.apply(*ekf_, e.fix, innov);
+        if (first) {
+            n_.fixes_accepted += used;
+            n_.fixes_rejected += !used;
+            if (used)
+                last_fix_accept_ns_ = std::max(last_fix_accept_ns_, e.fix.t_ns);
+            if (innov.size() > before && innov[before].reason == "reset") {
+                e.did_reset = true;
+                n_.resets++;
+            }
+        }
+    } else {
+        ins_apply(*ekf_, cfg_, e.ins, innov);
+    }
+}
+
+void Estimator::queue_event(Event e, std::vector<InnovationRecord> &innov)
+{
+    if (e.t_ns > t_last_imu_ns_) {
+        pending_.push_back(e);
+        return;
+    }
+    // late: find the interval (t_prev, t] holding the instant, restore it and re-propagate to now
+    size_t k = history_.size();
+    for (size_t i = history_.size(); i-- > 0;) {
+        const Step &s = history_[i];
+        const int64_t t0 = s.imu.t_ns - (int64_t)std::llround(s.imu.dt_s * 1e9);
+        if (e.t_ns > t0 && e.t_ns <= s.imu.t_ns) {
+            k = i;
+            break;
+        }
+    }
+    const double age_s = (t_last_imu_ns_ - e.t_ns) * 1e-9;
+    if (k == history_.size() || age_s > cfg_.max_fix_latency_s) {
+        if (e.is_fix) {
+            n_.fixes_stale++;
+            InnovationRecord r;
+            r.t_ns = e.t_ns;
+            r.source = "camera";
+            r.reason = "stale";
+            innov.push_back(r);
+        }
+        return;
+    }
+    if (e.is_fix)
+        n_.fixes_late++;
+    Step &sk = history_[k];
+    sk.events.push_back(e);
+    std::stable_sort(sk.events.begin(), sk.events.end(),
+                     [](const Event &a, const Event &b) { return a.t_ns < b.t_ns; });
+    ekf_->restore(sk.before);
+    for (size_t j = k; j < history_.size(); j++) {
+        if (j > k)
+            ekf_->save(history_[j].before);
+        // only the new event reports; everything else was reported the first time
+        bool has_new = false;
+        for (const auto &ev : history_[j].events)
+            has_new = has_new || !ev.published;
+        run_step(history_[j], has_new ? innov : scratch_);
+        n_.repropagated_steps++;
+    }
+}
+
+void Estimator::on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov)
+{
+    n_.fixes++;
+    if (!fix.p_body_m.allFinite() || !fix.cov_p_m2.allFinite()) {
+        InnovationRecord r;
+        r.t_ns = fix.t_ns;
+        r.source = "camera";
+        r.reason = "invalid";
+        innov.push_back(r);
+        n_.fixes_rejected++;
+        return;
+    }
+    if (!cfg_.camera_enabled)
+        return;
+    if (!camera_.median_ok(fix)) {
+        InnovationRecord r;
+        r.t_ns = fix.t_ns;
+        r.source = "camera";
+        r.dim = 3;
+        r.reason = "median";
+        innov.push_back(r);
+        n_.fixes_rejected++;
+        return;
+    }
+    if (!ekf_) {
+        if (!have_imu_ || fix.t_ns > t_last_imu_ns_) {
+            Event e;
+            e.fix = fix;
+            e.t_ns = fix.t_ns;
+            pending_.push_back(e);  // start when the IMU has reached the fix
+            return;
+        }
+        start(fix, innov);
+        return;
+    }
+    Event e;
+    e.is_fix = true;
+    e.fix = fix;
+    e.t_ns = fix.t_ns;
+    queue_event(e, innov);
+}
+
+void Estimator::on_ins(const InsInput &ins, std::vector<InnovationRecord> &innov)
+{
+    if (!ins.valid)
+        return;
+    have_ins_ = true;
+    last_ins_ = ins;
+    if (!ekf_ || !(cfg_.ins_heading_enabled || cfg_.ins_attitude_enabled))
+        return;
+    Event e;
+    e.is_fix = false;
+    e.ins = ins;
+    e.t_ns = ins.t_ns;
+    queue_event(e, innov);
+}
+
+void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
+{
+    const double d = M_PI / 180.0;
+    ekf_ = ekf_create(cfg_.layout(), earth_, cfg_.process_noise());
+    Ekf &f = *ekf_;
+    // the still window: mean and spread of specific force and rate
+    Vec3 ma = Vec3::Zero(), mg = Vec3::Zero();
+    for (size_t i = 0; i < still_accel_.size(); i++) {
+        ma += still_accel_[i];
+        mg += still_gyro_[i];
+    }
+    const double n = (double)std::max<size_t>(1, still_accel_.size());
+    ma /= n;
+    mg /= n;
+    double va = 0, vg = 0;
+    for (size_t i = 0; i < still_accel_.size(); i++) {
+        va += (still_accel_[i] - ma).squaredNorm();
+        vg += (still_gyro_[i] - mg).squaredNorm();
+    }
+    const bool still = still_accel_.size() >= 2 && std::sqrt(va / n / 3) < cfg_.still_accel_std_m_s2 &&
+                       std::sqrt(vg / n / 3) < cfg_.still_gyro_std_rad_s;
+
+    // level from the accelerometers (the specific force points up when still)
+    double roll = std::atan2(ma.y(), ma.z());
+    double pitch = std::atan2(-ma.x(), std::sqrt(ma.y() * ma.y() + ma.z() * ma.z()));
+    double tilt_sigma = cfg_.init_tilt_sigma_deg * d;
+    if (!still && fix.has_attitude) {
+        const Mat3 c = fix.q_site_from_body.toRotationMatrix();
+        pitch = std::asin(std::max(-1.0, std::min(1.0, -c(2, 0))));
+        roll = std::atan2(c(2, 1), c(2, 2));
+    } else if (!still) {
+        tilt_sigma *= 3.0;
+    }
+    double yaw = 0.0, yaw_sigma = cfg_.init_heading_sigma_unknown_deg * d;
+    if (fix.has_attitude) {
+        yaw = yaw_of(fix.q_site_from_body);
+        yaw_sigma = cfg_.init_heading_sigma_deg * d;
+    } else if (have_ins_) {
+        yaw = yaw_of(last_ins_.q_site_from_body());
+        yaw_sigma = cfg_.init_heading_sigma_deg * d;
+    }
+    f.x.q_site_from_body = quat_from_ypr(yaw, pitch, roll);
+    f.x.p_m = fix.p_body_m;
+    f.x.v_m_s.setZero();
+    const double vs = still ? 0.02 : cfg_.init_vel_sigma_m_s;
+    const double lag_s = std::max(0.0, (t_last_imu_ns_ - fix.t_ns) * 1e-9);
+    Mat3 pc = 0.5 * (fix.cov_p_m2 + fix.cov_p_m2.transpose());
+    if (pc.trace() <= 0)
+        pc = Mat3::Identity() * 0.05 * 0.05;
+    pc += Mat3::Identity() * (vs * lag_s) * (vs * lag_s);
+    f.reset_block(Block::pos, pc);
+    f.reset_block(Block::vel, Mat3::Identity() * vs * vs);
+    f.reset_block(Block::att, Vec3(tilt_sigma * tilt_sigma, tilt_sigma * tilt_sigma, yaw_sigma * yaw_sigma).asDiagonal());
+    const double ba = cfg_.accel_bias_turn_on_mg * 1e-3 * 9.80665;
+    f.reset_block(Block::accel_bias, Mat3::Identity() * ba * ba);
+    double bg = cfg_.gyro_bias_turn_on_deg_h * d / 3600.0;
+    if (still && cfg_.gyro_bias_from_still) {
+        const Vec3 w_ie_body = f.x.q_site_from_body.toRotationMatrix().transpose() * earth_.omega_ie_site_rad_s;
+        f.x.gyro_bias_rad_s = mg - w_ie_body;
+        const double window_s = n / cfg_.imu_rate_hz;
+        const double arw = cfg_.process_noise().arw_rad_sqrt_s;
+        bg = std::min(bg, 2.0 * arw / std::sqrt(window_s) + cfg_.process_noise().gyro_bias_sigma_rad_s);
+    }
+    f.reset_block(Block::gyro_bias, Mat3::Identity() * bg * bg);
+    const double sc = cfg_.scale_turn_on_ppm * 1e-6;
+    f.reset_block(Block::accel_scale, Mat3::Identity() * sc * sc);
+    f.reset_block(Block::gyro_scale, Mat3::Identity() * sc * sc);
+    const double mis = cfg_.cam_misalign_sigma_deg * d;
+    f.reset_block(Block::cam_misalign, Mat3::Identity() * mis * mis);
+    last_fix_accept_ns_ = fix.t_ns;
+    n_.fixes_accepted++;
+    InnovationRecord r;
+    r.t_ns = fix.t_ns;
+    r.source = "camera";
+    r.dim = 3;
+    r.accepted = true;
+    r.reason = "start";
+    innov.push_back(r);
+}
+
+PoseRecord Estimator::pose_now(int64_t t_ns) const
+{
+    PoseRecord p;
+    p.t_ns = t_ns;
+    p.x = ekf_->x;
+    p.cov_p_m2 = ekf_->cov(Block::pos, Block::pos);
+    p.cov_v_m2_s2 = ekf_->cov(Block::vel, Block::vel);
+    p.cov_att_rad2 = ekf_->cov(Block::att, Block::att);
+    p.since_fix_s = std::max(0.0, (t_ns - last_fix_accept_ns_) * 1e-9);
+    p.horiz_err_2sigma_m = 2.0 * std::sqrt(std::max(0.0, p.cov_p_m2(0, 0) + p.cov_p_m2(1, 1)));
+    const bool finite = ekf_->covariance_finite() && p.x.p_m.allFinite();
+    p.reliable = finite && p.horiz_err_2sigma_m <= cfg_.tolerance_m;
+    if (p.since_fix_s <= cfg_.camera_aiding_hold_s)
+        p.aiding = Aiding::camera;
+    else if ((t_ns - last_zupt_full_ns_) * 1e-9 <= 0.5)
+        p.aiding = Aiding::zupt;
+    else
+        p.aiding = Aiding::inertial;
+    return p;
+}
+
+}  // namespace rigsync

@@ -1,0 +1,98 @@
+// The estimator: start-up, IMU-driven propagation, aiding at each measurement's own instant, late-fix history.
+#pragma once
+
+#include <deque>
+#include <memory>
+#include <vector>
+
+#include "aid_camera.hpp"
+#include "aid_ins.hpp"
+#include "aid_zupt.hpp"
+#include "ekf_config.hpp"
+#include "rig.hpp"
+
+namespace rigsync {
+
+struct ImuInput {
+    int64_t t_ns = 0;                 // sample instant (end of its interval)
+    Vec3 dtheta_rad = Vec3::Zero();   // delta-angle over the sample interval, body
+    Vec3 dvel_m_s = Vec3::Zero();     // delta-velocity over the sample interval, body
+};
+
+enum class Aiding : int { inertial = 0, camera = 1, zupt = 2 };
+
+struct PoseRecord {
+    int64_t t_ns = 0;
+    NominalState x;
+    Mat3 cov_p_m2, cov_v_m2_s2, cov_att_rad2;
+    Aiding aiding = Aiding::inertial;
+    bool reliable = false;
+    double since_fix_s = 0.0;
+    double horiz_err_2sigma_m = 0.0;  // 2 * sqrt(P_ee + P_nn) (2DRMS)
+};
+
+struct EstimatorCounters {
+    int64_t imu_samples = 0, imu_rejected = 0, imu_gaps = 0;
+    int64_t fixes = 0, fixes_accepted = 0, fixes_rejected = 0, fixes_late = 0, fixes_stale = 0;
+    int64_t repropagated_steps = 0, resets = 0;
+};
+
+class Estimator {
+public:
+    Estimator(const EstimatorConfig &cfg, const Rig &rig);
+    // One IMU sample: propagate (applying queued aiding at its instant), ZUPTs, then one pose.
+    void on_imu(const ImuInput &imu, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov);
+    // A camera fix; applied at fix.t_ns: now, when the IMU reaches it, or by re-propagation when late.
+    void on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov);
+    void on_ins(const InsInput &ins, std::vector<InnovationRecord> &innov);
+    bool started() const { return ekf_ != nullptr; }
+    const EstimatorCounters &counters() const { return n_; }
+    const Ekf *ekf() const { return ekf_.get(); }
+
+private:
+    struct Event {
+        bool is_fix = true;
+        FixInput fix;
+        InsInput ins;
+        int64_t t_ns = 0;
+        bool published = false;   // records already reported (re-propagation does not report again)
+        bool did_reset = false;
+    };
+    struct Step {
+        ImuInterval imu;
+        int64_t index = 0;
+        bool stationary = false;
+        Vec3 mean_gyro_rad_s = Vec3::Zero();
+        EkfSnapshot before;       // the filter at the start of the interval
+        std::vector<Event> events;
+    };
+
+    void start(const FixInput &fix, std::vector<InnovationRecord> &innov);
+    void run_step(Step &s, std::vector<InnovationRecord> &innov);
+    void apply_event(Event &e, std::vector<InnovationRecord> &innov);
+    void queue_event(Event e, std::vector<InnovationRecord> &innov);
+    PoseRecord pose_now(int64_t t_ns) const;
+
+    EstimatorConfig cfg_;
+    Rig rig_;
+    EarthModel earth_;
+    std::unique_ptr<Ekf> ekf_;
+    CameraAid camera_;
+    GlrtDetector glrt_;
+    std::deque<Step> history_;
+    std::vector<Event> pending_;      // aiding ahead of the newest IMU sample
+    std::deque<Vec3> still_accel_, still_gyro_;
+    int64_t t_last_imu_ns_ = 0;
+    bool have_imu_ = false;
+    int64_t step_index_ = 0;
+    int zupt_v_every_ = 20, zupt_f_every_ = 20;
+    size_t history_max_ = 120;
+    bool have_ins_ = false;
+    InsInput last_ins_;
+    int64_t last_fix_accept_ns_ = 0;
+    int64_t last_zupt_full_ns_ = INT64_MIN / 2;
+    EstimatorCounters n_;
+    std::vector<InnovationRecord> scratch_;
+};
+
+}  // namespace rigsync

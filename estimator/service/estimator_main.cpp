@@ -1,0 +1,302 @@
+// rigsync-estimator: the EKF service, live on LCM or offline on a log (--replay), deterministic.
+#include <lcm/lcm-cpp.hpp>
+#include <rigsync/health_t.hpp>
+
+#include <poll.h>
+#include <signal.h>
+#include <time.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <string>
+
+#include "estimator_lcm.hpp"
+
+using namespace rigsync;
+
+namespace {
+
+volatile sig_atomic_t g_stop = 0;
+void on_signal(int) { g_stop = 1; }
+
+struct Options {
+    std::string rig, config, lcm_url, replay, out;
+    std::string imu_ch = "IMU", fix_ch = "FIX", ins_ch = "INS", pose_ch = "POSE", innov_ch = "INNOVATION";
+    bool quiet = false;
+};
+
+void usage(FILE *f)
+{
+    fprintf(f,
+            "usage: rigsync-estimator --rig RIG.yaml [--config TUNING.yaml] [--lcm URL]\n"
+            "       rigsync-estimator --rig RIG.yaml [--config TUNING.yaml] --replay LOG [--out OUT.lcm]\n"
+            "options: --imu-channel IMU --fix-channel FIX --ins-channel INS --pose-channel POSE\n"
+            "         --innovation-channel INNOVATION --quiet\n"
+            "Live: subscribes to IMU, FIX, INS; publishes POSE (one per IMU sample after the start), INNOVATION\n"
+            "and HEALTH. Replay: runs a log as fast as possible; the same log gives the same OUT bit for bit.\n");
+}
+
+bool parse_args(int argc, char **argv, Options &o)
+{
+    for (int i = 1; i < argc; i++) {
+        const std::string a = argv[i];
+        auto val = [&](std::string &dst) {
+            if (i + 1 >= argc) {
+                fprintf(stderr, "rigsync-estimator: %s needs a value\n", a.c_str());
+                return false;
+            }
+            dst = argv[++i];
+            return true;
+        };
+        bool ok = true;
+        if (a == "--rig") ok = val(o.rig);
+        else if (a == "--config") ok = val(o.config);
+        else if (a == "--lcm") ok = val(o.lcm_url);
+        else if (a == "--replay") ok = val(o.replay);
+        else if (a == "--out") ok = val(o.out);
+        else if (a == "--imu-channel") ok = val(o.imu_ch);
+        else if (a == "--fix-channel") ok = val(o.fix_ch);
+        else if (a == "--ins-channel") ok = val(o.ins_ch);
+        else if (a == "--pose-channel") ok = val(o.pose_ch);
+        else if (a == "--innovation-channel") ok = val(o.innov_ch);
+        else if (a == "--quiet") o.quiet = true;
+        else if (a == "-h" || a == "--help") {
+            usage(stdout);
+            exit(0);
+        } else {
+            fprintf(stderr, "rigsync-estimator: unknown option '%s'\n", a.c_str());
+            usage(stderr);
+            return false;
+        }
+        if (!ok)
+            return false;
+    }
+    if (o.rig.empty()) {
+        fprintf(stderr, "rigsync-estimator: --rig RIG.yaml is required\n");
+        usage(stderr);
+        return false;
+    }
+    if (!o.out.empty() && o.replay.empty()) {
+        fprintf(stderr, "rigsync-estimator: --out needs --replay\n");
+        return false;
+    }
+    return true;
+}
+
+int64_t monotonic_ns()
+{
+    timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+// Feeds decoded messages to the estimator and hands out the encoded outputs.
+class Runner {
+public:
+    Runner(const EstimatorConfig &cfg, const Rig &rig, const Options &o) : cfg_(cfg), est_(cfg, rig), o_(o) {}
+
+    // Returns false when the channel is not an input or the message does not decode.
+    template <class Sink>
+    bool feed(const std::string &channel, const void *data, int len, Sink &&sink)
+    {
+        poses_.clear();
+        innov_.clear();
+        header_t src{};
+        if (channel == o_.imu_ch) {
+            imu_t m;
+            if (m.decode(data, 0, len) < 0)
+                return bad();
+            src = m.header;
+            last_sync_ = m.header.sync;
+            est_.on_imu(imu_from_lcm(m, cfg_.imu_rate_hz), poses_, innov_);
+        } else if (channel == o_.fix_ch) {
+            camera_fix_t m;
+            if (m.decode(data, 0, len) < 0)
+                return bad();
+            est_.on_fix(fix_from_lcm(m), innov_);
+        } else if (channel == o_.ins_ch) {
+            ins_t m;
+            if (m.decode(data, 0, len) < 0)
+                return bad();
+            est_.on_ins(ins_from_lcm(m), innov_);
+        } else {
+            return false;
+        }
+        for (const auto &r : innov_) {
+            innovation_t m = innovation_to_lcm(r, innov_seq_++, last_sync_);
+            sink(o_.innov_ch, m);
+        }
+        for (const auto &p : poses_) {
+            pose_t m = pose_to_lcm(p, src, pose_seq_++);
+            sink(o_.pose_ch, m);
+        }
+        return true;
+    }
+    const Estimator &estimator() const { return est_; }
+    int64_t decode_errors = 0, poses_out() const { return pose_seq_; }
+
+private:
+    bool bad()
+    {
+        decode_errors++;
+        return false;
+    }
+    EstimatorConfig cfg_;
+    Estimator est_;
+    const Options &o_;
+    std::vector<PoseRecord> poses_;
+    std::vector<InnovationRecord> innov_;
+    int64_t pose_seq_ = 0, innov_seq_ = 0;
+    int8_t last_sync_ = 0;
+};
+
+template <class T>
+std::vector<uint8_t> encode(const T &m)
+{
+    std::vector<uint8_t> buf((size_t)m.getEncodedSize());
+    m.encode(buf.data(), 0, (int)buf.size());
+    return buf;
+}
+
+int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
+{
+    lcm::LogFile in(o.replay, "r");
+    if (!in.good()) {
+        fprintf(stderr, "rigsync-estimator: %s: cannot open the log for reading\n", o.replay.c_str());
+        return 1;
+    }
+    std::unique_ptr<lcm::LogFile> out;
+    if (!o.out.empty()) {
+        out = std::make_unique<lcm::LogFile>(o.out, "w");
+        if (!out->good()) {
+            fprintf(stderr, "rigsync-estimator: %s: cannot open the output log for writing\n", o.out.c_str());
+            return 1;
+        }
+    }
+    Runner runner(cfg, rig, o);
+    int64_t events = 0, imu = 0;
+    int64_t t_first_us = -1, t_last_us = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    while (const lcm::LogEvent *ev = in.readNextEvent()) {
+        events++;
+        if (t_first_us < 0)
+            t_first_us = ev->timestamp;
+        t_last_us = ev->timestamp;
+        const int64_t stamp = ev->timestamp;
+        const bool is_imu = ev->channel == o.imu_ch;
+        auto sink = [&](const std::string &ch, const auto &m) {
+            if (!out)
+                return;
+            std::vector<uint8_t> buf = encode(m);
+            lcm::LogEvent oe;
+            oe.eventnum = 0;
+            oe.timestamp = stamp;  // the input event's stamp: output depends on the log only
+            oe.channel = ch;
+            oe.datalen = (int32_t)buf.size();
+            oe.data = buf.data();
+            out->writeEvent(&oe);
+        };
+        if (runner.feed(ev->channel, ev->data, ev->datalen, sink) && is_imu)
+            imu++;
+    }
+    const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const EstimatorCounters &n = runner.estimator().counters();
+    const double log_s = t_first_us < 0 ? 0.0 : (t_last_us - t_first_us) * 1e-6;
+    if (!o.quiet)
+        fprintf(stderr,
+                "rigsync-estimator: replay %s: %lld events, %lld IMU, %lld poses, fixes %lld (accepted %lld, "
+                "rejected %lld, late %lld, stale %lld), resets %lld, decode errors %lld; %.3f s for %.1f s of log "
+                "(%.0f IMU samples/s, %.0fx real time)\n",
+                o.replay.c_str(), (long long)events, (long long)imu, (long long)runner.poses_out(),
+                (long long)n.fixes, (long long)n.fixes_accepted, (long long)n.fixes_rejected,
+                (long long)n.fixes_late, (long long)n.fixes_stale, (long long)n.resets,
+                (long long)runner.decode_errors, wall_s, log_s, imu / std::max(wall_s, 1e-9),
+                log_s / std::max(wall_s, 1e-9));
+    return 0;
+}
+
+int run_live(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
+{
+    lcm::LCM lcm(o.lcm_url);
+    if (!lcm.good()) {
+        fprintf(stderr, "rigsync-estimator: cannot open LCM '%s'\n", o.lcm_url.c_str());
+        return 1;
+    }
+    Runner runner(cfg, rig, o);
+    struct Handler {
+        Runner *runner;
+        lcm::LCM *lcm;
+        void on(const lcm::ReceiveBuffer *rbuf, const std::string &channel)
+        {
+            runner->feed(channel, rbuf->data, (int)rbuf->data_size,
+                         [&](const std::string &ch, const auto &m) { lcm->publish(ch, &m); });
+        }
+    } h{&runner, &lcm};
+    lcm.subscribe(o.imu_ch, &Handler::on, &h);
+    lcm.subscribe(o.fix_ch, &Handler::on, &h);
+    lcm.subscribe(o.ins_ch, &Handler::on, &h);
+    signal(SIGINT, on_signal);
+    signal(SIGTERM, on_signal);
+    if (!o.quiet)
+        fprintf(stderr, "rigsync-estimator: live on %s (%s, %s, %s -> %s, %s)\n",
+                o.lcm_url.empty() ? "default LCM" : o.lcm_url.c_str(), o.imu_ch.c_str(), o.fix_ch.c_str(),
+                o.ins_ch.c_str(), o.pose_ch.c_str(), o.innov_ch.c_str());
+    int64_t next_health_ns = monotonic_ns();
+    int64_t hseq = 0;
+    const int fd = lcm.getFileno();
+    while (!g_stop) {
+        pollfd p{fd, POLLIN, 0};
+        const int r = poll(&p, 1, 100);
+        if (r > 0 && (p.revents & POLLIN))
+            lcm.handle();
+        const int64_t now = monotonic_ns();
+        if (now >= next_health_ns) {
+            next_health_ns = now + 1000000000LL;
+            const EstimatorCounters &n = runner.estimator().counters();
+            health_t hm;
+            hm.header = header_t{};
+            hm.header.t_ns = now;
+            hm.header.t_host_ns = now;
+            hm.header.seq = hseq++;
+            hm.service = "rigsync-estimator";
+            hm.channel = o.pose_ch;
+            hm.device = o.imu_ch + "+" + o.fix_ch;
+            hm.connected = n.imu_samples > 0;
+            hm.samples = runner.poses_out();
+            hm.bytes = 0;
+            hm.checksum_errors = 0;
+            hm.resyncs = 0;
+            hm.dropped = n.imu_gaps;
+            hm.reconnects = 0;
+            hm.errors = runner.decode_errors + n.imu_rejected;
+            hm.skipped = n.fixes_stale;
+            hm.sync = 0;
+            hm.clock_skew_ppm = 0;
+            hm.clock_residual_ns = 0;
+            hm.status = runner.estimator().started() ? "running" : "waiting for the first fix";
+            hm.extra_names = {"fixes", "fixes_accepted", "fixes_rejected", "fixes_late", "resets"};
+            hm.extra_values = {n.fixes, n.fixes_accepted, n.fixes_rejected, n.fixes_late, n.resets};
+            hm.nextra = (int32_t)hm.extra_names.size();
+            lcm.publish("HEALTH", &hm);
+        }
+    }
+    return 0;
+}
+
+}  // namespace
+
+int main(int argc, char **argv)
+{
+    Options o;
+    if (!parse_args(argc, argv, o))
+        return 2;
+    try {
+        const Rig rig = rig_load(o.rig);
+        const EstimatorConfig cfg = o.config.empty() ? EstimatorConfig() : config_load(o.config);
+        return o.replay.empty() ? run_live(cfg, rig, o) : run_replay(cfg, rig, o);
+    } catch (const RigError &e) {
+        fprintf(stderr, "rigsync-estimator: %s\n", e.what());
+        return 2;
+    }
+}
