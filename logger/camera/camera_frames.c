@@ -1,0 +1,80 @@
+/* camera_frames: frame-id gap counting, trigger matching and Mono12Packed unpacking for rigsync-camera. */
+#include "camera_frames.h"
+
+#include <stddef.h>
+#include <string.h>
+
+void camera_frame_ids_reset(camera_frame_ids_t *f)
+{
+    f->started = 0;
+    f->last_id = 0;
+}
+
+int64_t camera_frame_ids_update(camera_frame_ids_t *f, uint64_t frame_id)
+{
+    if (!f->started) {
+        f->started = 1;
+        f->last_id = frame_id;
+        return 0;
+    }
+    uint64_t last = f->last_id;
+    int64_t gap;
+    if (last >= 1 && last <= 65535 && frame_id >= 1 && frame_id <= 65535) {
+        /* 16-bit ids in 1..65535: steps are taken modulo 65535 */
+        int64_t step = ((int64_t)frame_id - (int64_t)last + 65535) % 65535;
+        if (step == 0 || step > 32767) {
+            f->duplicates++;
+            if (step > 32767)   /* well behind: treat as a restart of the sequence */
+                f->last_id = frame_id;
+            return -1;
+        }
+        gap = step - 1;
+    } else {
+        if (frame_id <= last) {
+            f->duplicates++;
+            f->last_id = frame_id;
+            return -1;
+        }
+        gap = (int64_t)(frame_id - last - 1);
+    }
+    f->last_id = frame_id;
+    f->missing += gap;
+    return gap;
+}
+
+void camera_triggers_add(camera_triggers_t *t, const camera_trigger_t *trig)
+{
+    t->ring[t->n % CAMERA_TRIGGERS_KEPT] = *trig;
+    t->n++;
+}
+
+int camera_triggers_match(const camera_triggers_t *t, int64_t t_exposure_start_ns, int64_t tolerance_ns,
+                          camera_trigger_t *out)
+{
+    int64_t kept = t->n < CAMERA_TRIGGERS_KEPT ? t->n : CAMERA_TRIGGERS_KEPT;
+    int64_t best_err = -1;
+    for (int64_t i = 0; i < kept; i++) {
+        const camera_trigger_t *c = &t->ring[i];
+        int64_t err = c->t_ns - t_exposure_start_ns;
+        if (err < 0)
+            err = -err;
+        if (err <= tolerance_ns && (best_err < 0 || err < best_err)) {
+            best_err = err;
+            *out = *c;
+        }
+    }
+    return best_err >= 0;
+}
+
+size_t camera_unpack_mono12packed(const uint8_t *in, size_t in_len, uint16_t *out, size_t npix)
+{
+    size_t n = 0;
+    for (size_t i = 0; i + 2 < in_len && n + 1 < npix + 1; i += 3) {
+        uint8_t b0 = in[i], b1 = in[i + 1], b2 = in[i + 2];
+        if (n < npix)
+            out[n++] = (uint16_t)((b0 << 4) | (b1 & 0x0f));
+        if (n < npix)
+            out[n++] = (uint16_t)((b2 << 4) | (b1 >> 4));
+    }
+    return n;
+}

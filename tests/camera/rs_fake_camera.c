@@ -1,0 +1,348 @@
+/* rs_fake_camera: a GigE Vision fake camera (libaravis ArvGvFakeCamera) whose frames and timestamps the tests know. */
+/*
+ * Every frame carries a counter burnt into its pixels and a camera timestamp
+ * this program sets from its own simulated tick clock, and one line per frame
+ * goes to the truth file so that tests can check pixels and times exactly:
+ *
+ *   pixel (x, y) of frame n = (x + 3 * y + 7 * n) & 0xff  (Mono8; other formats: the same bytes)
+ *   bytes 0..7 of row 0      = n, little-endian uint64 (overwrites the pattern there)
+ *
+ * The camera clock: ticks at 1 GHz nominal (the Manta's PTP models), running
+ * skew_ppm fast against the host CLOCK_MONOTONIC, from tick_offset at start;
+ * the timestamp is latched at the START of exposure like the Manta's, and the
+ * exposure ends when the frame has been filled (read out), right before it is sent.
+ * Truth line: counter frame_id t_dev_ticks t_exposure_start_mono_ns exposure_us width height
+ *
+ * Packet loss and resend: Aravis' fake drops packets on request (gvsp-lost-ratio) but ignores
+ * PACKETRESEND_CMD. This program interposes glib's g_socket_send_to and g_socket_receive_message
+ * (calls from libaravis bind to the executable's definitions first): it keeps the GVSP packets of the
+ * last frames, drops each packet (first sends and resends alike) with the probability asked for, and
+ * answers resend requests from that cache, as a real camera does.
+ */
+#define _GNU_SOURCE
+#include <arv.h>
+
+#include <dlfcn.h>
+#include <pthread.h>
+
+#include <errno.h>
+#include <getopt.h>
+#include <signal.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+typedef struct fake_state {
+    uint64_t counter;         /* frames filled so far */
+    double skew_ppm;          /* camera clock rate error against host, ppm */
+    int64_t tick_offset;      /* camera ticks at t0 */
+    int64_t t0_mono_ns;       /* host CLOCK_MONOTONIC at start */
+    FILE *truth;
+} fake_state_t;
+
+static volatile sig_atomic_t fake_stop = 0;
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    fake_stop = 1;
+}
+
+static int64_t mono_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, guint32 gain, ArvPixelFormat pixel_format)
+{
+    fake_state_t *st = data;
+    (void)gain;
+    uint64_t n = st->counter++;
+    size_t size = 0;
+    /* the size Aravis reports is what was received so far (0 here): the buffer holds the whole payload */
+    uint8_t *p = (uint8_t *)arv_buffer_get_data(buffer, &size);
+    gint width = arv_buffer_get_image_width(buffer);
+    gint height = arv_buffer_get_image_height(buffer);
+    if (!p || width <= 0 || height <= 0)
+        return;
+    size_t stride = ((size_t)width * ARV_PIXEL_FORMAT_BIT_PER_PIXEL(pixel_format) + 7) / 8;
+    size = stride * (size_t)height;
+    for (gint y = 0; y < height; y++) {
+        uint8_t *row = p + (size_t)y * stride;
+        uint8_t base = (uint8_t)(3 * y + 7 * n);
+        for (size_t x = 0; x < stride; x++)
+            row[x] = (uint8_t)(base + x);
+    }
+    if (size >= 8)
+        for (int i = 0; i < 8; i++)
+            p[i] = (uint8_t)(n >> (8 * i));
+    /* the readout (filling) is done: the exposure ends now and the leader leaves right after */
+    int64_t t_end = mono_ns();
+    int64_t t_start = t_end - (int64_t)exposure_time_us * 1000;
+    double dt = (double)(t_start - st->t0_mono_ns);
+    int64_t ticks = st->tick_offset + (int64_t)(dt * (1.0 + st->skew_ppm * 1e-6));
+    arv_buffer_set_timestamp(buffer, (guint64)ticks);
+    if (st->truth) {
+        fprintf(st->truth, "%llu %llu %lld %lld %u %d %d\n", (unsigned long long)n,
+                (unsigned long long)arv_buffer_get_frame_id(buffer), (long long)ticks, (long long)t_start,
+                exposure_time_us, width, height);
+        fflush(st->truth);
+    }
+}
+
+
+/* ---- GVSP loss and resend (see the top of the file) ---- */
+
+#define RESEND_FRAMES 4
+#define RESEND_MAX_PACKETS 65536
+#define RS_GVBS_SCP0_PORT 0x0d00   /* GigE Vision bootstrap: stream channel 0 host port (low 16 bits) */ 
+
+typedef struct resend_frame {
+    int used;
+    uint16_t block_id;
+    uint8_t *bytes;
+    size_t len, cap;
+    uint32_t *off;   /* RESEND_MAX_PACKETS entries: offset+1 of each packet in bytes, 0 = not kept */
+    uint16_t *plen;
+} resend_frame_t;
+
+static struct {
+    pthread_mutex_t lock;
+    double loss;                 /* probability a GVSP packet is dropped */
+    uint64_t rng;
+    int stream_port;             /* GVSP destination port (from the SCP register) */
+    ArvFakeCamera *camera;
+    GSocket *gvsp_socket;
+    GSocketAddress *stream_address;
+    resend_frame_t frames[RESEND_FRAMES];
+    int next;
+    uint64_t dropped, resent, resend_requests;
+} rs = {.lock = PTHREAD_MUTEX_INITIALIZER, .rng = 0x9E3779B97F4A7C15ULL};
+
+typedef gssize (*send_to_fn)(GSocket *, GSocketAddress *, const gchar *, gsize, GCancellable *, GError **);
+typedef gssize (*recv_msg_fn)(GSocket *, GSocketAddress **, GInputVector *, gint, GSocketControlMessage ***, gint *,
+                              gint *, GCancellable *, GError **);
+
+static double rs_uniform(void)
+{
+    rs.rng ^= rs.rng >> 12;
+    rs.rng ^= rs.rng << 25;
+    rs.rng ^= rs.rng >> 27;
+    return (double)((rs.rng * 2685821657736338717ULL) >> 11) / 9007199254740992.0;
+}
+
+static send_to_fn real_send_to(void)
+{
+    static send_to_fn fn;
+    if (!fn)
+        fn = (send_to_fn)dlsym(RTLD_NEXT, "g_socket_send_to");
+    return fn;
+}
+
+static resend_frame_t *resend_frame_for(uint16_t block_id, int create)
+{
+    for (int i = 0; i < RESEND_FRAMES; i++)
+        if (rs.frames[i].used && rs.frames[i].block_id == block_id)
+            return &rs.frames[i];
+    if (!create)
+        return NULL;
+    resend_frame_t *f = &rs.frames[rs.next];
+    rs.next = (rs.next + 1) % RESEND_FRAMES;
+    if (!f->off) {
+        f->off = calloc(RESEND_MAX_PACKETS, sizeof(*f->off));
+        f->plen = calloc(RESEND_MAX_PACKETS, sizeof(*f->plen));
+    } else {
+        memset(f->off, 0, RESEND_MAX_PACKETS * sizeof(*f->off));
+    }
+    f->used = 1;
+    f->block_id = block_id;
+    f->len = 0;
+    return f;
+}
+
+static void resend_keep(const uint8_t *pkt, size_t len)
+{
+    uint16_t block_id = (uint16_t)((pkt[2] << 8) | pkt[3]);
+    uint32_t packet_id = ((uint32_t)pkt[5] << 16) | ((uint32_t)pkt[6] << 8) | pkt[7];
+    if (packet_id >= RESEND_MAX_PACKETS || len > 65535)
+        return;
+    resend_frame_t *f = resend_frame_for(block_id, 1);
+    if (!f->off || !f->plen)
+        return;
+    if (f->len + len > f->cap) {
+        size_t cap = f->cap ? f->cap * 2 : (size_t)8 << 20;
+        while (cap < f->len + len)
+            cap *= 2;
+        uint8_t *nb = realloc(f->bytes, cap);
+        if (!nb)
+            return;
+        f->bytes = nb;
+        f->cap = cap;
+    }
+    memcpy(f->bytes + f->len, pkt, len);
+    f->off[packet_id] = (uint32_t)(f->len + 1);
+    f->plen[packet_id] = (uint16_t)len;
+    f->len += len;
+}
+
+static int is_gvsp_to_stream(GSocketAddress *address, const gchar *buffer, gsize size)
+{
+    if (!rs.camera || size < 8 || !G_IS_INET_SOCKET_ADDRESS(address))
+        return 0;
+    guint32 port = 0;
+    arv_fake_camera_read_register(rs.camera, RS_GVBS_SCP0_PORT, &port);
+    rs.stream_port = (int)(port & 0xffff);
+    if (g_inet_socket_address_get_port(G_INET_SOCKET_ADDRESS(address)) != rs.stream_port)
+        return 0;
+    uint8_t content = (uint8_t)buffer[4] & 0x7f;
+    return content >= 1 && content <= 3;
+}
+
+gssize g_socket_send_to(GSocket *socket, GSocketAddress *address, const gchar *buffer, gsize size,
+                        GCancellable *cancellable, GError **error)
+{
+    if (is_gvsp_to_stream(address, buffer, size)) {
+        pthread_mutex_lock(&rs.lock);
+        if (rs.gvsp_socket != socket) {
+            rs.gvsp_socket = socket;
+            if (rs.stream_address)
+                g_object_unref(rs.stream_address);
+            rs.stream_address = g_object_ref(address);
+        }
+        resend_keep((const uint8_t *)buffer, size);
+        int drop = rs.loss > 0 && rs_uniform() < rs.loss;
+        if (drop)
+            rs.dropped++;
+        pthread_mutex_unlock(&rs.lock);
+        if (drop)
+            return (gssize)size;  /* lost on the wire */
+    }
+    return real_send_to()(socket, address, buffer, size, cancellable, error);
+}
+
+/* a GVCP PACKETRESEND_CMD: key 0x42, command 0x0040; block id, first and last packet id */
+static void handle_resend(const uint8_t *p, gssize n)
+{
+    if (n < 20 || p[0] != 0x42 || ((p[2] << 8) | p[3]) != 0x0040)
+        return;
+    uint16_t block_id = (uint16_t)((p[10] << 8) | p[11]);
+    uint32_t first = ((uint32_t)p[13] << 16) | ((uint32_t)p[14] << 8) | p[15];
+    uint32_t last = ((uint32_t)p[17] << 16) | ((uint32_t)p[18] << 8) | p[19];
+    pthread_mutex_lock(&rs.lock);
+    rs.resend_requests++;
+    resend_frame_t *f = resend_frame_for(block_id, 0);
+    GSocket *sock = rs.gvsp_socket;
+    GSocketAddress *addr = rs.stream_address;
+    for (uint32_t id = first; f && sock && addr && id <= last && id < RESEND_MAX_PACKETS; id++) {
+        if (!f->off[id])
+            continue;
+        if (rs.loss > 0 && rs_uniform() < rs.loss) {
+            rs.dropped++;
+            continue;
+        }
+        real_send_to()(sock, addr, (const gchar *)(f->bytes + f->off[id] - 1), f->plen[id], NULL, NULL);
+        rs.resent++;
+    }
+    pthread_mutex_unlock(&rs.lock);
+}
+
+gssize g_socket_receive_message(GSocket *socket, GSocketAddress **address, GInputVector *vectors, gint num_vectors,
+                                GSocketControlMessage ***messages, gint *num_messages, gint *flags,
+                                GCancellable *cancellable, GError **error)
+{
+    static recv_msg_fn fn;
+    if (!fn)
+        fn = (recv_msg_fn)dlsym(RTLD_NEXT, "g_socket_receive_message");
+    gssize n = fn(socket, address, vectors, num_vectors, messages, num_messages, flags, cancellable, error);
+    if (n > 0 && num_vectors > 0 && vectors[0].size >= (gsize)n)
+        handle_resend(vectors[0].buffer, n);
+    return n;
+}
+
+static void usage(FILE *f)
+{
+    fprintf(f, "usage: rs_fake_camera [--interface ADDR] [--serial S] [--sensor WxH] [--loss-permille N]\n"
+               "                      [--skew-ppm P] [--tick-offset T] [--truth FILE]\n"
+               "A GigE Vision fake camera (Aravis-Fake-<serial>) serving counter frames with known timestamps.\n");
+}
+
+int main(int argc, char **argv)
+{
+    const char *iface = "127.0.0.1", *serial = "RS01", *truth_path = NULL;
+    int sensor_w = 2452, sensor_h = 2056;
+    double loss = 0.0;
+    fake_state_t st = {.skew_ppm = 40.0, .tick_offset = 1000000000000LL};
+    static const struct option opts[] = {
+        {"interface", required_argument, NULL, 'i'}, {"serial", required_argument, NULL, 's'},
+        {"sensor", required_argument, NULL, 'S'},    {"loss-permille", required_argument, NULL, 'r'},
+        {"skew-ppm", required_argument, NULL, 'k'},  {"tick-offset", required_argument, NULL, 'o'},
+        {"truth", required_argument, NULL, 't'},     {"help", no_argument, NULL, 'h'},
+        {NULL, 0, NULL, 0}};
+    int c;
+    while ((c = getopt_long(argc, argv, "i:s:r:h", opts, NULL)) != -1) {
+        switch (c) {
+        case 'i': iface = optarg; break;
+        case 's': serial = optarg; break;
+        case 'S':
+            if (sscanf(optarg, "%dx%d", &sensor_w, &sensor_h) != 2 || sensor_w < 8 || sensor_h < 8) {
+                fprintf(stderr, "rs_fake_camera: --sensor: '%s' is not WxH\n", optarg);
+                return 2;
+            }
+            break;
+        case 'r': loss = atof(optarg); break;
+        case 'k': st.skew_ppm = atof(optarg); break;
+        case 'o': st.tick_offset = atoll(optarg); break;
+        case 't': truth_path = optarg; break;
+        case 'h': usage(stdout); return 0;
+        default: usage(stderr); return 2;
+        }
+    }
+    if (truth_path) {
+        st.truth = fopen(truth_path, "w");
+        if (!st.truth) {
+            fprintf(stderr, "rs_fake_camera: cannot write truth file %s: %s\n", truth_path, strerror(errno));
+            return 1;
+        }
+    }
+    st.t0_mono_ns = mono_ns();
+
+    ArvGvFakeCamera *gv = arv_gv_fake_camera_new(iface, serial);
+    if (!gv || !arv_gv_fake_camera_is_running(gv)) {
+        fprintf(stderr, "rs_fake_camera: cannot start the fake camera on %s (address in use, or no such interface?)\n", iface);
+        return 1;
+    }
+    ArvFakeCamera *cam = arv_gv_fake_camera_get_fake_camera(gv);
+    pthread_mutex_lock(&rs.lock);
+    rs.camera = cam;
+    rs.loss = loss / 1000.0;
+    pthread_mutex_unlock(&rs.lock);
+    /* the Manta G-504B sensor, full frame by default */
+    arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_SENSOR_WIDTH, (guint32)sensor_w);
+    arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_SENSOR_HEIGHT, (guint32)sensor_h);
+    arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_WIDTH, (guint32)sensor_w);
+    arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_HEIGHT, (guint32)sensor_h);
+    arv_fake_camera_set_fill_pattern(cam, fake_fill, &st);
+
+    struct sigaction sa;
+    memset(&sa, 0, sizeof(sa));
+    sa.sa_handler = on_signal;
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    printf("rs_fake_camera: Aravis-Fake-%s on %s, sensor %dx%d, loss %.1f/1000, skew %.1f ppm\n", serial, iface,
+           sensor_w, sensor_h, loss, st.skew_ppm);
+    fflush(stdout);
+    while (!fake_stop)
+        usleep(50000);
+    printf("rs_fake_camera: %llu frames, %llu packets dropped, %llu resend requests, %llu packets resent\n",
+           (unsigned long long)st.counter, (unsigned long long)rs.dropped, (unsigned long long)rs.resend_requests,
+           (unsigned long long)rs.resent);
+    g_object_unref(gv);
+    if (st.truth)
+        fclose(st.truth);
+    return 0;
+}

@@ -1,0 +1,140 @@
+"""One camera test scenario, run INSIDE a private network namespace (tests/camera/netns.sh): a fake camera,
+rigsync-camera, and an LCM subscriber that checks every frame; writes a JSON summary for the pytest side."""
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(REPO, "tools"))
+
+import lcm  # noqa: E402
+
+import rigsync  # noqa: E402
+from rigsync import paths  # noqa: E402
+from rigsync.sim import camera as simcam  # noqa: E402
+
+
+def start(cmd, log_path):
+    log = open(log_path, "ab")
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+
+
+def stop(p, sig=signal.SIGINT, timeout=5.0):
+    if p is None or p.poll() is not None:
+        return
+    p.send_signal(sig)
+    try:
+        p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", required=True, help="directory for logs, truth files and summary.json")
+    ap.add_argument("--fake", choices=["ours", "aravis"], default="ours")
+    ap.add_argument("--loss", type=float, default=0.0, help="GVSP packets lost per thousand")
+    ap.add_argument("--fps", type=float, default=5.0)
+    ap.add_argument("--duration", type=float, default=6.0, help="seconds of streaming")
+    ap.add_argument("--sensor", default=f"{simcam.MANTA_WIDTH}x{simcam.MANTA_HEIGHT}")
+    ap.add_argument("--kill-at", type=float, default=0.0, help="kill the fake camera after this many seconds")
+    ap.add_argument("--down-s", type=float, default=3.0, help="seconds the fake stays dead")
+    ap.add_argument("--url", default="udpm://239.255.76.67:7730?ttl=0")
+    ap.add_argument("--recv-buf", type=int, default=8388608)
+    ap.add_argument("service_args", nargs="*", help="extra rigsync-camera arguments (after --)")
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+
+    serial = "RS01" if a.fake == "ours" else "GV01"
+    runs = []
+
+    def fake_cmd(run):
+        if a.fake == "ours":
+            w, h = (int(v) for v in a.sensor.split("x"))
+            return simcam.fake_camera_cmd(serial=serial, truth=os.path.join(a.out, f"truth.{run}.txt"),
+                                          loss_permille=a.loss, sensor=(w, h))
+        return simcam.aravis_fake_cmd(serial=serial, loss_permille=a.loss)
+
+    frames = []
+    health = []
+    sub_url = a.url + ("&" if "?" in a.url else "?") + f"recv_buf_size={a.recv_buf}"
+    lc = lcm.LCM(sub_url)
+
+    def on_image(channel, data):
+        t_rx = time.monotonic_ns()
+        m = rigsync.image_t.decode(data)
+        rec = dict(frame_id=m.frame_id, seq=m.header.seq, t_ns=m.header.t_ns, t_host_ns=m.header.t_host_ns,
+                   t_dev=m.header.t_dev, sync=m.header.sync, width=m.width, height=m.height, stride=m.stride,
+                   size=m.size, encoding=m.encoding, pixel_format=m.pixel_format, exposure_us=m.exposure_us,
+                   trigger_seq=m.trigger_seq, t_rx_ns=t_rx, run=len(runs) - 1)
+        if a.fake == "ours":
+            rec["counter"], rec["exact"] = simcam.check_our_frame(m)
+        else:
+            rec["exact"] = simcam.check_aravis_frame(m)
+        frames.append(rec)
+
+    def on_health(channel, data):
+        m = rigsync.health_t.decode(data)
+        if m.service == "rigsync-camera":
+            health.append(dict(t=time.monotonic(), connected=m.connected, samples=m.samples, dropped=m.dropped,
+                               errors=m.errors, reconnects=m.reconnects, status=m.status,
+                               extra=dict(zip(m.extra_names, m.extra_values))))
+
+    lc.subscribe("CAMERA", on_image)
+    lc.subscribe("HEALTH", on_health)
+
+    fake = start(fake_cmd(0), os.path.join(a.out, "fake.log"))
+    runs.append(time.monotonic())
+    time.sleep(0.5)
+    svc_cmd = [paths.service("rigsync-camera"), "--camera", f"Aravis-Fake-{serial}", "--fps", str(a.fps), "--lcm", a.url] + a.service_args
+    svc = start(svc_cmd, os.path.join(a.out, "service.log"))
+
+    t0 = time.monotonic()
+    killed_at = None
+    restarted = False
+    # wait for the first frame (discovery + configuration), then stream for the duration
+    first_deadline = t0 + 15.0
+    while not frames and time.monotonic() < first_deadline and svc.poll() is None:
+        lc.handle_timeout(50)
+    t_first = time.monotonic()
+    end = t_first + a.duration
+    while time.monotonic() < end:
+        lc.handle_timeout(50)
+        now = time.monotonic()
+        if a.kill_at and killed_at is None and now - t_first >= a.kill_at:
+            fake.kill()  # the cable is pulled: no goodbye
+            fake.wait()
+            killed_at = now
+        if killed_at is not None and not restarted and now - killed_at >= a.down_s:
+            fake = start(fake_cmd(1), os.path.join(a.out, "fake.log"))
+            runs.append(time.monotonic())
+            restarted = True
+    # let the last frames and one more health message arrive
+    t_drain = time.monotonic() + 1.5
+    while time.monotonic() < t_drain:
+        lc.handle_timeout(50)
+    service_alive = svc.poll() is None
+    stop(svc)
+    t_drain = time.monotonic() + 0.5
+    while time.monotonic() < t_drain:
+        lc.handle_timeout(50)
+    stop(fake)
+    truth = [simcam.read_truth(os.path.join(a.out, f"truth.{r}.txt")) for r in range(len(runs))] \
+        if a.fake == "ours" else []
+    with open(os.path.join(a.out, "service.log"), errors="replace") as f:
+        service_log = f.read()
+    summary = dict(frames=frames, health=health, truth=truth, service_alive=service_alive,
+                   service_rc=svc.returncode, service_log=service_log[-4000:], killed=killed_at is not None,
+                   restarted=restarted)
+    with open(os.path.join(a.out, "summary.json"), "w") as f:
+        json.dump(summary, f)
+    print(f"scenario: {len(frames)} frames, {len(health)} health messages, service alive {service_alive}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,89 @@
+/* test_camera_frames: frame-id gap counting (16-bit, skips 0, wraps), trigger matching, Mono12Packed unpacking. */
+#include "camera_frames.h"
+#include "rs_test.h"
+
+#include <string.h>
+
+static void frame_ids_count_no_gap_in_sequence(void)
+{
+    camera_frame_ids_t f = {0};
+    RS_CHECK(camera_frame_ids_update(&f, 10) == 0);
+    for (uint64_t id = 11; id < 100; id++)
+        RS_CHECK(camera_frame_ids_update(&f, id) == 0);
+    RS_CHECK(f.missing == 0);
+}
+
+static void frame_ids_wrap_from_65535_to_1_skipping_0(void)
+{
+    camera_frame_ids_t f = {0};
+    camera_frame_ids_update(&f, 65534);
+    RS_CHECK(camera_frame_ids_update(&f, 65535) == 0);
+    RS_CHECK(camera_frame_ids_update(&f, 1) == 0);
+    RS_CHECK(camera_frame_ids_update(&f, 2) == 0);
+    RS_CHECK(f.missing == 0);
+}
+
+static void frame_ids_count_gaps_across_the_wrap(void)
+{
+    camera_frame_ids_t f = {0};
+    camera_frame_ids_update(&f, 65533);
+    RS_CHECK(camera_frame_ids_update(&f, 2) == 3);  /* 65534, 65535, 1 missing */
+    RS_CHECK(camera_frame_ids_update(&f, 5) == 2);
+    RS_CHECK(f.missing == 5);
+}
+
+static void frame_ids_flag_duplicates_without_counting_missing(void)
+{
+    camera_frame_ids_t f = {0};
+    camera_frame_ids_update(&f, 7);
+    RS_CHECK(camera_frame_ids_update(&f, 7) == -1);
+    RS_CHECK(f.missing == 0 && f.duplicates == 1);
+    RS_CHECK(camera_frame_ids_update(&f, 8) == 0);
+}
+
+static void frame_ids_64bit_extended_ids_count_gaps(void)
+{
+    camera_frame_ids_t f = {0};
+    camera_frame_ids_update(&f, 100000);
+    RS_CHECK(camera_frame_ids_update(&f, 100001) == 0);
+    RS_CHECK(camera_frame_ids_update(&f, 100005) == 3);
+}
+
+static void triggers_match_the_nearest_within_tolerance(void)
+{
+    camera_triggers_t t;
+    memset(&t, 0, sizeof(t));
+    for (int i = 0; i < 300; i++) {
+        camera_trigger_t tr = {.trigger_seq = i, .t_ns = 1000000000LL + i * 100000000LL, .sync = 1};
+        camera_triggers_add(&t, &tr);
+    }
+    camera_trigger_t out;
+    RS_CHECK(camera_triggers_match(&t, 1000000000LL + 250 * 100000000LL + 1200000, 5000000, &out) == 1);
+    RS_CHECK(out.trigger_seq == 250);
+    RS_CHECK(camera_triggers_match(&t, 1000000000LL + 250 * 100000000LL + 30000000, 5000000, &out) == 0);
+    /* older than the ring: gone */
+    RS_CHECK(camera_triggers_match(&t, 1000000000LL + 10 * 100000000LL, 5000000, &out) == 0);
+}
+
+static void mono12packed_unpacks_two_pixels_from_three_bytes(void)
+{
+    /* p0 = 0xABC, p1 = 0x123: B0 = 0xAB, B1 = (0x3 << 4) | 0xC, B2 = 0x12 */
+    uint8_t in[3] = {0xAB, 0x3C, 0x12};
+    uint16_t out[2] = {0, 0};
+    RS_CHECK(camera_unpack_mono12packed(in, 3, out, 2) == 2);
+    RS_CHECK(out[0] == 0xABC);
+    RS_CHECK(out[1] == 0x123);
+    RS_CHECK(camera_unpack_mono12packed(in, 2, out, 2) == 0);  /* short input: nothing, no overrun */
+}
+
+int main(void)
+{
+    RS_RUN(frame_ids_count_no_gap_in_sequence);
+    RS_RUN(frame_ids_wrap_from_65535_to_1_skipping_0);
+    RS_RUN(frame_ids_count_gaps_across_the_wrap);
+    RS_RUN(frame_ids_flag_duplicates_without_counting_missing);
+    RS_RUN(frame_ids_64bit_extended_ids_count_gaps);
+    RS_RUN(triggers_match_the_nearest_within_tolerance);
+    RS_RUN(mono12packed_unpacks_two_pixels_from_three_bytes);
+    RS_DONE();
+}

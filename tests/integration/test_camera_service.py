@@ -1,0 +1,196 @@
+"""Integration: fake GigE Vision cameras (ours and Aravis') -> rigsync-camera -> LCM udpm, in a private netns:
+exact pixels, order, times against the fake's truth, packet loss with resend, failures counted, reconnects."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rigsync import paths
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+NETNS = os.path.join(REPO, "tests", "camera", "netns.sh")
+SCENARIO = os.path.join(REPO, "tests", "camera", "scenario.py")
+PORT = 7730
+URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
+
+
+def _netns_works():
+    try:
+        r = subprocess.run([NETNS, "true"], capture_output=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return r.returncode == 0
+
+
+def _built():
+    try:
+        paths.service("rigsync-camera")
+    except FileNotFoundError:
+        return False
+    return os.path.exists(os.path.join(paths.BUILD, "tests", "rs_fake_camera"))
+
+
+pytestmark = [
+    pytest.mark.skipif(not _built(), reason="rigsync-camera or rs_fake_camera not built (aravis-0.8 missing?)"),
+    pytest.mark.skipif(not _netns_works(), reason="cannot create a private network namespace (needs root)"),
+]
+
+
+def run(tmp_path, *args, service_args=()):
+    out = str(tmp_path / "scenario")
+    cmd = [NETNS, sys.executable, SCENARIO, "--out", out, "--url", URL, *map(str, args)]
+    if service_args:
+        cmd += ["--", *service_args]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, f"scenario failed: {r.stdout}\n{r.stderr}"
+    with open(os.path.join(out, "summary.json")) as f:
+        s = json.load(f)
+    return s
+
+
+def last_health(s):
+    assert s["health"], "no HEALTH from rigsync-camera"
+    return s["health"][-1]
+
+
+def next_id(i):
+    return 1 if i == 65535 else i + 1
+
+
+def assert_in_order(frames):
+    for a, b in zip(frames, frames[1:]):
+        assert b["seq"] == a["seq"] + 1, f"seq {a['seq']} -> {b['seq']}"
+        assert b["frame_id"] == next_id(a["frame_id"]), f"frame id {a['frame_id']} -> {b['frame_id']}"
+
+
+def test_camera_frames_arrive_in_order_with_exact_pixels_and_true_times(tmp_path):
+    s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 5)
+    frames = s["frames"]
+    assert s["service_alive"], s["service_log"]
+    assert len(frames) >= 18, f"only {len(frames)} frames in 5 s at 5 fps"
+    assert all(f["exact"] for f in frames), "a frame's pixels differ from what the fake sent"
+    assert all(f["width"] == 2452 and f["height"] == 2056 and f["pixel_format"] == "Mono8" for f in frames)
+    assert all(f["size"] == 2452 * 2056 and f["encoding"] == 0 for f in frames)
+    assert frames[0]["seq"] == 0
+    assert_in_order(frames)
+    counters = [f["counter"] for f in frames]
+    assert counters == list(range(counters[0], counters[0] + len(counters))), "counters in the pixels skip"
+    truth = {r["counter"]: r for r in s["truth"][0]}
+    errs_us = []
+    for f in frames:
+        t = truth[f["counter"]]
+        assert f["t_dev"] == t["t_dev"], "t_dev is not the camera timestamp the fake set"
+        assert f["frame_id"] == t["frame_id"]
+        assert abs(f["exposure_us"] - t["exposure_us"]) < 1
+        mid = t["t_start_ns"] + t["exposure_us"] * 500
+        errs_us.append((f["t_ns"] - mid) / 1e3)
+        assert t["t_start_ns"] + t["exposure_us"] * 1000 <= f["t_host_ns"] <= f["t_rx_ns"], \
+            "t_host_ns is not between the end of exposure and the subscriber's reception"
+    # the passive sync is causal: until it has seen a quick frame, early frames carry their own delay
+    assert max(abs(e) for e in errs_us) < 20000, f"t_ns off the truth by up to {max(map(abs, errs_us)):.0f} us"
+    settled = sorted(errs_us[5:])
+    print(f"t_ns - true middle of exposure after 1 s: min {settled[0]:.0f} us, median "
+          f"{settled[len(settled) // 2]:.0f} us, max {settled[-1]:.0f} us over {len(settled)} frames")
+    assert max(abs(e) for e in settled) < 1500, f"t_ns off the truth by up to {max(map(abs, settled)):.0f} us"
+    assert abs(settled[len(settled) // 2]) < 500
+    h = last_health(s)
+    assert h["samples"] == len(frames)
+    assert h["dropped"] == 0 and h["extra"]["missing_frames"] == 0
+
+
+def test_camera_png_encoding_is_lossless(tmp_path):
+    s = run(tmp_path, "--fake", "ours", "--fps", 4, "--duration", 2, "--sensor", "640x480",
+            service_args=["--encoding", "png"])
+    frames = s["frames"]
+    assert len(frames) >= 5
+    assert all(f["encoding"] == 1 for f in frames)
+    assert all(f["exact"] for f in frames), "PNG round trip changed pixels"
+    assert all(f["size"] < 640 * 480 for f in frames)
+
+
+def test_camera_aravis_fake_frames_exact_and_in_order(tmp_path):
+    if not shutil.which("arv-fake-gv-camera-0.8"):
+        pytest.skip("arv-fake-gv-camera-0.8 (aravis-tools) not installed")
+    s = run(tmp_path, "--fake", "aravis", "--fps", 5, "--duration", 3, service_args=["--roi", "0,0,1024,768"])
+    frames = s["frames"]
+    assert s["service_alive"], s["service_log"]
+    assert len(frames) >= 10
+    assert all(f["exact"] for f in frames), "pixels differ from Aravis' diagonal ramp"
+    assert all(f["width"] == 1024 and f["height"] == 768 for f in frames)
+    assert_in_order(frames)
+    # Aravis' fake stamps its frames with CLOCK_REALTIME (us) when it starts filling them: t_dev is that stamp.
+    # Read as a camera, its exposure ends at that instant and the leader leaves once the fill is done, so the
+    # middle of exposure is the stamp - exposure / 2, and t_ns may lag it by the fill time and the transport.
+    rt_minus_mono = time.clock_gettime_ns(time.CLOCK_REALTIME) - time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+    for f in frames[3:]:
+        fill_mono = f["t_dev"] - rt_minus_mono
+        lag_us = (f["t_ns"] - (fill_mono - f["exposure_us"] * 500)) / 1e3
+        assert -1000 < lag_us < 10000, f"t_ns {lag_us:.0f} us from the fake's stamp"
+
+
+def test_camera_resend_recovers_every_frame_at_5_per_thousand_lost(tmp_path):
+    s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 4, "--loss", 5)
+    frames = s["frames"]
+    h = last_health(s)
+    assert len(frames) >= 15
+    assert all(f["exact"] for f in frames)
+    assert_in_order(frames)
+    counters = [f["counter"] for f in frames]
+    assert counters == list(range(counters[0], counters[0] + len(counters))), "a frame was lost"
+    assert h["extra"]["resent_packets"] > 0, "no packet was resent: was any lost?"
+    assert h["extra"]["incomplete_dropped"] == 0 and h["extra"]["missing_frames"] == 0
+
+
+def test_camera_at_50_per_thousand_lost_counts_failures_and_publishes_nothing_corrupt(tmp_path):
+    # ours: resends recover most; every frame the camera sent is published, counted incomplete, or counted missing
+    s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 4, "--loss", 50)
+    frames = s["frames"]
+    h = last_health(s)
+    assert s["service_alive"], s["service_log"]
+    assert frames and all(f["exact"] for f in frames), "a corrupt frame was published"
+    assert h["extra"]["resent_packets"] > 0
+    sent = [r for r in s["truth"][0] if frames[0]["counter"] <= r["counter"] <= frames[-1]["counter"]]
+    accounted = len(frames) + h["extra"]["incomplete_dropped"] + h["extra"]["missing_frames"]
+    assert accounted >= len(sent), f"{len(sent)} frames sent, only {accounted} published or counted"
+
+
+def test_camera_without_resend_counts_failed_frames_and_keeps_running(tmp_path):
+    # Aravis' own fake (0.8) drops packets on request but ignores resend requests: frames fail
+    if not shutil.which("arv-fake-gv-camera-0.8"):
+        pytest.skip("arv-fake-gv-camera-0.8 (aravis-tools) not installed")
+    s = run(tmp_path, "--fake", "aravis", "--fps", 10, "--duration", 3, "--loss", 50,
+            service_args=["--roi", "0,0,256,64"])
+    frames = s["frames"]
+    h = last_health(s)
+    assert s["service_alive"], s["service_log"]
+    assert all(f["exact"] for f in frames), "a corrupt frame was published"
+    assert h["extra"]["failures"] > 0 and h["extra"]["incomplete_dropped"] > 0, h
+    assert h["errors"] >= h["extra"]["incomplete_dropped"]
+    assert len(frames) == h["samples"]
+
+
+def test_camera_reconnects_after_the_camera_is_killed_and_restarted(tmp_path):
+    s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 11, "--kill-at", 2, "--down-s", 3,
+            "--sensor", "640x480")
+    assert s["killed"] and s["restarted"]
+    assert s["service_alive"], s["service_log"]
+    h = last_health(s)
+    assert h["reconnects"] == 1, h
+    assert any(not x["connected"] for x in s["health"]), "health never said the camera was gone"
+    assert h["connected"]
+    before = [f for f in s["frames"] if f["run"] == 0]
+    after = [f for f in s["frames"] if f["run"] == 1]
+    assert len(before) >= 5 and len(after) >= 10, (len(before), len(after))
+    assert all(f["exact"] for f in s["frames"])
+    truth = {r["counter"]: r for r in s["truth"][1]}
+    for f in after[2:]:
+        t = truth[f["counter"]]
+        assert f["t_dev"] == t["t_dev"]
+        assert abs(f["t_ns"] - (t["t_start_ns"] + t["exposure_us"] * 500)) < 2_000_000, \
+            "after the reconnect the camera clock was not re-learnt"
+    seqs = [f["seq"] for f in s["frames"]]
+    assert seqs == list(range(len(seqs))), "the image sequence must continue across a reconnect"

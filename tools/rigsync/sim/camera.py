@@ -1,0 +1,112 @@
+"""Camera simulator: the fake GigE Vision cameras (ours, tests/camera/rs_fake_camera, and Aravis' own), the exact
+pixels they serve, their truth files, and checks of received image_t frames against them.
+
+Both fakes must run in a private network namespace (tests/camera/netns.sh): GigE Vision discovery broadcasts
+on every interface, and no camera traffic may leave the machine.
+"""
+import os
+import shutil
+
+import numpy as np
+
+from .. import paths
+
+#: the Manta G-504B sensor our fake serves by default
+MANTA_WIDTH = 2452
+MANTA_HEIGHT = 2056
+
+
+def fake_camera_binary():
+    """Path of our fake camera (built into build/tests by `make`)."""
+    p = os.path.join(paths.BUILD, "tests", "rs_fake_camera")
+    if not os.path.exists(p):
+        raise FileNotFoundError(f"rs_fake_camera not built: run `make` (looked for {p})")
+    return p
+
+
+def aravis_fake_binary():
+    """Aravis' own fake camera (Debian aravis-tools), or None."""
+    return shutil.which("arv-fake-gv-camera-0.8")
+
+
+def fake_camera_cmd(serial="RS01", truth=None, loss_permille=0.0, sensor=(MANTA_WIDTH, MANTA_HEIGHT),
+                    skew_ppm=40.0, interface="127.0.0.1"):
+    """Command line of our fake camera; it is found as Aravis-Fake-<serial> (device id <serial>)."""
+    cmd = [fake_camera_binary(), "--interface", interface, "--serial", serial,
+           "--sensor", f"{sensor[0]}x{sensor[1]}", "--skew-ppm", str(skew_ppm)]
+    if loss_permille:
+        cmd += ["--loss-permille", str(loss_permille)]
+    if truth:
+        cmd += ["--truth", truth]
+    return cmd
+
+
+def aravis_fake_cmd(serial="GV01", loss_permille=0.0, interface="127.0.0.1"):
+    cmd = [aravis_fake_binary() or "arv-fake-gv-camera-0.8", "-i", interface, "-s", serial]
+    if loss_permille:
+        cmd += ["-r", str(loss_permille)]
+    return cmd
+
+
+def our_pattern(counter, height, stride):
+    """The bytes our fake fills frame `counter` with: (x + 3 y + 7 n) & 0xff, counter in bytes 0..7 of row 0."""
+    x = np.arange(stride, dtype=np.int64)[None, :]
+    y = np.arange(height, dtype=np.int64)[:, None]
+    img = ((x + 3 * y + 7 * counter) & 0xFF).astype(np.uint8)
+    flat = img.reshape(-1)
+    flat[:8] = np.frombuffer(int(counter).to_bytes(8, "little"), dtype=np.uint8)
+    return img
+
+
+def aravis_pattern(frame_id, height, width):
+    """Aravis' fake (diagonal ramp, Mono8, default exposure and gain): (x + y + frame_id) % 255."""
+    x = np.arange(width, dtype=np.int64)[None, :]
+    y = np.arange(height, dtype=np.int64)[:, None]
+    return ((x + y + int(frame_id)) % 255).astype(np.uint8)
+
+
+def frame_pixels(msg):
+    """The pixels of an image_t as a (height, stride) uint8 array (raw Mono8, or decoded from PNG)."""
+    if msg.encoding == 1:  # ENCODING_PNG
+        import io
+        from PIL import Image
+        img = np.asarray(Image.open(io.BytesIO(bytes(msg.data))))
+        return img.reshape(msg.height, -1)
+    return np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(msg.height, msg.stride)
+
+
+def counter_of(msg):
+    """The counter our fake burnt into bytes 0..7 of the frame."""
+    return int.from_bytes(frame_pixels(msg).reshape(-1)[:8].tobytes(), "little")
+
+
+def check_our_frame(msg):
+    """(counter, exact): the counter in the pixels and whether every byte is the one our fake sent."""
+    px = frame_pixels(msg)
+    n = int.from_bytes(px.reshape(-1)[:8].tobytes(), "little")
+    return n, bool(np.array_equal(px, our_pattern(n, px.shape[0], px.shape[1])))
+
+
+def check_aravis_frame(msg):
+    px = frame_pixels(msg)
+    return bool(np.array_equal(px[:, :msg.width], aravis_pattern(msg.frame_id, msg.height, msg.width)))
+
+
+def read_truth(path):
+    """Our fake's truth file: one dict per frame it filled (counter, frame_id, t_dev, t_start_ns, exposure_us, w, h)."""
+    rows = []
+    if not os.path.exists(path):
+        return rows
+    with open(path) as f:
+        for line in f:
+            p = line.split()
+            if len(p) != 7:
+                continue  # the last line may be cut short by a kill
+            rows.append(dict(counter=int(p[0]), frame_id=int(p[1]), t_dev=int(p[2]), t_start_ns=int(p[3]),
+                             exposure_us=int(p[4]), width=int(p[5]), height=int(p[6])))
+    return rows
+
+
+def truth_mid_exposure_ns(row):
+    """The true middle of exposure (host CLOCK_MONOTONIC) of a truth row: what image_t.header.t_ns should be."""
+    return row["t_start_ns"] + row["exposure_us"] * 500
