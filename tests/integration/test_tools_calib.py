@@ -108,3 +108,73 @@ def test_allan_reads_random_walks_off_simulated_noise(tmp_path):
     assert abs(noise["imu"]["arw_deg_sqrt_h"] / 0.5 - 1) < 0.05 and noise["imu"]["rate_hz"] == 100.0
     with open(pre + ".png", "rb") as f:
         assert f.read(4) == b"\x89PNG"
+
+
+def make_cam_imu_log(path, seed=6, dur_s=60.0, t_off_s=0.0073, cam_hz=20.0, cam_noise_deg=0.03):
+    from rigsync.calib import camimu as cc
+    rng = np.random.default_rng(seed)
+    q_cb = cc.q_from_rotvec(np.array([1.2, -0.5, 0.3]))
+    bias = np.array([0.010, -0.020, 0.005])
+    scale = np.array([1000e-6, -2000e-6, 500e-6])
+    amp, freq, ph = np.array([1.0, 0.8, 1.2]), np.array([0.31, 0.53, 0.77]), rng.uniform(0, 6, 3)
+
+    def omega(t):
+        return amp * np.sin(2 * math.pi * freq * t[:, None] + ph) + 0.3 * np.sin(2 * math.pi * 1.3 * t[:, None])
+
+    # the true attitude, integrated finely (IMU time base, seconds from the start)
+    fine_dt = 1e-4
+    tf = np.arange(0, dur_s + 1, fine_dt)
+    q = cc.q_from_rotvec(omega(tf + fine_dt / 2) * fine_dt)
+    q = np.concatenate([[[1.0, 0, 0, 0]], q[:-1]])
+    d = 1
+    while d < len(q):                       # prefix product q_0 q_1 ... q_i (a scan: log2(n) vector steps)
+        q[d:] = cc.qmul(q[:-d], q[d:])
+        d *= 2
+    t0 = 3_000_000_000
+    ti = np.arange(0.2, dur_s, 0.005)
+    gyro = (1 + scale) * omega(ti) + bias + rng.normal(0, 0.002, (len(ti), 3))
+    t_imu = t0 + np.round(ti * 1e9).astype(np.int64)
+    ct.write_fast_log(path, "IMU", rigsync.imu_t, ct.imu_columns(t_imu, gyro, np.zeros_like(gyro)), t_imu)
+    # camera frames stamped on the camera's clock: the physical instant is t_cam + t_off on the IMU's
+    import lcm
+    log = lcm.EventLog(path + ".tags", "w", overwrite=True)
+    tcam = np.arange(1.0, dur_s - 1.0, 1 / cam_hz)
+    for k, tc in enumerate(tcam):
+        i = int(round((tc + t_off_s) / fine_dt))
+        q_wb = q[i] / np.linalg.norm(q[i])
+        q_ct = cc.qmul(q_cb, cc.qconj(q_wb))
+        q_ct = cc.qmul(q_ct, cc.q_from_rotvec(np.radians(rng.normal(0, cam_noise_deg, 3))))
+        m = rigsync.tag_detections_t()
+        m.header.t_ns = int(t0 + round(tc * 1e9))
+        m.header.seq = k
+        m.family = "tag36h11"
+        d = rigsync.tag_detection_t()
+        d.id, d.has_pose = 4, True
+        d.q_cam_from_tag = q_ct.tolist()
+        d.p_tag_in_cam_m = [0.0, 0.0, 2.0]
+        m.detections = [d]
+        m.ndetections = 1
+        log.write_event(1_700_000_000_000_000 + int(tc * 1e6), "TAGS", m.encode())
+    log.close()
+    with open(path, "ab") as f, open(path + ".tags", "rb") as g:
+        f.write(g.read())
+    return {"q_cb": q_cb, "bias": bias, "scale": scale, "t_off": t_off_s}
+
+
+def test_calibrate_cam_imu_recovers_rotation_time_offset_and_gyro(tmp_path):
+    from rigsync.calib import camimu as cc
+    log = str(tmp_path / "camimu.lcm")
+    tr = make_cam_imu_log(log)
+    out = str(tmp_path / "camimu.yaml")
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "cam-imu", log, "-o", out],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    res = yaml.safe_load(open(out))
+    assert abs(res["t_offset_s"] - tr["t_off"]) < 0.2e-3, res["t_offset_s"]          # within 0.2 ms
+    dq = cc.qmul(cc.qconj(tr["q_cb"]), np.array(res["q_cam_from_imu"]))
+    assert np.degrees(np.linalg.norm(cc.rotvec_from_q(dq))) < 0.05
+    assert np.abs(np.array(res["gyro_bias_rad_s"]) - tr["bias"]).max() < 5e-4
+    assert np.abs(np.array(res["gyro_scale_ppm"]) - tr["scale"] * 1e6).max() < 1000
+    kal = yaml.safe_load(open(str(tmp_path / "camimu.kalibr-camchain-imucam.yaml")))
+    assert abs(kal["cam0"]["timeshift_cam_imu"] - tr["t_off"]) < 0.2e-3
+    assert np.allclose(np.array(kal["cam0"]["T_cam_imu"])[:3, :3], np.array(res["R_cam_from_imu"]))

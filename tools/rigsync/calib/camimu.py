@@ -1,0 +1,205 @@
+"""Camera-IMU calibration: rotation, gyro bias and scale, time offset, matching camera rotations with the gyro (LM)."""
+import collections
+import math
+
+import numpy as np
+
+from .lm import levenberg_marquardt
+
+
+# -- quaternions (w, x, y, z), vectorised over leading axes
+
+
+def qmul(a, b):
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
+def qconj(q):
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def q_from_rotvec(v):
+    v = np.asarray(v, np.float64)
+    th = np.linalg.norm(v, axis=-1, keepdims=True)
+    half = 0.5 * th
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(th > 1e-12, np.sin(half) / np.where(th > 0, th, 1), 0.5 - th * th / 48)
+    return np.concatenate([np.cos(half), v * k], -1)
+
+
+def rotvec_from_q(q):
+    q = np.where(q[..., :1] < 0, -q, q)
+    s = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+    th = 2 * np.arctan2(s, q[..., :1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(s > 1e-12, th / np.where(s > 0, s, 1), 2.0)
+    return q[..., 1:] * k
+
+
+def q_to_matrix(q):
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def rotate(q, v):
+    qv = np.concatenate([np.zeros(v.shape[:-1] + (1,)), v], -1)
+    return qmul(qmul(q, qv), qconj(q))[..., 1:]
+
+
+# -- the fit
+
+
+class GyroIntegrator:
+    """Body rotation between pairs of IMU times from the corrected gyro, vectorised over the pairs."""
+
+    def __init__(self, t_imu_s, gyro, substeps=16):
+        self.t = t_imu_s
+        self.g = gyro
+        self.m = substeps
+
+    def delta(self, ta, tb, bias, scale):
+        """q of body(tb) in body(ta) for every pair, rates (g - bias) / (1 + scale), midpoint sub-steps."""
+        m = self.m
+        frac = (np.arange(m) + 0.5) / m
+        tm = ta[:, None] + (tb - ta)[:, None] * frac[None, :]
+        h = ((tb - ta) / m)[:, None]
+        w = np.stack([np.interp(tm, self.t, self.g[:, k]) for k in range(3)], -1)
+        w = (w - bias) / (1 + scale)
+        dq = q_from_rotvec(w * h[:, :, None])
+        q = dq[:, 0]
+        for j in range(1, m):
+            q = qmul(q, dq[:, j])
+        return q
+
+
+def _wahba(a, b):
+    """Rotation R (as q) minimising sum |a_i - R b_i|^2."""
+    H = b.T @ a
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    R = Vt.T @ np.diag([1, 1, d]) @ U.T
+    # matrix -> quaternion
+    tr = np.trace(R)
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = math.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k]) * 2
+        q = [0.0] * 4
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    return np.array(q)
+
+
+def calibrate(t_cam_ns, q_cam_from_tag, t_imu_ns, gyro, max_offset_s=0.05, max_gap_s=0.2):
+    """Fit of R_cam_from_imu, gyro bias and scale and t_offset (t_imu = t_cam + t_offset) from camera rotations."""
+    t0 = int(t_imu_ns[0])
+    ti = (np.asarray(t_imu_ns, np.int64) - t0) / 1e9
+    tc = (np.asarray(t_cam_ns, np.int64) - t0) / 1e9
+    order = np.argsort(tc)
+    tc, qct = tc[order], np.asarray(q_cam_from_tag, np.float64)[order]
+    qct /= np.linalg.norm(qct, axis=1)[:, None]
+    # consecutive pairs: rotation of camera k+1 in camera k = R_ct(k) R_ct(k+1)^T
+    ok = (np.diff(tc) > 0) & (np.diff(tc) < max_gap_s)
+    ka = np.flatnonzero(ok)
+    ta, tb = tc[ka], tc[ka + 1]
+    dc = qmul(qct[ka], qconj(qct[ka + 1]))
+    inside = (ta - max_offset_s > ti[0]) & (tb + max_offset_s < ti[-1])
+    ta, tb, dc = ta[inside], tb[inside], dc[inside]
+    if len(ta) < 20:
+        raise ValueError(f"only {len(ta)} usable consecutive camera poses overlap the IMU data (need 20+)")
+    integ = GyroIntegrator(ti, gyro)
+    theta_c = rotvec_from_q(dc)
+    # initial time offset: rotation speed magnitudes are frame-free, so match them over the search range
+    best = None
+    for off in np.linspace(-max_offset_s, max_offset_s, 201):
+        th_b = rotvec_from_q(integ.delta(ta + off, tb + off, np.zeros(3), np.zeros(3)))
+        c = float(np.sum((np.linalg.norm(th_b, axis=1) - np.linalg.norm(theta_c, axis=1)) ** 2))
+        if best is None or c < best[0]:
+            best = (c, off)
+    off0 = best[1]
+    th_b = rotvec_from_q(integ.delta(ta + off0, tb + off0, np.zeros(3), np.zeros(3)))
+    q0 = _wahba(theta_c, th_b)            # theta_c ~ R_cb theta_b
+
+    def unpack(x):
+        q = qmul(q0, q_from_rotvec(x[0:3]))
+        return q, x[3:6], x[6:9], x[9]
+
+    def res(x):
+        q, b, s, off = unpack(x)
+        db = integ.delta(ta + off, tb + off, b, s)
+        pred = qmul(qmul(q, db), qconj(q))            # camera rotation predicted from the gyro
+        return rotvec_from_q(qmul(qconj(dc), pred)).ravel()
+
+    x0 = np.zeros(10)
+    x0[9] = off0
+    steps = np.array([1e-6] * 3 + [1e-7] * 3 + [1e-6] * 3 + [1e-6])
+    x, info = levenberg_marquardt(res, x0, steps=steps, max_iter=60)
+    q, b, s, off = unpack(x)
+    q = q / np.linalg.norm(q)
+    sig = np.sqrt(np.abs(np.diag(info["cov"])))
+    r = res(x).reshape(-1, 3)
+    return {
+        "pairs": int(len(ta)),
+        "q_cam_from_imu": q.tolist(),
+        "rotvec_cam_from_imu_deg": np.degrees(rotvec_from_q(q)).tolist(),
+        "R_cam_from_imu": q_to_matrix(q).tolist(),
+        "rotation_sigma_deg": np.degrees(sig[0:3]).tolist(),
+        "gyro_bias_rad_s": b.tolist(), "gyro_bias_sigma_rad_s": sig[3:6].tolist(),
+        "gyro_scale_ppm": (s * 1e6).tolist(), "gyro_scale_sigma_ppm": (sig[6:9] * 1e6).tolist(),
+        "t_offset_s": float(off), "t_offset_sigma_s": float(sig[9]),
+        "t_offset_convention": "t_imu = t_cam + t_offset_s",
+        "residual_rms_deg": float(np.degrees(np.sqrt(np.mean(r ** 2)))),
+        "iterations": info["iterations"],
+    }
+
+
+def read_tag_rotations(log, tags_channel="TAGS", tag_id=None):
+    """(t_ns, q_cam_from_tag) of one tag's detections with a pose (the tag seen most unless tag_id is given)."""
+    from .. import logread
+    per_tag = collections.defaultdict(list)
+    for ch, _, m in logread.iter_messages(log, channels={tags_channel}):
+        for d in m.detections:
+            if d.has_pose:
+                per_tag[d.id].append((m.header.t_ns, list(d.q_cam_from_tag)))
+    if not per_tag:
+        raise ValueError(f"{log}: no tag detections with a pose on {tags_channel}")
+    if tag_id is None:
+        tag_id = max(per_tag, key=lambda k: len(per_tag[k]))
+    if tag_id not in per_tag:
+        raise ValueError(f"{log}: tag {tag_id} never seen with a pose on {tags_channel}")
+    rows = per_tag[tag_id]
+    return np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows]), tag_id
+
+
+def calibrate_log(log, imu_channel="IMU", tags_channel="TAGS", tag_id=None, max_offset_s=0.05):
+    from .imu import read_imu
+    t_imu, gyro, _ = read_imu(log, imu_channel)
+    t_cam, q, tag = read_tag_rotations(log, tags_channel, tag_id)
+    res = calibrate(t_cam, q, t_imu, gyro, max_offset_s=max_offset_s)
+    res["tag_id"] = int(tag)
+    res["channels"] = {"imu": imu_channel, "tags": tags_channel}
+    return res
+
+
+def kalibr_layout(res):
+    """Kalibr's camchain-imucam.yaml layout (rotation only: the translation is not observable here)."""
+    T = np.eye(4)
+    T[:3, :3] = np.array(res["R_cam_from_imu"])
+    return {"cam0": {
+        "T_cam_imu": T.tolist(),
+        "timeshift_cam_imu": float(res["t_offset_s"]),
+        "rostopic": "/rigsync/IMAGE",
+        "camera_model": "pinhole",
+        "note": "rigsync calibrate cam-imu: rotation and time shift fitted (t_imu = t_cam + shift); translation "
+                "not estimated (zero)",
+    }}
