@@ -24,7 +24,8 @@ def exported(tmp_path_factory):
     log = str(d / "rig.lcm")
     truth = ct.make_rig_log(log, duration_s=90.0, seed=7, image_hz=1.0)
     out = str(d / "out")
-    man = export.export(log, out, ["parquet", "csv", "tum", "euroc"])
+    man = export.export(log, out, ["parquet", "csv", "tum", "euroc"],
+                        options={"rig": os.path.join(REPO, "estimator", "rig.example.yaml")})
     return log, out, truth, man
 
 
@@ -129,6 +130,9 @@ def test_export_euroc_layout(exported):
     assert gt.columns[1].strip() == "p_RS_R_x [m]"
     s = _read_cv_yaml(os.path.join(mav, "cam0", "sensor.yaml"))
     assert s["sensor_type"] == "camera" and len(s["T_BS"]["data"]) == 16
+    assert s["intrinsics"] == [2400.0, 2400.0, 1226.0, 1028.0] and s["resolution"] == [2452, 2056]
+    T = np.array(s["T_BS"]["data"]).reshape(4, 4)
+    assert np.allclose(T[:3, 3], [0.10, 0.0, 0.05]) and np.allclose(T[:3, :3] @ [0, 0, 1], [1, 0, 0])
     assert _read_cv_yaml(os.path.join(mav, "imu0", "sensor.yaml"))["sensor_type"] == "imu"
 
 

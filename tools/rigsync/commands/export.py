@@ -15,6 +15,7 @@ def add_parser(subparsers):
     p.add_argument("--channel", action="append", help="export only these channels")
     p.add_argument("--camera-yaml", help="camera intrinsics/extrinsics for euroc (keys intrinsics, "
                                          "distortion_coefficients, T_BS, resolution)")
+    p.add_argument("--rig", help="rig YAML of the estimator (camera intrinsics and extrinsics for euroc)")
     p.add_argument("--reference", help="reference trajectory channel for euroc (default INS, else POSE)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -26,7 +27,7 @@ def run(args):
     fmts = []
     for f in args.format or ["parquet"]:
         fmts += [x.strip() for x in f.split(",") if x.strip()]
-    opts = {"camera_yaml": args.camera_yaml, "reference": args.reference}
+    opts = {"camera_yaml": args.camera_yaml, "reference": args.reference, "rig": args.rig}
     man = ex.export(args.log, args.out, fmts, refit=not args.no_refit, progress=not args.quiet,
                     options=opts, channels=set(args.channel) if args.channel else None)
     rep = man["reader"]

@@ -112,6 +112,24 @@ def _default_camera():
             "T_BS": np.eye(4).ravel().tolist(), "note": "camera calibration not given (export --camera-yaml)"}
 
 
+def camera_from_rig(path):
+    """EuRoC camera entries from the estimator's rig YAML (camera: fx, fy, cx, cy, distortion, q_body_from_cam...)."""
+    from ..calib.camimu import q_to_matrix
+    with open(path) as f:
+        rig = yaml.safe_load(f) or {}
+    c = rig.get("camera")
+    if not c:
+        raise ValueError(f"{path}: no camera section")
+    T = np.eye(4)
+    T[:3, :3] = q_to_matrix(np.array(c.get("q_body_from_cam", [1, 0, 0, 0]), np.float64))
+    T[:3, 3] = c.get("p_cam_in_body_m", [0, 0, 0])
+    model = c.get("model", "pinhole")
+    return {"intrinsics": [float(c["fx"]), float(c["fy"]), float(c["cx"]), float(c["cy"])],
+            "distortion_model": "equidistant" if model == "equidistant" else "radial-tangential",
+            "distortion_coefficients": [float(v) for v in c.get("distortion", [0, 0, 0, 0])],
+            "T_BS": T.ravel().tolist(), "resolution": [int(c.get("width", 0)), int(c.get("height", 0))]}
+
+
 def _image_png(cols, k, data):
     """PNG bytes of image k (already PNG, or raw Mono8 / Mono16 / Mono12 in 16-bit words)."""
     if int(cols["encoding"][k]) == 1:
@@ -250,6 +268,9 @@ class EurocWriter:
             else:
                 os.remove(f.name)
         cam = _default_camera()
+        if self.ctx.options.get("rig"):
+            cam.update(camera_from_rig(self.ctx.options["rig"]))
+            cam.pop("note", None)
         if self.ctx.options.get("camera_yaml"):
             with open(self.ctx.options["camera_yaml"]) as f:
                 cam.update(yaml.safe_load(f) or {})
