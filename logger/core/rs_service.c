@@ -207,8 +207,10 @@ static int parse_args(rs_service_t *svc, int argc, char **argv)
     opts[n++] = (struct option){"help", no_argument, NULL, O_HELP};
     opts[n++] = (struct option){"version", no_argument, NULL, O_VERSION};
     int first_driver = n;
-    for (const rs_option_t *o = d->options; o && o->name && n < 62; o++)
-        opts[n++] = (struct option){o->name, o->arg ? required_argument : no_argument, NULL, O_DRIVER + (n - first_driver)};
+    for (const rs_option_t *o = d->options; o && o->name && n < 62; o++) {
+        int k = n - first_driver;   /* not inside the n++ expression: that order is unspecified */
+        opts[n++] = (struct option){o->name, o->arg ? required_argument : no_argument, NULL, O_DRIVER + k};
+    }
     opts[n] = (struct option){NULL, 0, NULL, 0};
 
     int c, idx;
