@@ -1,0 +1,229 @@
+"""Integration: Rovins simulator (Std Bin / PHINS ASCII) -> pty, UDP or TCP -> rigsync-rovins -> LCM udpm loopback."""
+import os
+import socket
+import statistics
+import struct
+import threading
+import time
+
+import pytest
+
+import rigsync
+from rigsync import paths
+from rigtest import SHARED_DATA, Collector, lcm_url, python_module, read_truth, start, stop, wait_path
+
+PORT = 7710
+URL = lcm_url(PORT)
+ORIGIN = "45.0,5.0,200.0"
+
+
+def free_udp_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def run(tmp_path, sim_args, svc_args, duration, serial=False):
+    """Simulator + service for `duration` s; returns (ins msgs, rovins health msgs, truth rows, service log)."""
+    truth = str(tmp_path / "truth.csv")
+    col = Collector(URL, {"INS": rigsync.ins_t, "HEALTH": rigsync.health_t})
+    procs = []
+    svc_log = str(tmp_path / "service.log")
+    try:
+        if serial:
+            link = str(tmp_path / "rovins")
+            sim = start(python_module("rigsync.sim.rovins", "--link", link, "--truth", truth, "--duration",
+                                      str(duration), *sim_args), log=str(tmp_path / "sim.log"))
+            procs.append(sim)
+            assert wait_path(link), "simulator did not create its pty link"
+            svc = start([paths.service("rigsync-rovins"), "--port", link, "--lcm", URL, *svc_args],
+                        log=svc_log, preload_shim=True)
+        else:
+            port = free_udp_port()
+            svc = start([paths.service("rigsync-rovins"), "--udp", f"127.0.0.1:{port}", "--lcm", URL, *svc_args],
+                        log=svc_log)
+            time.sleep(0.4)
+            sim = start(python_module("rigsync.sim.rovins", "--udp", f"127.0.0.1:{port}", "--truth", truth,
+                                      "--duration", str(duration), *sim_args), log=str(tmp_path / "sim.log"))
+            procs.append(sim)
+        procs.append(svc)
+        sim.wait(timeout=duration + 30)
+        time.sleep(1.3)   # one more HEALTH after the last output
+        assert svc.poll() is None, "service died: " + open(svc_log).read()
+        assert stop(svc) == 0, "service did not exit cleanly on SIGTERM"
+    finally:
+        for p in procs:
+            stop(p, timeout=3)
+        col.close()
+    health = [h for h in col.get("HEALTH") if h.service == "rigsync-rovins"]
+    return col.get("INS"), health, read_truth(truth), open(svc_log).read()
+
+
+def check_against_truth(ins, truth, tol_local_m=1e-3):
+    by_k = {int(r["k"]): r for r in truth}
+    for m in ins:
+        r = by_k[m.counter] if m.protocol == 0 else None
+        if r is None:
+            continue
+        assert abs(m.heading_deg - float(r["heading_deg"])) < 1e-4
+        assert abs(m.roll_deg - float(r["roll_deg"])) < 1e-4
+        assert abs(m.lat_deg - float(r["lat_deg"])) < 1e-12
+        assert abs((m.lon_deg - float(r["lon_deg"])) % 360.0) < 1e-12
+        assert m.has_local
+        assert abs(m.p_local_enu_m[0] - float(r["e_m"])) < tol_local_m
+        assert abs(m.p_local_enu_m[1] - float(r["n_m"])) < tol_local_m
+        assert m.header.t_dev == int(r["validity_100us"])
+
+
+def test_rovins_stdbin_over_pty_end_to_end(tmp_path):
+    ins, health, truth, log = run(tmp_path, ["--protocol", "stdbin", "--version", "3", "--rate", "10"],
+                                  ["--protocol", "stdbin", "--origin", ORIGIN], duration=5.0, serial=True)
+    assert len(truth) == 50
+    assert len(ins) >= 48, log
+    counters = [m.counter for m in ins]
+    assert counters == list(range(counters[0], counters[0] + len(ins))), "telegrams lost or reordered"
+    assert [m.header.seq for m in ins] == list(range(len(ins)))
+    check_against_truth(ins, truth)
+    m = ins[-1]
+    assert m.protocol == 0 and m.protocol_version == 3 and m.complete
+    assert m.navigation and m.internal_time and not m.ins_time and m.header.sync == 0
+    assert list(m.blocks)[:2] == ["attitude_heading", "attitude_heading_sd"]
+    # passive sync of the validity time: the stamp is the validity instant, not the end of the telegram
+    by_k = {int(r["k"]): r for r in truth}
+    errs_us = [(x.header.t_ns - int(by_k[x.counter]["t_sample_ns"])) / 1e3 for x in ins if x.counter >= 10]
+    med = statistics.median(errs_us)
+    worst = max(abs(e) for e in errs_us)
+    print(f"rovins pty stamp error: median {med:.0f} us, worst {worst:.0f} us over {len(errs_us)} telegrams")
+    assert abs(med) < 2000, errs_us
+    assert worst < 10000, errs_us
+    h = health[-1]
+    assert h.samples == len(ins) and h.checksum_errors == 0
+    assert any(x.connected for x in health)   # the simulator closes its pty at the end
+    assert "stdbin V3" in h.status
+
+
+def test_rovins_ascii_over_udp_end_to_end(tmp_path):
+    ins, health, truth, log = run(tmp_path, ["--protocol", "ascii", "--rate", "10"],
+                                  ["--protocol", "ascii", "--origin", ORIGIN], duration=3.0)
+    assert len(ins) == len(truth) == 30, log
+    for m, r in zip(ins, truth):
+        assert m.protocol == 1 and m.protocol_version == 0
+        assert len(m.blocks) == 12 and m.blocks[0] == "HEHDT"
+        assert abs(m.heading_deg - float(r["heading_deg"])) < 1e-3
+        assert abs(m.lat_deg - float(r["lat_deg"])) < 1e-8
+        assert abs(m.p_local_enu_m[1] - float(r["n_m"])) < 2e-3    # 8 decimals of a degree: ~1 mm
+        assert m.header.t_dev == int(r["validity_100us"])
+        assert m.navigation and m.internal_time
+    assert health[-1].samples == 30 and health[-1].checksum_errors == 0
+    assert "ascii" in health[-1].status
+
+
+def test_rovins_corrupt_telegrams_counted_and_next_kept(tmp_path):
+    ins, health, truth, log = run(tmp_path, ["--protocol", "stdbin", "--version", "4", "--rate", "20",
+                                             "--corrupt-every", "5"], [], duration=2.0)
+    bad = {int(r["k"]) for r in truth if r["status"] == "corrupted"}
+    assert len(bad) == 8
+    got = [m.counter for m in ins]
+    assert set(got) == {int(r["k"]) for r in truth} - bad, log
+    assert health[-1].checksum_errors == len(bad)
+    assert "checksum" in log
+
+
+def test_rovins_uses_ins_time_when_pps_and_utc_detected(tmp_path):
+    ins, health, truth, log = run(tmp_path, ["--protocol", "stdbin", "--version", "5", "--pps-utc"], [],
+                                  duration=2.0)
+    assert len(ins) == 20, log
+    by_k = {int(r["k"]): r for r in truth}
+    for m in ins:
+        r = by_k[m.counter]
+        assert m.ins_time and m.pps_detected and m.utc_detected
+        assert m.header.sync == 1
+        assert m.header.t_ns == int(r["gps_ns"])
+        assert m.t_ins_minus_pps_ns == 0          # no PPS base on this bus: nothing to check against
+        assert m.utc_date > 20200101
+        assert abs(m.utc_time_of_day_s - int(r["validity_100us"]) * 1e-4) < 1e-9
+
+
+def test_rovins_auto_detects_ascii_on_serial(tmp_path):
+    ins, health, truth, log = run(tmp_path, ["--protocol", "ascii", "--rate", "5"], [], duration=2.0, serial=True)
+    assert len(ins) >= 9 and all(m.protocol == 1 for m in ins), log
+    assert "protocol: PHINS ASCII" in log
+
+
+def frames_of(path):
+    data = open(path, "rb").read()
+    out, i = [], 0
+    while i + 17 <= len(data):
+        assert data[i:i + 2] == b"IX"
+        v = data[i + 2]
+        off = {2: 11, 3: 15, 4: 17, 5: 17}[v]
+        size = struct.unpack(">H", data[i + off:i + off + 2])[0]
+        out.append(data[i:i + size])
+        i += size
+    return out
+
+
+def test_rovins_replays_real_v3_capture_through_the_service(tmp_path):
+    """The real 17-frame V3 capture, one telegram a datagram, through the real service."""
+    frames = frames_of(os.path.join(SHARED_DATA, "ixblue-stdbin", "log_STDBIN_V3.log"))
+    assert len(frames) == 17
+    port = free_udp_port()
+    col = Collector(URL, {"INS": rigsync.ins_t})
+    svc = start([paths.service("rigsync-rovins"), "--udp", f"127.0.0.1:{port}", "--lcm", URL,
+                 "--origin", "48.899099791755994,2.061999802664471,3004.5398"], log=str(tmp_path / "svc.log"))
+    try:
+        time.sleep(0.4)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for f in frames:
+            s.sendto(f, ("127.0.0.1", port))
+            time.sleep(0.02)
+        s.close()
+        assert col.wait_for("INS", lambda m: m.counter == 24, 5), open(tmp_path / "svc.log").read()
+    finally:
+        stop(svc)
+        col.close()
+    ins = col.get("INS")
+    assert [m.counter for m in ins] == list(range(8, 25))
+    m = ins[0]
+    assert m.protocol_version == 3 and m.header.t_dev == 566983535
+    assert abs(m.roll_deg - 0.809) < 1e-6 and abs(m.pitch_deg + 0.521) < 1e-6
+    assert abs(m.q_nav_from_body[0] - 0.9999646544456482) < 1e-7
+    assert m.ext_sensor_mask == 0x5ED7 and m.gnss_quality == 4 and len(m.blocks) == 42
+    assert m.utc_date == 20190314 and m.pps_detected and m.utc_detected
+    assert m.ins_time and m.header.sync == 1
+    assert abs(m.p_local_enu_m[0]) < 1e-6 and abs(m.p_local_enu_m[1]) < 1e-6 and abs(m.p_local_enu_m[2]) < 1e-3
+    assert ins[11].ext_sensor_mask == 0x5ED1 and ins[11].gnss_quality == -1
+
+
+def test_rovins_reads_a_tcp_stream(tmp_path):
+    frames = [open(os.path.join(SHARED_DATA, "ixblue-stdbin", f), "rb").read()
+              for f in ("log_STDBIN_V2.log", "log_STDBIN_V4.log", "log_STDBIN_V5.log")]
+    srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    port = srv.getsockname()[1]
+
+    def serve():
+        c, _ = srv.accept()
+        blob = b"\x00junk" + b"".join(frames)
+        for i in range(0, len(blob), 50):        # a stream cuts telegrams anywhere
+            c.sendall(blob[i:i + 50])
+            time.sleep(0.005)
+        time.sleep(1.5)
+        c.close()
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    col = Collector(URL, {"INS": rigsync.ins_t})
+    svc = start([paths.service("rigsync-rovins"), "--tcp", f"127.0.0.1:{port}", "--lcm", URL],
+                log=str(tmp_path / "svc.log"))
+    try:
+        assert col.wait_for("INS", lambda m: m.counter == 22, 5), open(tmp_path / "svc.log").read()
+    finally:
+        stop(svc)
+        col.close()
+        srv.close()
+    ins = col.get("INS")
+    assert [(m.protocol_version, m.counter) for m in ins] == [(2, 2), (4, 23), (5, 22)]
