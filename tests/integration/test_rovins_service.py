@@ -227,3 +227,40 @@ def test_rovins_reads_a_tcp_stream(tmp_path):
         srv.close()
     ins = col.get("INS")
     assert [(m.protocol_version, m.counter) for m in ins] == [(2, 2), (4, 23), (5, 22)]
+
+
+def test_rovins_demo_summary_shows_ins_beside_the_dmu11_stream(tmp_path):
+    """What `rigsync sim --sensors dmu11,rovins` prints: INS attitude next to the DMU-11 samples, from the log."""
+    from rigsync.sim import rovins as rovins_sim
+    duration = 3.0
+    t_start = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_200_000_000
+    log = str(tmp_path / "rig.lcm")
+    procs = []
+    try:
+        procs.append(start([paths.lcm_logger(), "--quiet", f"--lcm-url={URL}", "--channel=INS|IMU", log],
+                           log=str(tmp_path / "logger.log")))
+        (sname, scmd, _), (vname, vcmd, shim), link, truth = rovins_sim.rig_commands(
+            str(tmp_path), duration, t_start, paths.service("rigsync-rovins"), URL)
+        sim = start(scmd, log=str(tmp_path / "sim-rovins.log"))
+        procs.append(sim)
+        dlink = str(tmp_path / "dmu11")
+        dsim = start(python_module("rigsync.sim.dmu11", "--link", dlink, "--duration", str(duration),
+                                   "--start-ns", str(t_start)), log=str(tmp_path / "sim-dmu11.log"))
+        procs.append(dsim)
+        assert wait_path(link) and wait_path(dlink)
+        procs.append(start(vcmd, log=str(tmp_path / "rovins.log"), preload_shim=shim))
+        procs.append(start([paths.service("rigsync-dmu11"), "--port", dlink, "--lcm", URL],
+                           log=str(tmp_path / "dmu11.log"), preload_shim=True))
+        sim.wait(timeout=duration + 30)
+        dsim.wait(timeout=30)
+        time.sleep(0.5)
+    finally:
+        for p in reversed(procs):
+            stop(p, timeout=3)
+    lines = rovins_sim.summary_lines(log, truth)
+    text = "\n".join(lines)
+    print(text)
+    assert lines[0].startswith("INS: ") and "Std Bin V3" in lines[0]
+    rows = [ln for ln in lines if "|" in ln][1:]
+    assert len(rows) == 5 and all(" - " not in r.split("|")[1] for r in rows), text   # an IMU sample beside each
+    assert "max error" in lines[-1] and float(lines[-1].split("max error ")[1].split()[0]) < 1e-3

@@ -67,6 +67,17 @@ class CircleMotion:
                 "pitch": pitch, "rate": (0.0, 0.0, rate_z), "accel": (0.0, 0.0, 9.81)}
 
 
+class StaticMotion:
+    """A rig standing still and level at a fixed heading (matches the DMU-11 simulator's static rig)."""
+
+    def __init__(self, heading_deg=30.0):
+        self.heading = heading_deg
+
+    def at(self, t):
+        return {"e": 0.0, "n": 0.0, "u": 0.0, "v_e": 0.0, "v_n": 0.0, "v_u": 0.0, "heading": self.heading,
+                "roll": 0.0, "pitch": 0.0, "rate": (0.0, 0.0, 0.0), "accel": (0.0, 0.0, 9.81)}
+
+
 def quat_from_hrp(heading_deg, roll_deg, pitch_deg):
     """A unit quaternion (w, x, y, z) from heading/roll/pitch (Z-Y-X); the service passes it through as sent."""
     h, r, p = (math.radians(x) / 2 for x in (heading_deg, roll_deg, pitch_deg))
@@ -294,6 +305,56 @@ class RovinsSim:
                 time.sleep((left - 500_000) * 1e-9)
 
 
+def rig_commands(out_dir, duration_s, t_start_ns, service_path, url, seed=0, motion="circle"):
+    """For the rig orchestrator: (name, argv, wants_pty_shim) of the simulator and the service, and the truth file.
+    The simulator must be started first and its pty link waited for (the returned link path)."""
+    link = os.path.join(out_dir, "rovins")
+    truth = os.path.join(out_dir, "rovins-truth.csv")
+    sim = ("sim-rovins", [sys.executable, "-m", "rigsync.sim.rovins", "--link", link, "--truth", truth,
+                          "--duration", str(duration_s), "--start-ns", str(t_start_ns), "--seed", str(seed),
+                          "--motion", motion, "--origin", "45.0,5.0,200.0"], False)
+    svc = ("rigsync-rovins", [service_path, "--port", link, "--lcm", url, "--origin", "45.0,5.0,200.0"], True)
+    return sim, svc, link, truth
+
+
+def summary_lines(log_path, truth_path=None, rows=5):
+    """INS attitude beside the DMU-11 stream, from a rig log: a few instants of both, and the INS error to truth."""
+    import csv
+
+    import lcm
+
+    import rigsync
+    ins, imu = [], []
+    for ev in lcm.EventLog(log_path, "r"):
+        if ev.channel == "INS":
+            ins.append(rigsync.ins_t.decode(ev.data))
+        elif ev.channel == "IMU":
+            imu.append(rigsync.imu_t.decode(ev.data))
+    lines = []
+    if not ins:
+        return ["INS: no messages"]
+    span = (ins[-1].header.t_ns - ins[0].header.t_ns) * 1e-9
+    lines.append(f"INS: {len(ins)} messages at {(len(ins) - 1) / span if span > 0 else 0:.1f} Hz "
+                 f"({'Std Bin V%d' % ins[0].protocol_version if ins[0].protocol == 0 else 'PHINS ASCII'})")
+    lines.append(f"  {'t s':>7} {'heading':>8} {'roll':>7} {'pitch':>7} {'E m':>7} {'N m':>7} | "
+                 f"{'IMU gyro z dps':>14} {'accel z m/s2':>12}")
+    t0 = ins[0].header.t_ns
+    imu_t = [m.header.t_ns for m in imu]
+    import bisect
+    for m in ins[:: max(1, len(ins) // rows)][:rows]:
+        j = min(bisect.bisect_left(imu_t, m.header.t_ns), len(imu) - 1) if imu else -1
+        g = f"{imu[j].gyro_rad_s[2] * 57.29578:14.3f} {imu[j].accel_m_s2[2]:12.3f}" if j >= 0 else f"{'-':>14} {'-':>12}"
+        lines.append(f"  {(m.header.t_ns - t0) * 1e-9:7.2f} {m.heading_deg:8.2f} {m.roll_deg:7.2f} {m.pitch_deg:7.2f} "
+                     f"{m.p_local_enu_m[0]:7.2f} {m.p_local_enu_m[1]:7.2f} | {g}")
+    if truth_path and os.path.exists(truth_path):
+        by_k = {int(r["k"]): r for r in csv.DictReader(open(truth_path))}
+        dh = [abs((m.heading_deg - float(by_k[m.counter]["heading_deg"]) + 180) % 360 - 180)
+              for m in ins if m.counter in by_k]
+        if dh:
+            lines.append(f"  INS heading against the simulator's truth: max error {max(dh):.2e} deg over {len(dh)}")
+    return lines
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m rigsync.sim.rovins", description=__doc__)
     out = p.add_mutually_exclusive_group(required=True)
@@ -310,11 +371,14 @@ def main(argv=None):
     p.add_argument("--corrupt-every", type=int, default=0, help="flip a bit in every Nth output")
     p.add_argument("--truth", help="CSV side file: true instant and pose of every output")
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first output (default now + 0.2 s)")
+    p.add_argument("--motion", choices=("circle", "static"), default="circle",
+                   help="trolley round a 4 m circle (default) or standing still and level")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     origin = tuple(float(x) for x in a.origin.split(","))
     sim = RovinsSim(link=a.link, udp=a.udp, protocol=a.protocol, version=a.version, rate_hz=a.rate, baud=a.baud,
-                    origin=origin, drift_ppm=a.drift_ppm, pps_utc=a.pps_utc, corrupt_every=a.corrupt_every,
+                    origin=origin, motion=StaticMotion() if a.motion == "static" else CircleMotion(),
+                    drift_ppm=a.drift_ppm, pps_utc=a.pps_utc, corrupt_every=a.corrupt_every,
                     truth_path=a.truth, seed=a.seed)
     stats = sim.run(a.duration, a.start_ns)
     print(" ".join(f"{k}={v}" for k, v in stats.items()), file=sys.stderr)
