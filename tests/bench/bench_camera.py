@@ -123,7 +123,8 @@ def run_once(out, fps, duration_s, with_dmu11=True, recv_buf=8388608, service_ar
     sent = [r["counter"] for r in rows]
     rec = set(counters)
     # frames the camera sent while the service was up: from the first recorded to the last recorded
-    lo, hi = (min(rec), max(rec)) if rec else (0, -1)
+    # (nothing recorded: every frame the camera sent while the service ran counts as lost)
+    lo, hi = (min(rec), max(rec)) if rec else (0, len(sent) - 1)
     sent_window = [c for c in sent if lo <= c <= hi]
     lost = [c for c in sent_window if c not in rec]
     with open(os.path.join(out, "camera.log"), errors="replace") as f:
@@ -148,6 +149,7 @@ def main():
     ap.add_argument("--sweep-s", type=float, default=15.0)
     ap.add_argument("--no-dmu11", action="store_true")
     ap.add_argument("--png", action="store_true", help="also measure --encoding png for the sweep-s duration")
+    ap.add_argument("--recv-buf", type=int, default=8388608, help="recv_buf_size of the logger's LCM URL, bytes")
     ap.add_argument("--json", default=None)
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
@@ -158,9 +160,10 @@ def main():
         rmem_max = int(f.read())
     with open("/proc/sys/net/core/rmem_default") as f:
         rmem_default = int(f.read())
-    print(f"bench_camera: net.core.rmem_max {rmem_max}, rmem_default {rmem_default} (host values; not per-netns)")
+    print(f"bench_camera: net.core.rmem_max {rmem_max}, rmem_default {rmem_default} (host values; not per-netns); "
+          f"logger recv_buf_size {a.recv_buf}")
     results = {"rmem_max": rmem_max, "rmem_default": rmem_default}
-    main_run = run_once(os.path.join(out, "main"), a.fps, a.duration, with_dmu11=not a.no_dmu11)
+    main_run = run_once(os.path.join(out, "main"), a.fps, a.duration, with_dmu11=not a.no_dmu11, recv_buf=a.recv_buf)
     results["main"] = main_run
     r = main_run
     print(f"camera {a.fps:g} fps {a.duration:.0f} s, 2452x2056 Mono8{'' if a.no_dmu11 else ' (+ DMU-11 service)'}: "
@@ -177,7 +180,7 @@ def main():
     sweep = []
     best = None
     for fps in [float(x) for x in a.sweep.split(",") if x.strip()]:
-        s = run_once(os.path.join(out, f"sweep_{fps:g}"), fps, a.sweep_s, with_dmu11=False)
+        s = run_once(os.path.join(out, f"sweep_{fps:g}"), fps, a.sweep_s, with_dmu11=False, recv_buf=a.recv_buf)
         sweep.append(s)
         ok = s["frames_lost"] == 0 and s["frames_recorded"] > 0 and s["achieved_fps"] >= 0.9 * fps
         print(f"  sweep {fps:g} fps: recorded {s['frames_recorded']}/{s['frames_sent']} (service published "
