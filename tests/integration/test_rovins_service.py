@@ -6,7 +6,7 @@ import struct
 import threading
 import time
 
-import pytest
+import lcm
 
 import rigsync
 from rigsync import paths
@@ -264,3 +264,59 @@ def test_rovins_demo_summary_shows_ins_beside_the_dmu11_stream(tmp_path):
     rows = [ln for ln in lines if "|" in ln][1:]
     assert len(rows) == 5 and all(" - " not in r.split("|")[1] for r in rows), text   # an IMU sample beside each
     assert "max error" in lines[-1] and float(lines[-1].split("max error ")[1].split()[0]) < 1e-3
+
+
+def test_rovins_checks_ins_time_against_a_locked_pps_base(tmp_path):
+    """With a PPS base on the bus the service publishes INS time minus PPS-base stamp: it must be small."""
+    mono_minus_real = time.clock_gettime_ns(time.CLOCK_MONOTONIC) - time.time_ns()
+    leap = 18
+    stop_flag = threading.Event()
+    pub = lcm.LCM(URL)
+
+    def edge(unix_s):
+        m = rigsync.pps_t()
+        m.header = rigsync.header_t()
+        m.edge_host_ns = unix_s * 1_000_000_000 + mono_minus_real
+        m.gps_s = unix_s - 315964800 + leap
+        m.leap_s = leap
+        m.source = "test"
+        m.header.t_host_ns = m.edge_host_ns
+        m.header.t_dev = m.gps_s
+        pub.publish("PPS", m.encode())
+
+    def pps_loop():
+        now_s = time.time_ns() // 1_000_000_000
+        for s in range(now_s - 8, now_s + 1):     # a lock's worth of past edges at once
+            edge(s)
+        nxt = now_s + 1
+        while not stop_flag.is_set():
+            if time.time_ns() >= nxt * 1_000_000_000:
+                edge(nxt)
+                nxt += 1
+            time.sleep(0.01)
+
+    t = threading.Thread(target=pps_loop, daemon=True)
+    port = free_udp_port()
+    col = Collector(URL, {"INS": rigsync.ins_t})
+    svc = start([paths.service("rigsync-rovins"), "--udp", f"127.0.0.1:{port}", "--lcm", URL],
+                log=str(tmp_path / "svc.log"))
+    try:
+        time.sleep(0.4)
+        t.start()
+        time.sleep(0.5)
+        sim = start(python_module("rigsync.sim.rovins", "--udp", f"127.0.0.1:{port}", "--duration", "3",
+                                  "--pps-utc"), log=str(tmp_path / "sim.log"))
+        sim.wait(timeout=30)
+        time.sleep(0.5)
+    finally:
+        stop_flag.set()
+        stop(svc)
+        col.close()
+    ins = col.get("INS")
+    assert len(ins) == 30, open(tmp_path / "svc.log").read()
+    offs_us = [m.t_ins_minus_pps_ns / 1e3 for m in ins[5:]]
+    print(f"rovins INS time minus PPS base: median {statistics.median(offs_us):.0f} us, "
+          f"max |.| {max(abs(x) for x in offs_us):.0f} us")
+    assert all(m.ins_time and m.header.sync == 1 for m in ins)
+    assert all(m.t_ins_minus_pps_ns != 0 for m in ins[5:])      # the check is live, not the n/a value
+    assert abs(statistics.median(offs_us)) < 2000 and max(abs(x) for x in offs_us) < 10000
