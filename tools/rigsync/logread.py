@@ -162,25 +162,36 @@ def _add_skip(rep, s, e):
         rep.skipped.append((s, e))
 
 
+_EVENT_HEADER_DTYPE = np.dtype([("sync", ">u4"), ("num", ">i8"), ("ts", ">i8"), ("cl", ">i4"), ("dl", ">i4")])
+
+
 def _gather_headers(buf, offs):
-    idx = offs[:, None] + np.arange(4, EVENT_HEADER_BYTES)[None, :]
-    h = np.ascontiguousarray(buf[idx])
-    num = h[:, 0:8].copy().view(">i8").ravel().astype(np.int64)
-    ts = h[:, 8:16].copy().view(">i8").ravel().astype(np.int64)
-    cl = h[:, 16:20].copy().view(">i4").ravel().astype(np.int64)
-    dl = h[:, 20:24].copy().view(">i4").ravel().astype(np.int64)
-    return num, ts, cl, dl
+    """Event number, timestamp, channel and data lengths at the given offsets (each header fully in buf)."""
+    if len(offs) == 0:
+        z = np.zeros(0, np.int64)
+        return z, z, z, z
+    win = np.lib.stride_tricks.as_strided(buf, shape=(len(buf) - EVENT_HEADER_BYTES + 1, EVENT_HEADER_BYTES),
+                                          strides=(1, 1), writeable=False)
+    h = win[offs].view(_EVENT_HEADER_DTYPE).ravel()
+    return (h["num"].astype(np.int64), h["ts"].astype(np.int64), h["cl"].astype(np.int64),
+            h["dl"].astype(np.int64))
+
+
+_SYNC_LE_U32 = struct.unpack("<I", _SYNC_BYTES)[0]
 
 
 def _sync_candidates(buf):
+    """Offsets of every sync word in buf: a 32-bit compare at each of the four byte alignments."""
     n = len(buf)
     if n < 4:
         return np.zeros(0, np.int64)
-    m = buf[:n - 3] == 0xED
-    m &= buf[1:n - 2] == 0xA1
-    m &= buf[2:n - 1] == 0xDA
-    m &= buf[3:n] == 0x01
-    return np.flatnonzero(m).astype(np.int64)
+    hits = []
+    for a in range(4):
+        w = buf[a:a + ((n - a) // 4) * 4].view("<u4")
+        hits.append(np.flatnonzero(w == _SYNC_LE_U32) * 4 + a)
+    p = np.concatenate(hits)
+    p.sort()
+    return p.astype(np.int64)
 
 
 def _parse_chunk(buf, at_eof, fingerprints=None):
@@ -370,6 +381,7 @@ class TypeDecoder:
         self.prefix_names = [f[0] for f in fields]
         self.tail_names = [n for n in cls.__slots__ if n not in self.prefix_names]
         self._fp_int = struct.unpack(">Q", self.fingerprint)[0]
+        self.runs = leaf_runs(self.dtype)
 
     def decode_rows(self, batch, idx):
         """Structured array for the selected events, and the mask of events that decoded (fingerprint, size)."""
@@ -384,17 +396,192 @@ class TypeDecoder:
         return arr, ok
 
     def decode_tail(self, batch, idx, fields=None):
-        """{field: list of values} for variable fields (strings, variable arrays), one lcm-gen decode each."""
+        """{field: list of values} for variable fields (strings, variable arrays), parsed from the end of the
+        fixed prefix with struct; types with nested variable parts fall back to one lcm-gen decode each."""
         fields = self.tail_names if fields is None else fields
+        plan = self._tail_plan()
+        if plan and len(idx) > 8:
+            return self._decode_tail_grouped(batch, np.asarray(idx), fields, plan)
+        return self._decode_tail_each(batch, idx, fields, plan)
+
+    def _decode_tail_grouped(self, batch, idx, fields, plan):
+        """Messages of one length whose variable parts repeat the first one's layout are decoded as a block."""
+        out = {f: [None] * len(idx) for f in fields}
+        lens = batch.data_lens[idx]
+        for ln in np.unique(lens):
+            pos = np.flatnonzero(lens == ln)
+            gi = idx[pos]
+            first = batch.data(gi[0])
+            lay = _tail_layout(plan, first, self.prefix_bytes, self._prefix_ints(first))
+            if lay is None:
+                rest = pos
+            else:
+                fields_lay, checks = lay
+                for o, code in self._dim_fields.values():
+                    checks.append((o, first[o:o + np.dtype(code).itemsize]))
+                rows = batch.rows(gi, int(ln))
+                ok = np.ones(len(gi), bool)
+                for off, want in checks:
+                    ok &= np.all(rows[:, off:off + len(want)] == np.frombuffer(want, np.uint8), axis=1)
+                sel = np.flatnonzero(ok)
+                r = rows[sel]
+                for name, kind, count, off, size, tname in fields_lay:
+                    if name not in out:
+                        continue
+                    if kind == "s":
+                        strs = [np.ascontiguousarray(r[:, o:o + n]).view(f"S{max(n, 1)}").ravel() if n else
+                                np.full(len(r), b"", "S1") for o, n in off]
+                        dec = [[x.decode("utf-8", "replace") for x in a.tolist()] for a in strs]
+                        vals = dec[0] if count is None else [list(t) for t in zip(*dec)] if dec else \
+                            [[] for _ in range(len(r))]
+                    elif tname == "byte":
+                        vals = [bytes(x) for x in r[:, off:off + size]]
+                    else:
+                        a = np.ascontiguousarray(r[:, off:off + size]).view(kind)
+                        a = a.astype(a.dtype.newbyteorder("="))
+                        if tname == "boolean":
+                            a = a.astype(bool)
+                        vals = a[:, 0].tolist() if count is None else a.tolist()
+                    dst = out[name]
+                    for k, v in zip(pos[sel].tolist(), vals):
+                        dst[k] = v
+                rest = pos[~ok]
+            if len(rest):
+                each = self._decode_tail_each(batch, idx[rest], fields, plan)
+                for f in fields:
+                    dst = out[f]
+                    for k, v in zip(rest.tolist(), each[f]):
+                        dst[k] = v
+        return out
+
+    def _decode_tail_each(self, batch, idx, fields, plan):
         out = {f: [] for f in fields}
         for i in idx:
-            try:
-                m = self.cls.decode(batch.data(i))
-            except Exception:           # noqa: BLE001  a payload that does not decode gives empty values
-                m = None
+            data = batch.data(i)
+            vals = _decode_tail_fast(plan, data, self.prefix_bytes, self._prefix_ints(data)) if plan else None
+            if vals is None:
+                try:
+                    m = self.cls.decode(data)
+                    vals = {f: getattr(m, f) for f in fields}
+                except Exception:       # noqa: BLE001  a payload that does not decode gives empty values
+                    vals = {}
             for f in fields:
-                out[f].append(getattr(m, f) if m is not None else None)
+                out[f].append(vals.get(f))
         return out
+
+    def _tail_plan(self):
+        if not hasattr(self, "_plan"):
+            plan = []
+            names = list(self.cls.__slots__)
+            for name, tname, dims in zip(self.cls.__slots__, self.cls.__typenames__, self.cls.__dimensions__):
+                if name in self.prefix_names:
+                    continue
+                if dims is not None and len(dims) != 1:
+                    plan = None
+                    break
+                if tname == "string":
+                    kind = "s"
+                elif tname in _PRIM_DTYPES:
+                    kind = _PRIM_DTYPES[tname]
+                else:
+                    plan = None          # nested type in the tail
+                    break
+                plan.append((name, kind, None if dims is None else dims[0], tname))
+            self._plan = plan
+            # fixed prefix integer fields that tail dimensions refer to, with their offsets
+            self._dim_fields = {}
+            for d in (p[2] for p in (plan or []) if isinstance(p[2], str)):
+                if d in self.prefix_names:
+                    off = self.dtype.fields[d][1]
+                    self._dim_fields[d] = (off, self.dtype.fields[d][0].str)
+            del names
+        return self._plan
+
+    def _prefix_ints(self, data):
+        vals = {}
+        for d, (off, code) in self._dim_fields.items():
+            vals[d] = int(np.frombuffer(data, code, 1, off)[0])
+        return vals
+
+
+def _tail_layout(plan, data, off, known):
+    """Offsets of the tail fields as laid out in one message, and the (offset, bytes) that pin that layout
+    (string lengths and prefix dimension fields), or None."""
+    vals = dict(known)
+    lay, checks = [], []
+    try:
+        for name, kind, dim, tname in plan:
+            count = None if dim is None else (dim if isinstance(dim, int) else int(vals[dim]))
+            if count is not None and count < 0:
+                return None
+            if kind == "s":
+                spans = []
+                for _ in range(1 if count is None else count):
+                    (ln,) = struct.unpack_from(">I", data, off)
+                    if ln < 1 or off + 4 + ln > len(data):
+                        return None
+                    checks.append((off, data[off:off + 4]))
+                    spans.append((off + 4, ln - 1))
+                    off += 4 + ln
+                lay.append((name, "s", count, spans, 0, tname))
+                vals[name] = None
+            else:
+                k = 1 if count is None else count
+                size = np.dtype(kind).itemsize * k
+                if off + size > len(data):
+                    return None
+                if any(p[2] == name for p in plan):      # a dimension of a later field: pin its value
+                    checks.append((off, data[off:off + size]))
+                    vals[name] = struct.unpack_from(">" + _STRUCT_CODES[kind], data, off)[0]
+                lay.append((name, kind, count, off, size, tname))
+                off += size
+    except (KeyError, struct.error):
+        return None
+    return lay, checks
+
+
+_STRUCT_CODES = {">i1": "b", ">i2": "h", ">i4": "i", ">i8": "q", ">f4": "f", ">f8": "d", ">u1": "B"}
+
+
+def _decode_tail_fast(plan, data, off, known):
+    """Tail fields from offset off: primitives, 1-D arrays and strings; None when the bytes do not fit."""
+    vals = dict(known)
+    try:
+        for name, kind, dim, tname in plan:
+            if dim is None:
+                count = None
+            else:
+                count = dim if isinstance(dim, int) else int(vals[dim])
+                if count < 0:
+                    return None
+            if kind == "s":
+                def one():
+                    nonlocal off
+                    (ln,) = struct.unpack_from(">I", data, off)
+                    s = data[off + 4:off + 4 + ln - 1].decode("utf-8", "replace")
+                    if ln < 1 or off + 4 + ln > len(data):
+                        raise ValueError("string overruns")
+                    off += 4 + ln
+                    return s
+                vals[name] = one() if count is None else [one() for _ in range(count)]
+            else:
+                code = _STRUCT_CODES[kind]
+                k = 1 if count is None else count
+                size = struct.calcsize(">" + code) * k
+                if off + size > len(data):
+                    return None
+                v = struct.unpack_from(f">{k}{code}", data, off)
+                off += size
+                if tname == "boolean":
+                    v = tuple(bool(x) for x in v)
+                if tname == "byte":
+                    v = bytes(data[off - size:off])
+                    vals[name] = v
+                    continue
+                vals[name] = v[0] if count is None else list(v)
+    except (ValueError, KeyError, struct.error):
+        return None
+    return vals
 
 
 _VEC3_UNITS = ("rad_s", "m_s2", "m_s", "rad", "m", "deg")
@@ -435,6 +622,56 @@ def flatten(arr, prefix=""):
     return cols
 
 
+def leaf_runs(dtype):
+    """Column layout of a packed structured dtype: runs of same-typed contiguous leaves.
+
+    Returns [(offset, base dtype, [column names])]; a run is decoded with one slice, one byte swap.
+    """
+    leaves = []
+
+    def walk(dt, base, prefix):
+        for name in dt.names:
+            if name == "_fingerprint":
+                continue
+            fdt, off = dt.fields[name][:2]
+            if fdt.names:
+                walk(fdt, base + off, "" if name == "header" else prefix + name + "_")
+                continue
+            if fdt.subdtype is not None:
+                bdt, shape = fdt.subdtype
+                cnt = int(np.prod(shape))
+                names = _vector_names(prefix + name, cnt)
+            else:
+                bdt, cnt, names = fdt, 1, [prefix + name]
+            for k in range(cnt):
+                leaves.append((base + off + k * bdt.itemsize, bdt, names[k]))
+
+    walk(dtype, 0, "")
+    runs = []
+    for off, bdt, name in leaves:
+        if runs and runs[-1][1] == bdt and runs[-1][0] + len(runs[-1][2]) * bdt.itemsize == off:
+            runs[-1][2].append(name)
+        else:
+            runs.append((off, bdt, [name]))
+    return runs
+
+
+def flatten_rows(rows, runs):
+    """Ordered {column: native array} from (n, size) uint8 rows: each run read once, swapped into a (k, n)
+    native block whose rows are the columns."""
+    cols = collections.OrderedDict()
+    n, size = rows.shape
+    rows = np.ascontiguousarray(rows)
+    for off, bdt, names in runs:
+        k = len(names)
+        src = np.ndarray(buffer=rows, offset=off, shape=(k, n), strides=(bdt.itemsize, size), dtype=bdt)
+        out = np.empty((k, n), bdt.newbyteorder("="))
+        out[...] = src
+        for j, name in enumerate(names):
+            cols[name] = out[j]
+    return cols
+
+
 class ChannelDecoder:
     """Per-channel decode of batches into column dicts; finds each channel's type from its first fingerprint."""
 
@@ -459,8 +696,9 @@ class ChannelDecoder:
                 self.decoders[cls] = TypeDecoder(cls)
         return self.channel_type[channel]
 
-    def decode(self, batch, channel, idx, skip_tail=()):
-        """(columns dict, type class) for the events idx of channel in batch; None when the type is unknown."""
+    def decode(self, batch, channel, idx, skip_tail=(), only=None):
+        """(columns dict, type class) for the events idx of channel in batch; None when the type is unknown.
+        only: top-level fields to decode (e.g. ["header"]); default every field."""
         cls = self.type_of(batch, channel, idx)
         if cls is None:
             self.undecodable[channel] += len(idx)
@@ -471,7 +709,10 @@ class ChannelDecoder:
             self.undecodable[channel] += int((~ok).sum())
         cols = collections.OrderedDict()
         cols["log_t_us"] = batch.timestamps_us[idx[ok]]
-        cols.update(flatten(arr))
+        if only is not None:
+            cols.update(flatten(arr[[f for f in only if f in arr.dtype.names]]))
+            return cols, cls
+        cols.update(flatten_rows(arr.view(np.uint8).reshape(len(arr), -1), dec.runs))
         if self.tail and dec.tail_names:
             want = [f for f in dec.tail_names if f not in skip_tail]
             if want:

@@ -64,11 +64,11 @@ def _pass_time_models(log, ctx, refit_types, progress):
                 continue
             name = cls.__name__
             if name == "pps_t":
-                cols, _ = dec.decode(batch, ch, idx)
+                cols, _ = dec.decode(batch, ch, idx, only=["edge_host_ns", "gps_s"])
                 pps.add(cols["edge_host_ns"], cols["gps_s"])
                 have_pps = True
             elif name in refit_types:
-                cols, _ = dec.decode(batch, ch, idx)
+                cols, _ = dec.decode(batch, ch, idx, only=["header"])
                 if ch not in ctx.refits:
                     ctx.refits[ch] = timefit.DeviceClockRefit(ch)
                 ctx.refits[ch].add(cols["t_dev"], cols["t_host_ns"], cols["t_ns"], cols["sync"])

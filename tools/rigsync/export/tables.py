@@ -53,8 +53,11 @@ class ParquetWriter:
             meta = {b"rigsync.channel": channel.encode(), b"rigsync.type": parts[0][0].encode(),
                     b"rigsync.times": self.ctx_note().encode()}
             schema = table.schema.with_metadata(meta)
+            # dictionary pages only where values repeat (flags, states, strings), not for measurements
+            dict_cols = [f.name for f in schema if not pa.types.is_floating(f.type)
+                         and f.name not in ("t_ns", "t_ns_online", "t_host_ns", "t_dev", "seq", "log_t_us")]
             w = pq.ParquetWriter(os.path.join(self.out, _safe(channel) + ".parquet"), schema,
-                                 compression="snappy")
+                                 compression="snappy", use_dictionary=dict_cols)
             self.writers[channel] = w
         w.write_table(table.cast(w.schema))
 

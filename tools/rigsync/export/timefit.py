@@ -210,7 +210,7 @@ class DeviceClockRefit:
             py = np.array([p[1] for p in pts])
             ex, ey = [], []
             half = self.window_ns / 2
-            step = max(1, int(len(px) // 4000))     # at most ~4000 local fits per segment
+            step = 20                               # a local fit every 20 bins (10 s), linear in between
             lo = hi = 0
             for k in range(0, len(px), step):
                 while px[lo] < px[k] - half:

@@ -1,0 +1,167 @@
+#!/usr/bin/env python3
+"""Export benchmark: throughput and peak memory of rigsync's reader/export on a >= 1 GB simulated log vs the naive loop."""
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, os.path.join(REPO, "tests", "integration"))
+
+
+def make_log(path, target_bytes, seed=1):
+    """IMU 200 Hz, POSE 100 Hz (fixed-layout, written with numpy), INS 10 Hz and PPS 1 Hz (lcm-gen encoded)."""
+    import numpy as np
+    import lcm
+    import rigsync
+    import conftest_tools as ct
+    rng = np.random.default_rng(seed)
+    block_s = 10
+    h = 5_000_000_000
+    open(path, "wb").close()
+    k_imu = k_pose = k_ins = 0
+    ins_tmp = path + ".ins"
+    while os.path.getsize(path) < target_bytes:
+        n = 200 * block_s
+        t = h + np.arange(n) * 5_000_000 + rng.integers(0, 200_000, n)
+        t_dev = k_imu + np.arange(n)
+        cols = ct.imu_columns(t, rng.normal(0, 0.01, (n, 3)), rng.normal(0, 0.05, (n, 3)) + [0, 0, 9.81], t_ns=t - 300_000)
+        cols[("header", "t_dev")] = t_dev
+        cols[("header", "seq")] = t_dev
+        ct.write_fast_log(path, "IMU", rigsync.imu_t, cols, t, append=True)
+        k_imu += n
+        m = 100 * block_s
+        tp = h + np.arange(m) * 10_000_000
+        ct.write_fast_log(path, "POSE", rigsync.pose_t, {
+            ("header", "t_ns"): tp, ("header", "t_host_ns"): tp, ("header", "seq"): k_pose + np.arange(m),
+            "p_m": rng.normal(0, 1, (m, 3)), "q_site_from_body": [1.0, 0, 0, 0], "cov_p_m2": np.eye(3).ravel() * 0.01},
+            tp + 1_000_000, append=True)
+        k_pose += m
+        log = lcm.EventLog(ins_tmp, "w", overwrite=True)
+        for j in range(10 * block_s):
+            ti = h + j * 100_000_000
+            msg = rigsync.ins_t()
+            msg.header.t_ns, msg.header.t_host_ns, msg.header.t_dev, msg.header.seq = ti, ti, ti // 100_000, k_ins
+            msg.blocks, msg.nblocks = ["attitude"], 1
+            log.write_event(ti // 1000, "INS", msg.encode())
+            k_ins += 1
+        for j in range(block_s):
+            edge = h + j * 1_000_000_000
+            p = rigsync.pps_t()
+            p.header.t_host_ns, p.edge_host_ns, p.gps_s, p.source = edge, edge, 1_400_000_000 + edge // 10**9, "bench"
+            log.write_event(edge // 1000, "PPS", p.encode())
+        log.close()
+        with open(path, "ab") as f, open(ins_tmp, "rb") as g:
+            f.write(g.read())
+        h += block_s * 1_000_000_000
+    os.remove(ins_tmp)
+    return os.path.getsize(path)
+
+
+def _child(mode, log, out):
+    """One measurement in a fresh process, so that its peak RSS is its own."""
+    t0 = time.perf_counter()
+    n = 0
+    if mode == "rigsync-decode":
+        from rigsync import logread
+        rd = logread.LogReader(log)
+        dec = logread.ChannelDecoder()
+        for b in rd.batches():
+            for ch, idx in b.channel_groups().items():
+                cols, _ = dec.decode(b, ch, idx)
+                n += len(cols["t_ns"]) if cols else 0
+    elif mode == "rigsync-export":
+        from rigsync import export
+        man = export.export(log, out, ["parquet"], refit=True)
+        n = sum(c["messages"] for c in man["channels"].values())
+    elif mode == "naive-decode" or mode == "naive-export":
+        import lcm
+        import rigsync
+        by_fp = {getattr(rigsync, t)._get_packed_fingerprint(): getattr(rigsync, t) for t in rigsync.LCM_TYPE_NAMES}
+        rows = {}
+        for ev in lcm.EventLog(log, "r"):
+            cls = by_fp.get(ev.data[:8])
+            if cls is None:
+                continue
+            m = cls.decode(ev.data)
+            n += 1
+            if mode == "naive-export":
+                h = m.header
+                r = [h.t_ns, h.t_host_ns, h.t_dev, h.seq, h.sync]
+                for s in cls.__slots__[1:]:
+                    v = getattr(m, s)
+                    if isinstance(v, (list, tuple)):
+                        r.extend(v)
+                    else:
+                        r.append(v)
+                rows.setdefault(ev.channel, []).append(r)
+        if mode == "naive-export":
+            import pandas as pd
+            os.makedirs(out, exist_ok=True)
+            for ch, rr in rows.items():
+                pd.DataFrame(rr).rename(columns=str).to_parquet(os.path.join(out, ch + ".parquet"))
+    dt = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps({"mode": mode, "messages": n, "seconds": dt, "peak_rss_bytes": peak}))
+
+
+def measure(mode, log, out):
+    r = subprocess.run([sys.executable, __file__, "--child", mode, log, out], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"{mode} failed: {r.stderr[-2000:]}")
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    size = os.path.getsize(log)
+    res["log_bytes"] = size
+    res["msgs_per_s"] = res["messages"] / res["seconds"]
+    res["mb_per_s"] = size / 1e6 / res["seconds"]
+    return res
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--child", nargs=3, metavar=("MODE", "LOG", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--gb", type=float, default=1.0, help="size of the large log, GB (default 1)")
+    ap.add_argument("--small-mb", type=float, default=128, help="log size the naive loop runs on, MB")
+    ap.add_argument("--naive-full", action="store_true", help="run the naive loop on the large log too (slow)")
+    ap.add_argument("--dir", help="work directory (default a temporary one, removed after)")
+    ap.add_argument("--json", help="write the figures here")
+    a = ap.parse_args()
+    if a.child:
+        return _child(*a.child)
+    with tempfile.TemporaryDirectory(dir=a.dir) as d:
+        big, small = os.path.join(d, "big.lcm"), os.path.join(d, "small.lcm")
+        t0 = time.perf_counter()
+        make_log(small, int(a.small_mb * 1e6))
+        make_log(big, int(a.gb * 1e9))
+        print(f"bench_export: simulated logs {os.path.getsize(small) / 1e6:.0f} MB and "
+              f"{os.path.getsize(big) / 1e9:.2f} GB in {time.perf_counter() - t0:.0f} s", flush=True)
+        runs = []
+        for mode, log in (("rigsync-decode", small), ("naive-decode", small), ("rigsync-export", small),
+                          ("naive-export", small), ("rigsync-decode", big), ("rigsync-export", big)) + \
+                ((("naive-decode", big),) if a.naive_full else ()):
+            r = measure(mode, log, os.path.join(d, "out_" + mode))
+            runs.append(r)
+            print(f"  {r['mode']:15s} {r['log_bytes'] / 1e6:8.0f} MB  {r['messages']:9d} msgs  {r['seconds']:7.1f} s  "
+                  f"{r['msgs_per_s'] / 1e3:8.1f} kmsg/s  {r['mb_per_s']:7.1f} MB/s  peak {r['peak_rss_bytes'] / 1e6:6.0f} MB",
+                  flush=True)
+        by = {(r["mode"], r["log_bytes"]): r for r in runs}
+        s = os.path.getsize(small)
+        b = os.path.getsize(big)
+        speed_dec = by[("rigsync-decode", s)]["msgs_per_s"] / by[("naive-decode", s)]["msgs_per_s"]
+        speed_exp = by[("rigsync-export", s)]["msgs_per_s"] / by[("naive-export", s)]["msgs_per_s"]
+        mem_ratio = by[("rigsync-export", b)]["peak_rss_bytes"] / by[("rigsync-export", s)]["peak_rss_bytes"]
+        print(f"bench_export: decode {speed_dec:.1f}x the naive loop, parquet export {speed_exp:.1f}x; "
+              f"export peak memory {b / s:.1f}x larger log -> {mem_ratio:.2f}x memory")
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump({"runs": runs, "speedup_decode": speed_dec, "speedup_export": speed_exp,
+                           "memory_ratio_big_vs_small": mem_ratio}, f, indent=2)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
