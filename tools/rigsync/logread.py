@@ -382,6 +382,7 @@ class TypeDecoder:
         self.tail_names = [n for n in cls.__slots__ if n not in self.prefix_names]
         self._fp_int = struct.unpack(">Q", self.fingerprint)[0]
         self.runs = leaf_runs(self.dtype)
+        self.only_runs = {}
 
     def decode_rows(self, batch, idx):
         """Structured array for the selected events, and the mask of events that decoded (fingerprint, size)."""
@@ -401,8 +402,13 @@ class TypeDecoder:
         fields = self.tail_names if fields is None else fields
         plan = self._tail_plan()
         if plan and len(idx) > 8:
-            return self._decode_tail_grouped(batch, np.asarray(idx), fields, plan)
-        return self._decode_tail_each(batch, idx, fields, plan)
+            out = self._decode_tail_grouped(batch, np.asarray(idx), fields, plan)
+        else:
+            out = self._decode_tail_each(batch, idx, fields, plan)
+        for f, vals in out.items():         # plain numbers become numpy columns
+            if vals and all(isinstance(v, (int, float, bool)) for v in vals):
+                out[f] = np.array(vals)
+        return out
 
     def _decode_tail_grouped(self, batch, idx, fields, plan):
         """Messages of one length whose variable parts repeat the first one's layout are decoded as a block."""
@@ -622,16 +628,17 @@ def flatten(arr, prefix=""):
     return cols
 
 
-def leaf_runs(dtype):
+def leaf_runs(dtype, keep=None):
     """Column layout of a packed structured dtype: runs of same-typed contiguous leaves.
 
     Returns [(offset, base dtype, [column names])]; a run is decoded with one slice, one byte swap.
+    keep: top-level fields to include (default all).
     """
     leaves = []
 
     def walk(dt, base, prefix):
         for name in dt.names:
-            if name == "_fingerprint":
+            if name == "_fingerprint" or (base == 0 and keep is not None and name not in keep):
                 continue
             fdt, off = dt.fields[name][:2]
             if fdt.names:
@@ -710,7 +717,11 @@ class ChannelDecoder:
         cols = collections.OrderedDict()
         cols["log_t_us"] = batch.timestamps_us[idx[ok]]
         if only is not None:
-            cols.update(flatten(arr[[f for f in only if f in arr.dtype.names]]))
+            key = tuple(only)
+            runs = dec.only_runs.get(key)
+            if runs is None:
+                runs = dec.only_runs[key] = leaf_runs(dec.dtype, set(only))
+            cols.update(flatten_rows(arr.view(np.uint8).reshape(len(arr), -1), runs))
             return cols, cls
         cols.update(flatten_rows(arr.view(np.uint8).reshape(len(arr), -1), dec.runs))
         if self.tail and dec.tail_names:

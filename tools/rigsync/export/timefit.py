@@ -363,15 +363,13 @@ class PpsRefit:
         gy = (g - self.g0 - (h - self.h0)).astype(np.float64)    # GPS minus host drift, ns (small numbers)
         lo = np.searchsorted(hx, hx - self.window_ns / 2, "left")
         hi = np.searchsorted(hx, hx + self.window_ns / 2, "right")
-        fit = np.empty(len(hx))
         keep = np.ones(len(hx), bool)
-        for k in range(len(hx)):
-            xs, ys = hx[lo[k]:hi[k]], gy[lo[k]:hi[k]]
-            a, b = _robust_line(xs, ys)
-            fit[k] = a + b * hx[k]
-        resid = gy - fit
-        mad = float(np.median(np.abs(resid - np.median(resid)))) * 1.4826
-        keep = np.abs(resid) <= max(5 * mad, 2000.0)
+        for _ in range(2):              # local least-squares lines, then again without the outliers
+            fit = _window_lines(hx, gy, keep, lo, hi)
+            resid = gy - fit
+            r = resid[keep]
+            mad = float(np.median(np.abs(r - np.median(r)))) * 1.4826 if len(r) else 0.0
+            keep = np.abs(resid) <= max(5 * mad, 2000.0)
         self.hx, self.fit = hx[keep], fit[keep]
         self.ok = len(self.hx) >= 3
         if self.ok:
@@ -406,6 +404,22 @@ class PpsRefit:
             hx = (h - self.h0).astype(np.float64)
             h = self.h0 + (g - self.g0) - np.round(self._drift(hx)).astype(np.int64)
         return h
+
+
+def _window_lines(x, y, w, lo, hi):
+    """Value at x[k] of the least-squares line over the points lo[k]:hi[k] with weight w (0/1): cumulative sums."""
+    w = w.astype(np.float64)
+    xc = x - x.mean()
+
+    def cs(v):
+        return np.concatenate([[0.0], np.cumsum(v)])
+    S = [cs(w), cs(w * xc), cs(w * y), cs(w * xc * xc), cs(w * xc * y)]
+    n, sx, sy, sxx, sxy = (c[hi] - c[lo] for c in S)
+    den = n * sxx - sx * sx
+    ok = (n >= 2) & (np.abs(den) > 1e-9 * np.maximum(n * sxx, 1e-300))
+    b = np.where(ok, (n * sxy - sx * sy) / np.where(ok, den, 1.0), 0.0)
+    a = np.where(n > 0, (sy - b * sx) / np.maximum(n, 1), y)
+    return a + b * xc
 
 
 def _robust_line(x, y):
