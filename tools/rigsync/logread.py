@@ -405,9 +405,19 @@ class TypeDecoder:
             out = self._decode_tail_grouped(batch, np.asarray(idx), fields, plan)
         else:
             out = self._decode_tail_each(batch, idx, fields, plan)
-        for f, vals in out.items():         # plain numbers become numpy columns
-            if vals and all(isinstance(v, (int, float, bool)) for v in vals):
+        for f, vals in out.items():         # plain numbers become numpy columns, equal-length number lists 2-D
+            if not vals:
+                continue
+            if all(isinstance(v, (int, float, bool)) for v in vals):
                 out[f] = np.array(vals)
+            elif all(isinstance(v, list) for v in vals) and len({len(v) for v in vals}) == 1 and vals[0] \
+                    and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in vals[0]):
+                try:
+                    a = np.array(vals)
+                except ValueError:
+                    continue
+                if a.dtype.kind in "if" and a.ndim == 2:
+                    out[f] = a
         return out
 
     def _decode_tail_grouped(self, batch, idx, fields, plan):

@@ -142,7 +142,9 @@ class McapWriter:
         schema = {"type": "object", "title": f"rigsync.{type_name}", "properties": {}}
         for k in names:
             v = cols[k]
-            if isinstance(v, np.ndarray):
+            if isinstance(v, np.ndarray) and v.ndim == 2:
+                schema["properties"][k] = {"type": "array", "items": {"type": "number"}}
+            elif isinstance(v, np.ndarray):
                 schema["properties"][k] = {"type": "integer" if v.dtype.kind in "iub" else "number"}
             else:
                 schema["properties"][k] = {}

@@ -16,7 +16,9 @@ def _safe(channel):
 def _to_arrow(cols):
     arrays, names = [], []
     for k, v in cols.items():
-        if isinstance(v, np.ndarray):
+        if isinstance(v, np.ndarray) and v.ndim == 2:
+            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(v.ravel()), v.shape[1]))
+        elif isinstance(v, np.ndarray):
             arrays.append(pa.array(v))
         else:
             vals = [list(x) if isinstance(x, (list, tuple)) else x for x in v]
@@ -102,7 +104,9 @@ class CsvWriter:
         n = len(cols["t_ns"])
         strs = []
         for k, v in cols.items():
-            if isinstance(v, np.ndarray):
+            if isinstance(v, np.ndarray) and v.ndim == 2:
+                strs.append(np.array(['"' + ";".join(map(repr, r)) + '"' for r in v.tolist()], dtype=object))
+            elif isinstance(v, np.ndarray):
                 if v.dtype.kind == "f":
                     strs.append(np.char.mod("%.17g", v) if n else np.zeros(0, str))
                 elif v.dtype.kind == "b":
