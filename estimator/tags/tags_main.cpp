@@ -72,6 +72,7 @@ void usage(FILE *f)
                  "  --min-margin X        drop detections with a lower decision margin (default 0)\n"
                  "  --max-reproj-px X     reject fixes reprojecting worse (default 4)\n"
                  "  --pixel-noise-px X    corner 1-sigma for the covariance (default: the rig's)\n"
+                 "  --single-tag-noise-scale X  corner sigma factor for a fix from one tag (default 2)\n"
                  "  --repeat N            offline: detect each image N times (timing)\n");
 }
 
@@ -123,6 +124,7 @@ int parse_args(int argc, char **argv, Args &a)
         else if (k == "--min-margin") a.det.min_decision_margin = (float)num(0, 1e6);
         else if (k == "--max-reproj-px") a.fix.max_reproj_rms_px = num(0, 1e6);
         else if (k == "--pixel-noise-px") a.fix.pixel_noise_px = num(1e-6, 1e3);
+        else if (k == "--single-tag-noise-scale") a.fix.single_tag_noise_scale = num(1, 100);
         else if (k == "--repeat") a.repeat = (int)num(1, 1e6);
         else if (k == "--images") {
             while (i + 1 < argc && std::strncmp(argv[i + 1], "--", 2) != 0) a.images.push_back(argv[++i]);
@@ -206,7 +208,8 @@ std::string result_json(const std::string &file, const TagsFrameResult &r, doubl
         json_v(s, cp.data(), 9);
         s += ", \"cov_att_rad2\": ";
         json_v(s, ca.data(), 9);
-        std::snprintf(b, sizeof b, ", \"reproj_rms_px\": %.4f, \"npoints\": %d, \"tag_ids\": ", f.reproj_rms_px, f.npoints);
+        std::snprintf(b, sizeof b, ", \"reproj_rms_px\": %.4f, \"npoints\": %d, \"ambiguous\": %s, \"tag_ids\": ",
+                      f.reproj_rms_px, f.npoints, f.ambiguous ? "true" : "false");
         s += b;
         std::vector<double> ids(f.tag_ids.begin(), f.tag_ids.end());
         json_v(s, ids.data(), (int)ids.size());

@@ -112,7 +112,7 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
                        const TagsFixOptions &opt)
 {
     TagsFix fix;
-    const double sigma_px = opt.pixel_noise_px > 0 ? opt.pixel_noise_px : cam.rig().pixel_noise_px;
+    double sigma_px = opt.pixel_noise_px > 0 ? opt.pixel_noise_px : cam.rig().pixel_noise_px;
     std::vector<Eigen::Vector3d> X;      // corners in the site frame
     std::vector<Eigen::Vector2d> u;      // ideal pixels
     std::vector<Eigen::Vector2d> raw;    // distorted pixels as detected
@@ -140,6 +140,9 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
         fix.why = "no mapped tag seen";
         return fix;
     }
+    // the four corners of one tag come from four fitted edges: their errors are correlated, and a lone tag's
+    // pose (tilt against lateral offset) is far more sensitive to that than a spread of tags
+    if (used.size() == 1) sigma_px *= opt.single_tag_noise_scale;
     const Eigen::Matrix3d K = cam.K();
     const cv::Mat Kcv = k_cv(cam);
 

@@ -28,6 +28,7 @@ TagsTagPose tags_tag_pose(const TagsCamera &cam, const TagsDetection &det, doubl
 struct TagsFixOptions {
     double max_reproj_rms_px = 4.0;  // reject a solution whose corners reproject worse than this
     double pixel_noise_px = -1.0;    // corner 1-sigma; < 0: the rig's camera.pixel_noise_px
+    double single_tag_noise_scale = 2.0;  // a lone tag's corners: sigma x this (their errors are correlated)
     double ambiguity_chi2 = 16.0;     // a second pose this close in chi-square widens the covariance to cover it
 };
 

@@ -11,8 +11,10 @@ PHOTOS = os.path.join(REPO, "..", "shared", "data", "apriltag-photos")
 TAGS = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin", "rigsync-tags")
 STEMS = ["33369213973_9d9bb4cc96_c", "34085369442_304b6bafd9_c", "34139872896_defdb2f8d9_c"]
 # The listed corners come from tag36h11 with quad_decimate 1 and no edge refinement (refine_edges moves
-# corners of small, blurred tags by up to 2 px on these photos and loses one tag).
+# corners of small, blurred tags by up to 2 px on these photos and loses one tag), in libapriltag's own pixel
+# convention (pixel centres at +0.5); rigsync-tags reports OpenCV's (centres at integers), so add it back.
 DETECT_ARGS = ["--family", "tag36h11", "--quad-decimate", "1", "--quad-sigma", "0", "--refine-edges", "0"]
+APRILTAG_PIXEL_CENTRE = 0.5
 LINE = re.compile(r"^\s*(\d+)\s*,\s*" + r"\s*,\s*".join([r"\(\s*([-\d.]+)\s+([-\d.]+)\s*\)"] * 4) + r"\s*$")
 
 
@@ -35,7 +37,10 @@ def detect(stem, *extra):
     r = subprocess.run([TAGS, *DETECT_ARGS, *extra, "--images", os.path.join(PHOTOS, stem + ".jpg")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout.splitlines()[0])["detections"]
+    dets = json.loads(r.stdout.splitlines()[0])["detections"]
+    for d in dets:
+        d["corners_px"] = [[x + APRILTAG_PIXEL_CENTRE, y + APRILTAG_PIXEL_CENTRE] for x, y in d["corners_px"]]
+    return dets
 
 
 def corner_error_px(want, got):
