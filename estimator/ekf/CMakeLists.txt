@@ -4,7 +4,7 @@ find_library(GEOGRAPHICLIB_LIBRARY NAMES GeographicLib Geographic REQUIRED)
 find_path(GEOGRAPHICLIB_INCLUDE_DIR GeographicLib/NormalGravity.hpp REQUIRED)
 add_library(rigsync_ekf STATIC
   ekf.cpp earth.cpp ekf_config.cpp aiding.cpp
-  aid_camera.cpp aid_zupt_vertical.cpp aid_zupt_full.cpp aid_ins.cpp
+  aid_camera.cpp aid_zupt_vertical.cpp aid_zupt_full.cpp aid_nhc.cpp aid_ins.cpp
   estimator.cpp)
 target_include_directories(rigsync_ekf PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${GEOGRAPHICLIB_INCLUDE_DIR})
 target_link_libraries(rigsync_ekf PUBLIC rigsync_rig Eigen3::Eigen ${GEOGRAPHICLIB_LIBRARY})

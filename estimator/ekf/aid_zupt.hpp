@@ -1,4 +1,4 @@
-// Zero-velocity aiding: vertical ZUPT (always, hand-held) and full ZUPT when the GLRT stationary detector fires.
+// Velocity constraints: vertical ZUPT (hand-held), full ZUPT when the GLRT detector fires, trolley NHC.
 #pragma once
 
 #include <deque>
@@ -28,6 +28,8 @@ private:
 
 // z = 0 on the vertical velocity.
 void zupt_vertical_apply(Ekf &ekf, const EstimatorConfig &cfg, int64_t t_ns, std::vector<InnovationRecord> &out);
+// z = 0 on the body-frame lateral and vertical velocity (wheeled trolley; aid_nhc.cpp).
+void nhc_apply(Ekf &ekf, const EstimatorConfig &cfg, int64_t t_ns, std::vector<InnovationRecord> &out);
 // z = 0 on the velocity and the Earth-relative angular rate (gyro bias observed).
 bool zupt_full_apply(Ekf &ekf, const EstimatorConfig &cfg, const EarthModel &earth, int64_t t_ns,
                      const Vec3 &mean_gyro_rad_s, std::vector<InnovationRecord> &out);

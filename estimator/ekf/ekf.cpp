@@ -76,7 +76,8 @@ public:
         const Vec3 dth = (imu.dtheta_rad - x.gyro_bias_rad_s * dt).cwiseQuotient(Vec3::Ones() + x.gyro_scale);
         Vec3 dv = (imu.dvel_m_s - x.accel_bias_m_s2 * dt).cwiseQuotient(Vec3::Ones() + x.accel_scale);
         dv += 0.5 * dth.cross(dv);  // rotation of the specific force during the interval
-        const Vec3 dv_site = c * dv;
+        // the site frame turns with the Earth during the interval too (half of it, to first order)
+        const Vec3 dv_site = c * dv - 0.5 * dt * w_ie.cross(c * dv);
 
         // nominal strapdown in the Earth-fixed site frame
         const Vec3 v_old = x.v_m_s;

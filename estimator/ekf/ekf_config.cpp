@@ -33,7 +33,7 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
     const YAML::Node root = yaml_load_text(text, name);
     if (!root.IsDefined() || root.IsNull())
         return c;
-    yaml_check_keys(root, top, {"imu", "state", "start", "camera", "zupt_vertical", "zupt_full", "ins", "output"});
+    yaml_check_keys(root, top, {"imu", "state", "start", "camera", "zupt_vertical", "zupt_full", "nhc", "ins", "output"});
     const double big = 1e9;
 
     const YamlAt ia = top.child("imu");
@@ -124,6 +124,15 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
         yaml_opt(f, "rate_sigma_rad_s", fa, c.zupt_full_rate_sigma_rad_s, 1e-7, 100.0);
         yaml_opt(f, "rate_hz", fa, c.zupt_full_rate_hz, 0.01, 100000.0);
         yaml_opt(f, "gate_chi2", fa, c.zupt_full_gate_chi2, 0.0, 1e6);
+    }
+    const YamlAt ha = top.child("nhc");
+    const YAML::Node h = root["nhc"];
+    if (yaml_is_map_or_absent(h, ha)) {
+        yaml_check_keys(h, ha, {"enabled", "sigma_m_s", "rate_hz", "gate_chi2"});
+        yaml_opt(h, "enabled", ha, c.nhc_enabled);
+        yaml_opt(h, "sigma_m_s", ha, c.nhc_sigma_m_s, 1e-5, 100.0);
+        yaml_opt(h, "rate_hz", ha, c.nhc_rate_hz, 0.01, 100000.0);
+        yaml_opt(h, "gate_chi2", ha, c.nhc_gate_chi2, 0.0, 1e6);
     }
     const YamlAt na = top.child("ins");
     const YAML::Node n = root["ins"];

@@ -28,13 +28,13 @@ struct EstimatorConfig {
     double cam_misalign_sigma_deg = 1.0;
 
     // start
-    double still_window_s = 1.0;              // accelerometer levelling window
+    double still_window_s = 2.0;              // accelerometer levelling (and gyro bias) window
     double still_accel_std_m_s2 = 0.05;       // the window counts as still below these
     double still_gyro_std_rad_s = 0.01;
     bool gyro_bias_from_still = true;
     double init_vel_sigma_m_s = 0.5;          // when not still at the first fix
     double init_tilt_sigma_deg = 2.0;
-    double init_heading_sigma_deg = 3.0;      // heading from the fix or the INS
+    double init_heading_sigma_deg = 3.0;      // heading from the INS, or a fix without attitude covariance
     double init_heading_sigma_unknown_deg = 30.0;
 
     // camera fix
@@ -60,13 +60,19 @@ struct EstimatorConfig {
     // full ZUPT with a GLRT stationary detector
     bool zupt_full_enabled = true;
     int glrt_window = 20;                     // IMU samples
-    double glrt_threshold = 3.0e5;
+    double glrt_threshold = 50.0;             // T per sample ~ 6 at rest for the DMU-11 class
     double glrt_accel_sigma_m_s2 = 0.01;      // detector noise figures
     double glrt_gyro_sigma_rad_s = 0.002;
     double zupt_full_vel_sigma_m_s = 0.01;
-    double zupt_full_rate_sigma_rad_s = 0.002;
+    double zupt_full_rate_sigma_rad_s = 0.0005;  // ~ ARW over the 0.1 s window, with margin
     double zupt_full_rate_hz = 10.0;
     double zupt_full_gate_chi2 = 22.46;       // 6 dof, 99.9 %
+
+    // non-holonomic constraint (trolley set-up): zero lateral and vertical body velocity
+    bool nhc_enabled = false;
+    double nhc_sigma_m_s = 0.03;
+    double nhc_rate_hz = 20.0;
+    double nhc_gate_chi2 = 0.0;
 
     // INS aiding
     bool ins_heading_enabled = false;

@@ -12,6 +12,7 @@ Estimator::Estimator(const EstimatorConfig &cfg, const Rig &rig)
 {
     zupt_v_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.zupt_vertical_rate_hz));
     zupt_f_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.zupt_full_rate_hz));
+    nhc_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.nhc_rate_hz));
     history_max_ = (size_t)std::ceil(cfg_.max_fix_latency_s * cfg_.imu_rate_hz) + 4;
 }
 
@@ -131,6 +132,8 @@ void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
     } else if (cfg_.zupt_vertical_enabled && s.index % zupt_v_every_ == 0) {
         zupt_vertical_apply(*ekf_, cfg_, t1, zout);
     }
+    if (cfg_.nhc_enabled && s.index % nhc_every_ == 0)
+        nhc_apply(*ekf_, cfg_, t1, zout);
     scratch_.clear();
 }
 
@@ -301,6 +304,10 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     if (fix.has_attitude) {
         yaw = yaw_of(fix.q_site_from_body);
         yaw_sigma = cfg_.init_heading_sigma_deg * d;
+        // the fix's own attitude covariance, when it has one, says how good its heading is
+        const double czz = fix.cov_att_rad2(2, 2);
+        if (std::isfinite(czz) && czz > 0.0)
+            yaw_sigma = std::max(std::sqrt(czz), 0.1 * d);
     } else if (have_ins_) {
         yaw = yaw_of(last_ins_.q_site_from_body());
         yaw_sigma = cfg_.init_heading_sigma_deg * d;

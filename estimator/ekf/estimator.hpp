@@ -85,7 +85,7 @@ private:
     int64_t t_last_imu_ns_ = 0;
     bool have_imu_ = false;
     int64_t step_index_ = 0;
-    int zupt_v_every_ = 20, zupt_f_every_ = 20;
+    int zupt_v_every_ = 20, zupt_f_every_ = 20, nhc_every_ = 10;
     size_t history_max_ = 120;
     bool have_ins_ = false;
     InsInput last_ins_;

@@ -143,7 +143,7 @@ def walk(duration_s=40.0, seed=0, rate_hz=FINE_RATE_HZ, speed_m_s=1.4, still_s=2
     return Trajectory("walk", t, p, v, a, yaw, pitch, roll, dyaw, dpitch, droll, t > still_s)
 
 
-def trolley_circle(duration_s=60.0, seed=0, rate_hz=FINE_RATE_HZ, diameter_m=8.0, speed_m_s=0.5, still_s=3.0,
+def trolley_circle(duration_s=60.0, seed=0, rate_hz=FINE_RATE_HZ, diameter_m=8.0, speed_m_s=0.5, still_s=5.0,
                    centre_m=(0.0, 0.0), height_m=1.0):
     """Trolley pushed around a circle of 8 m diameter (around a square of crates), counter-clockwise,
     body x along the path, still for still_s first. Slight floor vibration in pitch and roll."""

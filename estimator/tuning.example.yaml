@@ -1,0 +1,68 @@
+# Example tuning file for rigsync-estimator (--config): every key is optional; these are the defaults.
+imu:                                  # DMU-11-class figures (assumptions, not datasheet values)
+  rate_hz: 200.0
+  arw_deg_sqrt_h: 0.4                 # angle random walk
+  vrw_m_s_sqrt_h: 0.05                # velocity random walk
+  gyro_bias_instability_deg_h: 10.0   # first-order Gauss-Markov sigma ...
+  gyro_bias_tau_s: 300.0              # ... and correlation time
+  accel_bias_instability_mg: 0.05
+  accel_bias_tau_s: 300.0
+  gyro_bias_turn_on_deg_h: 200.0      # initial 1-sigma (reduced by the still window at start)
+  accel_bias_turn_on_mg: 3.0
+  scale_turn_on_ppm: 500.0            # initial 1-sigma of the scale factors when estimated
+  pos_rw_m_sqrt_s: 0.001              # unmodelled second-order terms
+state:
+  accel_scale: false                  # the study's full model adds the scale factors
+  gyro_scale: false
+  cam_misalign: false                 # camera-IMU misalignment (attitude fixes only)
+  cam_misalign_sigma_deg: 1.0
+start:
+  still_window_s: 2.0
+  still_accel_std_m_s2: 0.05
+  still_gyro_std_rad_s: 0.01
+  gyro_bias_from_still: true
+  init_vel_sigma_m_s: 0.5
+  init_tilt_sigma_deg: 2.0
+  init_heading_sigma_deg: 3.0
+  init_heading_sigma_unknown_deg: 30.0
+camera:
+  enabled: true
+  use_attitude: false                 # full pose fixes
+  lever_arm: true
+  pos_sigma_floor_m: 0.003
+  att_sigma_deg: 1.0
+  gate_chi2: 16.27                    # 3 dof, 99.9 %
+  att_gate_chi2: 16.27
+  median_window: 0                    # the study's median window (fixes); 0 = off
+  median_max_dev_m: 0.5
+  reset_after_rejections: 8
+  reset_min_s: 1.5
+  max_latency_s: 0.5
+zupt_vertical:
+  enabled: true
+  sigma_m_s: 0.25
+  rate_hz: 10.0
+  gate_chi2: 0.0
+zupt_full:
+  enabled: true
+  window: 20
+  threshold: 50.0                     # the statistic is ~6 at rest, > 1000 in motion
+  accel_sigma_m_s2: 0.01
+  gyro_sigma_rad_s: 0.002
+  vel_sigma_m_s: 0.01
+  rate_sigma_rad_s: 0.0005
+  rate_hz: 10.0
+  gate_chi2: 22.46
+nhc:                                  # trolley: no sideways or vertical body velocity
+  enabled: false
+  sigma_m_s: 0.03
+  rate_hz: 20.0
+  gate_chi2: 0.0
+ins:
+  heading: false
+  attitude: false
+  sigma_floor_deg: 0.05
+  gate_chi2: 16.27
+output:
+  tolerance_m: 0.25
+  camera_aiding_hold_s: 1.0

@@ -1,0 +1,279 @@
+// Unit tests of the EKF core and the estimator: Earth model, propagation, Joseph update, split and late fixes.
+#include <cstring>
+#include <string>
+
+#include "ekf_config.hpp"
+#include "estimator.hpp"
+#include "rs_test.h"
+
+using namespace rigsync;
+
+static const double kDt = 0.005;
+static const int64_t kT0 = 1000000000000LL;
+
+static Rig test_rig()
+{
+    return rig_parse("site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 200.0}}\n", "test.yaml");
+}
+
+// Perfect IMU increments for a body moving at constant site velocity v with attitude q (no rotation).
+static ImuInput perfect_imu(const EarthModel &e, const Quat &q, const Vec3 &v, int64_t t_ns)
+{
+    const Mat3 c = q.toRotationMatrix();
+    ImuInput in;
+    in.t_ns = t_ns;
+    in.dtheta_rad = c.transpose() * e.omega_ie_site_rad_s * kDt;
+    in.dvel_m_s = c.transpose() * (-e.g_site_m_s2 + 2.0 * e.omega_ie_site_rad_s.cross(v)) * kDt;
+    return in;
+}
+
+static FixInput fix_at(int64_t t_ns, const Vec3 &p, const Quat &q, double sigma = 0.01)
+{
+    FixInput f;
+    f.t_ns = t_ns;
+    f.p_body_m = p;
+    f.cov_p_m2 = Mat3::Identity() * sigma * sigma;
+    f.has_attitude = true;
+    f.q_site_from_body = q;
+    return f;
+}
+
+static void earth_model_matches_wgs84_normal_gravity()
+{
+    EarthModel e = earth_at(45.0, 200.0);
+    RS_CHECK_NEAR(e.g_site_m_s2.z(), -9.80558, 2e-5);
+    RS_CHECK_NEAR(std::fabs(e.g_site_m_s2.y()), 0.0, 1e-4);
+    RS_CHECK_NEAR(e.omega_ie_site_rad_s.norm(), 7.292115e-5, 1e-10);
+    RS_CHECK_NEAR(e.omega_ie_site_rad_s.z(), 7.292115e-5 * std::sin(M_PI / 4), 1e-10);
+    EarthModel eq = earth_at(0.0, 0.0);
+    RS_CHECK_NEAR(eq.g_site_m_s2.z(), -9.7803253, 1e-6);
+}
+
+static void static_perfect_imu_stays_put_and_covariance_stays_symmetric()
+{
+    EarthModel e = earth_at(45.0, 200.0);
+    StateLayout l = StateLayout::make(true, true, false);
+    RS_CHECK(l.dim == 21 && l.at(Block::gyro_scale) == 18);
+    ProcessNoise n;
+    n.arw_rad_sqrt_s = 1e-4;
+    n.vrw_m_s_sqrt_s = 1e-3;
+    auto f = ekf_create(l, e, n);
+    const Quat q = quat_from_ypr(0.3, 0.02, -0.01);
+    f->x.q_site_from_body = q;
+    for (Block b : {Block::pos, Block::vel, Block::att, Block::accel_bias, Block::gyro_bias, Block::accel_scale,
+                    Block::gyro_scale})
+        f->reset_block(b, Mat3::Identity() * 1e-4);
+    for (int k = 0; k < 2000; k++) {
+        ImuInput in = perfect_imu(e, q, Vec3::Zero(), kT0 + k * 5000000LL);
+        ImuInterval iv;
+        iv.dt_s = kDt;
+        iv.dtheta_rad = in.dtheta_rad;
+        iv.dvel_m_s = in.dvel_m_s;
+        f->propagate(iv);
+    }
+    RS_CHECK_MSG(f->x.p_m.norm() < 1e-6, "drift %g m", f->x.p_m.norm());
+    RS_CHECK_MSG(f->x.v_m_s.norm() < 1e-7, "vel %g", f->x.v_m_s.norm());
+    RS_CHECK(quat_log(f->x.q_site_from_body * q.conjugate()).norm() < 1e-9);
+    const Mat3 pp = f->cov(Block::pos, Block::pos), pv = f->cov(Block::pos, Block::vel), vp = f->cov(Block::vel, Block::pos);
+    RS_CHECK((pv - vp.transpose()).norm() == 0.0);  // exactly symmetric
+    RS_CHECK(pp(0, 0) > 1e-4);                      // grew
+    RS_CHECK(f->covariance_finite());
+}
+
+static void generic_update_is_joseph_and_names_blocks()
+{
+    EarthModel e = earth_at(45.0, 0.0);
+    auto f = ekf_create(StateLayout::make(false, false, false), e, ProcessNoise());
+    f->reset_block(Block::pos, Mat3::Identity());
+    Measurement m;
+    m.init(3);
+    m.residual = Vec3(1.0, -2.0, 0.5);
+    m.r = Mat3::Identity();
+    m.jac(Block::pos) = Mat3::Identity();
+    UpdateResult r = f->update(m);
+    RS_CHECK(r.accepted);
+    RS_CHECK_NEAR(r.nis, (1.0 + 4.0 + 0.25) / 2.0, 1e-12);
+    RS_CHECK_NEAR(f->x.p_m.x(), 0.5, 1e-12);
+    RS_CHECK_NEAR(f->x.p_m.y(), -1.0, 1e-12);
+    RS_CHECK_NEAR(f->cov(Block::pos, Block::pos)(0, 0), 0.5, 1e-12);
+    // gated: a residual far outside S is rejected and changes nothing
+    Measurement g = m;
+    g.residual = Vec3(10.0, 0, 0);
+    g.gate_chi2 = 16.27;
+    const Vec3 before = f->x.p_m;
+    UpdateResult rg = f->update(g);
+    RS_CHECK(!rg.accepted && rg.test_ratio > 1.0);
+    RS_CHECK(f->x.p_m == before);
+    // an inactive block in a Jacobian is ignored
+    Measurement z;
+    z.init(1);
+    z.residual(0) = 0.1;
+    z.r(0, 0) = 1.0;
+    z.jac(Block::cam_misalign)(0, 0) = 1.0;
+    z.jac(Block::pos)(0, 2) = 1.0;
+    RS_CHECK(f->update(z).accepted);
+}
+
+static void glrt_detects_still_and_motion()
+{
+    GlrtDetector d(20, 0.01, 0.002, 50.0);
+    rs_rng_seed(3);
+    bool still = false;
+    for (int k = 0; k < 40; k++)
+        still = d.add(Vec3(1e-4 * rs_rng_normal(), 1e-4 * rs_rng_normal(), 5e-5),
+                      Vec3(0.005 * rs_rng_normal(), 0.005 * rs_rng_normal(), 9.8 + 0.005 * rs_rng_normal()));
+    RS_CHECK_MSG(still, "T = %g", d.statistic());
+    bool moving_still = true;
+    for (int k = 0; k < 40; k++)
+        moving_still = d.add(Vec3(0.3 * std::sin(k * 0.3), 0.1, 0.2), Vec3(std::sin(k * 0.2), 0.5, 9.8));
+    RS_CHECK(!moving_still);
+}
+
+// Runs a constant-velocity scene; the fix arrives `delay_samples` IMU samples after its instant.
+static Estimator run_scene(int delay_samples, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov,
+                           int64_t fix_offset_ns = 2000000)
+{
+    EstimatorConfig cfg;
+    cfg.zupt_vertical_enabled = false;
+    cfg.zupt_full_enabled = false;
+    Rig rig = test_rig();
+    Estimator est(cfg, rig);
+    EarthModel e = earth_at(45.0, 200.0);
+    const Quat q = quat_from_ypr(0.5, 0.0, 0.0);
+    const Vec3 v(0.0, 0.0, 0.0);
+    std::vector<std::pair<int, FixInput>> due;
+    for (int k = 0; k < 600; k++) {
+        const int64_t t = kT0 + k * 5000000LL;
+        est.on_imu(perfect_imu(e, q, v, t), poses, innov);
+        if (k % 67 == 10) {
+            // fix instant inside the interval that ends at sample k+1
+            FixInput f = fix_at(t + fix_offset_ns, Vec3(0.01 * ((k / 67) % 3), -0.02, 0.0), q);
+            due.push_back({k + (k == 10 ? 1 : delay_samples), f});  // the start is on time in every scene
+        }
+        for (auto it = due.begin(); it != due.end();) {
+            if (it->first == k) {
+                est.on_fix(it->second, innov);
+                it = due.erase(it);
+            } else {
+                ++it;
+            }
+        }
+    }
+    return est;
+}
+
+static void late_fix_repropagates_to_the_same_state_as_an_on_time_fix()
+{
+    std::vector<PoseRecord> p0, p1, p2;
+    std::vector<InnovationRecord> i0, i1, i2;
+    Estimator a = run_scene(1, p0, i0);    // arrives one sample later: applied when the IMU reaches it
+    Estimator b = run_scene(30, p1, i1);   // 150 ms late: re-propagated from the history
+    Estimator c = run_scene(150, p2, i2);  // 750 ms late: beyond 0.5 s, stale
+    RS_CHECK(a.started() && b.started());
+    RS_CHECK(b.counters().fixes_late > 0 && b.counters().repropagated_steps > 0);
+    const Vec3 pa = a.ekf()->x.p_m, pb = b.ekf()->x.p_m;
+    RS_CHECK_MSG((pa - pb).norm() < 1e-9, "on time %g %g, late %g %g", pa.x(), pa.y(), pb.x(), pb.y());
+    RS_CHECK_NEAR(a.ekf()->cov(Block::pos, Block::pos)(0, 0), b.ekf()->cov(Block::pos, Block::pos)(0, 0), 1e-12);
+    RS_CHECK(c.counters().fixes_stale > 0);
+    bool saw_stale = false;
+    for (const auto &r : i2)
+        saw_stale = saw_stale || r.reason == "stale";
+    RS_CHECK(saw_stale);
+}
+
+static void replay_of_the_same_inputs_is_bit_identical()
+{
+    std::vector<PoseRecord> p0, p1;
+    std::vector<InnovationRecord> i0, i1;
+    run_scene(30, p0, i0);
+    run_scene(30, p1, i1);
+    RS_CHECK(p0.size() == p1.size() && !p0.empty());
+    bool same = true;
+    for (size_t k = 0; k < p0.size() && k < p1.size(); k++)
+        same = same && std::memcmp(p0[k].x.p_m.data(), p1[k].x.p_m.data(), sizeof(double) * 3) == 0 &&
+               std::memcmp(p0[k].cov_p_m2.data(), p1[k].cov_p_m2.data(), sizeof(double) * 9) == 0;
+    RS_CHECK(same);
+}
+
+static void pose_waits_for_the_first_fix_and_reports_reliability()
+{
+    std::vector<PoseRecord> poses;
+    std::vector<InnovationRecord> innov;
+    run_scene(1, poses, innov);
+    RS_CHECK(!poses.empty());
+    RS_CHECK(poses.front().t_ns > kT0 + 10 * 5000000LL);  // nothing before the first fix
+    RS_CHECK(poses.back().reliable);
+    RS_CHECK(poses.back().horiz_err_2sigma_m < 0.25);
+    RS_CHECK(poses.back().aiding == Aiding::camera);
+    bool start = false;
+    for (const auto &r : innov)
+        start = start || r.reason == "start";
+    RS_CHECK(start);
+}
+
+static void fix_inside_an_imu_interval_is_applied_at_its_instant()
+{
+    // moving at 1 m/s east: a fix at mid-interval must be compared with the state at that instant
+    EstimatorConfig cfg;
+    cfg.zupt_vertical_enabled = false;
+    cfg.zupt_full_enabled = false;
+    Estimator est(cfg, test_rig());
+    EarthModel e = earth_at(45.0, 200.0);
+    const Quat q = Quat::Identity();
+    const Vec3 v(1.0, 0.0, 0.0);
+    std::vector<PoseRecord> poses;
+    std::vector<InnovationRecord> innov;
+    int64_t t = kT0;
+    est.on_imu(perfect_imu(e, q, v, t), poses, innov);
+    est.on_fix(fix_at(t, Vec3(0, 0, 0), q), innov);  // start at x = 0 when t = kT0
+    // the filter starts with v = 0; teach it v = 1 m/s with fixes on the IMU instants first
+    for (int k = 1; k <= 400; k++) {
+        t = kT0 + k * 5000000LL;
+        est.on_imu(perfect_imu(e, q, v, t), poses, innov);
+        if (k % 10 == 0)
+            est.on_fix(fix_at(t, Vec3(k * kDt, 0, 0), q, 0.001), innov);
+    }
+    // now a fix 2.5 ms after sample t (half way): truth there is x(t) + 0.0025
+    const size_t n_before = innov.size();
+    const double x_mid = 400 * kDt + 0.0025;
+    est.on_fix(fix_at(t + 2500000, Vec3(x_mid, 0, 0), q, 0.001), innov);
+    est.on_imu(perfect_imu(e, q, v, t + 5000000), poses, innov);
+    RS_CHECK(innov.size() > n_before);
+    const InnovationRecord &r = innov[n_before];
+    RS_CHECK_MSG(std::fabs(r.innovation[0]) < 0.001, "innovation %g m (a fix used at the wrong instant gives ~2.5 mm)",
+                 r.innovation[0]);
+}
+
+static void tuning_file_errors_name_the_key()
+{
+    std::string e;
+    try {
+        config_parse("imu: {arw_deg_sqrt_h: -1}\n", "tune.yaml");
+    } catch (const RigError &x) {
+        e = x.what();
+    }
+    RS_CHECK_MSG(e.find("tune.yaml: imu.arw_deg_sqrt_h") != std::string::npos, "%s", e.c_str());
+    e.clear();
+    try {
+        config_parse("camera: {gate: 3}\n", "tune.yaml");
+    } catch (const RigError &x) {
+        e = x.what();
+    }
+    RS_CHECK_MSG(e.find("camera.gate") != std::string::npos, "%s", e.c_str());
+    EstimatorConfig c = config_load(TUNING_EXAMPLE_PATH);
+    RS_CHECK(c.zupt_vertical_enabled);
+}
+
+int main()
+{
+    RS_RUN(earth_model_matches_wgs84_normal_gravity);
+    RS_RUN(static_perfect_imu_stays_put_and_covariance_stays_symmetric);
+    RS_RUN(generic_update_is_joseph_and_names_blocks);
+    RS_RUN(glrt_detects_still_and_motion);
+    RS_RUN(late_fix_repropagates_to_the_same_state_as_an_on_time_fix);
+    RS_RUN(replay_of_the_same_inputs_is_bit_identical);
+    RS_RUN(pose_waits_for_the_first_fix_and_reports_reliability);
+    RS_RUN(fix_inside_an_imu_interval_is_applied_at_its_instant);
+    RS_RUN(tuning_file_errors_name_the_key);
+    RS_DONE();
+}
