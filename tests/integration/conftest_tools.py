@@ -43,7 +43,7 @@ def quat_yaw(yaw):
 
 
 def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, image_hz=2.0, pose_noise_m=0.05,
-                 imu=True):
+                 imu=True, gps_wander_ns=30.0):
     """Writes a log; returns a dict of truth (true GPS instants of the IMU samples, ...)."""
     rng = np.random.default_rng(seed)
     events = []          # (arrival host ns, channel, bytes)
@@ -64,7 +64,7 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
         env = clk.update(k, arrival)
         clk.close()
         sample_host = env - WIRE_NS
-        online_gps_err = np.cumsum(rng.normal(0, 30, n_imu)).astype(np.int64)   # online host->GPS wander, ns
+        online_gps_err = np.cumsum(rng.normal(0, gps_wander_ns, n_imu)).astype(np.int64)   # online host->GPS wander, ns
         t_ns_online = np.where(sample_host >= lock_host, host_to_gps(sample_host) + online_gps_err, sample_host)
         sync = np.where(sample_host >= lock_host, 1, 0)
         truth["imu_true_ns"] = np.where(sync == 1, host_to_gps(true_host), true_host)

@@ -158,3 +158,17 @@ def test_export_of_corrupt_log_keeps_intact_events_and_names_the_skipped(exporte
     want[last_ch] -= 1
     assert {ch: c["messages"] for ch, c in m["channels"].items()} == want
     assert m["reader"]["skipped"] == [[cut, cut + 1234]]
+
+
+def test_export_refit_without_pps_keeps_online_gps_map_and_fixes_the_envelope(tmp_path):
+    log = str(tmp_path / "nopps.lcm")
+    truth = ct.make_rig_log(log, duration_s=60.0, seed=8, pps=False, image_hz=0, gps_wander_ns=0.0)
+    man = export.export(log, str(tmp_path / "out"), ["parquet"])
+    imu = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "IMU.parquet"))
+    m = truth["imu_sync"] == 1
+    e_on = (imu["t_ns_online"].to_numpy() - truth["imu_true_ns"])[m].astype(float)
+    e_re = (imu["t_ns"].to_numpy() - truth["imu_true_ns"])[m].astype(float)
+    assert imu["t_refit"].all() and man["pps_refit"] is None
+    # the online host->GPS map is exact here, so what is left is the causal envelope's error, which goes
+    assert np.sqrt(np.mean(e_re ** 2)) < 300, np.sqrt(np.mean(e_re ** 2))
+    assert np.sqrt(np.mean(e_re ** 2)) < np.sqrt(np.mean(e_on ** 2)) / 3

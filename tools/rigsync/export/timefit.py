@@ -70,7 +70,8 @@ class DeviceClockRefit:
     (x, t_host - host0 - x) pairs fitted over a window centred on each instant (both directions in time), and
     o the offset between the online t_ns (taken to host time) and the envelope: its median over the segment
     keeps the constant delays the service subtracts (wire time, latency) and drops the causal fit's wander.
-    (LOCKED samples of a log without PPS keep the online host->GPS map: there o is a centred running median.) LOCKED samples then go through the re-fitted host->GPS map when PPS is in the log.
+    (LOCKED samples of a log without PPS keep the online host->GPS map: there the online envelope, replayed
+    exactly through rs_clock, is swapped for the two-sided one.) LOCKED samples then go through the re-fitted host->GPS map when PPS is in the log.
     """
 
     def __init__(self, channel, bin_ns=500_000_000, window_ns=60_000_000_000, offset_window_ns=20_000_000_000,
@@ -92,6 +93,7 @@ class DeviceClockRefit:
         self.stats = {}
         self._seg_state_pass2 = None
         self.delay_ns = None
+        self._replicas = {}         # segment -> online rs_clock replica (pass 2, LOCKED without PPS only)
 
     # -- segmentation (identical in both passes)
     def _segment(self, dev, host, state):
@@ -296,6 +298,14 @@ class DeviceClockRefit:
             sy = sync[m]
             res = out[m]
             dn = done[m]
+            e_online = None
+            if any((s, v) in self.off and not self.off[(s, v)][3] for v in np.unique(sy).tolist()):
+                # LOCKED without PPS in the log: keep the online host->GPS map, replace only the online
+                # device->host envelope (replayed exactly through rs_clock) by the two-sided one
+                clk = self._replicas.get(s)
+                if clk is None:
+                    clk = self._replicas[s] = OnlineClock(int(round(float(f"{self.tick_ns:.2g}"))))
+                e_online = clk.update(dev[m], host[m])
             for v in np.unique(sy).tolist():
                 key = (s, v)
                 if key not in self.off:
@@ -312,7 +322,8 @@ class DeviceClockRefit:
                     res[mm] = np.where(inside, g, res[mm])
                     dn[mm] = inside
                 else:
-                    res[mm] = h + ref
+                    h_env = host0 + xi[mm] + np.round(e[mm]).astype(np.int64)
+                    res[mm] = tns[m][mm] + (h_env - e_online[mm])
                     dn[mm] = True
             out[m] = res
             done[m] = dn
