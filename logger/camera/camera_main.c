@@ -74,6 +74,7 @@ typedef struct cam_config {
     int64_t bandwidth_bytes_s; /* StreamBytesPerSecond where the camera has it; 0: leave */
     int n_buffers;
     int64_t trigger_tolerance_ns;
+    int64_t trigger_wait_ns;   /* how long a frame waits for its trigger report */
     int packet_socket;         /* use Aravis' packet-socket receiver (less CPU, later system timestamps) */
 } cam_config_t;
 
@@ -110,6 +111,9 @@ typedef struct cam {
     int64_t publish_errors;
     int64_t png_ns_total;      /* CPU time spent encoding PNG, ns */
     int64_t bytes_published;
+    int64_t trigger_matched;   /* frames timed by the sync board's trigger report */
+    int64_t trigger_unmatched; /* frames that found none while triggers were coming */
+    int64_t last_trigger_rx_ns;
     cam_totals_t totals;
     uint8_t *png_buf;
     size_t png_cap;
@@ -153,6 +157,7 @@ static void on_trigger(const lcm_recv_buf_t *rbuf, const char *channel, const ri
     camera_trigger_t t = {.trigger_seq = msg->trigger_seq, .t_ns = msg->header.t_ns, .sync = msg->header.sync,
                           .t_sigma_ns = msg->header.t_sigma_ns};
     camera_triggers_add(&c->triggers, &t);
+    c->last_trigger_rx_ns = rs_time_monotonic_ns();
 }
 
 /* ---- the camera ---- */
@@ -525,12 +530,30 @@ static void cam_handle_buffer(cam_t *c, ArvBuffer *buf)
     int sync = rs_timebase_map(c->timebase, t_mid_host, &t_ns, &sigma);
     m.trigger_seq = -1;
     camera_trigger_t trig;
-    if (c->triggers.n > 0 &&
-        camera_triggers_match(&c->triggers, t_ns - exposure_ns / 2, c->cfg.trigger_tolerance_ns, &trig)) {
+    int64_t t_start_est = t_ns - exposure_ns / 2;
+    int matched = c->triggers.n > 0 &&
+                  camera_triggers_match(&c->triggers, t_start_est, c->cfg.trigger_tolerance_ns, &trig);
+    if (!matched && c->triggers.n > 0 && rs_time_monotonic_ns() - c->last_trigger_rx_ns < 2000000000LL) {
+        /* the board is reporting triggers: its report for this frame may still be on its way */
+        int64_t deadline = rs_time_monotonic_ns() + c->cfg.trigger_wait_ns;
+        int lcm_fd = lcm_get_fileno(c->lcm);
+        for (int64_t now = rs_time_monotonic_ns(); !matched && now < deadline; now = rs_time_monotonic_ns()) {
+            struct pollfd pfd = {.fd = lcm_fd, .events = POLLIN};
+            int ms = (int)((deadline - now) / 1000000) + 1;
+            if (poll(&pfd, 1, ms) > 0 && (pfd.revents & POLLIN)) {
+                lcm_handle_timeout(c->lcm, 0);
+                matched = camera_triggers_match(&c->triggers, t_start_est, c->cfg.trigger_tolerance_ns, &trig);
+            }
+        }
+    }
+    if (matched) {
         t_ns = trig.t_ns + exposure_ns / 2;
         sync = trig.sync;
         sigma = trig.t_sigma_ns;
         m.trigger_seq = trig.trigger_seq;
+        c->trigger_matched++;
+    } else if (c->triggers.n > 0) {
+        c->trigger_unmatched++;
     }
     m.header.t_ns = t_ns;
     m.header.t_host_ns = t_host;
@@ -623,7 +646,7 @@ static void cam_publish_health(cam_t *c)
 
     static const char *own[] = {"completed", "failures", "underruns", "missing_packets", "resent_packets",
                                 "resend_requests", "missing_frames", "incomplete_dropped", "publish_errors",
-                                "reconnects", "png_cpu_ms"};
+                                "reconnects", "png_cpu_ms", "trigger_matched", "trigger_unmatched"};
     enum { N_OWN = sizeof(own) / sizeof(own[0]) };
     char *names[N_OWN + CAM_MAX_EXTRA];
     int64_t values[N_OWN + CAM_MAX_EXTRA];
@@ -639,6 +662,8 @@ static void cam_publish_health(cam_t *c)
     values[n] = c->publish_errors; names[n] = (char *)own[n]; n++;
     values[n] = c->reconnects; names[n] = (char *)own[n]; n++;
     values[n] = c->png_ns_total / 1000000; names[n] = (char *)own[n]; n++;
+    values[n] = c->trigger_matched; names[n] = (char *)own[n]; n++;
+    values[n] = c->trigger_unmatched; names[n] = (char *)own[n]; n++;
     for (int k = 0; k < c->totals.n; k++) {
         names[n] = c->totals.names[k];
         values[n] = c->totals.base[k] + c->totals.now[k];
@@ -674,6 +699,7 @@ static void usage(FILE *f)
             "  --bandwidth B        StreamBytesPerSecond where the camera has it (default 115000000)\n"
             "  --buffers N          frame buffers in the pool (default 16)\n"
             "  --trigger-tolerance-us N  max distance frame <-> TRIGGER report for matching (default 5000)\n"
+            "  --trigger-wait-ms N  how long a frame waits for its TRIGGER report while reports come (default 50)\n"
             "  --packet-socket      use Aravis' packet-socket receiver (root; less CPU, system timestamps ms late)\n"
             "  --help, --version\n",
             CAM_DEFAULT_LCM);
@@ -694,7 +720,7 @@ static int parse_double(const char *opt, const char *s, double lo, double hi, do
 static int parse_args(cam_config_t *cfg, int argc, char **argv)
 {
     enum { O_CAMERA = 1000, O_PF, O_ROI, O_EXP, O_GAIN, O_FPS, O_TRIG, O_ENC, O_PNGL, O_LCM, O_CHAN, O_PKT, O_BW,
-           O_BUFS, O_TTOL, O_PSOCK, O_HELP, O_VERSION };
+           O_BUFS, O_TTOL, O_TWAIT, O_PSOCK, O_HELP, O_VERSION };
     static const struct option opts[] = {
         {"camera", required_argument, NULL, O_CAMERA},     {"pixel-format", required_argument, NULL, O_PF},
         {"roi", required_argument, NULL, O_ROI},           {"exposure-us", required_argument, NULL, O_EXP},
@@ -704,6 +730,7 @@ static int parse_args(cam_config_t *cfg, int argc, char **argv)
         {"channel", required_argument, NULL, O_CHAN},      {"packet-size", required_argument, NULL, O_PKT},
         {"bandwidth", required_argument, NULL, O_BW},      {"buffers", required_argument, NULL, O_BUFS},
         {"trigger-tolerance-us", required_argument, NULL, O_TTOL},
+        {"trigger-wait-ms", required_argument, NULL, O_TWAIT},
         {"packet-socket", no_argument, NULL, O_PSOCK},
         {"help", no_argument, NULL, O_HELP},               {"version", no_argument, NULL, O_VERSION},
         {NULL, 0, NULL, 0}};
@@ -779,6 +806,11 @@ static int parse_args(cam_config_t *cfg, int argc, char **argv)
                 return 2;
             cfg->trigger_tolerance_ns = (int64_t)(v * 1000);
             break;
+        case O_TWAIT:
+            if (parse_double("--trigger-wait-ms", optarg, 0, 1000, &v))
+                return 2;
+            cfg->trigger_wait_ns = (int64_t)(v * 1e6);
+            break;
         case O_PSOCK: cfg->packet_socket = 1; break;
         case 'h':
         case O_HELP: usage(stdout); return 1;
@@ -806,7 +838,8 @@ int main(int argc, char **argv)
     rs_log_set_name("rigsync-camera");
     c->cfg = (cam_config_t){.exposure_us = -1, .gain_db = NAN, .encoding = RIGSYNC_IMAGE_T_ENCODING_RAW,
                             .png_level = 1, .lcm_url = CAM_DEFAULT_LCM, .channel = "CAMERA",
-                            .bandwidth_bytes_s = 115000000, .n_buffers = 16, .trigger_tolerance_ns = 5000000};
+                            .bandwidth_bytes_s = 115000000, .n_buffers = 16, .trigger_tolerance_ns = 5000000,
+                            .trigger_wait_ns = 50000000};
     int rc = parse_args(&c->cfg, argc, argv);
     if (rc)
         return rc == 1 ? 0 : 2;

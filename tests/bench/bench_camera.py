@@ -182,11 +182,14 @@ def main():
     for fps in [float(x) for x in a.sweep.split(",") if x.strip()]:
         s = run_once(os.path.join(out, f"sweep_{fps:g}"), fps, a.sweep_s, with_dmu11=False, recv_buf=a.recv_buf)
         sweep.append(s)
-        ok = s["frames_lost"] == 0 and s["frames_recorded"] > 0 and s["achieved_fps"] >= 0.9 * fps
+        lossless = s["frames_lost"] == 0 and s["frames_recorded"] > 0
+        ok = lossless and s["achieved_fps"] >= 0.9 * fps
+        verdict = "no loss" if ok else ("LOSS" if not lossless else
+                                        f"no loss, but the camera side delivered only {s['achieved_fps']} fps")
         print(f"  sweep {fps:g} fps: recorded {s['frames_recorded']}/{s['frames_sent']} (service published "
               f"{s['camera_health']['published']}, failures {s['camera_health']['failures']}), {s['mb_s']} MB/s, "
               f"achieved {s['achieved_fps']} fps, CPU camera {s['cpu_percent']['rigsync-camera']} % "
-              f"logger {s['cpu_percent']['lcm-logger']} % -> {'no loss' if ok else 'LOSS or short'}")
+              f"logger {s['cpu_percent']['lcm-logger']} % -> {verdict}")
         if ok:
             best = s["mb_s"], fps
         else:

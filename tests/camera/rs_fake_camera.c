@@ -6,6 +6,7 @@
  *
  *   pixel (x, y) of frame n = (x + 3 * y + 7 * n) & 0xff  (Mono8; other formats: the same bytes)
  *   bytes 0..7 of row 0      = n, little-endian uint64 (overwrites the pattern there)
+ *   with --scene FILE.pgm   : the scene's pixels instead (a rendered tag scene), cropped to the ROI
  *
  * The camera clock: ticks at 1 GHz nominal (the Manta's PTP models), running
  * skew_ppm fast against the host CLOCK_MONOTONIC, from tick_offset at start;
@@ -37,6 +38,8 @@
 
 typedef struct fake_state {
     uint64_t counter;         /* frames filled so far */
+    uint8_t *scene;           /* --scene: an 8-bit grey image served instead of the pattern (NULL: pattern) */
+    int scene_w, scene_h;
     double skew_ppm;          /* camera clock rate error against host, ppm */
     int64_t tick_offset;      /* camera ticks at t0 */
     int64_t t0_mono_ns;       /* host CLOCK_MONOTONIC at start */
@@ -72,11 +75,24 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
         return;
     size_t stride = ((size_t)width * ARV_PIXEL_FORMAT_BIT_PER_PIXEL(pixel_format) + 7) / 8;
     size = stride * (size_t)height;
-    for (gint y = 0; y < height; y++) {
-        uint8_t *row = p + (size_t)y * stride;
-        uint8_t base = (uint8_t)(3 * y + 7 * n);
-        for (size_t x = 0; x < stride; x++)
-            row[x] = (uint8_t)(base + x);
+    if (st->scene && ARV_PIXEL_FORMAT_BIT_PER_PIXEL(pixel_format) == 8) {
+        /* the scene, cropped to the region of interest */
+        gint x0 = arv_buffer_get_image_x(buffer), y0 = arv_buffer_get_image_y(buffer);
+        for (gint y = 0; y < height; y++) {
+            uint8_t *row = p + (size_t)y * stride;
+            gint sy = y0 + y;
+            for (size_t x = 0; x < stride; x++) {
+                gint sx = x0 + (gint)x;
+                row[x] = (sx < st->scene_w && sy < st->scene_h) ? st->scene[(size_t)sy * st->scene_w + sx] : 0;
+            }
+        }
+    } else {
+        for (gint y = 0; y < height; y++) {
+            uint8_t *row = p + (size_t)y * stride;
+            uint8_t base = (uint8_t)(3 * y + 7 * n);
+            for (size_t x = 0; x < stride; x++)
+                row[x] = (uint8_t)(base + x);
+        }
     }
     if (size >= 8)
         for (int i = 0; i < 8; i++)
@@ -264,10 +280,37 @@ gssize g_socket_receive_message(GSocket *socket, GSocketAddress **address, GInpu
     return n;
 }
 
+/* a binary PGM (P5, maxval 255): the scene our fake serves; returns 0 ok */
+static int load_pgm(const char *path, fake_state_t *st)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        fprintf(stderr, "rs_fake_camera: cannot read scene %s: %s\n", path, strerror(errno));
+        return -1;
+    }
+    int w = 0, h = 0, maxval = 0;
+    if (fscanf(f, "P5 %d %d %d", &w, &h, &maxval) != 3 || w < 8 || h < 8 || w > 16384 || h > 16384 ||
+        maxval != 255 || fgetc(f) == EOF) {
+        fprintf(stderr, "rs_fake_camera: scene %s is not an 8-bit binary PGM (P5, maxval 255)\n", path);
+        fclose(f);
+        return -1;
+    }
+    st->scene = malloc((size_t)w * (size_t)h);
+    if (!st->scene || fread(st->scene, 1, (size_t)w * (size_t)h, f) != (size_t)w * (size_t)h) {
+        fprintf(stderr, "rs_fake_camera: scene %s is shorter than %dx%d pixels\n", path, w, h);
+        fclose(f);
+        return -1;
+    }
+    fclose(f);
+    st->scene_w = w;
+    st->scene_h = h;
+    return 0;
+}
+
 static void usage(FILE *f)
 {
     fprintf(f, "usage: rs_fake_camera [--interface ADDR] [--serial S] [--sensor WxH] [--loss-permille N]\n"
-               "                      [--skew-ppm P] [--tick-offset T] [--truth FILE]\n"
+               "                      [--skew-ppm P] [--tick-offset T] [--truth FILE] [--scene FILE.pgm]\n"
                "A GigE Vision fake camera (Aravis-Fake-<serial>) serving counter frames with known timestamps.\n");
 }
 
@@ -282,6 +325,7 @@ int main(int argc, char **argv)
         {"sensor", required_argument, NULL, 'S'},    {"loss-permille", required_argument, NULL, 'r'},
         {"skew-ppm", required_argument, NULL, 'k'},  {"tick-offset", required_argument, NULL, 'o'},
         {"truth", required_argument, NULL, 't'},     {"help", no_argument, NULL, 'h'},
+        {"scene", required_argument, NULL, 'P'},
         {NULL, 0, NULL, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "i:s:r:h", opts, NULL)) != -1) {
@@ -298,6 +342,12 @@ int main(int argc, char **argv)
         case 'k': st.skew_ppm = atof(optarg); break;
         case 'o': st.tick_offset = atoll(optarg); break;
         case 't': truth_path = optarg; break;
+        case 'P':
+            if (load_pgm(optarg, &st) != 0)
+                return 2;
+            sensor_w = st.scene_w;
+            sensor_h = st.scene_h;
+            break;
         case 'h': usage(stdout); return 0;
         default: usage(stderr); return 2;
         }

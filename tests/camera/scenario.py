@@ -6,12 +6,14 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.join(REPO, "tools"))
 
 import lcm  # noqa: E402
+import numpy as np  # noqa: E402
 
 import rigsync  # noqa: E402
 from rigsync import paths  # noqa: E402
@@ -46,6 +48,9 @@ def main():
     ap.add_argument("--down-s", type=float, default=3.0, help="seconds the fake stays dead")
     ap.add_argument("--url", default="udpm://239.255.76.67:7730?ttl=0")
     ap.add_argument("--recv-buf", type=int, default=8388608)
+    ap.add_argument("--scene", default=None, help="PGM our fake serves (a rendered tag scene)")
+    ap.add_argument("--triggers", action="store_true",
+                    help="play the sync board: publish a TRIGGER (seq 1000 + counter, t_ns = exposure start) per frame")
     ap.add_argument("service_args", nargs="*", help="extra rigsync-camera arguments (after --)")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
@@ -57,9 +62,10 @@ def main():
         if a.fake == "ours":
             w, h = (int(v) for v in a.sensor.split("x"))
             return simcam.fake_camera_cmd(serial=serial, truth=os.path.join(a.out, f"truth.{run}.txt"),
-                                          loss_permille=a.loss, sensor=(w, h))
+                                          loss_permille=a.loss, sensor=(w, h), scene=a.scene)
         return simcam.aravis_fake_cmd(serial=serial, loss_permille=a.loss)
 
+    scene = simcam.read_pgm(a.scene) if a.scene else None
     frames = []
     health = []
     sub_url = a.url + ("&" if "?" in a.url else "?") + f"recv_buf_size={a.recv_buf}"
@@ -72,7 +78,11 @@ def main():
                    t_dev=m.header.t_dev, sync=m.header.sync, width=m.width, height=m.height, stride=m.stride,
                    size=m.size, encoding=m.encoding, pixel_format=m.pixel_format, exposure_us=m.exposure_us,
                    trigger_seq=m.trigger_seq, t_rx_ns=t_rx, run=len(runs) - 1)
-        if a.fake == "ours":
+        if a.fake == "ours" and scene is not None:
+            px = simcam.frame_pixels(m)
+            rec["counter"] = int.from_bytes(px.reshape(-1)[:8].tobytes(), "little")
+            rec["exact"] = bool(np.array_equal(px, simcam.scene_frame(scene, rec["counter"], m.height, m.stride)))
+        elif a.fake == "ours":
             rec["counter"], rec["exact"] = simcam.check_our_frame(m)
         else:
             rec["exact"] = simcam.check_aravis_frame(m)
@@ -88,6 +98,36 @@ def main():
     lc.subscribe("CAMERA", on_image)
     lc.subscribe("HEALTH", on_health)
 
+    stop_board = threading.Event()
+
+    def board():
+        """The sync board: reports each exposure start (from our fake's truth file) on TRIGGER, as it happens."""
+        blc = lcm.LCM(a.url)
+        path = os.path.join(a.out, "truth.0.txt")
+        pos = 0
+        while not stop_board.is_set():
+            if os.path.exists(path):
+                with open(path) as f:
+                    f.seek(pos)
+                    chunk = f.read()
+                    cut = chunk.rfind("\n") + 1
+                    pos += cut
+                for line in chunk[:cut].splitlines():
+                    p = line.split()
+                    t = rigsync.trigger_t()
+                    t.header = rigsync.header_t()
+                    t.header.t_ns = int(p[3])
+                    t.header.t_host_ns = time.monotonic_ns()
+                    t.header.t_dev = int(p[0])
+                    t.header.seq = int(p[0])
+                    t.trigger_seq = 1000 + int(p[0])
+                    t.rate_hz = a.fps
+                    blc.publish("TRIGGER", t.encode())
+            time.sleep(0.002)
+
+    if a.triggers:
+        board_thread = threading.Thread(target=board, daemon=True)
+        board_thread.start()
     fake = start(fake_cmd(0), os.path.join(a.out, "fake.log"))
     runs.append(time.monotonic())
     time.sleep(0.5)
@@ -118,6 +158,7 @@ def main():
     t_drain = time.monotonic() + 1.5
     while time.monotonic() < t_drain:
         lc.handle_timeout(50)
+    stop_board.set()
     service_alive = svc.poll() is None
     stop(svc)
     t_drain = time.monotonic() + 0.5

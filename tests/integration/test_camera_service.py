@@ -194,3 +194,32 @@ def test_camera_reconnects_after_the_camera_is_killed_and_restarted(tmp_path):
             "after the reconnect the camera clock was not re-learnt"
     seqs = [f["seq"] for f in s["frames"]]
     assert seqs == list(range(len(seqs))), "the image sequence must continue across a reconnect"
+
+
+def test_camera_frames_take_the_trigger_boards_time_and_sequence(tmp_path):
+    # the board's report of each exposure start arrives on TRIGGER; frames take its time and sequence
+    s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 3, "--sensor", "640x480", "--triggers",
+            service_args=["--exposure-us", "20000"])
+    frames = s["frames"]
+    assert len(frames) >= 10
+    truth = {r["counter"]: r for r in s["truth"][0]}
+    for f in frames[1:]:
+        t = truth[f["counter"]]
+        assert t["exposure_us"] == 20000 and abs(f["exposure_us"] - 20000) < 1
+        assert f["trigger_seq"] == 1000 + f["counter"], "frame matched to the wrong trigger"
+        assert f["t_ns"] == t["t_start_ns"] + 10_000_000, "t_ns is not the trigger time + exposure / 2"
+    h = last_health(s)
+    assert h["extra"]["trigger_matched"] >= len(frames) - 1
+
+
+def test_camera_serves_a_rendered_tag_scene_pixel_exact(tmp_path):
+    pytest.importorskip("cv2")
+    from rigsync.sim import camera as simcam
+    pgm = str(tmp_path / "scene.pgm")
+    img, _, _, _ = simcam.render_tag_scene(pgm, seed=3)
+    assert img.shape == (2056, 2452)
+    s = run(tmp_path, "--fake", "ours", "--fps", 4, "--duration", 2, "--scene", pgm)
+    frames = s["frames"]
+    assert len(frames) >= 5
+    assert all(f["exact"] for f in frames), "the tag scene did not arrive pixel-exact"
+    assert all(f["width"] == 2452 and f["height"] == 2056 for f in frames)

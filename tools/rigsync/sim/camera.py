@@ -30,7 +30,7 @@ def aravis_fake_binary():
 
 
 def fake_camera_cmd(serial="RS01", truth=None, loss_permille=0.0, sensor=(MANTA_WIDTH, MANTA_HEIGHT),
-                    skew_ppm=40.0, interface="127.0.0.1"):
+                    skew_ppm=40.0, interface="127.0.0.1", scene=None):
     """Command line of our fake camera; it is found as Aravis-Fake-<serial> (device id <serial>)."""
     cmd = [fake_camera_binary(), "--interface", interface, "--serial", serial,
            "--sensor", f"{sensor[0]}x{sensor[1]}", "--skew-ppm", str(skew_ppm)]
@@ -38,6 +38,8 @@ def fake_camera_cmd(serial="RS01", truth=None, loss_permille=0.0, sensor=(MANTA_
         cmd += ["--loss-permille", str(loss_permille)]
     if truth:
         cmd += ["--truth", truth]
+    if scene:
+        cmd += ["--scene", scene]  # the sensor takes the scene's size
     return cmd
 
 
@@ -56,6 +58,44 @@ def our_pattern(counter, height, stride):
     flat = img.reshape(-1)
     flat[:8] = np.frombuffer(int(counter).to_bytes(8, "little"), dtype=np.uint8)
     return img
+
+
+def scene_frame(scene, counter, height, width, x0=0, y0=0):
+    """What our fake serves with --scene: the scene cropped to the ROI, the counter in bytes 0..7."""
+    img = np.zeros((height, width), np.uint8)
+    crop = scene[y0:y0 + height, x0:x0 + width]
+    img[:crop.shape[0], :crop.shape[1]] = crop
+    flat = img.reshape(-1)
+    flat[:8] = np.frombuffer(int(counter).to_bytes(8, "little"), dtype=np.uint8)
+    return img
+
+
+def write_pgm(path, img):
+    """An 8-bit grey image as a binary PGM (the format our fake's --scene reads)."""
+    img = np.ascontiguousarray(img, dtype=np.uint8)
+    with open(path, "wb") as f:
+        f.write(b"P5 %d %d 255\n" % (img.shape[1], img.shape[0]))
+        f.write(img.tobytes())
+
+
+def read_pgm(path):
+    with open(path, "rb") as f:
+        data = f.read()
+    parts = data.split(maxsplit=4)
+    w, h = int(parts[1]), int(parts[2])
+    return np.frombuffer(parts[4][:w * h], dtype=np.uint8).reshape(h, w)
+
+
+def render_tag_scene(path, seed=0, distance_m=3.0, angle_deg=15.0):
+    """Renders a wall of AprilTags seen by the Manta (rigsync.sim.tagscene) into a PGM for --scene.
+    Returns (image, scene, R_site_from_cam, p_cam_site) so tests know the truth of the view."""
+    from . import tagscene
+    rng = np.random.default_rng(seed)
+    scene = tagscene.wall_scene()
+    R, p = tagscene.view_of_wall(scene, distance_m, angle_deg, rng)
+    img = tagscene.render(scene.camera, R, p, scene.tags, rng=rng)
+    write_pgm(path, img)
+    return img, scene, R, p
 
 
 def aravis_pattern(frame_id, height, width):
