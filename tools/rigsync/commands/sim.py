@@ -10,7 +10,8 @@ def add_parser(sub):
     p.add_argument("--duration", type=float, default=20.0, help="seconds of simulated rig (default 20)")
     p.add_argument("--out", help="folder for the log, truth files and process logs (default: a new temp folder)")
     p.add_argument("--lcm", default=None, help="LCM URL (default udpm://239.255.76.67:7667?ttl=0)")
-    p.add_argument("--sensors", default="dmu11", help="comma-separated sensors to simulate (default dmu11)")
+    p.add_argument("--sensors", default="pps,dmu11,rovins",
+                   help="comma-separated sensors to simulate: pps, dmu11, rovins (default all of them)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=run)
 

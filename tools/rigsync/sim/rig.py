@@ -66,34 +66,62 @@ class Rig:
             print(msg, flush=True)
 
     def _start(self, name, cmd, env=None):
-        if self.realtime and name.startswith(("rigsync-", "sim-")):
+        if self.realtime and name.startswith("rigsync-"):
             cmd = ["chrt", "-f", "20", *cmd]
         p = Proc(name, cmd, os.path.join(self.out, name + ".log"), env)
         self.procs.append(p)
         return p
+
+    def _sim_and_service(self, sim, svc, link):
+        """Starts a simulator, waits for its pty link (when it has one), then the service."""
+        name, argv, _ = sim
+        self.sims.append(self._start(name, argv))
+        if link and not _wait_link(link):
+            raise RuntimeError(f"{name} did not create {link}; see {os.path.join(self.out, name + '.log')}")
+        sname, sargv, wants_shim = svc
+        # simulators serve ptys; libserialport needs the test shim to open them
+        self._start(sname, sargv, {"LD_PRELOAD": paths.pty_shim()} if wants_shim else None)
 
     def start(self, duration_s):
         os.makedirs(self.out, exist_ok=True)
         if os.path.exists(self.log_path):
             os.unlink(self.log_path)
         self._start("lcm-logger", [paths.lcm_logger(), "--quiet", f"--lcm-url={self.url}", self.log_path])
-        t_start = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_500_000_000
-        shim = {"LD_PRELOAD": paths.pty_shim()}   # simulators serve ptys; libserialport needs the test shim
+        # with PPS the sensors start once the time base has had a few edges to lock on
+        self.pps_lead_s = 10.0 if "pps" in self.sensors else 0.0
+        t_start = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_500_000_000 + int(self.pps_lead_s * 1e9)
         py = sys.executable
+        if "pps" in self.sensors:
+            # the time base first: PPS edges start a second early so every sensor can lock on them
+            fifo = os.path.join(self.out, "pps.fifo")
+            link = os.path.join(self.out, "gnss")
+            self.truth["PPS"] = os.path.join(self.out, "pps-truth.json")
+            self._sim_and_service(
+                ("sim-pps", [py, "-m", "rigsync.sim.pps", "--fifo", fifo, "--link", link,
+                             "--truth", self.truth["PPS"], "--duration", str(duration_s + self.pps_lead_s + 3),
+                             "--seed", str(self.seed),
+                             "--start-ns", str(t_start - int(self.pps_lead_s * 1e9))], False),
+                ("rigsync-pps", [paths.service("rigsync-pps"), "--edge", "fifo:" + fifo, "--nmea", link,
+                                 "--lcm", self.url], True), link)
         if "dmu11" in self.sensors:
             link = os.path.join(self.out, "dmu11")
             self.truth["IMU"] = os.path.join(self.out, "dmu11-truth.csv")
-            self.sims.append(self._start("sim-dmu11", [py, "-m", "rigsync.sim.dmu11", "--link", link,
-                                                        "--truth", self.truth["IMU"], "--duration", str(duration_s),
-                                                        "--drift-ppm", str(self.drift_ppm), "--seed", str(self.seed),
-                                                        "--start-ns", str(t_start)]))
-            if not _wait_link(link):
-                raise RuntimeError("the DMU-11 simulator did not create its pty")
-            self._start("rigsync-dmu11", [paths.service("rigsync-dmu11"), "--port", link, "--lcm", self.url], shim)
+            self._sim_and_service(
+                ("sim-dmu11", [py, "-m", "rigsync.sim.dmu11", "--link", link, "--truth", self.truth["IMU"],
+                               "--duration", str(duration_s), "--drift-ppm", str(self.drift_ppm),
+                               "--seed", str(self.seed), "--start-ns", str(t_start)]
+                 + (["--realtime"] if self.realtime else []), False),
+                ("rigsync-dmu11", [paths.service("rigsync-dmu11"), "--port", link, "--lcm", self.url], True), link)
+        if "rovins" in self.sensors:
+            from . import rovins
+            sim, svc, link, truth = rovins.rig_commands(self.out, duration_s, t_start, paths.service("rigsync-rovins"),
+                                                        self.url, seed=self.seed)
+            self.truth["INS"] = truth
+            self._sim_and_service(sim, svc, link)
         self.say(f"rig: {', '.join(self.sensors)} simulated for {duration_s:.0f} s; recording {self.log_path}")
 
     def wait(self, duration_s, progress=True):
-        end = time.time() + duration_s + 3.0
+        end = time.time() + duration_s + 3.0 + getattr(self, "pps_lead_s", 0.0)
         last = -1
         while time.time() < end and any(s.alive() for s in self.sims):
             left = int(end - time.time())
@@ -116,28 +144,45 @@ class Rig:
                 p.stop()
 
 
+CHANNEL_TYPES = {"IMU": "imu_t", "INS": "ins_t", "PPS": "pps_t", "HEALTH": "health_t", "CAMERA": "image_t",
+                 "TAGS": "tag_detections_t", "FIX": "camera_fix_t", "POSE": "pose_t", "INNOVATION": "innovation_t",
+                 "TRIGGER": "trigger_t", "TRUTH": "pose_t"}
+SYNC_NAMES = ["FREE", "LOCKED", "HOLDOVER"]
+
+
+def _q(values):
+    a = sorted(abs(x) for x in values)
+    if not a:
+        return float("nan"), float("nan"), float("nan")
+    pick = lambda p: a[min(len(a) - 1, int(p * (len(a) - 1) + 0.5))]
+    return pick(0.5), pick(0.99), a[-1]
+
+
 def summarise(log_path, truth_files):
-    """Per-channel counts, rates, sequence drops and t_ns error against the simulator's truth (text lines)."""
+    """Per-channel counts, rates, sequence gaps and sync states; each service's health; the timestamp error of
+    every sensor against its simulator's truth (text lines), and the raw errors by channel."""
     import csv
 
     import lcm
 
     import rigsync
     rigsync.require_types()
-    decoders = {"IMU": rigsync.imu_t, "HEALTH": rigsync.health_t}
     chans = {}
     last_health = {}
-    imu = []
+    msgs = {"IMU": [], "PPS": []}
     for ev in lcm.EventLog(log_path, "r"):
         c = chans.setdefault(ev.channel, {"n": 0, "first": ev.timestamp, "last": ev.timestamp, "seq_gaps": 0,
-                                          "last_seq": None, "bytes": 0})
+                                          "last_seq": None, "bytes": 0, "sync": [0, 0, 0]})
         c["n"] += 1
         c["last"] = ev.timestamp
         c["bytes"] += len(ev.data)
-        typ = decoders.get(ev.channel)
-        if typ is None:
+        tname = CHANNEL_TYPES.get(ev.channel)
+        if tname is None or not hasattr(rigsync, tname):
             continue
-        m = typ.decode(ev.data)
+        try:
+            m = getattr(rigsync, tname).decode(ev.data)
+        except ValueError:
+            continue
         if ev.channel == "HEALTH":
             last_health[m.service] = m
             continue
@@ -145,43 +190,75 @@ def summarise(log_path, truth_files):
         if c["last_seq"] is not None and seq != c["last_seq"] + 1:
             c["seq_gaps"] += 1
         c["last_seq"] = seq
-        if ev.channel == "IMU":
-            imu.append(m)
-    lines = [f"{'channel':<10} {'count':>7} {'rate Hz':>8} {'seq gaps':>8} {'MB':>7}"]
+        if 0 <= m.header.sync <= 2:
+            c["sync"][m.header.sync] += 1
+        if ev.channel in msgs:
+            msgs[ev.channel].append(m)
+    lines = [f"{'channel':<11} {'count':>7} {'rate Hz':>8} {'seq gaps':>8} {'MB':>8}   sync (FREE/LOCKED/HOLDOVER)"]
     for name, c in sorted(chans.items()):
         span = (c["last"] - c["first"]) / 1e6
         rate = (c["n"] - 1) / span if span > 0 else 0.0
-        lines.append(f"{name:<10} {c['n']:>7} {rate:>8.1f} {c['seq_gaps']:>8} {c['bytes'] / 1e6:>7.2f}")
+        sync = "/".join(str(x) for x in c["sync"]) if any(c["sync"]) else "-"
+        lines.append(f"{name:<11} {c['n']:>7} {rate:>8.1f} {c['seq_gaps']:>8} {c['bytes'] / 1e6:>8.2f}   {sync}")
     lines.append("")
     for svc, h in sorted(last_health.items()):
         lines.append(f"{svc}: samples {h.samples}, checksum errors {h.checksum_errors}, resyncs {h.resyncs}, "
-                     f"dropped {h.dropped}, reconnects {h.reconnects}, sync {['FREE', 'LOCKED', 'HOLDOVER'][h.sync]}, "
+                     f"dropped {h.dropped}, reconnects {h.reconnects}, sync {SYNC_NAMES[h.sync % 3]}, "
                      f"clock skew {h.clock_skew_ppm:+.2f} ppm")
     errs = {}
+    model = None
+    if "PPS" in truth_files and os.path.exists(truth_files["PPS"]):
+        from . import pps as pps_sim
+        model, _ = pps_sim.load_truth(truth_files["PPS"])
+        pps = msgs["PPS"]
+        locked = [m for m in pps if m.state == 1]
+        lines.append("")
+        lines.append(f"PPS: {len(pps)} edges, {len(locked)} published LOCKED; host clock rate error fitted "
+                     f"{pps[-1].rate_error_ppm if pps else float('nan'):+.3f} ppm (simulated {model.rate_ppm:+.3f})")
+        # the mapping error at each locked edge: the published GPS time against the true GPS time of its stamp
+        e_map = [(m.header.t_ns - model.gps_of_host_ns(m.edge_host_ns)) / 1e3 for m in locked]
+        if e_map:
+            med, p99, mx = _q(e_map)
+            lines.append(f"  host->GPS mapping error at the edges: median {med:.2f} us, p99 {p99:.2f} us, max {mx:.2f} us")
+        errs["PPS"] = e_map
+    imu = msgs["IMU"]
     if "IMU" in truth_files and imu and os.path.exists(truth_files["IMU"]):
         truth = list(csv.DictReader(open(truth_files["IMU"])))
-        by_counter_k = {int(r["k"]): r for r in truth}
+        by_k = {int(r["k"]): r for r in truth}
         first = imu[0]
         k0 = next(int(r["k"]) for r in truth if r["status"] != "unplugged" and int(r["counter"]) == first.counter)
-        e_rs, e_naive = [], []
+        e_rs = {0: [], 1: [], 2: []}
+        e_naive = []
         for m in imu:
-            r = by_counter_k.get(m.header.t_dev - first.header.t_dev + k0)
+            r = by_k.get(m.header.t_dev - first.header.t_dev + k0)
             if r is None or int(r["k"]) < 400:   # the first 2 s: the envelope is still forming
                 continue
-            e_rs.append((m.header.t_ns - int(r["t_sample_ns"])) / 1e3)
-            e_naive.append((m.header.t_host_ns - int(r["t_sample_ns"])) / 1e3)
-        errs["IMU"] = (e_rs, e_naive)
+            t_true_host = int(r["t_sample_ns"])
+            if m.header.sync in (1, 2) and model is not None:
+                e_rs[m.header.sync].append((m.header.t_ns - model.gps_of_host_ns(t_true_host)) / 1e3)
+                e_naive.append((model.gps_of_host_ns(m.header.t_host_ns) - model.gps_of_host_ns(t_true_host)) / 1e3)
+            else:
+                e_rs[0].append((m.header.t_ns - t_true_host) / 1e3)
+                e_naive.append((m.header.t_host_ns - t_true_host) / 1e3)
+        errs["IMU"] = (e_rs[0] + e_rs[1] + e_rs[2], e_naive)
+        errs["IMU_by_sync"] = e_rs
         lines.append("")
-        lines.append(f"IMU timestamp error against the simulator's truth ({len(e_rs)} samples after the first 2 s):")
-        for label, e in (("naive (arrival time)", e_naive), ("rigsync t_ns", e_rs)):
-            a = sorted(abs(x) for x in e)
-            if a:
-                q = lambda p: a[min(len(a) - 1, int(p * (len(a) - 1) + 0.5))]
-                lines.append(f"  {label:<22} median {q(0.5):9.1f} us   p99 {q(0.99):9.1f} us   max {a[-1]:9.1f} us")
+        n = sum(len(v) for v in e_rs.values())
+        lines.append(f"IMU timestamp error against the simulator's true sample instant ({n} samples after the first 2 s):")
+        rows = [("naive (arrival time)", e_naive)] + [(f"rigsync t_ns, {SYNC_NAMES[s]}", e_rs[s]) for s in (0, 1, 2)
+                                                      if e_rs[s]]
+        for label, e in rows:
+            med, p99, mx = _q(e)
+            base = "GPS time" if "LOCKED" in label or "HOLDOVER" in label else "host base"
+            lines.append(f"  {label:<24} median {med:9.1f} us   p99 {p99:9.1f} us   max {mx:9.1f} us  ({base})")
+    if "INS" in truth_files and "INS" in chans:
+        from . import rovins
+        lines.append("")
+        lines.extend(rovins.summary_lines(log_path, truth_files["INS"]))
     return lines, errs
 
 
-def run(duration_s=20.0, out_dir=None, url=DEFAULT_URL, sensors=("dmu11",), seed=0, quiet=False):
+def run(duration_s=20.0, out_dir=None, url=DEFAULT_URL, sensors=("pps", "dmu11", "rovins"), seed=0, quiet=False):
     out = out_dir or tempfile.mkdtemp(prefix="rigsync-sim-")
     rig = Rig(out, url, sensors, seed, quiet=quiet)
     try:

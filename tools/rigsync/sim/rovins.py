@@ -333,18 +333,19 @@ def summary_lines(log_path, truth_path=None, rows=5):
     lines = []
     if not ins:
         return ["INS: no messages"]
-    span = (ins[-1].header.t_ns - ins[0].header.t_ns) * 1e-9
+    # host arrival times: t_ns changes base (host -> GPS) when the PPS time base locks
+    span = (ins[-1].header.t_host_ns - ins[0].header.t_host_ns) * 1e-9
     lines.append(f"INS: {len(ins)} messages at {(len(ins) - 1) / span if span > 0 else 0:.1f} Hz "
                  f"({'Std Bin V%d' % ins[0].protocol_version if ins[0].protocol == 0 else 'PHINS ASCII'})")
     lines.append(f"  {'t s':>7} {'heading':>8} {'roll':>7} {'pitch':>7} {'E m':>7} {'N m':>7} | "
                  f"{'IMU gyro z dps':>14} {'accel z m/s2':>12}")
-    t0 = ins[0].header.t_ns
-    imu_t = [m.header.t_ns for m in imu]
+    t0 = ins[0].header.t_host_ns
+    imu_t = [m.header.t_host_ns for m in imu]
     import bisect
     for m in ins[:: max(1, len(ins) // rows)][:rows]:
-        j = min(bisect.bisect_left(imu_t, m.header.t_ns), len(imu) - 1) if imu else -1
+        j = min(bisect.bisect_left(imu_t, m.header.t_host_ns), len(imu) - 1) if imu else -1
         g = f"{imu[j].gyro_rad_s[2] * 57.29578:14.3f} {imu[j].accel_m_s2[2]:12.3f}" if j >= 0 else f"{'-':>14} {'-':>12}"
-        lines.append(f"  {(m.header.t_ns - t0) * 1e-9:7.2f} {m.heading_deg:8.2f} {m.roll_deg:7.2f} {m.pitch_deg:7.2f} "
+        lines.append(f"  {(m.header.t_host_ns - t0) * 1e-9:7.2f} {m.heading_deg:8.2f} {m.roll_deg:7.2f} {m.pitch_deg:7.2f} "
                      f"{m.p_local_enu_m[0]:7.2f} {m.p_local_enu_m[1]:7.2f} | {g}")
     if truth_path and os.path.exists(truth_path):
         by_k = {int(r["k"]): r for r in csv.DictReader(open(truth_path))}
