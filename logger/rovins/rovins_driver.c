@@ -257,6 +257,7 @@ static void publish(rovins_state_t *st, const rovins_nav_t *n, int complete, int
         m.temperatures_c[2] = n->temp_board_c;
     }
     m.ht_status = (int32_t)n->ht_status;
+    m.validity_100us = (n->have & ROVINS_HAVE_UTC) || stdbin ? (int64_t)n->validity_100us : -1;
     m.gnss_quality = (n->ext_sensor_have & (1u << 1)) ? (int8_t)n->ext.gnss[0].quality : -1;
     rigsync_ins_t_publish(rs_service_lcm(svc), rs_service_channel(svc), &m);
     rs_service_counters(svc)->samples++;

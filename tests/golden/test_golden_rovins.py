@@ -122,3 +122,97 @@ def test_rovins_ascii_bad_checksum_line_rejected():
     assert facts(out, "reject") == ["reject -1: checksum: computed 0x70, sentence says 0x78"]
     assert "end bursts 3 sentences 33 unknown 0 checksum_errors 1 format_errors 0" in out
     assert "heading_deg 116.581001" in out and "utm U 32 east 489284.01899999997" in out
+
+
+# ---- the same captures replayed through the real service (gpsd style): its ins_t messages as text ----
+
+LCM_URL = "udpm://239.255.76.67:7710?ttl=0"
+
+
+def ins_text(m):
+    """Every ins_t field that does not depend on when the test ran (host-based times are left out)."""
+    h = m.header
+    t = f"t_ns {h.t_ns}" if m.ins_time else "t_ns host-based"
+    # header.t_dev is left out too: replayed faster than real time, the core re-bases it on host time
+    out = [f"ins seq {h.seq} sync {h.sync} {t} sigma_ns {h.t_sigma_ns:.0f}"]
+    for name in m.__slots__:
+        if name == "header":
+            continue
+        v = getattr(m, name)
+        if isinstance(v, float):
+            v = f"{v:.9g}"
+        elif isinstance(v, (list, tuple)):
+            v = " ".join(f"{x:.9g}" if isinstance(x, float) else str(x) for x in v)
+        out.append(f"  {name} {v}")
+    return "\n".join(out)
+
+
+def frames_of(data):
+    out, i = [], 0
+    while i + 17 <= len(data):
+        v = data[i + 2]
+        off = {2: 11, 3: 15, 4: 17, 5: 17}[v]
+        size = int.from_bytes(data[i + off:i + off + 2], "big")
+        out.append(data[i:i + size])
+        i += size
+    return out
+
+
+def replay(tmp_path, datagrams, args, expect):
+    import socket
+    import sys
+    import time
+
+    sys.path.insert(0, os.path.join(REPO, "tests"))
+    import rigsync
+    from rigtest import Collector, start, stop
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    col = Collector(LCM_URL, {"INS": rigsync.ins_t})
+    svc = start([os.path.join(BUILD, "bin", "rigsync-rovins"), "--udp", f"127.0.0.1:{port}", "--lcm", LCM_URL,
+                 *args], log=str(tmp_path / "svc.log"))
+    try:
+        time.sleep(0.4)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for d in datagrams:
+            s.sendto(d, ("127.0.0.1", port))
+            time.sleep(0.02)
+        s.close()
+        col.wait_for("INS", lambda m: len(col.get("INS")) >= expect, 5)
+        time.sleep(0.2)
+    finally:
+        stop(svc)
+        col.close()
+    return col.get("INS"), open(tmp_path / "svc.log").read()
+
+
+SERVICE_CASES = {
+    "service_stdbin.txt": (["log_STDBIN_V2.log", "log_STDBIN_V3.log", "log_STDBIN_V3_old.log", "log_STDBIN_V4.log",
+                            "log_STDBIN_V5.log"], ["--protocol", "stdbin", "--origin", "48.8991,2.062,3000"], 21),
+    "service_ascii.txt": (None, ["--protocol", "ascii", "--origin", "53.1,8.84,0"], 3),
+}
+
+
+@pytest.mark.parametrize("golden", sorted(SERVICE_CASES))
+def test_rovins_service_output_as_checked_in(tmp_path, golden):
+    files, args, expect = SERVICE_CASES[golden]
+    if files:
+        grams = []
+        for f in files:
+            with open(os.path.join(DATA, "ixblue-stdbin", f), "rb") as fh:
+                grams += frames_of(fh.read())
+    else:
+        with open(os.path.join(DATA, "phins-ascii", "captures.nmea"), "rb") as fh:
+            grams = [fh.read()]     # one datagram: the bursts inside it are found by the sentence rules
+    ins, log = replay(tmp_path, grams, args, expect)
+    assert len(ins) == expect, log
+    out = "\n".join(ins_text(m) for m in ins) + "\n"
+    gp = os.path.join(GOLDEN, golden)
+    if REBUILD:
+        with open(gp, "w") as f:
+            f.write(out)
+    with open(gp) as f:
+        expected = f.read()
+    assert out == expected, f"service output differs from {gp} (RIGSYNC_GOLDEN_REBUILD=1 to accept)"
