@@ -127,7 +127,8 @@ def main():
     ap.add_argument("--child", nargs=3, metavar=("MODE", "LOG", "OUT"), help=argparse.SUPPRESS)
     ap.add_argument("--gb", type=float, default=1.0, help="size of the large log, GB (default 1)")
     ap.add_argument("--small-mb", type=float, default=128, help="log size the naive loop runs on, MB")
-    ap.add_argument("--naive-full", action="store_true", help="run the naive loop on the large log too (slow)")
+    ap.add_argument("--no-naive-full", action="store_true",
+                    help="skip the naive decode loop on the large log (it takes about a minute per GB)")
     ap.add_argument("--dir", help="work directory (default a temporary one, removed after)")
     ap.add_argument("--json", help="write the figures here")
     a = ap.parse_args()
@@ -143,7 +144,7 @@ def main():
         runs = []
         for mode, log in (("rigsync-decode", small), ("naive-decode", small), ("rigsync-export", small),
                           ("naive-export", small), ("rigsync-decode", big), ("rigsync-export", big)) + \
-                ((("naive-decode", big),) if a.naive_full else ()):
+                ((("naive-decode", big),) if not a.no_naive_full else ()):
             r = measure(mode, log, os.path.join(d, "out_" + mode))
             runs.append(r)
             print(f"  {r['mode']:15s} {r['log_bytes'] / 1e6:8.0f} MB  {r['messages']:9d} msgs  {r['seconds']:7.1f} s  "
@@ -152,11 +153,16 @@ def main():
         by = {(r["mode"], r["log_bytes"]): r for r in runs}
         s = os.path.getsize(small)
         b = os.path.getsize(big)
-        speed_dec = by[("rigsync-decode", s)]["msgs_per_s"] / by[("naive-decode", s)]["msgs_per_s"]
-        speed_exp = by[("rigsync-export", s)]["msgs_per_s"] / by[("naive-export", s)]["msgs_per_s"]
+        naive_dec = by.get(("naive-decode", b), by[("naive-decode", s)])
+        speed_dec = by[("rigsync-decode", b)]["msgs_per_s"] / naive_dec["msgs_per_s"]
+        # the naive export keeps every row in memory (about 7 bytes of RSS per byte of log): it runs on the
+        # small log only; its per-message rate does not depend on the log size
+        speed_exp = by[("rigsync-export", b)]["msgs_per_s"] / by[("naive-export", s)]["msgs_per_s"]
+        speed_exp_small = by[("rigsync-export", s)]["msgs_per_s"] / by[("naive-export", s)]["msgs_per_s"]
         mem_ratio = by[("rigsync-export", b)]["peak_rss_bytes"] / by[("rigsync-export", s)]["peak_rss_bytes"]
-        print(f"bench_export: decode {speed_dec:.1f}x the naive loop, parquet export {speed_exp:.1f}x; "
-              f"export peak memory {b / s:.1f}x larger log -> {mem_ratio:.2f}x memory")
+        print(f"bench_export: decode {speed_dec:.1f}x the naive loop on {naive_dec['log_bytes'] / 1e6:.0f} MB; "
+              f"parquet export {speed_exp:.1f}x the naive rate ({speed_exp_small:.1f}x on the small log, where "
+              f"start-up costs weigh); export peak memory {b / s:.1f}x larger log -> {mem_ratio:.2f}x memory")
         if a.json:
             with open(a.json, "w") as f:
                 json.dump({"runs": runs, "speedup_decode": speed_dec, "speedup_export": speed_exp,
