@@ -400,8 +400,10 @@ static void on_line(rovins_ascii_parser_t *p, int64_t t_host_ns, rovins_ascii_bu
             on_reject(user, rc, p->why);
         return;
     }
-    if (!p->seen)
+    if (!p->seen) {
         p->t_first_host_ns = t_host_ns;
+        p->first_sentence_bytes = p->len + 2;
+    }
     p->seen |= 1ull << k;
     p->sentences++;
     if (tmp->nblocks < ROVINS_MAX_BLOCKS)

@@ -41,7 +41,8 @@ typedef struct rovins_ascii_parser {
     int in_line;
     int64_t gap_ns;                  /* idle gap that ends a burst (default 20 ms) */
     int64_t t_last_host_ns;
-    int64_t t_first_host_ns;         /* host time of the first sentence of the burst */
+    int64_t t_first_host_ns;         /* host time of the read that completed the burst's first sentence */
+    size_t first_sentence_bytes;     /* its length with CR LF, for its time on the wire */
     rovins_nav_t nav;                /* the burst being assembled */
     uint64_t seen;                   /* sentence kinds in the burst (bit per kind) */
     uint64_t sentences, unknown, checksum_errors, format_errors, bursts, overlong;

@@ -17,7 +17,6 @@
 #define DEG2RAD (M_PI / 180.0)
 #define ROVINS_TICK_NS 100000            /* validity time: 100 us */
 #define ROVINS_TICK_SIGMA_NS 28868.0f    /* 100 us quantisation, 1 sigma (100 / sqrt 12) */
-#define ROVINS_ASCII_SENTENCE_BYTES 40   /* typical sentence, for the wire time of a burst's first one */
 
 enum { MODE_AUTO = 0, MODE_STDBIN = 1, MODE_ASCII = 2 };
 
@@ -289,7 +288,7 @@ static void on_ascii_burst(void *user, const rovins_nav_t *n, int64_t t_first_ho
         st->active = MODE_ASCII;
         rs_log_info("protocol: PHINS ASCII");
     }
-    publish(st, n, 1, st->t_host_ns, t_first_host_ns, wire_ns(st, ROVINS_ASCII_SENTENCE_BYTES));
+    publish(st, n, 1, st->t_host_ns, t_first_host_ns, wire_ns(st, st->ascii.first_sentence_bytes));
 }
 
 static void on_ascii_reject(void *user, int status, const char *why)

@@ -150,9 +150,14 @@ def test_rovins_uses_ins_time_when_pps_and_utc_detected(tmp_path):
 
 
 def test_rovins_auto_detects_ascii_on_serial(tmp_path):
-    ins, health, truth, log = run(tmp_path, ["--protocol", "ascii", "--rate", "5"], [], duration=2.0, serial=True)
+    ins, health, truth, log = run(tmp_path, ["--protocol", "ascii", "--rate", "5"], [], duration=3.0, serial=True)
     assert len(ins) >= 9 and all(m.protocol == 1 for m in ins), log
     assert "protocol: PHINS ASCII" in log
+    # the burst is stamped from its first sentence's arrival and TIME__ (passive sync), not its last byte
+    by_v = {int(r["validity_100us"]): r for r in truth}
+    errs_us = sorted((m.header.t_ns - int(by_v[m.validity_100us]["t_sample_ns"])) / 1e3 for m in ins[4:])
+    print(f"rovins ascii pty stamp error: median {statistics.median(errs_us):.0f} us, worst {max(map(abs, errs_us)):.0f} us")
+    assert abs(statistics.median(errs_us)) < 2000, errs_us
 
 
 def frames_of(path):

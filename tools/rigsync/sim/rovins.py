@@ -279,9 +279,18 @@ class RovinsSim:
             for k in range(n):
                 t_sample = t0 + int(k * self.period_ns)
                 data, row = self.sample(k, t_sample, (t_sample - t0) * 1e-9)
-                wire = int(len(data) * 10 * 1e9 / self.baud) if self.link else 0
-                self._sleep_until(t_sample + wire)
-                if self._write(data):
+                if self.link and self.protocol == "ascii":
+                    # a serial line delivers a burst sentence by sentence, each after its own wire time
+                    parts = [x + b"\n" for x in data.split(b"\n") if x]
+                else:
+                    parts = [data]
+                ok, done = True, 0
+                for part in parts:
+                    done += len(part)
+                    wire = int(done * 10 * 1e9 / self.baud) if self.link else 0
+                    self._sleep_until(t_sample + wire)
+                    ok = self._write(part) and ok
+                if ok:
                     self.stats["sent" if row[5] == "ok" else "corrupted"] += 1
                 else:
                     self.stats["overflow"] += 1
