@@ -36,6 +36,8 @@ typedef struct rovins_state {
     int64_t ins_time_samples;
     int64_t last_offset_ns;      /* last t_ins_minus_pps_ns */
     int last_version;
+    int have_counter;
+    uint32_t last_counter;       /* Std Bin telegram counter, for drops */
 } rovins_state_t;
 
 static const rs_option_t rovins_options[] = {
@@ -267,6 +269,12 @@ static void on_stdbin_frame(void *user, const rovins_nav_t *n, int status, size_
 {
     rovins_state_t *st = user;
     (void)end;
+    /* telegrams the INS sent that never arrived whole: gaps in its counter (a big jump is a restart) */
+    uint32_t gap = n->counter - st->last_counter;
+    if (st->have_counter && gap > 1 && gap < 100000)
+        rs_service_counters(st->svc)->dropped += gap - 1;
+    st->last_counter = n->counter;
+    st->have_counter = 1;
     if (st->active == MODE_AUTO) {
         st->active = MODE_STDBIN;
         rs_log_info("protocol: Std Bin V%d", n->version);
@@ -340,6 +348,7 @@ static void rovins_reopened(rs_service_t *svc, void *state)
     (void)svc;
     rovins_stdbin_parser_reset(&st->stdbin);
     rovins_ascii_parser_reset(&st->ascii);
+    st->have_counter = 0;
 }
 
 static void rovins_health(rs_service_t *svc, void *state, char *status, size_t len)

@@ -131,6 +131,7 @@ def test_rovins_corrupt_telegrams_counted_and_next_kept(tmp_path):
     got = [m.counter for m in ins]
     assert set(got) == {int(r["k"]) for r in truth} - bad, log
     assert health[-1].checksum_errors == len(bad)
+    assert health[-1].dropped == len([k for k in bad if k < max(got)])   # counter gaps a later telegram showed
     assert "checksum" in log
 
 
