@@ -211,6 +211,27 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
         }
     }
     if (used.size() >= 2) {
+        // tags on one plane: IPPE on all their corners gives both planar solutions (the flip of the set)
+        Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+        for (const auto &x : X) mean += x;
+        mean /= (double)X.size();
+        Eigen::Matrix3d S = Eigen::Matrix3d::Zero();
+        for (const auto &x : X) S += (x - mean) * (x - mean).transpose();
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> ps(S);
+        if (ps.eigenvalues()(0) < 1e-8 * ps.eigenvalues()(2)) {
+            std::vector<cv::Mat> rvecs, tvecs;
+            try {
+                cv::solvePnPGeneric(obj, img, Kcv, cv::noArray(), rvecs, tvecs, false, cv::SOLVEPNP_IPPE);
+            } catch (const cv::Exception &) {
+                rvecs.clear();
+            }
+            for (size_t j = 0; j < rvecs.size() && j < tvecs.size(); j++) {
+                Eigen::Matrix3d R;
+                Eigen::Vector3d t;
+                rt_from_cv(rvecs[j], tvecs[j], R, t);
+                consider(R, t);
+            }
+        }
         try {
             cv::Mat rv, tv;
             if (cv::solvePnP(obj, img, Kcv, cv::noArray(), rv, tv, false, cv::SOLVEPNP_SQPNP)) {
