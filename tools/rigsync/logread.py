@@ -194,7 +194,7 @@ def _sync_candidates(buf):
     return p.astype(np.int64)
 
 
-def _parse_chunk(buf, at_eof, fingerprints=None):
+def _parse_chunk_scan(buf, at_eof, fingerprints=None):
     """Finds the chain of valid events in buf.
 
     Returns (consumed, offsets, skips, truncated, need): bytes fully handled, event offsets, corrupt byte
@@ -293,6 +293,44 @@ def _parse_chunk(buf, at_eof, fingerprints=None):
         # else: the next chunk starts at pos (a sync word may straddle the chunk end)
     offs = np.concatenate(accepted) if accepted else np.zeros(0, np.int64)
     return pos, offs, skips, None, 0
+
+
+def _walk_chain(buf, max_small=256):
+    """Follows events header to header from the start of buf while each is followed by a sync word: large
+    payloads (images) are hopped over, never scanned. Stops after max_small small events (the vectorised
+    scan is faster for those), at the first doubt, or when the next event is not whole in buf."""
+    n = len(buf)
+    offs = []
+    pos = 0
+    small = 0
+    unpack = _HDR.unpack_from
+    while pos + EVENT_HEADER_BYTES <= n:
+        sync, _, _, cl, dl = unpack(buf, pos)
+        if sync != LCM_SYNC_WORD or not (1 <= cl <= MAX_CHANNEL_BYTES) or dl > MAX_DATA_BYTES:
+            break
+        end = pos + EVENT_HEADER_BYTES + cl + dl
+        if end + 4 > n or struct.unpack_from(">I", buf, end)[0] != LCM_SYNC_WORD:
+            break
+        offs.append(pos)
+        pos = end
+        if dl < 4096:
+            small += 1
+            if small >= max_small:
+                break
+    return offs, pos
+
+
+def _parse_chunk(buf, at_eof, fingerprints=None):
+    """Events of buf: a header-to-header walk first (hops over big payloads), the vectorised scan after."""
+    walked, pos = _walk_chain(buf)
+    if pos == 0:
+        return _parse_chunk_scan(buf, at_eof, fingerprints)
+    consumed, offs, skips, trunc, need = _parse_chunk_scan(buf[pos:], at_eof, fingerprints)
+    offs = np.concatenate([np.array(walked, np.int64), offs + pos])
+    skips = [(a + pos, b + pos) for a, b in skips]
+    if trunc is not None:
+        trunc = (trunc[0] + pos, trunc[1], trunc[2])
+    return consumed + pos, offs, skips, trunc, need
 
 
 def _first_valid_after(cand, sane, nxt, chain_ok, i, limit):
@@ -435,7 +473,14 @@ class TypeDecoder:
                 fields_lay, checks = lay
                 for o, code in self._dim_fields.values():
                     checks.append((o, first[o:o + np.dtype(code).itemsize]))
-                rows = batch.rows(gi, int(ln))
+                # bytes needed: up to the end of the last requested field or layout check (not the image data
+                # when only the metadata is asked for)
+                need = max([o + len(w) for o, w in checks] + [0])
+                for name, kind, count, off, size, tname in fields_lay:
+                    if name in out:
+                        need = max(need, max(o + n for o, n in off) if kind == "s" and off else
+                                   (off + size if kind != "s" else 0))
+                rows = batch.rows(gi, max(int(need), 1))
                 ok = np.ones(len(gi), bool)
                 for off, want in checks:
                     ok &= np.all(rows[:, off:off + len(want)] == np.frombuffer(want, np.uint8), axis=1)
@@ -586,14 +631,14 @@ def _decode_tail_fast(plan, data, off, known):
                 size = struct.calcsize(">" + code) * k
                 if off + size > len(data):
                     return None
+                if tname == "byte":
+                    vals[name] = bytes(data[off:off + size])
+                    off += size
+                    continue
                 v = struct.unpack_from(f">{k}{code}", data, off)
                 off += size
                 if tname == "boolean":
                     v = tuple(bool(x) for x in v)
-                if tname == "byte":
-                    v = bytes(data[off - size:off])
-                    vals[name] = v
-                    continue
                 vals[name] = v[0] if count is None else list(v)
     except (ValueError, KeyError, struct.error):
         return None

@@ -153,7 +153,7 @@ def _image_png(cols, k, data):
     else:
         raise ValueError(f"image pixel format {fmt!r} not supported for PNG export")
     bio = io.BytesIO()
-    img.save(bio, format="PNG")
+    img.save(bio, format="PNG", compress_level=1)   # lossless; fast over small
     return bio.getvalue()
 
 
