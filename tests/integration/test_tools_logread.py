@@ -162,3 +162,37 @@ def test_logread_survives_arbitrary_bytes(tmp_path):
         _write(p, bytes(b))
         tables, rep, _ = logread.read_log(p)
         assert rep.file_bytes == n
+
+
+def test_logread_recovers_every_untouched_event_after_random_damage(rig_log, tmp_path):
+    path, _ = rig_log
+    b = _bytes(path)
+    evs = ct.event_offsets(path)
+    rng = np.random.default_rng(12)
+    p = str(tmp_path / "damaged.lcm")
+    for trial in range(6):
+        # damage 25 random events: overwrite a random span inside, or insert garbage before them
+        hit = set(rng.choice(len(evs) - 1, 25, replace=False).tolist())
+        out = bytearray()
+        kept = []                   # (new offset, channel) of the events left untouched
+        for k, (off, size, ch) in enumerate(evs):
+            ev = bytearray(b[off:off + size])
+            touched = False
+            if k in hit:
+                if rng.random() < 0.5:
+                    out += rng.integers(0, 256, int(rng.integers(1, 400)), dtype=np.uint8).tobytes()
+                else:
+                    s = int(rng.integers(0, size))
+                    e = min(size, s + int(rng.integers(1, 64)))
+                    ev[s:e] = rng.integers(0, 256, e - s, dtype=np.uint8).tobytes()
+                    touched = ev != b[off:off + size]
+            if not touched:
+                kept.append(len(out))
+            out += ev
+        _write(p, bytes(out))
+        rd = logread.LogReader(p, chunk_bytes=int(rng.integers(2000, 70000)))
+        got = set()
+        for bt in rd.batches():
+            got.update((bt.file_offset + bt.offsets).tolist())
+        missing = [o for o in kept if o not in got]
+        assert not missing, (trial, missing[:5], rd.report.skipped[:5])
