@@ -172,3 +172,18 @@ def test_export_refit_without_pps_keeps_online_gps_map_and_fixes_the_envelope(tm
     # the online host->GPS map is exact here, so what is left is the causal envelope's error, which goes
     assert np.sqrt(np.mean(e_re ** 2)) < 300, np.sqrt(np.mean(e_re ** 2))
     assert np.sqrt(np.mean(e_re ** 2)) < np.sqrt(np.mean(e_on ** 2)) / 3
+
+
+def test_export_keeps_online_times_when_the_device_clock_does_not_advance(tmp_path):
+    import rigsync
+    n = 30000
+    t = 1_000_000_000 + np.arange(n) * 5_000_000
+    cols = ct.imu_columns(t, np.zeros((n, 3)), np.zeros((n, 3)), t_ns=t - 1000)
+    cols[("header", "t_dev")] = 0                    # a service that stamps host time only
+    log = str(tmp_path / "nodev.lcm")
+    ct.write_fast_log(log, "IMU", rigsync.imu_t, cols, t)
+    man = export.export(log, str(tmp_path / "out"), ["parquet"])
+    assert man["channels"]["IMU"]["t_ns_refitted"] == 0
+    assert man["channels"]["IMU"]["clock_refit"]["refit"] is False
+    p = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "IMU.parquet"))
+    assert np.array_equal(p["t_ns"].to_numpy(), t - 1000)

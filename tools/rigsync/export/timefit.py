@@ -116,6 +116,8 @@ class DeviceClockRefit:
 
     def add(self, t_dev, t_host_ns, t_ns_online, sync):
         t_dev = np.asarray(t_dev, np.int64)
+        if getattr(self, "_gave_up", False):
+            return
         if self.tick_ns is None:
             self._pending.append((t_dev, np.asarray(t_host_ns, np.int64), np.asarray(t_ns_online, np.int64),
                                   np.asarray(sync, np.int8)))
@@ -134,6 +136,9 @@ class DeviceClockRefit:
                 pend, self._pending = self._pending, []
                 for p in pend:
                     self._add(*p)
+            elif self._pending_n > 200_000 or h[-1] - h[0] > 120_000_000_000:
+                self._gave_up = True          # the device clock does not advance (e.g. t_dev unused): no model
+                self._pending = []
             return
         self._add(t_dev, np.asarray(t_host_ns, np.int64), np.asarray(t_ns_online, np.int64),
                   np.asarray(sync, np.int8))
