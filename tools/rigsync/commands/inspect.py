@@ -172,7 +172,8 @@ def plot(res, path):
     for a in ax:
         a.set_xlabel("log time, s")
         a.grid(True, alpha=0.3)
-        a.legend(fontsize=7, loc="upper right", ncol=4)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(fontsize=7, loc="upper right", ncol=4)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
