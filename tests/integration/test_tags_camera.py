@@ -1,0 +1,155 @@
+"""Integration: our fake GigE camera serves a rendered tag scene -> rigsync-camera -> CAMERA -> rigsync-tags -> FIX, in a private netns.
+
+Run by pytest; the same file, started as `netns.sh python test_tags_camera.py --inside OUT RIG SCENE`, is the
+scenario that runs inside the namespace (fake camera, both services, an LCM collector).
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(REPO, "tools"))
+from rigsync import paths  # noqa: E402
+
+NETNS = os.path.join(REPO, "tests", "camera", "netns.sh")
+PORT = 7740
+URL = f"udpm://239.255.76.67:{PORT}?ttl=0&recv_buf_size=8388608"
+FPS = 3.0
+DURATION_S = 6.0
+
+
+def _start(cmd, log):
+    return subprocess.Popen(cmd, stdout=open(log, "ab"), stderr=subprocess.STDOUT)
+
+
+def _stop(p):
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(8)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    return p.returncode
+
+
+def inside(out, rig, scene):
+    """The scenario, inside the namespace: writes out/summary.json."""
+    import lcm
+    import rigsync
+    from rigsync.sim import camera as simcam
+
+    frames, tags, fixes = [], [], []
+    lc = lcm.LCM(URL)
+
+    def on_image(c, d):
+        m = rigsync.image_t.decode(d)
+        frames.append(dict(t_ns=m.header.t_ns, seq=m.header.seq, w=m.width, h=m.height))
+
+    def on_tags(c, d):
+        m = rigsync.tag_detections_t.decode(d)
+        tags.append(dict(t_ns=m.header.t_ns, image_seq=m.image_seq, ids=sorted(x.id for x in m.detections),
+                         skipped=m.skipped_frames, detect_ms=m.detect_ms))
+
+    def on_fix(c, d):
+        m = rigsync.camera_fix_t.decode(d)
+        fixes.append(dict(t_ns=m.header.t_ns, p=list(m.p_body_m), cov=list(m.cov_p_m2), ids=list(m.tag_ids),
+                          q=list(m.q_site_from_body), reproj=m.reproj_rms_px))
+
+    lc.subscribe("CAMERA", on_image)
+    lc.subscribe("TAGS", on_tags)
+    lc.subscribe("FIX", on_fix)
+    procs = [_start(simcam.fake_camera_cmd(serial="TG01", scene=scene), os.path.join(out, "fake.log"))]
+    time.sleep(0.5)
+    procs.append(_start([paths.service("rigsync-tags"), "--rig", rig, "--lcm", URL, "--threads", "2"],
+                        os.path.join(out, "tags.log")))
+    procs.append(_start([paths.service("rigsync-camera"), "--camera", "Aravis-Fake-TG01", "--fps", str(FPS),
+                         "--lcm", URL], os.path.join(out, "camera.log")))
+    t_end = time.monotonic() + 20.0
+    while not frames and time.monotonic() < t_end:
+        lc.handle_timeout(50)
+    t_end = time.monotonic() + DURATION_S
+    while time.monotonic() < t_end:
+        lc.handle_timeout(50)
+    _stop(procs[2])                      # camera stops; let detection finish the last frame
+    t_end = time.monotonic() + 4.0
+    while time.monotonic() < t_end:
+        lc.handle_timeout(50)
+    rcs = [_stop(procs[1]), procs[2].returncode, _stop(procs[0])]
+    logs = {}
+    for n in ("fake", "tags", "camera"):
+        with open(os.path.join(out, n + ".log"), errors="replace") as f:
+            logs[n] = f.read()[-3000:]
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump(dict(frames=frames, tags=tags, fixes=fixes, rcs=rcs, logs=logs), f)
+
+
+def _ready():
+    try:
+        paths.service("rigsync-camera")
+        paths.service("rigsync-tags")
+        from rigsync.sim import camera as simcam
+        simcam.fake_camera_binary()
+    except (FileNotFoundError, ImportError):
+        return "rigsync-camera, rigsync-tags or rs_fake_camera not built (aravis-0.8 missing?)"
+    try:
+        r = subprocess.run([NETNS, "true"], capture_output=True, timeout=10)
+        if r.returncode != 0:
+            return "cannot create a private network namespace (needs root)"
+    except (OSError, subprocess.TimeoutExpired):
+        return "cannot create a private network namespace (needs root)"
+    return None
+
+
+def test_tags_fixes_from_the_fake_camera_through_rigsync_camera(tmp_path):
+    why = _ready()
+    if why:
+        pytest.skip(why)
+    from rigsync.sim import tagscene as ts
+    from rigsync.sim import camera as simcam
+
+    scene = ts.wall_scene(2, 2)
+    scene.camera.pixel_noise_px = 0.13
+    rng = np.random.default_rng(41)
+    R, p = ts.view_of_wall(scene, 3.0, 25, rng)
+    img = ts.render(scene.camera, R, p, scene.tags, rng, noise_sigma=6.0, blur_sigma=1.0)
+    pgm = str(tmp_path / "scene.pgm")
+    simcam.write_pgm(pgm, img)
+    rig = str(tmp_path / "rig.yaml")
+    with open(rig, "w") as f:
+        f.write(ts.rig_yaml(scene))
+    r = subprocess.run([NETNS, sys.executable, os.path.abspath(__file__), "--inside", str(tmp_path), rig, pgm],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    with open(tmp_path / "summary.json") as f:
+        s = json.load(f)
+    frames, tags, fixes = s["frames"], s["tags"], s["fixes"]
+    assert len(frames) >= 5, s["logs"]
+    assert frames[0]["w"] == 2452 and frames[0]["h"] == 2056
+    assert tags and fixes, s["logs"]["tags"]
+    frame_t = {f["t_ns"]: f["seq"] for f in frames}
+    for t in tags:
+        assert t["t_ns"] in frame_t and frame_t[t["t_ns"]] == t["image_seq"]   # the frame's own time
+        assert t["ids"] == [0, 1, 2, 3]
+    # every frame is detected or counted as skipped, none queued without bound
+    assert len(tags) + tags[-1]["skipped"] >= len(frames) - 1
+    p_b, R_sb = ts.body_truth(scene, R, p)
+    for fx in fixes:
+        assert fx["t_ns"] in frame_t
+        e = np.array(fx["p"]) - p_b
+        P = np.array(fx["cov"]).reshape(3, 3)
+        assert np.linalg.norm(e) < 0.03 and e @ np.linalg.solve(P, e) < 16.27, (e, np.sqrt(np.diag(P)))
+        assert sorted(fx["ids"]) == [0, 1, 2, 3]
+    assert s["rcs"][0] == 0, s["logs"]["tags"]
+    print(f"\n{len(frames)} frames at {FPS} Hz, {len(tags)} detected, {tags[-1]['skipped']} skipped, "
+          f"{len(fixes)} fixes; detect {np.mean([t['detect_ms'] for t in tags]):.0f} ms per full frame")
+
+
+if __name__ == "__main__" and len(sys.argv) == 5 and sys.argv[1] == "--inside":
+    inside(*sys.argv[2:])
