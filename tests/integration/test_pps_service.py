@@ -1,0 +1,156 @@
+"""Integration: PPS + NMEA simulator -> fifo edge source and pty -> rigsync-pps -> PPS on udpm loopback, and with
+the DMU-11 simulator and rigsync-dmu11: IMU t_ns on GPS time against the true GPS instant of every sample."""
+import os
+import time
+
+import pytest
+
+import rigsync
+from rigsync import paths, timebase
+from rigsync.sim import pps as pps_sim
+from rigtest import Collector, lcm_url, python_module, quantiles, read_truth, start, stop, wait_path
+
+PORT = 7720
+URL = lcm_url(PORT)
+LOCKED = 1
+
+
+def start_pps(tmp_path, duration, start_ns, sim_args=()):
+    fifo, link, truth = str(tmp_path / "pps.fifo"), str(tmp_path / "gnss"), str(tmp_path / "pps_truth.json")
+    sim = start(python_module("rigsync.sim.pps", "--fifo", fifo, "--link", link, "--truth", truth,
+                              "--duration", str(duration), "--start-ns", str(start_ns), *sim_args),
+                log=str(tmp_path / "pps_sim.log"))
+    assert wait_path(link), "PPS simulator did not create its pty link: " + open(tmp_path / "pps_sim.log").read()
+    svc = start([paths.service("rigsync-pps"), "--edge", "fifo:" + fifo, "--nmea", link, "--lcm", URL],
+                log=str(tmp_path / "pps_service.log"), preload_shim=True)
+    return sim, svc, truth
+
+
+def check_labels(pps, truth):
+    """Every published edge that carries a label carries the right one; returns (labelled, real, spurious)."""
+    by_stamp = {e["stamp_ns"]: e for e in truth["edges"] if e["sent"]}
+    labelled = real = spurious = 0
+    for m in pps:
+        e = by_stamp.get(m.edge_host_ns)
+        if e is None:
+            spurious += 1
+            assert m.gps_s == -1 or m.state != LOCKED or m.residual_ns > 1e5, f"spurious edge labelled {m.gps_s}"
+            continue
+        real += 1
+        if m.gps_s >= 0:
+            labelled += 1
+            assert m.gps_s == e["gps_s"], f"edge {e['k']} labelled {m.gps_s}, is {e['gps_s']}"
+    return labelled, real, spurious
+
+
+def test_pps_service_labels_every_edge_right_and_locks(tmp_path):
+    col = Collector(URL, {"PPS": rigsync.pps_t, "HEALTH": rigsync.health_t})
+    duration = 22
+    start_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_000_000_000
+    sim, svc, truth_path = start_pps(tmp_path, duration, start_ns,
+                                     ("--rate-ppm", "-45", "--spurious-per-s", "0.15", "--missing-edges", "0.05",
+                                      "--nmea-delay-ms", "50", "900", "--bad-checksum", "0.1", "--seed", "3",
+                                      "--nmea-gap", "12", "15"))
+    try:
+        sim.wait(timeout=duration + 20)
+        time.sleep(0.3)
+        assert svc.poll() is None, "service died: " + open(tmp_path / "pps_service.log").read()
+        assert stop(svc) == 0
+    finally:
+        stop(sim)
+        stop(svc)
+        col.close()
+    model, truth = pps_sim.load_truth(truth_path)
+    pps = col.get("PPS")
+    labelled, real, spurious = check_labels(pps, truth)
+    sent = sum(e["sent"] for e in truth["edges"])
+    assert real == sent, f"{real} of {sent} edges published"
+    assert spurious > 0, "the test wants spurious edges"
+    assert labelled >= real - 8, f"only {labelled} of {real} edges labelled"
+    assert [m.header.seq for m in pps] == list(range(len(pps)))
+    locked = [m for m in pps if m.state == LOCKED and m.gps_s >= 0]
+    assert len(locked) >= duration - 14, f"LOCKED on {len(locked)} edges only"
+    assert locked[-1].rate_error_ppm == pytest.approx(-45.0, abs=0.5)
+    # the published GPS time of each LOCKED edge against the truth (1 us edge jitter)
+    errs = [abs(m.header.t_ns - model.gps_of_host_ns(m.edge_host_ns)) / 1e3 for m in locked]
+    med, p99, mx = quantiles(errs)
+    print(f"PPS edge t_ns error: median {med:.2f} us, max {mx:.2f} us over {len(errs)} edges")
+    assert mx < 5.0
+    health = [h for h in col.get("HEALTH") if h.service == "rigsync-pps"]
+    assert health and health[-1].checksum_errors > 0 and health[-1].sync in (1, 2)
+
+
+def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
+    """The IMU's t_ns against the true GPS instant of every sample, split into the PPS mapping (this area: within
+    2 us p99 this soon after the lock) and the device->host passive sync under it (rs_clock), which dominates."""
+    col = Collector(URL, {"PPS": rigsync.pps_t, "IMU": rigsync.imu_t})
+    duration = 40
+    warmup_s = 15  # the PPS lock and the device->host envelope form first
+    start_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_500_000_000
+    procs = []
+    try:
+        sim, svc, truth_path = start_pps(tmp_path, duration + 2, start_ns - 1_000_000_000,
+                                         ("--rate-ppm", "35", "--missing-edges", "0.05", "--seed", "4"))
+        procs += [sim, svc]
+        link = str(tmp_path / "dmu11")
+        imu_truth = str(tmp_path / "imu_truth.csv")
+        dsim = start(python_module("rigsync.sim.dmu11", "--link", link, "--truth", imu_truth, "--duration",
+                                   str(duration), "--start-ns", str(start_ns), "--drift-ppm", "20", "--delay", "usb"),
+                     log=str(tmp_path / "dmu11_sim.log"))
+        procs.append(dsim)
+        assert wait_path(link), "DMU-11 simulator did not create its pty link"
+        dsvc = start([paths.service("rigsync-dmu11"), "--port", link, "--lcm", URL],
+                     log=str(tmp_path / "dmu11_service.log"), preload_shim=True)
+        procs.append(dsvc)
+        dsim.wait(timeout=duration + 30)
+        time.sleep(0.3)
+        assert dsvc.poll() is None, "rigsync-dmu11 died: " + open(tmp_path / "dmu11_service.log").read()
+        assert svc.poll() is None, "rigsync-pps died: " + open(tmp_path / "pps_service.log").read()
+    finally:
+        for p in procs:
+            stop(p, timeout=3)
+        col.close()
+    model, _ = pps_sim.load_truth(truth_path)
+    truth = read_truth(imu_truth)
+    imu = col.get("IMU")
+    pps = col.get("PPS")
+    assert len(imu) > 0.95 * len(truth)
+    # pair messages with truth rows by the unwrapped counter (t_dev counts from the first sample)
+    first = imu[0]
+    k0 = next(int(r["k"]) for r in truth if int(r["counter"]) == first.counter)
+    by_k = {int(r["k"]): r for r in truth}
+    # the same PPS edges through the same fit (rigsync.timebase), causally, at the true sample instants
+    tb = timebase.Timebase()
+    next_edge = 0
+    total, mapping, device, naive, states = [], [], [], [], {}
+    for m in imu:
+        states[m.header.sync] = states.get(m.header.sync, 0) + 1
+        while next_edge < len(pps) and pps[next_edge].edge_host_ns + 1_000_000 < m.header.t_host_ns:
+            tb.add_edge(pps[next_edge].edge_host_ns, pps[next_edge].gps_s)
+            next_edge += 1
+        r = by_k[m.header.t_dev - first.header.t_dev + k0]
+        if m.header.sync != LOCKED or int(r["k"]) < warmup_s * 200:
+            continue
+        t_true_host = int(r["t_sample_ns"])
+        true_gps = model.gps_of_host_ns(t_true_host)
+        total.append(abs(m.header.t_ns - true_gps) / 1e3)
+        st, t_map, _ = tb.map(t_true_host)
+        if st == LOCKED:
+            mapping.append(abs(t_map - true_gps) / 1e3)
+        device.append((model.host_of_gps_ns(m.header.t_ns) - t_true_host) / 1e3)
+        naive.append(abs(m.header.t_host_ns - t_true_host + (t_true_host - model.host_of_gps_ns(true_gps))) / 1e3)
+    assert states.get(LOCKED, 0) > 0.5 * len(imu), f"sync states {states}"
+    assert len(mapping) > 0.9 * len(total) > 0
+    med, p99, mx = quantiles(total)
+    mmed, mp99, mmx = quantiles(mapping)
+    dq = quantiles(device, (0.01, 0.5, 0.99))
+    print(f"IMU t_ns vs true GPS instant, {len(total)} LOCKED samples: median {med:.1f} us, p99 {p99:.1f} us, "
+          f"max {mx:.1f} us; naive (arrival) p99 {quantiles(naive)[1]:.0f} us")
+    print(f"  PPS mapping part: median {mmed:.2f} us, p99 {mp99:.2f} us, max {mmx:.2f} us")
+    print(f"  device->host part (signed): p1 {dq[0]:.1f} us, median {dq[1]:.1f} us, p99 {dq[2]:.1f} us")
+    # the first tens of seconds after the lock fit few edges (1 us jitter each); the 1 us p99 over long runs is
+    # pinned down by tests/unit/test_rs_timebase.c
+    assert mp99 < 2.0, f"PPS mapping p99 {mp99:.2f} us"
+    # end to end: the device->host envelope sits on the pty's delivery floor (tens of us on a loaded machine);
+    # a one-second mislabel or a FREE stamp would be off by ms to s
+    assert p99 < 200.0, f"p99 {p99:.1f} us"

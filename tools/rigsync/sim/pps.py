@@ -1,0 +1,228 @@
+"""PPS + NMEA simulator: kernel-like CLOCK_MONOTONIC edge stamps into the fifo edge source and ZDA/RMC into a pty,
+with a simulated host clock error (rate + slow wander) against GPS time, and the truth in a JSON side file."""
+import argparse
+import errno
+import json
+import math
+import os
+import random
+import stat
+import sys
+import time
+import tty
+
+GPS_EPOCH_UNIX_S = 315964800
+NS = 1_000_000_000
+
+
+class HostClockModel:
+    """Host CLOCK_MONOTONIC against GPS time: host runs fast by rate_ppm + wander_ppm * sin(2 pi t / period_s).
+    Anchored so that host_ref_ns is the host stamp of GPS second gps_ref_s."""
+
+    def __init__(self, host_ref_ns, gps_ref_s, rate_ppm=30.0, wander_ppm=0.2, period_s=1800.0):
+        self.host_ref_ns = int(host_ref_ns)
+        self.gps_ref_s = int(gps_ref_s)
+        self.rate_ppm = float(rate_ppm)
+        self.wander_ppm = float(wander_ppm)
+        self.period_s = float(period_s)
+
+    def to_dict(self):
+        return dict(host_ref_ns=self.host_ref_ns, gps_ref_s=self.gps_ref_s, rate_ppm=self.rate_ppm,
+                    wander_ppm=self.wander_ppm, period_s=self.period_s)
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(**d)
+
+    def _host_offset_ns(self, t_s):
+        w = self.wander_ppm * 1e-6 * self.period_s / (2 * math.pi) * (1 - math.cos(2 * math.pi * t_s / self.period_s))
+        return (self.rate_ppm * 1e-6 * t_s + w) * 1e9
+
+    def host_of_gps_ns(self, gps_ns):
+        """Host ns of a GPS instant (ns since the GPS epoch)."""
+        t_ns = gps_ns - self.gps_ref_s * NS
+        return self.host_ref_ns + t_ns + self._host_offset_ns(t_ns * 1e-9)
+
+    def gps_of_host_ns(self, host_ns):
+        """True GPS ns of a host CLOCK_MONOTONIC time (float, sub-ns)."""
+        h = host_ns - self.host_ref_ns
+        t = float(h)
+        for _ in range(3):
+            t -= (t + self._host_offset_ns(t * 1e-9) - h) / (1 + self.rate_ppm * 1e-6)
+        return self.gps_ref_s * NS + t
+
+
+def nmea(body):
+    x = 0
+    for c in body[1:]:
+        x ^= ord(c)
+    return f"{body}*{x:02X}\r\n"
+
+
+def time_sentences(gps_s, leap_s, talker_i):
+    """ZDA and RMC for the UTC second of gps_s, alternating talkers."""
+    utc = time.gmtime(gps_s + GPS_EPOCH_UNIX_S - leap_s)
+    hms = time.strftime("%H%M%S", utc) + ".00"
+    t1 = ("GP", "GN", "GL", "GA")[talker_i % 4]
+    t2 = ("GN", "GP", "GA", "GL")[talker_i % 4]
+    zda = nmea(f"${t1}ZDA,{hms},{utc.tm_mday:02d},{utc.tm_mon:02d},{utc.tm_year:04d},00,00")
+    rmc = nmea(f"${t2}RMC,{hms},A,5130.0000,N,00007.0000,W,0.0,0.0,"
+               f"{utc.tm_mday:02d}{utc.tm_mon:02d}{utc.tm_year % 100:02d},,,A")
+    gga = nmea(f"${t1}GGA,{hms},5130.0000,N,00007.0000,W,1,08,0.9,45.0,M,47.0,M,,")
+    return zda, rmc, gga
+
+
+def current_gps_s(leap_s=18):
+    return int(time.time()) - GPS_EPOCH_UNIX_S + leap_s
+
+
+class PpsSim:
+    def __init__(self, fifo, link, truth_path=None, rate_ppm=30.0, wander_ppm=0.2, period_s=1800.0,
+                 jitter_ns=1000.0, nmea_delay_ms=(50.0, 900.0), bad_checksum=0.05, missing_edges=0.0,
+                 spurious_per_s=0.0, lost=(), nmea_gaps=(), leap_s=18, seed=0):
+        self.fifo = fifo
+        self.link = link
+        self.truth_path = truth_path
+        self.rate_ppm, self.wander_ppm, self.period_s = rate_ppm, wander_ppm, period_s
+        self.jitter_ns = jitter_ns
+        self.nmea_delay_ms = nmea_delay_ms
+        self.bad_checksum = bad_checksum
+        self.missing_edges = missing_edges
+        self.spurious_per_s = spurious_per_s
+        self.lost = list(lost)          # (from_s, to_s) windows without edges
+        self.nmea_gaps = list(nmea_gaps)
+        self.leap_s = leap_s
+        self.rng = random.Random(seed)
+        self.stats = {"edges": 0, "spurious": 0, "sentences": 0, "bad_checksums": 0}
+
+    def _open_fifo(self):
+        if not os.path.exists(self.fifo):
+            os.mkfifo(self.fifo, 0o660)
+        elif not stat.S_ISFIFO(os.stat(self.fifo).st_mode):
+            raise RuntimeError(f"{self.fifo} is not a named pipe")
+        # read-write so that opening never blocks on the service not being there yet
+        return os.open(self.fifo, os.O_RDWR | os.O_NONBLOCK)
+
+    def _open_pty(self):
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        tmp = self.link + ".tmp"
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        os.symlink(os.ttyname(slave), tmp)
+        os.replace(tmp, self.link)
+        return master, slave
+
+    @staticmethod
+    def _in(windows, k):
+        return any(a <= k < b for a, b in windows)
+
+    def schedule(self, duration_s, start_ns):
+        """The events: (release host ns, kind, payload, truth) sorted by release."""
+        gps0 = current_gps_s(self.leap_s) + 1
+        model = HostClockModel(start_ns, gps0, self.rate_ppm, self.wander_ppm, self.period_s)
+        ev, edges = [], []
+        for k in range(int(duration_s)):
+            g = gps0 + k
+            h_true = model.host_of_gps_ns(g * NS)
+            stamp = int(round(h_true + self.rng.gauss(0.0, self.jitter_ns)))
+            sent = not self._in(self.lost, k) and self.rng.random() >= self.missing_edges
+            if sent:
+                # the kernel stamps at the edge; the event reaches us tens of us later
+                ev.append((stamp + 50_000, "edge", stamp))
+            edges.append({"k": k, "gps_s": g, "host_true_ns": h_true, "stamp_ns": stamp, "sent": sent})
+            if not self._in(self.nmea_gaps, k):
+                d = self.rng.uniform(*self.nmea_delay_ms) * 1e6
+                zda, rmc, gga = time_sentences(g, self.leap_s, k)
+                for i, s in enumerate((zda, gga, rmc)):
+                    if self.rng.random() < self.bad_checksum:
+                        s = s[:-4] + ("00" if s[-4:-2] != "00" else "11") + "\r\n"
+                        self.stats["bad_checksums"] += 1
+                    ev.append((int(h_true + d) + i * 5_000_000, "nmea", s))
+            if self.rng.random() < self.spurious_per_s:
+                hs = int(h_true + self.rng.uniform(0.05, 0.95) * NS)
+                ev.append((hs + 50_000, "spurious", hs))
+        ev.sort(key=lambda e: e[0])
+        return model, ev, edges
+
+    def run(self, duration_s, start_ns=None):
+        start_ns = start_ns or time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 500_000_000
+        model, ev, edges = self.schedule(duration_s, start_ns)
+        if self.truth_path:
+            with open(self.truth_path + ".tmp", "w") as f:
+                json.dump({"model": model.to_dict(), "leap_s": self.leap_s, "edges": edges}, f)
+            os.replace(self.truth_path + ".tmp", self.truth_path)
+        ffd = self._open_fifo()
+        master, slave = self._open_pty()
+        try:
+            for t, kind, payload in ev:
+                while True:
+                    left = t - time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+                    if left <= 0:
+                        break
+                    time.sleep(min(left * 1e-9, 0.2))
+                if kind in ("edge", "spurious"):
+                    os.write(ffd, f"{payload}\n".encode())
+                    self.stats["edges" if kind == "edge" else "spurious"] += 1
+                else:
+                    try:
+                        os.write(master, payload.encode())
+                        self.stats["sentences"] += 1
+                    except OSError as e:
+                        if e.errno not in (errno.EAGAIN, errno.EIO):
+                            raise
+            time.sleep(0.3)
+        finally:
+            os.close(ffd)
+            try:
+                os.unlink(self.link)
+            except FileNotFoundError:
+                pass
+            os.close(master)
+            os.close(slave)
+        return self.stats
+
+
+def load_truth(path):
+    """(HostClockModel, truth dict) from the side file."""
+    with open(path) as f:
+        d = json.load(f)
+    return HostClockModel.from_dict(d["model"]), d
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m rigsync.sim.pps", description=__doc__)
+    p.add_argument("--fifo", required=True, help="named pipe of the fifo edge source (created when missing)")
+    p.add_argument("--link", required=True, help="symlink to create, pointing at the NMEA pty slave")
+    p.add_argument("--truth", help="JSON side file: the host clock model and every edge")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds (default 20)")
+    p.add_argument("--rate-ppm", type=float, default=30.0, help="host clock rate error against GPS, ppm")
+    p.add_argument("--wander-ppm", type=float, default=0.2, help="amplitude of the slow rate wander, ppm")
+    p.add_argument("--wander-period", type=float, default=1800.0, help="its period, s")
+    p.add_argument("--jitter-ns", type=float, default=1000.0, help="edge stamp jitter (1 sigma), ns")
+    p.add_argument("--nmea-delay-ms", type=float, nargs=2, default=(50.0, 900.0), metavar=("MIN", "MAX"),
+                   help="NMEA arrives this long after its edge (uniform)")
+    p.add_argument("--bad-checksum", type=float, default=0.05, help="fraction of sentences with a bad checksum")
+    p.add_argument("--missing-edges", type=float, default=0.0, help="fraction of edges missing")
+    p.add_argument("--spurious-per-s", type=float, default=0.0, help="spurious edges per second")
+    p.add_argument("--lost", type=float, nargs=2, action="append", default=[], metavar=("FROM", "TO"),
+                   help="no edges in this window of seconds (repeat)")
+    p.add_argument("--nmea-gap", type=float, nargs=2, action="append", default=[], metavar=("FROM", "TO"),
+                   help="no NMEA in this window of seconds (repeat)")
+    p.add_argument("--leap-s", type=int, default=18)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first edge (default now + 0.5 s)")
+    a = p.parse_args(argv)
+    sim = PpsSim(a.fifo, a.link, a.truth, a.rate_ppm, a.wander_ppm, a.wander_period, a.jitter_ns,
+                 tuple(a.nmea_delay_ms), a.bad_checksum, a.missing_edges, a.spurious_per_s,
+                 [tuple(w) for w in a.lost], [tuple(w) for w in a.nmea_gap], a.leap_s, a.seed)
+    stats = sim.run(a.duration, a.start_ns)
+    print("pps-sim: " + ", ".join(f"{k} {v}" for k, v in stats.items()), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
