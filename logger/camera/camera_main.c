@@ -16,10 +16,16 @@
  *              1. the sync board's trigger time of this frame (TRIGGER, matched
  *                 to the frame by time; the frame gets its trigger_seq),
  *              2. (PTP: not implemented, the rig has no PTP master yet),
- *              3. passive sync of the camera clock to the host: the leader
- *                 cannot leave the camera before the exposure has ended, so
- *                 the pair (t_dev + exposure, t_host) lies on or above the
- *                 lower envelope rs_clock fits; then host -> GPS by rs_timebase.
+ *              3. passive sync of the camera clock to the host, then host -> GPS
+ *                 by rs_timebase. Where the camera can latch its counter
+ *                 (GevTimestampControlLatch + GevTimestampValue, or SFNC
+ *                 TimestampLatch + TimestampLatchValue), rs_clock is fed four
+ *                 times a second with (latched ticks, middle of the host times around
+ *                 the latch command): no exposure or transfer delay enters.
+ *                 Otherwise it is fed from the frames: the leader cannot leave
+ *                 the camera before the exposure has ended, so the pair
+ *                 (t_dev + exposure, t_host) lies on or above the lower envelope
+ *                 (the camera's fixed delay from exposure end to leader stays in).
  */
 #include "camera_frames.h"
 
@@ -98,6 +104,15 @@ typedef struct cam {
     double exposure_us;
     double gain_db;
     int exposure_is_auto;
+    const char *latch_cmd;     /* timestamp latch command feature, NULL when the camera has none */
+    const char *latch_value;
+    double tick_hz;            /* camera timestamp ticks per second */
+    int64_t next_latch_ns;
+    int64_t latches;
+    int64_t latch_errors;
+    int64_t latch_rejected;    /* latches dropped for a slow round trip */
+    int latched_since_open;    /* the clock model holds a latch of this connection */
+    int64_t min_latch_rtt_ns;
     rs_clock_t *clock;
     rs_timebase_t *timebase;
     camera_frame_ids_t ids;
@@ -337,6 +352,28 @@ static int cam_open(cam_t *c, int quiet)
     }
     cam_read_exposure_gain(c);
 
+    /* can the camera latch its timestamp counter for us? (feature names differ between models) */
+    static const char *latch_names[][2] = {{"GevTimestampControlLatch", "GevTimestampValue"},
+                                           {"TimestampLatch", "TimestampLatchValue"}};
+    c->latch_cmd = c->latch_value = NULL;
+    for (size_t i = 0; i < sizeof(latch_names) / sizeof(latch_names[0]); i++)
+        if (arv_camera_is_feature_available(c->camera, latch_names[i][0], NULL) &&
+            arv_camera_is_feature_available(c->camera, latch_names[i][1], NULL)) {
+            c->latch_cmd = latch_names[i][0];
+            c->latch_value = latch_names[i][1];
+            break;
+        }
+    c->tick_hz = 1e9;
+    if (arv_camera_is_gv_device(c->camera)) {
+        guint64 f = arv_gv_device_get_timestamp_tick_frequency(ARV_GV_DEVICE(arv_camera_get_device(c->camera)), &err);
+        g_clear_error(&err);
+        if (f > 0)
+            c->tick_hz = (double)f;
+    }
+    c->next_latch_ns = 0;
+    c->min_latch_rtt_ns = 0;
+    c->latched_since_open = 0;
+
     /* the packet-socket receiver (root only) hands packets over in blocks, a few ms late: the system timestamp
      * then lags the leader's arrival by that much. The plain socket receiver stamps on arrival. */
     if (arv_camera_is_gv_device(c->camera) && !cfg->packet_socket)
@@ -489,6 +526,44 @@ static int64_t cpu_ns(void)
     return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
 }
 
+/*
+ * Latches the camera's counter and feeds (ticks in ns, host time of the latch) to the passive sync. The camera
+ * latches somewhere between sending the command and its acknowledgement: the middle of the two is the host
+ * time, and of two tries the one with the shorter round trip is kept (a slow acknowledgement only blurs).
+ */
+static void cam_latch(cam_t *c)
+{
+    int64_t best_rtt = INT64_MAX, best_host = 0, best_dev = 0;
+    for (int attempt = 0; attempt < 2; attempt++) {
+        GError *err = NULL;
+        int64_t t0 = rs_time_monotonic_ns();
+        arv_camera_execute_command(c->camera, c->latch_cmd, &err);
+        int64_t t1 = rs_time_monotonic_ns();
+        gint64 ticks = err ? 0 : arv_camera_get_integer(c->camera, c->latch_value, &err);
+        if (err) {
+            if (c->latch_errors++ == 0)
+                rs_log_warn("camera %s: %s/%s: %s", c->device_id, c->latch_cmd, c->latch_value, err->message);
+            g_clear_error(&err);
+            return;
+        }
+        if (t1 - t0 < best_rtt) {
+            best_rtt = t1 - t0;
+            best_host = t0 + (t1 - t0) / 2;
+            best_dev = (int64_t)llround((double)ticks * (1e9 / c->tick_hz));
+        }
+    }
+    /* a round trip far above the best seen says the host was busy: the pair would only blur the fit */
+    if (c->min_latch_rtt_ns == 0 || best_rtt < c->min_latch_rtt_ns)
+        c->min_latch_rtt_ns = best_rtt;
+    if (best_rtt > 4 * c->min_latch_rtt_ns + 200000) {
+        c->latch_rejected++;
+        return;
+    }
+    rs_clock_update(c->clock, best_dev, best_host);
+    c->latches++;
+    c->latched_since_open = 1;
+}
+
 static void cam_handle_buffer(cam_t *c, ArvBuffer *buf)
 {
     int64_t rt_minus_mono = rs_time_realtime_minus_monotonic_ns();
@@ -522,9 +597,15 @@ static void cam_handle_buffer(cam_t *c, ArvBuffer *buf)
     int64_t t_host = (int64_t)arv_buffer_get_system_timestamp(buf) - rt_minus_mono;
     int64_t t_dev = (int64_t)arv_buffer_get_timestamp(buf);
     int64_t exposure_ns = (int64_t)llround(c->exposure_us * 1000.0);
-    /* passive sync: the leader leaves the camera after the exposure ends */
-    int64_t t_end_host = rs_clock_update(c->clock, t_dev + exposure_ns, t_host);
-    int64_t t_mid_host = t_end_host - exposure_ns / 2;
+    int64_t t_mid_host;
+    if (c->latch_cmd && c->latched_since_open) {
+        /* the counter is latched once a second: map the exposure start with that model */
+        t_mid_host = rs_clock_map(c->clock, t_dev) + exposure_ns / 2;
+    } else {
+        /* passive sync from the frames: the leader leaves the camera after the exposure ends */
+        int64_t t_end_host = rs_clock_update(c->clock, t_dev + exposure_ns, t_host);
+        t_mid_host = t_end_host - exposure_ns / 2;
+    }
     int64_t t_ns;
     double sigma = 0;
     int sync = rs_timebase_map(c->timebase, t_mid_host, &t_ns, &sigma);
@@ -638,15 +719,17 @@ static void cam_publish_health(cam_t *c)
     h.clock_skew_ppm = rs_clock_skew_ppm(c->clock);
     h.clock_residual_ns = rs_clock_residual_ns(c->clock);
     if (c->stream)
-        snprintf(c->status, sizeof(c->status), "streaming: %lld frames, %lld incomplete, %lld missing",
-                 (long long)c->published, (long long)c->incomplete, (long long)c->ids.missing);
+        snprintf(c->status, sizeof(c->status), "streaming: %lld frames, %lld incomplete, %lld missing; clock from %s",
+                 (long long)c->published, (long long)c->incomplete, (long long)c->ids.missing,
+                 c->latch_cmd ? "timestamp latch" : "frames");
     else
         snprintf(c->status, sizeof(c->status), "camera not connected (%lld frames so far)", (long long)c->published);
     h.status = c->status;
 
     static const char *own[] = {"completed", "failures", "underruns", "missing_packets", "resent_packets",
                                 "resend_requests", "missing_frames", "incomplete_dropped", "publish_errors",
-                                "reconnects", "png_cpu_ms", "trigger_matched", "trigger_unmatched"};
+                                "reconnects", "png_cpu_ms", "trigger_matched", "trigger_unmatched",
+                                "timestamp_latches", "timestamp_latch_errors", "timestamp_latch_rejected"};
     enum { N_OWN = sizeof(own) / sizeof(own[0]) };
     char *names[N_OWN + CAM_MAX_EXTRA];
     int64_t values[N_OWN + CAM_MAX_EXTRA];
@@ -664,6 +747,9 @@ static void cam_publish_health(cam_t *c)
     values[n] = c->png_ns_total / 1000000; names[n] = (char *)own[n]; n++;
     values[n] = c->trigger_matched; names[n] = (char *)own[n]; n++;
     values[n] = c->trigger_unmatched; names[n] = (char *)own[n]; n++;
+    values[n] = c->latches; names[n] = (char *)own[n]; n++;
+    values[n] = c->latch_errors; names[n] = (char *)own[n]; n++;
+    values[n] = c->latch_rejected; names[n] = (char *)own[n]; n++;
     for (int k = 0; k < c->totals.n; k++) {
         names[n] = c->totals.names[k];
         values[n] = c->totals.base[k] + c->totals.now[k];
@@ -884,6 +970,10 @@ int main(int argc, char **argv)
             lcm_handle_timeout(c->lcm, 0);
         int64_t now = rs_time_monotonic_ns();
         if (c->stream) {
+            if (c->latch_cmd && now >= c->next_latch_ns) {
+                cam_latch(c);
+                c->next_latch_ns = now + 250000000LL;
+            }
             ArvBuffer *buf = arv_stream_timeout_pop_buffer(c->stream, 20000);
             if (buf) {
                 cam_handle_buffer(c, buf);

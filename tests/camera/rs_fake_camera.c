@@ -8,6 +8,10 @@
  *   bytes 0..7 of row 0      = n, little-endian uint64 (overwrites the pattern there)
  *   with --scene FILE.pgm   : the scene's pixels instead (a rendered tag scene), cropped to the ROI
  *
+ * --latch adds GevTimestampControlLatch / GevTimestampValue to the fake's GenICam (the GigE Vision
+ * bootstrap timestamp registers 0x944, 0x948/0x94C): writing the latch bit copies this program's tick
+ * clock into the value registers, as the Manta does, so the service can read the counter directly.
+ *
  * The camera clock: ticks at 1 GHz nominal (the Manta's PTP models), running
  * skew_ppm fast against the host CLOCK_MONOTONIC, from tick_offset at start;
  * the timestamp is latched at the START of exposure like the Manta's, and the
@@ -61,6 +65,12 @@ static int64_t mono_ns(void)
     return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
 }
 
+static int64_t fake_ticks_at(const fake_state_t *st, int64_t t_mono_ns)
+{
+    double dt = (double)(t_mono_ns - st->t0_mono_ns);
+    return st->tick_offset + (int64_t)(dt * (1.0 + st->skew_ppm * 1e-6));
+}
+
 static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, guint32 gain, ArvPixelFormat pixel_format)
 {
     fake_state_t *st = data;
@@ -100,8 +110,7 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
     /* the readout (filling) is done: the exposure ends now and the leader leaves right after */
     int64_t t_end = mono_ns();
     int64_t t_start = t_end - (int64_t)exposure_time_us * 1000;
-    double dt = (double)(t_start - st->t0_mono_ns);
-    int64_t ticks = st->tick_offset + (int64_t)(dt * (1.0 + st->skew_ppm * 1e-6));
+    int64_t ticks = fake_ticks_at(st, t_start);
     arv_buffer_set_timestamp(buffer, (guint64)ticks);
     if (st->truth) {
         fprintf(st->truth, "%llu %llu %lld %lld %u %d %d\n", (unsigned long long)n,
@@ -116,6 +125,9 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
 
 #define RESEND_FRAMES 4
 #define RESEND_MAX_PACKETS 65536
+#define RS_GVBS_TIMESTAMP_CONTROL 0x0944     /* bit 1: latch, bit 0: reset */
+#define RS_GVBS_TIMESTAMP_VALUE_HIGH 0x0948
+#define RS_GVBS_TIMESTAMP_VALUE_LOW 0x094c
 #define RS_GVBS_SCP0_PORT 0x0d00   /* GigE Vision bootstrap: stream channel 0 host port (low 16 bits) */ 
 
 typedef struct resend_frame {
@@ -133,6 +145,8 @@ static struct {
     uint64_t rng;
     int stream_port;             /* GVSP destination port (from the SCP register) */
     ArvFakeCamera *camera;
+    fake_state_t *state;
+    uint64_t latches;
     GSocket *gvsp_socket;
     GSocketAddress *stream_address;
     resend_frame_t frames[RESEND_FRAMES];
@@ -267,6 +281,24 @@ static void handle_resend(const uint8_t *p, gssize n)
     pthread_mutex_unlock(&rs.lock);
 }
 
+/* a GVCP WRITEREG_CMD (0x0082) setting the latch bit of the timestamp control register: latch the clock now,
+ * before the fake itself processes the write, so that the following reads return the latched value */
+static void handle_latch(const uint8_t *p, gssize n)
+{
+    if (n < 16 || p[0] != 0x42 || ((p[2] << 8) | p[3]) != 0x0082 || !rs.state || !rs.camera)
+        return;
+    for (gssize i = 8; i + 8 <= n; i += 8) {
+        uint32_t addr = ((uint32_t)p[i] << 24) | ((uint32_t)p[i + 1] << 16) | ((uint32_t)p[i + 2] << 8) | p[i + 3];
+        uint32_t value = ((uint32_t)p[i + 4] << 24) | ((uint32_t)p[i + 5] << 16) | ((uint32_t)p[i + 6] << 8) | p[i + 7];
+        if (addr == RS_GVBS_TIMESTAMP_CONTROL && (value & 2)) {
+            uint64_t ticks = (uint64_t)fake_ticks_at(rs.state, mono_ns());
+            arv_fake_camera_write_register(rs.camera, RS_GVBS_TIMESTAMP_VALUE_HIGH, (guint32)(ticks >> 32));
+            arv_fake_camera_write_register(rs.camera, RS_GVBS_TIMESTAMP_VALUE_LOW, (guint32)ticks);
+            rs.latches++;
+        }
+    }
+}
+
 gssize g_socket_receive_message(GSocket *socket, GSocketAddress **address, GInputVector *vectors, gint num_vectors,
                                 GSocketControlMessage ***messages, gint *num_messages, gint *flags,
                                 GCancellable *cancellable, GError **error)
@@ -275,8 +307,10 @@ gssize g_socket_receive_message(GSocket *socket, GSocketAddress **address, GInpu
     if (!fn)
         fn = (recv_msg_fn)dlsym(RTLD_NEXT, "g_socket_receive_message");
     gssize n = fn(socket, address, vectors, num_vectors, messages, num_messages, flags, cancellable, error);
-    if (n > 0 && num_vectors > 0 && vectors[0].size >= (gsize)n)
+    if (n > 0 && num_vectors > 0 && vectors[0].size >= (gsize)n) {
         handle_resend(vectors[0].buffer, n);
+        handle_latch(vectors[0].buffer, n);
+    }
     return n;
 }
 
@@ -307,10 +341,61 @@ static int load_pgm(const char *path, fake_state_t *st)
     return 0;
 }
 
+/* the fake's GenICam plus the timestamp latch features (Manta names), written to a temp file; NULL on failure */
+static char *latch_genicam(void)
+{
+    static const char extra[] =
+        "\t<Command Name=\"GevTimestampControlLatch\" NameSpace=\"Standard\">\n"
+        "\t\t<pValue>RsTimestampControlRegister</pValue>\n\t\t<CommandValue>2</CommandValue>\n\t</Command>\n"
+        "\t<IntReg Name=\"RsTimestampControlRegister\" NameSpace=\"Custom\">\n"
+        "\t\t<Address>0x944</Address>\n\t\t<Length>4</Length>\n\t\t<AccessMode>RW</AccessMode>\n"
+        "\t\t<pPort>Device</pPort>\n\t\t<Cachable>NoCache</Cachable>\n\t\t<Sign>Unsigned</Sign>\n"
+        "\t\t<Endianess>BigEndian</Endianess>\n\t</IntReg>\n"
+        "\t<IntReg Name=\"RsTimestampValueHigh\" NameSpace=\"Custom\">\n"
+        "\t\t<Address>0x948</Address>\n\t\t<Length>4</Length>\n\t\t<AccessMode>RO</AccessMode>\n"
+        "\t\t<pPort>Device</pPort>\n\t\t<Cachable>NoCache</Cachable>\n\t\t<Sign>Unsigned</Sign>\n"
+        "\t\t<Endianess>BigEndian</Endianess>\n\t</IntReg>\n"
+        "\t<IntReg Name=\"RsTimestampValueLow\" NameSpace=\"Custom\">\n"
+        "\t\t<Address>0x94C</Address>\n\t\t<Length>4</Length>\n\t\t<AccessMode>RO</AccessMode>\n"
+        "\t\t<pPort>Device</pPort>\n\t\t<Cachable>NoCache</Cachable>\n\t\t<Sign>Unsigned</Sign>\n"
+        "\t\t<Endianess>BigEndian</Endianess>\n\t</IntReg>\n"
+        "\t<IntSwissKnife Name=\"GevTimestampValue\" NameSpace=\"Standard\">\n"
+        "\t\t<pVariable Name=\"HIGH\">RsTimestampValueHigh</pVariable>\n"
+        "\t\t<pVariable Name=\"LOW\">RsTimestampValueLow</pVariable>\n"
+        "\t\t<Formula>(HIGH &lt;&lt; 32) | LOW</Formula>\n\t</IntSwissKnife>\n";
+    ArvFakeCamera *tmp = arv_fake_camera_new("RSXML");
+    size_t size = 0;
+    const char *xml = tmp ? arv_fake_camera_get_genicam_xml(tmp, &size) : NULL;
+    const char *end = NULL;
+    for (size_t i = size >= 22 ? size - 22 : 0; xml && i-- > 0;)
+        if (memcmp(xml + i, "</RegisterDescription>", 22) == 0) {
+            end = xml + i;
+            break;
+        }
+    char *path = NULL;
+    if (end) {
+        char tmpl[] = "/tmp/rs_fake_camera_XXXXXX.xml";
+        int fd = mkstemps(tmpl, 4);
+        FILE *f = fd >= 0 ? fdopen(fd, "w") : NULL;
+        if (f) {
+            fwrite(xml, 1, (size_t)(end - xml), f);
+            fputs(extra, f);
+            fwrite(end, 1, size - (size_t)(end - xml), f);
+            fclose(f);
+            path = strdup(tmpl);
+        }
+    }
+    if (tmp)
+        g_object_unref(tmp);
+    if (!path)
+        fprintf(stderr, "rs_fake_camera: cannot add the timestamp latch to the fake's GenICam\n");
+    return path;
+}
+
 static void usage(FILE *f)
 {
     fprintf(f, "usage: rs_fake_camera [--interface ADDR] [--serial S] [--sensor WxH] [--loss-permille N]\n"
-               "                      [--skew-ppm P] [--tick-offset T] [--truth FILE] [--scene FILE.pgm]\n"
+               "                      [--skew-ppm P] [--tick-offset T] [--truth FILE] [--scene FILE.pgm] [--latch]\n"
                "A GigE Vision fake camera (Aravis-Fake-<serial>) serving counter frames with known timestamps.\n");
 }
 
@@ -319,13 +404,14 @@ int main(int argc, char **argv)
     const char *iface = "127.0.0.1", *serial = "RS01", *truth_path = NULL;
     int sensor_w = 2452, sensor_h = 2056;
     double loss = 0.0;
+    int latch = 0;
     fake_state_t st = {.skew_ppm = 40.0, .tick_offset = 1000000000000LL};
     static const struct option opts[] = {
         {"interface", required_argument, NULL, 'i'}, {"serial", required_argument, NULL, 's'},
         {"sensor", required_argument, NULL, 'S'},    {"loss-permille", required_argument, NULL, 'r'},
         {"skew-ppm", required_argument, NULL, 'k'},  {"tick-offset", required_argument, NULL, 'o'},
         {"truth", required_argument, NULL, 't'},     {"help", no_argument, NULL, 'h'},
-        {"scene", required_argument, NULL, 'P'},
+        {"scene", required_argument, NULL, 'P'},     {"latch", no_argument, NULL, 'L'},
         {NULL, 0, NULL, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "i:s:r:h", opts, NULL)) != -1) {
@@ -342,6 +428,7 @@ int main(int argc, char **argv)
         case 'k': st.skew_ppm = atof(optarg); break;
         case 'o': st.tick_offset = atoll(optarg); break;
         case 't': truth_path = optarg; break;
+        case 'L': latch = 1; break;
         case 'P':
             if (load_pgm(optarg, &st) != 0)
                 return 2;
@@ -361,7 +448,16 @@ int main(int argc, char **argv)
     }
     st.t0_mono_ns = mono_ns();
 
-    ArvGvFakeCamera *gv = arv_gv_fake_camera_new(iface, serial);
+    char *genicam = latch ? latch_genicam() : NULL;
+    if (latch && !genicam)
+        return 1;
+    ArvGvFakeCamera *gv = genicam ? arv_gv_fake_camera_new_full(iface, serial, genicam)
+                                  : arv_gv_fake_camera_new(iface, serial);
+    if (genicam) {  /* read (mapped) by now: nothing left behind if this process is killed */
+        unlink(genicam);
+        free(genicam);
+        genicam = NULL;
+    }
     if (!gv || !arv_gv_fake_camera_is_running(gv)) {
         fprintf(stderr, "rs_fake_camera: cannot start the fake camera on %s (address in use, or no such interface?)\n", iface);
         return 1;
@@ -369,6 +465,7 @@ int main(int argc, char **argv)
     ArvFakeCamera *cam = arv_gv_fake_camera_get_fake_camera(gv);
     pthread_mutex_lock(&rs.lock);
     rs.camera = cam;
+    rs.state = &st;
     rs.loss = loss / 1000.0;
     pthread_mutex_unlock(&rs.lock);
     /* the Manta G-504B sensor, full frame by default */
@@ -388,9 +485,10 @@ int main(int argc, char **argv)
     fflush(stdout);
     while (!fake_stop)
         usleep(50000);
-    printf("rs_fake_camera: %llu frames, %llu packets dropped, %llu resend requests, %llu packets resent\n",
+    printf("rs_fake_camera: %llu frames, %llu packets dropped, %llu resend requests, %llu packets resent, "
+           "%llu timestamp latches\n",
            (unsigned long long)st.counter, (unsigned long long)rs.dropped, (unsigned long long)rs.resend_requests,
-           (unsigned long long)rs.resent);
+           (unsigned long long)rs.resent, (unsigned long long)rs.latches);
     g_object_unref(gv);
     if (st.truth)
         fclose(st.truth);

@@ -48,6 +48,7 @@ def main():
     ap.add_argument("--down-s", type=float, default=3.0, help="seconds the fake stays dead")
     ap.add_argument("--url", default="udpm://239.255.76.67:7730?ttl=0")
     ap.add_argument("--recv-buf", type=int, default=8388608)
+    ap.add_argument("--latch", action="store_true", help="our fake offers GevTimestampControlLatch")
     ap.add_argument("--scene", default=None, help="PGM our fake serves (a rendered tag scene)")
     ap.add_argument("--triggers", action="store_true",
                     help="play the sync board: publish a TRIGGER (seq 1000 + counter, t_ns = exposure start) per frame")
@@ -62,7 +63,8 @@ def main():
         if a.fake == "ours":
             w, h = (int(v) for v in a.sensor.split("x"))
             return simcam.fake_camera_cmd(serial=serial, truth=os.path.join(a.out, f"truth.{run}.txt"),
-                                          loss_permille=a.loss, sensor=(w, h), scene=a.scene)
+                                          loss_permille=a.loss, sensor=(w, h), scene=a.scene,
+                                          latch=a.latch)
         return simcam.aravis_fake_cmd(serial=serial, loss_permille=a.loss)
 
     scene = simcam.read_pgm(a.scene) if a.scene else None

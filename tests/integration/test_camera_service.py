@@ -223,3 +223,19 @@ def test_camera_serves_a_rendered_tag_scene_pixel_exact(tmp_path):
     assert len(frames) >= 5
     assert all(f["exact"] for f in frames), "the tag scene did not arrive pixel-exact"
     assert all(f["width"] == 2452 and f["height"] == 2056 for f in frames)
+
+
+def test_camera_times_from_the_latched_counter_have_no_transport_delay(tmp_path):
+    # our fake offers GevTimestampControlLatch/GevTimestampValue like the Manta: the service latches the counter
+    s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 4, "--latch")
+    frames = s["frames"]
+    assert len(frames) >= 15 and all(f["exact"] for f in frames)
+    h = last_health(s)
+    assert h["extra"]["timestamp_latches"] >= 10 and "timestamp latch" in h["status"]
+    truth = {r["counter"]: r for r in s["truth"][0]}
+    errs_us = sorted((f["t_ns"] - (truth[f["counter"]]["t_start_ns"] + truth[f["counter"]]["exposure_us"] * 500)) / 1e3
+                     for f in frames)
+    print(f"latched clock: t_ns - true middle of exposure: min {errs_us[0]:.0f} us, median "
+          f"{errs_us[len(errs_us) // 2]:.0f} us, max {errs_us[-1]:.0f} us over {len(errs_us)} frames")
+    assert max(abs(e) for e in errs_us) < 500, errs_us
+    assert abs(errs_us[len(errs_us) // 2]) < 100, errs_us

@@ -30,7 +30,7 @@ def aravis_fake_binary():
 
 
 def fake_camera_cmd(serial="RS01", truth=None, loss_permille=0.0, sensor=(MANTA_WIDTH, MANTA_HEIGHT),
-                    skew_ppm=40.0, interface="127.0.0.1", scene=None):
+                    skew_ppm=40.0, interface="127.0.0.1", scene=None, latch=False):
     """Command line of our fake camera; it is found as Aravis-Fake-<serial> (device id <serial>)."""
     cmd = [fake_camera_binary(), "--interface", interface, "--serial", serial,
            "--sensor", f"{sensor[0]}x{sensor[1]}", "--skew-ppm", str(skew_ppm)]
@@ -40,6 +40,8 @@ def fake_camera_cmd(serial="RS01", truth=None, loss_permille=0.0, sensor=(MANTA_
         cmd += ["--truth", truth]
     if scene:
         cmd += ["--scene", scene]  # the sensor takes the scene's size
+    if latch:
+        cmd += ["--latch"]  # GevTimestampControlLatch / GevTimestampValue, as on the Manta
     return cmd
 
 
