@@ -73,13 +73,16 @@ def main():
     sub_url = a.url + ("&" if "?" in a.url else "?") + f"recv_buf_size={a.recv_buf}"
     lc = lcm.LCM(sub_url)
 
+    raw = []  # (t_rx_ns, run, message): checked after the run so that the receive loop never falls behind
+
     def on_image(channel, data):
-        t_rx = time.monotonic_ns()
-        m = rigsync.image_t.decode(data)
+        raw.append((time.monotonic_ns(), len(runs) - 1, rigsync.image_t.decode(data)))
+
+    def check(t_rx, run, m):
         rec = dict(frame_id=m.frame_id, seq=m.header.seq, t_ns=m.header.t_ns, t_host_ns=m.header.t_host_ns,
                    t_dev=m.header.t_dev, sync=m.header.sync, width=m.width, height=m.height, stride=m.stride,
                    size=m.size, encoding=m.encoding, pixel_format=m.pixel_format, exposure_us=m.exposure_us,
-                   trigger_seq=m.trigger_seq, t_rx_ns=t_rx, run=len(runs) - 1)
+                   trigger_seq=m.trigger_seq, t_rx_ns=t_rx, run=run)
         if a.fake == "ours" and scene is not None:
             px = simcam.frame_pixels(m)
             rec["counter"] = int.from_bytes(px.reshape(-1)[:8].tobytes(), "little")
@@ -88,7 +91,7 @@ def main():
             rec["counter"], rec["exact"] = simcam.check_our_frame(m)
         else:
             rec["exact"] = simcam.check_aravis_frame(m)
-        frames.append(rec)
+        return rec
 
     def on_health(channel, data):
         m = rigsync.health_t.decode(data)
@@ -141,7 +144,7 @@ def main():
     restarted = False
     # wait for the first frame (discovery + configuration), then stream for the duration
     first_deadline = t0 + 15.0
-    while not frames and time.monotonic() < first_deadline and svc.poll() is None:
+    while not raw and time.monotonic() < first_deadline and svc.poll() is None:
         lc.handle_timeout(50)
     t_first = time.monotonic()
     end = t_first + a.duration
@@ -167,6 +170,7 @@ def main():
     while time.monotonic() < t_drain:
         lc.handle_timeout(50)
     stop(fake)
+    frames.extend(check(*r) for r in raw)
     truth = [simcam.read_truth(os.path.join(a.out, f"truth.{r}.txt")) for r in range(len(runs))] \
         if a.fake == "ours" else []
     with open(os.path.join(a.out, "service.log"), errors="replace") as f:

@@ -152,3 +152,30 @@ def read_truth(path):
 def truth_mid_exposure_ns(row):
     """The true middle of exposure (host CLOCK_MONOTONIC) of a truth row: what image_t.header.t_ns should be."""
     return row["t_start_ns"] + row["exposure_us"] * 500
+
+
+#: what an LCM receiver of full frames must add to its udpm URL (see systemd/README.md: without it, none arrive)
+RECV_BUF_QUERY = "recv_buf_size=8388608"
+
+
+def with_recv_buf(url):
+    """The udpm URL with a receive buffer big enough for full frames (unchanged when it has one already)."""
+    if not url.startswith("udpm://") or "recv_buf_size=" in url:
+        return url
+    return url + ("&" if "?" in url else "?") + RECV_BUF_QUERY
+
+
+def rig_parts(out_dir, url, fps=2.0, scene=True, seed=0, serial="RS01"):
+    """The camera's (simulator, service) pair for rigsync.sim.rig: our fake serving a rendered tag scene (or the
+    counter pattern) and rigsync-camera on it. The whole rig must then run inside tests/camera/netns.sh, and
+    the rig's lcm-logger URL needs with_recv_buf(url). Returns ((name, argv, False), (name, argv, False)) and
+    the truth file of the fake."""
+    truth = os.path.join(out_dir, "camera-truth.txt")
+    pgm = None
+    if scene:
+        pgm = os.path.join(out_dir, "camera-scene.pgm")
+        render_tag_scene(pgm, seed=seed)
+    sim = ("sim-camera", fake_camera_cmd(serial=serial, truth=truth, scene=pgm), False)
+    svc = ("rigsync-camera", [paths.service("rigsync-camera"), "--camera", f"Aravis-Fake-{serial}", "--fps", str(fps),
+                              "--lcm", url], False)
+    return sim, svc, truth
