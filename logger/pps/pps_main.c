@@ -1,4 +1,5 @@
 /* pps_main: rigsync-pps, PPS edges labelled from the receiver's NMEA, fitted, published as pps_t on PPS. */
+#include "pps_chrony.h"
 #include "pps_edge.h"
 #include "pps_label.h"
 #include "pps_nmea.h"
@@ -31,7 +32,8 @@
 #define PPS_DEFAULT_LEAP_S 18
 
 typedef struct pps_svc {
-    const char *edge_spec, *nmea_path, *lcm_url, *channel;
+    const char *edge_spec, *nmea_path, *lcm_url, *channel, *chrony_path;
+    pps_chrony_t chrony;
     int nmea_baud, leap_s;
     lcm_t *lcm;
     pps_edge_t *edge;
@@ -80,7 +82,7 @@ static void on_time(void *user, const pps_nmea_time_t *t)
 static void on_edge(pps_svc_t *s, int64_t edge_ns)
 {
     int64_t gps_s = pps_label_edge(&s->label, edge_ns);
-    rs_timebase_add_edge(s->tb, edge_ns, gps_s);
+    int accepted = rs_timebase_add_edge(s->tb, edge_ns, gps_s);
     rigsync_pps_t m;
     memset(&m, 0, sizeof(m));
     int64_t t_ns;
@@ -104,6 +106,13 @@ static void on_edge(pps_svc_t *s, int64_t edge_ns)
     m.missing_edges = rs_timebase_missing_edges(s->tb);
     m.source = (char *)pps_edge_describe(s->edge);
     rigsync_pps_t_publish(s->lcm, s->channel, &m);
+    if (s->chrony_path && accepted && state == RS_SYNC_LOCKED) {
+        /* the edge's system-clock time now, against the UTC second that starts at it */
+        int64_t label = rs_timebase_last_gps_s(s->tb);
+        int64_t utc_ns = (label + PPS_GPS_EPOCH_UNIX_S - s->leap_s) * 1000000000LL;
+        pps_chrony_sample_t cs = pps_chrony_sample(edge_ns + rs_time_realtime_minus_monotonic_ns(), utc_ns);
+        pps_chrony_send(&s->chrony, &cs);
+    }
     s->edges++;
     s->labelled += gps_s >= 0;
     if (state != s->last_state) {
@@ -150,10 +159,11 @@ static void publish_health(pps_svc_t *s)
     h.clock_skew_ppm = rs_timebase_rate_error_ppm(s->tb);
     h.clock_residual_ns = rs_timebase_last_residual_ns(s->tb);
     h.status = status;
-    char *names[5] = {"rejected_edges", "off_grid_edges", "nmea_times", "nmea_invalid_times", "label_changes"};
-    int64_t values[5] = {rs_timebase_rejected_edges(s->tb), (int64_t)s->label.off_grid, (int64_t)s->parser.times,
-                         s->invalid_times, (int64_t)s->label.offset_changes};
-    h.nextra = 5;
+    char *names[6] = {"rejected_edges", "off_grid_edges", "nmea_times", "nmea_invalid_times", "label_changes",
+                      "chrony_samples"};
+    int64_t values[6] = {rs_timebase_rejected_edges(s->tb), (int64_t)s->label.off_grid, (int64_t)s->parser.times,
+                         s->invalid_times, (int64_t)s->label.offset_changes, (int64_t)s->chrony.sent};
+    h.nextra = 6;
     h.extra_names = names;
     h.extra_values = values;
     rigsync_health_t_publish(s->lcm, "HEALTH", &h);
@@ -172,6 +182,7 @@ static void usage(FILE *f)
                "  --leap-s N         GPS - UTC in seconds (default %d)\n"
                "  --lcm URL          LCM provider (default %s)\n"
                "  --channel NAME     channel (default PPS); health goes on HEALTH\n"
+               "  --chrony-sock PATH also feed chrony's SOCK refclock at PATH with each LOCKED edge\n"
                "  --help             this text\n  --version          print the version\n",
             PPS_DEFAULT_LEAP_S, PPS_DEFAULT_LCM);
 }
@@ -190,11 +201,12 @@ static int parse_int(const char *opt, const char *v, int lo, int hi, int *out)
 
 static int parse_args(pps_svc_t *s, int argc, char **argv)
 {
-    enum { O_EDGE = 1000, O_NMEA, O_BAUD, O_LEAP, O_LCM, O_CHANNEL, O_HELP, O_VERSION };
+    enum { O_EDGE = 1000, O_NMEA, O_BAUD, O_LEAP, O_LCM, O_CHANNEL, O_CHRONY, O_HELP, O_VERSION };
     static const struct option opts[] = {
         {"edge", required_argument, NULL, O_EDGE}, {"nmea", required_argument, NULL, O_NMEA},
         {"nmea-baud", required_argument, NULL, O_BAUD}, {"leap-s", required_argument, NULL, O_LEAP},
         {"lcm", required_argument, NULL, O_LCM}, {"channel", required_argument, NULL, O_CHANNEL},
+        {"chrony-sock", required_argument, NULL, O_CHRONY},
         {"help", no_argument, NULL, O_HELP}, {"version", no_argument, NULL, O_VERSION}, {NULL, 0, NULL, 0}};
     int c;
     opterr = 0;
@@ -205,6 +217,7 @@ static int parse_args(pps_svc_t *s, int argc, char **argv)
         case O_BAUD: if (!parse_int("--nmea-baud", optarg, 50, 4000000, &s->nmea_baud)) return 2; break;
         case O_LEAP: if (!parse_int("--leap-s", optarg, 0, 100, &s->leap_s)) return 2; break;
         case O_LCM: s->lcm_url = optarg; break;
+        case O_CHRONY: s->chrony_path = optarg; break;
         case O_CHANNEL:
             if (!*optarg) {
                 fprintf(stderr, "rigsync-pps: --channel: empty channel name\n");
@@ -276,6 +289,14 @@ int main(int argc, char **argv)
     pps_nmea_init(&s->parser);
     pps_label_init(&s->label, NULL);
     s->tb = rs_timebase_new();
+    if (s->chrony_path) {
+        char cerr[256];
+        if (pps_chrony_open(&s->chrony, s->chrony_path, cerr, sizeof(cerr)) != 0) {
+            rs_log_error("%s", cerr);
+            return 1;
+        }
+        rs_log_info("feeding chrony's SOCK refclock at %s", s->chrony_path);
+    }
     s->lcm = lcm_create(s->lcm_url);
     if (!s->lcm) {
         rs_log_error("cannot start LCM on '%s' (is multicast routed? see systemd/README.md)", s->lcm_url);
@@ -371,6 +392,8 @@ int main(int argc, char **argv)
     if (s->nmea)
         rs_serial_close(s->nmea);
     lcm_destroy(s->lcm);
+    if (s->chrony_path)
+        pps_chrony_close(&s->chrony);
     rs_timebase_free(s->tb);
     return 0;
 }

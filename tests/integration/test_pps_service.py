@@ -1,6 +1,8 @@
 """Integration: PPS + NMEA simulator -> fifo edge source and pty -> rigsync-pps -> PPS on udpm loopback, and with
 the DMU-11 simulator and rigsync-dmu11: IMU t_ns on GPS time against the true GPS instant of every sample."""
 import os
+import socket
+import struct
 import time
 
 import pytest
@@ -15,13 +17,13 @@ URL = lcm_url(PORT)
 LOCKED = 1
 
 
-def start_pps(tmp_path, duration, start_ns, sim_args=()):
+def start_pps(tmp_path, duration, start_ns, sim_args=(), svc_args=()):
     fifo, link, truth = str(tmp_path / "pps.fifo"), str(tmp_path / "gnss"), str(tmp_path / "pps_truth.json")
     sim = start(python_module("rigsync.sim.pps", "--fifo", fifo, "--link", link, "--truth", truth,
                               "--duration", str(duration), "--start-ns", str(start_ns), *sim_args),
                 log=str(tmp_path / "pps_sim.log"))
     assert wait_path(link), "PPS simulator did not create its pty link: " + open(tmp_path / "pps_sim.log").read()
-    svc = start([paths.service("rigsync-pps"), "--edge", "fifo:" + fifo, "--nmea", link, "--lcm", URL],
+    svc = start([paths.service("rigsync-pps"), "--edge", "fifo:" + fifo, "--nmea", link, "--lcm", URL, *svc_args],
                 log=str(tmp_path / "pps_service.log"), preload_shim=True)
     return sim, svc, truth
 
@@ -47,10 +49,15 @@ def test_pps_service_labels_every_edge_right_and_locks(tmp_path):
     col = Collector(URL, {"PPS": rigsync.pps_t, "HEALTH": rigsync.health_t})
     duration = 22
     start_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_000_000_000
+    # a stand-in for chrony's SOCK refclock
+    chrony_path = str(tmp_path / "chrony.sock")
+    chrony = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    chrony.bind(chrony_path)
+    chrony.setblocking(False)
     sim, svc, truth_path = start_pps(tmp_path, duration, start_ns,
                                      ("--rate-ppm", "-45", "--spurious-per-s", "0.15", "--missing-edges", "0.05",
                                       "--nmea-delay-ms", "50", "900", "--bad-checksum", "0.1", "--seed", "3",
-                                      "--nmea-gap", "12", "15"))
+                                      "--nmea-gap", "12", "15"), ("--chrony-sock", chrony_path))
     try:
         sim.wait(timeout=duration + 20)
         time.sleep(0.3)
@@ -78,6 +85,19 @@ def test_pps_service_labels_every_edge_right_and_locks(tmp_path):
     assert mx < 5.0
     health = [h for h in col.get("HEALTH") if h.service == "rigsync-pps"]
     assert health and health[-1].checksum_errors > 0 and health[-1].sync in (1, 2)
+    # chrony got one sample per LOCKED edge: true UTC minus system time, whole seconds included
+    samples = []
+    while True:
+        try:
+            samples.append(struct.unpack("qqdiiii", chrony.recv(64)))
+        except BlockingIOError:
+            break
+    chrony.close()
+    assert len(samples) >= len(locked) - 2 and all(x[6] == 0x534F434B for x in samples)
+    offsets = [x[2] for x in samples]
+    # the simulator labels its first edge with the coming real second: the system clock is 0..1 s ahead
+    assert all(-1.01 < o < 0.01 for o in offsets), offsets
+    assert max(offsets) - min(offsets) < 0.002
 
 
 def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
