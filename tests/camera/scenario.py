@@ -48,6 +48,7 @@ def main():
     ap.add_argument("--down-s", type=float, default=3.0, help="seconds the fake stays dead")
     ap.add_argument("--url", default="udpm://239.255.76.67:7730?ttl=0")
     ap.add_argument("--recv-buf", type=int, default=8388608)
+    ap.add_argument("--no-fps", action="store_true", help="do not pass --fps to the service (trigger tests)")
     ap.add_argument("--latch", action="store_true", help="our fake offers GevTimestampControlLatch")
     ap.add_argument("--scene", default=None, help="PGM our fake serves (a rendered tag scene)")
     ap.add_argument("--triggers", action="store_true",
@@ -136,7 +137,8 @@ def main():
     fake = start(fake_cmd(0), os.path.join(a.out, "fake.log"))
     runs.append(time.monotonic())
     time.sleep(0.5)
-    svc_cmd = [paths.service("rigsync-camera"), "--camera", f"Aravis-Fake-{serial}", "--fps", str(a.fps), "--lcm", a.url] + a.service_args
+    svc_cmd = [paths.service("rigsync-camera"), "--camera", f"Aravis-Fake-{serial}", "--lcm", a.url] + \
+        ([] if a.no_fps else ["--fps", str(a.fps)]) + a.service_args
     svc = start(svc_cmd, os.path.join(a.out, "service.log"))
 
     t0 = time.monotonic()

@@ -239,3 +239,22 @@ def test_camera_times_from_the_latched_counter_have_no_transport_delay(tmp_path)
           f"{errs_us[len(errs_us) // 2]:.0f} us, max {errs_us[-1]:.0f} us over {len(errs_us)} frames")
     assert max(abs(e) for e in errs_us) < 500, errs_us
     assert abs(errs_us[len(errs_us) // 2]) < 100, errs_us
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--roi", "1,2,3"], "--roi"),
+    (["--fps", "5", "--trigger", "Line1"], "not both"),
+    (["--encoding", "jpeg"], "raw or png"),
+    (["--exposure-us", "-3"], "--exposure-us"),
+    (["--bogus"], "unknown"),
+])
+def test_camera_rejects_bad_arguments_with_a_clear_error(args, words):
+    r = subprocess.run([paths.service("rigsync-camera"), *args], capture_output=True, text=True, timeout=10)
+    assert r.returncode == 2 and words in r.stderr, (r.returncode, r.stderr)
+
+
+def test_camera_exits_with_a_clear_error_when_the_camera_lacks_the_trigger_line(tmp_path):
+    s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 0.5, "--sensor", "640x480", "--no-fps",
+            service_args=["--trigger", "Line1"])
+    assert not s["service_alive"] and s["service_rc"] == 1, s["service_log"]
+    assert "--trigger" in s["service_log"] and not s["frames"]
