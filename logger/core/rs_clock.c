@@ -40,8 +40,8 @@ rs_clock_config_t rs_clock_config_default(int64_t tick_ns)
     c.bin_ns = 500000000LL;
     c.window_ns = 60000000000LL;
     c.reset_below_ns = 5000000LL;
-    c.reset_above_ns = 100000000LL;
-    c.reset_hold_ns = 2000000000LL;
+    c.reset_above_ns = 1000000000LL;
+    c.reset_hold_ns = 5000000000LL;
     c.max_skew_ppm = 1000.0;
     c.recent_ns = 15000000000LL;
     return c;

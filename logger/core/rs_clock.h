@@ -30,8 +30,8 @@ typedef struct rs_clock_config {
     int64_t bin_ns;           /* width of a bin of device time, ns (default 500 ms) */
     int64_t window_ns;        /* span of device time kept, ns (default 60 s) */
     int64_t reset_below_ns;   /* a pair this far below the envelope means the device clock jumped (default 5 ms) */
-    int64_t reset_above_ns;   /* every pair this far above for reset_hold_ns means a jump too (default 100 ms) */
-    int64_t reset_hold_ns;    /* default 2 s of host time */
+    int64_t reset_above_ns;   /* every pair this far above for reset_hold_ns means a jump too (default 1 s: a stalled host is not a jump) */
+    int64_t reset_hold_ns;    /* default 5 s of host time */
     double  max_skew_ppm;     /* skews beyond this are clamped (default 1000 ppm) */
     int64_t recent_ns;        /* the offset is taken from the lowest bin this recent, ns (default 15 s) */
 } rs_clock_config_t;

@@ -35,16 +35,34 @@ def f32(x):
 
 
 class StaticMotion:
-    """A rig standing still and level, body z down: specific force -1 g on z, Earth rate ignored; seeded noise."""
+    """A rig standing still, seeded noise. Default: level, body z down (specific force -1 g on z), no Earth rate.
+    With q_site_from_body (w, x, y, z; site ENU) the specific force and the Earth rate at lat_deg follow that
+    attitude, so that an estimator fed with it sees a rig consistent with a camera pose."""
 
-    def __init__(self, seed=0, gyro_noise_dps=0.01, accel_noise_g=0.0005):
+    def __init__(self, seed=0, gyro_noise_dps=0.01, accel_noise_g=0.0005, q_site_from_body=None, lat_deg=None):
         self.rng = random.Random(seed)
         self.gn = gyro_noise_dps
         self.an = accel_noise_g
+        if q_site_from_body is None:
+            self.f_g = (0.0, 0.0, -1.0)
+            self.w_dps = (0.0, 0.0, 0.0)
+        else:
+            w, x, y, z = q_site_from_body
+            n = math.sqrt(w * w + x * x + y * y + z * z)
+            w, x, y, z = w / n, x / n, y / n, z / n
+            # rows of R_site_from_body; body vectors are R^T times site vectors
+            R = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+                 (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+                 (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+            to_body = lambda v: tuple(sum(R[r][c] * v[r] for r in range(3)) for c in range(3))
+            self.f_g = to_body((0.0, 0.0, 1.0))          # specific force: up, 1 g
+            lat = math.radians(lat_deg or 0.0)
+            omega_dps = math.degrees(7.2921150e-5)
+            self.w_dps = to_body((0.0, omega_dps * math.cos(lat), omega_dps * math.sin(lat)))
 
     def sample(self, t_s, dt_s):
-        r = [self.rng.gauss(0.0, self.gn) for _ in range(3)]
-        a = [self.rng.gauss(0.0, self.an), self.rng.gauss(0.0, self.an), -1.0 + self.rng.gauss(0.0, self.an)]
+        r = [self.w_dps[i] + self.rng.gauss(0.0, self.gn) for i in range(3)]
+        a = [self.f_g[i] + self.rng.gauss(0.0, self.an) for i in range(3)]
         return r, a
 
 
@@ -255,6 +273,8 @@ def main(argv=None):
                    help="the device restarts its counter from 0 at this second (repeat)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first sample (default now + 0.2 s)")
+    p.add_argument("--attitude", help="W,X,Y,Z: q_site_from_body of the standing rig (site ENU; default level, z down)")
+    p.add_argument("--lat", type=float, default=None, help="site latitude for the Earth rate, deg (with --attitude)")
     p.add_argument("--realtime", action="store_true",
                    help="run under SCHED_FIFO (root) so that a loaded machine does not delay the writes")
     a = p.parse_args(argv)
@@ -263,7 +283,16 @@ def main(argv=None):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
         except (PermissionError, OSError) as e:
             print(f"dmu11-sim: --realtime not granted ({e}); running at normal priority", file=sys.stderr)
+    q = None
+    if a.attitude:
+        try:
+            q = tuple(float(v) for v in a.attitude.split(","))
+        except ValueError:
+            q = ()
+        if len(q) != 4:
+            p.error(f"--attitude: '{a.attitude}' is not W,X,Y,Z")
     sim = Dmu11Sim(a.link, a.truth, drift_ppm=a.drift_ppm, delay=DelayModel(a.seed, kind=a.delay),
+                   motion=StaticMotion(a.seed, q_site_from_body=q, lat_deg=a.lat),
                    corrupt_rate=a.corrupt_rate, unplug_at=a.unplug_at, unplug_for_s=a.unplug_for,
                    seed=a.seed, start_counter=a.start_counter, reset_at=a.reset_at)
     stats = sim.run(a.duration, a.start_ns)

@@ -1,4 +1,5 @@
 """The whole rig, simulated: sensor simulators drive the real services, lcm-logger records, truth is compared."""
+import json
 import os
 import shutil
 import signal
@@ -60,13 +61,17 @@ class Rig:
         self.sims = []
         self.log_path = os.path.join(out_dir, "rig.lcm")
         self.truth = {}
+        self.origin = (45.0, 5.0, 200.0)
+        self.scene_truth = None
+        self.camera_fps = 1.0
 
     def say(self, msg):
         if not self.quiet:
             print(msg, flush=True)
 
     def _start(self, name, cmd, env=None):
-        if self.realtime and name.startswith("rigsync-"):
+        # the sensor services run under SCHED_FIFO as the appliance's units ask; the detector and the filter do not
+        if self.realtime and name in ("rigsync-dmu11", "rigsync-pps", "rigsync-rovins", "rigsync-camera"):
             cmd = ["chrt", "-f", "20", *cmd]
         p = Proc(name, cmd, os.path.join(self.out, name + ".log"), env)
         self.procs.append(p)
@@ -88,7 +93,7 @@ class Rig:
             os.unlink(self.log_path)
         self._start("lcm-logger", [paths.lcm_logger(), "--quiet", f"--lcm-url={self.url}", self.log_path])
         # with PPS the sensors start once the time base has had a few edges to lock on
-        self.pps_lead_s = 10.0 if "pps" in self.sensors else 0.0
+        self.pps_lead_s = 12.0 if "pps" in self.sensors else 0.0
         t_start = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_500_000_000 + int(self.pps_lead_s * 1e9)
         py = sys.executable
         if "pps" in self.sensors:
@@ -103,6 +108,8 @@ class Rig:
                              "--start-ns", str(t_start - int(self.pps_lead_s * 1e9))], False),
                 ("rigsync-pps", [paths.service("rigsync-pps"), "--edge", "fifo:" + fifo, "--nmea", link,
                                  "--lcm", self.url], True), link)
+        if "camera" in self.sensors:
+            self._prepare_scene()
         if "dmu11" in self.sensors:
             link = os.path.join(self.out, "dmu11")
             self.truth["IMU"] = os.path.join(self.out, "dmu11-truth.csv")
@@ -110,7 +117,9 @@ class Rig:
                 ("sim-dmu11", [py, "-m", "rigsync.sim.dmu11", "--link", link, "--truth", self.truth["IMU"],
                                "--duration", str(duration_s), "--drift-ppm", str(self.drift_ppm),
                                "--seed", str(self.seed), "--start-ns", str(t_start)]
-                 + (["--realtime"] if self.realtime else []), False),
+                 + (["--realtime"] if self.realtime else [])
+                 + (["--attitude", ",".join(repr(float(v)) for v in self.scene_truth["q_site_from_body"]),
+                     "--lat", str(self.origin[0])] if self.scene_truth else []), False),
                 ("rigsync-dmu11", [paths.service("rigsync-dmu11"), "--port", link, "--lcm", self.url], True), link)
         if "rovins" in self.sensors:
             from . import rovins
@@ -118,7 +127,41 @@ class Rig:
                                                         self.url, seed=self.seed)
             self.truth["INS"] = truth
             self._sim_and_service(sim, svc, link)
+        if "camera" in self.sensors:
+            from . import camera as simcam
+            self.sims.append(self._start("sim-camera", simcam.fake_camera_cmd(
+                serial="DEMO", scene=self.scene_pgm, truth=os.path.join(self.out, "camera-truth.csv"))))
+            time.sleep(0.5)
+            # one detector thread at half resolution: two cores also carry every other service here
+            self._start("rigsync-tags", [paths.service("rigsync-tags"), "--rig", self.rig_yaml, "--lcm", self.url,
+                                         "--threads", "1", "--quad-decimate", "2"])
+            self._start("rigsync-estimator", [paths.service("rigsync-estimator"), "--rig", self.rig_yaml,
+                                              "--lcm", self.url])
+            self._start("rigsync-camera", [paths.service("rigsync-camera"), "--camera", "Aravis-Fake-DEMO",
+                                           "--fps", str(self.camera_fps), "--lcm", self.url])
         self.say(f"rig: {', '.join(self.sensors)} simulated for {duration_s:.0f} s; recording {self.log_path}")
+
+    def _prepare_scene(self):
+        """A wall of four tags seen from 3 m; the rig stands still, so IMU, camera and truth agree."""
+        import numpy as np
+
+        from . import camera as simcam
+        from . import tagscene as ts
+        scene = ts.wall_scene(2, 2)
+        rng = np.random.default_rng(self.seed + 7)
+        R_sc, p_c = ts.view_of_wall(scene, 3.0, 20.0, rng)
+        img = ts.render(scene.camera, R_sc, p_c, scene.tags, rng, noise_sigma=3.0, blur_sigma=0.8)
+        self.scene_pgm = os.path.join(self.out, "scene.pgm")
+        simcam.write_pgm(self.scene_pgm, img)
+        self.rig_yaml = os.path.join(self.out, "rig.yaml")
+        with open(self.rig_yaml, "w") as f:
+            f.write(ts.rig_yaml(scene, self.origin))
+        p_b, R_sb = ts.body_truth(scene, R_sc, p_c)
+        self.scene_truth = {"p_body_m": [float(v) for v in p_b],
+                            "q_site_from_body": [float(v) for v in ts.rot_to_quat(R_sb)]}
+        with open(os.path.join(self.out, "scene-truth.json"), "w") as f:
+            json.dump(self.scene_truth, f)
+        self.truth["SCENE"] = os.path.join(self.out, "scene-truth.json")
 
     def wait(self, duration_s, progress=True):
         end = time.time() + duration_s + 3.0 + getattr(self, "pps_lead_s", 0.0)
@@ -251,6 +294,9 @@ def summarise(log_path, truth_files):
             med, p99, mx = _q(e)
             base = "GPS time" if "LOCKED" in label or "HOLDOVER" in label else "host base"
             lines.append(f"  {label:<24} median {med:9.1f} us   p99 {p99:9.1f} us   max {mx:9.1f} us  ({base})")
+    if "SCENE" in truth_files and os.path.exists(truth_files["SCENE"]):
+        lines.append("")
+        lines.extend(_visual_summary(log_path, truth_files["SCENE"]))
     if "INS" in truth_files and "INS" in chans:
         from . import rovins
         lines.append("")
@@ -258,9 +304,51 @@ def summarise(log_path, truth_files):
     return lines, errs
 
 
-def run(duration_s=20.0, out_dir=None, url=DEFAULT_URL, sensors=("pps", "dmu11", "rovins"), seed=0, quiet=False):
+def _visual_summary(log_path, scene_truth_path):
+    """Camera frames, tag detections, fixes and the fused pose against the standing rig's true position."""
+    import lcm
+    import numpy as np
+
+    import rigsync
+    with open(scene_truth_path) as f:
+        truth = json.load(f)
+    p_true = np.array(truth["p_body_m"])
+    frames, dets, fixes, poses = 0, [], [], []
+    for ev in lcm.EventLog(log_path, "r"):
+        if ev.channel == "CAMERA":
+            frames += 1
+        elif ev.channel == "TAGS":
+            dets.append(rigsync.tag_detections_t.decode(ev.data))
+        elif ev.channel == "FIX":
+            fixes.append(rigsync.camera_fix_t.decode(ev.data))
+        elif ev.channel == "POSE":
+            poses.append(rigsync.pose_t.decode(ev.data))
+    lines = [f"camera: {frames} full frames recorded; tags: {len(dets)} frames detected"
+             + (f" (median {np.median([d.detect_ms for d in dets]):.0f} ms each, {dets[-1].skipped_frames} skipped"
+                f" while busy)" if dets else "")]
+    if fixes:
+        e = [float(np.linalg.norm(np.array(f.p_body_m) - p_true)) for f in fixes]
+        sd = [float(np.sqrt(np.trace(np.array(f.cov_p_m2).reshape(3, 3)))) for f in fixes]
+        lines.append(f"FIX: {len(fixes)} camera fixes from tags {sorted(set(fixes[-1].tag_ids))}: position error "
+                     f"median {np.median(e) * 100:.1f} cm, max {max(e) * 100:.1f} cm (stated 1-sigma "
+                     f"{np.median(sd) * 100:.1f} cm)")
+    if poses:
+        last = poses[-1]
+        e = float(np.linalg.norm(np.array(last.p_m) - p_true))
+        rel = sum(1 for p in poses if p.reliable) / len(poses)
+        names = {0: "INERTIAL", 1: "CAMERA", 2: "ZUPT"}
+        lines.append(f"POSE: {len(poses)} fused poses; last {e * 100:.1f} cm from the true position, aiding "
+                     f"{names.get(last.aiding, last.aiding)}, predicted 2-sigma horizontal "
+                     f"{last.horiz_err_2sigma_m * 100:.1f} cm, reliable {rel * 100:.0f} % of the time")
+    else:
+        lines.append("POSE: none (the estimator waits for its first camera fix)")
+    return lines
+
+
+def run(duration_s=20.0, out_dir=None, url=DEFAULT_URL, sensors=("pps", "dmu11", "rovins"), seed=0, quiet=False,
+        realtime=True):
     out = out_dir or tempfile.mkdtemp(prefix="rigsync-sim-")
-    rig = Rig(out, url, sensors, seed, quiet=quiet)
+    rig = Rig(out, url, sensors, seed, quiet=quiet, realtime=realtime)
     try:
         rig.start(duration_s)
         rig.wait(duration_s)
