@@ -48,7 +48,7 @@ demo: deps build
 	$(PY) -m rigsync.cli sim --duration 20
 
 bench: deps build
-	$(PY) tests/bench/bench_all.py
+	$(PY) tests/bench/bench_all.py $(BENCH)
 
 fuzz: deps
 	cmake -S . -B $(BUILD)-fuzz -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
