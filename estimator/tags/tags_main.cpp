@@ -259,6 +259,10 @@ public:
     {
         std::lock_guard<std::mutex> lk(mu_);
         received_++;
+        // frames that never reached us (the camera's seq jumped): lost on the bus, not skipped here
+        if (last_image_seq_ >= 0 && msg->header.seq > last_image_seq_ + 1)
+            dropped_ += msg->header.seq - last_image_seq_ - 1;
+        last_image_seq_ = msg->header.seq;
         if (pending_) skipped_++;
         pending_ = *msg;
         cv_.notify_one();
@@ -371,10 +375,12 @@ public:
         h.samples = processed_;
         h.errors = errors_;
         h.skipped = skipped_;
+        h.dropped = dropped_;
         h.sync = header_t::SYNC_FREE;
         char st[256];
-        std::snprintf(st, sizeof st, "frames %lld, fixes %lld, skipped %lld, detect mean %.1f ms max %.1f ms%s%s",
-                      (long long)processed_, (long long)fixes_, (long long)skipped_,
+        std::snprintf(st, sizeof st,
+                      "frames %lld, fixes %lld, skipped %lld, lost %lld, detect mean %.1f ms max %.1f ms%s%s",
+                      (long long)processed_, (long long)fixes_, (long long)skipped_, (long long)dropped_,
                       processed_ ? detect_ms_sum_ / processed_ : 0.0, detect_ms_max_,
                       last_error_.empty() ? "" : ", last error: ", last_error_.c_str());
         h.status = st;
@@ -398,7 +404,8 @@ private:
     std::condition_variable cv_;
     std::optional<image_t> pending_;
     bool busy_ = false;
-    int64_t received_ = 0, processed_ = 0, skipped_ = 0, errors_ = 0, fixes_ = 0, no_fix_ = 0;
+    int64_t received_ = 0, processed_ = 0, skipped_ = 0, errors_ = 0, fixes_ = 0, no_fix_ = 0, dropped_ = 0;
+    int64_t last_image_seq_ = -1;
     double detect_ms_sum_ = 0, detect_ms_max_ = 0;
     std::string last_error_;
 };

@@ -65,10 +65,69 @@ def accuracy(tmp, seeds, distances, angles, ntags_side, label):
     print(f"mean detection time per frame {np.mean([r['detect_ms'] for r in rows]):.0f} ms")
 
 
+def live(seconds, fps):
+    """rigsync-tags over udpm fed full-resolution frames at fps: frames processed, skipped, fix latency."""
+    import signal
+    import time
+    sys.path.insert(0, os.path.join(REPO, "tests", "integration"))
+    import test_tags_service as svc
+
+    scene = syn.wall(2)
+    with tempfile.TemporaryDirectory(prefix="bench-tags-live-") as tmp:
+        rig = os.path.join(tmp, "rig.yaml")
+        with open(rig, "w") as f:
+            f.write(ts.rig_yaml(scene))
+        bus = svc.Bus()
+        p = subprocess.Popen([syn.TAGS, "--rig", rig, "--lcm", svc.SUB_URL], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+        try:
+            if not bus.wait(lambda: bus.health, 10):
+                print("live: no HEALTH from rigsync-tags")
+                return
+            rng = np.random.default_rng(5)
+            R, pc = ts.view_of_wall(scene, 4.0, 20, rng)
+            img = ts.render(scene.camera, R, pc, scene.tags, rng, **syn.RENDER)
+            sent = {}
+            n = int(seconds * fps)
+            t_next = time.monotonic()
+            for i in range(n):
+                t_ns = svc.T0_NS + i * int(1e9 / fps)
+                sent[t_ns] = time.monotonic()
+                bus.publish_frame(img, seq=i, t_ns=t_ns)
+                t_next += 1.0 / fps
+                time.sleep(max(0.0, t_next - time.monotonic()))
+            bus.wait(lambda: bus.tags and bus.tags[-1].header.t_ns == max(sent), 15)
+            time.sleep(0.5)
+            lat = []
+            skipped = bus.tags[-1].skipped_frames if bus.tags else 0
+            h0 = len(bus.health)
+            bus.wait(lambda: len(bus.health) > h0, 3)
+            lost = bus.health[-1].dropped
+            print(f"\nlive over udpm, {img.shape[1]} x {img.shape[0]} Mono8 at {fps:g} Hz for {seconds:g} s: "
+                  f"{n} frames sent, {len(bus.tags)} detected ({len(bus.tags) / seconds:.1f} per s), "
+                  f"{skipped} skipped by rigsync-tags, {lost} lost on the bus (udpm buffer), {len(bus.fixes)} fixes, every fix stamped with its frame's t_ns: "
+                  f"{all(f.header.t_ns in sent for f in bus.fixes)}")
+            for i in range(5):                       # one frame at a time: latency from publish to FIX
+                t_ns = svc.T0_NS + 10**12 + i
+                nf = len(bus.fixes)
+                t0 = time.monotonic()
+                bus.publish_frame(img, seq=10000 + i, t_ns=t_ns)
+                if bus.wait(lambda: len(bus.fixes) > nf, 20):
+                    lat.append(1000 * (time.monotonic() - t0))
+            if lat:
+                print(f"latency frame published -> FIX received (idle service): median {np.median(lat):.0f} ms, "
+                      f"max {max(lat):.0f} ms over {len(lat)} frames")
+        finally:
+            p.send_signal(signal.SIGINT)
+            p.wait(10)
+            bus.close()
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=2, help="frames per (distance, angle) cell")
     ap.add_argument("--repeat", type=int, default=3, help="timing repetitions")
+    ap.add_argument("--live-s", type=float, default=4.0, help="seconds of 15 Hz frames in the live figure")
     a = ap.parse_args()
     if not os.path.exists(syn.TAGS):
         sys.exit(f"{syn.TAGS} not built: run `make build`")
@@ -76,6 +135,7 @@ def main():
         detect_timing(tmp, a.repeat)
         accuracy(tmp, a.seeds, (1, 2, 4, 7, 10), (0, 20, 40), 2, "4 tags (2 x 2, 0.5 m apart, 0.16 m)")
         accuracy(tmp, a.seeds, (1, 2, 4, 7, 10), (0, 40), 1, "1 tag (0.16 m)")
+    live(a.live_s, 15.0)
 
 
 if __name__ == "__main__":

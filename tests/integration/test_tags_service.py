@@ -176,10 +176,13 @@ def test_tags_service_skips_frames_rather_than_queueing(service):
     img = ts.render(scene.camera, R, p, scene.tags, rng, noise_sigma=6.0, blur_sigma=1.0)
     n0 = len(bus.tags)
     skipped0 = bus.tags[-1].skipped_frames if bus.tags else 0
+    h0 = len(bus.health)
+    assert bus.wait(lambda: len(bus.health) > h0, 3)
+    lost0 = bus.health[-1].dropped
     burst = 12
     t_first = T0_NS + 10_000_000_000
     for i in range(burst):                 # 200 Hz: far faster than detection
-        bus.publish_frame(img, seq=1000 + i, t_ns=t_first + i * 5_000_000)
+        bus.publish_frame(img, seq=105 + i, t_ns=t_first + i * 5_000_000)   # seq goes on from the walk
         time.sleep(0.005)
     last_t = t_first + (burst - 1) * 5_000_000
     assert bus.wait(lambda: any(t.header.t_ns == last_t for t in bus.tags[n0:]), 30), \
@@ -187,13 +190,15 @@ def test_tags_service_skips_frames_rather_than_queueing(service):
     time.sleep(1.0)
     got = bus.tags[n0:]
     skipped = got[-1].skipped_frames - skipped0
+    h1 = len(bus.health)
+    assert bus.wait(lambda: len(bus.health) > h1, 3)
+    lost = bus.health[-1].dropped - lost0          # frames the bus lost (seq gaps), not rigsync-tags
     assert len(got) < burst, "every frame processed: no load, or a queue"
-    assert skipped >= 1 and len(got) + skipped == burst, (len(got), skipped)
+    assert skipped >= 1 and len(got) + skipped + lost == burst, (len(got), skipped, lost)
+    assert lost <= burst // 2
     ts_got = [t.header.t_ns for t in got]
     assert ts_got == sorted(ts_got)        # in order, each with its own frame's time
     assert all((t - t_first) % 5_000_000 == 0 for t in ts_got)
-    h0 = len(bus.health)
-    assert bus.wait(lambda: len(bus.health) > h0, 3)
     assert bus.health[-1].skipped >= skipped
 
 
