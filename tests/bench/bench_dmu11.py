@@ -42,7 +42,9 @@ def main():
     e_rs, e_naive = errs["IMU"]
     print(f"== DMU-11 timestamps: {len(e_rs)} samples at 200 Hz, device drift -42 ppm, USB-like delays, "
           f"{'SCHED_FIFO' if r.realtime else 'normal priority'} ==")
-    for label, e in (("naive (arrival)", e_naive), ("rigsync t_ns", e_rs)):
+    uncal = [e + r.latency_us for e in e_rs]   # the same run without the pty floor taken off (a constant)
+    for label, e in (("naive (arrival)", e_naive), ("rigsync t_ns", e_rs),
+                     (f"  without the {r.latency_us:.1f} us latency calibration", uncal)):
         m, p99, mx = quant(e)
         print(f"  {label:<16} median {m:9.1f} us  p99 {p99:9.1f} us  max {mx:9.1f} us")
     nm, np99, _ = quant(e_naive)

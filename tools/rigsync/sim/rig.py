@@ -48,7 +48,7 @@ class Rig:
     """Starts simulators and services for the sensors asked for; records everything with lcm-logger."""
 
     def __init__(self, out_dir, url=DEFAULT_URL, sensors=("dmu11",), seed=0, drift_ppm=35.0, quiet=False,
-                 realtime=False):
+                 realtime=False, calibrate_latency=True):
         self.out = out_dir
         self.url = url
         self.sensors = sensors
@@ -64,6 +64,8 @@ class Rig:
         self.origin = (45.0, 5.0, 200.0)
         self.scene_truth = None
         self.camera_fps = 1.0
+        self.calibrate_latency = calibrate_latency
+        self.latency_us = 0.0
 
     def say(self, msg):
         if not self.quiet:
@@ -110,6 +112,11 @@ class Rig:
                                  "--lcm", self.url], True), link)
         if "camera" in self.sensors:
             self._prepare_scene()
+        if ("dmu11" in self.sensors or "rovins" in self.sensors) and self.calibrate_latency:
+            from .ptyprobe import pty_floor_ns
+            self.latency_us = pty_floor_ns() / 1e3
+            self.say(f"rig: pty delivery floor {self.latency_us:.1f} us, given to the serial services as "
+                     f"--latency-us (the latency calibration a real adapter gets once)")
         if "dmu11" in self.sensors:
             link = os.path.join(self.out, "dmu11")
             self.truth["IMU"] = os.path.join(self.out, "dmu11-truth.csv")
@@ -120,7 +127,8 @@ class Rig:
                  + (["--realtime"] if self.realtime else [])
                  + (["--attitude", ",".join(repr(float(v)) for v in self.scene_truth["q_site_from_body"]),
                      "--lat", str(self.origin[0])] if self.scene_truth else []), False),
-                ("rigsync-dmu11", [paths.service("rigsync-dmu11"), "--port", link, "--lcm", self.url], True), link)
+                ("rigsync-dmu11", [paths.service("rigsync-dmu11"), "--port", link, "--lcm", self.url,
+                                   "--latency-us", f"{self.latency_us:.1f}"], True), link)
         if "rovins" in self.sensors:
             from . import rovins
             sim, svc, link, truth = rovins.rig_commands(self.out, duration_s, t_start, paths.service("rigsync-rovins"),

@@ -1,0 +1,53 @@
+"""Measures a pseudo-terminal's delivery floor (write on the master to read on the slave): the constant part of
+the simulated serial transport, which no passive sync can see. The rig passes it to the services as
+--latency-us, standing in for the one-off latency calibration a real serial adapter gets."""
+import os
+import select
+import struct
+import time
+import tty
+
+
+def pty_floor_ns(n=200, period_s=0.003):
+    """Lowest write->read latency over n probes, ns (a forked reader, so the two sides do not share a GIL)."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the reader
+        try:
+            os.close(master)
+            os.close(r)
+            got, buf = [], b""
+            while len(got) < n:
+                ready, _, _ = select.select([slave], [], [], 2.0)
+                if not ready:
+                    break
+                buf += os.read(slave, 4096)
+                t = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+                while len(buf) >= 8:
+                    got.append((struct.unpack("<q", buf[:8])[0], t))
+                    buf = buf[8:]
+            os.write(w, b"".join(struct.pack("<qq", i, t) for i, t in got))
+        finally:
+            os._exit(0)
+    os.close(slave)
+    os.close(w)
+    sent = {}
+    for i in range(n):
+        time.sleep(period_s)
+        sent[i] = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+        os.write(master, struct.pack("<q", i))
+    data = b""
+    while True:
+        chunk = os.read(r, 1 << 16)
+        if not chunk:
+            break
+        data += chunk
+    os.waitpid(pid, 0)
+    os.close(r)
+    os.close(master)
+    lat = [t - sent[i] for i, t in struct.iter_unpack("<qq", data) if i in sent]
+    if not lat:
+        raise RuntimeError("pty probe: nothing came back")
+    return min(lat)
