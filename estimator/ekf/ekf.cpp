@@ -112,34 +112,10 @@ public:
         if (L.has(Block::cam_misalign))
             add_identity(L.at(Block::cam_misalign), L.at(Block::cam_misalign));
 
-        // fp = F * P, one block row at a time
-        for (int k = 0; k < nblocks_; k++) {
-            const TransitionBlock &b = blocks_[k];
-            const bool first = first_in_row(k);
-            auto dst = fp_.template middleRows<3>(b.row);
-            auto src = p_.template middleRows<3>(b.col);
-            if (b.kind == TransitionBlock::identity) {
-                if (first) dst = src; else dst += src;
-            } else if (b.kind == TransitionBlock::scalar) {
-                if (first) dst = b.s * src; else dst += b.s * src;
-            } else {
-                if (first) dst.noalias() = b.m * src; else dst.noalias() += b.m * src;
-            }
-        }
-        // P = fp * F^T, one block column at a time
-        for (int k = 0; k < nblocks_; k++) {
-            const TransitionBlock &b = blocks_[k];
-            const bool first = first_in_row(k);
-            auto dst = p_.template middleCols<3>(b.row);
-            auto src = fp_.template middleCols<3>(b.col);
-            if (b.kind == TransitionBlock::identity) {
-                if (first) dst = src; else dst += src;
-            } else if (b.kind == TransitionBlock::scalar) {
-                if (first) dst = b.s * src; else dst += b.s * src;
-            } else {
-                if (first) dst.noalias() = src * b.m.transpose(); else dst.noalias() += src * b.m.transpose();
-            }
-        }
+        // P F' then F P F': both passes work on contiguous block columns; P symmetric gives (P F')' = F P
+        apply_cols(fp_, p_);
+        tp_ = fp_.transpose();
+        apply_cols(p_, tp_);
         // discrete process noise on the block diagonal
         const double qv = noise_.vrw_m_s_sqrt_s * noise_.vrw_m_s_sqrt_s * dt;
         const double qa = noise_.arw_rad_sqrt_s * noise_.arw_rad_sqrt_s * dt;
@@ -161,27 +137,55 @@ public:
 
     UpdateResult update(const Measurement &m) override
     {
+        // fixed-size maths for the measurement dimensions in use (1, 2, 3, 6); others are refused
+        switch (m.dim) {
+        case 1: return update_fixed<1>(m);
+        case 2: return update_fixed<2>(m);
+        case 3: return update_fixed<3>(m);
+        case 6: return update_fixed<6>(m);
+        default: {
+            UpdateResult r;
+            r.numeric_failure = true;
+            return r;
+        }
+        }
+    }
+
+    template <int M>
+    UpdateResult update_fixed(const Measurement &m)
+    {
+        using MatM = Eigen::Matrix<double, M, M>;
+        using VecM = Eigen::Matrix<double, M, 1>;
         UpdateResult res;
-        const int d = m.dim;
-        Eigen::Matrix<double, Eigen::Dynamic, N, 0, kMaxMeasDim, N> h;
-        h.setZero(d, N);
+        Eigen::Matrix<double, M, N> h = Eigen::Matrix<double, M, N>::Zero();
         for (int k = 0; k < m.nparts; k++) {
             const int o = layout_.at(m.parts[k].block);
             if (o < 0)
                 continue;  // an inactive block: its error is held at zero
             h.template middleCols<3>(o) += m.parts[k].h;
         }
-        Eigen::Matrix<double, N, Eigen::Dynamic, 0, N, kMaxMeasDim> pht = p_ * h.transpose();
-        MeasMat s = h * pht + m.r;
-        s = 0.5 * (s + s.transpose()).eval();
+        const VecM r = m.residual;
+        const MatM rm = m.r;
+        const Eigen::Matrix<double, N, M> pht = p_ * h.transpose();
+        MatM s = h * pht + rm;
+        s = (0.5 * (s + s.transpose())).eval();
         res.s_diag = s.diagonal();
-        Eigen::LDLT<MeasMat> ldlt(s);
-        if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) {
-            res.numeric_failure = true;
-            return res;
+        MatM s_inv;
+        if constexpr (M == 1) {
+            if (!(s(0, 0) > 0.0)) {
+                res.numeric_failure = true;
+                return res;
+            }
+            s_inv(0, 0) = 1.0 / s(0, 0);
+        } else {
+            Eigen::LDLT<MatM> ldlt(s);
+            if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) {
+                res.numeric_failure = true;
+                return res;
+            }
+            s_inv = ldlt.solve(MatM::Identity());
         }
-        const MeasVec sinv_r = ldlt.solve(m.residual);
-        res.nis = m.residual.dot(sinv_r);
+        res.nis = r.dot(s_inv * r);
         if (!std::isfinite(res.nis)) {
             res.numeric_failure = true;
             return res;
@@ -192,16 +196,14 @@ public:
                 return res;
         }
         // K = P H' S^-1
-        const Eigen::Matrix<double, N, Eigen::Dynamic, 0, N, kMaxMeasDim> k =
-            ldlt.solve(pht.transpose()).transpose();
-        const VecN dx = k * m.residual;
+        const Eigen::Matrix<double, N, M> k = pht * s_inv;
+        const VecN dx = k * r;
         // Joseph form: P = (I - K H) P (I - K H)' + K R K'
         MatN a = MatN::Identity();
         a.noalias() -= k * h;
-        MatN ap;
-        ap.noalias() = a * p_;
-        p_.noalias() = ap * a.transpose();
-        p_.noalias() += k * m.r * k.transpose();
+        fp_.noalias() = a * p_;
+        p_.noalias() = fp_ * a.transpose();
+        p_.noalias() += k * rm * k.transpose();
         symmetrise();
         inject(dx);
         res.accepted = true;
@@ -241,6 +243,24 @@ public:
     bool covariance_finite() const override { return p_.allFinite(); }
 
 private:
+    // dst = src * F' computed block column by block column: dst.col(r) = sum_c src.col(c) * F_rc'
+    void apply_cols(MatN &dst, const MatN &src) const
+    {
+        for (int k = 0; k < nblocks_; k++) {
+            const TransitionBlock &b = blocks_[k];
+            const bool first = first_in_row(k);
+            auto d = dst.template middleCols<3>(b.row);
+            auto sc = src.template middleCols<3>(b.col);
+            if (b.kind == TransitionBlock::identity) {
+                if (first) d = sc; else d += sc;
+            } else if (b.kind == TransitionBlock::scalar) {
+                if (first) d = b.s * sc; else d += b.s * sc;
+            } else {
+                if (first) d.noalias() = sc * b.m.transpose(); else d.noalias() += sc * b.m.transpose();
+            }
+        }
+    }
+
     TransitionBlock &add_block(int r, int c, decltype(TransitionBlock::kind) kind)
     {
         TransitionBlock &b = blocks_[nblocks_++];
@@ -297,7 +317,7 @@ private:
     EarthModel earth_;
     ProcessNoise noise_;
     MatN p_;
-    MatN fp_;
+    MatN fp_, tp_;
     std::array<TransitionBlock, 24> blocks_;
     int nblocks_ = 0;
 };

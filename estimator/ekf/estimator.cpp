@@ -14,6 +14,22 @@ Estimator::Estimator(const EstimatorConfig &cfg, const Rig &rig)
     zupt_f_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.zupt_full_rate_hz));
     nhc_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.nhc_rate_hz));
     history_max_ = (size_t)std::ceil(cfg_.max_fix_latency_s * cfg_.imu_rate_hz) + 4;
+    ring_.resize(history_max_);
+}
+
+Estimator::Step &Estimator::hist_push()
+{
+    size_t slot;
+    if (ring_count_ < ring_.size()) {
+        slot = (ring_head_ + ring_count_) % ring_.size();
+        ring_count_++;
+    } else {
+        slot = ring_head_;
+        ring_head_ = (ring_head_ + 1) % ring_.size();
+    }
+    Step &s = ring_[slot];
+    s.events.clear();
+    return s;
 }
 
 void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov)
@@ -73,30 +89,26 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
         return;
     }
 
-    Step s;
+    Step &s = hist_push();
     s.imu = imu;
     s.index = step_index_++;
     s.stationary = stationary;
     s.mean_gyro_rad_s = glrt_.mean_gyro_rad_s();
     // aiding whose instant falls inside this interval is applied there
-    const int64_t t0 = in.t_ns - (int64_t)std::llround(dt * 1e9);
-    std::vector<Event> later;
-    for (auto &e : pending_) {
-        if (e.t_ns <= in.t_ns)
-            s.events.push_back(e);
-        else
-            later.push_back(e);
+    if (!pending_.empty()) {
+        size_t keep = 0;
+        for (size_t i = 0; i < pending_.size(); i++) {
+            if (pending_[i].t_ns <= in.t_ns)
+                s.events.push_back(pending_[i]);
+            else
+                pending_[keep++] = pending_[i];
+        }
+        pending_.resize(keep);
+        std::stable_sort(s.events.begin(), s.events.end(),
+                         [](const Event &a, const Event &b) { return a.t_ns < b.t_ns; });
     }
-    pending_.swap(later);
-    for (auto &e : s.events)
-        if (e.t_ns <= t0)
-            e.t_ns = t0;  // (cannot happen for queued events; kept safe)
-    std::stable_sort(s.events.begin(), s.events.end(), [](const Event &a, const Event &b) { return a.t_ns < b.t_ns; });
     ekf_->save(s.before);
     run_step(s, innov);
-    history_.push_back(std::move(s));
-    while (history_.size() > history_max_)
-        history_.pop_front();
     poses.push_back(pose_now(in.t_ns));
 }
 
@@ -170,9 +182,9 @@ void Estimator::queue_event(Event e, std::vector<InnovationRecord> &innov)
         return;
     }
     // late: find the interval (t_prev, t] holding the instant, restore it and re-propagate to now
-    size_t k = history_.size();
-    for (size_t i = history_.size(); i-- > 0;) {
-        const Step &s = history_[i];
+    size_t k = ring_count_;
+    for (size_t i = ring_count_; i-- > 0;) {
+        const Step &s = hist(i);
         const int64_t t0 = s.imu.t_ns - (int64_t)std::llround(s.imu.dt_s * 1e9);
         if (e.t_ns > t0 && e.t_ns <= s.imu.t_ns) {
             k = i;
@@ -180,7 +192,7 @@ void Estimator::queue_event(Event e, std::vector<InnovationRecord> &innov)
         }
     }
     const double age_s = (t_last_imu_ns_ - e.t_ns) * 1e-9;
-    if (k == history_.size() || age_s > cfg_.max_fix_latency_s) {
+    if (k == ring_count_ || age_s > cfg_.max_fix_latency_s) {
         if (e.is_fix) {
             n_.fixes_stale++;
             InnovationRecord r;
@@ -193,19 +205,19 @@ void Estimator::queue_event(Event e, std::vector<InnovationRecord> &innov)
     }
     if (e.is_fix)
         n_.fixes_late++;
-    Step &sk = history_[k];
+    Step &sk = hist(k);
     sk.events.push_back(e);
     std::stable_sort(sk.events.begin(), sk.events.end(),
                      [](const Event &a, const Event &b) { return a.t_ns < b.t_ns; });
     ekf_->restore(sk.before);
-    for (size_t j = k; j < history_.size(); j++) {
+    for (size_t j = k; j < ring_count_; j++) {
         if (j > k)
-            ekf_->save(history_[j].before);
+            ekf_->save(hist(j).before);
         // only the new event reports; everything else was reported the first time
         bool has_new = false;
-        for (const auto &ev : history_[j].events)
+        for (const auto &ev : hist(j).events)
             has_new = has_new || !ev.published;
-        run_step(history_[j], has_new ? innov : scratch_);
+        run_step(hist(j), has_new ? innov : scratch_);
         n_.repropagated_steps++;
     }
 }

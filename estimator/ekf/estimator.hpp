@@ -79,7 +79,11 @@ private:
     std::unique_ptr<Ekf> ekf_;
     CameraAid camera_;
     GlrtDetector glrt_;
-    std::deque<Step> history_;
+    // the history: a ring of steps reused in place (no allocation per IMU sample)
+    std::vector<Step> ring_;
+    size_t ring_head_ = 0, ring_count_ = 0;
+    Step &hist(size_t i) { return ring_[(ring_head_ + i) % ring_.size()]; }
+    Step &hist_push();
     std::vector<Event> pending_;      // aiding ahead of the newest IMU sample
     std::deque<Vec3> still_accel_, still_gyro_;
     int64_t t_last_imu_ns_ = 0;

@@ -1,0 +1,147 @@
+"""rigsync-estimator live on LCM (udpm loopback, port 7750): POSE per IMU sample after the first fix, HEALTH, CLI errors."""
+import os
+import select
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ESTIMATOR = os.path.join(REPO, "build", "bin", "rigsync-estimator")
+URL = "udpm://239.255.76.67:7750?ttl=0"
+
+
+def start_service(rig, extra=()):
+    return subprocess.Popen([ESTIMATOR, "--rig", rig, "--lcm", URL, *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def stop(p):
+    if p.poll() is None:
+        p.send_signal(2)
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    return p.returncode
+
+
+def drain(lc, seconds):
+    end = time.time() + seconds
+    while time.time() < end:
+        r, _, _ = select.select([lc.fileno()], [], [], max(0.0, end - time.time()))
+        if r:
+            lc.handle()
+
+
+def replay_live(log_path, url, speed=4.0, latency_out=None):
+    """Publishes IMU and FIX of a log over LCM at `speed` times real time; returns what POSE brought back."""
+    import lcm
+    import rigsync as t
+    lc = lcm.LCM(url)
+    got = {}
+    health = []
+
+    def on_pose(ch, data):
+        m = t.pose_t.decode(data)
+        got[m.header.t_ns] = (time.monotonic_ns(), m)
+
+    lc.subscribe("POSE", on_pose)
+    lc.subscribe("HEALTH", lambda ch, data: health.append(t.health_t.decode(data)))
+    # wait until the service is up (its first HEALTH)
+    end = time.time() + 10
+    while not health and time.time() < end:
+        drain(lc, 0.1)
+    assert health, "no HEALTH from rigsync-estimator"
+    sent = {}
+    events = [(e.timestamp, e.channel, e.data) for e in lcm.EventLog(log_path, "r") if e.channel in ("IMU", "FIX")]
+    t0_us = events[0][0]
+    wall0 = time.monotonic()
+    for ts, ch, data in events:
+        due = wall0 + (ts - t0_us) * 1e-6 / speed
+        while True:
+            now = time.monotonic()
+            if now >= due:
+                break
+            r, _, _ = select.select([lc.fileno()], [], [], due - now)
+            if r:
+                lc.handle()
+        if ch == "IMU":
+            sent[t.imu_t.decode(data).header.t_ns] = time.monotonic_ns()
+        lc.publish(ch, data)
+    drain(lc, 0.5)
+    return sent, got, health
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    if not os.path.exists(ESTIMATOR):
+        pytest.fail(f"{ESTIMATOR} not built: run make")
+    from rigsync.sim import logsim
+    d = tmp_path_factory.mktemp("est_live")
+    log, rig = str(d / "walk.lcm"), str(d / "rig.yaml")
+    logsim.simulate(log, scenario="walk", duration_s=6.0, seed=2, truth=False)
+    logsim.write_rig(rig)
+    return log, rig, d
+
+
+def test_live_service_publishes_one_pose_per_imu_sample_after_the_first_fix(sim):
+    log, rig, d = sim
+    p = start_service(rig)
+    try:
+        sent, got, health = replay_live(log, URL, speed=3.0)
+    finally:
+        rc = stop(p)
+    out = p.stdout.read()
+    assert rc == 0, out
+    assert len(sent) >= 1000
+    # fixes start at 0.5 s and arrive 40-90 ms later: poses from about 0.6 s on, one per IMU sample
+    imu_t = np.array(sorted(sent))
+    after_start = imu_t[imu_t >= min(got)]
+    missing = [t for t in after_start if t not in got]
+    assert len(missing) <= 0.01 * len(after_start), f"{len(missing)} of {len(after_start)} poses missing"
+    lat_ms = np.array([(got[t][0] - sent[t]) * 1e-6 for t in after_start if t in got])
+    print(f"live latency IMU -> POSE: p50 {np.percentile(lat_ms, 50):.2f} ms, p99 {np.percentile(lat_ms, 99):.2f} ms")
+    assert np.percentile(lat_ms, 50) < 20.0
+    last = got[max(got)][1]
+    assert last.reliable and last.aiding == 1
+    assert health[-1].service == "rigsync-estimator"
+
+
+def test_cli_errors_name_the_file_and_the_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: high}}\n")
+    r = subprocess.run([ESTIMATOR, "--rig", str(bad), "--replay", "/nonexistent.lcm"], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert str(bad) in r.stderr and "site.origin.alt_m" in r.stderr
+    good = tmp_path / "rig.yaml"
+    good.write_text("site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 1.0}}\n")
+    tune = tmp_path / "tune.yaml"
+    tune.write_text("zupt_full: {window: 1}\n")
+    r = subprocess.run([ESTIMATOR, "--rig", str(good), "--config", str(tune), "--replay", "/x.lcm"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "zupt_full.window" in r.stderr
+    r = subprocess.run([ESTIMATOR, "--rig", str(good), "--replay", "/nonexistent.lcm"], capture_output=True, text=True)
+    assert r.returncode == 1 and "/nonexistent.lcm" in r.stderr
+    r = subprocess.run([ESTIMATOR, "--bogus"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--bogus" in r.stderr
+
+
+def test_replay_survives_garbage_on_its_channels(tmp_path):
+    import lcm
+    from rigsync.sim import logsim
+    log = str(tmp_path / "junk.lcm")
+    rig = str(tmp_path / "rig.yaml")
+    logsim.write_rig(rig)
+    rng = np.random.default_rng(1)
+    w = lcm.EventLog(log, "w", overwrite=True)
+    for k in range(300):
+        ch = ["IMU", "FIX", "INS"][k % 3]
+        w.write_event(k * 1000, ch, rng.integers(0, 256, int(rng.integers(0, 400)), dtype=np.uint8).tobytes())
+    w.close()
+    r = subprocess.run([ESTIMATOR, "--rig", rig, "--replay", log, "--out", str(tmp_path / "o.lcm")],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    assert "decode errors 300" in r.stderr
