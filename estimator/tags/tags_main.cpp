@@ -279,7 +279,6 @@ public:
                 if (g_stop) return;
                 img = std::move(*pending_);
                 pending_.reset();
-                busy_ = true;
             }
             cv::Mat gray;
             std::string why;
@@ -287,7 +286,6 @@ public:
                 std::lock_guard<std::mutex> lk(mu_);
                 errors_++;
                 last_error_ = why;
-                busy_ = false;
                 continue;
             }
             TagsFrameResult r = pipe_.process(gray.data, gray.cols, gray.rows, (int)gray.step);
@@ -353,7 +351,6 @@ public:
             else if (!r.detections.empty()) no_fix_++;
             detect_ms_sum_ += r.detect_ms;
             detect_ms_max_ = std::max(detect_ms_max_, r.detect_ms);
-            busy_ = false;
         }
     }
 
@@ -403,7 +400,6 @@ private:
     std::mutex mu_, pub_mu_;
     std::condition_variable cv_;
     std::optional<image_t> pending_;
-    bool busy_ = false;
     int64_t received_ = 0, processed_ = 0, skipped_ = 0, errors_ = 0, fixes_ = 0, no_fix_ = 0, dropped_ = 0;
     int64_t last_image_seq_ = -1;
     double detect_ms_sum_ = 0, detect_ms_max_ = 0;

@@ -1,7 +1,8 @@
-"""Integration: our fake GigE camera serves a rendered tag scene -> rigsync-camera -> CAMERA -> rigsync-tags -> FIX, in a private netns.
+"""Integration: our fake GigE camera serves rendered tag scenes along a trajectory -> rigsync-camera -> rigsync-tags -> FIX, in a netns.
 
-Run by pytest; the same file, started as `netns.sh python test_tags_camera.py --inside OUT RIG SCENE`, is the
-scenario that runs inside the namespace (fake camera, both services, an LCM collector).
+The fake serves one still scene per run, so the trajectory is a walk of stops: the fake is restarted with the
+next pose's scene and rigsync-camera reconnects.  Run by pytest; the same file, started as
+`netns.sh python test_tags_camera.py --inside OUT RIG SCENE...`, is the scenario inside the namespace.
 """
 import json
 import os
@@ -21,7 +22,7 @@ NETNS = os.path.join(REPO, "tests", "camera", "netns.sh")
 PORT = 7740
 URL = f"udpm://239.255.76.67:{PORT}?ttl=0&recv_buf_size=8388608"
 FPS = 3.0
-DURATION_S = 6.0
+STOP_S = 3.0          # seconds of frames per stop once frames flow
 
 
 def _start(cmd, log):
@@ -39,18 +40,19 @@ def _stop(p):
     return p.returncode
 
 
-def inside(out, rig, scene):
-    """The scenario, inside the namespace: writes out/summary.json."""
+def inside(out, rig, *scenes):
+    """The scenario, inside the namespace: writes out/summary.json (frames labelled with the stop they came from)."""
     import lcm
     import rigsync
     from rigsync.sim import camera as simcam
 
     frames, tags, fixes = [], [], []
+    stop = [0]
     lc = lcm.LCM(URL)
 
     def on_image(c, d):
         m = rigsync.image_t.decode(d)
-        frames.append(dict(t_ns=m.header.t_ns, seq=m.header.seq, w=m.width, h=m.height))
+        frames.append(dict(t_ns=m.header.t_ns, seq=m.header.seq, w=m.width, h=m.height, stop=stop[0]))
 
     def on_tags(c, d):
         m = rigsync.tag_detections_t.decode(d)
@@ -62,26 +64,33 @@ def inside(out, rig, scene):
         fixes.append(dict(t_ns=m.header.t_ns, p=list(m.p_body_m), cov=list(m.cov_p_m2), ids=list(m.tag_ids),
                           q=list(m.q_site_from_body), reproj=m.reproj_rms_px))
 
+    def pump(seconds, until=None):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not (until and until()):
+            lc.handle_timeout(50)
+
     lc.subscribe("CAMERA", on_image)
     lc.subscribe("TAGS", on_tags)
     lc.subscribe("FIX", on_fix)
-    procs = [_start(simcam.fake_camera_cmd(serial="TG01", scene=scene), os.path.join(out, "fake.log"))]
+    fake = _start(simcam.fake_camera_cmd(serial="TG01", scene=scenes[0]), os.path.join(out, "fake.log"))
     time.sleep(0.5)
-    procs.append(_start([paths.service("rigsync-tags"), "--rig", rig, "--lcm", URL, "--threads", "2"],
-                        os.path.join(out, "tags.log")))
-    procs.append(_start([paths.service("rigsync-camera"), "--camera", "Aravis-Fake-TG01", "--fps", str(FPS),
-                         "--lcm", URL], os.path.join(out, "camera.log")))
-    t_end = time.monotonic() + 20.0
-    while not frames and time.monotonic() < t_end:
-        lc.handle_timeout(50)
-    t_end = time.monotonic() + DURATION_S
-    while time.monotonic() < t_end:
-        lc.handle_timeout(50)
-    _stop(procs[2])                      # camera stops; let detection finish the last frame
-    t_end = time.monotonic() + 4.0
-    while time.monotonic() < t_end:
-        lc.handle_timeout(50)
-    rcs = [_stop(procs[1]), procs[2].returncode, _stop(procs[0])]
+    tagsp = _start([paths.service("rigsync-tags"), "--rig", rig, "--lcm", URL, "--threads", "2"],
+                   os.path.join(out, "tags.log"))
+    cam = _start([paths.service("rigsync-camera"), "--camera", "Aravis-Fake-TG01", "--fps", str(FPS),
+                  "--lcm", URL], os.path.join(out, "camera.log"))
+    for i, scene in enumerate(scenes):
+        if i > 0:
+            fake.kill()                  # the camera is moved on: a new still scene, a new run of the fake
+            fake.wait()
+            pump(0.5)
+            stop[0] = i
+            fake = _start(simcam.fake_camera_cmd(serial="TG01", scene=scene), os.path.join(out, "fake.log"))
+        n0 = len(frames)
+        pump(25.0, until=lambda: len(frames) > n0)
+        pump(STOP_S)
+    _stop(cam)                           # camera stops; let detection finish the last frame
+    pump(4.0)
+    rcs = [_stop(tagsp), cam.returncode, _stop(fake)]
     logs = {}
     for n in ("fake", "tags", "camera"):
         with open(os.path.join(out, n + ".log"), errors="replace") as f:
@@ -107,7 +116,7 @@ def _ready():
     return None
 
 
-def test_tags_fixes_from_the_fake_camera_through_rigsync_camera(tmp_path):
+def test_tags_fixes_from_the_fake_camera_follow_a_walk_through_rigsync_camera(tmp_path):
     why = _ready()
     if why:
         pytest.skip(why)
@@ -117,39 +126,46 @@ def test_tags_fixes_from_the_fake_camera_through_rigsync_camera(tmp_path):
     scene = ts.wall_scene(2, 2)
     scene.camera.pixel_noise_px = 0.13
     rng = np.random.default_rng(41)
-    R, p = ts.view_of_wall(scene, 3.0, 25, rng)
-    img = ts.render(scene.camera, R, p, scene.tags, rng, noise_sigma=6.0, blur_sigma=1.0)
-    pgm = str(tmp_path / "scene.pgm")
-    simcam.write_pgm(pgm, img)
+    stops = [ts.view_of_wall(scene, d, a, rng) for d, a in ((4.0, 30), (3.0, 15), (2.0, 0))]
+    pgms = []
+    for i, (R, p) in enumerate(stops):
+        img = ts.render(scene.camera, R, p, scene.tags, rng, noise_sigma=6.0, blur_sigma=1.0)
+        pgms.append(str(tmp_path / f"stop{i}.pgm"))
+        simcam.write_pgm(pgms[-1], img)
     rig = str(tmp_path / "rig.yaml")
     with open(rig, "w") as f:
         f.write(ts.rig_yaml(scene))
-    r = subprocess.run([NETNS, sys.executable, os.path.abspath(__file__), "--inside", str(tmp_path), rig, pgm],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run([NETNS, sys.executable, os.path.abspath(__file__), "--inside", str(tmp_path), rig, *pgms],
+                       capture_output=True, text=True, timeout=200)
     assert r.returncode == 0, r.stdout + r.stderr
     with open(tmp_path / "summary.json") as f:
         s = json.load(f)
     frames, tags, fixes = s["frames"], s["tags"], s["fixes"]
-    assert len(frames) >= 5, s["logs"]
-    assert frames[0]["w"] == 2452 and frames[0]["h"] == 2056
+    assert frames and frames[0]["w"] == 2452 and frames[0]["h"] == 2056, s["logs"]
     assert tags and fixes, s["logs"]["tags"]
-    frame_t = {f["t_ns"]: f["seq"] for f in frames}
+    stop_of = {f["t_ns"]: f["stop"] for f in frames}
+    seq_of = {f["t_ns"]: f["seq"] for f in frames}
     for t in tags:
-        assert t["t_ns"] in frame_t and frame_t[t["t_ns"]] == t["image_seq"]   # the frame's own time
+        assert t["t_ns"] in seq_of and seq_of[t["t_ns"]] == t["image_seq"]   # the frame's own time
         assert t["ids"] == [0, 1, 2, 3]
-    # every frame is detected or counted as skipped, none queued without bound
+    # frames are detected or counted as skipped, none queued without bound (the last may be in flight)
     assert len(tags) + tags[-1]["skipped"] >= len(frames) - 1
-    p_b, R_sb = ts.body_truth(scene, R, p)
+    truth = [ts.body_truth(scene, R, p)[0] for R, p in stops]
+    seen = set()
     for fx in fixes:
-        assert fx["t_ns"] in frame_t
-        e = np.array(fx["p"]) - p_b
+        assert fx["t_ns"] in stop_of
+        k = stop_of[fx["t_ns"]]
+        e = np.array(fx["p"]) - truth[k]
         P = np.array(fx["cov"]).reshape(3, 3)
-        assert np.linalg.norm(e) < 0.03 and e @ np.linalg.solve(P, e) < 16.27, (e, np.sqrt(np.diag(P)))
+        assert np.linalg.norm(e) < 0.03 and e @ np.linalg.solve(P, e) < 16.27, (k, e, np.sqrt(np.diag(P)))
         assert sorted(fx["ids"]) == [0, 1, 2, 3]
+        seen.add(k)
+    assert seen == {0, 1, 2}, f"fixes from stops {sorted(seen)} only"
     assert s["rcs"][0] == 0, s["logs"]["tags"]
-    print(f"\n{len(frames)} frames at {FPS} Hz, {len(tags)} detected, {tags[-1]['skipped']} skipped, "
-          f"{len(fixes)} fixes; detect {np.mean([t['detect_ms'] for t in tags]):.0f} ms per full frame")
+    print(f"\n{len(frames)} frames at {FPS} Hz over {len(stops)} stops, {len(tags)} detected, "
+          f"{tags[-1]['skipped']} skipped, {len(fixes)} fixes; "
+          f"detect {np.mean([t['detect_ms'] for t in tags]):.0f} ms per full frame")
 
 
-if __name__ == "__main__" and len(sys.argv) == 5 and sys.argv[1] == "--inside":
+if __name__ == "__main__" and len(sys.argv) >= 5 and sys.argv[1] == "--inside":
     inside(*sys.argv[2:])
