@@ -1,7 +1,7 @@
 // Velocity constraints: vertical ZUPT (hand-held), full ZUPT when the GLRT detector fires, trolley NHC.
 #pragma once
 
-#include <deque>
+#include <vector>
 
 #include "aiding.hpp"
 #include "ekf_config.hpp"
@@ -12,16 +12,24 @@ namespace rigsync {
 class GlrtDetector {
 public:
     GlrtDetector(int window, double accel_sigma_m_s2, double gyro_sigma_rad_s, double threshold);
-    // Adds one sample (rates and specific force, body frame); returns true when the window is stationary.
-    bool add(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2);
+    // Adds one sample (rates and specific force, body frame).
+    void push(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2);
+    // Evaluates the test on the current window (only when a ZUPT could be due: the statistic costs O(window)).
+    bool stationary();
+    // push + stationary
+    bool add(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2)
+    {
+        push(gyro_rad_s, accel_m_s2);
+        return stationary();
+    }
     double statistic() const { return stat_; }
-    Vec3 mean_gyro_rad_s() const { return sum_gyro_ / (double)gyro_.size(); }
-    Vec3 mean_accel_m_s2() const { return sum_accel_ / (double)accel_.size(); }
+    Vec3 mean_gyro_rad_s() const { return n_ ? Vec3(sum_gyro_ / (double)n_) : Vec3::Zero(); }
 
 private:
     int window_;
     double inv_var_a_, inv_var_g_, threshold_;
-    std::deque<Vec3> gyro_, accel_;
+    std::vector<Vec3> gyro_, accel_;   // rings of `window_` samples
+    int head_ = 0, n_ = 0;
     Vec3 sum_gyro_ = Vec3::Zero(), sum_accel_ = Vec3::Zero();
     double stat_ = 0.0;
 };

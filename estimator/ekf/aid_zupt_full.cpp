@@ -5,34 +5,37 @@ namespace rigsync {
 
 GlrtDetector::GlrtDetector(int window, double accel_sigma_m_s2, double gyro_sigma_rad_s, double threshold)
     : window_(window), inv_var_a_(1.0 / (accel_sigma_m_s2 * accel_sigma_m_s2)),
-      inv_var_g_(1.0 / (gyro_sigma_rad_s * gyro_sigma_rad_s)), threshold_(threshold)
+      inv_var_g_(1.0 / (gyro_sigma_rad_s * gyro_sigma_rad_s)), threshold_(threshold), gyro_(window), accel_(window)
 {
 }
 
-bool GlrtDetector::add(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2)
+void GlrtDetector::push(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2)
 {
-    gyro_.push_back(gyro_rad_s);
-    accel_.push_back(accel_m_s2);
+    if (n_ == window_) {
+        sum_gyro_ -= gyro_[head_];
+        sum_accel_ -= accel_[head_];
+    } else {
+        n_++;
+    }
+    gyro_[head_] = gyro_rad_s;
+    accel_[head_] = accel_m_s2;
     sum_gyro_ += gyro_rad_s;
     sum_accel_ += accel_m_s2;
-    if ((int)gyro_.size() > window_) {
-        sum_gyro_ -= gyro_.front();
-        sum_accel_ -= accel_.front();
-        gyro_.pop_front();
-        accel_.pop_front();
-    }
-    if ((int)gyro_.size() < window_) {
+    head_ = (head_ + 1) % window_;
+}
+
+bool GlrtDetector::stationary()
+{
+    if (n_ < window_) {
         stat_ = 0.0;
         return false;
     }
-    // T = 1/W sum( |a_k - g u|^2 / sa^2 + |w_k|^2 / sg^2 ), u = mean specific force direction, g its magnitude
-    const Vec3 mean_a = sum_accel_ / (double)window_;
-    const double g = mean_a.norm();
-    if (!(g > 0.0)) {
+    // T = 1/W sum( |a_k - g u|^2 / sa^2 + |w_k|^2 / sg^2 ), g u = the mean specific force (direction and size)
+    const Vec3 gu = sum_accel_ / (double)window_;
+    if (!(gu.norm() > 0.0)) {
         stat_ = 1e300;
         return false;
     }
-    const Vec3 gu = mean_a;  // g * unit(mean_a)
     double t = 0.0;
     for (int k = 0; k < window_; k++)
         t += (accel_[k] - gu).squaredNorm() * inv_var_a_ + gyro_[k].squaredNorm() * inv_var_g_;

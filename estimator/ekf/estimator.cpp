@@ -62,7 +62,9 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
     t_last_imu_ns_ = in.t_ns;
     n_.imu_samples++;
     const Vec3 gyro = in.dtheta_rad / nominal_dt, accel = in.dvel_m_s / nominal_dt;
-    const bool stationary = glrt_.add(gyro, accel);
+    glrt_.push(gyro, accel);
+    // the detector is only evaluated where a full ZUPT could be applied
+    const bool stationary = ekf_ && cfg_.zupt_full_enabled && step_index_ % zupt_f_every_ == 0 && glrt_.stationary();
 
     if (!ekf_) {
         const size_t nwin = std::max<size_t>(2, (size_t)std::lround(cfg_.still_window_s * cfg_.imu_rate_hz));

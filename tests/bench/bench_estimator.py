@@ -147,13 +147,22 @@ def main():
     duration = 300.0
     logsim.simulate(log, scenario="walk", duration_s=duration, seed=1, truth=False, outages=[(100.0, 105.0)])
     n_imu = int(duration * 200)
-    cpu = cpp_throughput(rig, log)
-    cpp_rate = n_imu / cpu
-    np_rate = numpy_throughput(log)
-    print("offline throughput (walk, 15 Hz fixes 40-90 ms late, 15 states, full covariance, log read included):")
-    print(f"  rigsync-estimator  {cpp_rate:12.0f} IMU samples/s CPU  ({cpp_rate / 200.0:8.0f} x real time)")
-    print(f"  NumPy total-state  {np_rate:12.0f} IMU samples/s CPU  ({np_rate / 200.0:8.2f} x real time)")
-    print(f"  ratio              {cpp_rate / np_rate:12.0f} x   (aim: >= 100 x, and >= 2000 x real time)")
+    cpp_rate = n_imu / cpp_throughput(rig, log)
+    # like for like with the NumPy filter: fixes on time (no re-propagation)
+    log0 = os.path.join(d, "walk_on_time.lcm")
+    logsim.simulate(log0, scenario="walk", duration_s=duration, seed=1, truth=False, outages=[(100.0, 105.0)],
+                    latency_s=(0.0, 0.0))
+    cpp0_rate = n_imu / cpp_throughput(rig, log0)
+    np_rate = numpy_throughput(log0)
+    print("offline throughput (300 s walk, 15 Hz fixes, 15 states, full covariance; C++ includes reading the log):")
+    print(f"  rigsync-estimator, fixes 40-90 ms late (history)  {cpp_rate:10.0f} IMU samples/s CPU "
+          f"({cpp_rate / 200.0:6.0f} x real time)")
+    print(f"  rigsync-estimator, fixes on time                  {cpp0_rate:10.0f} IMU samples/s CPU "
+          f"({cpp0_rate / 200.0:6.0f} x real time)")
+    print(f"  NumPy total-state EKF (study), fixes on time      {np_rate:10.0f} IMU samples/s CPU "
+          f"({np_rate / 200.0:6.1f} x real time)")
+    print(f"  ratio on the same data                            {cpp0_rate / np_rate:10.0f} x  "
+          f"(late fixes: {cpp_rate / np_rate:.0f} x; aim >= 100 x and >= 2000 x real time)")
 
     # live latency: IMU message -> its POSE, udpm loopback
     llog = os.path.join(d, "live.lcm")
