@@ -182,7 +182,7 @@ def main():
     logsim.write_rig(os.path.join(d, "rig.yaml"))
     for s in mc.SEEDS:
         jobs += [("walk", s, mc.WALK, d), ("walk_outliers", s, dict(mc.WALK, outlier_fraction=0.05), d),
-                 ("trolley", s, mc.TROLLEY, d)]
+                 ("trolley", s, mc.TROLLEY, d), ("walk_long", s, mc.WALK_LONG, d)]
     res = {}
     for j in jobs:
         name, seed, meta, c, innov = mc.run_case(j)
@@ -204,7 +204,17 @@ def main():
     print(f"  trolley 0.3 Hz, worst horizontal                 {trol.max():8.3f} m        <= 0.25 m")
     print(f"  outliers 1.7 m: accepted / injected              {acc_out:4d} / {n_out:<4d}       0")
     print(f"  outliers: RMS ratio to the clean run             {np.sqrt(sq_o.mean() / sq_c.mean()):8.3f}          within 1 +- 0.10")
-    print(f"  reliable flag misses (poses beyond 0.25 m)       {miss:4d} of {over}      0")
+    print(f"  reliable flag misses (poses beyond 0.25 m)       {miss:4d} of {over:<6d}     0")
+    anees = []
+    for name in ("walk", "trolley"):
+        vals = []
+        for _, c, _ in res[name].values():
+            e, P = c["err"][:, :2], c["cov_p"][:, :2, :2]
+            keep = c["t_s"] >= 3.0
+            vals.append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(P), e)[keep].mean())
+        M = len(vals)
+        lo, hi = mc.chi2_quantile(0.025, 2 * M) / M, mc.chi2_quantile(0.975, 2 * M) / M
+        print(f"  ANEES horizontal (2 dof), {name:8s}               {np.mean(vals):8.2f}          [{lo:.2f}, {hi:.2f}]")
     return 0
 
 
