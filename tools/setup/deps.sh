@@ -29,11 +29,11 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 req="$top/tools/requirements.txt"
-stamp="$venv/.rigsync-deps-$(sha1sum "$req" "$top/tools/pyproject.toml" | sha1sum | cut -c1-12)"
+stamp="$venv/.rigsync-deps-$(sha1sum "$req" "$top/tools/constraints.txt" "$top/tools/pyproject.toml" | sha1sum | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
   echo "deps: setting up the Python venv in $venv"
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
-  "$venv/bin/pip" install -q --disable-pip-version-check -r "$req"
+  "$venv/bin/pip" install -q --disable-pip-version-check -r "$req" -c "$top/tools/constraints.txt"
   "$venv/bin/pip" install -q --disable-pip-version-check --no-deps --no-build-isolation -e "$top/tools"
   rm -f "$venv"/.rigsync-deps-*
   touch "$stamp"
