@@ -67,25 +67,10 @@ class EventBatch:
         return len(self.offsets)
 
     def channel_groups(self):
-        """{channel name: index array into this batch}, vectorised (one gather of the channel bytes)."""
+        """{channel name: index array into this batch}, vectorised: one gather of the channel bytes, a 64-bit
+        key per event (the name's words, mixed), one compare per distinct channel, every member verified."""
         if self._channels is None:
-            n = len(self.offsets)
-            out = {}
-            if n:
-                width = int(self.chan_lens.max())
-                starts = self.offsets + EVENT_HEADER_BYTES
-                cols = np.arange(width)
-                idx = starts[:, None] + cols[None, :]
-                np.minimum(idx, len(self.buf) - 1, out=idx)
-                names = self.buf[idx]
-                names[cols[None, :] >= self.chan_lens[:, None]] = 0
-                keys = np.ascontiguousarray(names).view(f"S{width}").ravel()
-                uniq, inv = np.unique(keys, return_inverse=True)
-                order = np.argsort(inv, kind="stable")
-                bounds = np.searchsorted(inv[order], np.arange(len(uniq) + 1))
-                for k, name in enumerate(uniq):
-                    out[name.decode("utf-8", "replace")] = order[bounds[k]:bounds[k + 1]]
-            self._channels = out
+            self._channels = _group_channels(self.buf, self.offsets + EVENT_HEADER_BYTES, self.chan_lens)
         return self._channels
 
     def data(self, i):
@@ -100,6 +85,63 @@ class EventBatch:
         win = np.lib.stride_tricks.as_strided(self.buf, shape=(len(self.buf) - nbytes + 1, nbytes),
                                               strides=(1, 1), writeable=False)
         return win[self.data_offsets[idx]]
+
+
+_KEY_MUL = np.uint64(0x9E3779B97F4A7C15)
+_MAX_FAST_CHANNELS = 64
+_LEN_MASKS = np.array([(1 << (8 * r)) - 1 for r in range(9)], np.uint64)
+
+
+def _group_channels(buf, starts, lens):
+    """{name: sorted indices} of the events whose channel names start at starts (lengths lens), names sorted."""
+    n = len(starts)
+    if n == 0:
+        return {}
+    width = int(lens.max())
+    nw = (width + 7) // 8
+    win = np.lib.stride_tricks.as_strided(buf, shape=(len(buf) - 7, 8), strides=(1, 1), writeable=False)
+    words = np.empty((n, nw), np.uint64)          # exact name bytes as little-endian words, zero padded
+    for j in range(nw):
+        req = starts + 8 * j
+        at = np.minimum(req, len(buf) - 8)         # a name ending at the buffer end: read back, shift down
+        w = win[at].view("<u8").ravel()
+        if at[-1] != req[-1] or np.any(at != req):
+            w = w >> (np.minimum(req - at, 7) * 8).astype(np.uint64)
+        words[:, j] = w & _LEN_MASKS[np.clip(lens - 8 * j, 0, 8)]
+    names = words.view(np.uint8).reshape(n, nw * 8)
+    key = lens.astype(np.uint64) * _KEY_MUL
+    with np.errstate(over="ignore"):
+        for j in range(words.shape[1]):
+            key = (key ^ words[:, j]) * _KEY_MUL
+    out = {}
+    assigned = np.zeros(n, bool)
+    first = 0
+    for _ in range(_MAX_FAST_CHANNELS):
+        members = np.flatnonzero(key == key[first])
+        if not (np.all(words[members] == words[first]) and np.all(lens[members] == lens[first])):
+            return _group_channels_sorted(names, width)   # a key collision: group by the bytes themselves
+        name = names[first, :int(lens[first])].tobytes().decode("utf-8", "replace")
+        if name in out:                                    # two byte strings decoding alike (bad UTF-8)
+            return _group_channels_sorted(names, width)
+        out[name] = members
+        assigned[members] = True
+        first = int(np.argmin(assigned))
+        if assigned[first]:
+            return {k: out[k] for k in sorted(out)}
+    return _group_channels_sorted(names, width)
+
+
+def _group_channels_sorted(names, width):
+    """The general grouping: a sort of the fixed-width names (any number of channels)."""
+    keys = np.ascontiguousarray(names[:, :width]).view(f"S{width}").ravel()
+    uniq, inv = np.unique(keys, return_inverse=True)
+    inv = inv.ravel()
+    order = np.argsort(inv, kind="stable")
+    bounds = np.searchsorted(inv[order], np.arange(len(uniq) + 1))
+    out = {}
+    for k, name in enumerate(uniq):
+        out[name.decode("utf-8", "replace")] = order[bounds[k]:bounds[k + 1]]
+    return out
 
 
 class LogReader:
@@ -180,18 +222,36 @@ def _gather_headers(buf, offs):
 _SYNC_LE_U32 = struct.unpack("<I", _SYNC_BYTES)[0]
 
 
+class _Scratch:
+    """A reusable boolean buffer for the sync scan (a fresh multi-MB array per chunk costs page faults)."""
+    mask = np.zeros(0, bool)
+
+    @classmethod
+    def get(cls, n):
+        if len(cls.mask) < n:
+            cls.mask = np.empty(n, bool)
+        return cls.mask[:n]
+
+
+_SYNC_HI_LE_U16 = struct.unpack("<H", _SYNC_BYTES[:2])[0]
+
+
 def _sync_candidates(buf):
-    """Offsets of every sync word in buf: a 32-bit compare at each of the four byte alignments."""
+    """Offsets of every sync word in buf, sorted: the first two bytes as a 16-bit compare at both byte
+    alignments (half the memory traffic of four 32-bit passes), then the last two bytes checked at the hits."""
     n = len(buf)
     if n < 4:
         return np.zeros(0, np.int64)
     hits = []
-    for a in range(4):
-        w = buf[a:a + ((n - a) // 4) * 4].view("<u4")
-        hits.append(np.flatnonzero(w == _SYNC_LE_U32) * 4 + a)
+    for a in (0, 1):
+        h = buf[a:a + ((n - a) // 2) * 2].view("<u2")
+        m = np.equal(h, _SYNC_HI_LE_U16, out=_Scratch.get(len(h)))
+        hits.append(np.flatnonzero(m) * 2 + a)
     p = np.concatenate(hits)
-    p.sort()
-    return p.astype(np.int64)
+    p = p[p + 4 <= n]
+    p = p[(buf[p + 2] == _SYNC_BYTES[2]) & (buf[p + 3] == _SYNC_BYTES[3])]
+    p.sort(kind="stable")                 # two sorted runs: a merge
+    return p.astype(np.int64, copy=False)
 
 
 def _parse_chunk_scan(buf, at_eof, fingerprints=None):
@@ -406,6 +466,20 @@ def _fixed_fields(cls):
     return fields, True
 
 
+_NUMBER_TYPES = {int, float, bool}
+
+
+def _tail_column(a, tname, count):
+    """A tail field decoded for a whole block as the numpy column the per-message path would give (numbers as
+    int64 / float64 / bool, equal-length number arrays 2-D), or None where that path keeps Python lists."""
+    if tname == "boolean":
+        return a[:, 0].astype(bool) if count is None else None
+    if count is not None and count == 0:
+        return None
+    a = a.astype(np.int64 if a.dtype.kind in "iu" else np.float64)
+    return a[:, 0] if count is None else a
+
+
 class TypeDecoder:
     """Decodes many messages of one rigsync type at once: numpy for the fixed-layout prefix, lcm-gen for the rest."""
 
@@ -444,11 +518,12 @@ class TypeDecoder:
         else:
             out = self._decode_tail_each(batch, idx, fields, plan)
         for f, vals in out.items():         # plain numbers become numpy columns, equal-length number lists 2-D
-            if not vals:
+            if isinstance(vals, np.ndarray) or not vals:
                 continue
-            if all(isinstance(v, (int, float, bool)) for v in vals):
+            types = set(map(type, vals))
+            if types <= _NUMBER_TYPES:
                 out[f] = np.array(vals)
-            elif all(isinstance(v, list) for v in vals) and len({len(v) for v in vals}) == 1 and vals[0] \
+            elif types == {list} and len(set(map(len, vals))) == 1 and vals[0] \
                     and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in vals[0]):
                 try:
                     a = np.array(vals)
@@ -462,7 +537,9 @@ class TypeDecoder:
         """Messages of one length whose variable parts repeat the first one's layout are decoded as a block."""
         out = {f: [None] * len(idx) for f in fields}
         lens = batch.data_lens[idx]
-        for ln in np.unique(lens):
+        ulens = np.unique(lens)
+        whole = len(ulens) == 1                 # one layout group may cover every message: columns direct
+        for ln in ulens:
             pos = np.flatnonzero(lens == ln)
             gi = idx[pos]
             first = batch.data(gi[0])
@@ -486,9 +563,16 @@ class TypeDecoder:
                     ok &= np.all(rows[:, off:off + len(want)] == np.frombuffer(want, np.uint8), axis=1)
                 sel = np.flatnonzero(ok)
                 r = rows[sel]
+                direct = whole and len(sel) == len(idx)
                 for name, kind, count, off, size, tname in fields_lay:
                     if name not in out:
                         continue
+                    if direct and kind != "s" and tname != "byte":
+                        a = np.ascontiguousarray(r[:, off:off + size]).view(kind)
+                        col = _tail_column(a.astype(a.dtype.newbyteorder("=")), tname, count)
+                        if col is not None:
+                            out[name] = col
+                            continue
                     if kind == "s":
                         strs = [np.ascontiguousarray(r[:, o:o + n]).view(f"S{max(n, 1)}").ravel() if n else
                                 np.full(len(r), b"", "S1") for o, n in off]
@@ -503,6 +587,9 @@ class TypeDecoder:
                         if tname == "boolean":
                             a = a.astype(bool)
                         vals = a[:, 0].tolist() if count is None else a.tolist()
+                    if direct:
+                        out[name] = list(vals)
+                        continue
                     dst = out[name]
                     for k, v in zip(pos[sel].tolist(), vals):
                         dst[k] = v

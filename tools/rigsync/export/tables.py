@@ -7,6 +7,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 ROWS_PER_GROUP = 1 << 16
+STAT_COLUMNS = ("t_ns", "t_ns_online", "t_host_ns", "t_dev", "seq", "log_t_us")
 
 
 def _safe(channel):
@@ -58,8 +59,11 @@ class ParquetWriter:
             # dictionary pages only where values repeat (flags, states, strings), not for measurements
             dict_cols = [f.name for f in schema if not pa.types.is_floating(f.type)
                          and f.name not in ("t_ns", "t_ns_online", "t_host_ns", "t_dev", "seq", "log_t_us")]
+            # min/max statistics where readers filter on them (the times, the sequence); on every measurement
+            # column they would cost a quarter of the write time and serve no query
+            stat_cols = [f.name for f in schema if f.name in STAT_COLUMNS]
             w = pq.ParquetWriter(os.path.join(self.out, _safe(channel) + ".parquet"), schema,
-                                 compression="snappy", use_dictionary=dict_cols)
+                                 compression="snappy", use_dictionary=dict_cols, write_statistics=stat_cols)
             self.writers[channel] = w
         w.write_table(table.cast(w.schema))
 

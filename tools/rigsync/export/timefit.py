@@ -34,8 +34,35 @@ class OnlineClock:
 # geometry: the line under all points with the least total residual (lower hull edge at the centroid)
 
 
+_PAIR_MAX_POINTS = 512
+
+
 def lower_envelope_line(x, y):
-    """(a, b) of y = a + b x below every point, supporting the points' centroid; x sorted ascending."""
+    """(a, b) of y = a + b x below every point, supporting the points' centroid; x sorted ascending.
+
+    The lower hull at the centroid xc is the lowest chord at xc over the pairs (left of xc, right of xc): the
+    chord that attains it lies under every point (a point under it would make a lower chord with one of its
+    ends), so for a window of a few hundred points one (left x right) numpy table replaces the hull walk."""
+    n = len(x)
+    if n == 1:
+        return float(y[0]), 0.0
+    if n <= _PAIR_MAX_POINTS:
+        x = np.asarray(x, np.float64)
+        y = np.asarray(y, np.float64)
+        xc = float(np.mean(x))
+        left, right = x < xc, x > xc
+        if left.any() and right.any() and not np.any(x == xc):
+            xi, yi, xj, yj = x[left, None], y[left, None], x[None, right], y[None, right]
+            b = (yj - yi) / (xj - xi)
+            k = int(np.argmin(yi + b * (xc - xi)))
+            i, j = divmod(k, b.shape[1])
+            bb = float(b[i, j])
+            return float(yi[i, 0]) - bb * float(xi[i, 0]), bb
+    return _lower_envelope_line_hull(x, y)
+
+
+def _lower_envelope_line_hull(x, y):
+    """lower_envelope_line by a monotone-chain walk of the lower hull (any size, points on the centroid)."""
     n = len(x)
     if n == 1:
         return float(y[0]), 0.0
@@ -174,10 +201,15 @@ class DeviceClockRefit:
         b = np.floor(x / self.bin_ns).astype(np.int64)
         # per-bin minimum of y
         key = seg * (1 << 40) + b
-        order = np.lexsort((y, key))
-        ks = key[order]
-        first = np.concatenate([[True], ks[1:] != ks[:-1]])
-        for k, yy, xx in zip(ks[first].tolist(), y[order][first].tolist(), x[order][first].tolist()):
+        # one stable sort (the samples come in time order: nearly sorted already), then per-bin reductions
+        order = np.argsort(key, kind="stable")
+        ks, ys, xs = key[order], y[order], x[order]
+        starts = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
+        ymin = np.minimum.reduceat(ys, starts)
+        grp = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, len(ks))))
+        hit = np.flatnonzero(ys == ymin[grp])                      # earliest sample at the bin minimum
+        hit = hit[np.concatenate([[True], grp[hit][1:] != grp[hit][:-1]])]
+        for k, yy, xx in zip(ks[starts].tolist(), ymin.tolist(), xs[hit].tolist()):
             kk = (k >> 40, k & ((1 << 40) - 1))
             cur = self._min.get(kk)
             if cur is None or yy < cur[0]:
@@ -185,12 +217,15 @@ class DeviceClockRefit:
         # per-bin, per-sync sums of the online offset r = t_ns_online - host0 - x (int64 base per key)
         r = tns - host0 - xi
         key2 = key * 4 + sync.astype(np.int64)
-        uk, firstidx, inv = np.unique(key2, return_index=True, return_inverse=True)
-        inv = inv.ravel()
-        cnt = np.bincount(inv)
-        sx = np.bincount(inv, weights=x)
-        r0 = r[firstidx]
-        sdr = np.bincount(inv, weights=(r - r0[inv]).astype(np.float64))
+        o2 = np.argsort(key2, kind="stable")
+        k2s = key2[o2]
+        st2 = np.flatnonzero(np.concatenate([[True], k2s[1:] != k2s[:-1]]))
+        uk = k2s[st2]
+        cnt = np.diff(np.append(st2, len(k2s)))
+        sx = np.add.reduceat(x[o2], st2)
+        rs = r[o2]
+        r0 = rs[st2]                                               # first sample of each key in time order
+        sdr = np.add.reduceat((rs - np.repeat(r0, cnt)).astype(np.float64), st2)
         for j, k2 in enumerate(uk.tolist()):
             sy, k = k2 & 3, k2 >> 2
             kk = (k >> 40, k & ((1 << 40) - 1), sy)
