@@ -1,9 +1,9 @@
 # estimator/: the rig parser, the error-state EKF library and the rigsync-estimator service (and the tags service).
 add_subdirectory(rig)
 add_subdirectory(ekf)
-add_executable(rigsync-estimator service/estimator_main.cpp service/estimator_lcm.cpp)
+add_executable(rigsync-estimator service/estimator_main.cpp service/estimator_lcm.cpp service/lcm_log_reader.cpp)
 target_link_libraries(rigsync-estimator PRIVATE rigsync_ekf rigsync_lcmtypes_cpp lcm)
-target_compile_options(rigsync-estimator PRIVATE -O2)
+target_compile_options(rigsync-estimator PRIVATE -O2 -g1)
 install(TARGETS rigsync-estimator RUNTIME DESTINATION bin)
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tags/CMakeLists.txt)
   add_subdirectory(tags)

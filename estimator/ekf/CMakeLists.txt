@@ -9,4 +9,4 @@ add_library(rigsync_ekf STATIC
 target_include_directories(rigsync_ekf PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${GEOGRAPHICLIB_INCLUDE_DIR})
 target_link_libraries(rigsync_ekf PUBLIC rigsync_rig Eigen3::Eigen ${GEOGRAPHICLIB_LIBRARY})
 # bit-for-bit replay: no fast-math, no FMA contraction differences between builds of the same binary
-target_compile_options(rigsync_ekf PRIVATE -O3 -fno-fast-math)
+target_compile_options(rigsync_ekf PRIVATE -O3 -fno-fast-math -g1)  # line tables only: Eigen debug info is huge

@@ -287,13 +287,9 @@ private:
     }
     void symmetrise()
     {
-        // keep P exactly symmetric: copy the mean of both triangles
-        for (int i = 0; i < N; i++)
-            for (int j = i + 1; j < N; j++) {
-                const double v = 0.5 * (p_(i, j) + p_(j, i));
-                p_(i, j) = v;
-                p_(j, i) = v;
-            }
+        // keep P exactly symmetric: the mean of both triangles
+        tp_ = p_.transpose();
+        p_ = 0.5 * (p_ + tp_);
     }
     void inject(const VecN &dx)
     {

@@ -12,6 +12,7 @@
 #include <string>
 
 #include "estimator_lcm.hpp"
+#include "lcm_log_reader.hpp"
 
 using namespace rigsync;
 
@@ -161,7 +162,7 @@ std::vector<uint8_t> encode(const T &m)
 
 int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
 {
-    lcm::LogFile in(o.replay, "r");
+    LcmLogReader in(o.replay);
     if (!in.good()) {
         fprintf(stderr, "rigsync-estimator: %s: cannot open the log for reading\n", o.replay.c_str());
         return 1;
@@ -178,12 +179,14 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
     int64_t events = 0, imu = 0;
     int64_t t_first_us = -1, t_last_us = 0;
     const auto t0 = std::chrono::steady_clock::now();
-    while (const lcm::LogEvent *ev = in.readNextEvent()) {
+    LogRecord rec;
+    while (in.next(rec)) {
+        const LogRecord *ev = &rec;
         events++;
         if (t_first_us < 0)
-            t_first_us = ev->timestamp;
-        t_last_us = ev->timestamp;
-        const int64_t stamp = ev->timestamp;
+            t_first_us = ev->timestamp_us;
+        t_last_us = ev->timestamp_us;
+        const int64_t stamp = ev->timestamp_us;
         const bool is_imu = ev->channel == o.imu_ch;
         auto sink = [&](const std::string &ch, const auto &m) {
             if (!out)
@@ -206,12 +209,12 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
     if (!o.quiet)
         fprintf(stderr,
                 "rigsync-estimator: replay %s: %lld events, %lld IMU, %lld poses, fixes %lld (accepted %lld, "
-                "rejected %lld, late %lld, stale %lld), resets %lld, decode errors %lld; %.3f s for %.1f s of log "
+                "rejected %lld, late %lld, stale %lld), resets %lld, decode errors %lld, skipped bytes %lld; %.3f s for %.1f s of log "
                 "(%.0f IMU samples/s, %.0fx real time)\n",
                 o.replay.c_str(), (long long)events, (long long)imu, (long long)runner.poses_out(),
                 (long long)n.fixes, (long long)n.fixes_accepted, (long long)n.fixes_rejected,
                 (long long)n.fixes_late, (long long)n.fixes_stale, (long long)n.resets,
-                (long long)runner.decode_errors, wall_s, log_s, imu / std::max(wall_s, 1e-9),
+                (long long)runner.decode_errors, (long long)in.skipped_bytes(), wall_s, log_s, imu / std::max(wall_s, 1e-9),
                 log_s / std::max(wall_s, 1e-9));
     return 0;
 }
