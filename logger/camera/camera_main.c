@@ -29,6 +29,7 @@
  */
 #include "camera_frames.h"
 
+#include "rs_app.h"
 #include "rs_clock.h"
 #include "rs_log.h"
 #include "rs_time.h"
@@ -52,9 +53,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-#ifdef RS_HAVE_SYSTEMD
-#include <systemd/sd-daemon.h>
-#endif
 
 #ifndef RIGSYNC_VERSION
 #define RIGSYNC_VERSION "0.0.0"
@@ -136,23 +134,6 @@ typedef struct cam {
     size_t unpack_cap;
     char status[200];
 } cam_t;
-
-static volatile sig_atomic_t cam_stop = 0;
-
-static void on_signal(int sig)
-{
-    (void)sig;
-    cam_stop = 1;
-}
-
-static void notify(const char *what)
-{
-#ifdef RS_HAVE_SYSTEMD
-    sd_notify(0, what);
-#else
-    (void)what;
-#endif
-}
 
 /* ---- LCM inputs: PPS edges (time base) and the sync board's triggers ---- */
 
@@ -945,12 +926,7 @@ int main(int argc, char **argv)
     rigsync_pps_t_subscribe(c->lcm, "PPS", on_pps, c);
     rigsync_trigger_t_subscribe(c->lcm, "TRIGGER", on_trigger, c);
 
-    struct sigaction sa;
-    memset(&sa, 0, sizeof(sa));
-    sa.sa_handler = on_signal;
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
-    signal(SIGPIPE, SIG_IGN);
+    rs_app_handle_signals();
 
     int orc = cam_open(c, 0);
     if (orc == -2) {
@@ -960,12 +936,12 @@ int main(int argc, char **argv)
     }
     if (orc < 0)
         cam_close(c);
-    notify("READY=1");
+    rs_app_notify("READY=1");
 
     int lcm_fd = lcm_get_fileno(c->lcm);
     int64_t next_health = rs_time_monotonic_ns() + 1000000000LL;
     int64_t next_retry = rs_time_monotonic_ns() + 1000000000LL;
-    while (!cam_stop) {
+    while (!rs_app_stopping()) {
         struct pollfd pfd = {.fd = lcm_fd, .events = POLLIN};
         if (poll(&pfd, 1, 0) > 0 && (pfd.revents & POLLIN))
             lcm_handle_timeout(c->lcm, 0);
@@ -1012,15 +988,10 @@ int main(int argc, char **argv)
             }
         }
         now = rs_time_monotonic_ns();
-        if (now >= next_health) {
+        if (rs_app_health_due(&next_health, now))
             cam_publish_health(c);
-            notify("WATCHDOG=1");
-            next_health += 1000000000LL;
-            if (next_health < now)
-                next_health = now + 1000000000LL;
-        }
     }
-    notify("STOPPING=1");
+    rs_app_notify("STOPPING=1");
     cam_publish_health(c);
     rs_log_info("stopping: %lld frames published, %lld incomplete dropped, %lld missing, %lld reconnects",
                 (long long)c->published, (long long)c->incomplete, (long long)c->ids.missing,

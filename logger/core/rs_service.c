@@ -1,5 +1,6 @@
 /* rs_service: CLI, input (serial/UDP/TCP), reconnects, stamping, LCM, health and shutdown for every service. */
 #include "rs_service.h"
+#include "rs_app.h"
 #include "rs_input.h"
 #include "rs_log.h"
 #include "rs_time.h"
@@ -15,9 +16,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-#ifdef RS_HAVE_SYSTEMD
-#include <systemd/sd-daemon.h>
-#endif
 
 #ifndef RIGSYNC_VERSION
 #define RIGSYNC_VERSION "0.0.0"
@@ -46,14 +44,6 @@ struct rs_service {
     int64_t health_seq;
     int last_sync;
 };
-
-static volatile sig_atomic_t rs_stop = 0;
-
-static void on_signal(int sig)
-{
-    (void)sig;
-    rs_stop = 1;
-}
 
 lcm_t *rs_service_lcm(rs_service_t *svc) { return svc->lcm; }
 const char *rs_service_channel(const rs_service_t *svc) { return svc->channel; }
@@ -277,15 +267,6 @@ static int parse_args(rs_service_t *svc, int argc, char **argv)
     return 0;
 }
 
-static void notify(const char *what)
-{
-#ifdef RS_HAVE_SYSTEMD
-    sd_notify(0, what);
-#else
-    (void)what;
-#endif
-}
-
 static int try_open(rs_service_t *svc, int quiet)
 {
     char err[512] = "";
@@ -342,21 +323,16 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
         return 1;
     }
 
-    struct sigaction sa;
-    memset(&sa, 0, sizeof(sa));
-    sa.sa_handler = on_signal;
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
-    signal(SIGPIPE, SIG_IGN);
+    rs_app_handle_signals();
 
     try_open(svc, 0);
-    notify("READY=1");
+    rs_app_notify("READY=1");
 
     int64_t next_health = rs_time_monotonic_ns() + 1000000000LL;
     int64_t next_retry = rs_time_monotonic_ns() + 500000000LL;
     int lcm_fd = lcm_get_fileno(svc->lcm);
     uint8_t buf[65536];
-    while (!rs_stop) {
+    while (!rs_app_stopping()) {
         struct pollfd pfd[2];
         int nfd = 0;
         pfd[nfd++] = (struct pollfd){.fd = lcm_fd, .events = POLLIN};
@@ -387,15 +363,10 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
             try_open(svc, 1);
             next_retry = now + 500000000LL;
         }
-        if (now >= next_health) {
+        if (rs_app_health_due(&next_health, now))
             publish_health(svc);
-            notify("WATCHDOG=1");
-            next_health += 1000000000LL;
-            if (next_health < now)
-                next_health = now + 1000000000LL;
-        }
     }
-    notify("STOPPING=1");
+    rs_app_notify("STOPPING=1");
     rs_log_info("stopping: %lld samples, %lld checksum errors, %lld dropped, %lld reconnects",
                 (long long)svc->counters.samples, (long long)svc->counters.checksum_errors,
                 (long long)svc->counters.dropped, (long long)svc->counters.reconnects);

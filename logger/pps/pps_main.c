@@ -3,6 +3,7 @@
 #include "pps_edge.h"
 #include "pps_label.h"
 #include "pps_nmea.h"
+#include "rs_app.h"
 #include "rs_log.h"
 #include "rs_serial.h"
 #include "rs_time.h"
@@ -20,9 +21,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-#ifdef RS_HAVE_SYSTEMD
-#include <systemd/sd-daemon.h>
-#endif
 
 #ifndef RIGSYNC_VERSION
 #define RIGSYNC_VERSION "0.0.0"
@@ -47,22 +45,6 @@ typedef struct pps_svc {
     int edge_ever, nmea_ever;
     int last_state;
 } pps_svc_t;
-
-static volatile sig_atomic_t pps_stop = 0;
-static void on_signal(int sig)
-{
-    (void)sig;
-    pps_stop = 1;
-}
-
-static void notify(const char *what)
-{
-#ifdef RS_HAVE_SYSTEMD
-    sd_notify(0, what);
-#else
-    (void)what;
-#endif
-}
 
 static const char *state_name(int s)
 {
@@ -317,18 +299,13 @@ int main(int argc, char **argv)
     }
     try_open(s, 0);
 
-    struct sigaction sa;
-    memset(&sa, 0, sizeof(sa));
-    sa.sa_handler = on_signal;
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
-    signal(SIGPIPE, SIG_IGN);
-    notify("READY=1");
+    rs_app_handle_signals();
+    rs_app_notify("READY=1");
 
     int64_t next_health = rs_time_monotonic_ns() + 1000000000LL;
     int64_t next_retry = rs_time_monotonic_ns() + 500000000LL;
     uint8_t buf[4096];
-    while (!pps_stop) {
+    while (!rs_app_stopping()) {
         struct pollfd pfd[2];
         int ie = -1, in = -1, nfd = 0;
         if (s->edge) {
@@ -374,15 +351,10 @@ int main(int argc, char **argv)
             try_open(s, 1);
             next_retry = now + 500000000LL;
         }
-        if (now >= next_health) {
+        if (rs_app_health_due(&next_health, now))
             publish_health(s);
-            notify("WATCHDOG=1");
-            next_health += 1000000000LL;
-            if (next_health < now)
-                next_health = now + 1000000000LL;
-        }
     }
-    notify("STOPPING=1");
+    rs_app_notify("STOPPING=1");
     rs_log_info("stopping: %lld edges (%lld labelled), %lld rejected, %lld missing, %llu NMEA checksum errors",
                 (long long)s->edges, (long long)s->labelled, (long long)rs_timebase_rejected_edges(s->tb),
                 (long long)rs_timebase_missing_edges(s->tb), (unsigned long long)s->parser.checksum_errors);
