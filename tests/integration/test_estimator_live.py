@@ -145,3 +145,22 @@ def test_replay_survives_garbage_on_its_channels(tmp_path):
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 0, r.stderr
     assert "decode errors 300" in r.stderr
+
+
+def test_replay_resyncs_after_corrupt_bytes_in_the_log(tmp_path):
+    from rigsync.sim import logsim
+    log, rig = str(tmp_path / "w.lcm"), str(tmp_path / "rig.yaml")
+    logsim.write_rig(rig)
+    logsim.simulate(log, scenario="walk", duration_s=4.0, seed=9, truth=False)
+    raw = bytearray(open(log, "rb").read())
+    rng = np.random.default_rng(4)
+    for off in rng.integers(1000, len(raw) - 1000, 20):
+        raw[off:off + 16] = rng.integers(0, 256, 16, dtype=np.uint8).tobytes()
+    bad = str(tmp_path / "bad.lcm")
+    open(bad, "wb").write(bytes(raw[: len(raw) - 37]))   # and a truncated last record
+    r = subprocess.run([ESTIMATOR, "--rig", rig, "--replay", bad, "--out", str(tmp_path / "o.lcm")],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    assert "skipped bytes 0;" not in r.stderr
+    poses = logsim.read_poses(str(tmp_path / "o.lcm"), "POSE")
+    assert len(poses["t_ns"]) > 600
