@@ -8,7 +8,8 @@ import random
 import struct
 import sys
 import time
-import tty
+
+from .ptylink import close_pty_link, open_pty_link
 
 FRAME_BYTES = 68
 HEADER = 0x55AA
@@ -116,27 +117,10 @@ class Dmu11Sim:
 
     # --- the pty ---
     def _plug(self):
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        os.set_blocking(master, False)
-        name = os.ttyname(slave)
-        tmp = self.link + ".tmp"
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        os.symlink(name, tmp)
-        os.replace(tmp, self.link)
-        self.master, self.slave = master, slave
+        self.master, self.slave = open_pty_link(self.link)
 
     def _unplug(self):
-        try:
-            os.unlink(self.link)
-        except FileNotFoundError:
-            pass
-        for fd in (self.master, self.slave):
-            if fd is not None:
-                os.close(fd)
+        close_pty_link(self.link, self.master, self.slave)
         self.master = self.slave = None
         self.stats["unplugs"] += 1
 

@@ -9,7 +9,8 @@ import random
 import stat
 import sys
 import time
-import tty
+
+from .ptylink import open_pty_link
 
 GPS_EPOCH_UNIX_S = 315964800
 NS = 1_000_000_000
@@ -104,17 +105,7 @@ class PpsSim:
         return os.open(self.fifo, os.O_RDWR | os.O_NONBLOCK)
 
     def _open_pty(self):
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        os.set_blocking(master, False)
-        tmp = self.link + ".tmp"
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        os.symlink(os.ttyname(slave), tmp)
-        os.replace(tmp, self.link)
-        return master, slave
+        return open_pty_link(self.link)
 
     @staticmethod
     def _in(windows, k):

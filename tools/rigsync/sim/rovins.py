@@ -9,7 +9,8 @@ import socket
 import struct
 import sys
 import time
-import tty
+
+from .ptylink import open_pty_link
 
 WGS84_A = 6378137.0
 WGS84_F = 1 / 298.257223563
@@ -191,17 +192,7 @@ class RovinsSim:
 
     def _open(self):
         if self.link:
-            master, slave = os.openpty()
-            tty.setraw(slave)
-            os.set_blocking(master, False)
-            tmp = self.link + ".tmp"
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            os.symlink(os.ttyname(slave), tmp)
-            os.replace(tmp, self.link)
-            self.master, self.slave = master, slave
+            self.master, self.slave = open_pty_link(self.link)
         if self.udp:
             host, port = self.udp.rsplit(":", 1)
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
