@@ -137,8 +137,9 @@ class Rig:
             self._sim_and_service(sim, svc, link)
         if "camera" in self.sensors:
             from . import camera as simcam
+            self.truth["CAMERA"] = os.path.join(self.out, "camera-truth.csv")
             self.sims.append(self._start("sim-camera", simcam.fake_camera_cmd(
-                serial="DEMO", scene=self.scene_pgm, truth=os.path.join(self.out, "camera-truth.csv"))))
+                serial="DEMO", scene=self.scene_pgm, truth=self.truth["CAMERA"], latch=True)))
             time.sleep(0.5)
             # one detector thread at half resolution: two cores also carry every other service here
             self._start("rigsync-tags", [paths.service("rigsync-tags"), "--rig", self.rig_yaml, "--lcm", self.url,
@@ -220,7 +221,7 @@ def summarise(log_path, truth_files):
     rigsync.require_types()
     chans = {}
     last_health = {}
-    msgs = {"IMU": [], "PPS": []}
+    msgs = {"IMU": [], "PPS": [], "INS": [], "CAMERA": []}
     for ev in lcm.EventLog(log_path, "r"):
         c = chans.setdefault(ev.channel, {"n": 0, "first": ev.timestamp, "last": ev.timestamp, "seq_gaps": 0,
                                           "last_seq": None, "bytes": 0, "sync": [0, 0, 0]})
@@ -231,7 +232,11 @@ def summarise(log_path, truth_files):
         if tname is None or not hasattr(rigsync, tname):
             continue
         try:
-            m = getattr(rigsync, tname).decode(ev.data)
+            if ev.channel == "CAMERA":
+                # the header and the frame id are all the summary needs: skip decoding megabytes of pixels
+                m = _image_head(rigsync, ev.data)
+            else:
+                m = getattr(rigsync, tname).decode(ev.data)
         except ValueError:
             continue
         if ev.channel == "HEALTH":
@@ -272,36 +277,57 @@ def summarise(log_path, truth_files):
             med, p99, mx = _q(e_map)
             lines.append(f"  host->GPS mapping error at the edges: median {med:.2f} us, p99 {p99:.2f} us, max {mx:.2f} us")
         errs["PPS"] = e_map
+    def sync_rows(label, pairs):
+        """Error lines of (sync, t_ns, t_host_ns, true host instant) tuples: naive, then rigsync by sync state."""
+        by_sync = {0: [], 1: [], 2: []}
+        naive = []
+        for sync, t_ns, t_host, t_true in pairs:
+            if sync in (1, 2) and model is not None:
+                by_sync[sync].append((t_ns - model.gps_of_host_ns(t_true)) / 1e3)
+                naive.append((model.gps_of_host_ns(t_host) - model.gps_of_host_ns(t_true)) / 1e3)
+            else:
+                by_sync[0].append((t_ns - t_true) / 1e3)
+                naive.append((t_host - t_true) / 1e3)
+        out = ["", f"{label} timestamp error against the simulator's true instants ({len(naive)} samples):"]
+        for name, e in [("naive (arrival time)", naive)] + [(f"rigsync t_ns, {SYNC_NAMES[k]}", by_sync[k])
+                                                             for k in (0, 1, 2) if by_sync[k]]:
+            med, p99, mx = _q(e)
+            base = "host base" if name.endswith(("FREE", "time)")) else "GPS time"
+            out.append(f"  {name:<24} median {med:9.1f} us   p99 {p99:9.1f} us   max {mx:9.1f} us  ({base})")
+        return out, by_sync, naive
+
     imu = msgs["IMU"]
     if "IMU" in truth_files and imu and os.path.exists(truth_files["IMU"]):
         truth = list(csv.DictReader(open(truth_files["IMU"])))
         by_k = {int(r["k"]): r for r in truth}
         first = imu[0]
         k0 = next(int(r["k"]) for r in truth if r["status"] != "unplugged" and int(r["counter"]) == first.counter)
-        e_rs = {0: [], 1: [], 2: []}
-        e_naive = []
+        pairs = []
         for m in imu:
             r = by_k.get(m.header.t_dev - first.header.t_dev + k0)
             if r is None or int(r["k"]) < 400:   # the first 2 s: the envelope is still forming
                 continue
-            t_true_host = int(r["t_sample_ns"])
-            if m.header.sync in (1, 2) and model is not None:
-                e_rs[m.header.sync].append((m.header.t_ns - model.gps_of_host_ns(t_true_host)) / 1e3)
-                e_naive.append((model.gps_of_host_ns(m.header.t_host_ns) - model.gps_of_host_ns(t_true_host)) / 1e3)
-            else:
-                e_rs[0].append((m.header.t_ns - t_true_host) / 1e3)
-                e_naive.append((m.header.t_host_ns - t_true_host) / 1e3)
-        errs["IMU"] = (e_rs[0] + e_rs[1] + e_rs[2], e_naive)
-        errs["IMU_by_sync"] = e_rs
-        lines.append("")
-        n = sum(len(v) for v in e_rs.values())
-        lines.append(f"IMU timestamp error against the simulator's true sample instant ({n} samples after the first 2 s):")
-        rows = [("naive (arrival time)", e_naive)] + [(f"rigsync t_ns, {SYNC_NAMES[s]}", e_rs[s]) for s in (0, 1, 2)
-                                                      if e_rs[s]]
-        for label, e in rows:
-            med, p99, mx = _q(e)
-            base = "GPS time" if "LOCKED" in label or "HOLDOVER" in label else "host base"
-            lines.append(f"  {label:<24} median {med:9.1f} us   p99 {p99:9.1f} us   max {mx:9.1f} us  ({base})")
+            pairs.append((m.header.sync, m.header.t_ns, m.header.t_host_ns, int(r["t_sample_ns"])))
+        rows, by_sync, naive = sync_rows("IMU (after its first 2 s)", pairs)
+        lines.extend(rows)
+        errs["IMU"] = (by_sync[0] + by_sync[1] + by_sync[2], naive)
+        errs["IMU_by_sync"] = by_sync
+    if "INS" in truth_files and msgs["INS"] and os.path.exists(truth_files["INS"]):
+        by_k = {int(r["k"]): r for r in csv.DictReader(open(truth_files["INS"]))}
+        pairs = [(m.header.sync, m.header.t_ns, m.header.t_host_ns, int(by_k[m.counter]["t_sample_ns"]))
+                 for m in msgs["INS"][20:] if m.counter in by_k]
+        rows, by_sync, _ = sync_rows("INS (after its first 2 s)", pairs)
+        lines.extend(rows)
+        errs["INS_by_sync"] = by_sync
+    cam_truth = truth_files.get("CAMERA")
+    if cam_truth and msgs["CAMERA"] and os.path.exists(cam_truth):
+        from . import camera as simcam
+        by_id = {r["frame_id"]: simcam.truth_mid_exposure_ns(r) for r in simcam.read_truth(cam_truth)}
+        pairs = [(m.header.sync, m.header.t_ns, m.header.t_host_ns, by_id[m.frame_id])
+                 for m in msgs["CAMERA"][3:] if m.frame_id in by_id]
+        rows, by_sync, _ = sync_rows("CAMERA mid-exposure (after its first 3 frames)", pairs)
+        lines.extend(rows)
+        errs["CAMERA_by_sync"] = by_sync
     if "SCENE" in truth_files and os.path.exists(truth_files["SCENE"]):
         lines.append("")
         lines.extend(_visual_summary(log_path, truth_files["SCENE"]))
@@ -310,6 +336,20 @@ def summarise(log_path, truth_files):
         lines.append("")
         lines.extend(rovins.summary_lines(log_path, truth_files["INS"]))
     return lines, errs
+
+
+def _image_head(rigsync, data):
+    """An image_t's header and frame id without its pixels (the fields before `data` have a fixed layout)."""
+    import struct
+    from types import SimpleNamespace
+    if len(data) < 8 or data[:8] != rigsync.image_t._get_packed_fingerprint():
+        raise ValueError("not an image_t")
+    h = rigsync.header_t._decode_one(__import__("io").BytesIO(data[8:]))
+    off = 8 + 8 * 4 + 1 + 4 + 4 * 3            # header (4 int64, int8, float), width, height, stride
+    n = struct.unpack_from(">I", data, off)[0]
+    off += 4 + n + 1                          # pixel_format string, encoding
+    frame_id = struct.unpack_from(">q", data, off)[0]
+    return SimpleNamespace(header=h, frame_id=frame_id)
 
 
 def _visual_summary(log_path, scene_truth_path):
