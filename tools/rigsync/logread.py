@@ -1,7 +1,12 @@
 """Streaming LCM log reader with bounded memory, corruption resync and vectorised decode of rigsync types."""
 import collections
+import copy
+import io
+import mmap
 import os
+import pickle
 import struct
+import tempfile
 
 import numpy as np
 
@@ -158,18 +163,27 @@ class LogReader:
         self.progress = progress
         self.report = LogReport(path)
 
-    def batches(self):
+    def batches(self, index=None):
+        """EventBatch per chunk. index: a LogIndex; an empty one records where this pass found the events, a
+        complete one recorded over the same unchanged file is replayed (no parse, no channel grouping)."""
+        if index is not None and index.complete:
+            if index.matches(self.path):
+                yield from self._replay(index)
+                return
+            index = None                              # the file changed since it was recorded: parse again
         size = os.path.getsize(self.path)
         self.report = rep = LogReport(self.path)
         rep.file_bytes = size
+        if index is not None:
+            index.start(self.path)
         bar = _progress(size, self.progress, os.path.basename(self.path))
         pos = 0                 # file offset of the next byte not yet consumed
         with open(self.path, "rb") as f:
+            src = _ChunkSource(f, size)
             while pos < size:
-                f.seek(pos)
-                raw = f.read(self.chunk_bytes)
-                buf = np.frombuffer(raw, np.uint8)
-                at_eof = pos + len(raw) >= size
+                buf = src.get(pos, self.chunk_bytes)
+                nraw = len(buf)
+                at_eof = pos + nraw >= size
                 consumed, offs, skips, trunc, need = _parse_chunk(buf, at_eof, self.fingerprints)
                 for s, e in skips:
                     _add_skip(rep, pos + s, pos + e)
@@ -181,6 +195,11 @@ class LogReader:
                     batch = EventBatch(buf, pos, offs, h[0], h[1], h[2], h[3])
                     rep.events += len(batch)
                     yield batch
+                    if index is not None:
+                        index.add(pos, nraw, offs, batch.channel_groups())
+                    del batch
+                del buf
+                src.release()
                 if consumed == 0:
                     if at_eof:
                         break
@@ -188,11 +207,124 @@ class LogReader:
                         self.chunk_bytes = need      # one event larger than a chunk: read it whole
                         continue
                     # nothing usable in a whole chunk: drop it as corrupt, keep the last bytes for a sync word
-                    consumed = max(1, len(raw) - 3)
+                    consumed = max(1, nraw - 3)
                     _add_skip(rep, pos, pos + consumed)
                 pos += consumed
                 bar.update(consumed)
         bar.close()
+        if index is not None:
+            index.finish(rep)
+
+    def _replay(self, index):
+        self.report = LogReport(self.path)
+        bar = _progress(index.report.file_bytes, self.progress, os.path.basename(self.path))
+        done = 0
+        with open(self.path, "rb") as f:
+            src = _ChunkSource(f, index.report.file_bytes)
+            for pos, nraw, offs, groups in index.records():
+                buf = src.get(pos, nraw)
+                h = _gather_headers(buf, offs)
+                batch = EventBatch(buf, pos, offs, h[0], h[1], h[2], h[3])
+                batch._channels = groups
+                self.report.events += len(batch)
+                yield batch
+                del batch, buf
+                src.release()
+                end = min(pos + nraw, index.report.file_bytes)
+                if end > done:
+                    bar.update(end - done)
+                    done = end
+        bar.close()
+        self.report = copy.deepcopy(index.report)
+
+
+class _ChunkSource:
+    """Chunks of the log as read-only uint8 arrays: a memory map of just that span (no copy of the bytes, no
+    fresh pages to fault in), unmapped as soon as the batch is released so that resident memory stays one
+    chunk whatever the log size; plain reads where the file cannot be mapped."""
+
+    def __init__(self, f, size):
+        self.f = f
+        self.size = size
+        self.map = None
+        self.use_mmap = size > 0
+        try:
+            f.fileno()
+        except (OSError, ValueError, io.UnsupportedOperation):
+            self.use_mmap = False
+
+    def get(self, pos, nbytes):
+        nbytes = max(0, min(int(nbytes), self.size - pos))
+        if self.use_mmap and nbytes:
+            start = pos - pos % mmap.ALLOCATIONGRANULARITY
+            try:
+                self.map = mmap.mmap(self.f.fileno(), pos + nbytes - start, offset=start, access=mmap.ACCESS_READ)
+            except (OSError, ValueError):
+                self.use_mmap = False            # e.g. a file system without mmap: fall back to reads
+            else:
+                return np.frombuffer(self.map, np.uint8, nbytes, pos - start)
+        self.f.seek(pos)
+        return np.frombuffer(self.f.read(nbytes), np.uint8)
+
+    def release(self):
+        """Unmaps the last chunk, unless the caller still holds arrays on it (then it goes with them)."""
+        m, self.map = self.map, None
+        if m is not None:
+            try:
+                m.close()
+            except BufferError:
+                pass
+
+
+class LogIndex:
+    """Where one pass over a log found its events (per chunk: file span, event offsets, channel groups),
+    spooled to an anonymous temporary file (4 bytes per event, memory flat in the log size), so that a
+    second pass over the same unchanged file reads the chunks without parsing them again."""
+
+    def __init__(self):
+        self._f = None
+        self.complete = False
+        self.report = None
+        self._ident = None
+
+    @staticmethod
+    def _identity(path):
+        st = os.stat(path)
+        return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+    def start(self, path):
+        self.close()
+        self._f = tempfile.TemporaryFile(prefix="rigsync_logindex_")
+        self._ident = self._identity(path)
+        self.complete = False
+
+    def add(self, pos, nraw, offs, groups):
+        names = list(groups)
+        pickle.dump((int(pos), int(nraw), offs.astype(np.int32), names,
+                     [groups[n].astype(np.int32) for n in names]), self._f, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def finish(self, report):
+        self.report = copy.deepcopy(report)
+        self.complete = self._identity(report.path) == self._ident
+
+    def matches(self, path):
+        return self.complete and self._identity(path) == self._ident
+
+    def records(self):
+        """(file offset, bytes read, event offsets, {channel: indices}) per chunk, in file order."""
+        self._f.seek(0)
+        while True:
+            try:
+                pos, nraw, offs, names, idx = pickle.load(self._f)
+            except EOFError:
+                return
+            yield pos, nraw, offs.astype(np.int64), {n: i.astype(np.intp) for n, i in zip(names, idx)}
+
+    def close(self):
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+        self.complete = False
 
 
 def _add_skip(rep, s, e):

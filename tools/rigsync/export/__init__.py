@@ -51,13 +51,14 @@ class ExportContext:
         self.report = None
 
 
-def _pass_time_models(log, ctx, refit_types, progress):
-    """Pass 1: per-bin aggregates of every re-fittable channel and all PPS edges (bounded memory)."""
+def _pass_time_models(log, ctx, refit_types, progress, index=None):
+    """Pass 1: per-bin aggregates of every re-fittable channel and all PPS edges (bounded memory); index (a
+    logread.LogIndex) records where the events are, for pass 2."""
     rd = logread.LogReader(log, progress=progress)
     dec = logread.ChannelDecoder(tail=False)
     pps = timefit.PpsRefit()
     have_pps = False
-    for batch in rd.batches():
+    for batch in rd.batches(index):
         for ch, idx in batch.channel_groups().items():
             cls = dec.type_of(batch, ch, idx)
             if cls is None:
@@ -86,15 +87,23 @@ def export(log, out, formats, refit=True, progress=False, options=None, channels
         _writer_class(f)          # fail early on a bad name or a missing package
     os.makedirs(out, exist_ok=True)
     ctx = ExportContext(log, out, dict(options or {}))
+    index = logread.LogIndex()          # pass 2 replays where pass 1 found the events (no second parse)
+    try:
+        return _export(log, out, formats, refit, progress, channels, ctx, index)
+    finally:
+        index.close()
+
+
+def _export(log, out, formats, refit, progress, channels, ctx, index):
     if refit:
-        _pass_time_models(log, ctx, timefit.REFIT_TYPES, progress)
+        _pass_time_models(log, ctx, timefit.REFIT_TYPES, progress, index)
     writers = [_writer_class(f)(os.path.join(out, f), ctx) for f in formats]
     rd = logread.LogReader(log, progress=progress)
     dec = logread.ChannelDecoder()
     counts = collections.Counter()
     refitted = collections.Counter()
     want_images = any(getattr(w, "wants_images", False) for w in writers)
-    for batch in rd.batches():
+    for batch in rd.batches(index):
         for ch, idx in batch.channel_groups().items():
             if channels is not None and ch not in channels:
                 continue

@@ -50,12 +50,18 @@ def lower_envelope_line(x, y):
         x = np.asarray(x, np.float64)
         y = np.asarray(y, np.float64)
         xc = float(np.mean(x))
-        left, right = x < xc, x > xc
-        if left.any() and right.any() and not np.any(x == xc):
+        left, right, on = x < xc, x > xc, x == xc
+        if left.any() and right.any():
             xi, yi, xj, yj = x[left, None], y[left, None], x[None, right], y[None, right]
             b = (yj - yi) / (xj - xi)
-            k = int(np.argmin(yi + b * (xc - xi)))
+            v = yi + b * (xc - xi)
+            k = int(np.argmin(v))
             i, j = divmod(k, b.shape[1])
+            if on.any() and float(y[on].min()) <= float(v[i, j]):
+                # a hull vertex on the centroid: the hull edge that ends there (from the left)
+                m = float(y[on].min())
+                bb = float(np.max((m - yi[:, 0]) / (xc - xi[:, 0])))
+                return m - bb * xc, bb
             bb = float(b[i, j])
             return float(yi[i, 0]) - bb * float(xi[i, 0]), bb
     return _lower_envelope_line_hull(x, y)
