@@ -1,0 +1,235 @@
+"""Fast paths of the log reader and export: block tail columns, hashed channel groups, the replayed event index,
+memory-mapped chunks, the pair-table lower envelope; each against the plain path it replaces."""
+import math
+import os
+import struct
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+import rigsync
+from rigsync import export, logread
+from rigsync.export import timefit
+
+import conftest_tools as ct
+
+
+@pytest.fixture(scope="module")
+def rig_log(tmp_path_factory):
+    path = str(tmp_path_factory.mktemp("logread_fast") / "rig.lcm")
+    truth = ct.make_rig_log(path, duration_s=12.0, seed=4)
+    return path, truth
+
+
+def _same(a, b):
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+def test_logread_tail_columns_equal_lcm_gen_decode_for_every_message(rig_log):
+    path, _ = rig_log
+    tables, rep, dec = logread.read_log(path, skip_tail=())
+    msgs = {}
+    for ch, _, m in logread.iter_messages(path):
+        msgs.setdefault(ch, []).append(m)
+    checked = 0
+    for ch, cols in tables.items():
+        cls = dec.channel_type[ch]
+        tail = dec.decoders[cls].tail_names
+        for f in tail:
+            col = cols[f]
+            assert len(col) == len(msgs[ch]), (ch, f)
+            for i, m in enumerate(msgs[ch]):
+                want = getattr(m, f)
+                got = col[i]
+                if isinstance(col, np.ndarray) and col.ndim == 2:
+                    assert [_same(float(g), float(w)) for g, w in zip(got, want)] == [True] * len(want), (ch, f, i)
+                elif isinstance(col, np.ndarray):
+                    assert _same(got.item(), want), (ch, f, i, got, want)
+                elif isinstance(want, (list, tuple)):
+                    assert list(got) == list(want), (ch, f, i)
+                else:
+                    assert _same(got, want), (ch, f, i)
+                checked += 1
+    assert checked > 1000
+    # numbers after a variable part come out as numpy columns of the per-message path's dtypes
+    ins = tables["INS"]
+    assert isinstance(ins["nav_mask"], np.ndarray) and ins["nav_mask"].dtype == np.int64
+    assert isinstance(ins["complete"], np.ndarray) and ins["complete"].dtype == bool
+    assert isinstance(ins["v_body_m_s"], np.ndarray) and ins["v_body_m_s"].shape == (len(msgs["INS"]), 3)
+    assert ins["v_body_m_s"].dtype == np.float64
+
+
+def _write_events(path, events):
+    with open(path, "wb") as f:
+        for k, (ch, data) in enumerate(events):
+            c = ch.encode()
+            f.write(struct.pack(">IqqiI", logread.LCM_SYNC_WORD, k, 1_700_000_000_000_000 + k, len(c), len(data)))
+            f.write(c + data)
+
+
+def test_logread_channel_groups_exact_for_names_sharing_words_and_at_the_chunk_end(tmp_path):
+    names = ["A", "IMU", "ABCDEFGH", "ABCDEFGHI", "CAMERA_LEFT_IMAGE", "CAMERA_LEFT_INFO", "CAMERA_LEFT_IMAGF",
+             "x" * 200, "x" * 199 + "y", "é_UTF8"]
+    rng = np.random.default_rng(8)
+    events = []
+    for _ in range(3000):
+        ch = names[int(rng.integers(0, len(names)))]
+        events.append((ch, rng.integers(0, 256, int(rng.integers(0, 3)), dtype=np.uint8).tobytes()))
+    p = str(tmp_path / "names.lcm")
+    _write_events(p, events)
+    for chunk in (300, 4097, 1 << 20):        # tiny chunks put names (and zero-length payloads) at the end
+        rd = logread.LogReader(p, chunk_bytes=chunk, fingerprints=None)
+        got = []
+        for bt in rd.batches():
+            groups = bt.channel_groups()
+            assert list(groups) == sorted(groups)
+            lab = [None] * len(bt)
+            for ch, idx in groups.items():
+                assert np.all(np.diff(idx) > 0)
+                for i in idx.tolist():
+                    lab[i] = ch
+            got += lab
+        assert got == [ch for ch, _ in events], chunk
+        assert rd.report.skipped == []
+
+
+def test_logread_channel_groups_with_more_channels_than_the_fast_loop(tmp_path):
+    names = [f"CH{k:03d}" for k in range(logread._MAX_FAST_CHANNELS + 9)]
+    events = [(names[k % len(names)], b"\x01\x02") for k in range(2000)]
+    p = str(tmp_path / "many.lcm")
+    _write_events(p, events)
+    rd = logread.LogReader(p, fingerprints=None)
+    (bt,) = list(rd.batches())
+    groups = bt.channel_groups()
+    assert sorted(groups) == sorted(names)
+    for ch, idx in groups.items():
+        assert all(events[i][0] == ch for i in idx.tolist())
+
+
+def _damaged(path, tmp_path):
+    b = open(path, "rb").read()
+    evs = ct.event_offsets(path)
+    rng = np.random.default_rng(2)
+    cut = evs[300][0]
+    bad = b[:cut] + rng.integers(0, 256, 5000, dtype=np.uint8).tobytes() + b[cut:evs[-1][0] + 40]
+    p = str(tmp_path / "damaged.lcm")
+    with open(p, "wb") as f:
+        f.write(bad)
+    return p
+
+
+def test_logread_index_replays_the_same_batches_and_report(rig_log, tmp_path):
+    path, _ = rig_log
+    p = _damaged(path, tmp_path)
+    idx = logread.LogIndex()
+    rd = logread.LogReader(p, chunk_bytes=50_000)
+    first = [(bt.file_offset, bt.offsets.copy(), bt.timestamps_us.copy(),
+              {k: v.copy() for k, v in bt.channel_groups().items()}, bt.data(len(bt) - 1)) for bt in rd.batches(idx)]
+    rep1 = rd.report.as_dict()
+    assert idx.complete and rep1["skipped"] and rep1["truncated"]
+    rd2 = logread.LogReader(p)
+    again = list(rd2.batches(idx))
+    assert len(again) == len(first)
+    for bt, (off, offs, ts, groups, last) in zip(again, first):
+        assert bt.file_offset == off and np.array_equal(bt.offsets, offs) and np.array_equal(bt.timestamps_us, ts)
+        assert bt.channel_groups().keys() == groups.keys()
+        assert all(np.array_equal(bt.channel_groups()[k], v) for k, v in groups.items())
+        assert bt.data(len(bt) - 1) == last
+    assert rd2.report.as_dict() == rep1
+    # the file changes: the index no longer matches and the reader parses again
+    with open(p, "ab") as f:
+        f.write(b"\x00" * 7)
+    rd3 = logread.LogReader(p, chunk_bytes=50_000)
+    n = sum(len(bt) for bt in rd3.batches(idx))
+    assert n == rep1["events"] and rd3.report.file_bytes == rep1["file_bytes"] + 7
+    assert rd3.report.skipped[-1][1] == rep1["file_bytes"] + 7 or rd3.report.truncated
+    idx.close()
+
+
+def test_logread_index_is_not_used_when_the_first_pass_stopped_early(rig_log):
+    path, _ = rig_log
+    idx = logread.LogIndex()
+    for bt in logread.LogReader(path, chunk_bytes=20_000).batches(idx):
+        break
+    assert not idx.complete
+    rd = logread.LogReader(path, chunk_bytes=20_000)
+    assert sum(len(bt) for bt in rd.batches(idx)) == len(ct.event_offsets(path))
+    idx.close()
+
+
+def _maps_of(path):
+    real = os.path.realpath(path)
+    with open("/proc/self/maps") as f:
+        return sum(1 for line in f if line.rstrip().endswith(real))
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="needs /proc/self/maps (Linux)")
+def test_logread_maps_one_chunk_at_a_time_and_unmaps_at_the_end(rig_log):
+    path, _ = rig_log
+    rd = logread.LogReader(path, chunk_bytes=30_000)
+    most = 0
+    nb = 0
+    for bt in rd.batches():
+        nb += 1
+        most = max(most, _maps_of(path))
+    assert nb > 5
+    assert 1 <= most <= 2          # the batch in hand, and at most the previous one the caller still holds
+    del bt
+    assert _maps_of(path) == 0
+    # a batch kept past its turn stays readable
+    kept = next(iter(logread.LogReader(path, chunk_bytes=30_000).batches()))
+    assert kept.data(0)[:8] in logread.lcm_type_by_fingerprint()
+
+
+def test_timefit_pair_table_lower_envelope_equals_the_hull_walk():
+    rng = np.random.default_rng(1)
+    vertex_cases = 0
+    for trial in range(600):
+        n = int(rng.integers(2, 300))
+        if trial % 3 == 0:
+            x = np.sort(rng.uniform(0, 1e10, n))
+        elif trial % 3 == 1:
+            x = np.sort(rng.choice(400, n, replace=False).astype(float) * 1e8)   # the centroid may hit a point
+        else:
+            x = np.sort(rng.integers(0, 20, n).astype(float) * 1e8)              # repeated x
+        y = np.round(rng.exponential(1e5, n)) + 3e-6 * x
+        if len(np.unique(x)) == 1:
+            continue
+        a, b = timefit.lower_envelope_line(x, y)
+        assert np.all(a + b * x <= y + 1e-6 * np.abs(y).max()), trial          # under every point
+        if trial % 3 != 2:
+            a2, b2 = timefit._lower_envelope_line_hull(x, y)
+            xc = x.mean()
+            vertex_cases += bool(np.any(x == xc))
+            assert abs((a + b * xc) - (a2 + b2 * xc)) < 1e-6 * max(1.0, abs(a2)), trial
+            assert abs(b - b2) < 1e-9, trial
+    assert vertex_cases >= 1
+
+
+def test_export_with_the_replayed_index_equals_export_parsing_twice(rig_log, tmp_path, monkeypatch):
+    path, _ = rig_log
+    p = _damaged(path, tmp_path)
+    a = export.export(p, str(tmp_path / "a"), ["parquet", "csv"])
+
+    class NoIndex(logread.LogIndex):
+        def finish(self, report):
+            super().finish(report)
+            self.complete = False
+
+    monkeypatch.setattr(logread, "LogIndex", NoIndex)
+    b = export.export(p, str(tmp_path / "b"), ["parquet", "csv"])
+    for m in (a, b):
+        m.pop("exported_utc")
+    assert a == b and a["reader"]["skipped"]
+    for ch in a["channels"]:
+        ta = pq.read_table(str(tmp_path / "a" / "parquet" / (ch + ".parquet")))
+        tb = pq.read_table(str(tmp_path / "b" / "parquet" / (ch + ".parquet")))
+        assert ta.equals(tb), ch
+        assert open(tmp_path / "a" / "csv" / (ch + ".csv")).read() == open(tmp_path / "b" / "csv" / (ch + ".csv")).read()
+    # statistics where readers filter: on the times, not on the measurements
+    md = pq.ParquetFile(str(tmp_path / "a" / "parquet" / "IMU.parquet")).metadata
+    cols = {md.row_group(0).column(k).path_in_schema: md.row_group(0).column(k) for k in range(md.num_columns)}
+    assert cols["t_ns"].is_stats_set and not cols["gyro_x_rad_s"].is_stats_set
