@@ -31,7 +31,10 @@ def command(argv):
 
 def reexec(argv=None):
     """Re-runs this very process (sys.argv) inside a private namespace; returns its exit code."""
-    argv = argv or [sys.executable, *sys.argv]
+    if argv is None:
+        spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+        # started as `python -m pkg.mod`: argv[0] is the file, which cannot be run on its own
+        argv = [sys.executable, "-m", spec.name, *sys.argv[1:]] if spec else [sys.executable, *sys.argv]
     return subprocess.call(command(argv))
 
 
