@@ -1,0 +1,60 @@
+"""`rigsync sim`, the main job behind `make demo`: the whole rig through the real services, end to end."""
+import os
+import re
+import subprocess
+import sys
+
+import lcm
+import pytest
+
+import rigsync
+from rigsync import netns, paths
+
+
+def run_sim(tmp_path, sensors, duration, port):
+    out = tmp_path / "rig"
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "sim", "--duration", str(duration), "--out", str(out),
+                        "--sensors", sensors, "--lcm", f"udpm://239.255.76.67:{port}?ttl=0"],
+                       capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return r.stdout, out
+
+
+def channel_counts(stdout):
+    counts = {}
+    for line in stdout.splitlines():
+        m = re.match(r"^([A-Z_]+)\s+(\d+)\s+([\d.]+)\s+(\d+)\s", line)
+        if m:
+            counts[m.group(1)] = (int(m.group(2)), int(m.group(4)))
+    return counts
+
+
+def test_rig_sim_dmu11_alone_records_and_reports_the_timestamp_error(tmp_path):
+    stdout, out = run_sim(tmp_path, "dmu11", 6, 7702)
+    counts = channel_counts(stdout)
+    assert counts["IMU"][0] >= 1150 and counts["IMU"][1] == 0, stdout
+    assert "naive (arrival time)" in stdout and "rigsync t_ns, FREE" in stdout
+    p99 = float(re.search(r"rigsync t_ns, FREE\s+median\s+[\d.]+ us\s+p99\s+([\d.]+) us", stdout).group(1))
+    assert p99 < 200.0, stdout
+    # the log is lcm-logger's, readable by the LCM library
+    n = sum(1 for e in lcm.EventLog(str(out / "rig.lcm"), "r") if e.channel == "IMU")
+    assert n == counts["IMU"][0]
+
+
+def test_rig_sim_whole_rig_locks_to_gps_and_fuses_camera_fixes(tmp_path):
+    why = netns.available()
+    if why:
+        pytest.skip(f"the camera part needs a private network namespace: {why}")
+    stdout, out = run_sim(tmp_path, "pps,dmu11,rovins,camera", 8, 7703)
+    counts = channel_counts(stdout)
+    for ch in ("PPS", "IMU", "INS", "CAMERA", "TAGS", "FIX", "POSE", "HEALTH"):
+        assert ch in counts and counts[ch][0] > 0, f"no {ch} in the log:\n{stdout}"
+        assert counts[ch][1] == 0, f"sequence gaps on {ch}:\n{stdout}"
+    # every sensor reached GPS time, and its error against the truth is printed
+    p99 = float(re.search(r"rigsync t_ns, LOCKED\s+median\s+[\d.]+ us\s+p99\s+([\d.]+) us", stdout).group(1))
+    assert p99 < 200.0, stdout
+    assert "INS (after its first 2 s)" in stdout and "CAMERA mid-exposure" in stdout
+    fix_cm = float(re.search(r"FIX: \d+ camera fixes .*position error median ([\d.]+) cm", stdout).group(1))
+    assert fix_cm < 5.0, stdout
+    pose_cm = float(re.search(r"POSE: \d+ fused poses; last ([\d.]+) cm", stdout).group(1))
+    assert pose_cm < 10.0, stdout
