@@ -12,6 +12,7 @@ import lcm
 
 import rigsync
 from rigsync import paths
+from rigsync.procs import stop_process, wait_path  # noqa: F401 (tests import wait_path from here)
 
 REPO = paths.REPO
 SHARED_DATA = os.path.join(REPO, "..", "shared", "data")
@@ -79,23 +80,7 @@ def start(cmd, env=None, log=None, preload_shim=False):
 
 def stop(proc, sig=signal.SIGTERM, timeout=5):
     """Stops a process with a signal; returns its exit code (kills it after timeout)."""
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return proc.returncode
-
-
-def wait_path(path, timeout=5):
-    end = time.time() + timeout
-    while time.time() < end:
-        if os.path.lexists(path):
-            return True
-        time.sleep(0.02)
-    return False
+    return stop_process(proc, sig, timeout)
 
 
 def read_truth(path):

@@ -9,6 +9,7 @@ import tempfile
 import time
 
 from .. import paths
+from ..procs import stop_process, wait_path
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
 
@@ -25,23 +26,7 @@ class Proc:
         return self.p.poll() is None
 
     def stop(self, timeout=5):
-        if self.p.poll() is None:
-            self.p.send_signal(signal.SIGINT)
-            try:
-                self.p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait()
-        return self.p.returncode
-
-
-def _wait_link(path, timeout=10):
-    end = time.time() + timeout
-    while time.time() < end:
-        if os.path.lexists(path):
-            return True
-        time.sleep(0.02)
-    return False
+        return stop_process(self.p, signal.SIGINT, timeout)
 
 
 class Rig:
@@ -83,7 +68,7 @@ class Rig:
         """Starts a simulator, waits for its pty link (when it has one), then the service."""
         name, argv, _ = sim
         self.sims.append(self._start(name, argv))
-        if link and not _wait_link(link):
+        if link and not wait_path(link):
             raise RuntimeError(f"{name} did not create {link}; see {os.path.join(self.out, name + '.log')}")
         sname, sargv, wants_shim = svc
         # simulators serve ptys; libserialport needs the test shim to open them
