@@ -127,7 +127,7 @@ static void fit_points(const rs_point_t *pts, int n, double x_eval, double near,
      * Refine the slope by least squares over the bins that lie close to that hull line: two hull
      * vertices carry all their noise into the slope, a hundred bin minima average it out.
      */
-    if (h >= 2 && n >= 8) {
+    if (h >= 2 && n >= 3) {
         double a_h = INFINITY;
         for (int i = 0; i < n; i++)
             if (pts[i].d - b * pts[i].x < a_h)
@@ -144,7 +144,7 @@ static void fit_points(const rs_point_t *pts, int n, double x_eval, double near,
             sxd += pts[i].x * pts[i].d;
         }
         double den = sw * sxx - sx * sx;
-        if (sw >= 6 && den > 0.0)
+        if (sw >= 3 && den > 0.0)
             b = (sw * sxd - sx * sd) / den;
     }
     if (b > max_b)
