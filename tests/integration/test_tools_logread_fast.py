@@ -233,3 +233,38 @@ def test_export_with_the_replayed_index_equals_export_parsing_twice(rig_log, tmp
     md = pq.ParquetFile(str(tmp_path / "a" / "parquet" / "IMU.parquet")).metadata
     cols = {md.row_group(0).column(k).path_in_schema: md.row_group(0).column(k) for k in range(md.num_columns)}
     assert cols["t_ns"].is_stats_set and not cols["gyro_x_rad_s"].is_stats_set
+
+
+def test_export_arrow_columns_built_from_buffers_equal_pa_array():
+    import pyarrow as pa
+    from rigsync.export import tables
+    cases = [["a", "bé", None, ""], [b"x", None, b""], [["a", "b"], [], ["c"]], [[1, 2], [3], []], [[1.5], [2.0, 3.0]],
+             [[True], [False, True]], [[1, 2.5]], [("x", "y"), ("z",)], [[], []], [1, 2, None], [["a"], None]]
+    built = 0
+    for c in cases:
+        ref = pa.array([list(x) if isinstance(x, (list, tuple)) else x for x in c])
+        got = tables._py_to_arrow(c)
+        if got is not None:
+            built += 1
+            assert got.type == ref.type and got.equals(ref), c
+        t = tables._to_arrow({"v": c})
+        assert t.column("v").type == ref.type and t.column("v").combine_chunks().equals(ref), c
+    assert built == 9
+    for v in (np.arange(5, dtype=np.int32), np.array([True, False, True] * 5), np.linspace(0, 1, 7, dtype=np.float32),
+              np.arange(10)[::2], np.zeros(0), np.array([np.nan, 1.0])):
+        a = tables._np_to_arrow(v)
+        r = pa.array(v)
+        assert a.type == r.type and a.null_count == r.null_count == 0, v
+        assert np.array_equal(a.to_numpy(zero_copy_only=False), r.to_numpy(zero_copy_only=False), equal_nan=True), v
+
+
+def test_export_to_parquet_does_not_import_pandas(rig_log, tmp_path):
+    import subprocess
+    import sys
+    path, _ = rig_log
+    code = ("import sys; from rigsync import export; export.export(sys.argv[1], sys.argv[2], ['parquet', 'csv']); "
+            "print('pandas' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code, path, str(tmp_path / "out")], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1] == "False"

@@ -14,16 +14,90 @@ def _safe(channel):
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in channel)
 
 
+_ARROW_NUMBER = {np.dtype(t): f() for t, f in (
+    (np.int8, pa.int8), (np.int16, pa.int16), (np.int32, pa.int32), (np.int64, pa.int64), (np.uint8, pa.uint8),
+    (np.uint16, pa.uint16), (np.uint32, pa.uint32), (np.uint64, pa.uint64), (np.float32, pa.float32),
+    (np.float64, pa.float64))}
+
+
+def _np_to_arrow(v):
+    """A 1-D numpy column as an Arrow array without pa.array (whose first call imports pandas, half a second
+    of every export): the numbers' buffer is shared, booleans are packed to bits."""
+    v = np.ascontiguousarray(v)
+    if v.dtype == np.bool_:
+        bits = np.packbits(v, bitorder="little")
+        return pa.Array.from_buffers(pa.bool_(), len(v), [None, pa.py_buffer(bits)])
+    t = _ARROW_NUMBER.get(v.dtype)
+    if t is None:
+        return pa.array(v)
+    return pa.Array.from_buffers(t, len(v), [None, pa.py_buffer(v)])
+
+
+def _validity(vals):
+    valid = np.fromiter((x is not None for x in vals), bool, len(vals))
+    if valid.all():
+        return None, 0
+    return pa.py_buffer(np.packbits(valid, bitorder="little")), int(len(vals) - valid.sum())
+
+
+def _strings_to_arrow(vals, binary):
+    """str (or bytes) values, None for missing, as an Arrow string (binary) array."""
+    enc = [b"" if x is None else (x if binary else x.encode("utf-8")) for x in vals]
+    offsets = np.zeros(len(enc) + 1, np.int64)
+    np.cumsum(np.fromiter(map(len, enc), np.int64, len(enc)), out=offsets[1:])
+    if offsets[-1] >= 2 ** 31:
+        return None
+    valid, nulls = _validity(vals)
+    return pa.Array.from_buffers(pa.binary() if binary else pa.string(), len(enc),
+                                 [valid, pa.py_buffer(offsets.astype(np.int32)), pa.py_buffer(b"".join(enc))],
+                                 null_count=nulls)
+
+
+def _py_to_arrow(vals):
+    """Python values (strings, bytes, lists of strings or numbers; None where missing) as the Arrow array
+    pa.array would give, built from buffers; None for anything else (the caller falls back to pa.array)."""
+    types = set(map(type, vals)) - {type(None)}
+    if not types or len(types) > 1:
+        return None
+    (t,) = types
+    if t is str or t is bytes:
+        return _strings_to_arrow(vals, t is bytes)
+    if t is list or t is tuple:
+        if any(x is None for x in vals):
+            return None
+        flat = [y for x in vals for y in x]
+        inner = set(map(type, flat))
+        if not flat:
+            child = pa.nulls(0)                 # every list empty: pa.array's list<null>
+        elif inner == {str}:
+            child = _strings_to_arrow(flat, False)
+        elif inner and inner <= {int, float}:
+            a = np.array(flat)
+            child = _np_to_arrow(a) if a.dtype in (np.int64, np.float64) else None
+        elif inner == {bool}:
+            child = _np_to_arrow(np.array(flat, bool))
+        else:
+            return None                     # mixed or nested values: pa.array decides
+        if child is None:
+            return None
+        offsets = np.zeros(len(vals) + 1, np.int32)
+        np.cumsum(np.fromiter(map(len, vals), np.int64, len(vals)), out=offsets[1:])
+        return pa.ListArray.from_arrays(_np_to_arrow(offsets), child)
+    return None
+
+
 def _to_arrow(cols):
     arrays, names = [], []
     for k, v in cols.items():
         if isinstance(v, np.ndarray) and v.ndim == 2:
-            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(v.ravel()), v.shape[1]))
+            arrays.append(pa.FixedSizeListArray.from_arrays(_np_to_arrow(v.ravel()), v.shape[1]))
         elif isinstance(v, np.ndarray):
-            arrays.append(pa.array(v))
+            arrays.append(_np_to_arrow(v))
         else:
-            vals = [list(x) if isinstance(x, (list, tuple)) else x for x in v]
-            arrays.append(pa.array(vals))
+            a = _py_to_arrow(v) if len(v) else None
+            if a is None:
+                a = pa.array([list(x) if isinstance(x, (list, tuple)) else x for x in v])
+            arrays.append(a)
         names.append(k)
     return pa.Table.from_arrays(arrays, names=names)
 
