@@ -268,3 +268,14 @@ def test_export_to_parquet_does_not_import_pandas(rig_log, tmp_path):
                        timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_logread_headers_kept_from_the_scan_equal_a_fresh_read(rig_log, tmp_path):
+    path, _ = rig_log
+    p = _damaged(path, tmp_path)
+    for chunk in (3000, 50_000, 1 << 22):
+        for bt in logread.LogReader(p, chunk_bytes=chunk).batches():
+            want = logread._gather_headers(bt.buf, bt.offsets)
+            got = (bt.event_nums, bt.timestamps_us, bt.chan_lens, bt.data_lens)
+            for g, w in zip(got, want):
+                assert g.dtype == w.dtype and np.array_equal(g, w), chunk

@@ -184,14 +184,15 @@ class LogReader:
                 buf = src.get(pos, self.chunk_bytes)
                 nraw = len(buf)
                 at_eof = pos + nraw >= size
-                consumed, offs, skips, trunc, need = _parse_chunk(buf, at_eof, self.fingerprints)
+                consumed, offs, skips, trunc, need, h = _parse_chunk(buf, at_eof, self.fingerprints)
                 for s, e in skips:
                     _add_skip(rep, pos + s, pos + e)
                 if trunc is not None:
                     off, have, decl = trunc
                     rep.truncated = (pos + off, have, decl)
                 if len(offs):
-                    h = _gather_headers(buf, offs)
+                    if h is None:
+                        h = _gather_headers(buf, offs)
                     batch = EventBatch(buf, pos, offs, h[0], h[1], h[2], h[3])
                     rep.events += len(batch)
                     yield batch
@@ -400,16 +401,19 @@ def _parse_chunk_scan(buf, at_eof, fingerprints=None):
         if at_eof:
             if n:
                 skips.append((0, n))
-            return n, np.zeros(0, np.int64), skips, None, 0
-        return 0, np.zeros(0, np.int64), skips, None, 0
+            return n, np.zeros(0, np.int64), skips, None, 0, None
+        return 0, np.zeros(0, np.int64), skips, None, 0, None
     # header fields for every candidate (those too close to the end get length -1)
     full = cand[cand + EVENT_HEADER_BYTES <= n]
     cl = np.full(len(cand), -1, np.int64)
     dl = np.full(len(cand), -1, np.int64)
     if len(full):
-        _, _, c, d = _gather_headers(buf, full)
+        hnum, hts, c, d = _gather_headers(buf, full)
         cl[:len(full)] = c
         dl[:len(full)] = d
+        hsrc = (full, hnum, hts, c, d)
+    else:
+        hsrc = None
     sane = (cl >= 1) & (cl <= MAX_CHANNEL_BYTES) & (dl >= 0) & (dl <= MAX_DATA_BYTES)
     nxt = cand + EVENT_HEADER_BYTES + cl + dl
     # fast path: a candidate is good when it is sane and the next candidate begins where it ends
@@ -438,8 +442,8 @@ def _parse_chunk_scan(buf, at_eof, fingerprints=None):
         c = int(cand[i])
         if cl[i] < 0:                     # header runs past the chunk end
             if at_eof:
-                return _finish_truncated(buf, accepted, skips, c, n - c, -1)
-            return _finish(accepted, skips, c, 0, EVENT_HEADER_BYTES)
+                return _finish_truncated(buf, accepted, skips, c, n - c, -1, hsrc)
+            return _finish(accepted, skips, c, hsrc, EVENT_HEADER_BYTES)
         if not sane[i]:
             i += 1                        # sync word inside payload or a corrupt header: look further
             continue
@@ -449,14 +453,14 @@ def _parse_chunk_scan(buf, at_eof, fingerprints=None):
                 # a truncated last event, unless a later candidate starts a valid chain (then it was corrupt)
                 later = _first_valid_after(cand, sane, nxt, chain_ok, i, n)
                 if later is None:
-                    return _finish_truncated(buf, accepted, skips, c, n - c, end - c)
+                    return _finish_truncated(buf, accepted, skips, c, n - c, end - c, hsrc)
                 i = later
                 continue
             later = _first_valid_after(cand, sane, nxt, chain_ok, i, n)
             if later is not None:
                 i = later                 # a valid chain starts inside its declared span: corrupt length
                 continue
-            return _finish(accepted, skips, c, 0, end - c)
+            return _finish(accepted, skips, c, hsrc, end - c)
         if end == n and at_eof:
             accepted.append(np.array([c], np.int64))
             pos = n
@@ -484,7 +488,7 @@ def _parse_chunk_scan(buf, at_eof, fingerprints=None):
             pos = n
         # else: the next chunk starts at pos (a sync word may straddle the chunk end)
     offs = np.concatenate(accepted) if accepted else np.zeros(0, np.int64)
-    return pos, offs, skips, None, 0
+    return pos, offs, skips, None, 0, _scan_headers(offs, hsrc)
 
 
 def _walk_chain(buf, max_small=256):
@@ -513,16 +517,23 @@ def _walk_chain(buf, max_small=256):
 
 
 def _parse_chunk(buf, at_eof, fingerprints=None):
-    """Events of buf: a header-to-header walk first (hops over big payloads), the vectorised scan after."""
+    """Events of buf: a header-to-header walk first (hops over big payloads), the vectorised scan after.
+
+    Returns (consumed, offsets, skips, truncated, need, headers): headers are (event number, timestamp,
+    channel length, data length) of the events where the scan had them at hand, else None."""
     walked, pos = _walk_chain(buf)
     if pos == 0:
         return _parse_chunk_scan(buf, at_eof, fingerprints)
-    consumed, offs, skips, trunc, need = _parse_chunk_scan(buf[pos:], at_eof, fingerprints)
-    offs = np.concatenate([np.array(walked, np.int64), offs + pos])
+    consumed, offs, skips, trunc, need, hdr = _parse_chunk_scan(buf[pos:], at_eof, fingerprints)
+    walked = np.array(walked, np.int64)
+    if hdr is not None:
+        hw = _gather_headers(buf, walked)
+        hdr = tuple(np.concatenate([a, b]) for a, b in zip(hw, hdr))
+    offs = np.concatenate([walked, offs + pos])
     skips = [(a + pos, b + pos) for a, b in skips]
     if trunc is not None:
         trunc = (trunc[0] + pos, trunc[1], trunc[2])
-    return consumed + pos, offs, skips, trunc, need
+    return consumed + pos, offs, skips, trunc, need, hdr
 
 
 def _first_valid_after(cand, sane, nxt, chain_ok, i, limit):
@@ -535,14 +546,26 @@ def _first_valid_after(cand, sane, nxt, chain_ok, i, limit):
     return None
 
 
-def _finish(accepted, skips, pos, _unused, need):
-    offs = np.concatenate(accepted) if accepted else np.zeros(0, np.int64)
-    return pos, offs, skips, None, need
+def _scan_headers(offs, hsrc):
+    """Header fields of the accepted events when they are the first k candidates whose headers the scan read
+    (a sorted subset of the candidates that ends at the k-th is exactly the first k); else None."""
+    k = len(offs)
+    if hsrc is None or k == 0:
+        return None
+    full, hnum, hts, cl, dl = hsrc
+    if k <= len(full) and offs[-1] == full[k - 1]:
+        return hnum[:k], hts[:k], cl[:k], dl[:k]
+    return None
 
 
-def _finish_truncated(buf, accepted, skips, c, have, declared):
+def _finish(accepted, skips, pos, hsrc, need):
     offs = np.concatenate(accepted) if accepted else np.zeros(0, np.int64)
-    return len(buf), offs, skips, (c, have, declared), 0
+    return pos, offs, skips, None, need, _scan_headers(offs, hsrc)
+
+
+def _finish_truncated(buf, accepted, skips, c, have, declared, hsrc):
+    offs = np.concatenate(accepted) if accepted else np.zeros(0, np.int64)
+    return len(buf), offs, skips, (c, have, declared), 0, _scan_headers(offs, hsrc)
 
 
 class _NoBar:
