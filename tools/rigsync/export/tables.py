@@ -7,6 +7,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 ROWS_PER_GROUP = 1 << 16
+PENDING_BYTES = 16 << 20          # per channel: rows waiting for their row group
 STAT_COLUMNS = ("t_ns", "t_ns_online", "t_host_ns", "t_dev", "seq", "log_t_us")
 
 
@@ -102,6 +103,11 @@ def _to_arrow(cols):
     return pa.Table.from_arrays(arrays, names=names)
 
 
+def _cols_bytes(cols):
+    """Memory held by a column dict (numpy buffers, and a rough 64 bytes per Python value)."""
+    return sum(v.nbytes if isinstance(v, np.ndarray) else 64 * len(v) for v in cols.values())
+
+
 class ParquetWriter:
     """out/parquet/<channel>.parquet, written in row groups as the log streams past."""
 
@@ -112,16 +118,20 @@ class ParquetWriter:
         self.writers = {}
         self.pending = {}
         self.pending_rows = {}
+        self.pending_bytes = {}
 
     def write(self, channel, type_name, cols, images):
         self.pending.setdefault(channel, []).append((type_name, cols))
         self.pending_rows[channel] = self.pending_rows.get(channel, 0) + len(cols["t_ns"])
-        if self.pending_rows[channel] >= ROWS_PER_GROUP:
+        self.pending_bytes[channel] = self.pending_bytes.get(channel, 0) + _cols_bytes(cols)
+        # a row group every ROWS_PER_GROUP rows, sooner for wide rows: what waits stays bounded in bytes too
+        if self.pending_rows[channel] >= ROWS_PER_GROUP or self.pending_bytes[channel] >= PENDING_BYTES:
             self._flush(channel)
 
     def _flush(self, channel):
         parts = self.pending.pop(channel, [])
         self.pending_rows[channel] = 0
+        self.pending_bytes[channel] = 0
         if not parts:
             return
         table = pa.concat_tables([_to_arrow(c) for _, c in parts], promote_options="permissive")

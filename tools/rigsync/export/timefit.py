@@ -119,8 +119,9 @@ class DeviceClockRefit:
         self._pending_n = 0
         self.segments = []          # (dev0, host0) per segment
         self._last = None           # (dev, host, seg) of the previous sample (segmenting state)
-        self._min = {}              # (seg, bin) -> (y_min, x_at_min)
-        self._off = {}              # (seg, bin, sync) -> [n, sum_x, r0, sum_dr]
+        # per-bin aggregates as numpy arrays (a few tens of bytes per bin, not Python objects), merged by key
+        self._min_parts = []        # (key = seg << 40 | bin, y_min, x_at_min) per batch, merged now and then
+        self._off_parts = []        # (key2 = key << 2 | sync, n, sum_x, r0, sum_dr) per batch
         self.samples = 0
         self.ready = False
         self.stats = {}
@@ -215,11 +216,7 @@ class DeviceClockRefit:
         grp = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, len(ks))))
         hit = np.flatnonzero(ys == ymin[grp])                      # earliest sample at the bin minimum
         hit = hit[np.concatenate([[True], grp[hit][1:] != grp[hit][:-1]])]
-        for k, yy, xx in zip(ks[starts].tolist(), ymin.tolist(), xs[hit].tolist()):
-            kk = (k >> 40, k & ((1 << 40) - 1))
-            cur = self._min.get(kk)
-            if cur is None or yy < cur[0]:
-                self._min[kk] = (yy, xx)
+        self._min_parts.append((ks[starts], ymin, xs[hit]))
         # per-bin, per-sync sums of the online offset r = t_ns_online - host0 - x (int64 base per key)
         r = tns - host0 - xi
         key2 = key * 4 + sync.astype(np.int64)
@@ -232,16 +229,32 @@ class DeviceClockRefit:
         rs = r[o2]
         r0 = rs[st2]                                               # first sample of each key in time order
         sdr = np.add.reduceat((rs - np.repeat(r0, cnt)).astype(np.float64), st2)
-        for j, k2 in enumerate(uk.tolist()):
-            sy, k = k2 & 3, k2 >> 2
-            kk = (k >> 40, k & ((1 << 40) - 1), sy)
-            cur = self._off.get(kk)
-            if cur is None:
-                self._off[kk] = [int(cnt[j]), float(sx[j]), int(r0[j]), float(sdr[j])]
-            else:
-                cur[0] += int(cnt[j])
-                cur[1] += float(sx[j])
-                cur[3] += float(sdr[j]) + float(int(r0[j]) - cur[2]) * int(cnt[j])
+        self._off_parts.append((uk, cnt.astype(np.int64), sx, r0.astype(np.int64), sdr))
+        if len(self._min_parts) >= 64:
+            self._merge_parts()
+
+    def _merge_parts(self):
+        """Folds the per-batch aggregates into one set per key: the earliest lowest point of each bin; counts,
+        sums and the first r0 of each (bin, sync), later sums re-based on that r0."""
+        if len(self._min_parts) > 1:
+            k, y, x = (np.concatenate(c) for c in zip(*self._min_parts))
+            o = np.argsort(k, kind="stable")
+            k, y, x = k[o], y[o], x[o]
+            st = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
+            ymin = np.minimum.reduceat(y, st)
+            grp = np.repeat(np.arange(len(st)), np.diff(np.append(st, len(k))))
+            hit = np.flatnonzero(y == ymin[grp])
+            hit = hit[np.concatenate([[True], grp[hit][1:] != grp[hit][:-1]])]
+            self._min_parts = [(k[st], ymin, x[hit])]
+        if len(self._off_parts) > 1:
+            k, n, sx, r0, sdr = (np.concatenate(c) for c in zip(*self._off_parts))
+            o = np.argsort(k, kind="stable")
+            k, n, sx, r0, sdr = k[o], n[o], sx[o], r0[o], sdr[o]
+            st = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
+            cnt = np.diff(np.append(st, len(k)))
+            r0f = np.repeat(r0[st], cnt)
+            self._off_parts = [(k[st], np.add.reduceat(n, st), np.add.reduceat(sx, st), r0[st],
+                                np.add.reduceat(sdr + (r0 - r0f).astype(np.float64) * n, st))]
 
     def finish(self, pps=None):
         """Fits E and o from the pass-1 aggregates; pps is a fitted PpsRefit or None."""
@@ -250,12 +263,16 @@ class DeviceClockRefit:
             return
         self.env = {}
         skews = []
+        self._merge_parts()
+        mk, my, mx = self._min_parts[0] if self._min_parts else (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+        mseg = mk >> 40
         for s in range(len(self.segments)):
-            pts = sorted((xx, yy) for (ss, _), (yy, xx) in self._min.items() if ss == s)
-            if not pts:
+            m = mseg == s
+            if not m.any():
                 continue
-            px = np.array([p[0] for p in pts])
-            py = np.array([p[1] for p in pts])
+            o = np.lexsort((my[m], mx[m]))                 # by x, then y
+            px = mx[m][o]
+            py = my[m][o]
             ex, ey = [], []
             half = self.window_ns / 2
             step = 20                               # a local fit every 20 bins (10 s), linear in between
@@ -276,16 +293,20 @@ class DeviceClockRefit:
             self.env[s] = (np.array(ex), np.array(ey))
         # offsets per (seg, sync): o = h_online - host0 - x - E(x) at each bin, then a centred running median
         self.off = {}
-        groups = {}
-        for (s, b, sy), (n, sx, r0, sdr) in self._off.items():
-            groups.setdefault((s, sy), []).append((b, n, sx, r0, sdr))
-        for (s, sy), rows in groups.items():
+        if self._off_parts:
+            ok2, on, osx, or0, osdr = self._off_parts[0]
+        else:
+            ok2 = on = or0 = np.zeros(0, np.int64)
+            osx = osdr = np.zeros(0)
+        oseg, obin, osy = ok2 >> 42, (ok2 >> 2) & ((1 << 40) - 1), ok2 & 3
+        for s, sy in sorted(set(zip(oseg.tolist(), osy.tolist()))):
             if s not in self.env:
                 continue
-            rows.sort()
-            xm = np.array([r[2] / r[1] for r in rows])
-            r0 = np.array([r[3] for r in rows], np.int64)
-            dr = np.array([r[4] / r[1] for r in rows])
+            m = np.flatnonzero((oseg == s) & (osy == sy))
+            m = m[np.argsort(obin[m], kind="stable")]
+            xm = osx[m] / on[m]
+            r0 = or0[m]
+            dr = osdr[m] / on[m]
             host0 = self.segments[s][1]
             if sy != SYNC_FREE:
                 if pps is None or not pps.ok:
@@ -313,8 +334,8 @@ class DeviceClockRefit:
                     self.off[key] = (xm, np.full(len(xm), o_free), ref, on_host)
         self.pps = pps
         self.ready = True
-        self._min.clear()
-        self._off.clear()
+        self._min_parts = []
+        self._off_parts = []
         self.stats = {"refit": True, "tick_ns": self.tick_ns, "segments": len(self.segments),
                       "samples": self.samples,
                       "skew_ppm_median": float(np.median(skews) * 1e6) if skews else 0.0,
