@@ -279,3 +279,34 @@ def test_logread_headers_kept_from_the_scan_equal_a_fresh_read(rig_log, tmp_path
             got = (bt.event_nums, bt.timestamps_us, bt.chan_lens, bt.data_lens)
             for g, w in zip(got, want):
                 assert g.dtype == w.dtype and np.array_equal(g, w), chunk
+
+
+def test_timefit_refit_is_the_same_whether_bin_aggregates_are_merged_often_or_once(tmp_path, monkeypatch):
+    log = str(tmp_path / "rig.lcm")
+    ct.make_rig_log(log, duration_s=40.0, seed=9, image_hz=0.5)
+    monkeypatch.setattr(logread.LogReader.__init__, "__defaults__", (30_000, False, "rigsync"))  # many batches
+    results = []
+    for every in (1, 10 ** 9):
+        monkeypatch.setattr(timefit.DeviceClockRefit, "MERGE_EVERY", every)
+        out = str(tmp_path / f"out{every}")
+        man = export.export(log, out, ["parquet"], options={})
+        man.pop("exported_utc")
+        imu = pq.read_table(os.path.join(out, "parquet", "IMU.parquet")).column("t_ns").to_numpy()
+        results.append((man, imu))
+    (m1, t1), (m2, t2) = results
+    assert m1["channels"]["IMU"]["clock_refit"]["refit"] and m1["channels"]["IMU"]["t_ns_refitted"] > 0
+    assert m1 == m2
+    assert np.array_equal(t1, t2)
+
+
+def test_parquet_row_groups_are_bounded_in_bytes_for_wide_low_rate_channels(rig_log, tmp_path, monkeypatch):
+    from rigsync.export import tables
+    path, truth = rig_log
+    monkeypatch.setattr(tables, "PENDING_BYTES", 20_000)
+    monkeypatch.setattr(logread.LogReader.__init__, "__defaults__", (20_000, False, "rigsync"))  # many batches
+    out = str(tmp_path / "out")
+    export.export(path, out, ["parquet"])
+    f = pq.ParquetFile(os.path.join(out, "parquet", "INS.parquet"))
+    assert f.metadata.num_rows == truth["counts"]["INS"]
+    assert f.metadata.num_row_groups > 1
+    assert f.read().num_rows == truth["counts"]["INS"]

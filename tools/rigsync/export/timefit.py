@@ -107,6 +107,8 @@ class DeviceClockRefit:
     exactly through rs_clock, is swapped for the two-sided one.) LOCKED samples then go through the re-fitted host->GPS map when PPS is in the log.
     """
 
+    MERGE_EVERY = 64                # batches of per-bin aggregates held before they are folded together
+
     def __init__(self, channel, bin_ns=500_000_000, window_ns=60_000_000_000, offset_window_ns=20_000_000_000,
                  jump_ns=1_000_000_000):
         self.channel = channel
@@ -230,7 +232,7 @@ class DeviceClockRefit:
         r0 = rs[st2]                                               # first sample of each key in time order
         sdr = np.add.reduceat((rs - np.repeat(r0, cnt)).astype(np.float64), st2)
         self._off_parts.append((uk, cnt.astype(np.int64), sx, r0.astype(np.int64), sdr))
-        if len(self._min_parts) >= 64:
+        if len(self._min_parts) >= self.MERGE_EVERY:
             self._merge_parts()
 
     def _merge_parts(self):
