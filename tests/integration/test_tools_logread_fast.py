@@ -310,3 +310,19 @@ def test_parquet_row_groups_are_bounded_in_bytes_for_wide_low_rate_channels(rig_
     assert f.metadata.num_rows == truth["counts"]["INS"]
     assert f.metadata.num_row_groups > 1
     assert f.read().num_rows == truth["counts"]["INS"]
+
+
+def test_logread_file_cut_shorter_while_reading_is_read_not_mapped(rig_log, tmp_path):
+    path, _ = rig_log
+    p = str(tmp_path / "shrinking.lcm")
+    b = open(path, "rb").read()
+    with open(p, "wb") as f:
+        f.write(b)
+    rd = logread.LogReader(p, chunk_bytes=40_000)
+    n = 0
+    for k, bt in enumerate(rd.batches()):
+        n += len(bt)
+        if k == 2:
+            os.truncate(p, len(b) // 2)          # a mapped page past the new end would raise SIGBUS
+    assert 0 < n < len(ct.event_offsets(path))
+    assert rd.report.file_bytes == len(b)

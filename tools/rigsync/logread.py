@@ -183,6 +183,8 @@ class LogReader:
             while pos < size:
                 buf = src.get(pos, self.chunk_bytes)
                 nraw = len(buf)
+                if nraw == 0:
+                    break                            # the file was cut shorter while we read it
                 at_eof = pos + nraw >= size
                 consumed, offs, skips, trunc, need, h = _parse_chunk(buf, at_eof, self.fingerprints)
                 for s, e in skips:
@@ -256,7 +258,8 @@ class _ChunkSource:
 
     def get(self, pos, nbytes):
         nbytes = max(0, min(int(nbytes), self.size - pos))
-        if self.use_mmap and nbytes:
+        # a file cut shorter since the reader began would fault on the mapped pages past its end: read it
+        if self.use_mmap and nbytes and os.fstat(self.f.fileno()).st_size >= pos + nbytes:
             start = pos - pos % mmap.ALLOCATIONGRANULARITY
             try:
                 self.map = mmap.mmap(self.f.fileno(), pos + nbytes - start, offset=start, access=mmap.ACCESS_READ)
