@@ -3,6 +3,7 @@
 
 #include <Eigen/Cholesky>
 #include <cmath>
+#include <cstring>
 
 namespace rigsync {
 
@@ -45,14 +46,6 @@ StateLayout StateLayout::make(bool accel_scale, bool gyro_scale, bool cam_misali
 
 namespace {
 
-// One 3x3 block of the transition matrix: identity, a scalar times identity, or general.
-struct TransitionBlock {
-    int row, col;  // offsets
-    enum { identity, scalar, general } kind;
-    double s;
-    Mat3 m;
-};
-
 template <int N>
 class EkfImpl final : public Ekf {
     using MatN = Eigen::Matrix<double, N, N>;
@@ -63,6 +56,8 @@ public:
     {
         layout_ = l;
         p_.setZero();
+        f_.vsa.setZero();
+        f_.asg.setZero();
     }
 
     void propagate(const ImuInterval &imu) override
@@ -86,36 +81,31 @@ public:
         x.q_site_from_body = quat_exp(-w_ie * dt) * x.q_site_from_body * quat_exp(dth);
         x.q_site_from_body.normalize();
 
-        // transition matrix, block by block
-        nblocks_ = 0;
+        // the transition matrix F, by named block (identity where not set)
         const StateLayout &L = layout_;
         const int ip = L.at(Block::pos), iv = L.at(Block::vel), ia = L.at(Block::att);
         const int iba = L.at(Block::accel_bias), ibg = L.at(Block::gyro_bias);
-        add_identity(ip, ip);
-        add_scalar(ip, iv, dt);
-        add_general(iv, iv, Mat3::Identity() - 2.0 * dt * skew(w_ie));
-        add_general(iv, ia, -skew(dv_site));
-        add_general(iv, iba, -c * dt);
-        add_general(ia, ia, Mat3::Identity() - dt * skew(w_ie));
-        add_general(ia, ibg, -c * dt);
+        Transition &f = f_;
+        f.dt = dt;
+        f.vv = Mat3::Identity() - 2.0 * dt * skew(w_ie);
+        f.va = -skew(dv_site);
+        f.vba = -c * dt;
+        f.aa = Mat3::Identity() - dt * skew(w_ie);
+        f.abg = -c * dt;
         const double fa = std::exp(-dt / noise_.accel_bias_tau_s), fg = std::exp(-dt / noise_.gyro_bias_tau_s);
-        add_scalar(iba, iba, fa);
-        add_scalar(ibg, ibg, fg);
-        if (L.has(Block::accel_scale)) {
-            add_general(iv, L.at(Block::accel_scale), -c * dv.asDiagonal());
-            add_identity(L.at(Block::accel_scale), L.at(Block::accel_scale));
-        }
-        if (L.has(Block::gyro_scale)) {
-            add_general(ia, L.at(Block::gyro_scale), -c * dth.asDiagonal());
-            add_identity(L.at(Block::gyro_scale), L.at(Block::gyro_scale));
-        }
-        if (L.has(Block::cam_misalign))
-            add_identity(L.at(Block::cam_misalign), L.at(Block::cam_misalign));
+        f.fa = fa;
+        f.fg = fg;
+        if (L.has(Block::accel_scale))
+            f.vsa = -c * dv.asDiagonal();
+        if (L.has(Block::gyro_scale))
+            f.asg = -c * dth.asDiagonal();
 
-        // P F' then F P F': both passes work on contiguous block columns; P symmetric gives (P F')' = F P
-        apply_cols(fp_, p_);
+        // F P F' block-wise: T = P F' on contiguous block columns, F P = T' (P symmetric), P = (F P) F' the same
+        // way, then the upper triangle mirrored so P stays exactly symmetric
+        times_ft(fp_, p_);
         tp_ = fp_.transpose();
-        apply_cols(p_, tp_);
+        times_ft(p_, tp_);
+        mirror_upper();
         // discrete process noise on the block diagonal
         const double qv = noise_.vrw_m_s_sqrt_s * noise_.vrw_m_s_sqrt_s * dt;
         const double qa = noise_.arw_rad_sqrt_s * noise_.arw_rad_sqrt_s * dt;
@@ -132,7 +122,6 @@ public:
         if (L.has(Block::gyro_scale)) add_diag(L.at(Block::gyro_scale), qs);
         if (L.has(Block::cam_misalign))
             add_diag(L.at(Block::cam_misalign), noise_.misalign_rw_rad_sqrt_s * noise_.misalign_rw_rad_sqrt_s * dt);
-        symmetrise();
     }
 
     UpdateResult update(const Measurement &m) override
@@ -157,17 +146,25 @@ public:
         using MatM = Eigen::Matrix<double, M, M>;
         using VecM = Eigen::Matrix<double, M, 1>;
         UpdateResult res;
-        Eigen::Matrix<double, M, N> h = Eigen::Matrix<double, M, N>::Zero();
+        // H is sparse: a few 3-wide blocks; every product with it runs over those blocks only
+        std::array<Eigen::Matrix<double, M, 3>, 4> hb;
+        std::array<int, 4> ho{};
+        int nh = 0;
         for (int k = 0; k < m.nparts; k++) {
             const int o = layout_.at(m.parts[k].block);
             if (o < 0)
                 continue;  // an inactive block: its error is held at zero
-            h.template middleCols<3>(o) += m.parts[k].h;
+            ho[nh] = o;
+            hb[nh++] = m.parts[k].h;
         }
         const VecM r = m.residual;
         const MatM rm = m.r;
-        const Eigen::Matrix<double, N, M> pht = p_ * h.transpose();
-        MatM s = h * pht + rm;
+        Eigen::Matrix<double, N, M> pht = Eigen::Matrix<double, N, M>::Zero();
+        for (int q = 0; q < nh; q++)
+            pht.noalias() += p_.template middleCols<3>(ho[q]).lazyProduct(hb[q].transpose());
+        MatM s = rm;
+        for (int q = 0; q < nh; q++)
+            s.noalias() += hb[q].lazyProduct(pht.template middleRows<3>(ho[q]));
         s = (0.5 * (s + s.transpose())).eval();
         res.s_diag = s.diagonal();
         MatM s_inv;
@@ -198,12 +195,17 @@ public:
         // K = P H' S^-1
         const Eigen::Matrix<double, N, M> k = pht * s_inv;
         const VecN dx = k * r;
-        // Joseph form: P = (I - K H) P (I - K H)' + K R K'
-        MatN a = MatN::Identity();
-        a.noalias() -= k * h;
-        fp_.noalias() = a * p_;
-        p_.noalias() = fp_ * a.transpose();
-        p_.noalias() += k * rm * k.transpose();
+        // Joseph form P = (I - K H) P (I - K H)' + K R K', factor by factor in O(N^2 M) without forming I - K H:
+        // B = (I - K H) P = P - K (P H')' (P symmetric), then B (I - K H)' = B - (B H') K'
+        fp_ = p_;
+        fp_.noalias() -= k.lazyProduct(pht.transpose());
+        Eigen::Matrix<double, N, M> bht = Eigen::Matrix<double, N, M>::Zero();
+        for (int q = 0; q < nh; q++)
+            bht.noalias() += fp_.template middleCols<3>(ho[q]).lazyProduct(hb[q].transpose());
+        const Eigen::Matrix<double, N, M> kr = k * rm;
+        p_ = fp_;
+        p_.noalias() -= bht.lazyProduct(k.transpose());
+        p_.noalias() += kr.lazyProduct(k.transpose());
         symmetrise();
         inject(dx);
         res.accepted = true;
@@ -240,46 +242,98 @@ public:
         p_ = s.p.template topLeftCorner<N, N>();
     }
 
-    bool covariance_finite() const override { return p_.allFinite(); }
+    bool covariance_finite() const override
+    {
+        // x - x is exactly 0 for every finite x and NaN otherwise: one vectorised sum instead of 2 N^2 tests
+        return std::isfinite((p_ - p_).sum());
+    }
 
 private:
-    // dst = src * F' computed block column by block column: dst.col(r) = sum_c src.col(c) * F_rc'
-    void apply_cols(MatN &dst, const MatN &src) const
+    // dst = src F', three contiguous columns at a time. F is the identity but for the blocks of the p, v, att and
+    // bias rows; those blocks sit at fixed offsets (StateLayout::make's order), the optional ones after them.
+    typedef double V2d __attribute__((vector_size(16)));
+    struct Coeffs {
+        double dt, fa, fg;
+        const double *vv, *va, *vba, *aa, *abg;  // 3x3 row-major
+    };
+    template <class V>
+    static V load(const double *p)
     {
-        for (int k = 0; k < nblocks_; k++) {
-            const TransitionBlock &b = blocks_[k];
-            const bool first = first_in_row(k);
-            auto d = dst.template middleCols<3>(b.row);
-            auto sc = src.template middleCols<3>(b.col);
-            if (b.kind == TransitionBlock::identity) {
-                if (first) d = sc; else d += sc;
-            } else if (b.kind == TransitionBlock::scalar) {
-                if (first) d = b.s * sc; else d += b.s * sc;
-            } else {
-                if (first) d.noalias() = sc * b.m.transpose(); else d.noalias() += sc * b.m.transpose();
+        V v;
+        std::memcpy(&v, p, sizeof v);
+        return v;
+    }
+    template <class V>
+    static void store(double *p, V v)
+    {
+        std::memcpy(p, &v, sizeof v);
+    }
+    // rows [r, r + lanes) of dst = src F'
+    template <class V>
+    static void ft_rows(double *__restrict d, const double *__restrict s, int r, const Coeffs &k)
+    {
+        auto S = [&](int col) { return load<V>(s + col * N + r); };
+        auto D = [&](int col, V v) { store<V>(d + col * N + r, v); };
+        const V v0 = S(kV), v1 = S(kV + 1), v2 = S(kV + 2);
+        const V a0 = S(kA), a1 = S(kA + 1), a2 = S(kA + 2);
+        const V b0 = S(kBa), b1 = S(kBa + 1), b2 = S(kBa + 2);
+        const V g0 = S(kBg), g1 = S(kBg + 1), g2 = S(kBg + 2);
+        D(kP, S(kP) + k.dt * v0);
+        D(kP + 1, S(kP + 1) + k.dt * v1);
+        D(kP + 2, S(kP + 2) + k.dt * v2);
+        for (int c = 0; c < 3; c++) {
+            const double *vv = k.vv + 3 * c, *va = k.va + 3 * c, *vba = k.vba + 3 * c;
+            const double *aa = k.aa + 3 * c, *abg = k.abg + 3 * c;
+            D(kV + c, (v0 * vv[0] + v1 * vv[1] + v2 * vv[2]) + (a0 * va[0] + a1 * va[1] + a2 * va[2]) +
+                          (b0 * vba[0] + b1 * vba[1] + b2 * vba[2]));
+            D(kA + c, (a0 * aa[0] + a1 * aa[1] + a2 * aa[2]) + (g0 * abg[0] + g1 * abg[1] + g2 * abg[2]));
+        }
+        D(kBa, k.fa * b0);
+        D(kBa + 1, k.fa * b1);
+        D(kBa + 2, k.fa * b2);
+        D(kBg, k.fg * g0);
+        D(kBg + 1, k.fg * g1);
+        D(kBg + 2, k.fg * g2);
+    }
+
+    void times_ft(MatN &dst, const MatN &src) const
+    {
+        const Transition &f = f_;
+        // coefficients in locals so the row loop below keeps them in registers
+        double vv[9], va[9], vba[9], aa[9], abg[9];
+        for (int c = 0; c < 3; c++)
+            for (int k = 0; k < 3; k++) {
+                vv[3 * c + k] = f.vv(c, k);
+                va[3 * c + k] = f.va(c, k);
+                vba[3 * c + k] = f.vba(c, k);
+                aa[3 * c + k] = f.aa(c, k);
+                abg[3 * c + k] = f.abg(c, k);
             }
+        const Coeffs k{f.dt, f.fa, f.fg, vv, va, vba, aa, abg};
+        // two rows at a time in SSE2 lanes (GCC/Clang vector extension; the same operations, lane by lane, as the
+        // scalar tail), column-major storage
+        int r = 0;
+        for (; r + 1 < N; r += 2)
+            ft_rows<V2d>(dst.data(), src.data(), r, k);
+        if (r < N)
+            ft_rows<double>(dst.data(), src.data(), r, k);
+        if constexpr (N > kCore) {
+            dst.template rightCols<N - kCore>() = src.template rightCols<N - kCore>();
+            const int isa = layout_.at(Block::accel_scale), isg = layout_.at(Block::gyro_scale);
+            if (isa >= 0)
+                dst.template middleCols<3>(kV).noalias() += src.template middleCols<3>(isa) * f.vsa.transpose();
+            if (isg >= 0)
+                dst.template middleCols<3>(kA).noalias() += src.template middleCols<3>(isg) * f.asg.transpose();
         }
     }
 
-    TransitionBlock &add_block(int r, int c, decltype(TransitionBlock::kind) kind)
+    void mirror_upper()
     {
-        TransitionBlock &b = blocks_[nblocks_++];
-        b.row = r;
-        b.col = c;
-        b.kind = kind;
-        b.s = 1.0;
-        return b;
+        for (int col = 0; col < N; col++)
+            for (int r = col + 1; r < N; r++)
+                p_(r, col) = p_(col, r);
     }
-    void add_identity(int r, int c) { add_block(r, c, TransitionBlock::identity); }
-    void add_scalar(int r, int c, double s) { add_block(r, c, TransitionBlock::scalar).s = s; }
-    void add_general(int r, int c, const Mat3 &m) { add_block(r, c, TransitionBlock::general).m = m; }
-    bool first_in_row(int k) const
-    {
-        for (int j = 0; j < k; j++)
-            if (blocks_[j].row == blocks_[k].row)
-                return false;
-        return true;
-    }
+
     void add_diag(int o, double q)
     {
         for (int i = 0; i < 3; i++)
@@ -314,14 +368,24 @@ private:
     ProcessNoise noise_;
     MatN p_;
     MatN fp_, tp_;
-    std::array<TransitionBlock, 24> blocks_;
-    int nblocks_ = 0;
+    // F's blocks other than identity: p-v (dt I), v-v, v-att, v-accel bias, att-att, att-gyro bias, the bias
+    // decays (scalar), and the optional v-accel scale and att-gyro scale couplings
+    struct Transition {
+        double dt = 0.0, fa = 1.0, fg = 1.0;
+        Mat3 vv, va, vba, aa, abg, vsa, asg;
+    };
+    static constexpr int kP = 0, kV = 3, kA = 6, kBa = 9, kBg = 12, kCore = 15;
+    Transition f_;
 };
 
 }  // namespace
 
 std::unique_ptr<Ekf> ekf_create(const StateLayout &layout, const EarthModel &earth, const ProcessNoise &noise)
 {
+    // the propagation relies on the core blocks' fixed offsets
+    if (layout.at(Block::pos) != 0 || layout.at(Block::vel) != 3 || layout.at(Block::att) != 6 ||
+        layout.at(Block::accel_bias) != 9 || layout.at(Block::gyro_bias) != 12)
+        return nullptr;
     switch (layout.dim) {
     case 15: return std::make_unique<EkfImpl<15>>(layout, earth, noise);
     case 18: return std::make_unique<EkfImpl<18>>(layout, earth, noise);
