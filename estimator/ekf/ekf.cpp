@@ -4,6 +4,7 @@
 #include <Eigen/Cholesky>
 #include <cmath>
 #include <cstring>
+#include <type_traits>
 
 namespace rigsync {
 
@@ -78,7 +79,16 @@ public:
         const Vec3 v_old = x.v_m_s;
         x.v_m_s = v_old + dv_site + (earth_.g_site_m_s2 - 2.0 * w_ie.cross(v_old)) * dt;
         x.p_m += 0.5 * (v_old + x.v_m_s) * dt;
-        x.q_site_from_body = quat_exp(-w_ie * dt) * x.q_site_from_body * quat_exp(dth);
+        if (dt != cache_.dt) {
+            // what depends on dt alone (nearly every interval has the nominal one): computed once per dt
+            cache_.dt = dt;
+            cache_.q_earth = quat_exp(-w_ie * dt);
+            cache_.vv = Mat3::Identity() - 2.0 * dt * skew(w_ie);
+            cache_.aa = Mat3::Identity() - dt * skew(w_ie);
+            cache_.fa = std::exp(-dt / noise_.accel_bias_tau_s);
+            cache_.fg = std::exp(-dt / noise_.gyro_bias_tau_s);
+        }
+        x.q_site_from_body = cache_.q_earth * x.q_site_from_body * quat_exp(dth);
         x.q_site_from_body.normalize();
 
         // the transition matrix F, by named block (identity where not set)
@@ -87,12 +97,12 @@ public:
         const int iba = L.at(Block::accel_bias), ibg = L.at(Block::gyro_bias);
         Transition &f = f_;
         f.dt = dt;
-        f.vv = Mat3::Identity() - 2.0 * dt * skew(w_ie);
+        f.vv = cache_.vv;
         f.va = -skew(dv_site);
         f.vba = -c * dt;
-        f.aa = Mat3::Identity() - dt * skew(w_ie);
+        f.aa = cache_.aa;
         f.abg = -c * dt;
-        const double fa = std::exp(-dt / noise_.accel_bias_tau_s), fg = std::exp(-dt / noise_.gyro_bias_tau_s);
+        const double fa = cache_.fa, fg = cache_.fg;
         f.fa = fa;
         f.fg = fg;
         if (L.has(Block::accel_scale))
@@ -102,9 +112,8 @@ public:
 
         // F P F' block-wise: T = P F' on contiguous block columns, F P = T' (P symmetric), P = (F P) F' the same
         // way, then the upper triangle mirrored so P stays exactly symmetric
-        times_ft(fp_, p_);
-        tp_ = fp_.transpose();
-        times_ft(p_, tp_);
+        times_ft<false>(tp_, p_);
+        times_ft<true>(p_, tp_);
         mirror_upper();
         // discrete process noise on the block diagonal
         const double qv = noise_.vrw_m_s_sqrt_s * noise_.vrw_m_s_sqrt_s * dt;
@@ -268,34 +277,55 @@ private:
     {
         std::memcpy(p, &v, sizeof v);
     }
-    // rows [r, r + lanes) of dst = src F'
-    template <class V>
+    // rows [r, r + lanes) of dst = src F'; Upper: only the column blocks that reach the diagonal or beyond
+    template <class V, bool Upper>
     static void ft_rows(double *__restrict d, const double *__restrict s, int r, const Coeffs &k)
     {
+        const bool want_p = !Upper || r <= kP + 2, want_v = !Upper || r <= kV + 2, want_a = !Upper || r <= kA + 2;
+        const bool want_ba = !Upper || r <= kBa + 2;
         auto S = [&](int col) { return load<V>(s + col * N + r); };
-        auto D = [&](int col, V v) { store<V>(d + col * N + r, v); };
+        // pass 1 writes its result transposed (dst = (src F')' = F src), so pass 2 reads F P without a transpose
+        auto D = [&](int col, V v) {
+            if constexpr (Upper) {
+                store<V>(d + col * N + r, v);
+            } else if constexpr (std::is_same_v<V, double>) {
+                d[r * N + col] = v;
+            } else {
+                d[r * N + col] = v[0];
+                d[(r + 1) * N + col] = v[1];
+            }
+        };
         const V v0 = S(kV), v1 = S(kV + 1), v2 = S(kV + 2);
         const V a0 = S(kA), a1 = S(kA + 1), a2 = S(kA + 2);
         const V b0 = S(kBa), b1 = S(kBa + 1), b2 = S(kBa + 2);
         const V g0 = S(kBg), g1 = S(kBg + 1), g2 = S(kBg + 2);
-        D(kP, S(kP) + k.dt * v0);
-        D(kP + 1, S(kP + 1) + k.dt * v1);
-        D(kP + 2, S(kP + 2) + k.dt * v2);
+        if (want_p) {
+            D(kP, S(kP) + k.dt * v0);
+            D(kP + 1, S(kP + 1) + k.dt * v1);
+            D(kP + 2, S(kP + 2) + k.dt * v2);
+        }
         for (int c = 0; c < 3; c++) {
             const double *vv = k.vv + 3 * c, *va = k.va + 3 * c, *vba = k.vba + 3 * c;
             const double *aa = k.aa + 3 * c, *abg = k.abg + 3 * c;
-            D(kV + c, (v0 * vv[0] + v1 * vv[1] + v2 * vv[2]) + (a0 * va[0] + a1 * va[1] + a2 * va[2]) +
-                          (b0 * vba[0] + b1 * vba[1] + b2 * vba[2]));
-            D(kA + c, (a0 * aa[0] + a1 * aa[1] + a2 * aa[2]) + (g0 * abg[0] + g1 * abg[1] + g2 * abg[2]));
+            if (want_v)
+                D(kV + c, (v0 * vv[0] + v1 * vv[1] + v2 * vv[2]) + (a0 * va[0] + a1 * va[1] + a2 * va[2]) +
+                              (b0 * vba[0] + b1 * vba[1] + b2 * vba[2]));
+            if (want_a)
+                D(kA + c, (a0 * aa[0] + a1 * aa[1] + a2 * aa[2]) + (g0 * abg[0] + g1 * abg[1] + g2 * abg[2]));
         }
-        D(kBa, k.fa * b0);
-        D(kBa + 1, k.fa * b1);
-        D(kBa + 2, k.fa * b2);
+        if (want_ba) {
+            D(kBa, k.fa * b0);
+            D(kBa + 1, k.fa * b1);
+            D(kBa + 2, k.fa * b2);
+        }
         D(kBg, k.fg * g0);
         D(kBg + 1, k.fg * g1);
         D(kBg + 2, k.fg * g2);
     }
 
+    // !Upper: dst = (src F')' = F src (src symmetric). Upper: dst = src F', only what the upper triangle of dst
+    // needs (the lower one is mirrored from it afterwards)
+    template <bool Upper>
     void times_ft(MatN &dst, const MatN &src) const
     {
         const Transition &f = f_;
@@ -314,16 +344,26 @@ private:
         // scalar tail), column-major storage
         int r = 0;
         for (; r + 1 < N; r += 2)
-            ft_rows<V2d>(dst.data(), src.data(), r, k);
+            ft_rows<V2d, Upper>(dst.data(), src.data(), r, k);
         if (r < N)
-            ft_rows<double>(dst.data(), src.data(), r, k);
+            ft_rows<double, Upper>(dst.data(), src.data(), r, k);
         if constexpr (N > kCore) {
-            dst.template rightCols<N - kCore>() = src.template rightCols<N - kCore>();
             const int isa = layout_.at(Block::accel_scale), isg = layout_.at(Block::gyro_scale);
-            if (isa >= 0)
-                dst.template middleCols<3>(kV).noalias() += src.template middleCols<3>(isa) * f.vsa.transpose();
-            if (isg >= 0)
-                dst.template middleCols<3>(kA).noalias() += src.template middleCols<3>(isg) * f.asg.transpose();
+            if constexpr (Upper) {
+                dst.template rightCols<N - kCore>() = src.template rightCols<N - kCore>();
+                if (isa >= 0)
+                    dst.template middleCols<3>(kV).noalias() += src.template middleCols<3>(isa) * f.vsa.transpose();
+                if (isg >= 0)
+                    dst.template middleCols<3>(kA).noalias() += src.template middleCols<3>(isg) * f.asg.transpose();
+            } else {
+                dst.template bottomRows<N - kCore>() = src.template rightCols<N - kCore>().transpose();
+                if (isa >= 0)
+                    dst.template middleRows<3>(kV).noalias() +=
+                        (src.template middleCols<3>(isa) * f.vsa.transpose()).transpose();
+                if (isg >= 0)
+                    dst.template middleRows<3>(kA).noalias() +=
+                        (src.template middleCols<3>(isg) * f.asg.transpose()).transpose();
+            }
         }
     }
 
@@ -376,6 +416,11 @@ private:
     };
     static constexpr int kP = 0, kV = 3, kA = 6, kBa = 9, kBg = 12, kCore = 15;
     Transition f_;
+    struct DtCache {
+        double dt = -1.0, fa = 1.0, fg = 1.0;
+        Quat q_earth = Quat::Identity();
+        Mat3 vv = Mat3::Identity(), aa = Mat3::Identity();
+    } cache_;
 };
 
 }  // namespace

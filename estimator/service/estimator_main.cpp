@@ -92,6 +92,68 @@ int64_t monotonic_ns()
     return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
 }
 
+// imu_t at fixed offsets (its encoding has no variable-length field): the replay's hot path. Falls back to the
+// generated decoder (returns false) for anything but a well-formed message with the right fingerprint.
+namespace fast {
+uint64_t be64(const uint8_t *p)
+{
+    uint64_t v;
+    std::memcpy(&v, p, 8);
+    return __builtin_bswap64(v);
+}
+uint32_t be32(const uint8_t *p)
+{
+    uint32_t v;
+    std::memcpy(&v, p, 4);
+    return __builtin_bswap32(v);
+}
+double f64(const uint8_t *p)
+{
+    const uint64_t u = be64(p);
+    double d;
+    std::memcpy(&d, &u, 8);
+    return d;
+}
+float f32(const uint8_t *p)
+{
+    const uint32_t u = be32(p);
+    float f;
+    std::memcpy(&f, &u, 4);
+    return f;
+}
+constexpr int kHeaderBytes = 4 * 8 + 1 + 4;
+constexpr int kImuBytes = 8 + kHeaderBytes + 4 * 3 * 8 + 2 * 4 + 4 * 4;
+
+bool decode_imu(imu_t &m, const void *data, int len)
+{
+    const uint8_t *p = (const uint8_t *)data;
+    if (len < kImuBytes || (int64_t)be64(p) != imu_t::getHash())
+        return false;
+    p += 8;
+    m.header.t_ns = (int64_t)be64(p);
+    m.header.t_host_ns = (int64_t)be64(p + 8);
+    m.header.t_dev = (int64_t)be64(p + 16);
+    m.header.seq = (int64_t)be64(p + 24);
+    m.header.sync = (int8_t)p[32];
+    m.header.t_sigma_ns = f32(p + 33);
+    p += kHeaderBytes;
+    for (int i = 0; i < 3; i++) {
+        m.gyro_rad_s[i] = f64(p + 8 * i);
+        m.accel_m_s2[i] = f64(p + 24 + 8 * i);
+        m.dtheta_rad[i] = f64(p + 48 + 8 * i);
+        m.dvel_m_s[i] = f64(p + 72 + 8 * i);
+    }
+    p += 96;
+    m.temperature_c = f32(p);
+    m.aux_voltage_v = f32(p + 4);
+    m.counter = (int32_t)be32(p + 8);
+    m.startup_flags = (int32_t)be32(p + 12);
+    m.operation_flags = (int32_t)be32(p + 16);
+    m.bit_flags = (int32_t)be32(p + 20);
+    return true;
+}
+}  // namespace fast
+
 // Feeds decoded messages to the estimator and hands out the encoded outputs.
 class Runner {
 public:
@@ -106,7 +168,7 @@ public:
         header_t src{};
         if (channel == o_.imu_ch) {
             imu_t m;
-            if (m.decode(data, 0, len) < 0)
+            if (!fast::decode_imu(m, data, len) && m.decode(data, 0, len) < 0)
                 return bad();
             src = m.header;
             last_sync_ = m.header.sync;
