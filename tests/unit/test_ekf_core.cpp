@@ -264,10 +264,93 @@ static void tuning_file_errors_name_the_key()
     RS_CHECK(c.zupt_vertical_enabled);
 }
 
+// The block-wise propagation against a dense reference F P F' + Q written from the model, for every layout
+// (15 to 24 states), from a fully correlated covariance.
+static void blockwise_propagation_matches_dense_reference()
+{
+    const EarthModel e = earth_at(45.0, 200.0);
+    ProcessNoise q;
+    q.arw_rad_sqrt_s = 1e-4;
+    q.vrw_m_s_sqrt_s = 2e-3;
+    q.gyro_bias_sigma_rad_s = 5e-5;
+    q.accel_bias_sigma_m_s2 = 5e-4;
+    q.pos_rw_m_sqrt_s = 1e-3;
+    for (int opt = 0; opt < 8; opt++) {
+        const StateLayout L = StateLayout::make(opt & 1, opt & 2, opt & 4);
+        auto f = ekf_create(L, e, q);
+        RS_CHECK(f != nullptr);
+        if (!f)
+            continue;
+        const int n = L.dim;
+        // a well-conditioned correlated covariance with distinct entries
+        Eigen::MatrixXd a(n, n);
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                a(i, j) = std::sin(1.0 + 3.1 * i + 0.7 * j * j);
+        Eigen::MatrixXd p0 = 1e-2 * (a * a.transpose()) / n + 1e-3 * Eigen::MatrixXd::Identity(n, n);
+        EkfSnapshot s;
+        s.x.q_site_from_body = quat_from_ypr(0.4, 0.1, -0.2);
+        s.x.v_m_s = Vec3(1.0, -0.5, 0.2);
+        s.x.accel_bias_m_s2 = Vec3(0.01, -0.02, 0.005);
+        s.x.gyro_bias_rad_s = Vec3(1e-4, -2e-4, 5e-5);
+        s.x.accel_scale = Vec3(3e-4, -1e-4, 2e-4);
+        s.x.gyro_scale = Vec3(-2e-4, 1e-4, 4e-4);
+        s.p.setZero();
+        s.p.topLeftCorner(n, n) = p0;
+        f->restore(s);
+        ImuInterval imu;
+        imu.dt_s = kDt;
+        imu.dtheta_rad = Vec3(0.002, -0.001, 0.003);
+        imu.dvel_m_s = Vec3(0.01, 0.02, 0.049);
+        const Mat3 c = s.x.q_site_from_body.toRotationMatrix();
+        const Vec3 &w = e.omega_ie_site_rad_s;
+        const Vec3 dth = (imu.dtheta_rad - s.x.gyro_bias_rad_s * kDt).cwiseQuotient(Vec3::Ones() + s.x.gyro_scale);
+        Vec3 dv = (imu.dvel_m_s - s.x.accel_bias_m_s2 * kDt).cwiseQuotient(Vec3::Ones() + s.x.accel_scale);
+        dv += 0.5 * dth.cross(dv);
+        const Vec3 dv_site = c * dv - 0.5 * kDt * w.cross(c * dv);
+        Eigen::MatrixXd F = Eigen::MatrixXd::Identity(n, n), Q = Eigen::MatrixXd::Zero(n, n);
+        auto blk = [&](Eigen::MatrixXd &m, Block r, Block col) { return m.block<3, 3>(L.at(r), L.at(col)); };
+        const double fa = std::exp(-kDt / q.accel_bias_tau_s), fg = std::exp(-kDt / q.gyro_bias_tau_s);
+        blk(F, Block::pos, Block::vel) = Mat3::Identity() * kDt;
+        blk(F, Block::vel, Block::vel) = Mat3::Identity() - 2.0 * kDt * skew(w);
+        blk(F, Block::vel, Block::att) = -skew(dv_site);
+        blk(F, Block::vel, Block::accel_bias) = -c * kDt;
+        blk(F, Block::att, Block::att) = Mat3::Identity() - kDt * skew(w);
+        blk(F, Block::att, Block::gyro_bias) = -c * kDt;
+        blk(F, Block::accel_bias, Block::accel_bias) = Mat3::Identity() * fa;
+        blk(F, Block::gyro_bias, Block::gyro_bias) = Mat3::Identity() * fg;
+        if (L.has(Block::accel_scale))
+            blk(F, Block::vel, Block::accel_scale) = -c * dv.asDiagonal();
+        if (L.has(Block::gyro_scale))
+            blk(F, Block::att, Block::gyro_scale) = -c * dth.asDiagonal();
+        blk(Q, Block::pos, Block::pos) = Mat3::Identity() * q.pos_rw_m_sqrt_s * q.pos_rw_m_sqrt_s * kDt;
+        blk(Q, Block::vel, Block::vel) = Mat3::Identity() * q.vrw_m_s_sqrt_s * q.vrw_m_s_sqrt_s * kDt;
+        blk(Q, Block::att, Block::att) = Mat3::Identity() * q.arw_rad_sqrt_s * q.arw_rad_sqrt_s * kDt;
+        blk(Q, Block::accel_bias, Block::accel_bias) =
+            Mat3::Identity() * q.accel_bias_sigma_m_s2 * q.accel_bias_sigma_m_s2 * (1 - fa * fa);
+        blk(Q, Block::gyro_bias, Block::gyro_bias) =
+            Mat3::Identity() * q.gyro_bias_sigma_rad_s * q.gyro_bias_sigma_rad_s * (1 - fg * fg);
+        for (Block b : {Block::accel_scale, Block::gyro_scale})
+            if (L.has(b))
+                blk(Q, b, b) = Mat3::Identity() * q.scale_rw_per_sqrt_s * q.scale_rw_per_sqrt_s * kDt;
+        if (L.has(Block::cam_misalign))
+            blk(Q, Block::cam_misalign, Block::cam_misalign) =
+                Mat3::Identity() * q.misalign_rw_rad_sqrt_s * q.misalign_rw_rad_sqrt_s * kDt;
+        const Eigen::MatrixXd ref = F * p0 * F.transpose() + Q;
+        f->propagate(imu);
+        EkfSnapshot out;
+        f->save(out);
+        const Eigen::MatrixXd got = out.p.topLeftCorner(n, n);
+        RS_CHECK((got - ref).cwiseAbs().maxCoeff() <= 1e-14 * ref.cwiseAbs().maxCoeff() * n);
+        RS_CHECK((got - got.transpose()).cwiseAbs().maxCoeff() == 0.0);
+    }
+}
+
 int main()
 {
     RS_RUN(earth_model_matches_wgs84_normal_gravity);
     RS_RUN(static_perfect_imu_stays_put_and_covariance_stays_symmetric);
+    RS_RUN(blockwise_propagation_matches_dense_reference);
     RS_RUN(generic_update_is_joseph_and_names_blocks);
     RS_RUN(glrt_detects_still_and_motion);
     RS_RUN(late_fix_repropagates_to_the_same_state_as_an_on_time_fix);
