@@ -58,3 +58,12 @@ def test_rig_sim_whole_rig_locks_to_gps_and_fuses_camera_fixes(tmp_path):
     assert fix_cm < 5.0, stdout
     pose_cm = float(re.search(r"POSE: \d+ fused poses; last ([\d.]+) cm", stdout).group(1))
     assert pose_cm < 10.0, stdout
+    # the analysis teams get this log: every format exports it, nested tag detections included
+    exp = tmp_path / "export"
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "export", str(out / "rig.lcm"), "-o", str(exp),
+                        "-f", "parquet,csv,tum,mcap,rosbag2"], capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    import pyarrow.parquet as pq
+    tags = pq.read_table(exp / "parquet" / "TAGS.parquet").column("detections").to_pylist()
+    assert any(sorted(d["id"] for d in row) == [0, 1, 2, 3] for row in tags)
+    assert "detections" in open(exp / "csv" / "TAGS.csv").readline()

@@ -40,6 +40,8 @@ def _stamp(t_ns):
 
 
 def _jsonable(v):
+    if hasattr(v, "__slots__") and hasattr(v, "_get_packed_fingerprint"):
+        return {k: _jsonable(getattr(v, k)) for k in v.__slots__}    # a nested LCM struct
     if isinstance(v, (np.integer,)):
         return int(v)
     if isinstance(v, (np.floating,)):

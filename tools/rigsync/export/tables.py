@@ -87,6 +87,16 @@ def _py_to_arrow(vals):
     return None
 
 
+def _plain(x):
+    """Nested LCM structs (tag detections in tag_detections_t, ...) as plain dicts and lists, which Arrow
+    stores as structs and lists and JSON writes as objects."""
+    if hasattr(x, "__slots__") and hasattr(x, "_get_packed_fingerprint"):
+        return {k: _plain(getattr(x, k)) for k in x.__slots__}
+    if isinstance(x, (list, tuple)):
+        return [_plain(y) for y in x]
+    return x
+
+
 def _to_arrow(cols):
     arrays, names = [], []
     for k, v in cols.items():
@@ -97,7 +107,7 @@ def _to_arrow(cols):
         else:
             a = _py_to_arrow(v) if len(v) else None
             if a is None:
-                a = pa.array([list(x) if isinstance(x, (list, tuple)) else x for x in v])
+                a = pa.array([_plain(list(x)) if isinstance(x, (list, tuple)) else _plain(x) for x in v])
             arrays.append(a)
         names.append(k)
     return pa.Table.from_arrays(arrays, names=names)
@@ -165,7 +175,9 @@ class ParquetWriter:
 
 
 def _csv_cell(v):
-    if isinstance(v, (list, tuple)):
+    if isinstance(v, (list, tuple)) and any(hasattr(x, "_get_packed_fingerprint") for x in v):
+        v = json.dumps(_plain(list(v)), separators=(",", ":"))   # nested structs: one JSON cell
+    elif isinstance(v, (list, tuple)):
         return '"' + ";".join(str(x) for x in v) + '"'
     if v is None:
         return ""
