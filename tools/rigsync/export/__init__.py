@@ -79,6 +79,19 @@ def _pass_time_models(log, ctx, refit_types, progress, index=None):
     return rd.report
 
 
+# why a type keeps its online times (recorded in the manifest)
+NO_REFIT_REASON = {
+    "image_t": "frame times are kept as stamped online: the camera service fits its clock on latched counter "
+               "readings that the log does not hold (without a latch, on the frames; not re-fitted yet)",
+    "tag_detections_t": "copies its frame's time (the CAMERA channel)",
+    "camera_fix_t": "copies its frame's time (the CAMERA channel)",
+    "pose_t": "stamped with the IMU sample it was propagated to",
+    "innovation_t": "stamped with its measurement's time",
+    "pps_t": "the edges are the host->GPS re-fit's input, not a device clock",
+    "health_t": "a service's status, not a sample",
+}
+
+
 def export(log, out, formats, refit=True, progress=False, options=None, channels=None):
     """Writes the log in every format asked into out/<format>/; returns the manifest dict."""
     if not os.path.isfile(log):
@@ -134,7 +147,8 @@ def _export(log, out, formats, refit, progress, channels, ctx, index):
         "channels": {ch: {"type": ctx.channel_types[ch], "messages": counts[ch], "t_ns_refitted": refitted[ch],
                           "t_ns_online_only": counts[ch] - refitted[ch],
                           "clock_refit": ctx.refits[ch].stats if ch in ctx.refits else
-                          {"refit": False, "reason": "no device clock model for this type"}}
+                          {"refit": False, "reason": NO_REFIT_REASON.get(ctx.channel_types[ch],
+                                                                         "no device clock model for this type")}}
                      for ch in counts},
         "pps_refit": ctx.pps.stats if ctx.pps is not None else None,
         "reader": rd.report.as_dict(),
