@@ -323,10 +323,16 @@ int rs_unwrap_update(rs_unwrap_t *u, uint64_t raw, int64_t t_host_ns, int64_t *o
     if (nwrap < 0)
         nwrap = 0;
     int64_t step = delta + (int64_t)nwrap * modulus;
-    /* host arrival jitter (tens of ms) and clock skew (well under 0.1 %) bound the mismatch */
-    double tol = u->tolerance_ticks >= 0 ? (double)u->tolerance_ticks
-                                         : 8.0 + 50e6 / (double)u->tick_ns + 1e-3 * expected;
-    int reset = fabs((double)step - expected) > tol;
+    /*
+     * The counter may not run ahead of the host clock by more than arrival jitter (tens of ms) and skew
+     * allow; it may fall behind by a host stall (samples buffered while the reader was not scheduled, seconds
+     * at worst), which is no device reset.
+     */
+    double tol_ahead = u->tolerance_ticks >= 0 ? (double)u->tolerance_ticks
+                                               : 8.0 + 50e6 / (double)u->tick_ns + 1e-3 * expected;
+    double tol_behind = u->tolerance_ticks >= 0 ? (double)u->tolerance_ticks
+                                                : 8.0 + 2e9 / (double)u->tick_ns + 1e-2 * expected;
+    int reset = (double)step - expected > tol_ahead || expected - (double)step > tol_behind;
     if (reset) {
         /* continue from the host prediction so t_dev stays monotonic */
         step = (int64_t)llround(expected);

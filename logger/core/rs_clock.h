@@ -81,7 +81,8 @@ typedef struct rs_unwrap {
     uint64_t last_raw;
     int64_t last_unwrapped;
     int64_t last_host_ns;
-    int64_t tolerance_ticks;  /* allowed mismatch between counter and host, ticks (-1: 8 + 50 ms + 0.1 % of elapsed) */
+    int64_t tolerance_ticks;  /* allowed mismatch between counter and host, ticks (-1: counter ahead 8 + 50 ms + 0.1 %,
+                                 behind, as after a host stall, 8 + 2 s + 1 % of the elapsed time) */
 } rs_unwrap_t;
 
 void rs_unwrap_init(rs_unwrap_t *u, int bits, int64_t tick_ns);

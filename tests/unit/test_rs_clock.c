@@ -142,6 +142,24 @@ static void rs_unwrap_reports_device_reset_and_stays_monotonic(void)
     RS_CHECK(r == 0 && out == after + 1);
 }
 
+static void rs_unwrap_takes_a_host_stall_for_no_reset(void)
+{
+    /* the reader is not scheduled for 300 ms: the next frame (counter + 1) arrives 60 ticks of host time later */
+    rs_unwrap_t u;
+    rs_unwrap_init(&u, 16, TICK_NS);
+    int64_t out;
+    for (int k = 0; k < 100; k++)
+        RS_CHECK(rs_unwrap_update(&u, (uint16_t)k, (int64_t)k * TICK_NS, &out) == 0);
+    int r = rs_unwrap_update(&u, 100, 99 * TICK_NS + 300000000LL, &out);
+    RS_CHECK(r == 0);
+    RS_CHECK(out == 100);
+    /* the buffered frames follow in a burst */
+    for (int k = 101; k < 160; k++) {
+        r = rs_unwrap_update(&u, (uint16_t)k, 99 * TICK_NS + 300000000LL + (k - 100) * 1000, &out);
+        RS_CHECK(r == 0 && out == k);
+    }
+}
+
 static void rs_clock_relearns_after_device_reset(void)
 {
     /* the service resets the clock when the unwrapper says so; a jump backwards is also caught here */
@@ -197,6 +215,7 @@ int main(void)
     RS_RUN(rs_unwrap_extends_16bit_counter_through_wraps);
     RS_RUN(rs_unwrap_counts_wraps_across_a_long_gap);
     RS_RUN(rs_unwrap_reports_device_reset_and_stays_monotonic);
+    RS_RUN(rs_unwrap_takes_a_host_stall_for_no_reset);
     RS_RUN(rs_clock_relearns_after_device_reset);
     RS_RUN(rs_clock_resumes_after_long_gap);
     RS_DONE();
