@@ -10,7 +10,6 @@ import time
 
 import lcm
 
-import rigsync
 from rigsync import paths
 from rigsync.procs import stop_process, wait_path  # noqa: F401 (tests import wait_path from here)
 

@@ -1,10 +1,8 @@
 """Integration: DMU-11 simulator -> pty -> rigsync-dmu11 (real libserialport) -> LCM udpm loopback -> subscribers."""
 import math
-import os
 import time
 
 import lcm
-import pytest
 
 import rigsync
 from rigsync import paths

@@ -1,5 +1,4 @@
 """`rigsync sim`, the main job behind `make demo`: the whole rig through the real services, end to end."""
-import os
 import re
 import subprocess
 import sys
@@ -7,8 +6,7 @@ import sys
 import lcm
 import pytest
 
-import rigsync
-from rigsync import netns, paths
+from rigsync import netns
 
 
 def run_sim(tmp_path, sensors, duration, port):
