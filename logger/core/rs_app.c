@@ -1,8 +1,12 @@
 /* rs_app: signals, sd_notify and the health tick shared by every service's main loop. */
 #include "rs_app.h"
 
+#include <errno.h>
+#include <fcntl.h>
 #include <signal.h>
+#include <stdio.h>
 #include <string.h>
+#include <unistd.h>
 
 #ifdef RS_HAVE_SYSTEMD
 #include <systemd/sd-daemon.h>
@@ -49,4 +53,46 @@ int rs_app_health_due(int64_t *next_ns, int64_t now_ns)
     if (*next_ns < now_ns)
         *next_ns = now_ns + 1000000000LL;
     return 1;
+}
+
+/*
+ * A PM QoS request (Documentation/power/pm_qos_interface.rst): while the file stays open, the kernel keeps
+ * every CPU out of idle states whose exit latency exceeds the value written. A sleeping CPU that must be
+ * woken for a serial byte costs tens of microseconds (an IPI, and in a VM a trip through the hypervisor);
+ * that wake-up lands in every timestamp's transport delay, so the passive sync's lower envelope is only
+ * as good as the fastest wake-ups it sees. The price is power: idle CPUs poll instead of sleeping.
+ */
+static int rs_app_qos_fd = -1;
+
+int rs_app_cpu_latency(const char *path, int32_t max_us, char *err, size_t errlen)
+{
+    if (!path)
+        path = RS_APP_CPU_LATENCY_PATH;
+    if (max_us < 0) {
+        snprintf(err, errlen, "cpu latency: %d us is negative", (int)max_us);
+        return -1;
+    }
+    int fd = open(path, O_WRONLY | O_CLOEXEC);
+    if (fd < 0) {
+        snprintf(err, errlen, "cpu latency: cannot open %s: %s%s", path, strerror(errno),
+                 errno == EACCES || errno == EPERM ? " (it needs root, or a udev rule granting the service's group write access)" : "");
+        return -1;
+    }
+    ssize_t n = write(fd, &max_us, sizeof(max_us));
+    if (n != (ssize_t)sizeof(max_us)) {
+        snprintf(err, errlen, "cpu latency: writing %s: %s", path, n < 0 ? strerror(errno) : "short write");
+        close(fd);
+        return -1;
+    }
+    if (rs_app_qos_fd >= 0)
+        close(rs_app_qos_fd);     /* the new request replaces the old one */
+    rs_app_qos_fd = fd;
+    return 0;
+}
+
+void rs_app_cpu_latency_release(void)
+{
+    if (rs_app_qos_fd >= 0)
+        close(rs_app_qos_fd);
+    rs_app_qos_fd = -1;
 }

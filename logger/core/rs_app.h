@@ -2,6 +2,7 @@
 #ifndef RS_APP_H
 #define RS_APP_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 #ifdef __cplusplus
@@ -20,6 +21,15 @@ void rs_app_notify(const char *state);
  * a second; after a stall it restarts from now rather than firing a burst.
  */
 int rs_app_health_due(int64_t *next_ns, int64_t now_ns);
+
+/*
+ * Low-latency wake-ups: asks the kernel (PM QoS, /dev/cpu_dma_latency) to keep CPU idle-exit latency at or
+ * below max_us for as long as the process runs (0: idle CPUs poll). The serial services take it as
+ * --cpu-latency-us. path NULL means the real device; tests pass a file. Returns 0, or -1 with err filled.
+ */
+#define RS_APP_CPU_LATENCY_PATH "/dev/cpu_dma_latency"
+int  rs_app_cpu_latency(const char *path, int32_t max_us, char *err, size_t errlen);
+void rs_app_cpu_latency_release(void);
 
 #ifdef __cplusplus
 }

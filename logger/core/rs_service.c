@@ -31,6 +31,7 @@ struct rs_service {
     const char *channel;
     rs_input_spec_t spec;
     int64_t latency_ns;
+    int32_t cpu_latency_us;  /* PM QoS request, us; -1: none */
     lcm_t *lcm;
     rs_input_t *input;
     int ever_opened;
@@ -173,6 +174,8 @@ static void usage(const rs_driver_t *d, FILE *f)
     fprintf(f, "  --lcm URL          LCM provider (default %s)\n", RS_DEFAULT_LCM);
     fprintf(f, "  --channel NAME     data channel (default %s); health goes on HEALTH\n", d->default_channel);
     fprintf(f, "  --latency-us N     fixed device latency to take off every stamp, us (default 0)\n");
+    fprintf(f, "  --cpu-latency-us N hold a PM QoS request (/dev/cpu_dma_latency, root) keeping CPU wake-up\n"
+               "                     latency <= N us while running: sharper stamps, more power (default: none)\n");
     for (const rs_option_t *o = d->options; o && o->name; o++) {
         char left[64];
         snprintf(left, sizeof(left), "--%s%s%s", o->name, o->arg ? " " : "", o->arg ? o->arg : "");
@@ -184,7 +187,7 @@ static void usage(const rs_driver_t *d, FILE *f)
 static int parse_args(rs_service_t *svc, int argc, char **argv)
 {
     const rs_driver_t *d = svc->drv;
-    enum { O_PORT = 1000, O_BAUD, O_UDP, O_TCP, O_LCM, O_CHANNEL, O_LATENCY, O_HELP, O_VERSION, O_DRIVER };
+    enum { O_PORT = 1000, O_BAUD, O_UDP, O_TCP, O_LCM, O_CHANNEL, O_LATENCY, O_CPU_LATENCY, O_HELP, O_VERSION, O_DRIVER };
     struct option opts[64];
     int n = 0;
     opts[n++] = (struct option){"port", required_argument, NULL, O_PORT};
@@ -194,6 +197,7 @@ static int parse_args(rs_service_t *svc, int argc, char **argv)
     opts[n++] = (struct option){"lcm", required_argument, NULL, O_LCM};
     opts[n++] = (struct option){"channel", required_argument, NULL, O_CHANNEL};
     opts[n++] = (struct option){"latency-us", required_argument, NULL, O_LATENCY};
+    opts[n++] = (struct option){"cpu-latency-us", required_argument, NULL, O_CPU_LATENCY};
     opts[n++] = (struct option){"help", no_argument, NULL, O_HELP};
     opts[n++] = (struct option){"version", no_argument, NULL, O_VERSION};
     int first_driver = n;
@@ -233,6 +237,16 @@ static int parse_args(rs_service_t *svc, int argc, char **argv)
                 return 2;
             }
             svc->latency_ns = (int64_t)(us * 1000.0);
+            break;
+        }
+        case O_CPU_LATENCY: {
+            long us = strtol(optarg, &end, 10);
+            if (!*optarg || *end || us < 0 || us > 1000000) {
+                fprintf(stderr, "rigsync-%s: --cpu-latency-us: '%s' is not a latency in us (0..1000000)\n", d->name,
+                        optarg);
+                return 2;
+            }
+            svc->cpu_latency_us = (int32_t)us;
             break;
         }
         case 'h':
@@ -300,10 +314,19 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
     svc->channel = driver->default_channel;
     svc->spec.baud = driver->default_baud;
     svc->state = driver->state_size ? calloc(1, driver->state_size) : NULL;
+    svc->cpu_latency_us = -1;
 
     int rc = parse_args(svc, argc, argv);
     if (rc)
         return rc == 1 ? 0 : 2;
+
+    if (svc->cpu_latency_us >= 0) {
+        char qerr[256];
+        if (rs_app_cpu_latency(NULL, svc->cpu_latency_us, qerr, sizeof(qerr)) == 0)
+            rs_log_info("holding CPU wake-up latency at <= %d us (PM QoS)", (int)svc->cpu_latency_us);
+        else
+            rs_log_warn("%s; stamps carry the CPUs' idle wake-up time", qerr);
+    }
 
     rs_clock_config_t ccfg = rs_clock_config_default(driver->tick_ns);
     svc->clock = rs_clock_new(&ccfg);

@@ -51,3 +51,22 @@ def pty_floor_ns(n=200, period_s=0.003):
     if not lat:
         raise RuntimeError("pty probe: nothing came back")
     return min(lat)
+
+
+CPU_LATENCY_PATH = "/dev/cpu_dma_latency"
+
+
+def hold_cpu_latency(max_us=0, path=CPU_LATENCY_PATH):
+    """Holds a PM QoS CPU wake-up latency request (as the services' --cpu-latency-us does) for as long as the
+    returned descriptor stays open, so that a probe sees the transport the services will see. None when this
+    process may not (not root, no PM QoS)."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        os.write(fd, struct.pack("<i", int(max_us)))
+    except OSError:
+        os.close(fd)
+        return None
+    return fd

@@ -33,7 +33,7 @@ class Rig:
     """Starts simulators and services for the sensors asked for; records everything with lcm-logger."""
 
     def __init__(self, out_dir, url=DEFAULT_URL, sensors=("dmu11",), seed=0, drift_ppm=35.0, quiet=False,
-                 realtime=False, calibrate_latency=True):
+                 realtime=False, calibrate_latency=True, low_latency=True):
         self.out = out_dir
         self.url = url
         self.sensors = sensors
@@ -51,6 +51,10 @@ class Rig:
         self.camera_fps = 1.0
         self.calibrate_latency = calibrate_latency
         self.latency_us = 0.0
+        # the serial services hold CPU wake-ups at 0 us (PM QoS) as the appliance's units ask; the rig holds the
+        # same request for itself, so the latency probe measures the transport the services will see
+        self.low_latency = low_latency
+        self.qos_fd = None
 
     def say(self, msg):
         if not self.quiet:
@@ -97,6 +101,14 @@ class Rig:
                                  "--lcm", self.url], True), link)
         if "camera" in self.sensors:
             self._prepare_scene()
+        serial_opts = []
+        if self.low_latency and ("dmu11" in self.sensors or "rovins" in self.sensors):
+            from .ptyprobe import hold_cpu_latency
+            self.qos_fd = hold_cpu_latency(0)
+            if self.qos_fd is not None:
+                serial_opts = ["--cpu-latency-us", "0"]
+            else:
+                self.say("rig: no PM QoS here (needs root): CPU wake-ups stay slow and so do the serial stamps")
         if ("dmu11" in self.sensors or "rovins" in self.sensors) and self.calibrate_latency:
             from .ptyprobe import pty_floor_ns
             self.latency_us = pty_floor_ns() / 1e3
@@ -113,13 +125,13 @@ class Rig:
                  + (["--attitude", ",".join(repr(float(v)) for v in self.scene_truth["q_site_from_body"]),
                      "--lat", str(self.origin[0])] if self.scene_truth else []), False),
                 ("rigsync-dmu11", [paths.service("rigsync-dmu11"), "--port", link, "--lcm", self.url,
-                                   "--latency-us", f"{self.latency_us:.1f}"], True), link)
+                                   "--latency-us", f"{self.latency_us:.1f}", *serial_opts], True), link)
         if "rovins" in self.sensors:
             from . import rovins
             sim, svc, link, truth = rovins.rig_commands(self.out, duration_s, t_start, paths.service("rigsync-rovins"),
                                                         self.url, seed=self.seed)
             self.truth["INS"] = truth
-            self._sim_and_service(sim, svc, link)
+            self._sim_and_service(sim, (svc[0], svc[1] + serial_opts, svc[2]), link)
         if "camera" in self.sensors:
             from . import camera as simcam
             self.truth["CAMERA"] = os.path.join(self.out, "camera-truth.csv")
@@ -179,6 +191,9 @@ class Rig:
         for p in self.procs:
             if p.name == "lcm-logger":
                 p.stop()
+        if self.qos_fd is not None:
+            os.close(self.qos_fd)
+            self.qos_fd = None
 
 
 CHANNEL_TYPES = {"IMU": "imu_t", "INS": "ins_t", "PPS": "pps_t", "HEALTH": "health_t", "CAMERA": "image_t",
