@@ -103,6 +103,11 @@ def test_pps_service_labels_every_edge_right_and_locks(tmp_path):
 def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
     """The IMU's t_ns against the true GPS instant of every sample, split into the PPS mapping (this area: within
     2 us p99 this soon after the lock) and the device->host passive sync under it (rs_clock), which dominates."""
+    from rigsync.sim.ptyprobe import hold_cpu_latency, pty_floor_ns
+    # as on the appliance: the serial service holds CPU wake-ups at 0 us (PM QoS) and knows its transport's
+    # fixed latency (here the pty's delivery floor, probed under the same request)
+    qos = hold_cpu_latency(0)
+    floor_us = pty_floor_ns() / 1e3
     col = Collector(URL, {"PPS": rigsync.pps_t, "IMU": rigsync.imu_t})
     duration = 40
     warmup_s = 15  # the PPS lock and the device->host envelope form first
@@ -119,7 +124,8 @@ def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
                      log=str(tmp_path / "dmu11_sim.log"))
         procs.append(dsim)
         assert wait_path(link), "DMU-11 simulator did not create its pty link"
-        dsvc = start([paths.service("rigsync-dmu11"), "--port", link, "--lcm", URL],
+        dsvc = start([paths.service("rigsync-dmu11"), "--port", link, "--lcm", URL, "--latency-us", f"{floor_us:.1f}"]
+                     + (["--cpu-latency-us", "0"] if qos is not None else []),
                      log=str(tmp_path / "dmu11_service.log"), preload_shim=True)
         procs.append(dsvc)
         dsim.wait(timeout=duration + 30)
@@ -130,6 +136,8 @@ def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
         for p in procs:
             stop(p, timeout=3)
         col.close()
+        if qos is not None:
+            os.close(qos)
     model, _ = pps_sim.load_truth(truth_path)
     truth = read_truth(imu_truth)
     imu = col.get("IMU")
@@ -171,6 +179,8 @@ def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
     # the first tens of seconds after the lock fit few edges (1 us jitter each); the 1 us p99 over long runs is
     # pinned down by tests/unit/test_rs_timebase.c
     assert mp99 < 2.0, f"PPS mapping p99 {mp99:.2f} us"
-    # end to end: the device->host envelope sits on the pty's delivery floor (tens of us on a loaded machine);
-    # a one-second mislabel or a FREE stamp would be off by ms to s
-    assert p99 < 200.0, f"p99 {p99:.1f} us"
+    print(f"  pty floor probed {floor_us:.1f} us, PM QoS {'held' if qos is not None else 'not available'}")
+    # end to end: the issue's bound. Without the PM QoS request (not root) the pty's delivery floor wanders by
+    # tens of us with the CPUs' idle states and only a one-second mislabel or a FREE stamp is ruled out
+    bound = 20.0 if qos is not None else 200.0
+    assert p99 < bound, f"p99 {p99:.1f} us"
