@@ -8,8 +8,9 @@ import time
 import tty
 
 
-def pty_floor_ns(n=200, period_s=0.003):
-    """Lowest write->read latency over n probes, ns (a forked reader, so the two sides do not share a GIL)."""
+def pty_floor_ns(n=1000, period_s=0.001):
+    """Lowest write->read latency over n probes, ns (a forked reader, so the two sides do not share a GIL).
+    A thousand probes over a second: the lowest of fewer wanders by several us with the load."""
     master, slave = os.openpty()
     tty.setraw(slave)
     r, w = os.pipe()
