@@ -1,8 +1,9 @@
-/* camera_frames: frame-id gap counting, trigger matching and Mono12Packed unpacking for rigsync-camera. */
+/* camera_frames: frame-id gap counting, trigger matching, PTP time and Mono12Packed unpacking for rigsync-camera. */
 #include "camera_frames.h"
 
 #include <stddef.h>
 #include <string.h>
+#include <strings.h>
 
 void camera_frame_ids_reset(camera_frame_ids_t *f)
 {
@@ -77,4 +78,22 @@ size_t camera_unpack_mono12packed(const uint8_t *in, size_t in_len, uint16_t *ou
             out[n++] = (uint16_t)((b2 << 4) | (b1 >> 4));
     }
     return n;
+}
+
+int64_t camera_ptp_to_gps_ns(int64_t t_ptp_ns, int timescale)
+{
+    return timescale == CAMERA_PTP_GPS ? t_ptp_ns : t_ptp_ns - CAMERA_PTP_TAI_MINUS_GPS_NS;
+}
+
+int camera_ptp_status_is_slave(const char *status)
+{
+    return status && strcasecmp(status, "Slave") == 0;
+}
+
+int camera_ptp_frame_in_slave_run(int slave_now, int64_t slave_since_ns, int64_t t_arrival_host_ns,
+                                  int64_t exposure_ns, int64_t guard_ns)
+{
+    if (!slave_now || slave_since_ns <= 0)
+        return 0;
+    return t_arrival_host_ns - exposure_ns - guard_ns >= slave_since_ns;
 }

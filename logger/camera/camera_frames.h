@@ -48,6 +48,40 @@ void camera_triggers_add(camera_triggers_t *t, const camera_trigger_t *trig);
 int camera_triggers_match(const camera_triggers_t *t, int64_t t_exposure_start_ns, int64_t tolerance_ns,
                           camera_trigger_t *out);
 
+/*
+ * PTP (IEEE 1588). A PTP slave camera stamps its frames on its master's
+ * timescale. PTP's own timescale is TAI, counted from the PTP epoch
+ * (1970-01-01 00:00:00 TAI), and GPS time runs 19 s behind TAI, counted from
+ * the GPS epoch (1980-01-06 00:00:00 UTC = 315964800 s of Unix time, when
+ * TAI - UTC was 19 s). So GPS ns = PTP ns - (315964800 + 19) s. A master run
+ * on an arbitrary (ARB) timescale set to GPS time needs no conversion.
+ */
+enum { CAMERA_PTP_TAI = 0, CAMERA_PTP_GPS = 1 };
+#define CAMERA_PTP_TAI_MINUS_GPS_NS ((315964800LL + 19LL) * 1000000000LL)
+
+/* camera timestamp in ns on the master's timescale -> GPS ns since the GPS epoch */
+int64_t camera_ptp_to_gps_ns(int64_t t_ptp_ns, int timescale);
+
+/*
+ * Classifies a PTP status as the camera reports it (SFNC PtpStatus,
+ * GevIEEE1588Status, Allied Vision PtpStatus; case-insensitive): 1 for a
+ * locked slave ("Slave"), 0 for anything else (Master, Listening,
+ * Uncalibrated, Passive, PreMaster, Disabled, Off, Initializing, Faulty,
+ * Error, unknown, NULL).
+ */
+int camera_ptp_status_is_slave(const char *status);
+
+/*
+ * Whether a frame may take its PTP time: the camera was a slave at every
+ * status poll since slave_since_ns (host time of the first poll of the
+ * current run of Slave readings, 0 when the last poll was not Slave) and at
+ * the poll that follows the frame's arrival (slave_now). A frame counts as
+ * exposed inside the run when its first packet arrived (t_arrival_host_ns) at
+ * least exposure_ns + guard_ns after the run's first Slave reading. 1: PTP.
+ */
+int camera_ptp_frame_in_slave_run(int slave_now, int64_t slave_since_ns, int64_t t_arrival_host_ns,
+                                  int64_t exposure_ns, int64_t guard_ns);
+
 /* Mono12Packed (GigE Vision: 2 pixels in 3 bytes) -> 16-bit values; returns pixels written */
 size_t camera_unpack_mono12packed(const uint8_t *in, size_t in_len, uint16_t *out, size_t npix);
 

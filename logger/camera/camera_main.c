@@ -15,7 +15,20 @@
  *   t_ns       MIDDLE of exposure on the rig time base, from, in this order:
  *              1. the sync board's trigger time of this frame (TRIGGER, matched
  *                 to the frame by time; the frame gets its trigger_seq),
- *              2. (PTP: not implemented, the rig has no PTP master yet),
+ *              2. PTP: while the camera is an IEEE 1588 slave of a master on the
+ *                 rig time base (ptp4l on the host, its clock disciplined by the
+ *                 PPS: README.md here), its timestamp is on the master's
+ *                 timescale, TAI: t_ns = t_dev - (315964800 + 19) s + exposure / 2
+ *                 (GPS = TAI - 19 s, from the GPS epoch; --ptp-timescale gps for
+ *                 a master whose ARB timescale is GPS time already), sync LOCKED.
+ *                 The PTP status is polled off the frame path (PtpDataSetLatch +
+ *                 PtpStatus + PtpOffsetFromMaster, or the older GevIEEE1588*
+ *                 names; --ptp-poll-ms). A frame takes its PTP time only when
+ *                 the camera read Slave at every poll from before its exposure
+ *                 up to the first poll after its arrival: such frames wait for
+ *                 that poll (one poll period at most); any other frame, e.g.
+ *                 while the master is lost, is stamped by 3 and says so
+ *                 (image_t.time_source), never with a PTP time it may not have,
  *              3. passive sync of the camera clock to the host, then host -> GPS
  *                 by rs_timebase. Where the camera can latch its counter
  *                 (GevTimestampControlLatch + GevTimestampValue, or SFNC
@@ -80,7 +93,28 @@ typedef struct cam_config {
     int64_t trigger_tolerance_ns;
     int64_t trigger_wait_ns;   /* how long a frame waits for its trigger report */
     int packet_socket;         /* use Aravis' packet-socket receiver (less CPU, later system timestamps) */
+    int ptp_mode;              /* CAM_PTP_OFF, _AUTO, _REQUIRE */
+    int ptp_timescale;         /* CAMERA_PTP_TAI (PTP's own) or CAMERA_PTP_GPS (a master on an ARB GPS timescale) */
+    int64_t ptp_poll_ns;       /* period of the PTP status poll */
+    int64_t ptp_guard_ns;      /* a frame's exposure must start this long after the first Slave reading */
 } cam_config_t;
+
+enum { CAM_PTP_OFF = 0, CAM_PTP_AUTO = 1, CAM_PTP_REQUIRE = 2 };
+#define CAM_PENDING_MAX 8
+#define CAM_PTP_SIGMA_FLOOR_NS 500.0  /* stated 1-sigma of a PTP time at least (the master's own PPS discipline) */
+
+/* a frame waiting for the PTP status poll that follows its arrival (it holds its Aravis buffer) */
+typedef struct cam_pending {
+    ArvBuffer *buf;
+    rigsync_image_t m;         /* complete but for seq; times from the trigger or the passive sync */
+    int w, h;
+    ArvPixelFormat pf;
+    char pfname[32];
+    int ptp_candidate;         /* 0: m's times are final (trigger, or no PTP slave when it arrived) */
+    int64_t t_ptp_ns;          /* middle of exposure from the camera's PTP timestamp, GPS ns */
+    int64_t t_host_ns;         /* arrival of its first packet, host CLOCK_MONOTONIC */
+    int64_t exposure_ns;
+} cam_pending_t;
 
 typedef struct cam_totals {
     /* stream counters of earlier connections (Aravis' restart with each stream) */
@@ -132,6 +166,22 @@ typedef struct cam {
     size_t png_cap;
     uint16_t *unpack_buf;
     size_t unpack_cap;
+    /* PTP (IEEE 1588): feature names on this camera, NULL where it has none */
+    const char *ptp_status_feature;
+    const char *ptp_latch_feature;
+    const char *ptp_offset_feature;
+    int ptp_slave;             /* the last poll read Slave */
+    int64_t ptp_slave_since_ns;/* host time of the first Slave reading of the current run, 0: not a slave */
+    int64_t ptp_next_poll_ns;
+    int64_t ptp_offset_ns;     /* last PtpOffsetFromMaster, ns */
+    int ptp_offset_valid;
+    char ptp_status[32];       /* last status read, "" before any */
+    int64_t ptp_frames;        /* frames stamped with their PTP time */
+    int64_t ptp_fallback_frames; /* frames stamped by passive sync while PTP is on but the camera no slave */
+    int64_t ptp_losses;        /* Slave -> not Slave transitions */
+    int64_t ptp_poll_errors;
+    cam_pending_t pending[CAM_PENDING_MAX];
+    int n_pending;
     char status[200];
 } cam_t;
 
@@ -206,8 +256,12 @@ static int64_t totals_get(const cam_t *c, const char *name)
     return 0;
 }
 
+static void cam_pending_resolve(cam_t *c, int slave_now);
+
 static void cam_close(cam_t *c)
 {
+    /* frames waiting for a PTP poll: there will be none, so they go out with their passive-sync times */
+    cam_pending_resolve(c, 0);
     if (c->stream || c->camera)
         totals_read(c);
     totals_fold(c);
@@ -248,6 +302,139 @@ static void cam_read_exposure_gain(cam_t *c)
             c->gain_db = g;
         g_clear_error(&err);
     }
+}
+
+/* ---- PTP (IEEE 1588) ---- */
+
+static const char *cam_first_feature(cam_t *c, const char *const *names, size_t n)
+{
+    for (size_t i = 0; i < n; i++)
+        if (arv_camera_is_feature_available(c->camera, names[i], NULL))
+            return names[i];
+    return NULL;
+}
+
+/*
+ * Finds the camera's PTP features (names differ between models, as in Aravis' camera layer: SFNC PtpEnable,
+ * PtpStatus, PtpDataSetLatch, PtpOffsetFromMaster; GigE Vision 1.2 / older Basler GevIEEE1588,
+ * GevIEEE1588Status, GevIEEE1588DataSetLatch, GevIEEE1588OffsetFromMaster; Allied Vision PtpMode
+ * Off/Slave/Master/Auto with PtpStatus) and turns PTP on as a slave. 0 ok (with or without PTP), -2 when
+ * --ptp require cannot be met.
+ */
+static int cam_ptp_setup(cam_t *c)
+{
+    static const char *const status_names[] = {"PtpStatus", "GevIEEE1588Status"};
+    static const char *const latch_names[] = {"PtpDataSetLatch", "GevIEEE1588DataSetLatch"};
+    static const char *const offset_names[] = {"PtpOffsetFromMaster", "GevIEEE1588OffsetFromMaster"};
+    c->ptp_status_feature = c->ptp_latch_feature = c->ptp_offset_feature = NULL;
+    c->ptp_slave = 0;
+    c->ptp_slave_since_ns = 0;
+    c->ptp_offset_valid = 0;
+    c->ptp_status[0] = 0;
+    c->ptp_next_poll_ns = 0;
+    if (c->cfg.ptp_mode == CAM_PTP_OFF)
+        return 0;
+    const char *status = cam_first_feature(c, status_names, 2);
+    if (!status) {
+        if (c->cfg.ptp_mode == CAM_PTP_REQUIRE) {
+            rs_log_error("camera %s: --ptp require: the camera has no PTP features (PtpStatus, GevIEEE1588Status)",
+                         c->device_id);
+            return -2;
+        }
+        rs_log_info("camera %s has no PTP features: frames are timed by passive sync", c->device_id);
+        return 0;
+    }
+    GError *err = NULL;
+    const char *how = NULL;
+    if (arv_camera_is_feature_available(c->camera, "PtpMode", NULL)) {
+        /* Allied Vision: slave only, the camera must never become the rig's master */
+        arv_camera_set_string(c->camera, "PtpMode", "Slave", &err);
+        how = "PtpMode=Slave";
+    } else if (arv_camera_is_feature_available(c->camera, "PtpEnable", NULL)) {
+        arv_camera_set_boolean(c->camera, "PtpEnable", TRUE, &err);
+        how = "PtpEnable=true";
+    } else if (arv_camera_is_feature_available(c->camera, "GevIEEE1588", NULL)) {
+        arv_camera_set_boolean(c->camera, "GevIEEE1588", TRUE, &err);
+        how = "GevIEEE1588=true";
+    }
+    if (err || !how) {
+        const char *why = err ? err->message : "no PtpMode, PtpEnable or GevIEEE1588 feature";
+        if (c->cfg.ptp_mode == CAM_PTP_REQUIRE) {
+            rs_log_error("camera %s: --ptp require: cannot turn PTP on: %s", c->device_id, why);
+            g_clear_error(&err);
+            return -2;
+        }
+        rs_log_warn("camera %s: cannot turn PTP on (%s); using it if the camera is a slave anyway", c->device_id, why);
+        g_clear_error(&err);
+    }
+    c->ptp_status_feature = status;
+    c->ptp_latch_feature = cam_first_feature(c, latch_names, 2);
+    c->ptp_offset_feature = cam_first_feature(c, offset_names, 2);
+    if (c->tick_hz != 1e9)
+        rs_log_warn("camera %s: timestamp ticks at %.0f Hz, not the 1 GHz of PTP cameras (scaled to ns anyway)",
+                    c->device_id, c->tick_hz);
+    rs_log_info("camera %s: PTP on (%s), status from %s%s%s, polled every %lld ms; frames take the PTP time (%s -> GPS)"
+                " while it is a slave", c->device_id, how ? how : "as the camera was", status,
+                c->ptp_latch_feature ? " after " : "", c->ptp_latch_feature ? c->ptp_latch_feature : "",
+                (long long)(c->cfg.ptp_poll_ns / 1000000), c->cfg.ptp_timescale == CAMERA_PTP_GPS ? "GPS" : "TAI");
+    return 0;
+}
+
+/*
+ * Reads the PTP status (and offset from master) now, off the frame path. Every frame waiting for this poll
+ * arrived before it started: it is resolved to PTP or passive time here.
+ */
+static void cam_ptp_poll(cam_t *c)
+{
+    if (!c->camera || !c->ptp_status_feature)
+        return;
+    GError *err = NULL;
+    if (c->ptp_latch_feature)  /* SFNC: status and offset are read from the data set latched by this command */
+        arv_camera_execute_command(c->camera, c->ptp_latch_feature, &err);
+    const char *st = err ? NULL : arv_camera_get_string(c->camera, c->ptp_status_feature, &err);
+    int slave = !err && camera_ptp_status_is_slave(st);
+    if (!err)
+        snprintf(c->ptp_status, sizeof(c->ptp_status), "%s", st ? st : "?");
+    int64_t t_read = rs_time_monotonic_ns();
+    if (err) {
+        if (c->ptp_poll_errors++ == 0 || c->ptp_slave)
+            rs_log_warn("camera %s: reading %s: %s (counted as no PTP slave)", c->device_id, c->ptp_status_feature,
+                        err->message);
+        snprintf(c->ptp_status, sizeof(c->ptp_status), "unreadable");
+        g_clear_error(&err);
+    } else if (c->ptp_offset_feature) {
+        gint64 off = arv_camera_get_integer(c->camera, c->ptp_offset_feature, &err);
+        c->ptp_offset_valid = !err;
+        if (!err)
+            c->ptp_offset_ns = off;
+        g_clear_error(&err);
+    }
+    if (slave && !c->ptp_slave) {
+        c->ptp_slave_since_ns = t_read;
+        if (c->ptp_next_poll_ns != 0) {
+            /* (re)locking may have stepped the camera clock onto the master's time: the passive sync, which
+             * the frames fall back to, starts over (from the next latch, or from the frames until then) */
+            rs_clock_reset(c->clock);
+            c->latched_since_open = 0;
+        }
+        if (c->ptp_offset_valid)
+            rs_log_info("camera %s: PTP slave (offset from master %lld ns): frames take the camera's PTP time",
+                        c->device_id, (long long)c->ptp_offset_ns);
+        else
+            rs_log_info("camera %s: PTP slave: frames take the camera's PTP time", c->device_id);
+    } else if (!slave && c->ptp_slave) {
+        c->ptp_losses++;
+        c->ptp_slave_since_ns = 0;
+        rs_log_warn("camera %s: no longer a PTP slave (%s %s): frames fall back to passive sync until it is again",
+                    c->device_id, c->ptp_status_feature, c->ptp_status);
+    } else if (!slave && c->ptp_next_poll_ns == 0) {  /* the poll at connect */
+        rs_log_info("camera %s: PTP status %s, not a slave (yet): frames are timed by passive sync", c->device_id,
+                    c->ptp_status);
+    }
+    if (!slave)
+        c->ptp_slave_since_ns = 0;
+    c->ptp_slave = slave;
+    cam_pending_resolve(c, slave);
 }
 
 /* opens and configures the camera; returns 0 when streaming, -1 (retry later), -2 (configuration error: give up) */
@@ -354,6 +541,8 @@ static int cam_open(cam_t *c, int quiet)
     c->next_latch_ns = 0;
     c->min_latch_rtt_ns = 0;
     c->latched_since_open = 0;
+    if (cam_ptp_setup(c) != 0)
+        return -2;
 
     /* the packet-socket receiver (root only) hands packets over in blocks, a few ms late: the system timestamp
      * then lags the leader's arrival by that much. The plain socket receiver stamps on arrival. */
@@ -392,6 +581,9 @@ static int cam_open(cam_t *c, int quiet)
     rs_clock_reset(c->clock);
     camera_frame_ids_reset(&c->ids);
     c->last_frame_mono_ns = rs_time_monotonic_ns();
+    /* the PTP state at connect: no frame can wait for this poll yet */
+    cam_ptp_poll(c);
+    c->ptp_next_poll_ns = rs_time_monotonic_ns() + c->cfg.ptp_poll_ns;
     return 0;
 }
 
@@ -545,7 +737,73 @@ static void cam_latch(cam_t *c)
     c->latched_since_open = 1;
 }
 
-static void cam_handle_buffer(cam_t *c, ArvBuffer *buf)
+/* PNG-encodes where asked, publishes and counts one frame; m gets its seq here (frames go out in order) */
+static void cam_publish_frame(cam_t *c, rigsync_image_t *m, const uint8_t *data, size_t size, int w, int h,
+                              ArvPixelFormat pf)
+{
+    m->header.seq = c->seq++;
+    m->encoding = RIGSYNC_IMAGE_T_ENCODING_RAW;
+    m->size = (int32_t)size;
+    m->data = (uint8_t *)data;
+    if (c->cfg.encoding == RIGSYNC_IMAGE_T_ENCODING_PNG) {
+        uint8_t *png = NULL;
+        size_t png_len = 0;
+        int64_t t0 = cpu_ns();
+        if (cam_encode_png(c, data, size, w, h, pf, &png, &png_len) == 0) {
+            m->encoding = RIGSYNC_IMAGE_T_ENCODING_PNG;
+            m->size = (int32_t)png_len;
+            m->data = png;
+        } else {
+            rs_log_warn("camera %s: cannot PNG-encode %s; publishing raw", c->device_id, m->pixel_format);
+        }
+        c->png_ns_total += cpu_ns() - t0;
+    }
+    if (m->time_source == RIGSYNC_IMAGE_T_TIME_PTP)
+        c->ptp_frames++;
+    else if (m->time_source == RIGSYNC_IMAGE_T_TIME_PASSIVE && c->ptp_status_feature)
+        c->ptp_fallback_frames++;
+    if (rigsync_image_t_publish(c->lcm, c->cfg.channel, m) != 0) {
+        c->publish_errors++;
+        rs_log_warn("LCM publish of frame id %llu (%d bytes) on %s failed", (unsigned long long)m->frame_id, m->size,
+                    c->cfg.channel);
+        return;
+    }
+    c->published++;
+    c->bytes_published += m->size;
+}
+
+/*
+ * Publishes the frames waiting for the PTP poll, in order, and gives their buffers back to the stream. A PTP
+ * candidate takes its PTP time when the camera read Slave at this poll (slave_now) and at every poll since
+ * before its exposure (camera_ptp_frame_in_slave_run); otherwise it keeps its passive-sync time.
+ */
+static void cam_pending_resolve(cam_t *c, int slave_now)
+{
+    for (int i = 0; i < c->n_pending; i++) {
+        cam_pending_t *p = &c->pending[i];
+        if (p->ptp_candidate && camera_ptp_frame_in_slave_run(slave_now, c->ptp_slave_since_ns, p->t_host_ns,
+                                                              p->exposure_ns, c->cfg.ptp_guard_ns)) {
+            p->m.header.t_ns = p->t_ptp_ns;
+            p->m.header.sync = RS_SYNC_LOCKED;
+            double off = c->ptp_offset_valid ? fabs((double)c->ptp_offset_ns) : 0;
+            p->m.header.t_sigma_ns = (float)(off > CAM_PTP_SIGMA_FLOOR_NS ? off : CAM_PTP_SIGMA_FLOOR_NS);
+            p->m.time_source = RIGSYNC_IMAGE_T_TIME_PTP;
+        }
+        p->m.pixel_format = p->pfname;
+        size_t size = 0;
+        const uint8_t *data = arv_buffer_get_image_data(p->buf, &size);
+        cam_publish_frame(c, &p->m, data, size, p->w, p->h, p->pf);
+        if (c->stream)
+            arv_stream_push_buffer(c->stream, p->buf);
+        else
+            g_object_unref(p->buf);
+        p->buf = NULL;
+    }
+    c->n_pending = 0;
+}
+
+/* one frame from the stream; returns 1 when it keeps the buffer (waiting for a PTP poll), 0 when done with it */
+static int cam_handle_buffer(cam_t *c, ArvBuffer *buf)
 {
     int64_t rt_minus_mono = rs_time_realtime_minus_monotonic_ns();
     ArvBufferStatus st = arv_buffer_get_status(buf);
@@ -559,7 +817,7 @@ static void cam_handle_buffer(cam_t *c, ArvBuffer *buf)
     if (st != ARV_BUFFER_STATUS_SUCCESS || arv_buffer_get_payload_type(buf) != ARV_BUFFER_PAYLOAD_TYPE_IMAGE) {
         /* incomplete or broken: counted and dropped, never published as if whole */
         c->incomplete++;
-        return;
+        return 0;
     }
     size_t size = 0;
     const uint8_t *data = arv_buffer_get_image_data(buf, &size);
@@ -567,17 +825,19 @@ static void cam_handle_buffer(cam_t *c, ArvBuffer *buf)
     ArvPixelFormat pf = arv_buffer_get_image_pixel_format(buf);
     if (!data || w <= 0 || h <= 0) {
         c->incomplete++;
-        return;
+        return 0;
     }
     if (c->exposure_is_auto)
         cam_read_exposure_gain(c);
 
-    rigsync_image_t m;
-    memset(&m, 0, sizeof(m));
+    cam_pending_t fr;
+    memset(&fr, 0, sizeof(fr));
+    rigsync_image_t *m = &fr.m;
     /* Aravis' system timestamp is CLOCK_REALTIME (first packet of the frame): to MONOTONIC with the paired reading */
     int64_t t_host = (int64_t)arv_buffer_get_system_timestamp(buf) - rt_minus_mono;
     int64_t t_dev = (int64_t)arv_buffer_get_timestamp(buf);
     int64_t exposure_ns = (int64_t)llround(c->exposure_us * 1000.0);
+    /* the passive sync is fed and used for every frame, PTP or not: it is what a frame falls back to */
     int64_t t_mid_host;
     if (c->latch_cmd && c->latched_since_open) {
         /* the counter is latched once a second: map the exposure start with that model */
@@ -590,11 +850,19 @@ static void cam_handle_buffer(cam_t *c, ArvBuffer *buf)
     int64_t t_ns;
     double sigma = 0;
     int sync = rs_timebase_map(c->timebase, t_mid_host, &t_ns, &sigma);
-    m.trigger_seq = -1;
+    /* PTP: the camera's timestamp is the exposure start on the master's timescale */
+    int ptp_candidate = c->ptp_status_feature && c->ptp_slave;
+    int64_t t_ptp_mid = camera_ptp_to_gps_ns(t_dev, c->cfg.ptp_timescale) + exposure_ns / 2;
+    m->trigger_seq = -1;
+    m->time_source = RIGSYNC_IMAGE_T_TIME_PASSIVE;
     camera_trigger_t trig;
+    /* the trigger board's reports are matched on the passive-sync time, or on the PTP time (both GPS) */
     int64_t t_start_est = t_ns - exposure_ns / 2;
+    int64_t t_start_ptp = t_ptp_mid - exposure_ns;
     int matched = c->triggers.n > 0 &&
-                  camera_triggers_match(&c->triggers, t_start_est, c->cfg.trigger_tolerance_ns, &trig);
+                  (camera_triggers_match(&c->triggers, t_start_est, c->cfg.trigger_tolerance_ns, &trig) ||
+                   (ptp_candidate &&
+                    camera_triggers_match(&c->triggers, t_start_ptp, c->cfg.trigger_tolerance_ns, &trig)));
     if (!matched && c->triggers.n > 0 && rs_time_monotonic_ns() - c->last_trigger_rx_ns < 2000000000LL) {
         /* the board is reporting triggers: its report for this frame may still be on its way */
         int64_t deadline = rs_time_monotonic_ns() + c->cfg.trigger_wait_ns;
@@ -604,28 +872,32 @@ static void cam_handle_buffer(cam_t *c, ArvBuffer *buf)
             int ms = (int)((deadline - now) / 1000000) + 1;
             if (poll(&pfd, 1, ms) > 0 && (pfd.revents & POLLIN)) {
                 lcm_handle_timeout(c->lcm, 0);
-                matched = camera_triggers_match(&c->triggers, t_start_est, c->cfg.trigger_tolerance_ns, &trig);
+                matched = camera_triggers_match(&c->triggers, t_start_est, c->cfg.trigger_tolerance_ns, &trig) ||
+                          (ptp_candidate &&
+                           camera_triggers_match(&c->triggers, t_start_ptp, c->cfg.trigger_tolerance_ns, &trig));
             }
         }
     }
     if (matched) {
+        /* the board's time comes first */
         t_ns = trig.t_ns + exposure_ns / 2;
         sync = trig.sync;
         sigma = trig.t_sigma_ns;
-        m.trigger_seq = trig.trigger_seq;
+        m->trigger_seq = trig.trigger_seq;
+        m->time_source = RIGSYNC_IMAGE_T_TIME_TRIGGER;
         c->trigger_matched++;
+        ptp_candidate = 0;
     } else if (c->triggers.n > 0) {
         c->trigger_unmatched++;
     }
-    m.header.t_ns = t_ns;
-    m.header.t_host_ns = t_host;
-    m.header.t_dev = t_dev;
-    m.header.seq = c->seq++;
-    m.header.sync = (int8_t)sync;
-    m.header.t_sigma_ns = (float)sigma;
-    m.width = w;
-    m.height = h;
-    m.stride = (int32_t)(size / (size_t)h);
+    m->header.t_ns = t_ns;
+    m->header.t_host_ns = t_host;
+    m->header.t_dev = t_dev;
+    m->header.sync = (int8_t)sync;
+    m->header.t_sigma_ns = (float)sigma;
+    m->width = w;
+    m->height = h;
+    m->stride = (int32_t)(size / (size_t)h);
     const char *pfname = NULL;
     switch (pf) {
     case ARV_PIXEL_FORMAT_MONO_8: pfname = "Mono8"; break;
@@ -635,39 +907,33 @@ static void cam_handle_buffer(cam_t *c, ArvBuffer *buf)
     case ARV_PIXEL_FORMAT_MONO_16: pfname = "Mono16"; break;
     default: pfname = NULL;
     }
-    char pfbuf[32];
-    if (!pfname) {
-        snprintf(pfbuf, sizeof(pfbuf), "0x%08x", (unsigned)pf);
-        pfname = pfbuf;
+    if (pfname)
+        snprintf(fr.pfname, sizeof(fr.pfname), "%s", pfname);
+    else
+        snprintf(fr.pfname, sizeof(fr.pfname), "0x%08x", (unsigned)pf);
+    m->pixel_format = fr.pfname;
+    m->frame_id = (int64_t)frame_id;
+    m->exposure_us = (float)c->exposure_us;
+    m->gain_db = (float)c->gain_db;
+    if (!ptp_candidate && c->n_pending == 0) {
+        cam_publish_frame(c, m, data, size, w, h, pf);
+        return 0;
     }
-    m.pixel_format = (char *)pfname;
-    m.frame_id = (int64_t)frame_id;
-    m.exposure_us = (float)c->exposure_us;
-    m.gain_db = (float)c->gain_db;
-    m.encoding = RIGSYNC_IMAGE_T_ENCODING_RAW;
-    m.size = (int32_t)size;
-    m.data = (uint8_t *)data;
-    if (c->cfg.encoding == RIGSYNC_IMAGE_T_ENCODING_PNG) {
-        uint8_t *png = NULL;
-        size_t png_len = 0;
-        int64_t t0 = cpu_ns();
-        if (cam_encode_png(c, data, size, w, h, pf, &png, &png_len) == 0) {
-            m.encoding = RIGSYNC_IMAGE_T_ENCODING_PNG;
-            m.size = (int32_t)png_len;
-            m.data = png;
-        } else {
-            rs_log_warn("camera %s: cannot PNG-encode %s; publishing raw", c->device_id, pfname);
-        }
-        c->png_ns_total += cpu_ns() - t0;
-    }
-    if (rigsync_image_t_publish(c->lcm, c->cfg.channel, &m) != 0) {
-        c->publish_errors++;
-        rs_log_warn("LCM publish of frame id %llu (%d bytes) on %s failed", (unsigned long long)frame_id, m.size,
-                    c->cfg.channel);
-        return;
-    }
-    c->published++;
-    c->bytes_published += m.size;
+    /* a PTP candidate waits for the next status poll; any frame after one waits too, to keep the order */
+    if (c->n_pending == CAM_PENDING_MAX)
+        cam_ptp_poll(c);  /* resolves (and empties) the queue now */
+    fr.buf = buf;
+    fr.w = w;
+    fr.h = h;
+    fr.pf = pf;
+    fr.ptp_candidate = ptp_candidate;
+    fr.t_ptp_ns = t_ptp_mid;
+    fr.t_host_ns = t_host;
+    fr.exposure_ns = exposure_ns;
+    c->pending[c->n_pending] = fr;
+    c->pending[c->n_pending].m.pixel_format = c->pending[c->n_pending].pfname;
+    c->n_pending++;
+    return 1;
 }
 
 /* ---- health ---- */
@@ -700,9 +966,13 @@ static void cam_publish_health(cam_t *c)
     h.clock_skew_ppm = rs_clock_skew_ppm(c->clock);
     h.clock_residual_ns = rs_clock_residual_ns(c->clock);
     if (c->stream)
-        snprintf(c->status, sizeof(c->status), "streaming: %lld frames, %lld incomplete, %lld missing; clock from %s",
+        snprintf(c->status, sizeof(c->status),
+                 "streaming: %lld frames, %lld incomplete, %lld missing; clock from %s; PTP %s%s%s",
                  (long long)c->published, (long long)c->incomplete, (long long)c->ids.missing,
-                 c->latch_cmd ? "timestamp latch" : "frames");
+                 c->latch_cmd ? "timestamp latch" : "frames",
+                 c->cfg.ptp_mode == CAM_PTP_OFF ? "off" : (c->ptp_status_feature ? (c->ptp_slave ? "slave" : "not slave")
+                                                                                  : "none on this camera"),
+                 c->ptp_status_feature ? ": " : "", c->ptp_status_feature ? c->ptp_status : "");
     else
         snprintf(c->status, sizeof(c->status), "camera not connected (%lld frames so far)", (long long)c->published);
     h.status = c->status;
@@ -710,7 +980,9 @@ static void cam_publish_health(cam_t *c)
     static const char *own[] = {"completed", "failures", "underruns", "missing_packets", "resent_packets",
                                 "resend_requests", "missing_frames", "incomplete_dropped", "publish_errors",
                                 "reconnects", "png_cpu_ms", "trigger_matched", "trigger_unmatched",
-                                "timestamp_latches", "timestamp_latch_errors", "timestamp_latch_rejected"};
+                                "timestamp_latches", "timestamp_latch_errors", "timestamp_latch_rejected",
+                                "ptp_slave", "ptp_frames", "ptp_fallback_frames", "ptp_losses", "ptp_poll_errors",
+                                "ptp_offset_ns"};
     enum { N_OWN = sizeof(own) / sizeof(own[0]) };
     char *names[N_OWN + CAM_MAX_EXTRA];
     int64_t values[N_OWN + CAM_MAX_EXTRA];
@@ -731,6 +1003,14 @@ static void cam_publish_health(cam_t *c)
     values[n] = c->latches; names[n] = (char *)own[n]; n++;
     values[n] = c->latch_errors; names[n] = (char *)own[n]; n++;
     values[n] = c->latch_rejected; names[n] = (char *)own[n]; n++;
+    values[n] = c->stream && c->ptp_slave; names[n] = (char *)own[n]; n++;
+    values[n] = c->ptp_frames; names[n] = (char *)own[n]; n++;
+    values[n] = c->ptp_fallback_frames; names[n] = (char *)own[n]; n++;
+    values[n] = c->ptp_losses; names[n] = (char *)own[n]; n++;
+    values[n] = c->ptp_poll_errors; names[n] = (char *)own[n]; n++;
+    if (c->stream && c->ptp_offset_valid) {  /* only when the camera reports it */
+        values[n] = c->ptp_offset_ns; names[n] = (char *)own[n]; n++;
+    }
     for (int k = 0; k < c->totals.n; k++) {
         names[n] = c->totals.names[k];
         values[n] = c->totals.base[k] + c->totals.now[k];
@@ -769,6 +1049,13 @@ static void usage(FILE *f)
             "  --trigger-tolerance-us N  max distance frame <-> TRIGGER report for matching (default 5000)\n"
             "  --trigger-wait-ms N  how long a frame waits for its TRIGGER report while reports come (default 50)\n"
             "  --packet-socket      use Aravis' packet-socket receiver (root; less CPU, system timestamps ms late)\n"
+            "  --ptp off|auto|require  IEEE 1588: auto (default) turns PTP on where the camera has it (slave) and\n"
+            "                       times frames by the camera's PTP clock while it is a slave; require: exit when\n"
+            "                       the camera has no PTP; off: never. Needs a master on the rig time base\n"
+            "                       (ptp4l + phc2sys on the PPS-disciplined host clock: logger/camera/README.md)\n"
+            "  --ptp-timescale tai|gps  the master's timescale: tai (default, PTP's own: GPS = TAI - 19 s, from the\n"
+            "                       GPS epoch) or gps (an ARB timescale set to GPS time)\n"
+            "  --ptp-poll-ms N      PTP status poll period (default 100; PTP-timed frames wait for the next poll)\n"
             "  --help, --version\n",
             CAM_DEFAULT_LCM);
 }
@@ -788,7 +1075,7 @@ static int parse_double(const char *opt, const char *s, double lo, double hi, do
 static int parse_args(cam_config_t *cfg, int argc, char **argv)
 {
     enum { O_CAMERA = 1000, O_PF, O_ROI, O_EXP, O_GAIN, O_FPS, O_TRIG, O_ENC, O_PNGL, O_LCM, O_CHAN, O_PKT, O_BW,
-           O_BUFS, O_TTOL, O_TWAIT, O_PSOCK, O_HELP, O_VERSION };
+           O_BUFS, O_TTOL, O_TWAIT, O_PSOCK, O_PTP, O_PTPTS, O_PTPPOLL, O_HELP, O_VERSION };
     static const struct option opts[] = {
         {"camera", required_argument, NULL, O_CAMERA},     {"pixel-format", required_argument, NULL, O_PF},
         {"roi", required_argument, NULL, O_ROI},           {"exposure-us", required_argument, NULL, O_EXP},
@@ -800,6 +1087,8 @@ static int parse_args(cam_config_t *cfg, int argc, char **argv)
         {"trigger-tolerance-us", required_argument, NULL, O_TTOL},
         {"trigger-wait-ms", required_argument, NULL, O_TWAIT},
         {"packet-socket", no_argument, NULL, O_PSOCK},
+        {"ptp", required_argument, NULL, O_PTP},           {"ptp-timescale", required_argument, NULL, O_PTPTS},
+        {"ptp-poll-ms", required_argument, NULL, O_PTPPOLL},
         {"help", no_argument, NULL, O_HELP},               {"version", no_argument, NULL, O_VERSION},
         {NULL, 0, NULL, 0}};
     int ch;
@@ -880,6 +1169,33 @@ static int parse_args(cam_config_t *cfg, int argc, char **argv)
             cfg->trigger_wait_ns = (int64_t)(v * 1e6);
             break;
         case O_PSOCK: cfg->packet_socket = 1; break;
+        case O_PTP:
+            if (strcmp(optarg, "off") == 0)
+                cfg->ptp_mode = CAM_PTP_OFF;
+            else if (strcmp(optarg, "auto") == 0)
+                cfg->ptp_mode = CAM_PTP_AUTO;
+            else if (strcmp(optarg, "require") == 0)
+                cfg->ptp_mode = CAM_PTP_REQUIRE;
+            else {
+                fprintf(stderr, "rigsync-camera: --ptp: '%s' is not off, auto or require\n", optarg);
+                return 2;
+            }
+            break;
+        case O_PTPTS:
+            if (strcmp(optarg, "tai") == 0)
+                cfg->ptp_timescale = CAMERA_PTP_TAI;
+            else if (strcmp(optarg, "gps") == 0)
+                cfg->ptp_timescale = CAMERA_PTP_GPS;
+            else {
+                fprintf(stderr, "rigsync-camera: --ptp-timescale: '%s' is not tai or gps\n", optarg);
+                return 2;
+            }
+            break;
+        case O_PTPPOLL:
+            if (parse_double("--ptp-poll-ms", optarg, 10, 10000, &v))
+                return 2;
+            cfg->ptp_poll_ns = (int64_t)(v * 1e6);
+            break;
         case 'h':
         case O_HELP: usage(stdout); return 1;
         case O_VERSION: printf("rigsync-camera %s\n", RIGSYNC_VERSION); return 1;
@@ -907,7 +1223,8 @@ int main(int argc, char **argv)
     c->cfg = (cam_config_t){.exposure_us = -1, .gain_db = NAN, .encoding = RIGSYNC_IMAGE_T_ENCODING_RAW,
                             .png_level = 1, .lcm_url = CAM_DEFAULT_LCM, .channel = "CAMERA",
                             .bandwidth_bytes_s = 115000000, .n_buffers = 16, .trigger_tolerance_ns = 5000000,
-                            .trigger_wait_ns = 50000000};
+                            .trigger_wait_ns = 50000000, .ptp_mode = CAM_PTP_AUTO, .ptp_timescale = CAMERA_PTP_TAI,
+                            .ptp_poll_ns = 100000000, .ptp_guard_ns = 100000000};
     int rc = parse_args(&c->cfg, argc, argv);
     if (rc)
         return rc == 1 ? 0 : 2;
@@ -953,10 +1270,14 @@ int main(int argc, char **argv)
             }
             ArvBuffer *buf = arv_stream_timeout_pop_buffer(c->stream, 20000);
             if (buf) {
-                cam_handle_buffer(c, buf);
-                arv_stream_push_buffer(c->stream, buf);
+                if (!cam_handle_buffer(c, buf))
+                    arv_stream_push_buffer(c->stream, buf);
             }
             now = rs_time_monotonic_ns();
+            if (c->ptp_status_feature && now >= c->ptp_next_poll_ns) {
+                cam_ptp_poll(c);
+                c->ptp_next_poll_ns = now + c->cfg.ptp_poll_ns;
+            }
             int silent = now - c->last_frame_mono_ns > 3000000000LL && !c->cfg.trigger;
             if (g_atomic_int_get(&c->control_lost) || silent) {
                 if (silent && !g_atomic_int_get(&c->control_lost)) {
@@ -992,6 +1313,8 @@ int main(int argc, char **argv)
             cam_publish_health(c);
     }
     rs_app_notify("STOPPING=1");
+    if (c->n_pending && c->camera && !g_atomic_int_get(&c->control_lost))
+        cam_ptp_poll(c);  /* the frames still waiting for a poll get it, rather than passive times */
     cam_publish_health(c);
     rs_log_info("stopping: %lld frames published, %lld incomplete dropped, %lld missing, %lld reconnects",
                 (long long)c->published, (long long)c->incomplete, (long long)c->ids.missing,

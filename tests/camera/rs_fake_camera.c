@@ -12,7 +12,17 @@
  * bootstrap timestamp registers 0x944, 0x948/0x94C): writing the latch bit copies this program's tick
  * clock into the value registers, as the Manta does, so the service can read the counter directly.
  *
- * The camera clock: ticks at 1 GHz nominal (the Manta's PTP models), running
+ * --ptp makes it an IEEE 1588 slave camera (SFNC names, added to the fake's GenICam at runtime: PtpEnable,
+ * PtpStatus, PtpDataSetLatch, PtpOffsetFromMaster in the PtpControl category; registers 0x8000..0x800C of the
+ * fake's memory, which nothing else uses). While it is a slave its clock runs on its master's timescale,
+ * TAI: the truth GPS time + (315964800 + 19) s, 1 GHz, so the timestamp of a frame is its true exposure start
+ * on TAI. Truth GPS time = host CLOCK_MONOTONIC + (REALTIME - MONOTONIC at start) - 315964800 s + 18 s (a host
+ * on GPS time; TAI - UTC = 37 s). --ptp-drop-at S --ptp-drop-for S take the master away S seconds after the
+ * first frame: PtpStatus reads Listening and the clock free-runs from where it was at skew_ppm (holdover),
+ * then steps back onto TAI when the master returns. PtpDataSetLatch latches the status and offset read
+ * afterwards, as SFNC says. --ptp-truth FILE: counter t_exposure_start_gps_ns slave(1/0) per frame.
+ *
+ * The camera clock (without --ptp): ticks at 1 GHz nominal (the Manta's PTP models), running
  * skew_ppm fast against the host CLOCK_MONOTONIC, from tick_offset at start;
  * the timestamp is latched at the START of exposure like the Manta's, and the
  * exposure ends when the frame has been filled (read out), right before it is sent.
@@ -48,7 +58,20 @@ typedef struct fake_state {
     int64_t tick_offset;      /* camera ticks at t0 */
     int64_t t0_mono_ns;       /* host CLOCK_MONOTONIC at start */
     FILE *truth;
+    /* --ptp */
+    int ptp;
+    int64_t tai_minus_mono_ns; /* truth: TAI = host CLOCK_MONOTONIC + this */
+    double drop_at_s, drop_for_s;
+    int64_t drop_start_ns, drop_end_ns; /* host CLOCK_MONOTONIC; 0 until the first frame sets them */
+    FILE *ptp_truth;
 } fake_state_t;
+
+#define RS_PTP_REG_ENABLE 0x8000
+#define RS_PTP_REG_STATUS 0x8004
+#define RS_PTP_REG_LATCH 0x8008
+#define RS_PTP_REG_OFFSET 0x800c
+enum { RS_PTP_DISABLED = 3, RS_PTP_LISTENING = 4, RS_PTP_SLAVE = 9 };
+#define RS_TAI_MINUS_GPS_NS ((315964800LL + 19LL) * 1000000000LL)
 
 static volatile sig_atomic_t fake_stop = 0;
 
@@ -65,8 +88,23 @@ static int64_t mono_ns(void)
     return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
 }
 
+/* is the (PTP) camera a slave of its master at this host time? (the master is away during the drop) */
+static int fake_ptp_master_away(const fake_state_t *st, int64_t t_mono_ns)
+{
+    int64_t d0 = __atomic_load_n(&st->drop_start_ns, __ATOMIC_ACQUIRE);
+    int64_t d1 = __atomic_load_n(&st->drop_end_ns, __ATOMIC_ACQUIRE);
+    return d0 > 0 && t_mono_ns >= d0 && t_mono_ns < d1;
+}
+
 static int64_t fake_ticks_at(const fake_state_t *st, int64_t t_mono_ns)
 {
+    if (st->ptp) {
+        /* on TAI while a slave; free-running at skew_ppm from where it was while the master is away */
+        if (!fake_ptp_master_away(st, t_mono_ns))
+            return t_mono_ns + st->tai_minus_mono_ns;
+        int64_t d0 = __atomic_load_n(&st->drop_start_ns, __ATOMIC_ACQUIRE);
+        return d0 + st->tai_minus_mono_ns + (int64_t)((double)(t_mono_ns - d0) * (1.0 + st->skew_ppm * 1e-6));
+    }
     double dt = (double)(t_mono_ns - st->t0_mono_ns);
     return st->tick_offset + (int64_t)(dt * (1.0 + st->skew_ppm * 1e-6));
 }
@@ -109,6 +147,11 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
             p[i] = (uint8_t)(n >> (8 * i));
     /* the readout (filling) is done: the exposure ends now and the leader leaves right after */
     int64_t t_end = mono_ns();
+    if (st->ptp && n == 0 && st->drop_for_s > 0) {
+        int64_t d0 = t_end + (int64_t)(st->drop_at_s * 1e9);
+        __atomic_store_n(&st->drop_end_ns, d0 + (int64_t)(st->drop_for_s * 1e9), __ATOMIC_RELEASE);
+        __atomic_store_n(&st->drop_start_ns, d0, __ATOMIC_RELEASE);
+    }
     int64_t t_start = t_end - (int64_t)exposure_time_us * 1000;
     int64_t ticks = fake_ticks_at(st, t_start);
     arv_buffer_set_timestamp(buffer, (guint64)ticks);
@@ -117,6 +160,12 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
                 (unsigned long long)arv_buffer_get_frame_id(buffer), (long long)ticks, (long long)t_start,
                 exposure_time_us, width, height);
         fflush(st->truth);
+    }
+    if (st->ptp_truth) {
+        fprintf(st->ptp_truth, "%llu %lld %d\n", (unsigned long long)n,
+                (long long)(t_start + st->tai_minus_mono_ns - RS_TAI_MINUS_GPS_NS),
+                !fake_ptp_master_away(st, t_start));
+        fflush(st->ptp_truth);
     }
 }
 
@@ -152,6 +201,7 @@ static struct {
     resend_frame_t frames[RESEND_FRAMES];
     int next;
     uint64_t dropped, resent, resend_requests;
+    uint64_t ptp_latches;
 } rs = {.lock = PTHREAD_MUTEX_INITIALIZER, .rng = 0x9E3779B97F4A7C15ULL};
 
 typedef gssize (*send_to_fn)(GSocket *, GSocketAddress *, const gchar *, gsize, GCancellable *, GError **);
@@ -299,6 +349,37 @@ static void handle_latch(const uint8_t *p, gssize n)
     }
 }
 
+/* the PTP data set the service reads after PtpDataSetLatch: status (and offset from master) as of now */
+static void fake_ptp_latch(void)
+{
+    if (!rs.state || !rs.state->ptp || !rs.camera)
+        return;
+    guint32 enabled = 0;
+    arv_fake_camera_read_register(rs.camera, RS_PTP_REG_ENABLE, &enabled);
+    int away = fake_ptp_master_away(rs.state, mono_ns());
+    guint32 status = !enabled ? RS_PTP_DISABLED : (away ? RS_PTP_LISTENING : RS_PTP_SLAVE);
+    /* a locked slave's offset from its master wanders by a few tens of ns */
+    int32_t offset = status == RS_PTP_SLAVE ? (int32_t)(rs_uniform() * 80.0) - 40 : 0;
+    arv_fake_camera_write_register(rs.camera, RS_PTP_REG_STATUS, status);
+    arv_fake_camera_write_register(rs.camera, RS_PTP_REG_OFFSET, (guint32)offset);
+    rs.ptp_latches++;
+}
+
+/* a GVCP WRITEREG_CMD (0x0082) executing PtpDataSetLatch: latch before the fake processes the write */
+static void handle_ptp_latch(const uint8_t *p, gssize n)
+{
+    if (n < 16 || p[0] != 0x42 || ((p[2] << 8) | p[3]) != 0x0082)
+        return;
+    for (gssize i = 8; i + 8 <= n; i += 8) {
+        uint32_t addr = ((uint32_t)p[i] << 24) | ((uint32_t)p[i + 1] << 16) | ((uint32_t)p[i + 2] << 8) | p[i + 3];
+        if (addr == RS_PTP_REG_LATCH) {
+            pthread_mutex_lock(&rs.lock);
+            fake_ptp_latch();
+            pthread_mutex_unlock(&rs.lock);
+        }
+    }
+}
+
 gssize g_socket_receive_message(GSocket *socket, GSocketAddress **address, GInputVector *vectors, gint num_vectors,
                                 GSocketControlMessage ***messages, gint *num_messages, gint *flags,
                                 GCancellable *cancellable, GError **error)
@@ -310,6 +391,7 @@ gssize g_socket_receive_message(GSocket *socket, GSocketAddress **address, GInpu
     if (n > 0 && num_vectors > 0 && vectors[0].size >= (gsize)n) {
         handle_resend(vectors[0].buffer, n);
         handle_latch(vectors[0].buffer, n);
+        handle_ptp_latch(vectors[0].buffer, n);
     }
     return n;
 }
@@ -341,10 +423,59 @@ static int load_pgm(const char *path, fake_state_t *st)
     return 0;
 }
 
-/* the fake's GenICam plus the timestamp latch features (Manta names), written to a temp file; NULL on failure */
-static char *latch_genicam(void)
+/* PTP features with SFNC names (a slave-capable camera), for --ptp; registers: see RS_PTP_REG_* */
+static const char ptp_nodes[] =
+    "\t<Category Name=\"PtpControl\" NameSpace=\"Standard\">\n"
+    "\t\t<pFeature>PtpEnable</pFeature>\n\t\t<pFeature>PtpStatus</pFeature>\n"
+    "\t\t<pFeature>PtpDataSetLatch</pFeature>\n\t\t<pFeature>PtpOffsetFromMaster</pFeature>\n"
+    "\t</Category>\n"
+    "\t<Boolean Name=\"PtpEnable\" NameSpace=\"Standard\">\n"
+    "\t\t<pValue>RsPtpEnableRegister</pValue>\n\t\t<OnValue>1</OnValue>\n\t\t<OffValue>0</OffValue>\n"
+    "\t</Boolean>\n"
+    "\t<Enumeration Name=\"PtpStatus\" NameSpace=\"Standard\">\n"
+    "\t\t<EnumEntry Name=\"Initializing\"><Value>1</Value></EnumEntry>\n"
+    "\t\t<EnumEntry Name=\"Faulty\"><Value>2</Value></EnumEntry>\n"
+    "\t\t<EnumEntry Name=\"Disabled\"><Value>3</Value></EnumEntry>\n"
+    "\t\t<EnumEntry Name=\"Listening\"><Value>4</Value></EnumEntry>\n"
+    "\t\t<EnumEntry Name=\"PreMaster\"><Value>5</Value></EnumEntry>\n"
+    "\t\t<EnumEntry Name=\"Master\"><Value>6</Value></EnumEntry>\n"
+    "\t\t<EnumEntry Name=\"Passive\"><Value>7</Value></EnumEntry>\n"
+    "\t\t<EnumEntry Name=\"Uncalibrated\"><Value>8</Value></EnumEntry>\n"
+    "\t\t<EnumEntry Name=\"Slave\"><Value>9</Value></EnumEntry>\n"
+    "\t\t<pValue>RsPtpStatusRegister</pValue>\n"
+    "\t</Enumeration>\n"
+    "\t<Command Name=\"PtpDataSetLatch\" NameSpace=\"Standard\">\n"
+    "\t\t<pValue>RsPtpLatchRegister</pValue>\n\t\t<CommandValue>1</CommandValue>\n\t</Command>\n"
+    "\t<Integer Name=\"PtpOffsetFromMaster\" NameSpace=\"Standard\">\n"
+    "\t\t<pValue>RsPtpOffsetRegister</pValue>\n\t</Integer>\n";
+
+/* one 4-byte big-endian register of the fake's memory, uncached (the camera changes it) */
+static void fake_xml_register(FILE *f, const char *name, unsigned address, const char *access, const char *sign)
 {
-    static const char extra[] =
+    fprintf(f,
+            "\t<IntReg Name=\"%s\" NameSpace=\"Custom\">\n\t\t<Address>0x%x</Address>\n\t\t<Length>4</Length>\n"
+            "\t\t<AccessMode>%s</AccessMode>\n\t\t<pPort>Device</pPort>\n\t\t<Cachable>NoCache</Cachable>\n"
+            "\t\t<Sign>%s</Sign>\n\t\t<Endianess>BigEndian</Endianess>\n\t</IntReg>\n",
+            name, address, access, sign);
+}
+
+/* where a string first occurs in the first n bytes of text, or NULL */
+static const char *find_in(const char *text, size_t n, const char *what)
+{
+    size_t k = strlen(what);
+    for (size_t i = 0; text && i + k <= n; i++)
+        if (memcmp(text + i, what, k) == 0)
+            return text + i;
+    return NULL;
+}
+
+/*
+ * The fake's own GenICam with our features added (--latch: the timestamp latch, Manta names; --ptp: the PTP
+ * features, and their category in Root), written to a temp file; returns its path, NULL on failure.
+ */
+static char *fake_genicam(int latch, int ptp)
+{
+    static const char latch_nodes[] =
         "\t<Command Name=\"GevTimestampControlLatch\" NameSpace=\"Standard\">\n"
         "\t\t<pValue>RsTimestampControlRegister</pValue>\n\t\t<CommandValue>2</CommandValue>\n\t</Command>\n"
         "\t<IntReg Name=\"RsTimestampControlRegister\" NameSpace=\"Custom\">\n"
@@ -366,29 +497,48 @@ static char *latch_genicam(void)
     ArvFakeCamera *tmp = arv_fake_camera_new("RSXML");
     size_t size = 0;
     const char *xml = tmp ? arv_fake_camera_get_genicam_xml(tmp, &size) : NULL;
+    /* the end of the description, and (for the PTP category) the end of the Root category's opening tag */
     const char *end = NULL;
     for (size_t i = size >= 22 ? size - 22 : 0; xml && i-- > 0;)
         if (memcmp(xml + i, "</RegisterDescription>", 22) == 0) {
             end = xml + i;
             break;
         }
+    const char *root = find_in(xml, size, "<Category Name=\"Root\"");
+    const char *root_open_end = root ? memchr(root, '>', size - (size_t)(root - xml)) : NULL;
     char *path = NULL;
-    if (end) {
+    if (end && root_open_end && root_open_end < end) {
         char tmpl[] = "/tmp/rs_fake_camera_XXXXXX.xml";
         int fd = mkstemps(tmpl, 4);
         FILE *f = fd >= 0 ? fdopen(fd, "w") : NULL;
         if (f) {
-            fwrite(xml, 1, (size_t)(end - xml), f);
-            fputs(extra, f);
+            const char *cut = root_open_end + 1;
+            fwrite(xml, 1, (size_t)(cut - xml), f);
+            if (ptp)
+                fputs("\n\t\t<pFeature>PtpControl</pFeature>", f);
+            fwrite(cut, 1, (size_t)(end - cut), f);
+            if (latch)
+                fputs(latch_nodes, f);
+            if (ptp) {
+                fputs(ptp_nodes, f);
+                fake_xml_register(f, "RsPtpEnableRegister", RS_PTP_REG_ENABLE, "RW", "Unsigned");
+                fake_xml_register(f, "RsPtpStatusRegister", RS_PTP_REG_STATUS, "RO", "Unsigned");
+                fake_xml_register(f, "RsPtpLatchRegister", RS_PTP_REG_LATCH, "RW", "Unsigned");
+                fake_xml_register(f, "RsPtpOffsetRegister", RS_PTP_REG_OFFSET, "RO", "Signed");
+            }
             fwrite(end, 1, size - (size_t)(end - xml), f);
-            fclose(f);
-            path = strdup(tmpl);
+            int bad = ferror(f);
+            if (fclose(f) == 0 && !bad)
+                path = strdup(tmpl);
+            else
+                unlink(tmpl);
         }
     }
     if (tmp)
         g_object_unref(tmp);
     if (!path)
-        fprintf(stderr, "rs_fake_camera: cannot add the timestamp latch to the fake's GenICam\n");
+        fprintf(stderr, "rs_fake_camera: cannot add our features (latch %d, PTP %d) to the fake's GenICam\n", latch,
+                ptp);
     return path;
 }
 
@@ -396,12 +546,13 @@ static void usage(FILE *f)
 {
     fprintf(f, "usage: rs_fake_camera [--interface ADDR] [--serial S] [--sensor WxH] [--loss-permille N]\n"
                "                      [--skew-ppm P] [--tick-offset T] [--truth FILE] [--scene FILE.pgm] [--latch]\n"
+               "                      [--ptp [--ptp-drop-at S --ptp-drop-for S] [--ptp-truth FILE]]\n"
                "A GigE Vision fake camera (Aravis-Fake-<serial>) serving counter frames with known timestamps.\n");
 }
 
 int main(int argc, char **argv)
 {
-    const char *iface = "127.0.0.1", *serial = "RS01", *truth_path = NULL;
+    const char *iface = "127.0.0.1", *serial = "RS01", *truth_path = NULL, *ptp_truth_path = NULL;
     int sensor_w = 2452, sensor_h = 2056;
     double loss = 0.0;
     int latch = 0;
@@ -412,6 +563,8 @@ int main(int argc, char **argv)
         {"skew-ppm", required_argument, NULL, 'k'},  {"tick-offset", required_argument, NULL, 'o'},
         {"truth", required_argument, NULL, 't'},     {"help", no_argument, NULL, 'h'},
         {"scene", required_argument, NULL, 'P'},     {"latch", no_argument, NULL, 'L'},
+        {"ptp", no_argument, NULL, 'T'},             {"ptp-drop-at", required_argument, NULL, 'D'},
+        {"ptp-drop-for", required_argument, NULL, 'F'}, {"ptp-truth", required_argument, NULL, 'R'},
         {NULL, 0, NULL, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "i:s:r:h", opts, NULL)) != -1) {
@@ -429,6 +582,10 @@ int main(int argc, char **argv)
         case 'o': st.tick_offset = atoll(optarg); break;
         case 't': truth_path = optarg; break;
         case 'L': latch = 1; break;
+        case 'T': st.ptp = 1; break;
+        case 'D': st.drop_at_s = atof(optarg); break;
+        case 'F': st.drop_for_s = atof(optarg); break;
+        case 'R': ptp_truth_path = optarg; break;
         case 'P':
             if (load_pgm(optarg, &st) != 0)
                 return 2;
@@ -446,10 +603,27 @@ int main(int argc, char **argv)
             return 1;
         }
     }
+    if (ptp_truth_path) {
+        st.ptp_truth = fopen(ptp_truth_path, "w");
+        if (!st.ptp_truth) {
+            fprintf(stderr, "rs_fake_camera: cannot write PTP truth file %s: %s\n", ptp_truth_path, strerror(errno));
+            return 1;
+        }
+    }
+    if ((st.drop_at_s < 0 || st.drop_for_s < 0) || (!st.ptp && (st.drop_for_s > 0 || ptp_truth_path))) {
+        fprintf(stderr, "rs_fake_camera: --ptp-drop-at/--ptp-drop-for (seconds >= 0) and --ptp-truth need --ptp\n");
+        return 2;
+    }
     st.t0_mono_ns = mono_ns();
+    {
+        struct timespec rt;
+        clock_gettime(CLOCK_REALTIME, &rt);
+        int64_t rt_ns = (int64_t)rt.tv_sec * 1000000000LL + rt.tv_nsec;
+        st.tai_minus_mono_ns = rt_ns - mono_ns() + 37LL * 1000000000LL;  /* TAI - UTC = 37 s */
+    }
 
-    char *genicam = latch ? latch_genicam() : NULL;
-    if (latch && !genicam)
+    char *genicam = (latch || st.ptp) ? fake_genicam(latch, st.ptp) : NULL;
+    if ((latch || st.ptp) && !genicam)
         return 1;
     ArvGvFakeCamera *gv = genicam ? arv_gv_fake_camera_new_full(iface, serial, genicam)
                                   : arv_gv_fake_camera_new(iface, serial);
@@ -474,6 +648,12 @@ int main(int argc, char **argv)
     arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_WIDTH, (guint32)sensor_w);
     arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_HEIGHT, (guint32)sensor_h);
     arv_fake_camera_set_fill_pattern(cam, fake_fill, &st);
+    if (st.ptp) {  /* PTP on, a slave of a master that is there */
+        arv_fake_camera_write_register(cam, RS_PTP_REG_ENABLE, 1);
+        pthread_mutex_lock(&rs.lock);
+        fake_ptp_latch();
+        pthread_mutex_unlock(&rs.lock);
+    }
 
     struct sigaction sa;
     memset(&sa, 0, sizeof(sa));
@@ -486,11 +666,13 @@ int main(int argc, char **argv)
     while (!fake_stop)
         usleep(50000);
     printf("rs_fake_camera: %llu frames, %llu packets dropped, %llu resend requests, %llu packets resent, "
-           "%llu timestamp latches\n",
+           "%llu timestamp latches, %llu PTP data set latches\n",
            (unsigned long long)st.counter, (unsigned long long)rs.dropped, (unsigned long long)rs.resend_requests,
-           (unsigned long long)rs.resent, (unsigned long long)rs.latches);
+           (unsigned long long)rs.resent, (unsigned long long)rs.latches, (unsigned long long)rs.ptp_latches);
     g_object_unref(gv);
     if (st.truth)
         fclose(st.truth);
+    if (st.ptp_truth)
+        fclose(st.ptp_truth);
     return 0;
 }

@@ -36,6 +36,18 @@ def stop(p, sig=signal.SIGINT, timeout=5.0):
         p.wait()
 
 
+def read_ptp_truth(path):
+    """Our PTP fake's truth: {counter: (true exposure start, GPS ns; its master was there at that instant)}."""
+    rows = {}
+    if os.path.exists(path):
+        with open(path) as f:
+            for line in f:
+                p = line.split()
+                if len(p) == 3:  # the last line may be cut short by a kill
+                    rows[int(p[0])] = dict(t_start_gps_ns=int(p[1]), slave=p[2] == "1")
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", required=True, help="directory for logs, truth files and summary.json")
@@ -51,6 +63,9 @@ def main():
     ap.add_argument("--no-fps", action="store_true", help="do not pass --fps to the service (trigger tests)")
     ap.add_argument("--latch", action="store_true", help="our fake offers GevTimestampControlLatch")
     ap.add_argument("--scene", default=None, help="PGM our fake serves (a rendered tag scene)")
+    ap.add_argument("--ptp", action="store_true", help="our fake is a PTP slave (its clock on TAI)")
+    ap.add_argument("--ptp-drop-at", type=float, default=0.0, help="its master goes away this long after the first frame")
+    ap.add_argument("--ptp-drop-for", type=float, default=0.0, help="and stays away this long, s")
     ap.add_argument("--triggers", action="store_true",
                     help="play the sync board: publish a TRIGGER (seq 1000 + counter, t_ns = exposure start) per frame")
     ap.add_argument("service_args", nargs="*", help="extra rigsync-camera arguments (after --)")
@@ -63,9 +78,14 @@ def main():
     def fake_cmd(run):
         if a.fake == "ours":
             w, h = (int(v) for v in a.sensor.split("x"))
-            return simcam.fake_camera_cmd(serial=serial, truth=os.path.join(a.out, f"truth.{run}.txt"),
-                                          loss_permille=a.loss, sensor=(w, h), scene=a.scene,
-                                          latch=a.latch)
+            cmd = simcam.fake_camera_cmd(serial=serial, truth=os.path.join(a.out, f"truth.{run}.txt"),
+                                         loss_permille=a.loss, sensor=(w, h), scene=a.scene,
+                                         latch=a.latch)
+            if a.ptp:
+                cmd += ["--ptp", "--ptp-truth", os.path.join(a.out, f"ptp.{run}.txt")]
+                if a.ptp_drop_for:
+                    cmd += ["--ptp-drop-at", str(a.ptp_drop_at), "--ptp-drop-for", str(a.ptp_drop_for)]
+            return cmd
         return simcam.aravis_fake_cmd(serial=serial, loss_permille=a.loss)
 
     scene = simcam.read_pgm(a.scene) if a.scene else None
@@ -83,7 +103,8 @@ def main():
         rec = dict(frame_id=m.frame_id, seq=m.header.seq, t_ns=m.header.t_ns, t_host_ns=m.header.t_host_ns,
                    t_dev=m.header.t_dev, sync=m.header.sync, width=m.width, height=m.height, stride=m.stride,
                    size=m.size, encoding=m.encoding, pixel_format=m.pixel_format, exposure_us=m.exposure_us,
-                   trigger_seq=m.trigger_seq, t_rx_ns=t_rx, run=run)
+                   trigger_seq=m.trigger_seq, t_rx_ns=t_rx, run=run, time_source=m.time_source,
+                   t_sigma_ns=m.header.t_sigma_ns)
         if a.fake == "ours" and scene is not None:
             px = simcam.frame_pixels(m)
             rec["counter"] = int.from_bytes(px.reshape(-1)[:8].tobytes(), "little")
@@ -99,6 +120,7 @@ def main():
         if m.service == "rigsync-camera":
             health.append(dict(t=time.monotonic(), connected=m.connected, samples=m.samples, dropped=m.dropped,
                                errors=m.errors, reconnects=m.reconnects, status=m.status,
+                               clock_skew_ppm=m.clock_skew_ppm, clock_residual_ns=m.clock_residual_ns,
                                extra=dict(zip(m.extra_names, m.extra_values))))
 
     lc.subscribe("CAMERA", on_image)
@@ -177,7 +199,8 @@ def main():
         if a.fake == "ours" else []
     with open(os.path.join(a.out, "service.log"), errors="replace") as f:
         service_log = f.read()
-    summary = dict(frames=frames, health=health, truth=truth, service_alive=service_alive,
+    ptp_truth = [read_ptp_truth(os.path.join(a.out, f"ptp.{r}.txt")) for r in range(len(runs))] if a.ptp else []
+    summary = dict(frames=frames, health=health, truth=truth, ptp_truth=ptp_truth, service_alive=service_alive,
                    service_rc=svc.returncode, service_log=service_log[-4000:], killed=killed_at is not None,
                    restarted=restarted)
     with open(os.path.join(a.out, "summary.json"), "w") as f:

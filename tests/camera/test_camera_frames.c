@@ -1,4 +1,4 @@
-/* test_camera_frames: frame-id gap counting (16-bit, skips 0, wraps), trigger matching, Mono12Packed unpacking. */
+/* test_camera_frames: frame-id gap counting (16-bit, skips 0, wraps), trigger matching, PTP time, Mono12Packed unpacking. */
 #include "camera_frames.h"
 #include "rs_test.h"
 
@@ -76,6 +76,38 @@ static void mono12packed_unpacks_two_pixels_from_three_bytes(void)
     RS_CHECK(camera_unpack_mono12packed(in, 2, out, 2) == 0);  /* short input: nothing, no overrun */
 }
 
+static void ptp_tai_to_gps_shifts_by_the_epochs_and_19_s(void)
+{
+    /* the GPS epoch itself: 1980-01-06 00:00:00 UTC = Unix 315964800, TAI 19 s ahead of UTC then */
+    RS_CHECK(camera_ptp_to_gps_ns(315964819LL * 1000000000LL, CAMERA_PTP_TAI) == 0);
+    /* 2026-12-13 00:00:00 UTC (Unix 1797120000): TAI - UTC = 37 s, GPS - UTC = 18 s */
+    int64_t unix_ns = 1797120000LL * 1000000000LL + 123456789LL;
+    int64_t tai_ns = unix_ns + 37LL * 1000000000LL;
+    int64_t gps_ns = unix_ns - 315964800LL * 1000000000LL + 18LL * 1000000000LL;
+    RS_CHECK(camera_ptp_to_gps_ns(tai_ns, CAMERA_PTP_TAI) == gps_ns);
+    RS_CHECK(camera_ptp_to_gps_ns(gps_ns, CAMERA_PTP_GPS) == gps_ns);
+}
+
+static void ptp_only_slave_is_locked(void)
+{
+    RS_CHECK(camera_ptp_status_is_slave("Slave"));
+    RS_CHECK(camera_ptp_status_is_slave("slave"));
+    static const char *others[] = {"Master", "Listening", "Uncalibrated", "Passive", "PreMaster", "Disabled",
+                                   "Off", "Initializing", "Faulty", "Error", "", "Slave2"};
+    for (size_t i = 0; i < sizeof(others) / sizeof(others[0]); i++)
+        RS_CHECK(!camera_ptp_status_is_slave(others[i]));
+    RS_CHECK(!camera_ptp_status_is_slave(NULL));
+}
+
+static void ptp_frame_needs_the_whole_exposure_inside_the_slave_run(void)
+{
+    int64_t since = 10000000000LL, exp = 20000000LL, guard = 100000000LL;
+    RS_CHECK(camera_ptp_frame_in_slave_run(1, since, since + exp + guard, exp, guard));
+    RS_CHECK(!camera_ptp_frame_in_slave_run(1, since, since + exp + guard - 1, exp, guard));
+    RS_CHECK(!camera_ptp_frame_in_slave_run(0, since, since + 5000000000LL, exp, guard));  /* lost at the next poll */
+    RS_CHECK(!camera_ptp_frame_in_slave_run(1, 0, since, exp, guard));                     /* never a slave */
+}
+
 int main(void)
 {
     RS_RUN(frame_ids_count_no_gap_in_sequence);
@@ -85,5 +117,8 @@ int main(void)
     RS_RUN(frame_ids_64bit_extended_ids_count_gaps);
     RS_RUN(triggers_match_the_nearest_within_tolerance);
     RS_RUN(mono12packed_unpacks_two_pixels_from_three_bytes);
+    RS_RUN(ptp_tai_to_gps_shifts_by_the_epochs_and_19_s);
+    RS_RUN(ptp_only_slave_is_locked);
+    RS_RUN(ptp_frame_needs_the_whole_exposure_inside_the_slave_run);
     RS_DONE();
 }

@@ -122,6 +122,10 @@ def test_camera_aravis_fake_frames_exact_and_in_order(tmp_path):
     assert all(f["exact"] for f in frames), "pixels differ from Aravis' diagonal ramp"
     assert all(f["width"] == 1024 and f["height"] == 768 for f in frames)
     assert_in_order(frames)
+    # the stock fake has no PTP features: frames are timed by passive sync, as before PTP support
+    assert all(f["time_source"] == 0 for f in frames)
+    h = last_health(s)
+    assert "PTP none on this camera" in h["status"] and h["extra"]["ptp_slave"] == 0, h
     # Aravis' fake stamps its frames with CLOCK_REALTIME (us) when it starts filling them: t_dev is that stamp.
     # Read as a camera, its exposure ends at that instant and the leader leaves once the fill is done, so the
     # middle of exposure is the stamp - exposure / 2, and t_ns may lag it by the fill time and the transport.
