@@ -8,5 +8,6 @@ add_library(rigsync_ekf STATIC
   estimator.cpp)
 target_include_directories(rigsync_ekf PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${GEOGRAPHICLIB_INCLUDE_DIR})
 target_link_libraries(rigsync_ekf PUBLIC rigsync_rig Eigen3::Eigen ${GEOGRAPHICLIB_LIBRARY})
-# bit-for-bit replay: no fast-math, no FMA contraction differences between builds of the same binary
-target_compile_options(rigsync_ekf PRIVATE -O3 -fno-fast-math -g1)  # line tables only: Eigen debug info is huge
+# bit-for-bit replay: no fast-math, no FMA contraction (also inside the AVX/AVX-512 kernels chosen at run time:
+# every SIMD width then gives the same result)
+target_compile_options(rigsync_ekf PRIVATE -O3 -fno-fast-math -ffp-contract=off -Wno-psabi -g1)  # line tables only: Eigen debug info is huge

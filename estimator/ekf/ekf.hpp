@@ -64,11 +64,20 @@ struct ProcessNoise {
     double pos_rw_m_sqrt_s = 0.0;         // extra position noise (unmodelled second-order terms)
 };
 
-// Saved filter (nominal + covariance) for the late-fix history.
+// Saved filter (nominal + covariance) for the late-fix history; p is the filter's own padded covariance storage
+// (only the filter that saved it reads it back: Ekf::covariance() is the matrix).
+constexpr int kMaxPaddedDim = (kMaxStateDim + 7) / 8 * 8;
 struct EkfSnapshot {
     NominalState x;
-    Eigen::Matrix<double, kMaxStateDim, kMaxStateDim> p;
+    alignas(64) double p[kMaxPaddedDim * kMaxPaddedDim];
 };
+
+// SIMD width of the covariance propagation. Every width gives bit-for-bit the same result (the same operations
+// lane by lane, no FMA); the widest the CPU supports is chosen at run time (RIGSYNC_EKF_ISA caps it).
+enum class EkfIsa : int { sse2 = 0, avx = 1, avx512 = 2 };
+bool ekf_isa_supported(EkfIsa isa);
+const char *ekf_isa_name(EkfIsa isa);
+EkfIsa ekf_isa_best();
 
 class Ekf {
 public:
@@ -81,11 +90,16 @@ public:
     // The generic update: gate, Kalman gain, Joseph-form covariance, error injection.
     virtual UpdateResult update(const Measurement &m) = 0;
     virtual Mat3 cov(Block a, Block b) const = 0;
+    // What every pose publishes: the position, velocity and attitude blocks; returns whether all of P is finite.
+    virtual bool pose_cov(Mat3 &p, Mat3 &v, Mat3 &att) const = 0;
     // Sets a block's covariance and clears its correlations with the rest (initialisation, resets).
     virtual void reset_block(Block b, const Mat3 &c) = 0;
     virtual void save(EkfSnapshot &s) const = 0;
     virtual void restore(const EkfSnapshot &s) = 0;
     virtual bool covariance_finite() const = 0;
+    virtual Eigen::MatrixXd covariance() const = 0;               // the full matrix (tests, diagnostics)
+    virtual void set_covariance(const Eigen::MatrixXd &p) = 0;    // symmetrised; ignored unless dim x dim
+    virtual EkfIsa isa() const = 0;
 
 protected:
     StateLayout layout_;
@@ -93,5 +107,8 @@ protected:
 
 // Builds the filter for a layout (dimension 15 to 24) with the site's Earth model.
 std::unique_ptr<Ekf> ekf_create(const StateLayout &layout, const EarthModel &earth, const ProcessNoise &noise);
+// The same with a given SIMD width (nullptr when the CPU lacks it).
+std::unique_ptr<Ekf> ekf_create(const StateLayout &layout, const EarthModel &earth, const ProcessNoise &noise,
+                                EkfIsa isa);
 
 }  // namespace rigsync

@@ -4,6 +4,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <array>
+#include <cmath>
 #include <cstdint>
 
 namespace rigsync {
@@ -63,17 +64,23 @@ inline Mat3 skew(const Vec3 &v)
     return m;
 }
 
-// Rotation vector -> quaternion (exact, safe near zero).
-inline Quat quat_exp(const Vec3 &rv)
+// Rotation vector -> quaternion (exact, safe near zero). Small angles (every IMU increment) by the series of
+// cos(a/2) and sin(a/2)/a, whose first omitted terms are below 1e-20 there: double precision without sincos.
+inline Quat quat_exp(double x, double y, double z)
 {
-    const double a = rv.norm();
-    if (a < 1e-8) {
-        Quat q(1.0, 0.5 * rv.x(), 0.5 * rv.y(), 0.5 * rv.z());
-        return q.normalized();
+    const double a2 = x * x + y * y + z * z;
+    if (a2 < 4e-4) {  // a < 0.02 rad: (a/2)^8 / 8! < 3e-21
+        const double h2 = 0.25 * a2;
+        const double w = 1.0 - h2 * (1.0 / 2 - h2 * (1.0 / 24 - h2 * (1.0 / 720 - h2 * (1.0 / 40320))));
+        const double s = 0.5 * (1.0 - h2 * (1.0 / 6 - h2 * (1.0 / 120 - h2 * (1.0 / 5040))));
+        return Quat(w, s * x, s * y, s * z);
     }
+    const double a = std::sqrt(a2);
     const double s = std::sin(0.5 * a) / a;
-    return Quat(std::cos(0.5 * a), s * rv.x(), s * rv.y(), s * rv.z());
+    return Quat(std::cos(0.5 * a), s * x, s * y, s * z);
 }
+// (the components read one by one: a 3-vector just written by scalar stores is not reloaded as a pair)
+inline Quat quat_exp(const Vec3 &rv) { return quat_exp(rv.x(), rv.y(), rv.z()); }
 
 // Quaternion -> rotation vector, taking the sign with w >= 0 (shortest rotation).
 inline Vec3 quat_log(const Quat &q_in)

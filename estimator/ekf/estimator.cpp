@@ -87,7 +87,8 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
         }
         if (!ekf_)
             return;
-        poses.push_back(pose_now(in.t_ns));
+        poses.emplace_back();
+        pose_now(in.t_ns, poses.back());
         return;
     }
 
@@ -111,7 +112,8 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
     }
     ekf_->save(s.before);
     run_step(s, innov);
-    poses.push_back(pose_now(in.t_ns));
+    poses.emplace_back();
+    pose_now(in.t_ns, poses.back());
 }
 
 void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
@@ -365,17 +367,14 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     innov.push_back(r);
 }
 
-PoseRecord Estimator::pose_now(int64_t t_ns) const
+void Estimator::pose_now(int64_t t_ns, PoseRecord &p) const
 {
-    PoseRecord p;
     p.t_ns = t_ns;
     p.x = ekf_->x;
-    p.cov_p_m2 = ekf_->cov(Block::pos, Block::pos);
-    p.cov_v_m2_s2 = ekf_->cov(Block::vel, Block::vel);
-    p.cov_att_rad2 = ekf_->cov(Block::att, Block::att);
+    const bool cov_finite = ekf_->pose_cov(p.cov_p_m2, p.cov_v_m2_s2, p.cov_att_rad2);
     p.since_fix_s = std::max(0.0, (t_ns - last_fix_accept_ns_) * 1e-9);
     p.horiz_err_2sigma_m = 2.0 * std::sqrt(std::max(0.0, p.cov_p_m2(0, 0) + p.cov_p_m2(1, 1)));
-    const bool finite = ekf_->covariance_finite() && p.x.p_m.allFinite();
+    const bool finite = cov_finite && p.x.p_m.allFinite();
     p.reliable = finite && p.horiz_err_2sigma_m <= cfg_.tolerance_m;
     if (p.since_fix_s <= cfg_.camera_aiding_hold_s)
         p.aiding = Aiding::camera;
@@ -383,7 +382,6 @@ PoseRecord Estimator::pose_now(int64_t t_ns) const
         p.aiding = Aiding::zupt;
     else
         p.aiding = Aiding::inertial;
-    return p;
 }
 
 }  // namespace rigsync

@@ -71,7 +71,7 @@ private:
     void run_step(Step &s, std::vector<InnovationRecord> &innov);
     void apply_event(Event &e, std::vector<InnovationRecord> &innov);
     void queue_event(Event e, std::vector<InnovationRecord> &innov);
-    PoseRecord pose_now(int64_t t_ns) const;
+    void pose_now(int64_t t_ns, PoseRecord &p) const;
 
     EstimatorConfig cfg_;
     Rig rig_;

@@ -7,15 +7,22 @@ namespace rigsync {
 
 ImuInput imu_from_lcm(const imu_t &m, double rate_hz)
 {
+    // scalar by scalar (no 3-vector temporaries)
     ImuInput in;
     in.t_ns = m.header.t_ns;
-    in.dtheta_rad = Vec3(m.dtheta_rad[0], m.dtheta_rad[1], m.dtheta_rad[2]);
-    in.dvel_m_s = Vec3(m.dvel_m_s[0], m.dvel_m_s[1], m.dvel_m_s[2]);
-    if (in.dtheta_rad.squaredNorm() == 0.0 && in.dvel_m_s.squaredNorm() == 0.0) {
+    const double *th = m.dtheta_rad, *dv = m.dvel_m_s;
+    if (th[0] == 0.0 && th[1] == 0.0 && th[2] == 0.0 && dv[0] == 0.0 && dv[1] == 0.0 && dv[2] == 0.0) {
         // a source that filled only the rates: integrate them over one nominal interval
         const double dt = 1.0 / rate_hz;
-        in.dtheta_rad = Vec3(m.gyro_rad_s[0], m.gyro_rad_s[1], m.gyro_rad_s[2]) * dt;
-        in.dvel_m_s = Vec3(m.accel_m_s2[0], m.accel_m_s2[1], m.accel_m_s2[2]) * dt;
+        for (int i = 0; i < 3; i++) {
+            in.dtheta_rad[i] = m.gyro_rad_s[i] * dt;
+            in.dvel_m_s[i] = m.accel_m_s2[i] * dt;
+        }
+        return in;
+    }
+    for (int i = 0; i < 3; i++) {
+        in.dtheta_rad[i] = th[i];
+        in.dvel_m_s[i] = dv[i];
     }
     return in;
 }
@@ -100,9 +107,8 @@ pose_t pose_to_lcm(const PoseRecord &p, const header_t &src, int64_t seq)
     return o;
 }
 
-innovation_t innovation_to_lcm(const InnovationRecord &r, int64_t seq, int8_t sync)
+void innovation_to_lcm(const InnovationRecord &r, int64_t seq, int8_t sync, innovation_t &o)
 {
-    innovation_t o;
     o.header.t_ns = r.t_ns;
     o.header.t_host_ns = 0;
     o.header.t_dev = 0;
@@ -116,6 +122,12 @@ innovation_t innovation_to_lcm(const InnovationRecord &r, int64_t seq, int8_t sy
     o.test_ratio = r.test_ratio;
     o.accepted = r.accepted;
     o.reason = r.reason;
+}
+
+innovation_t innovation_to_lcm(const InnovationRecord &r, int64_t seq, int8_t sync)
+{
+    innovation_t o;
+    innovation_to_lcm(r, seq, sync, o);
     return o;
 }
 

@@ -17,5 +17,7 @@ InsInput ins_from_lcm(const ins_t &m);
 // src: the header of the IMU sample the pose belongs to; seq: the POSE channel's sequence
 pose_t pose_to_lcm(const PoseRecord &p, const header_t &src, int64_t seq);
 innovation_t innovation_to_lcm(const InnovationRecord &r, int64_t seq, int8_t sync);
+// The same into an existing message (its strings and arrays keep their storage).
+void innovation_to_lcm(const InnovationRecord &r, int64_t seq, int8_t sync, innovation_t &o);
 
 }  // namespace rigsync

@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <cstring>
 #include <string>
+#include <string_view>
 
 #include "estimator_lcm.hpp"
 #include "lcm_log_reader.hpp"
@@ -154,23 +155,27 @@ bool decode_imu(imu_t &m, const void *data, int len)
 }
 }  // namespace fast
 
-// Feeds decoded messages to the estimator and hands out the encoded outputs.
+// Feeds decoded messages to the estimator and hands out the outputs as LCM messages (none when emit is false:
+// a replay without --out runs the same filter and only counts them).
 class Runner {
 public:
-    Runner(const EstimatorConfig &cfg, const Rig &rig, const Options &o) : cfg_(cfg), est_(cfg, rig), o_(o) {}
+    Runner(const EstimatorConfig &cfg, const Rig &rig, const Options &o, bool emit = true)
+        : cfg_(cfg), est_(cfg, rig), o_(o), emit_(emit)
+    {
+    }
 
     // Returns false when the channel is not an input or the message does not decode.
     template <class Sink>
-    bool feed(const std::string &channel, const void *data, int len, Sink &&sink)
+    bool feed(std::string_view channel, const void *data, int len, Sink &&sink)
     {
         poses_.clear();
         innov_.clear();
-        header_t src{};
+        const header_t *src = &no_header_;
         if (channel == o_.imu_ch) {
-            imu_t m;
+            imu_t &m = imu_msg_;
             if (!fast::decode_imu(m, data, len) && m.decode(data, 0, len) < 0)
                 return bad();
-            src = m.header;
+            src = &m.header;
             last_sync_ = m.header.sync;
             est_.on_imu(imu_from_lcm(m, cfg_.imu_rate_hz), poses_, innov_);
         } else if (channel == o_.fix_ch) {
@@ -186,12 +191,17 @@ public:
         } else {
             return false;
         }
+        if (!emit_) {
+            innov_seq_ += (int64_t)innov_.size();
+            pose_seq_ += (int64_t)poses_.size();
+            return true;
+        }
         for (const auto &r : innov_) {
-            innovation_t m = innovation_to_lcm(r, innov_seq_++, last_sync_);
-            sink(o_.innov_ch, m);
+            innovation_to_lcm(r, innov_seq_++, last_sync_, innov_msg_);
+            sink(o_.innov_ch, innov_msg_);
         }
         for (const auto &p : poses_) {
-            pose_t m = pose_to_lcm(p, src, pose_seq_++);
+            pose_t m = pose_to_lcm(p, *src, pose_seq_++);
             sink(o_.pose_ch, m);
         }
         return true;
@@ -208,19 +218,15 @@ private:
     EstimatorConfig cfg_;
     Estimator est_;
     const Options &o_;
+    bool emit_;
     std::vector<PoseRecord> poses_;
     std::vector<InnovationRecord> innov_;
+    innovation_t innov_msg_;  // reused: its strings and arrays keep their storage
+    imu_t imu_msg_{};
+    const header_t no_header_{};
     int64_t pose_seq_ = 0, innov_seq_ = 0;
     int8_t last_sync_ = 0;
 };
-
-template <class T>
-std::vector<uint8_t> encode(const T &m)
-{
-    std::vector<uint8_t> buf((size_t)m.getEncodedSize());
-    m.encode(buf.data(), 0, (int)buf.size());
-    return buf;
-}
 
 int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
 {
@@ -229,15 +235,15 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         fprintf(stderr, "rigsync-estimator: %s: cannot open the log for reading\n", o.replay.c_str());
         return 1;
     }
-    std::unique_ptr<lcm::LogFile> out;
+    std::unique_ptr<LcmLogWriter> out;
     if (!o.out.empty()) {
-        out = std::make_unique<lcm::LogFile>(o.out, "w");
+        out = std::make_unique<LcmLogWriter>(o.out);
         if (!out->good()) {
             fprintf(stderr, "rigsync-estimator: %s: cannot open the output log for writing\n", o.out.c_str());
             return 1;
         }
     }
-    Runner runner(cfg, rig, o);
+    Runner runner(cfg, rig, o, out != nullptr);
     int64_t events = 0, imu = 0;
     int64_t t_first_us = -1, t_last_us = 0;
     const auto t0 = std::chrono::steady_clock::now();
@@ -250,20 +256,14 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         t_last_us = ev->timestamp_us;
         const int64_t stamp = ev->timestamp_us;
         const bool is_imu = ev->channel == o.imu_ch;
-        auto sink = [&](const std::string &ch, const auto &m) {
-            if (!out)
-                return;
-            std::vector<uint8_t> buf = encode(m);
-            lcm::LogEvent oe;
-            oe.eventnum = 0;
-            oe.timestamp = stamp;  // the input event's stamp: output depends on the log only
-            oe.channel = ch;
-            oe.datalen = (int32_t)buf.size();
-            oe.data = buf.data();
-            out->writeEvent(&oe);
-        };
+        // the input event's stamp: the output depends on the log only
+        auto sink = [&](const std::string &ch, const auto &m) { out->write(ch, stamp, m); };
         if (runner.feed(ev->channel, ev->data, ev->datalen, sink) && is_imu)
             imu++;
+    }
+    if (out && !out->close()) {
+        fprintf(stderr, "rigsync-estimator: %s: writing the output log failed\n", o.out.c_str());
+        return 1;
     }
     const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const EstimatorCounters &n = runner.estimator().counters();
@@ -272,12 +272,12 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         fprintf(stderr,
                 "rigsync-estimator: replay %s: %lld events, %lld IMU, %lld poses, fixes %lld (accepted %lld, "
                 "rejected %lld, late %lld, stale %lld), resets %lld, decode errors %lld, skipped bytes %lld; %.3f s for %.1f s of log "
-                "(%.0f IMU samples/s, %.0fx real time)\n",
+                "(%.0f IMU samples/s, %.0fx real time; covariance kernel %s)\n",
                 o.replay.c_str(), (long long)events, (long long)imu, (long long)runner.poses_out(),
                 (long long)n.fixes, (long long)n.fixes_accepted, (long long)n.fixes_rejected,
                 (long long)n.fixes_late, (long long)n.fixes_stale, (long long)n.resets,
                 (long long)runner.decode_errors, (long long)in.skipped_bytes(), wall_s, log_s, imu / std::max(wall_s, 1e-9),
-                log_s / std::max(wall_s, 1e-9));
+                log_s / std::max(wall_s, 1e-9), ekf_isa_name(ekf_isa_best()));
     return 0;
 }
 

@@ -1,6 +1,7 @@
 // Unit tests of the EKF core and the estimator: Earth model, propagation, Joseph update, split and late fixes.
 #include <cstring>
 #include <string>
+#include <vector>
 
 #include "ekf_config.hpp"
 #include "estimator.hpp"
@@ -288,24 +289,23 @@ static void blockwise_propagation_matches_dense_reference()
             for (int j = 0; j < n; j++)
                 a(i, j) = std::sin(1.0 + 3.1 * i + 0.7 * j * j);
         Eigen::MatrixXd p0 = 1e-2 * (a * a.transpose()) / n + 1e-3 * Eigen::MatrixXd::Identity(n, n);
-        EkfSnapshot s;
-        s.x.q_site_from_body = quat_from_ypr(0.4, 0.1, -0.2);
-        s.x.v_m_s = Vec3(1.0, -0.5, 0.2);
-        s.x.accel_bias_m_s2 = Vec3(0.01, -0.02, 0.005);
-        s.x.gyro_bias_rad_s = Vec3(1e-4, -2e-4, 5e-5);
-        s.x.accel_scale = Vec3(3e-4, -1e-4, 2e-4);
-        s.x.gyro_scale = Vec3(-2e-4, 1e-4, 4e-4);
-        s.p.setZero();
-        s.p.topLeftCorner(n, n) = p0;
-        f->restore(s);
+        NominalState sx;
+        sx.q_site_from_body = quat_from_ypr(0.4, 0.1, -0.2);
+        sx.v_m_s = Vec3(1.0, -0.5, 0.2);
+        sx.accel_bias_m_s2 = Vec3(0.01, -0.02, 0.005);
+        sx.gyro_bias_rad_s = Vec3(1e-4, -2e-4, 5e-5);
+        sx.accel_scale = Vec3(3e-4, -1e-4, 2e-4);
+        sx.gyro_scale = Vec3(-2e-4, 1e-4, 4e-4);
+        f->x = sx;
+        f->set_covariance(p0);
         ImuInterval imu;
         imu.dt_s = kDt;
         imu.dtheta_rad = Vec3(0.002, -0.001, 0.003);
         imu.dvel_m_s = Vec3(0.01, 0.02, 0.049);
-        const Mat3 c = s.x.q_site_from_body.toRotationMatrix();
+        const Mat3 c = sx.q_site_from_body.toRotationMatrix();
         const Vec3 &w = e.omega_ie_site_rad_s;
-        const Vec3 dth = (imu.dtheta_rad - s.x.gyro_bias_rad_s * kDt).cwiseQuotient(Vec3::Ones() + s.x.gyro_scale);
-        Vec3 dv = (imu.dvel_m_s - s.x.accel_bias_m_s2 * kDt).cwiseQuotient(Vec3::Ones() + s.x.accel_scale);
+        const Vec3 dth = (imu.dtheta_rad - sx.gyro_bias_rad_s * kDt).cwiseQuotient(Vec3::Ones() + sx.gyro_scale);
+        Vec3 dv = (imu.dvel_m_s - sx.accel_bias_m_s2 * kDt).cwiseQuotient(Vec3::Ones() + sx.accel_scale);
         dv += 0.5 * dth.cross(dv);
         const Vec3 dv_site = c * dv - 0.5 * kDt * w.cross(c * dv);
         Eigen::MatrixXd F = Eigen::MatrixXd::Identity(n, n), Q = Eigen::MatrixXd::Zero(n, n);
@@ -338,12 +338,71 @@ static void blockwise_propagation_matches_dense_reference()
                 Mat3::Identity() * q.misalign_rw_rad_sqrt_s * q.misalign_rw_rad_sqrt_s * kDt;
         const Eigen::MatrixXd ref = F * p0 * F.transpose() + Q;
         f->propagate(imu);
-        EkfSnapshot out;
-        f->save(out);
-        const Eigen::MatrixXd got = out.p.topLeftCorner(n, n);
+        const Eigen::MatrixXd got = f->covariance();
         RS_CHECK((got - ref).cwiseAbs().maxCoeff() <= 1e-14 * ref.cwiseAbs().maxCoeff() * n);
         RS_CHECK((got - got.transpose()).cwiseAbs().maxCoeff() == 0.0);
     }
+}
+
+// Every SIMD width of the covariance propagation gives bit-for-bit the same filter (same operations lane by
+// lane, no FMA), so the replay's output does not depend on the CPU it runs on; widths the CPU lacks are skipped.
+static void every_simd_width_gives_the_same_bits()
+{
+    const EarthModel e = earth_at(45.0, 200.0);
+    ProcessNoise q;
+    q.arw_rad_sqrt_s = 1e-4;
+    q.vrw_m_s_sqrt_s = 2e-3;
+    q.gyro_bias_sigma_rad_s = 5e-5;
+    q.accel_bias_sigma_m_s2 = 5e-4;
+    int widths = 0;
+    for (int opt = 0; opt < 8; opt++) {
+        const StateLayout L = StateLayout::make(opt & 1, opt & 2, opt & 4);
+        const int n = L.dim;
+        Eigen::MatrixXd a(n, n);
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                a(i, j) = std::cos(0.3 + 1.7 * i - 0.9 * j);
+        const Eigen::MatrixXd p0 = 1e-2 * (a * a.transpose()) / n + 1e-3 * Eigen::MatrixXd::Identity(n, n);
+        std::vector<Eigen::MatrixXd> got;
+        std::vector<Vec3> pos;
+        for (EkfIsa isa : {EkfIsa::sse2, EkfIsa::avx, EkfIsa::avx512}) {
+            if (!ekf_isa_supported(isa))
+                continue;
+            auto f = ekf_create(L, e, q, isa);
+            RS_CHECK(f != nullptr && f->isa() == isa);
+            if (!f)
+                continue;
+            widths += opt == 0;
+            f->x.q_site_from_body = quat_from_ypr(0.4, 0.1, -0.2);
+            f->x.v_m_s = Vec3(1.0, -0.5, 0.2);
+            f->set_covariance(p0);
+            for (int k = 0; k < 200; k++) {
+                ImuInterval imu;
+                imu.dt_s = k % 7 == 3 ? 0.6 * kDt : kDt;  // split intervals too
+                imu.dtheta_rad = Vec3(0.002 * std::sin(0.1 * k), -0.001, 0.003 * std::cos(0.05 * k));
+                imu.dvel_m_s = Vec3(0.01, 0.02 * std::sin(0.2 * k), 0.049);
+                f->propagate(imu);
+                if (k % 20 == 0) {
+                    Measurement m;
+                    m.init(3);
+                    m.residual = Vec3(0.01, -0.02, 0.005);
+                    m.r = Mat3::Identity() * 1e-4;
+                    m.jac(Block::pos) = Mat3::Identity();
+                    RS_CHECK(f->update(m).accepted);
+                }
+            }
+            RS_CHECK(f->covariance_finite());
+            got.push_back(f->covariance());
+            pos.push_back(f->x.p_m);
+        }
+        for (size_t i = 1; i < got.size(); i++) {
+            RS_CHECK(std::memcmp(got[i].data(), got[0].data(), sizeof(double) * n * n) == 0);
+            RS_CHECK(std::memcmp(pos[i].data(), pos[0].data(), sizeof(double) * 3) == 0);
+        }
+    }
+    printf("  (%d SIMD widths compared: sse2%s%s)\n", widths, ekf_isa_supported(EkfIsa::avx) ? ", avx" : "",
+           ekf_isa_supported(EkfIsa::avx512) ? ", avx512" : "");
+    RS_CHECK(widths >= 1);
 }
 
 int main()
@@ -351,6 +410,7 @@ int main()
     RS_RUN(earth_model_matches_wgs84_normal_gravity);
     RS_RUN(static_perfect_imu_stays_put_and_covariance_stays_symmetric);
     RS_RUN(blockwise_propagation_matches_dense_reference);
+    RS_RUN(every_simd_width_gives_the_same_bits);
     RS_RUN(generic_update_is_joseph_and_names_blocks);
     RS_RUN(glrt_detects_still_and_motion);
     RS_RUN(late_fix_repropagates_to_the_same_state_as_an_on_time_fix);
