@@ -7,7 +7,7 @@ import os
 import numpy as np
 
 from .. import logread
-from . import timefit
+from . import camfit, timefit
 
 FORMATS = ("parquet", "csv", "euroc", "tum", "mcap", "rosbag2")
 
@@ -52,12 +52,16 @@ class ExportContext:
 
 
 def _pass_time_models(log, ctx, refit_types, progress, index=None):
-    """Pass 1: per-bin aggregates of every re-fittable channel and all PPS edges (bounded memory); index (a
-    logread.LogIndex) records where the events are, for pass 2."""
+    """Pass 1: per-bin aggregates of every re-fittable channel, the camera frames' clock pairs, the camera
+    services' HEALTH and all PPS edges (bounded memory); index (a logread.LogIndex) records where the events
+    are, for pass 2."""
     rd = logread.LogReader(log, progress=progress)
     dec = logread.ChannelDecoder(tail=False)
     pps = timefit.PpsRefit()
     have_pps = False
+    health = camfit.CameraHealth()
+    cameras = {}
+    copies = {}
     for batch in rd.batches(index):
         for ch, idx in batch.channel_groups().items():
             cls = dec.type_of(batch, ch, idx)
@@ -73,18 +77,48 @@ def _pass_time_models(log, ctx, refit_types, progress, index=None):
                 if ch not in ctx.refits:
                     ctx.refits[ch] = timefit.DeviceClockRefit(ch)
                 ctx.refits[ch].add(cols["t_dev"], cols["t_host_ns"], cols["t_ns"], cols["sync"])
+            elif name == "image_t":
+                cols, tail = _decode_with_tail(dec, batch, ch, idx, cls, ["exposure_us", "trigger_seq"])
+                if ch not in cameras:
+                    cameras[ch] = ctx.refits[ch] = camfit.CameraFrameRefit(ch)
+                cameras[ch].add(cols["t_dev"], cols["t_host_ns"], cols["t_ns"], cols["sync"],
+                                _numbers(tail["exposure_us"], np.nan), _numbers(tail["trigger_seq"], -1))
+            elif name == "health_t":
+                cols, tail = _decode_with_tail(dec, batch, ch, idx, cls, ["channel", "extra_names", "extra_values"])
+                health.add(cols["t_host_ns"], tail["channel"], tail["extra_names"], tail["extra_values"])
+            elif name in camfit.COPIES_FRAME_HEADER and ch not in copies:
+                copies[ch] = ctx.refits[ch] = camfit.CopiedFrameTimes(ch, cameras)
     ctx.pps = pps.finish() if have_pps else None
+    pps_ok = ctx.pps if ctx.pps is not None and ctx.pps.ok else None
     for r in ctx.refits.values():
-        r.finish(ctx.pps if ctx.pps is not None and ctx.pps.ok else None)
+        if isinstance(r, timefit.DeviceClockRefit):
+            r.finish(pps_ok)
+    for r in cameras.values():
+        r.finish(pps_ok, health)
+    for r in copies.values():
+        r.finish()
     return rd.report
+
+
+def _decode_with_tail(dec, batch, ch, idx, cls, fields):
+    """Header columns and the named tail fields of the events that decode."""
+    cols, _ = dec.decode(batch, ch, idx, only=["header"])
+    _, ok = dec.decoders[cls].decode_rows(batch, idx)
+    return cols, dec.decoders[cls].decode_tail(batch, idx[ok], fields)
+
+
+def _numbers(vals, missing):
+    """A tail column as a float64 array (a message whose tail did not decode gives missing)."""
+    if isinstance(vals, np.ndarray):
+        return vals.astype(np.float64)
+    return np.array([missing if v is None else v for v in vals], np.float64)
 
 
 # why a type keeps its online times (recorded in the manifest)
 NO_REFIT_REASON = {
-    "image_t": "frame times are kept as stamped online: the camera service fits its clock on latched counter "
-               "readings that the log does not hold (without a latch, on the frames; not re-fitted yet)",
-    "tag_detections_t": "copies its frame's time (the CAMERA channel)",
-    "camera_fix_t": "copies its frame's time (the CAMERA channel)",
+    "image_t": "re-fit not run (frames are re-fitted per clock mode of the camera: see the export's re-fit)",
+    "tag_detections_t": "copies its frame's time (the CAMERA channel); re-fit not run",
+    "camera_fix_t": "copies its frame's time (the CAMERA channel); re-fit not run",
     "pose_t": "stamped with the IMU sample it was propagated to",
     "innovation_t": "stamped with its measurement's time",
     "pps_t": "the edges are the host->GPS re-fit's input, not a device clock",

@@ -1,0 +1,359 @@
+"""Offline two-sided re-fit of camera frame times (image_t): lower envelope of frame arrival against the camera clock."""
+import numpy as np
+
+from .timefit import SYNC_FREE, OnlineClock, lower_envelope_line
+
+# rigsync-camera (logger/camera/camera_main.c) stamps a frame's t_ns, the MIDDLE of exposure, in one of three ways:
+#   1. trigger board: the frame matched a TRIGGER report (trigger_seq >= 0): t_ns = trigger time + exposure/2.
+#      That is the board's own time of the exposure start, better than any clock fit: kept as stamped.
+#   2. latched counter (GevTimestampControlLatch): rs_clock is fed (latched ticks, host time of the latch)
+#      pairs four times a second and maps t_dev + exposure/2. Those pairs are not in the log (HEALTH only counts
+#      them: extra timestamp_latches), so nothing offline can improve on them: kept as stamped.
+#   3. passive sync on the frames: rs_clock_update(t_dev + exposure_ns, t_host) gives the host time of the
+#      exposure end on the causal lower envelope, minus exposure/2; then host -> GPS through rs_timebase.
+#      Re-fitted here: the same pairs, the lower envelope fitted over a window centred on each frame (both
+#      directions in time) instead of the past only, the service's constant convention kept (the envelope
+#      itself is "zero delay": the camera's fixed delay from exposure end to the first packet stays in, as
+#      online), then host -> GPS through the two-sided PPS re-fit.
+
+MODE_TRIGGER, MODE_LATCH, MODE_PASSIVE = "trigger board", "latched counter", "passive sync on the frames"
+LATCH_EXTRA = "timestamp_latches"       # camera HEALTH extra: accepted latches since start (> 0: latched clock)
+RECONNECT_EXTRA = "reconnects"          # camera HEALTH extra: the service reset its clock at each reconnect
+ABSOLUTE_T_DEV = 10 ** 18               # a t_dev above this is an absolute clock (PTP: ns since 1970), no counter
+COPIES_FRAME_HEADER = ("tag_detections_t", "camera_fix_t")   # types that copy their frame's header times
+CONSISTENT_SPREAD_NS = 50_000           # online minus the replayed online model: robust spread allowed, ns
+TRIM_MIN_RISE_NS = 20_000               # a low point is an outlier only if it lies this far below the next ones
+LS_BAND_NS = 50_000                     # least-squares slope over the points this close to the hull line (rs_clock's)
+LS_MIN_POINTS = 10                      # ... when there are this many (else the hull slope)
+
+
+class CameraHealth:
+    """What the camera services' HEALTH says about each image channel: latches, reconnect times."""
+
+    def __init__(self):
+        self.latches = {}               # channel -> max timestamp_latches seen
+        self.reconnects = {}            # channel -> [(t_host_ns of the HEALTH, reconnects count)] at each change
+
+    def add(self, t_host_ns, channels, extra_names, extra_values):
+        for t, ch, names, vals in zip(np.asarray(t_host_ns).tolist(), channels, extra_names, extra_values):
+            if ch is None or not names:
+                continue
+            d = dict(zip(names, (int(v) for v in vals)))
+            if LATCH_EXTRA in d:
+                self.latches[ch] = max(self.latches.get(ch, 0), d[LATCH_EXTRA])
+            if RECONNECT_EXTRA in d and LATCH_EXTRA in d:        # camera services only
+                r = self.reconnects.setdefault(ch, [])
+                if not r or r[-1][1] != d[RECONNECT_EXTRA]:
+                    r.append((int(t), d[RECONNECT_EXTRA]))
+
+
+def robust_envelope_line(x, y, max_trim=3):
+    """Lower envelope line (a, b) of y = a + b x (x sorted), and how many isolated low points it ignored.
+
+    As rs_clock does online, but over the whole window: the slope of the lower-hull edge under the centroid,
+    refined by least squares over the points within LS_BAND_NS of that line when there are LS_MIN_POINTS of
+    them: two hull vertices carry all their noise into the slope, many low points average it out (a delay
+    whose floor is soft, like host scheduling, has no two points that deserve the slope; a steep exponential
+    floor has few points in the band, and there the hull slope, its maximum-likelihood line, stays).
+    Then the offset from the lowest point under that slope, over the whole window. Before that, points too
+    low (a corrupt t_dev, a logged exposure that was not the frame's) are dropped: the points the hull line
+    rests on, as long as dropping them lifts the line at the centroid by much more than the spacing of the
+    lowest delays expected from n points (8 mean residuals / n) and by more than TRIM_MIN_RISE_NS."""
+    keep = np.ones(len(x), bool)
+    a, b = lower_envelope_line(x, y)
+    for _ in range(max_trim):
+        xk, yk = x[keep], y[keep]
+        n = len(xk)
+        if n < 20:
+            break
+        r = yk - (a + b * xk)
+        sup = r <= 1.0                          # the points the line rests on
+        if sup.sum() >= n // 10:
+            break
+        a2, b2 = lower_envelope_line(xk[~sup], yk[~sup])
+        xc = float(np.mean(xk))
+        if (a2 + b2 * xc) - (a + b * xc) <= max(8.0 * float(np.mean(r)) / n, TRIM_MIN_RISE_NS):
+            break
+        keep[np.flatnonzero(keep)[sup]] = False
+        a, b = a2, b2
+    xk, yk = x[keep], y[keep]
+    r = yk - (a + b * xk)
+    m = r <= LS_BAND_NS
+    if m.sum() >= LS_MIN_POINTS and np.ptp(xk[m]) > 0:
+        b = float(np.polyfit(xk[m], yk[m], 1)[0])
+        a = float(np.min(yk - b * xk))
+    return a, b, int((~keep).sum())
+
+
+class CameraFrameRefit:
+    """Re-fit of one image channel's frame times; pass 1: add(); finish(pps, health); pass 2: apply().
+
+    Memory: a few numbers per frame (frames are kilobytes to megabytes each in the log, so this stays a small
+    fraction of the log). apply() looks frames up by (t_dev, t_host_ns), so it serves the channels that copy a
+    frame's header too (TAGS, FIX) and callers without the exposure column (inspect)."""
+
+    def __init__(self, channel, window_ns=None, min_window_ns=120_000_000_000, max_window_ns=600_000_000_000,
+                 window_frames=1000, knot_ns=5_000_000_000, jump_ns=1_000_000_000):
+        self.channel = channel
+        self.window_ns = window_ns
+        self.min_window_ns = min_window_ns
+        self.max_window_ns = max_window_ns
+        self.window_frames = window_frames
+        self.knot_ns = knot_ns
+        self.jump_ns = jump_ns
+        self._parts = []
+        self.ready = False
+        self.stats = {}
+
+    def add(self, t_dev, t_host_ns, t_ns_online, sync, exposure_us, trigger_seq):
+        self._parts.append((np.asarray(t_dev, np.int64), np.asarray(t_host_ns, np.int64),
+                            np.asarray(t_ns_online, np.int64), np.asarray(sync, np.int8),
+                            np.asarray(exposure_us, np.float64), np.asarray(trigger_seq, np.int64)))
+
+    # -- the fit
+
+    def finish(self, pps=None, health=None):
+        health = health or CameraHealth()
+        if not self._parts:
+            self.stats = {"refit": False, "reason": "no frames"}
+            return
+        dev, host, tns, sync, exp_us, tseq = (np.concatenate(c) for c in zip(*self._parts))
+        self._parts = []
+        n = len(dev)
+        exp_ns = np.round(np.where(np.isfinite(exp_us), exp_us, 0.0) * 1000.0).astype(np.int64)
+        trig = tseq >= 0
+        out = tns.copy()
+        done = np.zeros(n, bool)
+        latches = health.latches.get(self.channel, 0)
+        st = {"refit": False, "frames": int(n), "modes": {MODE_TRIGGER: int(trig.sum())},
+              "kept_trigger_board": "frames timed by the sync board's trigger report keep that time "
+                                    "(the board's own time of the exposure start: better than any clock fit)"}
+        self._table(dev, host, out, done)
+        passive = ~trig
+        if latches > 0:
+            st["modes"][MODE_LATCH] = int(passive.sum())
+            st["reason"] = (f"the camera clock was fitted online on latched counter readings (HEALTH "
+                            f"{LATCH_EXTRA} = {latches}) that the log does not hold; a re-fit on the frames' "
+                            f"arrival would only add their delay jitter, so the online times are kept")
+            self.stats = st
+            return
+        st["modes"][MODE_PASSIVE] = int(passive.sum())
+        if not passive.any():
+            st["reason"] = "every frame is timed by the trigger board (kept as stamped)"
+            self.stats = st
+            return
+        if np.median(dev[passive]) > ABSOLUTE_T_DEV:
+            st["reason"] = ("t_dev is an absolute clock (ns since 1970: PTP), not a free counter; "
+                            "the online times are kept")
+            self.stats = st
+            return
+
+        x = dev + exp_ns                        # the camera-clock instant the service pairs with t_host
+        # the online model replayed exactly (rs_clock in C, reset where the service reset it)
+        replay = self._replay(x, host, health.reconnects.get(self.channel, []))
+        mid_online_model = replay - exp_ns // 2
+        # which base each passive frame's online t_ns is on, and that base's host time
+        free = passive & (sync == SYNC_FREE)
+        gps = passive & (sync != SYNC_FREE)
+        have_pps = pps is not None and pps.ok
+        k_free = (tns - mid_online_model)[free]
+        if have_pps and gps.any():
+            k_gps = pps.to_host(tns[gps]) - mid_online_model[gps]
+        else:
+            k_gps = np.zeros(0, np.int64)
+        k = k_free if len(k_free) >= 5 else k_gps
+        if len(k) == 0 and gps.any():
+            # LOCKED without PPS in the log: the online GPS map stays; check the model on the GPS base,
+            # detrended (the host runs at a few ppm against GPS)
+            kk = (tns - mid_online_model)[gps].astype(np.float64)
+            xx = (host[gps] - host[gps][0]).astype(np.float64)
+            kk = kk - np.polyval(np.polyfit(xx, kk, 1), xx) if len(kk) > 2 else kk - kk.mean()
+            spread = float(1.4826 * np.median(np.abs(kk - np.median(kk))))
+            c = 0
+        else:
+            c = int(np.median(k))
+            spread = float(1.4826 * np.median(np.abs(k - c)))
+        st["online_model_check"] = {
+            "frames": int(len(k)) if len(k) else int(gps.sum()),
+            "against": "FREE frames" if len(k_free) >= 5 else ("LOCKED frames through the PPS re-fit" if len(k)
+                                                                 else "LOCKED frames, detrended"),
+            "constant_ns": c, "robust_spread_ns": spread}
+        if spread > CONSISTENT_SPREAD_NS:
+            st["reason"] = (f"the online frame times do not follow the service's passive sync of t_dev "
+                            f"(robust spread {spread / 1000:.0f} us against the replayed rs_clock): another "
+                            f"clock mode (PTP?) stamped them; the online times are kept")
+            self.stats = st
+            return
+
+        env, segs, info = self._envelope(x, host)
+        mid = x + env - exp_ns // 2 + c        # host time of mid-exposure, the service's convention
+        if free.any():
+            out[free] = mid[free]
+            done[free] = True
+        if gps.any():
+            if have_pps:
+                g, inside = pps.to_gps(mid[gps])
+                out[gps] = np.where(inside, g, tns[gps])
+                done[gps] = inside
+            else:
+                # keep the online host -> GPS map, swap the causal envelope for the two-sided one
+                out[gps] = tns[gps] + (x + env - replay)[gps]
+                done[gps] = True
+        self._table(dev, host, out, done)
+        resid = (tns - out)[done]
+        st.update({
+            "refit": True,
+            "model": "t_ns = GPS(E(t_dev + exposure) - exposure/2 + c): E the lower envelope of (t_dev + "
+                     "exposure, t_host) fitted over a centred window (both directions), c the service's constant "
+                     "(median of the online times against rs_clock replayed on the same pairs)",
+            "segments": int(segs), "window_s": info["window_ns"] / 1e9, "knot_s": self.knot_ns / 1e9,
+            "skew_ppm_median": info["skew_ppm"], "trimmed_low_points": info["trimmed"],
+            "envelope_residual_p50_us": info["resid_p50_ns"] / 1000.0,
+            "host_to_gps": "pps two-sided re-fit" if have_pps else "online (no PPS in log)",
+            "online_minus_refit_us": {"p50": float(np.median(resid)) / 1000.0 if len(resid) else None,
+                                      "p99_abs": float(np.percentile(np.abs(resid), 99)) / 1000.0
+                                      if len(resid) else None},
+        })
+        if not done[passive].all():
+            st["not_refitted_passive"] = int((~done[passive]).sum())
+        self.stats = st
+        self.ready = True
+
+    def _replay(self, x, host, reconnects):
+        """rs_clock_update for every frame, in log order, through the C code the service runs; a fresh clock
+        where the service reset its own (camera reconnects: HEALTH reconnects rose across a gap in the
+        frames; the counter going back)."""
+        n = len(x)
+        brk = np.zeros(n, bool)
+        brk[0] = True
+        if n > 1:
+            brk[1:] |= np.diff(x) < 0
+            if reconnects:
+                rt = np.array([t for t, _ in reconnects[1:]], np.int64)    # HEALTH that first showed a new count
+                gap = np.flatnonzero(np.diff(host) > 1_000_000_000) + 1
+                for g in gap.tolist():
+                    # a new count published after the frame before the gap and before ~1 s past the one after
+                    if np.any((rt > host[g - 1]) & (rt <= host[g] + 1_500_000_000)):
+                        brk[g] = True
+        out = np.empty(n, np.int64)
+        starts = np.flatnonzero(brk).tolist() + [n]
+        for a, b in zip(starts[:-1], starts[1:]):
+            clk = OnlineClock(1)
+            out[a:b] = clk.update(x[a:b], host[a:b])
+            clk.close()
+        return out
+
+    def _envelope(self, x, host):
+        """E(x): host - x on the two-sided lower envelope, per clock segment; (E, segments, info)."""
+        n = len(x)
+        y = host - x
+        brk = np.zeros(n, bool)
+        brk[0] = True
+        if n > 1:
+            dx = np.diff(x)
+            brk[1:] = (dx < -self.jump_ns) | (np.abs(np.diff(host) - dx) > self.jump_ns)
+        seg = np.cumsum(brk) - 1
+        env = np.zeros(n, np.int64)
+        skews, trimmed, resid = [], 0, []
+        win_used = 0
+        for s in range(int(seg[-1]) + 1):
+            ii = np.flatnonzero(seg == s)
+            o = ii[np.argsort(x[ii], kind="stable")]
+            x0, y0 = int(x[o[0]]), int(np.min(y[o]))
+            px = (x[o] - x0).astype(np.float64)
+            py = (y[o] - y0).astype(np.float64)
+            span = px[-1] - px[0]
+            if self.window_ns is not None:
+                win = float(self.window_ns)
+            else:
+                rate = (len(px) - 1) / span if span > 0 else 0.0          # frames per ns
+                win = self.window_frames / rate if rate > 0 else self.max_window_ns
+                win = min(max(win, self.min_window_ns), self.max_window_ns)
+            win_used = max(win_used, win)
+            if len(px) < 3 or span <= 0:
+                env[o] = y0 + (np.round(py.min()) if len(py) else 0)
+                continue
+            knots = np.arange(px[0], px[-1], self.knot_ns)
+            knots = np.append(knots, px[-1])
+            ev = np.empty(len(knots))
+            for j, kx in enumerate(knots):
+                lo_x, hi_x = kx - win / 2, kx + win / 2
+                if lo_x < px[0]:                        # near the ends the window slides inside the data
+                    lo_x, hi_x = px[0], min(px[-1], px[0] + win)
+                if hi_x > px[-1]:
+                    lo_x, hi_x = max(px[0], px[-1] - win), px[-1]
+                a_i = int(np.searchsorted(px, lo_x, "left"))
+                b_i = int(np.searchsorted(px, hi_x, "right"))
+                if b_i - a_i < 2:
+                    ev[j] = py[a_i:b_i].min() if b_i > a_i else py.min()
+                    continue
+                a, b, t = robust_envelope_line(px[a_i:b_i], py[a_i:b_i])
+                trimmed = max(trimmed, t)
+                ev[j] = a + b * kx
+                skews.append(b)
+            e = np.interp(px, knots, ev)
+            env[o] = y0 + np.round(e).astype(np.int64)
+            resid.append(py - e)
+        r = np.concatenate(resid) if resid else np.zeros(1)
+        info = {"window_ns": win_used, "skew_ppm": float(np.median(skews) * 1e6) if skews else 0.0,
+                "trimmed": int(trimmed), "resid_p50_ns": float(np.median(r))}
+        return env, int(seg[-1]) + 1, info
+
+    # -- pass 2
+
+    def _table(self, dev, host, tns, done):
+        o = np.lexsort((dev, host))
+        self._host, self._dev, self._tns, self._done = host[o], dev[o], tns[o], done[o]
+
+    def apply(self, t_dev, t_host_ns, t_ns_online, sync=None):
+        """(t_ns re-fitted, mask of the re-fitted) for frames (or copies of frame headers) by (t_dev, t_host_ns);
+        anything that is no frame of this channel keeps its online time."""
+        dev = np.asarray(t_dev, np.int64)
+        host = np.asarray(t_host_ns, np.int64)
+        out = np.asarray(t_ns_online, np.int64).copy()
+        done = np.zeros(len(dev), bool)
+        if not self.ready or len(dev) == 0 or len(self._host) == 0:
+            return out, done
+        i = np.searchsorted(self._host, host, "left")
+        matched = np.zeros(len(dev), bool)
+        for step in range(4):                  # equal host stamps: the next rows, matched on t_dev too
+            j = np.minimum(i + step, len(self._host) - 1)
+            hit = ~matched & (self._host[j] == host) & (self._dev[j] == dev)
+            matched |= hit
+            sel = hit & self._done[j]
+            out[sel] = self._tns[j[sel]]
+            done |= sel
+        return out, done
+
+
+class CopiedFrameTimes:
+    """Times of a channel that copies its camera frame's header (tag_detections_t, camera_fix_t): the
+    re-fitted time of the frame with the same (t_dev, t_host_ns), on any re-fitted image channel."""
+
+    def __init__(self, channel, cameras):
+        self.channel = channel
+        self.cameras = cameras          # {image channel: CameraFrameRefit}, filled by pass 1
+        self.stats = {}
+
+    @property
+    def ready(self):
+        return any(c.ready for c in self.cameras.values())
+
+    def finish(self):
+        src = sorted(ch for ch, c in self.cameras.items() if c.ready)
+        if src:
+            self.stats = {"refit": True, "from": f"the re-fitted time of the frame (on {', '.join(src)}) whose "
+                                                 f"t_dev and t_host_ns this message copies; others keep online"}
+        else:
+            self.stats = {"refit": False, "reason": "copies its frame's time, and no image channel was re-fitted"}
+
+    def apply(self, t_dev, t_host_ns, t_ns_online, sync=None):
+        out = np.asarray(t_ns_online, np.int64).copy()
+        done = np.zeros(len(out), bool)
+        for cam in self.cameras.values():
+            if not cam.ready:
+                continue
+            o, d = cam.apply(t_dev, t_host_ns, t_ns_online)
+            out = np.where(d & ~done, o, out)
+            done |= d
+        return out, done
