@@ -22,6 +22,7 @@ JITTER_NS = 5_000_000            # exponential arrival jitter, mean
 DEV0 = 987_654_321_000           # camera counter at the first frame, ns
 LOCK_S = 20.0                    # PPS lock after the start: the first frames are FREE
 TRIGGERED = range(300, 340)      # frames the sync board timed (trigger_seq >= 0)
+PTP_FROM = 900                   # from this frame on the camera is a PTP slave (time_source TIME_PTP)
 
 # the names the camera service publishes in its HEALTH extras (logger/camera/camera_main.c), then Aravis' own
 CAMERA_EXTRAS = ["completed", "failures", "underruns", "missing_packets", "resent_packets", "resend_requests",
@@ -30,7 +31,7 @@ CAMERA_EXTRAS = ["completed", "failures", "underruns", "missing_packets", "resen
                  "timestamp_latch_rejected", "n_completed_buffers", "n_failures"]
 
 
-def make_camera_log(path, latched=False, seed=11, restart_at=None):
+def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None):
     """A log of CAMERA frames as rigsync-camera stamps them, with PPS, HEALTH and TAGS; returns the truth.
     restart_at: frame index where the camera powers off for 4 s and comes back with its counter restarted."""
     rng = np.random.default_rng(seed)
@@ -70,6 +71,12 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None):
     # the sync board's frames: t_ns = its trigger time + exposure/2, on GPS time
     t_ns = np.where(trig, ct.host_to_gps(true_mid_host), t_ns)
     sync = np.where(trig, 1, sync)
+    # PTP slave frames: the camera's own time of the exposure start on GPS time (within ~200 ns)
+    ptp = (k >= ptp_from) & ~trig if ptp_from is not None else np.zeros(n, bool)
+    t_ns = np.where(ptp, ct.host_to_gps(true_mid_host) + rng.integers(-200, 200, n), t_ns)
+    sync = np.where(ptp, 1, sync)
+    source = np.where(trig, rigsync.image_t.TIME_TRIGGER, np.where(ptp, rigsync.image_t.TIME_PTP,
+                                                                   rigsync.image_t.TIME_PASSIVE))
     # truth in the service's convention: mid-exposure, plus the fixed exposure-end-to-first-packet delay that
     # the passive sync (online and re-fitted alike) cannot see
     truth_host = true_mid_host + FLOOR_NS
@@ -85,6 +92,7 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None):
         im.frame_id = (i + 1) & 0xFFFF
         im.exposure_us = float(exp_us[i])
         im.trigger_seq = int(k[i]) if trig[i] else -1
+        im.time_source = int(source[i])
         events.append((int(arrival[i]), "CAMERA", im.encode()))
         if i % 4 == 0:
             td = rigsync.tag_detections_t()
@@ -120,14 +128,14 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None):
     for t, ch, data in events:
         log.write_event(t // 1000 + 1_700_000_000_000_000, ch, data)
     log.close()
-    return {"truth_ns": truth, "online_ns": t_ns, "triggered": trig, "sync": sync, "n": n}
+    return {"truth_ns": truth, "online_ns": t_ns, "triggered": trig, "ptp": ptp, "sync": sync, "n": n}
 
 
 @pytest.fixture(scope="module")
 def passive(tmp_path_factory):
     d = tmp_path_factory.mktemp("camfit")
     log = str(d / "cam.lcm")
-    truth = make_camera_log(log)
+    truth = make_camera_log(log, ptp_from=PTP_FROM)
     out = str(d / "out")
     man = export.export(log, out, ["parquet", "euroc", "mcap", "rosbag2"])
     return log, out, truth, man
@@ -138,7 +146,7 @@ def test_export_refits_passive_camera_frames_better_than_online(passive):
     cam = pd.read_parquet(os.path.join(out, "parquet", "CAMERA.parquet"))
     assert len(cam) == truth["n"]
     assert np.array_equal(cam["t_ns_online"].to_numpy(), truth["online_ns"])
-    p = ~truth["triggered"]
+    p = ~truth["triggered"] & ~truth["ptp"]
     assert cam["t_refit"].to_numpy()[p].all()
     e_on = np.abs(cam["t_ns_online"].to_numpy() - truth["truth_ns"])[p]
     e_re = np.abs(cam["t_ns"].to_numpy() - truth["truth_ns"])[p]
@@ -153,17 +161,18 @@ def test_export_refits_passive_camera_frames_better_than_online(passive):
         assert np.percentile(np.abs(cam["t_ns"].to_numpy() - truth["truth_ns"])[m], 99) < 50_000, sync
     c = man["channels"]["CAMERA"]
     assert c["clock_refit"]["refit"] is True
-    assert c["t_ns_refitted"] == p.sum() and c["t_ns_online_only"] == truth["triggered"].sum()
+    assert c["t_ns_refitted"] == p.sum() and c["t_ns_online_only"] == (~p).sum()
     assert c["clock_refit"]["modes"] == {camfit.MODE_TRIGGER: int(truth["triggered"].sum()),
-                                         camfit.MODE_PASSIVE: int(p.sum())}
+                                         camfit.MODE_PTP: int(truth["ptp"].sum()), camfit.MODE_PASSIVE: int(p.sum())}
     assert abs(c["clock_refit"]["online_model_check"]["constant_ns"]) <= 1          # the service's own convention
     assert abs(c["clock_refit"]["skew_ppm_median"] + SKEW * 1e6) < 0.5     # host per camera ns: -40 ppm
 
 
-def test_export_keeps_trigger_board_frame_times(passive):
+def test_export_keeps_trigger_board_and_ptp_frame_times(passive):
     log, out, truth, man = passive
     cam = pd.read_parquet(os.path.join(out, "parquet", "CAMERA.parquet"))
-    t = truth["triggered"]
+    assert truth["triggered"].sum() == len(TRIGGERED) and truth["ptp"].sum() == truth["n"] - PTP_FROM
+    t = truth["triggered"] | truth["ptp"]
     assert np.array_equal(cam["t_ns"].to_numpy()[t], truth["online_ns"][t])
     assert not cam["t_refit"].to_numpy()[t].any()
 

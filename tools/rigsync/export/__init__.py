@@ -82,7 +82,8 @@ def _pass_time_models(log, ctx, refit_types, progress, index=None):
                 if ch not in cameras:
                     cameras[ch] = ctx.refits[ch] = camfit.CameraFrameRefit(ch)
                 cameras[ch].add(cols["t_dev"], cols["t_host_ns"], cols["t_ns"], cols["sync"],
-                                _numbers(tail["exposure_us"], np.nan), _numbers(tail["trigger_seq"], -1))
+                                _numbers(tail["exposure_us"], np.nan), _numbers(tail["trigger_seq"], -1),
+                                _last_byte(batch, idx, dec.decoders[cls]))
             elif name == "health_t":
                 cols, tail = _decode_with_tail(dec, batch, ch, idx, cls, ["channel", "extra_names", "extra_values"])
                 health.add(cols["t_host_ns"], tail["channel"], tail["extra_names"], tail["extra_values"])
@@ -105,6 +106,13 @@ def _decode_with_tail(dec, batch, ch, idx, cls, fields):
     cols, _ = dec.decode(batch, ch, idx, only=["header"])
     _, ok = dec.decoders[cls].decode_rows(batch, idx)
     return cols, dec.decoders[cls].decode_tail(batch, idx[ok], fields)
+
+
+def _last_byte(batch, idx, tdec):
+    """The int8 that ends each decodable event's data (image_t.time_source, after the pixels: read in place)."""
+    _, ok = tdec.decode_rows(batch, idx)
+    good = idx[ok]
+    return batch.buf[batch.data_offsets[good] + batch.data_lens[good] - 1].view(np.int8)
 
 
 def _numbers(vals, missing):

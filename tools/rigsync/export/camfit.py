@@ -3,23 +3,29 @@ import numpy as np
 
 from .timefit import SYNC_FREE, OnlineClock, lower_envelope_line
 
-# rigsync-camera (logger/camera/camera_main.c) stamps a frame's t_ns, the MIDDLE of exposure, in one of three ways:
-#   1. trigger board: the frame matched a TRIGGER report (trigger_seq >= 0): t_ns = trigger time + exposure/2.
+# rigsync-camera (logger/camera/camera_main.c) stamps a frame's t_ns, the MIDDLE of exposure, in one of these ways
+# (image_t.time_source says which):
+#   1. TIME_TRIGGER, the trigger board: the frame matched a TRIGGER report: t_ns = trigger time + exposure/2.
 #      That is the board's own time of the exposure start, better than any clock fit: kept as stamped.
-#   2. latched counter (GevTimestampControlLatch): rs_clock is fed (latched ticks, host time of the latch)
-#      pairs four times a second and maps t_dev + exposure/2. Those pairs are not in the log (HEALTH only counts
-#      them: extra timestamp_latches), so nothing offline can improve on them: kept as stamped.
-#   3. passive sync on the frames: rs_clock_update(t_dev + exposure_ns, t_host) gives the host time of the
+#   2. TIME_PTP: the camera's timestamp while it is a PTP slave of the rig's master (TAI -> GPS): the camera's
+#      own disciplined clock, nothing in the log is better: kept as stamped.
+#   3. TIME_PASSIVE with a latched counter (GevTimestampControlLatch): rs_clock is fed (latched ticks, host
+#      time of the latch) pairs four times a second and maps t_dev + exposure/2. Those pairs are not in the
+#      log (HEALTH only counts them: extra timestamp_latches), so nothing offline can improve on them: kept.
+#   4. TIME_PASSIVE on the frames: rs_clock_update(t_dev + exposure_ns, t_host) gives the host time of the
 #      exposure end on the causal lower envelope, minus exposure/2; then host -> GPS through rs_timebase.
 #      Re-fitted here: the same pairs, the lower envelope fitted over a window centred on each frame (both
 #      directions in time) instead of the past only, the service's constant convention kept (the envelope
 #      itself is "zero delay": the camera's fixed delay from exposure end to the first packet stays in, as
 #      online), then host -> GPS through the two-sided PPS re-fit.
+# The service feeds its passive sync with every frame (PTP and trigger-board ones too) and starts it over at
+# each reconnect and each time the camera becomes a PTP slave again; the replay here does the same.
 
-MODE_TRIGGER, MODE_LATCH, MODE_PASSIVE = "trigger board", "latched counter", "passive sync on the frames"
+MODE_TRIGGER, MODE_PTP, MODE_LATCH, MODE_PASSIVE = ("trigger board", "PTP", "latched counter",
+                                                  "passive sync on the frames")
+TIME_PASSIVE, TIME_TRIGGER, TIME_PTP = 0, 1, 2   # image_t.time_source
 LATCH_EXTRA = "timestamp_latches"       # camera HEALTH extra: accepted latches since start (> 0: latched clock)
 RECONNECT_EXTRA = "reconnects"          # camera HEALTH extra: the service reset its clock at each reconnect
-ABSOLUTE_T_DEV = 10 ** 18               # a t_dev above this is an absolute clock (PTP: ns since 1970), no counter
 COPIES_FRAME_HEADER = ("tag_detections_t", "camera_fix_t")   # types that copy their frame's header times
 CONSISTENT_SPREAD_NS = 50_000           # online minus the replayed online model: robust spread allowed, ns
 TRIM_MIN_RISE_NS = 20_000               # a low point is an outlier only if it lies this far below the next ones
@@ -105,10 +111,12 @@ class CameraFrameRefit:
         self.ready = False
         self.stats = {}
 
-    def add(self, t_dev, t_host_ns, t_ns_online, sync, exposure_us, trigger_seq):
+    def add(self, t_dev, t_host_ns, t_ns_online, sync, exposure_us, trigger_seq, time_source=None):
+        n = len(t_dev)
+        src = np.zeros(n, np.int8) if time_source is None else np.asarray(time_source, np.int8)
         self._parts.append((np.asarray(t_dev, np.int64), np.asarray(t_host_ns, np.int64),
                             np.asarray(t_ns_online, np.int64), np.asarray(sync, np.int8),
-                            np.asarray(exposure_us, np.float64), np.asarray(trigger_seq, np.int64)))
+                            np.asarray(exposure_us, np.float64), np.asarray(trigger_seq, np.int64), src))
 
     # -- the fit
 
@@ -117,19 +125,24 @@ class CameraFrameRefit:
         if not self._parts:
             self.stats = {"refit": False, "reason": "no frames"}
             return
-        dev, host, tns, sync, exp_us, tseq = (np.concatenate(c) for c in zip(*self._parts))
+        dev, host, tns, sync, exp_us, tseq, src = (np.concatenate(c) for c in zip(*self._parts))
         self._parts = []
         n = len(dev)
         exp_ns = np.round(np.where(np.isfinite(exp_us), exp_us, 0.0) * 1000.0).astype(np.int64)
-        trig = tseq >= 0
+        trig = (src == TIME_TRIGGER) | (tseq >= 0)
+        ptp = (src == TIME_PTP) & ~trig
         out = tns.copy()
         done = np.zeros(n, bool)
         latches = health.latches.get(self.channel, 0)
         st = {"refit": False, "frames": int(n), "modes": {MODE_TRIGGER: int(trig.sum())},
               "kept_trigger_board": "frames timed by the sync board's trigger report keep that time "
                                     "(the board's own time of the exposure start: better than any clock fit)"}
+        if ptp.any():
+            st["modes"][MODE_PTP] = int(ptp.sum())
+            st["kept_ptp"] = ("frames timed by the camera's PTP clock (a slave of the rig's master) keep that time: "
+                              "nothing in the log is better")
         self._table(dev, host, out, done)
-        passive = ~trig
+        passive = ~trig & ~ptp
         if latches > 0:
             st["modes"][MODE_LATCH] = int(passive.sum())
             st["reason"] = (f"the camera clock was fitted online on latched counter readings (HEALTH "
@@ -139,18 +152,15 @@ class CameraFrameRefit:
             return
         st["modes"][MODE_PASSIVE] = int(passive.sum())
         if not passive.any():
-            st["reason"] = "every frame is timed by the trigger board (kept as stamped)"
-            self.stats = st
-            return
-        if np.median(dev[passive]) > ABSOLUTE_T_DEV:
-            st["reason"] = ("t_dev is an absolute clock (ns since 1970: PTP), not a free counter; "
-                            "the online times are kept")
+            st["reason"] = "every frame is timed by the trigger board or PTP (kept as stamped)"
             self.stats = st
             return
 
         x = dev + exp_ns                        # the camera-clock instant the service pairs with t_host
         # the online model replayed exactly (rs_clock in C, reset where the service reset it)
-        replay = self._replay(x, host, health.reconnects.get(self.channel, []))
+        ptp_on = np.concatenate([[False], ptp[1:] & ~ptp[:-1]])      # the camera became a PTP slave (again)
+        ptp_change = np.concatenate([[False], ptp[1:] != ptp[:-1]])
+        replay = self._replay(x, host, health.reconnects.get(self.channel, []), ptp_on)
         mid_online_model = replay - exp_ns // 2
         # which base each passive frame's online t_ns is on, and that base's host time
         free = passive & (sync == SYNC_FREE)
@@ -185,7 +195,7 @@ class CameraFrameRefit:
             self.stats = st
             return
 
-        env, segs, info = self._envelope(x, host)
+        env, segs, info = self._envelope(x, host, ptp_change, ~ptp)
         mid = x + env - exp_ns // 2 + c        # host time of mid-exposure, the service's convention
         if free.any():
             out[free] = mid[free]
@@ -219,12 +229,12 @@ class CameraFrameRefit:
         self.stats = st
         self.ready = True
 
-    def _replay(self, x, host, reconnects):
+    def _replay(self, x, host, reconnects, resets):
         """rs_clock_update for every frame, in log order, through the C code the service runs; a fresh clock
         where the service reset its own (camera reconnects: HEALTH reconnects rose across a gap in the
-        frames; the counter going back)."""
+        frames; the counter going back; resets: the camera became a PTP slave again)."""
         n = len(x)
-        brk = np.zeros(n, bool)
+        brk = resets.copy()
         brk[0] = True
         if n > 1:
             brk[1:] |= np.diff(x) < 0
@@ -243,21 +253,27 @@ class CameraFrameRefit:
             clk.close()
         return out
 
-    def _envelope(self, x, host):
-        """E(x): host - x on the two-sided lower envelope, per clock segment; (E, segments, info)."""
+    def _envelope(self, x, host, breaks, use):
+        """E(x): host - x on the two-sided lower envelope, per clock segment (split where the counter jumps
+        and at breaks: PTP on or off may step or re-rate the camera clock), fitted on the frames in use (not
+        those of a PTP run: they keep their PTP time), 0 for the others; (E, segments fitted, info)."""
         n = len(x)
         y = host - x
-        brk = np.zeros(n, bool)
+        brk = breaks.copy()
         brk[0] = True
         if n > 1:
             dx = np.diff(x)
-            brk[1:] = (dx < -self.jump_ns) | (np.abs(np.diff(host) - dx) > self.jump_ns)
+            brk[1:] |= (dx < -self.jump_ns) | (np.abs(np.diff(host) - dx) > self.jump_ns)
         seg = np.cumsum(brk) - 1
         env = np.zeros(n, np.int64)
         skews, trimmed, resid = [], 0, []
         win_used = 0
+        fitted = 0
         for s in range(int(seg[-1]) + 1):
-            ii = np.flatnonzero(seg == s)
+            ii = np.flatnonzero((seg == s) & use)
+            if len(ii) == 0:
+                continue
+            fitted += 1
             o = ii[np.argsort(x[ii], kind="stable")]
             x0, y0 = int(x[o[0]]), int(np.min(y[o]))
             px = (x[o] - x0).astype(np.float64)
@@ -297,7 +313,7 @@ class CameraFrameRefit:
         r = np.concatenate(resid) if resid else np.zeros(1)
         info = {"window_ns": win_used, "skew_ppm": float(np.median(skews) * 1e6) if skews else 0.0,
                 "trimmed": int(trimmed), "resid_p50_ns": float(np.median(r))}
-        return env, int(seg[-1]) + 1, info
+        return env, fitted, info
 
     # -- pass 2
 
