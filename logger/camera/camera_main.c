@@ -35,6 +35,9 @@
  *                 TimestampLatch + TimestampLatchValue), rs_clock is fed four
  *                 times a second with (latched ticks, middle of the host times around
  *                 the latch command): no exposure or transfer delay enters.
+ *                 The quickest pair of each second also goes into HEALTH (extras
+ *                 timestamp_latch_t_dev_ns/_host_ns/_rtt_ns), for the export's
+ *                 offline re-fit (tools/rigsync/export/camfit.py).
  *                 Otherwise it is fed from the frames: the leader cannot leave
  *                 the camera before the exposure has ended, so the pair
  *                 (t_dev + exposure, t_host) lies on or above the lower envelope
@@ -145,6 +148,9 @@ typedef struct cam {
     int64_t latch_rejected;    /* latches dropped for a slow round trip */
     int latched_since_open;    /* the clock model holds a latch of this connection */
     int64_t min_latch_rtt_ns;
+    int64_t latch_pair_dev_ns;   /* the accepted latch with the shortest round trip since the last HEALTH, */
+    int64_t latch_pair_host_ns;  /* logged in HEALTH (timestamp_latch_*) for the offline re-fit of the clock */
+    int64_t latch_pair_rtt_ns;   /* 0: none since the last HEALTH */
     rs_clock_t *clock;
     rs_timebase_t *timebase;
     camera_frame_ids_t ids;
@@ -541,6 +547,7 @@ static int cam_open(cam_t *c, int quiet)
     c->next_latch_ns = 0;
     c->min_latch_rtt_ns = 0;
     c->latched_since_open = 0;
+    c->latch_pair_rtt_ns = 0;
     if (cam_ptp_setup(c) != 0)
         return -2;
 
@@ -734,6 +741,11 @@ static void cam_latch(cam_t *c)
     }
     rs_clock_update(c->clock, best_dev, best_host);
     c->latches++;
+    if (c->latch_pair_rtt_ns == 0 || best_rtt < c->latch_pair_rtt_ns) {
+        c->latch_pair_dev_ns = best_dev;
+        c->latch_pair_host_ns = best_host;
+        c->latch_pair_rtt_ns = best_rtt > 0 ? best_rtt : 1;
+    }
     c->latched_since_open = 1;
 }
 
@@ -982,6 +994,7 @@ static void cam_publish_health(cam_t *c)
                                 "reconnects", "png_cpu_ms", "trigger_matched", "trigger_unmatched",
                                 "timestamp_latches", "timestamp_latch_errors", "timestamp_latch_rejected",
                                 "ptp_slave", "ptp_frames", "ptp_fallback_frames", "ptp_losses", "ptp_poll_errors",
+                                "timestamp_latch_t_dev_ns", "timestamp_latch_host_ns", "timestamp_latch_rtt_ns",
                                 "ptp_offset_ns"};
     enum { N_OWN = sizeof(own) / sizeof(own[0]) };
     char *names[N_OWN + CAM_MAX_EXTRA];
@@ -1008,6 +1021,11 @@ static void cam_publish_health(cam_t *c)
     values[n] = c->ptp_fallback_frames; names[n] = (char *)own[n]; n++;
     values[n] = c->ptp_losses; names[n] = (char *)own[n]; n++;
     values[n] = c->ptp_poll_errors; names[n] = (char *)own[n]; n++;
+    /* one latch pair a second (of the four): t_dev and host time (middle of the command's round trip) */
+    values[n] = c->latch_pair_rtt_ns ? c->latch_pair_dev_ns : 0; names[n] = (char *)own[n]; n++;
+    values[n] = c->latch_pair_rtt_ns ? c->latch_pair_host_ns : 0; names[n] = (char *)own[n]; n++;
+    values[n] = c->latch_pair_rtt_ns; names[n] = (char *)own[n]; n++;
+    c->latch_pair_rtt_ns = 0;
     if (c->stream && c->ptp_offset_valid) {  /* only when the camera reports it */
         values[n] = c->ptp_offset_ns; names[n] = (char *)own[n]; n++;
     }
