@@ -12,9 +12,13 @@
  * bootstrap timestamp registers 0x944, 0x948/0x94C): writing the latch bit copies this program's tick
  * clock into the value registers, as the Manta does, so the service can read the counter directly.
  *
- * --ptp makes it an IEEE 1588 slave camera (SFNC names, added to the fake's GenICam at runtime: PtpEnable,
- * PtpStatus, PtpDataSetLatch, PtpOffsetFromMaster in the PtpControl category; registers 0x8000..0x800C of the
- * fake's memory, which nothing else uses). While it is a slave its clock runs on its master's timescale,
+ * --ptp makes it an IEEE 1588 slave camera, its PTP features added to the fake's GenICam at runtime (category
+ * PtpControl; registers 0x8000..0x800C of the fake's memory, which nothing else uses), named as --ptp-style says:
+ *   sfnc (default): PtpEnable, PtpStatus, PtpDataSetLatch, PtpOffsetFromMaster; PTP on from power-up;
+ *   gev:  GevIEEE1588, GevIEEE1588Status, GevIEEE1588DataSetLatch, GevIEEE1588OffsetFromMaster; off at power-up;
+ *   avt:  PtpMode (Off/Slave/Master/Auto) and a live PtpStatus (Allied Vision; no latch, no offset); Off.
+ * A camera turned on locks 300 ms later (Uncalibrated until then, its clock free-running as without --ptp,
+ * then stepped onto its master's time). While it is a slave its clock runs on its master's timescale,
  * TAI: the truth GPS time + (315964800 + 19) s, 1 GHz, so the timestamp of a frame is its true exposure start
  * on TAI. Truth GPS time = host CLOCK_MONOTONIC + (REALTIME - MONOTONIC at start) - 315964800 s + 18 s (a host
  * on GPS time; TAI - UTC = 37 s). --ptp-drop-at S --ptp-drop-for S take the master away S seconds after the
@@ -63,6 +67,8 @@ typedef struct fake_state {
     int64_t tai_minus_mono_ns; /* truth: TAI = host CLOCK_MONOTONIC + this */
     double drop_at_s, drop_for_s;
     int64_t drop_start_ns, drop_end_ns; /* host CLOCK_MONOTONIC; 0 until the first frame sets them */
+    int ptp_style;             /* RS_PTP_SFNC, _GEV, _AVT */
+    int64_t lock_at_ns;        /* host time the camera locks onto its master, 0 while PTP is off */
     FILE *ptp_truth;
 } fake_state_t;
 
@@ -70,7 +76,9 @@ typedef struct fake_state {
 #define RS_PTP_REG_STATUS 0x8004
 #define RS_PTP_REG_LATCH 0x8008
 #define RS_PTP_REG_OFFSET 0x800c
-enum { RS_PTP_DISABLED = 3, RS_PTP_LISTENING = 4, RS_PTP_SLAVE = 9 };
+enum { RS_PTP_DISABLED = 3, RS_PTP_LISTENING = 4, RS_PTP_UNCALIBRATED = 8, RS_PTP_SLAVE = 9 };
+enum { RS_PTP_SFNC = 0, RS_PTP_GEV = 1, RS_PTP_AVT = 2 };
+#define RS_PTP_LOCK_DELAY_NS 300000000LL
 #define RS_TAI_MINUS_GPS_NS ((315964800LL + 19LL) * 1000000000LL)
 
 static volatile sig_atomic_t fake_stop = 0;
@@ -96,9 +104,21 @@ static int fake_ptp_master_away(const fake_state_t *st, int64_t t_mono_ns)
     return d0 > 0 && t_mono_ns >= d0 && t_mono_ns < d1;
 }
 
+/* has the camera locked onto its master by this host time (PTP on, 300 ms before)? */
+static int fake_ptp_locked(const fake_state_t *st, int64_t t_mono_ns)
+{
+    int64_t lock_at = __atomic_load_n(&st->lock_at_ns, __ATOMIC_ACQUIRE);
+    return lock_at > 0 && t_mono_ns >= lock_at;
+}
+
+static int fake_ptp_slave(const fake_state_t *st, int64_t t_mono_ns)
+{
+    return fake_ptp_locked(st, t_mono_ns) && !fake_ptp_master_away(st, t_mono_ns);
+}
+
 static int64_t fake_ticks_at(const fake_state_t *st, int64_t t_mono_ns)
 {
-    if (st->ptp) {
+    if (st->ptp && fake_ptp_locked(st, t_mono_ns)) {
         /* on TAI while a slave; free-running at skew_ppm from where it was while the master is away */
         if (!fake_ptp_master_away(st, t_mono_ns))
             return t_mono_ns + st->tai_minus_mono_ns;
@@ -164,7 +184,7 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
     if (st->ptp_truth) {
         fprintf(st->ptp_truth, "%llu %lld %d\n", (unsigned long long)n,
                 (long long)(t_start + st->tai_minus_mono_ns - RS_TAI_MINUS_GPS_NS),
-                !fake_ptp_master_away(st, t_start));
+                fake_ptp_slave(st, t_start));
         fflush(st->ptp_truth);
     }
 }
@@ -349,15 +369,16 @@ static void handle_latch(const uint8_t *p, gssize n)
     }
 }
 
-/* the PTP data set the service reads after PtpDataSetLatch: status (and offset from master) as of now */
+/* the PTP data set the service reads (after the latch command where the camera has one): status as of now */
 static void fake_ptp_latch(void)
 {
     if (!rs.state || !rs.state->ptp || !rs.camera)
         return;
-    guint32 enabled = 0;
-    arv_fake_camera_read_register(rs.camera, RS_PTP_REG_ENABLE, &enabled);
-    int away = fake_ptp_master_away(rs.state, mono_ns());
-    guint32 status = !enabled ? RS_PTP_DISABLED : (away ? RS_PTP_LISTENING : RS_PTP_SLAVE);
+    int64_t now = mono_ns();
+    guint32 status = __atomic_load_n(&rs.state->lock_at_ns, __ATOMIC_ACQUIRE) == 0 ? RS_PTP_DISABLED
+                     : !fake_ptp_locked(rs.state, now)                            ? RS_PTP_UNCALIBRATED
+                     : fake_ptp_master_away(rs.state, now)                        ? RS_PTP_LISTENING
+                                                                                  : RS_PTP_SLAVE;
     /* a locked slave's offset from its master wanders by a few tens of ns */
     int32_t offset = status == RS_PTP_SLAVE ? (int32_t)(rs_uniform() * 80.0) - 40 : 0;
     arv_fake_camera_write_register(rs.camera, RS_PTP_REG_STATUS, status);
@@ -365,19 +386,31 @@ static void fake_ptp_latch(void)
     rs.ptp_latches++;
 }
 
-/* a GVCP WRITEREG_CMD (0x0082) executing PtpDataSetLatch: latch before the fake processes the write */
-static void handle_ptp_latch(const uint8_t *p, gssize n)
+/*
+ * GVCP commands to the PTP registers, seen before the fake processes them: a WRITEREG_CMD (0x0082) of the latch
+ * command latches the data set; one of the enable register (PtpEnable, GevIEEE1588 true; PtpMode Slave or Auto)
+ * turns PTP on: the camera locks RS_PTP_LOCK_DELAY_NS later. Without a latch command (avt) the status is live:
+ * every command refreshes it.
+ */
+static void handle_ptp_command(const uint8_t *p, gssize n)
 {
-    if (n < 16 || p[0] != 0x42 || ((p[2] << 8) | p[3]) != 0x0082)
+    if (!rs.state || !rs.state->ptp || n < 8 || p[0] != 0x42)
         return;
-    for (gssize i = 8; i + 8 <= n; i += 8) {
-        uint32_t addr = ((uint32_t)p[i] << 24) | ((uint32_t)p[i + 1] << 16) | ((uint32_t)p[i + 2] << 8) | p[i + 3];
-        if (addr == RS_PTP_REG_LATCH) {
-            pthread_mutex_lock(&rs.lock);
-            fake_ptp_latch();
-            pthread_mutex_unlock(&rs.lock);
+    pthread_mutex_lock(&rs.lock);
+    if (((p[2] << 8) | p[3]) == 0x0082) {
+        for (gssize i = 8; i + 8 <= n; i += 8) {
+            uint32_t addr = ((uint32_t)p[i] << 24) | ((uint32_t)p[i + 1] << 16) | ((uint32_t)p[i + 2] << 8) | p[i + 3];
+            uint32_t v = ((uint32_t)p[i + 4] << 24) | ((uint32_t)p[i + 5] << 16) | ((uint32_t)p[i + 6] << 8) | p[i + 7];
+            int on = rs.state->ptp_style == RS_PTP_AVT ? (v == 1 || v == 3) : v != 0;
+            if (addr == RS_PTP_REG_ENABLE && on && __atomic_load_n(&rs.state->lock_at_ns, __ATOMIC_ACQUIRE) == 0)
+                __atomic_store_n(&rs.state->lock_at_ns, mono_ns() + RS_PTP_LOCK_DELAY_NS, __ATOMIC_RELEASE);
+            if (addr == RS_PTP_REG_LATCH)
+                fake_ptp_latch();
         }
     }
+    if (rs.state->ptp_style == RS_PTP_AVT)
+        fake_ptp_latch();
+    pthread_mutex_unlock(&rs.lock);
 }
 
 gssize g_socket_receive_message(GSocket *socket, GSocketAddress **address, GInputVector *vectors, gint num_vectors,
@@ -391,7 +424,7 @@ gssize g_socket_receive_message(GSocket *socket, GSocketAddress **address, GInpu
     if (n > 0 && num_vectors > 0 && vectors[0].size >= (gsize)n) {
         handle_resend(vectors[0].buffer, n);
         handle_latch(vectors[0].buffer, n);
-        handle_ptp_latch(vectors[0].buffer, n);
+        handle_ptp_command(vectors[0].buffer, n);
     }
     return n;
 }
@@ -423,31 +456,44 @@ static int load_pgm(const char *path, fake_state_t *st)
     return 0;
 }
 
-/* PTP features with SFNC names (a slave-capable camera), for --ptp; registers: see RS_PTP_REG_* */
-static const char ptp_nodes[] =
-    "\t<Category Name=\"PtpControl\" NameSpace=\"Standard\">\n"
-    "\t\t<pFeature>PtpEnable</pFeature>\n\t\t<pFeature>PtpStatus</pFeature>\n"
-    "\t\t<pFeature>PtpDataSetLatch</pFeature>\n\t\t<pFeature>PtpOffsetFromMaster</pFeature>\n"
-    "\t</Category>\n"
-    "\t<Boolean Name=\"PtpEnable\" NameSpace=\"Standard\">\n"
-    "\t\t<pValue>RsPtpEnableRegister</pValue>\n\t\t<OnValue>1</OnValue>\n\t\t<OffValue>0</OffValue>\n"
-    "\t</Boolean>\n"
-    "\t<Enumeration Name=\"PtpStatus\" NameSpace=\"Standard\">\n"
-    "\t\t<EnumEntry Name=\"Initializing\"><Value>1</Value></EnumEntry>\n"
-    "\t\t<EnumEntry Name=\"Faulty\"><Value>2</Value></EnumEntry>\n"
-    "\t\t<EnumEntry Name=\"Disabled\"><Value>3</Value></EnumEntry>\n"
-    "\t\t<EnumEntry Name=\"Listening\"><Value>4</Value></EnumEntry>\n"
-    "\t\t<EnumEntry Name=\"PreMaster\"><Value>5</Value></EnumEntry>\n"
-    "\t\t<EnumEntry Name=\"Master\"><Value>6</Value></EnumEntry>\n"
-    "\t\t<EnumEntry Name=\"Passive\"><Value>7</Value></EnumEntry>\n"
-    "\t\t<EnumEntry Name=\"Uncalibrated\"><Value>8</Value></EnumEntry>\n"
-    "\t\t<EnumEntry Name=\"Slave\"><Value>9</Value></EnumEntry>\n"
-    "\t\t<pValue>RsPtpStatusRegister</pValue>\n"
-    "\t</Enumeration>\n"
-    "\t<Command Name=\"PtpDataSetLatch\" NameSpace=\"Standard\">\n"
-    "\t\t<pValue>RsPtpLatchRegister</pValue>\n\t\t<CommandValue>1</CommandValue>\n\t</Command>\n"
-    "\t<Integer Name=\"PtpOffsetFromMaster\" NameSpace=\"Standard\">\n"
-    "\t\t<pValue>RsPtpOffsetRegister</pValue>\n\t</Integer>\n";
+/* the PTP features for --ptp, named by style (see the top of the file); registers: see RS_PTP_REG_* */
+static void fake_xml_ptp(FILE *f, int style)
+{
+    const char *enable = style == RS_PTP_GEV ? "GevIEEE1588" : style == RS_PTP_AVT ? "PtpMode" : "PtpEnable";
+    const char *status = style == RS_PTP_GEV ? "GevIEEE1588Status" : "PtpStatus";
+    const char *latch = style == RS_PTP_GEV ? "GevIEEE1588DataSetLatch" : style == RS_PTP_AVT ? NULL : "PtpDataSetLatch";
+    const char *offset = style == RS_PTP_GEV ? "GevIEEE1588OffsetFromMaster"
+                         : style == RS_PTP_AVT ? NULL : "PtpOffsetFromMaster";
+    static const char *const states[] = {NULL, "Initializing", "Faulty", "Disabled", "Listening", "PreMaster",
+                                         "Master", "Passive", "Uncalibrated", "Slave"};
+    fprintf(f, "\t<Category Name=\"PtpControl\" NameSpace=\"Standard\">\n");
+    fprintf(f, "\t\t<pFeature>%s</pFeature>\n\t\t<pFeature>%s</pFeature>\n", enable, status);
+    if (latch)
+        fprintf(f, "\t\t<pFeature>%s</pFeature>\n", latch);
+    if (offset)
+        fprintf(f, "\t\t<pFeature>%s</pFeature>\n", offset);
+    fprintf(f, "\t</Category>\n");
+    if (style == RS_PTP_AVT) {
+        static const char *const modes[] = {"Off", "Slave", "Master", "Auto"};
+        fprintf(f, "\t<Enumeration Name=\"%s\" NameSpace=\"Custom\">\n", enable);
+        for (int i = 0; i < 4; i++)
+            fprintf(f, "\t\t<EnumEntry Name=\"%s\"><Value>%d</Value></EnumEntry>\n", modes[i], i);
+        fprintf(f, "\t\t<pValue>RsPtpEnableRegister</pValue>\n\t</Enumeration>\n");
+    } else {
+        fprintf(f, "\t<Boolean Name=\"%s\" NameSpace=\"Standard\">\n\t\t<pValue>RsPtpEnableRegister</pValue>\n"
+                   "\t\t<OnValue>1</OnValue>\n\t\t<OffValue>0</OffValue>\n\t</Boolean>\n", enable);
+    }
+    fprintf(f, "\t<Enumeration Name=\"%s\" NameSpace=\"Standard\">\n", status);
+    for (int i = 1; i <= RS_PTP_SLAVE; i++)
+        fprintf(f, "\t\t<EnumEntry Name=\"%s\"><Value>%d</Value></EnumEntry>\n", states[i], i);
+    fprintf(f, "\t\t<pValue>RsPtpStatusRegister</pValue>\n\t</Enumeration>\n");
+    if (latch)
+        fprintf(f, "\t<Command Name=\"%s\" NameSpace=\"Standard\">\n\t\t<pValue>RsPtpLatchRegister</pValue>\n"
+                   "\t\t<CommandValue>1</CommandValue>\n\t</Command>\n", latch);
+    if (offset)
+        fprintf(f, "\t<Integer Name=\"%s\" NameSpace=\"Standard\">\n\t\t<pValue>RsPtpOffsetRegister</pValue>\n"
+                   "\t</Integer>\n", offset);
+}
 
 /* one 4-byte big-endian register of the fake's memory, uncached (the camera changes it) */
 static void fake_xml_register(FILE *f, const char *name, unsigned address, const char *access, const char *sign)
@@ -473,7 +519,7 @@ static const char *find_in(const char *text, size_t n, const char *what)
  * The fake's own GenICam with our features added (--latch: the timestamp latch, Manta names; --ptp: the PTP
  * features, and their category in Root), written to a temp file; returns its path, NULL on failure.
  */
-static char *fake_genicam(int latch, int ptp)
+static char *fake_genicam(int latch, int ptp, int ptp_style)
 {
     static const char latch_nodes[] =
         "\t<Command Name=\"GevTimestampControlLatch\" NameSpace=\"Standard\">\n"
@@ -520,7 +566,7 @@ static char *fake_genicam(int latch, int ptp)
             if (latch)
                 fputs(latch_nodes, f);
             if (ptp) {
-                fputs(ptp_nodes, f);
+                fake_xml_ptp(f, ptp_style);
                 fake_xml_register(f, "RsPtpEnableRegister", RS_PTP_REG_ENABLE, "RW", "Unsigned");
                 fake_xml_register(f, "RsPtpStatusRegister", RS_PTP_REG_STATUS, "RO", "Unsigned");
                 fake_xml_register(f, "RsPtpLatchRegister", RS_PTP_REG_LATCH, "RW", "Unsigned");
@@ -546,7 +592,8 @@ static void usage(FILE *f)
 {
     fprintf(f, "usage: rs_fake_camera [--interface ADDR] [--serial S] [--sensor WxH] [--loss-permille N]\n"
                "                      [--skew-ppm P] [--tick-offset T] [--truth FILE] [--scene FILE.pgm] [--latch]\n"
-               "                      [--ptp [--ptp-drop-at S --ptp-drop-for S] [--ptp-truth FILE]]\n"
+               "                      [--ptp [--ptp-style sfnc|gev|avt] [--ptp-drop-at S --ptp-drop-for S]\n"
+               "                      [--ptp-truth FILE]]\n"
                "A GigE Vision fake camera (Aravis-Fake-<serial>) serving counter frames with known timestamps.\n");
 }
 
@@ -565,6 +612,7 @@ int main(int argc, char **argv)
         {"scene", required_argument, NULL, 'P'},     {"latch", no_argument, NULL, 'L'},
         {"ptp", no_argument, NULL, 'T'},             {"ptp-drop-at", required_argument, NULL, 'D'},
         {"ptp-drop-for", required_argument, NULL, 'F'}, {"ptp-truth", required_argument, NULL, 'R'},
+        {"ptp-style", required_argument, NULL, 'Y'},
         {NULL, 0, NULL, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "i:s:r:h", opts, NULL)) != -1) {
@@ -586,6 +634,18 @@ int main(int argc, char **argv)
         case 'D': st.drop_at_s = atof(optarg); break;
         case 'F': st.drop_for_s = atof(optarg); break;
         case 'R': ptp_truth_path = optarg; break;
+        case 'Y':
+            if (strcmp(optarg, "sfnc") == 0)
+                st.ptp_style = RS_PTP_SFNC;
+            else if (strcmp(optarg, "gev") == 0)
+                st.ptp_style = RS_PTP_GEV;
+            else if (strcmp(optarg, "avt") == 0)
+                st.ptp_style = RS_PTP_AVT;
+            else {
+                fprintf(stderr, "rs_fake_camera: --ptp-style: '%s' is not sfnc, gev or avt\n", optarg);
+                return 2;
+            }
+            break;
         case 'P':
             if (load_pgm(optarg, &st) != 0)
                 return 2;
@@ -622,7 +682,7 @@ int main(int argc, char **argv)
         st.tai_minus_mono_ns = rt_ns - mono_ns() + 37LL * 1000000000LL;  /* TAI - UTC = 37 s */
     }
 
-    char *genicam = (latch || st.ptp) ? fake_genicam(latch, st.ptp) : NULL;
+    char *genicam = (latch || st.ptp) ? fake_genicam(latch, st.ptp, st.ptp_style) : NULL;
     if ((latch || st.ptp) && !genicam)
         return 1;
     ArvGvFakeCamera *gv = genicam ? arv_gv_fake_camera_new_full(iface, serial, genicam)
@@ -648,8 +708,11 @@ int main(int argc, char **argv)
     arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_WIDTH, (guint32)sensor_w);
     arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_HEIGHT, (guint32)sensor_h);
     arv_fake_camera_set_fill_pattern(cam, fake_fill, &st);
-    if (st.ptp) {  /* PTP on, a slave of a master that is there */
-        arv_fake_camera_write_register(cam, RS_PTP_REG_ENABLE, 1);
+    if (st.ptp) {  /* sfnc: PTP on from power-up, a slave of a master that is there; gev, avt: PTP off */
+        if (st.ptp_style == RS_PTP_SFNC) {
+            arv_fake_camera_write_register(cam, RS_PTP_REG_ENABLE, 1);
+            __atomic_store_n(&st.lock_at_ns, st.t0_mono_ns, __ATOMIC_RELEASE);
+        }
         pthread_mutex_lock(&rs.lock);
         fake_ptp_latch();
         pthread_mutex_unlock(&rs.lock);

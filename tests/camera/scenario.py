@@ -64,6 +64,7 @@ def main():
     ap.add_argument("--latch", action="store_true", help="our fake offers GevTimestampControlLatch")
     ap.add_argument("--scene", default=None, help="PGM our fake serves (a rendered tag scene)")
     ap.add_argument("--ptp", action="store_true", help="our fake is a PTP slave (its clock on TAI)")
+    ap.add_argument("--ptp-style", default="sfnc", choices=["sfnc", "gev", "avt"], help="its PTP feature names")
     ap.add_argument("--ptp-drop-at", type=float, default=0.0, help="its master goes away this long after the first frame")
     ap.add_argument("--ptp-drop-for", type=float, default=0.0, help="and stays away this long, s")
     ap.add_argument("--triggers", action="store_true",
@@ -82,7 +83,7 @@ def main():
                                          loss_permille=a.loss, sensor=(w, h), scene=a.scene,
                                          latch=a.latch)
             if a.ptp:
-                cmd += ["--ptp", "--ptp-truth", os.path.join(a.out, f"ptp.{run}.txt")]
+                cmd += ["--ptp", "--ptp-style", a.ptp_style, "--ptp-truth", os.path.join(a.out, f"ptp.{run}.txt")]
                 if a.ptp_drop_for:
                     cmd += ["--ptp-drop-at", str(a.ptp_drop_at), "--ptp-drop-for", str(a.ptp_drop_for)]
             return cmd

@@ -54,6 +54,30 @@ def test_camera_ptp_slave_frames_carry_the_cameras_ptp_time_on_gps(tmp_path):
     assert h["extra"]["ptp_frames"] == len(ptp) and h["extra"]["ptp_losses"] == 0
 
 
+@pytest.mark.parametrize("style, enable, offset", [
+    ("gev", "GevIEEE1588=true", True),   # GigE Vision 1.2 / older Basler names, with latch and offset
+    ("avt", "PtpMode=Slave", False),     # Allied Vision: PtpMode and a live PtpStatus, no offset
+])
+def test_camera_ptp_other_models_feature_names_are_found_and_turned_on(tmp_path, style, enable, offset):
+    # these fakes power up with PTP off: the service turns it on, the camera locks 300 ms later
+    s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 2.5, *SMALL, "--ptp", "--ptp-style", style)
+    frames = s["frames"]
+    assert s["service_alive"], s["service_log"]
+    assert f"PTP on ({enable})" in s["service_log"], s["service_log"]
+    pt = ptp_truth(s)
+    truth = {r["counter"]: r for r in s["truth"][0]}
+    assert not pt[0]["slave"], "the fake was a slave before the service turned PTP on"
+    for f in frames:
+        if f["time_source"] == TIME_PTP:
+            assert pt[f["counter"]]["slave"] and abs(f["t_ns"] - true_mid_gps_ns(f, pt)) <= 1000
+        else:  # before the lock the camera clock free-runs off TAI: passive sync, on the host clock
+            assert f["time_source"] == TIME_PASSIVE and f["sync"] == SYNC_FREE
+            assert abs(f["t_ns"] - true_mid_mono_ns(f, truth)) < 20_000_000
+    assert all(f["time_source"] == TIME_PTP for f in frames[6:]), [f["time_source"] for f in frames]
+    h = last_health(s)
+    assert h["extra"]["ptp_slave"] == 1 and ("ptp_offset_ns" in h["extra"]) == offset, h
+
+
 def test_camera_ptp_lost_master_falls_back_to_passive_sync_and_returns(tmp_path):
     # the master goes away 1.5 s after the first frame, for 2 s: the camera free-runs (40 ppm) and reads Listening
     s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 5.5, *SMALL, "--ptp",
