@@ -26,7 +26,7 @@
  *                 names; --ptp-poll-ms). A frame takes its PTP time only when
  *                 the camera read Slave at every poll from before its exposure
  *                 up to the first poll after its arrival: such frames wait for
- *                 that poll (one poll period at most); any other frame, e.g.
+ *                 that poll (taken right after it, polls >= 20 ms apart); any other frame, e.g.
  *                 while the master is lost, is stamped by 3 and says so
  *                 (image_t.time_source), never with a PTP time it may not have,
  *              3. passive sync of the camera clock to the host, then host -> GPS
@@ -104,6 +104,7 @@ typedef struct cam_config {
 
 enum { CAM_PTP_OFF = 0, CAM_PTP_AUTO = 1, CAM_PTP_REQUIRE = 2 };
 #define CAM_PENDING_MAX 8
+#define CAM_PTP_MIN_POLL_NS 20000000LL  /* a waiting frame gets a poll right away, but polls are 20 ms apart at least */
 #define CAM_PTP_SIGMA_FLOOR_NS 500.0  /* stated 1-sigma of a PTP time at least (the master's own PPS discipline) */
 
 /* a frame waiting for the PTP status poll that follows its arrival (it holds its Aravis buffer) */
@@ -179,6 +180,7 @@ typedef struct cam {
     int ptp_slave;             /* the last poll read Slave */
     int64_t ptp_slave_since_ns;/* host time of the first Slave reading of the current run, 0: not a slave */
     int64_t ptp_next_poll_ns;
+    int64_t ptp_last_poll_ns;  /* host time the last poll started */
     int64_t ptp_offset_ns;     /* last PtpOffsetFromMaster, ns */
     int ptp_offset_valid;
     char ptp_status[32];       /* last status read, "" before any */
@@ -395,6 +397,7 @@ static void cam_ptp_poll(cam_t *c)
     if (!c->camera || !c->ptp_status_feature)
         return;
     GError *err = NULL;
+    c->ptp_last_poll_ns = rs_time_monotonic_ns();
     if (c->ptp_latch_feature)  /* SFNC: status and offset are read from the data set latched by this command */
         arv_camera_execute_command(c->camera, c->ptp_latch_feature, &err);
     const char *st = err ? NULL : arv_camera_get_string(c->camera, c->ptp_status_feature, &err);
@@ -1073,7 +1076,8 @@ static void usage(FILE *f)
             "                       (ptp4l + phc2sys on the PPS-disciplined host clock: logger/camera/README.md)\n"
             "  --ptp-timescale tai|gps  the master's timescale: tai (default, PTP's own: GPS = TAI - 19 s, from the\n"
             "                       GPS epoch) or gps (an ARB timescale set to GPS time)\n"
-            "  --ptp-poll-ms N      PTP status poll period (default 100; PTP-timed frames wait for the next poll)\n"
+            "  --ptp-poll-ms N      PTP status poll period (default 100); a frame waits for the poll after it (taken\n"
+            "                       right away, polls 20 ms apart at least) before it takes its PTP time\n"
             "  --help, --version\n",
             CAM_DEFAULT_LCM);
 }
@@ -1292,7 +1296,10 @@ int main(int argc, char **argv)
                     arv_stream_push_buffer(c->stream, buf);
             }
             now = rs_time_monotonic_ns();
-            if (c->ptp_status_feature && now >= c->ptp_next_poll_ns) {
+            /* the PTP poll: periodic, and soon after a frame that waits for it (a few GVCP round trips, between
+             * frames: the stream thread keeps receiving meanwhile) */
+            if (c->ptp_status_feature &&
+                (now >= c->ptp_next_poll_ns || (c->n_pending && now - c->ptp_last_poll_ns >= CAM_PTP_MIN_POLL_NS))) {
                 cam_ptp_poll(c);
                 c->ptp_next_poll_ns = now + c->cfg.ptp_poll_ns;
             }
