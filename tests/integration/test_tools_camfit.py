@@ -31,9 +31,11 @@ CAMERA_EXTRAS = ["completed", "failures", "underruns", "missing_packets", "resen
                  "timestamp_latch_rejected", "n_completed_buffers", "n_failures"]
 
 
-def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None):
+def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None, latch_pairs=False):
     """A log of CAMERA frames as rigsync-camera stamps them, with PPS, HEALTH and TAGS; returns the truth.
-    restart_at: frame index where the camera powers off for 4 s and comes back with its counter restarted."""
+    restart_at: frame index where the camera powers off for 4 s and comes back with its counter restarted.
+    latched: the service's clock is fed by latched counter readings (their quickest of each second in HEALTH
+    when latch_pairs, as the service logs them since it does, else absent as from an older service)."""
     rng = np.random.default_rng(seed)
     h_start = 5_000_000_000
     lock_host = h_start + int(LOCK_S * 1e9)
@@ -51,10 +53,31 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None
     arrival = end_host + FLOOR_NS + rng.exponential(JITTER_NS, n).astype(np.int64)
     true_mid_host = start_host + (end_host - start_host) // 2
     trig = np.isin(k, list(TRIGGERED))
-    if latched:
-        # rs_clock fed by latched (counter, host) pairs: frames mapped within ~20 us of the true instant, with
-        # the same fixed delay kept as the frame model (the truth's convention below)
-        t_mid_host = true_mid_host + FLOOR_NS + rng.integers(-20_000, 20_000, n)
+    pairs = []
+    if latched and latch_pairs:
+        # camera_main.c cam_latch: four times a second, host = middle of the latch command's round trip (the
+        # camera latches somewhere inside it); rs_clock fed with (latched counter, host); frames mapped with
+        # rs_clock_map(t_dev) + exposure/2
+        from rigsync.clock import PassiveSync
+        clk = PassiveSync(1)
+        t_latch = h_start - 200_000_000 + np.arange(int((DURATION_S + 1) * 4)) * 250_000_000 + \
+            rng.integers(0, 2_000_000, int((DURATION_S + 1) * 4))
+        rtt = 300_000 + rng.exponential(150_000, len(t_latch)).astype(np.int64)
+        u = rng.uniform(0.3, 0.7, len(t_latch))
+        t0 = t_latch - np.round(rtt * u).astype(np.int64)
+        lmid = t0 + rtt // 2
+        ldev = DEV0 + np.round((t_latch - h_start) * (1 + SKEW)).astype(np.int64)
+        t_mid_host = np.empty(n, np.int64)
+        j = 0
+        for i in np.argsort(arrival, kind="stable"):
+            while j < len(t_latch) and t0[j] + rtt[j] <= arrival[i]:
+                clk.update(int(ldev[j]), int(lmid[j]))
+                j += 1
+            t_mid_host[i] = clk.map(int(dev[i])) + exp_ns[i] // 2
+        pairs = list(zip((t0 + rtt).tolist(), ldev.tolist(), lmid.tolist(), rtt.tolist()))
+    elif latched:
+        # rs_clock fed by latched (counter, host) pairs: frames mapped within ~20 us of the true instant
+        t_mid_host = true_mid_host + rng.integers(-20_000, 20_000, n)
     else:
         # camera_main.c: t_end_host = rs_clock_update(t_dev + exposure_ns, t_host); t_mid = t_end - exposure/2
         env = np.empty(n, np.int64)
@@ -77,9 +100,9 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None
     sync = np.where(ptp, 1, sync)
     source = np.where(trig, rigsync.image_t.TIME_TRIGGER, np.where(ptp, rigsync.image_t.TIME_PTP,
                                                                    rigsync.image_t.TIME_PASSIVE))
-    # truth in the service's convention: mid-exposure, plus the fixed exposure-end-to-first-packet delay that
-    # the passive sync (online and re-fitted alike) cannot see
-    truth_host = true_mid_host + FLOOR_NS
+    # truth in the service's convention: mid-exposure, plus (passive sync on the frames) the fixed
+    # exposure-end-to-first-packet delay that the frames' passive sync (online and re-fitted alike) cannot see
+    truth_host = true_mid_host + (0 if latched else FLOOR_NS)
     truth = np.where(sync == 1, ct.host_to_gps(truth_host), truth_host)
 
     events = []
@@ -109,6 +132,12 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None
         values["completed"] = values["n_completed_buffers"] = hm.samples
         values["timestamp_latches"] = 4 * s if latched else 0
         values["reconnects"] = int(restart_at is not None and h > start_host[restart_at])
+        if latch_pairs:
+            # the quickest latch of the last second (camera_main.c: timestamp_latch_*)
+            sec = [p for p in pairs if h - 1_000_000_000 < p[0] <= h]
+            best = min(sec, key=lambda p: p[3]) if sec else (0, 0, 0, 0)
+            values.update(timestamp_latch_t_dev_ns=best[1], timestamp_latch_host_ns=best[2],
+                          timestamp_latch_rtt_ns=best[3])
         hm.extra_names = list(values)
         hm.extra_values = list(values.values())
         hm.nextra = len(values)
@@ -244,6 +273,24 @@ def test_export_keeps_latched_camera_times_and_says_why(tmp_path):
     assert "timestamp_latches" in c["clock_refit"]["reason"] and "latched" in c["clock_refit"]["reason"]
     assert c["clock_refit"]["modes"][camfit.MODE_LATCH] == (~truth["triggered"]).sum()
     assert man["channels"]["TAGS"]["clock_refit"]["refit"] is False
+
+
+def test_export_refits_latched_camera_times_from_the_logged_latch_pairs(tmp_path):
+    log = str(tmp_path / "latched_pairs.lcm")
+    truth = make_camera_log(log, latched=True, latch_pairs=True)
+    man = export.export(log, str(tmp_path / "out"), ["parquet"])
+    cam = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "CAMERA.parquet"))
+    p = ~truth["triggered"]
+    assert cam["t_refit"].to_numpy()[p].all() and not cam["t_refit"].to_numpy()[~p].any()
+    e_on = np.abs(cam["t_ns_online"].to_numpy() - truth["truth_ns"])[p]
+    e_re = np.abs(cam["t_ns"].to_numpy() - truth["truth_ns"])[p]
+    p99_on, p99_re = np.percentile(e_on, 99), np.percentile(e_re, 99)
+    print(f"latched camera, error against truth: online p99 {p99_on / 1e3:.1f} us (median "
+          f"{np.median(e_on) / 1e3:.1f}), re-fit p99 {p99_re / 1e3:.1f} us (median {np.median(e_re) / 1e3:.1f})")
+    assert p99_re < 25_000 and p99_re < p99_on / 3, (p99_on, p99_re)
+    c = man["channels"]["CAMERA"]["clock_refit"]
+    assert c["refit"] is True and c["modes"][camfit.MODE_LATCH] == p.sum()
+    assert c["latch_pairs"] >= DURATION_S - 2
 
 
 def test_camfit_envelope_ignores_a_point_far_below_the_rest():

@@ -10,8 +10,12 @@ from .timefit import SYNC_FREE, OnlineClock, lower_envelope_line
 #   2. TIME_PTP: the camera's timestamp while it is a PTP slave of the rig's master (TAI -> GPS): the camera's
 #      own disciplined clock, nothing in the log is better: kept as stamped.
 #   3. TIME_PASSIVE with a latched counter (GevTimestampControlLatch): rs_clock is fed (latched ticks, host
-#      time of the latch) pairs four times a second and maps t_dev + exposure/2. Those pairs are not in the
-#      log (HEALTH only counts them: extra timestamp_latches), so nothing offline can improve on them: kept.
+#      time of the latch: middle of the command's round trip) pairs four times a second and maps t_dev, plus
+#      exposure/2. The service logs the quickest pair of each second in HEALTH (extras timestamp_latch_*):
+#      re-fitted here by a weighted least-squares line through those pairs over a centred window (the latch
+#      falls anywhere in the round trip, so the middle is unbiased while the online lower envelope of the
+#      pairs leans early). A log without the pairs (an older service) keeps the online times: nothing in it
+#      can improve on them.
 #   4. TIME_PASSIVE on the frames: rs_clock_update(t_dev + exposure_ns, t_host) gives the host time of the
 #      exposure end on the causal lower envelope, minus exposure/2; then host -> GPS through rs_timebase.
 #      Re-fitted here: the same pairs, the lower envelope fitted over a window centred on each frame (both
@@ -26,6 +30,9 @@ MODE_TRIGGER, MODE_PTP, MODE_LATCH, MODE_PASSIVE = ("trigger board", "PTP", "lat
 TIME_PASSIVE, TIME_TRIGGER, TIME_PTP = 0, 1, 2   # image_t.time_source
 LATCH_EXTRA = "timestamp_latches"       # camera HEALTH extra: accepted latches since start (> 0: latched clock)
 RECONNECT_EXTRA = "reconnects"          # camera HEALTH extra: the service reset its clock at each reconnect
+LATCH_PAIR_EXTRAS = ("timestamp_latch_t_dev_ns", "timestamp_latch_host_ns", "timestamp_latch_rtt_ns")
+LATCH_MIN_PAIRS = 10                    # pairs a clock segment needs for the latch re-fit
+LATCH_WINDOW_NS = 120_000_000_000       # latch pairs fitted over a window this long centred on each knot
 COPIES_FRAME_HEADER = ("tag_detections_t", "camera_fix_t")   # types that copy their frame's header times
 CONSISTENT_SPREAD_NS = 50_000           # online minus the replayed online model: robust spread allowed, ns
 TRIM_MIN_RISE_NS = 20_000               # a low point is an outlier only if it lies this far below the next ones
@@ -39,6 +46,7 @@ class CameraHealth:
     def __init__(self):
         self.latches = {}               # channel -> max timestamp_latches seen
         self.reconnects = {}            # channel -> [(t_host_ns of the HEALTH, reconnects count)] at each change
+        self.latch_pairs = {}           # channel -> [(t_dev ns, host ns, round trip ns)] (one a second)
 
     def add(self, t_host_ns, channels, extra_names, extra_values):
         for t, ch, names, vals in zip(np.asarray(t_host_ns).tolist(), channels, extra_names, extra_values):
@@ -47,6 +55,8 @@ class CameraHealth:
             d = dict(zip(names, (int(v) for v in vals)))
             if LATCH_EXTRA in d:
                 self.latches[ch] = max(self.latches.get(ch, 0), d[LATCH_EXTRA])
+            if all(k in d for k in LATCH_PAIR_EXTRAS) and d[LATCH_PAIR_EXTRAS[2]] > 0:
+                self.latch_pairs.setdefault(ch, []).append(tuple(d[k] for k in LATCH_PAIR_EXTRAS))
             if RECONNECT_EXTRA in d and LATCH_EXTRA in d:        # camera services only
                 r = self.reconnects.setdefault(ch, [])
                 if not r or r[-1][1] != d[RECONNECT_EXTRA]:
@@ -145,10 +155,14 @@ class CameraFrameRefit:
         passive = ~trig & ~ptp
         if latches > 0:
             st["modes"][MODE_LATCH] = int(passive.sum())
-            st["reason"] = (f"the camera clock was fitted online on latched counter readings (HEALTH "
-                            f"{LATCH_EXTRA} = {latches}) that the log does not hold; a re-fit on the frames' "
-                            f"arrival would only add their delay jitter, so the online times are kept")
-            self.stats = st
+            pairs = health.latch_pairs.get(self.channel, [])
+            if len(pairs) < LATCH_MIN_PAIRS:
+                st["reason"] = (f"the camera clock was fitted online on latched counter readings (HEALTH "
+                                f"{LATCH_EXTRA} = {latches}) that the log does not hold; a re-fit on the frames' "
+                                f"arrival would only add their delay jitter, so the online times are kept")
+                self.stats = st
+                return
+            self._finish_latched(dev, host, tns, sync, exp_ns, passive, ptp, pairs, pps, st, out, done)
             return
         st["modes"][MODE_PASSIVE] = int(passive.sum())
         if not passive.any():
@@ -226,6 +240,73 @@ class CameraFrameRefit:
         })
         if not done[passive].all():
             st["not_refitted_passive"] = int((~done[passive]).sum())
+        self.stats = st
+        self.ready = True
+
+    def _finish_latched(self, dev, host, tns, sync, exp_ns, passive, ptp, pairs, pps, st, out, done):
+        """The latched-counter model re-fitted from the logged pairs: t_mid_host = t_dev + L(t_dev) + exposure/2."""
+        pr = np.array(sorted(set(pairs)), np.int64).reshape(-1, 3)
+        pdev, phost, prtt = pr[:, 0], pr[:, 1], pr[:, 2]
+        # the frames' clock segments (counter jumps, PTP on/off); each takes the pairs on its clock
+        n = len(dev)
+        brk = np.concatenate([[True], (np.diff(dev) < -self.jump_ns) |
+                              (np.abs(np.diff(host) - np.diff(dev)) > self.jump_ns) | (ptp[1:] != ptp[:-1])])
+        seg = np.cumsum(brk) - 1
+        have_pps = pps is not None and pps.ok
+        mid = np.zeros(n, np.int64)
+        fitted = np.zeros(n, bool)
+        used, segs = 0, 0
+        for s in range(int(seg[-1]) + 1):
+            ii = np.flatnonzero((seg == s) & passive)
+            if len(ii) == 0:
+                continue
+            off = float(np.median(host[ii] - dev[ii]))          # host - dev of the frames: delay of ms only
+            m = (np.abs((phost - pdev) - off) < self.jump_ns) & (phost >= host[ii].min() - 5_000_000_000) & \
+                (phost <= host[ii].max() + 5_000_000_000)
+            if m.sum() < LATCH_MIN_PAIRS:
+                continue
+            segs += 1
+            used += int(m.sum())
+            o = np.argsort(pdev[m], kind="stable")
+            d0 = int(pdev[m][o[0]])
+            px = (pdev[m][o] - d0).astype(np.float64)
+            py = ((phost[m][o] - pdev[m][o]) - int(off)).astype(np.float64)
+            w = 1.0 / np.maximum(prtt[m][o].astype(np.float64), 1000.0) ** 2
+            xq = (dev[ii] - d0).astype(np.float64)
+            knots = np.append(np.arange(min(px[0], xq.min()), max(px[-1], xq.max()), self.knot_ns),
+                              max(px[-1], xq.max()))
+            ev = np.array([_window_wls(px, py, w, k, LATCH_WINDOW_NS) for k in knots])
+            mid[ii] = dev[ii] + int(off) + np.round(np.interp(xq, knots, ev)).astype(np.int64) + exp_ns[ii] // 2
+            fitted[ii] = True
+        free = fitted & (sync == SYNC_FREE)
+        gps = fitted & (sync != SYNC_FREE)
+        out[free] = mid[free]
+        done[free] = True
+        if gps.any() and have_pps:
+            g, inside = pps.to_gps(mid[gps])
+            out[gps] = np.where(inside, g, tns[gps])
+            done[gps] = inside
+        self._table(dev, host, out, done)
+        if not done.any():
+            st["reason"] = ("the camera clock was fitted online on latched counter readings; the log's pairs do "
+                            "not cover its frames" + ("" if have_pps else " (or, LOCKED, no PPS in the log to "
+                                                      "take them to GPS time)") + ": the online times are kept")
+            self.stats = st
+            return
+        resid = (tns - out)[done]
+        st.update({
+            "refit": True,
+            "model": "t_ns = GPS(t_dev + L(t_dev) + exposure/2): L a least-squares line (weight 1/round trip^2) "
+                     "through the latched counter pairs logged in HEALTH (host time = middle of the latch "
+                     "command's round trip), over a centred window (both directions)",
+            "latch_pairs": used, "segments": segs, "window_s": LATCH_WINDOW_NS / 1e9, "knot_s": self.knot_ns / 1e9,
+            "latch_rtt_median_us": float(np.median(prtt)) / 1000.0,
+            "host_to_gps": "pps two-sided re-fit" if have_pps else "online (no PPS in log)",
+            "online_minus_refit_us": {"p50": float(np.median(resid)) / 1000.0,
+                                      "p99_abs": float(np.percentile(np.abs(resid), 99)) / 1000.0},
+        })
+        if not done[passive].all():
+            st["not_refitted_latched"] = int((~done[passive]).sum())
         self.stats = st
         self.ready = True
 
@@ -340,6 +421,29 @@ class CameraFrameRefit:
             out[sel] = self._tns[j[sel]]
             done |= sel
         return out, done
+
+
+def _window_wls(x, y, w, at, window):
+    """Value at `at` of the weighted least-squares line through the points within window/2 of it (robust: a
+    second pass without points beyond 4 robust sigmas); the window slides inside the data near its ends."""
+    lo, hi = at - window / 2, at + window / 2
+    if lo < x[0]:
+        lo, hi = x[0], x[0] + window
+    if hi > x[-1]:
+        lo, hi = x[-1] - window, x[-1]
+    a_i, b_i = int(np.searchsorted(x, lo, "left")), int(np.searchsorted(x, hi, "right"))
+    xs, ys, ws = x[a_i:b_i], y[a_i:b_i], w[a_i:b_i]
+    if len(xs) < 2 or np.ptp(xs) <= 0:
+        return float(np.average(ys, weights=ws)) if len(xs) else float(np.median(y))
+    keep = np.ones(len(xs), bool)
+    for _ in range(2):
+        b, a = np.polyfit(xs[keep] - at, ys[keep], 1, w=np.sqrt(ws[keep]))
+        r = ys - (a + b * (xs - at))
+        sig = 1.4826 * float(np.median(np.abs(r[keep]))) + 1.0
+        keep = np.abs(r) <= 4 * sig
+        if keep.sum() < 2:
+            break
+    return float(a)
 
 
 class CopiedFrameTimes:
