@@ -72,7 +72,7 @@ def count_log(path, channel="CAMERA"):
     return n, counters, nbytes, n_imu, health
 
 
-def run_once(out, fps, duration_s, with_dmu11=True, recv_buf=8388608, service_args=(), keep_log=False):
+def run_once(out, fps, duration_s, with_dmu11=True, recv_buf=8388608, service_args=(), keep_log=False, fake_args=()):
     from rigsync import paths
     from rigsync.sim import camera as simcam
     os.makedirs(out, exist_ok=True)
@@ -81,7 +81,7 @@ def run_once(out, fps, duration_s, with_dmu11=True, recv_buf=8388608, service_ar
     procs = {}
     url_rx = f"{URL}&recv_buf_size={recv_buf}"
     procs["lcm-logger"] = start([paths.lcm_logger(), "--quiet", f"--lcm-url={url_rx}", log], os.path.join(out, "logger.log"))
-    procs["rs_fake_camera"] = start(simcam.fake_camera_cmd(truth=truth), os.path.join(out, "fake.log"))
+    procs["rs_fake_camera"] = start(simcam.fake_camera_cmd(truth=truth) + list(fake_args), os.path.join(out, "fake.log"))
     if with_dmu11:
         link = os.path.join(out, "dmu11")
         procs["dmu11-sim"] = start([sys.executable, "-m", "rigsync.sim.dmu11", "--link", link, "--truth",
@@ -136,7 +136,8 @@ def run_once(out, fps, duration_s, with_dmu11=True, recv_buf=8388608, service_ar
                 mb_s=round((lines1 - lines0) * 2452 * 2056 / dt / 1e6, 1),
                 log_mb=round(nbytes / 1e6, 1), imu_recorded=n_imu,
                 camera_health={k: health.get(k) for k in ("published", "completed", "failures", "underruns",
-                                                          "missing_frames", "resent_packets", "png_cpu_ms")},
+                                                          "missing_frames", "resent_packets", "png_cpu_ms",
+                                                          "ptp_frames", "ptp_fallback_frames")},
                 cpu_percent={k: round(100 * (cpu1[k] - cpu0[k]) / dt, 1) for k in procs},
                 service_log_tail=svc_log[-600:])
 
@@ -150,6 +151,7 @@ def main():
     ap.add_argument("--no-dmu11", action="store_true")
     ap.add_argument("--png", action="store_true", help="also measure --encoding png for the sweep-s duration")
     ap.add_argument("--recv-buf", type=int, default=8388608, help="recv_buf_size of the logger's LCM URL, bytes")
+    ap.add_argument("--ptp", action="store_true", help="the main run's fake camera is a PTP slave (frames on PTP time)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
@@ -163,7 +165,8 @@ def main():
     print(f"bench_camera: net.core.rmem_max {rmem_max}, rmem_default {rmem_default} (host values; not per-netns); "
           f"logger recv_buf_size {a.recv_buf}")
     results = {"rmem_max": rmem_max, "rmem_default": rmem_default}
-    main_run = run_once(os.path.join(out, "main"), a.fps, a.duration, with_dmu11=not a.no_dmu11, recv_buf=a.recv_buf)
+    main_run = run_once(os.path.join(out, "main"), a.fps, a.duration, with_dmu11=not a.no_dmu11, recv_buf=a.recv_buf,
+                        fake_args=["--ptp"] if a.ptp else [])
     results["main"] = main_run
     r = main_run
     print(f"camera {a.fps:g} fps {a.duration:.0f} s, 2452x2056 Mono8{'' if a.no_dmu11 else ' (+ DMU-11 service)'}: "
@@ -171,6 +174,10 @@ def main():
           f"{r['frames_recorded']}/{r['frames_sent']} frames ({r['frames_lost']} lost), {r['mb_s']} MB/s, "
           f"achieved {r['achieved_fps']} fps; IMU messages recorded {r['imu_recorded']}")
     print("  CPU %: " + ", ".join(f"{k} {v}" for k, v in r["cpu_percent"].items()))
+    if a.ptp:
+        ch = r["camera_health"]
+        print(f"  PTP: {ch.get('ptp_frames')} of {ch.get('published')} published frames on the camera's PTP time, "
+              f"{ch.get('ptp_fallback_frames')} on passive sync")
     if a.png:
         p = run_once(os.path.join(out, "png"), 2.0, a.sweep_s, with_dmu11=False, service_args=["--encoding", "png"])
         results["png"] = p
