@@ -158,7 +158,8 @@ class CameraFrameRefit:
             pairs = health.latch_pairs.get(self.channel, [])
             if len(pairs) < LATCH_MIN_PAIRS:
                 st["reason"] = (f"the camera clock was fitted online on latched counter readings (HEALTH "
-                                f"{LATCH_EXTRA} = {latches}) that the log does not hold; a re-fit on the frames' "
+                                f"{LATCH_EXTRA} = {latches}) that this log does not hold (a camera service older "
+                                f"than the HEALTH extras {', '.join(LATCH_PAIR_EXTRAS)}); a re-fit on the frames' "
                                 f"arrival would only add their delay jitter, so the online times are kept")
                 self.stats = st
                 return
