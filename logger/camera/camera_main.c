@@ -378,9 +378,6 @@ static int cam_ptp_setup(cam_t *c)
     c->ptp_status_feature = status;
     c->ptp_latch_feature = cam_first_feature(c, latch_names, 2);
     c->ptp_offset_feature = cam_first_feature(c, offset_names, 2);
-    if (c->tick_hz != 1e9)
-        rs_log_warn("camera %s: timestamp ticks at %.0f Hz, not the 1 GHz of PTP cameras (scaled to ns anyway)",
-                    c->device_id, c->tick_hz);
     rs_log_info("camera %s: PTP on (%s), status from %s%s%s, polled every %lld ms; frames take the PTP time (%s -> GPS)"
                 " while it is a slave", c->device_id, how ? how : "as the camera was", status,
                 c->ptp_latch_feature ? " after " : "", c->ptp_latch_feature ? c->ptp_latch_feature : "",
@@ -529,6 +526,10 @@ static int cam_open(cam_t *c, int quiet)
     }
     cam_read_exposure_gain(c);
 
+    /* PTP first: turning it on may change the timestamp clock (Allied Vision: 1 GHz with PTP) */
+    if (cam_ptp_setup(c) != 0)
+        return -2;
+
     /* can the camera latch its timestamp counter for us? (feature names differ between models) */
     static const char *latch_names[][2] = {{"GevTimestampControlLatch", "GevTimestampValue"},
                                            {"TimestampLatch", "TimestampLatchValue"}};
@@ -547,12 +548,13 @@ static int cam_open(cam_t *c, int quiet)
         if (f > 0)
             c->tick_hz = (double)f;
     }
+    if (c->ptp_status_feature && c->tick_hz != 1e9)
+        rs_log_warn("camera %s: timestamp ticks at %.0f Hz, not the 1 GHz of PTP cameras (scaled to ns anyway)",
+                    c->device_id, c->tick_hz);
     c->next_latch_ns = 0;
     c->min_latch_rtt_ns = 0;
     c->latched_since_open = 0;
     c->latch_pair_rtt_ns = 0;
-    if (cam_ptp_setup(c) != 0)
-        return -2;
 
     /* the packet-socket receiver (root only) hands packets over in blocks, a few ms late: the system timestamp
      * then lags the leader's arrival by that much. The plain socket receiver stamps on arrival. */
