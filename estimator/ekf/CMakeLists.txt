@@ -10,4 +10,4 @@ target_include_directories(rigsync_ekf PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${GEOG
 target_link_libraries(rigsync_ekf PUBLIC rigsync_rig Eigen3::Eigen ${GEOGRAPHICLIB_LIBRARY})
 # bit-for-bit replay: no fast-math, no FMA contraction (also inside the AVX/AVX-512 kernels chosen at run time:
 # every SIMD width then gives the same result)
-target_compile_options(rigsync_ekf PRIVATE -O3 -fno-fast-math -ffp-contract=off -Wno-psabi -g1)  # line tables only: Eigen debug info is huge
+target_compile_options(rigsync_ekf PRIVATE -O3 -fno-fast-math -ffp-contract=off -fno-tree-slp-vectorize -Wno-psabi -g1)  # line tables only: Eigen debug info is huge

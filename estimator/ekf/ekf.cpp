@@ -70,6 +70,8 @@ struct PropCoeffs {
     double dt = 0.0, fa = 1.0, fg = 1.0;
     double vv[9], va[9], vba[9], aa[9], abg[9], vsa[9], asg[9];
     int isa = -1, isg = -1;  // offsets of the accel and gyro scale blocks (-1: not in the layout)
+    double q[3 * kBlockCount] = {};  // the discrete process noise on P's diagonal
+    alignas(64) double qm[kMaxPaddedDim * kMaxPaddedDim] = {};  // the same as a padded diagonal matrix
 };
 constexpr int kP = 0, kV = 3, kA = 6, kBa = 9, kBg = 12, kCore = 15;
 
@@ -84,11 +86,6 @@ template <class V>
 RS_INLINE void vstore(double *p, V v)
 {
     std::memcpy(p, &v, sizeof v);
-}
-template <class V>
-RS_INLINE V dot3(V x0, V x1, V x2, const double *row)
-{
-    return x0 * row[0] + x1 * row[1] + x2 * row[2];
 }
 
 // In-register transpose of L vectors of L lanes (butterfly stages of 1, 2, 4 lanes).
@@ -121,8 +118,47 @@ RS_INLINE void transpose(V8 *x)
 // (P F')' = F P, written transposed through in-register L x L transposes, so the second pass reads F P by
 // columns. Second pass (src = F P): dst = F P F', only the column blocks that reach the diagonal or beyond
 // (the lower triangle is mirrored from the upper one afterwards).
-template <class V, int L, int N, int NP, bool Second>
-RS_INLINE void prop_rows(double *__restrict dst, const double *__restrict src, int r, const PropCoeffs &k)
+// F's coefficients broadcast to whole vectors once per propagation (AVX and SSE2 have no broadcast operand: each
+// scalar-by-vector product would broadcast again)
+template <class V>
+struct PropVecs {
+    V dt, fa, fg, vv[9], va[9], vba[9], aa[9], abg[9], vsa[9], asg[9];
+    int isa, isg;
+    RS_INLINE explicit PropVecs(const PropCoeffs &k, bool scales)
+    {
+        auto b = [](double x) {
+            V v;
+            for (int i = 0; i < (int)(sizeof(V) / sizeof(double)); i++)
+                v[i] = x;  // a broadcast (V{} + x would be an add: -0 + 0 is +0)
+            return v;
+        };
+        dt = b(k.dt);
+        fa = b(k.fa);
+        fg = b(k.fg);
+        for (int i = 0; i < 9; i++) {
+            vv[i] = b(k.vv[i]);
+            va[i] = b(k.va[i]);
+            vba[i] = b(k.vba[i]);
+            aa[i] = b(k.aa[i]);
+            abg[i] = b(k.abg[i]);
+            if (scales) {
+                vsa[i] = b(k.vsa[i]);
+                asg[i] = b(k.asg[i]);
+            }
+        }
+        isa = k.isa;
+        isg = k.isg;
+    }
+};
+template <class V, class C>
+RS_INLINE V dot3v(V x0, V x1, V x2, const C *row)
+{
+    return x0 * row[0] + x1 * row[1] + x2 * row[2];
+}
+
+// K: PropCoeffs (scalar coefficients: AVX-512 folds their broadcast into the multiply) or PropVecs<V>
+template <class V, int L, int N, int NP, bool Second, class K>
+RS_INLINE void prop_rows(double *__restrict dst, const double *__restrict src, int r, const K &k)
 {
     auto S = [&](int col) { return vload<V>(src + col * NP + r); };
     V out[NP];
@@ -144,17 +180,18 @@ RS_INLINE void prop_rows(double *__restrict dst, const double *__restrict src, i
     }
     for (int c = 0; c < 3; c++) {
         if (want(kV)) {
-            V t = (dot3(v0, v1, v2, k.vv + 3 * c) + dot3(a0, a1, a2, k.va + 3 * c)) + dot3(b0, b1, b2, k.vba + 3 * c);
+            V t = (dot3v(v0, v1, v2, k.vv + 3 * c) + dot3v(a0, a1, a2, k.va + 3 * c)) +
+                  dot3v(b0, b1, b2, k.vba + 3 * c);
             if constexpr (N > kCore)
                 if (k.isa >= 0)
-                    t += dot3(S(k.isa), S(k.isa + 1), S(k.isa + 2), k.vsa + 3 * c);
+                    t += dot3v(S(k.isa), S(k.isa + 1), S(k.isa + 2), k.vsa + 3 * c);
             put(kV + c, t);
         }
         if (want(kA)) {
-            V t = dot3(a0, a1, a2, k.aa + 3 * c) + dot3(g0, g1, g2, k.abg + 3 * c);
+            V t = dot3v(a0, a1, a2, k.aa + 3 * c) + dot3v(g0, g1, g2, k.abg + 3 * c);
             if constexpr (N > kCore)
                 if (k.isg >= 0)
-                    t += dot3(S(k.isg), S(k.isg + 1), S(k.isg + 2), k.asg + 3 * c);
+                    t += dot3v(S(k.isg), S(k.isg + 1), S(k.isg + 2), k.asg + 3 * c);
             put(kA + c, t);
         }
     }
@@ -180,16 +217,88 @@ RS_INLINE void prop_rows(double *__restrict dst, const double *__restrict src, i
     }
 }
 
-template <class V, int L, int N, int NP>
-RS_INLINE void prop_kernel(double *__restrict p, double *__restrict t, const PropCoeffs &k)
+// Makes the NP x NP matrix exactly symmetric from its upper triangle (L x L blocks: the off-diagonal ones
+// transposed in registers, the diagonal ones blended with their transpose) and returns whether the whole matrix
+// is finite: x - x is exactly 0 for every finite x and NaN otherwise, summed over every upper entry.
+template <class V, int L, int NP>
+RS_INLINE bool mirror_upper_kernel(double *p)
 {
-    for (int r = 0; r < N; r += L)
-        prop_rows<V, L, N, NP, false>(t, p, r, k);
-    for (int r = 0; r < N; r += L)
-        prop_rows<V, L, N, NP, true>(p, t, r, k);
-    for (int col = 0; col < N; col++)
-        for (int r = col + 1; r < N; r++)
-            p[col * NP + r] = p[r * NP + col];
+    V lane;
+    for (int i = 0; i < L; i++)
+        lane[i] = (double)i;
+    V fin{};
+    for (int bi = 0; bi < NP; bi += L)
+        for (int bj = bi; bj < NP; bj += L) {
+            V x[L], y[L];
+            for (int c = 0; c < L; c++)
+                x[c] = y[c] = vload<V>(p + (bj + c) * NP + bi);  // block (bi, bj), its columns
+            transpose(y);
+            if (bi == bj) {
+                for (int c = 0; c < L; c++) {
+                    x[c] = lane > (double)c ? y[c] : x[c];  // below the diagonal: the mirrored entry
+                    vstore<V>(p + (bj + c) * NP + bi, x[c]);
+                    fin += x[c] - x[c];
+                }
+            } else {
+                for (int c = 0; c < L; c++) {
+                    vstore<V>(p + (bi + c) * NP + bj, y[c]);
+                    fin += x[c] - x[c];
+                }
+            }
+        }
+    double sum = 0.0;
+    for (int i = 0; i < L; i++)
+        sum += fin[i];
+    return std::isfinite(sum);
+}
+
+template <class V, int NP>
+RS_INLINE bool finite_kernel(const double *p);
+
+template <class V, int L, int N, int NP, bool PreBroadcast, bool BlockMirror>
+RS_INLINE bool prop_kernel(double *__restrict p, double *__restrict t, const PropCoeffs &k)
+{
+    if constexpr (PreBroadcast) {
+        const PropVecs<V> kv(k, N > kCore);
+        for (int r = 0; r < N; r += L)
+            prop_rows<V, L, N, NP, false>(t, p, r, kv);
+        for (int r = 0; r < N; r += L)
+            prop_rows<V, L, N, NP, true>(p, t, r, kv);
+    } else {
+        for (int r = 0; r < N; r += L)
+            prop_rows<V, L, N, NP, false>(t, p, r, k);
+        for (int r = 0; r < N; r += L)
+            prop_rows<V, L, N, NP, true>(p, t, r, k);
+    }
+    // the process noise on the diagonal, one whole vector per column (a scalar store under the vector loads that
+    // follow would stall them): Q is kept as a padded diagonal matrix
+    for (int col = 0; col < N; col++) {
+        const int r = col / L * L;
+        vstore<V>(p + col * NP + r, vload<V>(p + col * NP + r) + vload<V>(k.qm + col * NP + r));
+    }
+    if constexpr (BlockMirror) {
+        return mirror_upper_kernel<V, L, NP>(p);
+    } else {
+        // finite over the upper triangle (masked lanes below the diagonal), then the scalar mirror
+        V lane, fin{};
+        for (int i = 0; i < L; i++)
+            lane[i] = (double)i;
+        for (int col = 0; col < N; col++)
+            for (int r = 0; r <= col; r += L) {
+                const V v = vload<V>(p + col * NP + r);
+                V d = v - v;
+                if (r + L > col + 1)
+                    d = lane <= (double)(col - r) ? d : V{};
+                fin += d;
+            }
+        for (int col = 0; col < N; col++)
+            for (int r = col + 1; r < N; r++)
+                p[col * NP + r] = p[r * NP + col];
+        double sum = 0.0;
+        for (int i = 0; i < L; i++)
+            sum += fin[i];
+        return std::isfinite(sum);
+    }
 }
 
 // x - x is exactly 0 for every finite x and NaN otherwise: one vectorised sum
@@ -212,13 +321,16 @@ RS_INLINE bool finite_kernel(const double *p)
 }
 
 template <int N, int NP>
-void prop_sse2(double *p, double *t, const PropCoeffs &k) { prop_kernel<V2, 2, N, NP>(p, t, k); }
+bool prop_sse2(double *p, double *t, const PropCoeffs &k) { return prop_kernel<V2, 2, N, NP, true, true>(p, t, k); }
 template <int N, int NP>
-__attribute__((target("avx"))) void prop_avx(double *p, double *t, const PropCoeffs &k) { prop_kernel<V4, 4, N, NP>(p, t, k); }
-template <int N, int NP>
-__attribute__((target("avx512f"))) void prop_avx512(double *p, double *t, const PropCoeffs &k)
+__attribute__((target("avx"))) bool prop_avx(double *p, double *t, const PropCoeffs &k)
 {
-    prop_kernel<V8, 8, N, NP>(p, t, k);
+    return prop_kernel<V4, 4, N, NP, true, true>(p, t, k);
+}
+template <int N, int NP>
+__attribute__((target("avx512f"))) bool prop_avx512(double *p, double *t, const PropCoeffs &k)
+{
+    return prop_kernel<V8, 8, N, NP, false, false>(p, t, k);
 }
 template <int NP>
 bool finite_sse2(const double *p) { return finite_kernel<V2, NP>(p); }
@@ -226,6 +338,97 @@ template <int NP>
 __attribute__((target("avx"))) bool finite_avx(const double *p) { return finite_kernel<V4, NP>(p); }
 template <int NP>
 __attribute__((target("avx512f"))) bool finite_avx512(const double *p) { return finite_kernel<V8, NP>(p); }
+
+// Joseph form on the padded storage, first factor: B = P - K (P H')' (column by column, lanes along rows).
+// k, pht: NP x M, column-major, zero padding rows.
+template <class V, int L, int N, int NP, int M>
+RS_INLINE void joseph_b_kernel(double *__restrict b, const double *__restrict p, const double *__restrict k,
+                               const double *__restrict pht)
+{
+    for (int j = 0; j < N; j++)
+        for (int r = 0; r < NP; r += L) {
+            V acc = vload<V>(k + r) * pht[j];
+            for (int m = 1; m < M; m++)
+                acc += vload<V>(k + m * NP + r) * pht[m * NP + j];
+            vstore<V>(b + j * NP + r, vload<V>(b + j * NP + r) - acc);
+        }
+    (void)p;
+}
+
+// Second factor and symmetrisation: T = (B - (B H') K') + (K R) K', then P = (T + T') / 2 through L x L block
+// transposes (exactly symmetric: each pair of mirrored entries is the same sum).
+template <class V, int L, int N, int NP, int M>
+RS_INLINE bool joseph_p_kernel(double *__restrict p, double *__restrict t, const double *__restrict k,
+                               const double *__restrict bht, const double *__restrict kr)
+{
+    for (int j = 0; j < N; j++)
+        for (int r = 0; r < NP; r += L) {
+            V a = vload<V>(bht + r) * k[j];
+            for (int m = 1; m < M; m++)
+                a += vload<V>(bht + m * NP + r) * k[m * NP + j];
+            V c = vload<V>(kr + r) * k[j];
+            for (int m = 1; m < M; m++)
+                c += vload<V>(kr + m * NP + r) * k[m * NP + j];
+            vstore<V>(t + j * NP + r, (vload<V>(t + j * NP + r) - a) + c);
+        }
+    const V half = V{} + 0.5;
+    V fin{};
+    for (int bi = 0; bi < NP; bi += L)
+        for (int bj = bi; bj < NP; bj += L) {
+            V x[L], y[L];
+            for (int c = 0; c < L; c++) {
+                x[c] = vload<V>(t + (bj + c) * NP + bi);  // block (bi, bj), its columns
+                y[c] = vload<V>(t + (bi + c) * NP + bj);  // block (bj, bi)
+            }
+            transpose(y);
+            for (int c = 0; c < L; c++) {
+                x[c] = half * (x[c] + y[c]);
+                fin += x[c] - x[c];
+            }
+            for (int c = 0; c < L; c++)
+                vstore<V>(p + (bj + c) * NP + bi, x[c]);
+            if (bi != bj) {
+                transpose(x);
+                for (int c = 0; c < L; c++)
+                    vstore<V>(p + (bi + c) * NP + bj, x[c]);
+            }
+        }
+    double sum = 0.0;
+    for (int i = 0; i < L; i++)
+        sum += fin[i];
+    return std::isfinite(sum);
+}
+
+template <int N, int NP, int M>
+struct JosephFns {
+    static void b_sse2(double *b, const double *p, const double *k, const double *pht)
+    {
+        joseph_b_kernel<V2, 2, N, NP, M>(b, p, k, pht);
+    }
+    __attribute__((target("avx"))) static void b_avx(double *b, const double *p, const double *k, const double *pht)
+    {
+        joseph_b_kernel<V4, 4, N, NP, M>(b, p, k, pht);
+    }
+    __attribute__((target("avx512f"))) static void b_avx512(double *b, const double *p, const double *k,
+                                                             const double *pht)
+    {
+        joseph_b_kernel<V8, 8, N, NP, M>(b, p, k, pht);
+    }
+    static bool p_sse2(double *p, double *t, const double *k, const double *bht, const double *kr)
+    {
+        return joseph_p_kernel<V2, 2, N, NP, M>(p, t, k, bht, kr);
+    }
+    __attribute__((target("avx"))) static bool p_avx(double *p, double *t, const double *k, const double *bht,
+                                                      const double *kr)
+    {
+        return joseph_p_kernel<V4, 4, N, NP, M>(p, t, k, bht, kr);
+    }
+    __attribute__((target("avx512f"))) static bool p_avx512(double *p, double *t, const double *k, const double *bht,
+                                                             const double *kr)
+    {
+        return joseph_p_kernel<V8, 8, N, NP, M>(p, t, k, bht, kr);
+    }
+};
 
 template <int N>
 class EkfImpl final : public Ekf {
@@ -273,74 +476,96 @@ public:
         PropCoeffs &k = k_;
         // the nominal state in plain scalars (3-vectors in SSE pairs stall on store forwarding)
         const Vec3 &w = earth_.omega_ie_site_rad_s, &g = earth_.g_site_m_s2;
-        double c[9];  // C = R(q_site_from_body), row-major
-        rot_of(x.q_site_from_body, c);
+        // C = R(q_site_from_body), element by element in named scalars (kept in registers)
+        const double qw = x.q_site_from_body.w(), qx = x.q_site_from_body.x(), qy = x.q_site_from_body.y(),
+                     qz = x.q_site_from_body.z();
+        const double tx = 2 * qx, ty = 2 * qy, tz = 2 * qz;
+        const double twx = tx * qw, twy = ty * qw, twz = tz * qw, txx = tx * qx, txy = ty * qx, txz = tz * qx;
+        const double tyy = ty * qy, tyz = tz * qy, tzz = tz * qz;
+        const double c00 = 1 - (tyy + tzz), c01 = txy - twz, c02 = txz + twy;
+        const double c10 = txy + twz, c11 = 1 - (txx + tzz), c12 = tyz - twx;
+        const double c20 = txz - twy, c21 = tyz + twx, c22 = 1 - (txx + tyy);
         // corrected increments: measured = (1 + s) * true + bias * dt
         // (a scale of exactly zero, as without the scale blocks, skips the division by 1: the same result)
-        double dth[3], dv[3];
-        for (int i = 0; i < 3; i++) {
-            dth[i] = imu.dtheta_rad[i] - x.gyro_bias_rad_s[i] * dt;
-            dv[i] = imu.dvel_m_s[i] - x.accel_bias_m_s2[i] * dt;
+        double t0 = imu.dtheta_rad[0] - x.gyro_bias_rad_s[0] * dt, t1 = imu.dtheta_rad[1] - x.gyro_bias_rad_s[1] * dt,
+               t2 = imu.dtheta_rad[2] - x.gyro_bias_rad_s[2] * dt;
+        double u0 = imu.dvel_m_s[0] - x.accel_bias_m_s2[0] * dt, u1 = imu.dvel_m_s[1] - x.accel_bias_m_s2[1] * dt,
+               u2 = imu.dvel_m_s[2] - x.accel_bias_m_s2[2] * dt;
+        if (x.gyro_scale != Vec3::Zero()) {
+            t0 /= 1.0 + x.gyro_scale[0];
+            t1 /= 1.0 + x.gyro_scale[1];
+            t2 /= 1.0 + x.gyro_scale[2];
         }
-        if (x.gyro_scale != Vec3::Zero())
-            for (int i = 0; i < 3; i++)
-                dth[i] /= 1.0 + x.gyro_scale[i];
-        if (x.accel_scale != Vec3::Zero())
-            for (int i = 0; i < 3; i++)
-                dv[i] /= 1.0 + x.accel_scale[i];
+        if (x.accel_scale != Vec3::Zero()) {
+            u0 /= 1.0 + x.accel_scale[0];
+            u1 /= 1.0 + x.accel_scale[1];
+            u2 /= 1.0 + x.accel_scale[2];
+        }
         {
-            // rotation of the specific force during the interval
-            const double r0 = dth[1] * dv[2] - dth[2] * dv[1], r1 = dth[2] * dv[0] - dth[0] * dv[2],
-                         r2 = dth[0] * dv[1] - dth[1] * dv[0];
-            dv[0] += 0.5 * r0;
-            dv[1] += 0.5 * r1;
-            dv[2] += 0.5 * r2;
+            // rotation of the specific force during the interval: dv += 0.5 dth x dv
+            const double r0 = t1 * u2 - t2 * u1, r1 = t2 * u0 - t0 * u2, r2 = t0 * u1 - t1 * u0;
+            u0 += 0.5 * r0;
+            u1 += 0.5 * r1;
+            u2 += 0.5 * r2;
         }
         // the site frame turns with the Earth during the interval too (half of it, to first order)
-        double cdv[3], dvs[3];
-        for (int i = 0; i < 3; i++)
-            cdv[i] = c[3 * i] * dv[0] + c[3 * i + 1] * dv[1] + c[3 * i + 2] * dv[2];
-        dvs[0] = cdv[0] - 0.5 * dt * (w[1] * cdv[2] - w[2] * cdv[1]);
-        dvs[1] = cdv[1] - 0.5 * dt * (w[2] * cdv[0] - w[0] * cdv[2]);
-        dvs[2] = cdv[2] - 0.5 * dt * (w[0] * cdv[1] - w[1] * cdv[0]);
+        const double e0 = c00 * u0 + c01 * u1 + c02 * u2, e1 = c10 * u0 + c11 * u1 + c12 * u2,
+                     e2 = c20 * u0 + c21 * u1 + c22 * u2;
+        const double w0 = w[0], w1 = w[1], w2 = w[2], hdt = 0.5 * dt;
+        const double s0 = e0 - hdt * (w1 * e2 - w2 * e1), s1 = e1 - hdt * (w2 * e0 - w0 * e2),
+                     s2 = e2 - hdt * (w0 * e1 - w1 * e0);
 
         // nominal strapdown in the Earth-fixed site frame (Coriolis with the old velocity)
-        const double vo[3] = {x.v_m_s[0], x.v_m_s[1], x.v_m_s[2]};
-        const double wv[3] = {w[1] * vo[2] - w[2] * vo[1], w[2] * vo[0] - w[0] * vo[2], w[0] * vo[1] - w[1] * vo[0]};
-        for (int i = 0; i < 3; i++) {
-            const double vn = vo[i] + dvs[i] + (g[i] - 2.0 * wv[i]) * dt;
-            x.v_m_s[i] = vn;
-            x.p_m[i] += 0.5 * (vo[i] + vn) * dt;
-        }
+        const double vo0 = x.v_m_s[0], vo1 = x.v_m_s[1], vo2 = x.v_m_s[2];
+        const double vn0 = vo0 + s0 + (g[0] - 2.0 * (w1 * vo2 - w2 * vo1)) * dt;
+        const double vn1 = vo1 + s1 + (g[1] - 2.0 * (w2 * vo0 - w0 * vo2)) * dt;
+        const double vn2 = vo2 + s2 + (g[2] - 2.0 * (w0 * vo1 - w1 * vo0)) * dt;
+        x.v_m_s[0] = vn0;
+        x.v_m_s[1] = vn1;
+        x.v_m_s[2] = vn2;
+        x.p_m[0] += 0.5 * (vo0 + vn0) * dt;
+        x.p_m[1] += 0.5 * (vo1 + vn1) * dt;
+        x.p_m[2] += 0.5 * (vo2 + vn2) * dt;
         // q = q_earth(-w dt) q exp(dth), normalised
-        const Quat dq = quat_exp(dth[0], dth[1], dth[2]);
-        double q[4];
-        qmul(cache_.q_earth, x.q_site_from_body.w(), x.q_site_from_body.x(), x.q_site_from_body.y(),
-             x.q_site_from_body.z(), q);
-        const double q1[4] = {q[0], q[1], q[2], q[3]};
-        qmul4(q1, dq, q);
-        const double inv = 1.0 / std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-        x.q_site_from_body = Quat(q[0] * inv, q[1] * inv, q[2] * inv, q[3] * inv);
+        {
+            const Quat dq = quat_exp(t0, t1, t2);
+            const Quat &e = cache_.q_earth;
+            const double aw = e.w() * qw - e.x() * qx - e.y() * qy - e.z() * qz;
+            const double ax = e.w() * qx + e.x() * qw + e.y() * qz - e.z() * qy;
+            const double ay = e.w() * qy - e.x() * qz + e.y() * qw + e.z() * qx;
+            const double az = e.w() * qz + e.x() * qy - e.y() * qx + e.z() * qw;
+            const double bw = dq.w(), bx = dq.x(), by = dq.y(), bz = dq.z();
+            const double nw = aw * bw - ax * bx - ay * by - az * bz;
+            const double nx = aw * bx + ax * bw + ay * bz - az * by;
+            const double ny = aw * by - ax * bz + ay * bw + az * bx;
+            const double nz = aw * bz + ax * by - ay * bx + az * bw;
+            const double inv = 1.0 / std::sqrt(nw * nw + nx * nx + ny * ny + nz * nz);
+            x.q_site_from_body = Quat(nw * inv, nx * inv, ny * inv, nz * inv);
+        }
 
         // the transition matrix F, by named block (identity where not set): v-att = -[dv_site]x, v-accel bias =
         // att-gyro bias = -C dt, and the optional v-accel scale = -C diag(dv), att-gyro scale = -C diag(dth)
-        k.va[0] = 0.0, k.va[1] = dvs[2], k.va[2] = -dvs[1];
-        k.va[3] = -dvs[2], k.va[4] = 0.0, k.va[5] = dvs[0];
-        k.va[6] = dvs[1], k.va[7] = -dvs[0], k.va[8] = 0.0;
+        k.va[0] = 0.0, k.va[1] = s2, k.va[2] = -s1;
+        k.va[3] = -s2, k.va[4] = 0.0, k.va[5] = s0;
+        k.va[6] = s1, k.va[7] = -s0, k.va[8] = 0.0;
+        const double c[9] = {c00, c01, c02, c10, c11, c12, c20, c21, c22};
+        const double mdt = -dt;
         for (int i = 0; i < 9; i++)
-            k.vba[i] = k.abg[i] = -c[i] * dt;
-        if (k.isa >= 0)
+            k.vba[i] = k.abg[i] = c[i] * mdt;
+        if (k.isa >= 0) {
+            const double dv[3] = {u0, u1, u2};
             for (int i = 0; i < 9; i++)
                 k.vsa[i] = -c[i] * dv[i % 3];
-        if (k.isg >= 0)
+        }
+        if (k.isg >= 0) {
+            const double dth[3] = {t0, t1, t2};
             for (int i = 0; i < 9; i++)
                 k.asg[i] = -c[i] * dth[i % 3];
+        }
 
         // F P F' block-wise in SIMD lanes, the upper triangle mirrored so P stays exactly symmetric
-        prop_(pp_.data(), tt_.data(), k);
-        // discrete process noise on the block diagonal
-        for (int i = 0; i < N; i++)
-            pp_(i, i) += cache_.q_diag[i];
+        // and the discrete process noise on the diagonal; the kernel also says whether P is still finite
+        finite_p_ = prop_(pp_.data(), tt_.data(), k);
     }
 
     UpdateResult update(const Measurement &m) override
@@ -365,7 +590,6 @@ public:
         using MatM = Eigen::Matrix<double, M, M>;
         using VecM = Eigen::Matrix<double, M, 1>;
         UpdateResult res;
-        auto P = this->P();
         // H is sparse: a few 3-wide blocks; every product with it runs over those blocks only
         std::array<Eigen::Matrix<double, M, 3>, 4> hb;
         std::array<int, 4> ho{};
@@ -379,9 +603,11 @@ public:
         }
         const VecM r = m.residual;
         const MatM rm = m.r;
-        Eigen::Matrix<double, N, M> pht = Eigen::Matrix<double, N, M>::Zero();
+        // every product on the padded storage (zero padding rows and columns stay zero): whole SIMD columns
+        using MatPM = Eigen::Matrix<double, NP, M>;
+        MatPM pht = MatPM::Zero();
         for (int q = 0; q < nh; q++)
-            pht.noalias() += P.template middleCols<3>(ho[q]).lazyProduct(hb[q].transpose());
+            pht.noalias() += pp_.template middleCols<3>(ho[q]).lazyProduct(hb[q].transpose());
         MatM s = rm;
         for (int q = 0; q < nh; q++)
             s.noalias() += hb[q].lazyProduct(pht.template middleRows<3>(ho[q]));
@@ -413,21 +639,22 @@ public:
                 return res;
         }
         // K = P H' S^-1
-        const Eigen::Matrix<double, N, M> k = pht * s_inv;
-        const VecN dx = k * r;
+        const MatPM k = pht * s_inv;
+        const Eigen::Matrix<double, NP, 1> dxp = k * r;
+        const VecN dx = dxp.template head<N>();
         // Joseph form P = (I - K H) P (I - K H)' + K R K', factor by factor in O(N^2 M) without forming I - K H:
         // B = (I - K H) P = P - K (P H')' (P symmetric), then B (I - K H)' = B - (B H') K'
-        fp_ = P;
-        fp_.noalias() -= k.lazyProduct(pht.transpose());
-        Eigen::Matrix<double, N, M> bht = Eigen::Matrix<double, N, M>::Zero();
+        fpp_ = pp_;
+        using J = JosephFns<N, NP, M>;
+        const bool w8 = isa_ == EkfIsa::avx512, w4 = isa_ == EkfIsa::avx;
+        (w8 ? J::b_avx512 : w4 ? J::b_avx : J::b_sse2)(fpp_.data(), pp_.data(), k.data(), pht.data());
+        MatPM bht = MatPM::Zero();
         for (int q = 0; q < nh; q++)
-            bht.noalias() += fp_.template middleCols<3>(ho[q]).lazyProduct(hb[q].transpose());
-        const Eigen::Matrix<double, N, M> kr = k * rm;
-        tp_ = fp_;
-        tp_.noalias() -= bht.lazyProduct(k.transpose());
-        tp_.noalias() += kr.lazyProduct(k.transpose());
-        // keep P exactly symmetric: the mean of both triangles
-        P = 0.5 * (tp_ + tp_.transpose());
+            bht.noalias() += fpp_.template middleCols<3>(ho[q]).lazyProduct(hb[q].transpose());
+        const MatPM kr = k * rm;
+        // the second factor and P = (T + T') / 2, T in fpp_'s place
+        finite_p_ = (w8 ? J::p_avx512 : w4 ? J::p_avx : J::p_sse2)(pp_.data(), fpp_.data(), k.data(), bht.data(),
+                                                                   kr.data());
         inject(dx);
         res.accepted = true;
         return res;
@@ -445,7 +672,7 @@ public:
         put(Block::pos, p);
         put(Block::vel, v);
         put(Block::att, att);
-        return finite_(pp_.data());
+        return finite_p_;
     }
 
     Mat3 cov(Block a, Block b) const override
@@ -465,18 +692,21 @@ public:
         P.template middleRows<3>(o).setZero();
         P.template middleCols<3>(o).setZero();
         P.template block<3, 3>(o, o) = 0.5 * (c + c.transpose());
+        finite_p_ = finite_(pp_.data());
     }
 
     void save(EkfSnapshot &s) const override
     {
         s.x = x;
         std::memcpy(s.p, pp_.data(), sizeof(double) * NP * NP);  // padding included: it is zero
+        s.p_finite = finite_p_;
     }
 
     void restore(const EkfSnapshot &s) override
     {
         x = s.x;
         std::memcpy(pp_.data(), s.p, sizeof(double) * NP * NP);
+        finite_p_ = s.p_finite;
     }
 
     Eigen::MatrixXd covariance() const override { return P(); }
@@ -485,9 +715,10 @@ public:
     {
         if (p.rows() == N && p.cols() == N)
             P() = 0.5 * (p + p.transpose());
+        finite_p_ = finite_(pp_.data());
     }
 
-    bool covariance_finite() const override { return finite_(pp_.data()); }
+    bool covariance_finite() const override { return finite_p_; }
 
 private:
     Eigen::Block<MatP, N, N> P() { return pp_.template topLeftCorner<N, N>(); }
@@ -513,11 +744,11 @@ private:
         const double qs = n.scale_rw_per_sqrt_s * n.scale_rw_per_sqrt_s * dt;
         const double qm = n.misalign_rw_rad_sqrt_s * n.misalign_rw_rad_sqrt_s * dt;
         const StateLayout &L = layout_;
-        std::fill(std::begin(cache_.q_diag), std::end(cache_.q_diag), 0.0);
+        std::fill(std::begin(k.q), std::end(k.q), 0.0);
         auto set = [&](Block b, double q) {
             if (L.has(b))
                 for (int i = 0; i < 3; i++)
-                    cache_.q_diag[L.at(b) + i] = q;
+                    k.q[L.at(b) + i] = q;
         };
         set(Block::pos, qp);
         set(Block::vel, qv);
@@ -527,35 +758,8 @@ private:
         set(Block::accel_scale, qs);
         set(Block::gyro_scale, qs);
         set(Block::cam_misalign, qm);
-    }
-    // rotation matrix of a unit quaternion, row-major
-    static void rot_of(const Quat &q, double *c)
-    {
-        const double w = q.w(), x = q.x(), y = q.y(), z = q.z();
-        const double tx = 2 * x, ty = 2 * y, tz = 2 * z;
-        const double twx = tx * w, twy = ty * w, twz = tz * w, txx = tx * x, txy = ty * x, txz = tz * x;
-        const double tyy = ty * y, tyz = tz * y, tzz = tz * z;
-        c[0] = 1 - (tyy + tzz), c[1] = txy - twz, c[2] = txz + twy;
-        c[3] = txy + twz, c[4] = 1 - (txx + tzz), c[5] = tyz - twx;
-        c[6] = txz - twy, c[7] = tyz + twx, c[8] = 1 - (txx + tyy);
-    }
-    // Hamilton products a b, w x y z
-    static void qmul(const Quat &a, double bw, double bx, double by, double bz, double *o)
-    {
-        const double aw = a.w(), ax = a.x(), ay = a.y(), az = a.z();
-        o[0] = aw * bw - ax * bx - ay * by - az * bz;
-        o[1] = aw * bx + ax * bw + ay * bz - az * by;
-        o[2] = aw * by - ax * bz + ay * bw + az * bx;
-        o[3] = aw * bz + ax * by - ay * bx + az * bw;
-    }
-    static void qmul4(const double *a, const Quat &b, double *o)
-    {
-        const double aw = a[0], ax = a[1], ay = a[2], az = a[3];
-        const double bw = b.w(), bx = b.x(), by = b.y(), bz = b.z();
-        o[0] = aw * bw - ax * bx - ay * by - az * bz;
-        o[1] = aw * bx + ax * bw + ay * bz - az * by;
-        o[2] = aw * by - ax * bz + ay * bw + az * bx;
-        o[3] = aw * bz + ax * by - ay * bx + az * bw;
+        for (int i = 0; i < N; i++)
+            k.qm[i * NP + i] = k.q[i];
     }
     static void store3(const Mat3 &m, double *row_major)
     {
@@ -590,16 +794,16 @@ private:
     EarthModel earth_;
     ProcessNoise noise_;
     EkfIsa isa_;
-    void (*prop_)(double *, double *, const PropCoeffs &) = nullptr;
+    bool (*prop_)(double *, double *, const PropCoeffs &) = nullptr;
+    bool finite_p_ = true;  // every entry of P is finite (kept by every change of P)
     bool (*finite_)(const double *) = nullptr;
     MatP pp_;  // P, padded to NP rows and columns (zero padding)
     MatP tt_;  // scratch: F P, padded the same way
-    MatN fp_, tp_;
+    MatP fpp_;  // update scratch
     PropCoeffs k_;
     struct DtCache {
         double dt = -1.0;
         Quat q_earth = Quat::Identity();
-        double q_diag[N];  // the process noise on P's diagonal
     } cache_;
 };
 

@@ -70,6 +70,7 @@ constexpr int kMaxPaddedDim = (kMaxStateDim + 7) / 8 * 8;
 struct EkfSnapshot {
     NominalState x;
     alignas(64) double p[kMaxPaddedDim * kMaxPaddedDim];
+    bool p_finite = true;
 };
 
 // SIMD width of the covariance propagation. Every width gives bit-for-bit the same result (the same operations
