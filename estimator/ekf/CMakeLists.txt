@@ -1,13 +1,13 @@
 # rigsync_ekf: the error-state EKF library (Eigen fixed-size, GeographicLib Earth model), one file per aiding source.
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_library(GEOGRAPHICLIB_LIBRARY NAMES GeographicLib Geographic REQUIRED)
+find_library(RIGSYNC_GEOGRAPHICLIB_LIB NAMES libGeographicLib.a GeographicLib Geographic REQUIRED)  # static first
 find_path(GEOGRAPHICLIB_INCLUDE_DIR GeographicLib/NormalGravity.hpp REQUIRED)
 add_library(rigsync_ekf STATIC
   ekf.cpp earth.cpp ekf_config.cpp aiding.cpp
   aid_camera.cpp aid_zupt_vertical.cpp aid_zupt_full.cpp aid_nhc.cpp aid_ins.cpp
   estimator.cpp)
 target_include_directories(rigsync_ekf PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${GEOGRAPHICLIB_INCLUDE_DIR})
-target_link_libraries(rigsync_ekf PUBLIC rigsync_rig Eigen3::Eigen ${GEOGRAPHICLIB_LIBRARY})
+target_link_libraries(rigsync_ekf PUBLIC rigsync_rig Eigen3::Eigen ${RIGSYNC_GEOGRAPHICLIB_LIB})
 # bit-for-bit replay: no fast-math, no FMA contraction (also inside the AVX/AVX-512 kernels chosen at run time:
 # every SIMD width then gives the same result)
 target_compile_options(rigsync_ekf PRIVATE -O3 -fno-fast-math -ffp-contract=off -fno-tree-slp-vectorize -Wno-psabi -g1)  # line tables only: Eigen debug info is huge

@@ -178,17 +178,22 @@ RS_INLINE void prop_rows(double *__restrict dst, const double *__restrict src, i
         put(kP + 1, S(kP + 1) + k.dt * v1);
         put(kP + 2, S(kP + 2) + k.dt * v2);
     }
+    // v-v and att-att are I plus a skew matrix (diagonal exactly 1) and v-att is skew (diagonal exactly 0): only
+    // their off-diagonal terms are multiplied
+    const V vs[3] = {v0, v1, v2}, as[3] = {a0, a1, a2};
     for (int c = 0; c < 3; c++) {
+        const int c1 = (c + 1) % 3, c2 = (c + 2) % 3;
         if (want(kV)) {
-            V t = (dot3v(v0, v1, v2, k.vv + 3 * c) + dot3v(a0, a1, a2, k.va + 3 * c)) +
-                  dot3v(b0, b1, b2, k.vba + 3 * c);
+            V t = (vs[c] + (vs[c1] * k.vv[3 * c + c1] + vs[c2] * k.vv[3 * c + c2])) +
+                  (as[c1] * k.va[3 * c + c1] + as[c2] * k.va[3 * c + c2]);
+            t += dot3v(b0, b1, b2, k.vba + 3 * c);
             if constexpr (N > kCore)
                 if (k.isa >= 0)
                     t += dot3v(S(k.isa), S(k.isa + 1), S(k.isa + 2), k.vsa + 3 * c);
             put(kV + c, t);
         }
         if (want(kA)) {
-            V t = dot3v(a0, a1, a2, k.aa + 3 * c) + dot3v(g0, g1, g2, k.abg + 3 * c);
+            V t = (as[c] + (as[c1] * k.aa[3 * c + c1] + as[c2] * k.aa[3 * c + c2])) + dot3v(g0, g1, g2, k.abg + 3 * c);
             if constexpr (N > kCore)
                 if (k.isg >= 0)
                     t += dot3v(S(k.isg), S(k.isg + 1), S(k.isg + 2), k.asg + 3 * c);
