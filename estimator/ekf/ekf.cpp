@@ -1,6 +1,8 @@
 // Error-state EKF core: fixed-size Eigen per state dimension, block-sparse propagation, Joseph-form update.
 #include "ekf.hpp"
 
+#include <immintrin.h>
+
 #include <Eigen/Cholesky>
 #include <cmath>
 #include <algorithm>
@@ -260,6 +262,35 @@ RS_INLINE bool mirror_upper_kernel(double *p)
 template <class V, int NP>
 RS_INLINE bool finite_kernel(const double *p);
 
+// The 16 x 16 mirror in AVX-512 (the 15-state filter): the off-diagonal 8 x 8 block transposed in registers, the
+// diagonal ones blended with their transpose through lane masks; the finiteness over the same registers.
+__attribute__((target("avx512f"))) RS_INLINE bool mirror16_avx512(double *p)
+{
+    V8 x[8], y[8], fin{};
+    for (int c = 0; c < 8; c++) {
+        x[c] = vload<V8>(p + (8 + c) * 16);  // block (0, 1): rows 0-7 of columns 8-15
+        fin += x[c] - x[c];
+    }
+    transpose(x);
+    for (int c = 0; c < 8; c++)
+        vstore<V8>(p + c * 16 + 8, x[c]);  // block (1, 0)
+    for (int b : {0, 8}) {
+        for (int c = 0; c < 8; c++)
+            x[c] = y[c] = vload<V8>(p + (b + c) * 16 + b);
+        transpose(y);
+        for (int c = 0; c < 8; c++) {
+            // lanes below the diagonal (row > column) take the mirrored entry
+            x[c] = (V8)_mm512_mask_blend_pd((__mmask8)((0xFF << (c + 1)) & 0xFF), (__m512d)x[c], (__m512d)y[c]);
+            vstore<V8>(p + (b + c) * 16 + b, x[c]);
+            fin += x[c] - x[c];
+        }
+    }
+    double sum = 0.0;
+    for (int i = 0; i < 8; i++)
+        sum += fin[i];
+    return std::isfinite(sum);
+}
+
 template <class V, int L, int N, int NP, bool PreBroadcast, bool BlockMirror>
 RS_INLINE bool prop_kernel(double *__restrict p, double *__restrict t, const PropCoeffs &k)
 {
@@ -283,6 +314,8 @@ RS_INLINE bool prop_kernel(double *__restrict p, double *__restrict t, const Pro
     }
     if constexpr (BlockMirror) {
         return mirror_upper_kernel<V, L, NP>(p);
+    } else if constexpr (L == 8 && NP == 16) {
+        return true;  // the caller (prop_avx512) mirrors: mirror16_avx512 inlines only into an AVX-512 function
     } else {
         // finite over the upper triangle (masked lanes below the diagonal), then the scalar mirror
         V lane, fin{};
@@ -335,7 +368,10 @@ __attribute__((target("avx"))) bool prop_avx(double *p, double *t, const PropCoe
 template <int N, int NP>
 __attribute__((target("avx512f"))) bool prop_avx512(double *p, double *t, const PropCoeffs &k)
 {
-    return prop_kernel<V8, 8, N, NP, false, false>(p, t, k);
+    const bool finite = prop_kernel<V8, 8, N, NP, false, false>(p, t, k);
+    if constexpr (NP == 16)
+        return mirror16_avx512(p);
+    return finite;
 }
 template <int NP>
 bool finite_sse2(const double *p) { return finite_kernel<V2, NP>(p); }
@@ -477,7 +513,7 @@ public:
         if (!(dt > 0.0))
             return;
         if (dt != cache_.dt)
-            set_dt(dt);  // what depends on dt alone: nearly every interval has the nominal one
+            use_dt(dt);  // what depends on dt alone: nearly every interval has the nominal one
         PropCoeffs &k = k_;
         // the nominal state in plain scalars (3-vectors in SSE pairs stall on store forwarding)
         const Vec3 &w = earth_.omega_ie_site_rad_s, &g = earth_.g_site_m_s2;
@@ -728,6 +764,52 @@ public:
 private:
     Eigen::Block<MatP, N, N> P() { return pp_.template topLeftCorner<N, N>(); }
     Eigen::Block<const MatP, N, N> P() const { return pp_.template topLeftCorner<N, N>(); }
+    // The dt-dependent coefficients of the last three interval lengths (a fix splits an interval in two, then the
+    // nominal one comes back: a least-recently-used cache of three keeps it)
+    struct DtSet {
+        double dt = -1.0;
+        Quat q_earth = Quat::Identity();
+        double vv[9], aa[9], fa = 1.0, fg = 1.0, q[3 * kBlockCount];
+        int64_t used = 0;
+    };
+    DtSet dts_[3];
+    int64_t dt_clock_ = 0;
+    void use_dt(double dt)
+    {
+        PropCoeffs &k = k_;
+        int slot = -1, lru = 0;
+        for (int i = 0; i < 3; i++) {
+            if (dts_[i].dt == dt)
+                slot = i;
+            if (dts_[i].used < dts_[lru].used)
+                lru = i;
+        }
+        if (slot < 0) {
+            set_dt(dt);
+            DtSet &d = dts_[lru];
+            d.dt = dt;
+            d.q_earth = cache_.q_earth;
+            std::copy(k.vv, k.vv + 9, d.vv);
+            std::copy(k.aa, k.aa + 9, d.aa);
+            d.fa = k.fa;
+            d.fg = k.fg;
+            std::copy(k.q, k.q + 3 * kBlockCount, d.q);
+            d.used = ++dt_clock_;
+            return;
+        }
+        DtSet &d = dts_[slot];
+        d.used = ++dt_clock_;
+        cache_.dt = dt;
+        cache_.q_earth = d.q_earth;
+        std::copy(d.vv, d.vv + 9, k.vv);
+        std::copy(d.aa, d.aa + 9, k.aa);
+        k.dt = dt;
+        k.fa = d.fa;
+        k.fg = d.fg;
+        std::copy(d.q, d.q + 3 * kBlockCount, k.q);
+        for (int i = 0; i < N; i++)
+            k.qm[i * NP + i] = k.q[i];
+    }
     void set_dt(double dt)
     {
         const Vec3 &w_ie = earth_.omega_ie_site_rad_s;

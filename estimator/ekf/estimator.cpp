@@ -17,15 +17,26 @@ Estimator::Estimator(const EstimatorConfig &cfg, const Rig &rig)
     ring_.resize(history_max_);
 }
 
+// Events of one interval by instant, equal instants in arrival order (a stable insertion sort: a step holds a few
+// events, and std::stable_sort would allocate its buffer every time)
+void Estimator::sort_events(std::vector<Event> &ev)
+{
+    for (size_t i = 1; i < ev.size(); i++)
+        for (size_t j = i; j > 0 && ev[j].t_ns < ev[j - 1].t_ns; j--)
+            std::swap(ev[j], ev[j - 1]);
+}
+
 Estimator::Step &Estimator::hist_push()
 {
     size_t slot;
     if (ring_count_ < ring_.size()) {
-        slot = (ring_head_ + ring_count_) % ring_.size();
+        slot = ring_head_ + ring_count_;
+        if (slot >= ring_.size())
+            slot -= ring_.size();
         ring_count_++;
     } else {
         slot = ring_head_;
-        ring_head_ = (ring_head_ + 1) % ring_.size();
+        ring_head_ = ring_head_ + 1 == ring_.size() ? 0 : ring_head_ + 1;
     }
     Step &s = ring_[slot];
     s.events.clear();
@@ -64,7 +75,7 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
     const Vec3 gyro = in.dtheta_rad / nominal_dt, accel = in.dvel_m_s / nominal_dt;
     glrt_.push(gyro, accel);
     // the detector is only evaluated where a full ZUPT could be applied
-    const bool stationary = ekf_ && cfg_.zupt_full_enabled && step_index_ % zupt_f_every_ == 0 && glrt_.stationary();
+    const bool stationary = ekf_ && cfg_.zupt_full_enabled && phase_f_ == 0 && glrt_.stationary();
 
     if (!ekf_) {
         const size_t nwin = std::max<size_t>(2, (size_t)std::lround(cfg_.still_window_s * cfg_.imu_rate_hz));
@@ -95,6 +106,14 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
     Step &s = hist_push();
     s.imu = imu;
     s.index = step_index_++;
+    s.t0_ns = in.t_ns - (int64_t)std::llround(dt * 1e9);
+    // which rate-divided aiding falls on this step: step_index % every == 0, kept as phases (no division per step)
+    s.due_f = phase_f_ == 0;
+    s.due_v = phase_v_ == 0;
+    s.due_n = phase_n_ == 0;
+    phase_f_ = phase_f_ + 1 == zupt_f_every_ ? 0 : phase_f_ + 1;
+    phase_v_ = phase_v_ + 1 == zupt_v_every_ ? 0 : phase_v_ + 1;
+    phase_n_ = phase_n_ + 1 == nhc_every_ ? 0 : phase_n_ + 1;
     s.stationary = stationary;
     s.mean_gyro_rad_s = glrt_.mean_gyro_rad_s();
     // aiding whose instant falls inside this interval is applied there
@@ -107,8 +126,7 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
                 pending_[keep++] = pending_[i];
         }
         pending_.resize(keep);
-        std::stable_sort(s.events.begin(), s.events.end(),
-                         [](const Event &a, const Event &b) { return a.t_ns < b.t_ns; });
+        sort_events(s.events);
     }
     ekf_->save(s.before);
     run_step(s, innov);
@@ -119,7 +137,7 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
 void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
 {
     const int64_t t1 = s.imu.t_ns;
-    int64_t t_cur = t1 - (int64_t)std::llround(s.imu.dt_s * 1e9);
+    int64_t t_cur = s.t0_ns;
     ImuInterval rest = s.imu;
     for (auto &e : s.events) {
         const int64_t span = t1 - t_cur;
@@ -142,13 +160,13 @@ void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
     scratch_.clear();
     const bool replaying = &innov == &scratch_;
     std::vector<InnovationRecord> &zout = replaying ? scratch_ : innov;
-    if (cfg_.zupt_full_enabled && s.stationary && s.index % zupt_f_every_ == 0) {
+    if (cfg_.zupt_full_enabled && s.stationary && s.due_f) {
         if (zupt_full_apply(*ekf_, cfg_, earth_, t1, s.mean_gyro_rad_s, zout))
             last_zupt_full_ns_ = t1;
-    } else if (cfg_.zupt_vertical_enabled && s.index % zupt_v_every_ == 0) {
+    } else if (cfg_.zupt_vertical_enabled && s.due_v) {
         zupt_vertical_apply(*ekf_, cfg_, t1, zout);
     }
-    if (cfg_.nhc_enabled && s.index % nhc_every_ == 0)
+    if (cfg_.nhc_enabled && s.due_n)
         nhc_apply(*ekf_, cfg_, t1, zout);
     scratch_.clear();
 }
@@ -189,7 +207,7 @@ void Estimator::queue_event(Event e, std::vector<InnovationRecord> &innov)
     size_t k = ring_count_;
     for (size_t i = ring_count_; i-- > 0;) {
         const Step &s = hist(i);
-        const int64_t t0 = s.imu.t_ns - (int64_t)std::llround(s.imu.dt_s * 1e9);
+        const int64_t t0 = s.t0_ns;
         if (e.t_ns > t0 && e.t_ns <= s.imu.t_ns) {
             k = i;
             break;
@@ -211,8 +229,7 @@ void Estimator::queue_event(Event e, std::vector<InnovationRecord> &innov)
         n_.fixes_late++;
     Step &sk = hist(k);
     sk.events.push_back(e);
-    std::stable_sort(sk.events.begin(), sk.events.end(),
-                     [](const Event &a, const Event &b) { return a.t_ns < b.t_ns; });
+    sort_events(sk.events);
     ekf_->restore(sk.before);
     for (size_t j = k; j < ring_count_; j++) {
         if (j > k)

@@ -61,6 +61,8 @@ private:
     struct Step {
         ImuInterval imu;
         int64_t index = 0;
+        int64_t t0_ns = 0;        // start of the interval (t_ns - dt)
+        bool due_f = false, due_v = false, due_n = false;  // full ZUPT, vertical ZUPT, NHC rate divisions
         bool stationary = false;
         Vec3 mean_gyro_rad_s = Vec3::Zero();
         EkfSnapshot before;       // the filter at the start of the interval
@@ -82,13 +84,19 @@ private:
     // the history: a ring of steps reused in place (no allocation per IMU sample)
     std::vector<Step> ring_;
     size_t ring_head_ = 0, ring_count_ = 0;
-    Step &hist(size_t i) { return ring_[(ring_head_ + i) % ring_.size()]; }
+    Step &hist(size_t i)
+    {
+        const size_t k = ring_head_ + i;
+        return ring_[k < ring_.size() ? k : k - ring_.size()];
+    }
     Step &hist_push();
+    static void sort_events(std::vector<Event> &ev);
     std::vector<Event> pending_;      // aiding ahead of the newest IMU sample
     std::deque<Vec3> still_accel_, still_gyro_;
     int64_t t_last_imu_ns_ = 0;
     bool have_imu_ = false;
     int64_t step_index_ = 0;
+    int phase_f_ = 0, phase_v_ = 0, phase_n_ = 0;  // step_index_ % zupt_f_every_, zupt_v_every_, nhc_every_
     int zupt_v_every_ = 20, zupt_f_every_ = 20, nhc_every_ = 10;
     size_t history_max_ = 120;
     bool have_ins_ = false;
