@@ -488,14 +488,17 @@ public:
         switch (isa) {
         case EkfIsa::avx512:
             prop_ = &prop_avx512<N, NP>;
+            nominal_ = &EkfImpl::propagate_avx512;
             finite_ = &finite_avx512<NP>;
             break;
         case EkfIsa::avx:
             prop_ = &prop_avx<N, NP>;
+            nominal_ = &EkfImpl::propagate_sse2;
             finite_ = &finite_avx<NP>;
             break;
         default:
             prop_ = &prop_sse2<N, NP>;
+            nominal_ = &EkfImpl::propagate_sse2;
             finite_ = &finite_sse2<NP>;
             break;
         }
@@ -507,7 +510,18 @@ public:
 
     EkfIsa isa() const override { return isa_; }
 
-    void propagate(const ImuInterval &imu) override
+    void propagate(const ImuInterval &imu) override { nominal_(this, imu); }
+
+    // The strapdown and F's blocks, compiled twice: baseline, and for AVX-512 CPUs with the same IEEE operations
+    // VEX-encoded (fewer register moves; measured 1 ms faster per 60000 samples there, slower built for AVX),
+    // then the covariance kernel
+    static void propagate_sse2(EkfImpl *e, const ImuInterval &imu) { e->propagate_body(imu); }
+    __attribute__((target("avx512f"))) static void propagate_avx512(EkfImpl *e, const ImuInterval &imu)
+    {
+        e->propagate_body(imu);
+    }
+
+    RS_INLINE void propagate_body(const ImuInterval &imu)
     {
         const double dt = imu.dt_s;
         if (!(dt > 0.0))
@@ -882,6 +896,7 @@ private:
     ProcessNoise noise_;
     EkfIsa isa_;
     bool (*prop_)(double *, double *, const PropCoeffs &) = nullptr;
+    void (*nominal_)(EkfImpl *, const ImuInterval &) = nullptr;
     bool finite_p_ = true;  // every entry of P is finite (kept by every change of P)
     bool (*finite_)(const double *) = nullptr;
     MatP pp_;  // P, padded to NP rows and columns (zero padding)

@@ -120,12 +120,15 @@ def numpy_throughput(log, max_imu=3000):
     return len(imu) / cpu
 
 
-def cpp_throughput(rig, log, runs=5):
-    """IMU samples per CPU second of the full replay (reading the log, full covariance, late-fix history)."""
+def cpp_throughput(rig, log, runs=5, out=None):
+    """CPU seconds of the full replay (reading the log, full covariance, late-fix history; with out, also encoding
+    and writing every POSE and INNOVATION), the best of runs."""
     best = None
+    extra = ["--out", out] if out else []
     for _ in range(runs):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        r = subprocess.run([ESTIMATOR, "--rig", rig, "--replay", log, "--quiet"], capture_output=True, text=True)
+        r = subprocess.run([ESTIMATOR, "--rig", rig, "--replay", log, "--quiet"] + extra, capture_output=True,
+                           text=True)
         assert r.returncode == 0, r.stderr
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -153,16 +156,23 @@ def main():
     logsim.simulate(log0, scenario="walk", duration_s=duration, seed=1, truth=False, outages=[(100.0, 105.0)],
                     latency_s=(0.0, 0.0))
     cpp0_rate = n_imu / cpp_throughput(rig, log0)
+    cpp0_out_rate = n_imu / cpp_throughput(rig, log0, runs=3, out=os.path.join(d, "out.lcm"))
     np_rate = numpy_throughput(log0)
+    isa = subprocess.run([ESTIMATOR, "--rig", rig, "--replay", log0, "--out", os.path.join(d, "out.lcm")],
+                         capture_output=True, text=True).stderr.strip().rsplit("covariance kernel ", 1)[-1].rstrip(")")
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; covariance kernel {isa}")
     print("offline throughput (300 s walk, 15 Hz fixes, 15 states, full covariance; C++ includes reading the log):")
     print(f"  rigsync-estimator, fixes 40-90 ms late (history)  {cpp_rate:10.0f} IMU samples/s CPU "
           f"({cpp_rate / 200.0:6.0f} x real time)")
     print(f"  rigsync-estimator, fixes on time                  {cpp0_rate:10.0f} IMU samples/s CPU "
           f"({cpp0_rate / 200.0:6.0f} x real time)")
+    print(f"  rigsync-estimator, fixes on time, with --out      {cpp0_out_rate:10.0f} IMU samples/s CPU "
+          f"({cpp0_out_rate / 200.0:6.0f} x real time; every POSE and INNOVATION encoded and written)")
     print(f"  NumPy total-state EKF (study), fixes on time      {np_rate:10.0f} IMU samples/s CPU "
           f"({np_rate / 200.0:6.1f} x real time)")
     print(f"  ratio on the same data                            {cpp0_rate / np_rate:10.0f} x  "
-          f"(late fixes: {cpp_rate / np_rate:.0f} x; aim >= 100 x and >= 2000 x real time)")
+          f"(late fixes: {cpp_rate / np_rate:.0f} x; with --out: {cpp0_out_rate / np_rate:.0f} x; "
+          f"aim >= 100 x and >= 2000 x real time)")
 
     # live latency: IMU message -> its POSE, udpm loopback
     llog = os.path.join(d, "live.lcm")
