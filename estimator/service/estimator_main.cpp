@@ -11,6 +11,7 @@
 #include <cstring>
 #include <string>
 #include <string_view>
+#include <type_traits>
 
 #include "estimator_lcm.hpp"
 #include "lcm_log_reader.hpp"
@@ -153,6 +154,53 @@ bool decode_imu(imu_t &m, const void *data, int len)
     m.bit_flags = (int32_t)be32(p + 20);
     return true;
 }
+void put64(uint8_t *p, uint64_t v)
+{
+    v = __builtin_bswap64(v);
+    std::memcpy(p, &v, 8);
+}
+void putf64(uint8_t *p, double d)
+{
+    uint64_t u;
+    std::memcpy(&u, &d, 8);
+    put64(p, u);
+}
+constexpr int kPoseBytes = 8 + kHeaderBytes + 43 * 8 + 2 + 2 * 8;
+
+// pose_t at fixed offsets (no variable-length field), in the generated encoder's order: the same bytes
+void encode_pose(const pose_t &m, uint8_t *p)
+{
+    put64(p, (uint64_t)pose_t::getHash());
+    p += 8;
+    put64(p, (uint64_t)m.header.t_ns);
+    put64(p + 8, (uint64_t)m.header.t_host_ns);
+    put64(p + 16, (uint64_t)m.header.t_dev);
+    put64(p + 24, (uint64_t)m.header.seq);
+    p[32] = (uint8_t)m.header.sync;
+    uint32_t f;
+    std::memcpy(&f, &m.header.t_sigma_ns, 4);
+    f = __builtin_bswap32(f);
+    std::memcpy(p + 33, &f, 4);
+    p += kHeaderBytes;
+    auto arr = [&](const double *v, int n) {
+        for (int i = 0; i < n; i++)
+            putf64(p + 8 * i, v[i]);
+        p += 8 * n;
+    };
+    arr(m.p_m, 3);
+    arr(m.v_m_s, 3);
+    arr(m.q_site_from_body, 4);
+    arr(m.cov_p_m2, 9);
+    arr(m.cov_v_m2_s2, 9);
+    arr(m.cov_att_rad2, 9);
+    arr(m.accel_bias_m_s2, 3);
+    arr(m.gyro_bias_rad_s, 3);
+    p[0] = (uint8_t)m.aiding;
+    p[1] = (uint8_t)m.reliable;
+    p += 2;
+    arr(&m.since_fix_s, 1);
+    arr(&m.horiz_err_2sigma_m, 1);
+}
 }  // namespace fast
 
 // Feeds decoded messages to the estimator and hands out the outputs as LCM messages (none when emit is false:
@@ -257,7 +305,16 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         const int64_t stamp = ev->timestamp_us;
         const bool is_imu = ev->channel == o.imu_ch;
         // the input event's stamp: the output depends on the log only
-        auto sink = [&](const std::string &ch, const auto &m) { out->write(ch, stamp, m); };
+        auto sink = [&](const std::string &ch, const auto &m) {
+            if constexpr (std::is_same_v<std::decay_t<decltype(m)>, pose_t>) {
+                if (m.getEncodedSize() == fast::kPoseBytes) {  // one per IMU sample: the fixed-offset encoder
+                    if (uint8_t *dst = out->reserve(ch, stamp, fast::kPoseBytes))
+                        fast::encode_pose(m, dst);
+                    return;
+                }
+            }
+            out->write(ch, stamp, m);
+        };
         if (runner.feed(ev->channel, ev->data, ev->datalen, sink) && is_imu)
             imu++;
     }

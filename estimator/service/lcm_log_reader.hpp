@@ -57,6 +57,11 @@ public:
         if (dst && m.encode(dst, 0, len) != len)
             ok_ = false;
     }
+    // Room for an event of len bytes, to be filled by the caller before the next call.
+    uint8_t *reserve(const std::string &channel, int64_t timestamp_us, int len)
+    {
+        return begin_event(channel, timestamp_us, len);
+    }
     bool close();  // flushes; false when any write failed
 
 private:
