@@ -381,7 +381,7 @@ template <int NP>
 __attribute__((target("avx512f"))) bool finite_avx512(const double *p) { return finite_kernel<V8, NP>(p); }
 
 // Joseph form on the padded storage, first factor: B = P - K (P H')' (column by column, lanes along rows).
-// k, pht: NP x M, column-major, zero padding rows.
+// k, pht: NP x M, column-major, zero padding rows; b's padding columns stay as they are (zero).
 template <class V, int L, int N, int NP, int M>
 RS_INLINE void joseph_b_kernel(double *__restrict b, const double *__restrict p, const double *__restrict k,
                                const double *__restrict pht)
@@ -391,9 +391,8 @@ RS_INLINE void joseph_b_kernel(double *__restrict b, const double *__restrict p,
             V acc = vload<V>(k + r) * pht[j];
             for (int m = 1; m < M; m++)
                 acc += vload<V>(k + m * NP + r) * pht[m * NP + j];
-            vstore<V>(b + j * NP + r, vload<V>(b + j * NP + r) - acc);
+            vstore<V>(b + j * NP + r, vload<V>(p + j * NP + r) - acc);
         }
-    (void)p;
 }
 
 // Second factor and symmetrisation: T = (B - (B H') K') + (K R) K', then P = (T + T') / 2 through L x L block
@@ -485,6 +484,7 @@ public:
         layout_ = l;
         pp_.setZero();
         tt_.setZero();
+        fpp_.setZero();  // its padding columns are never written
         switch (isa) {
         case EkfIsa::avx512:
             prop_ = &prop_avx512<N, NP>;
@@ -699,7 +699,6 @@ public:
         const VecN dx = dxp.template head<N>();
         // Joseph form P = (I - K H) P (I - K H)' + K R K', factor by factor in O(N^2 M) without forming I - K H:
         // B = (I - K H) P = P - K (P H')' (P symmetric), then B (I - K H)' = B - (B H') K'
-        fpp_ = pp_;
         using J = JosephFns<N, NP, M>;
         const bool w8 = isa_ == EkfIsa::avx512, w4 = isa_ == EkfIsa::avx;
         (w8 ? J::b_avx512 : w4 ? J::b_avx : J::b_sse2)(fpp_.data(), pp_.data(), k.data(), pht.data());
