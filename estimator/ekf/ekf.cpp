@@ -603,10 +603,19 @@ public:
         k.va[0] = 0.0, k.va[1] = s2, k.va[2] = -s1;
         k.va[3] = -s2, k.va[4] = 0.0, k.va[5] = s0;
         k.va[6] = s1, k.va[7] = -s0, k.va[8] = 0.0;
-        const double c[9] = {c00, c01, c02, c10, c11, c12, c20, c21, c22};
+        // element by element: a loop over an array of these scalars becomes one vector load of eight fresh scalar
+        // stores, which stalls
         const double mdt = -dt;
-        for (int i = 0; i < 9; i++)
-            k.vba[i] = k.abg[i] = c[i] * mdt;
+        k.vba[0] = k.abg[0] = c00 * mdt;
+        k.vba[1] = k.abg[1] = c01 * mdt;
+        k.vba[2] = k.abg[2] = c02 * mdt;
+        k.vba[3] = k.abg[3] = c10 * mdt;
+        k.vba[4] = k.abg[4] = c11 * mdt;
+        k.vba[5] = k.abg[5] = c12 * mdt;
+        k.vba[6] = k.abg[6] = c20 * mdt;
+        k.vba[7] = k.abg[7] = c21 * mdt;
+        k.vba[8] = k.abg[8] = c22 * mdt;
+        const double c[9] = {c00, c01, c02, c10, c11, c12, c20, c21, c22};
         if (k.isa >= 0) {
             const double dv[3] = {u0, u1, u2};
             for (int i = 0; i < 9; i++)

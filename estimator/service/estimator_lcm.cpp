@@ -2,28 +2,34 @@
 #include "estimator_lcm.hpp"
 
 #include <cmath>
+#include <cstring>
 
 namespace rigsync {
 
+// A 3-vector stored the way Eigen's SSE code reads it back (a pair, then one): reading a pair across two fresh
+// scalar stores would stall on store forwarding. Its inputs are read one by one for the same reason.
+static void put_vec3(Vec3 &v, double x, double y, double z)
+{
+    typedef double Pair __attribute__((vector_size(16)));
+    const Pair xy = {x, y};
+    std::memcpy(v.data(), &xy, sizeof xy);
+    v[2] = z;
+}
+
 ImuInput imu_from_lcm(const imu_t &m, double rate_hz)
 {
-    // scalar by scalar (no 3-vector temporaries)
     ImuInput in;
     in.t_ns = m.header.t_ns;
     const double *th = m.dtheta_rad, *dv = m.dvel_m_s;
     if (th[0] == 0.0 && th[1] == 0.0 && th[2] == 0.0 && dv[0] == 0.0 && dv[1] == 0.0 && dv[2] == 0.0) {
         // a source that filled only the rates: integrate them over one nominal interval
         const double dt = 1.0 / rate_hz;
-        for (int i = 0; i < 3; i++) {
-            in.dtheta_rad[i] = m.gyro_rad_s[i] * dt;
-            in.dvel_m_s[i] = m.accel_m_s2[i] * dt;
-        }
+        put_vec3(in.dtheta_rad, m.gyro_rad_s[0] * dt, m.gyro_rad_s[1] * dt, m.gyro_rad_s[2] * dt);
+        put_vec3(in.dvel_m_s, m.accel_m_s2[0] * dt, m.accel_m_s2[1] * dt, m.accel_m_s2[2] * dt);
         return in;
     }
-    for (int i = 0; i < 3; i++) {
-        in.dtheta_rad[i] = th[i];
-        in.dvel_m_s[i] = dv[i];
-    }
+    put_vec3(in.dtheta_rad, th[0], th[1], th[2]);
+    put_vec3(in.dvel_m_s, dv[0], dv[1], dv[2]);
     return in;
 }
 
