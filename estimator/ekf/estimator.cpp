@@ -43,6 +43,9 @@ Estimator::Step &Estimator::hist_push()
     return s;
 }
 
+constexpr double kImuMaxRate_rad_s = 2000.0 * 3.14159265358979323846 / 180.0;
+constexpr double kImuMaxAccel_m_s2 = 50.0 * 9.80665;
+
 void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov)
 {
     const double nominal_dt = 1.0 / cfg_.imu_rate_hz;
@@ -55,6 +58,12 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
         dt = (in.t_ns - t_last_imu_ns_) * 1e-9;
     }
     if (!in.dtheta_rad.allFinite() || !in.dvel_m_s.allFinite()) {
+        n_.imu_rejected++;
+        return;
+    }
+    // increments no IMU of this class can produce (a corrupt record that still decoded): 2000 deg/s and 50 g are
+    // several times the DMU-11's ranges (datasheet: 490 deg/s, 10 g), so no real motion is cut
+    if (in.dtheta_rad.norm() > kImuMaxRate_rad_s * nominal_dt || in.dvel_m_s.norm() > kImuMaxAccel_m_s2 * nominal_dt) {
         n_.imu_rejected++;
         return;
     }

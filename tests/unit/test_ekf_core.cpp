@@ -212,6 +212,45 @@ static void pose_waits_for_the_first_fix_and_reports_reliability()
     RS_CHECK(start);
 }
 
+static void implausible_imu_increments_are_rejected_and_the_state_stays_sane()
+{
+    std::vector<PoseRecord> p0, p1;
+    std::vector<InnovationRecord> i0, i1;
+    Estimator clean = run_scene(1, p0, i0);
+    // the same scene with corrupt records mixed in: huge increments, NaN, a 3000 deg/s spike
+    EstimatorConfig cfg;
+    cfg.zupt_vertical_enabled = false;
+    cfg.zupt_full_enabled = false;
+    Estimator est(cfg, test_rig());
+    EarthModel e = earth_at(45.0, 200.0);
+    const Quat q = quat_from_ypr(0.5, 0.0, 0.0);
+    int corrupt = 0;
+    for (int k = 0; k < 600; k++) {
+        const int64_t t = kT0 + k * 5000000LL;
+        if (k % 50 == 25) {
+            ImuInput bad = perfect_imu(e, q, Vec3::Zero(), t - 2500000LL);
+            if (corrupt % 3 == 0)
+                bad.dvel_m_s.x() = 1e196;
+            else if (corrupt % 3 == 1)
+                bad.dtheta_rad.y() = std::nan("");
+            else
+                bad.dtheta_rad.z() = 3000.0 * 3.14159265358979323846 / 180.0 * 0.005;
+            est.on_imu(bad, p1, i1);
+            corrupt++;
+        }
+        est.on_imu(perfect_imu(e, q, Vec3::Zero(), t), p1, i1);
+        if (k % 67 == 10)
+            est.on_fix(fix_at(t + 2000000, Vec3(0.01 * ((k / 67) % 3), -0.02, 0.0), q), i1);
+    }
+    RS_CHECK_MSG(est.counters().imu_rejected == corrupt, "rejected %lld of %d", (long long)est.counters().imu_rejected,
+                 corrupt);
+    RS_CHECK(clean.counters().imu_rejected == 0);
+    RS_CHECK(!p1.empty());
+    RS_CHECK(p1.back().x.p_m.allFinite());
+    RS_CHECK_MSG(p1.back().x.p_m.norm() < 1.0, "position %g m from the origin", p1.back().x.p_m.norm());
+    RS_CHECK(p1.back().reliable);
+}
+
 static void fix_inside_an_imu_interval_is_applied_at_its_instant()
 {
     // moving at 1 m/s east: a fix at mid-interval must be compared with the state at that instant
@@ -417,6 +456,7 @@ int main()
     RS_RUN(replay_of_the_same_inputs_is_bit_identical);
     RS_RUN(pose_waits_for_the_first_fix_and_reports_reliability);
     RS_RUN(fix_inside_an_imu_interval_is_applied_at_its_instant);
+    RS_RUN(implausible_imu_increments_are_rejected_and_the_state_stays_sane);
     RS_RUN(tuning_file_errors_name_the_key);
     RS_DONE();
 }
