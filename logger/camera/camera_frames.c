@@ -67,6 +67,61 @@ int camera_triggers_match(const camera_triggers_t *t, int64_t t_exposure_start_n
     return best_err >= 0;
 }
 
+void camera_trigger_lock_reset(camera_trigger_lock_t *lk)
+{
+    lk->locked = 0;
+    lk->misses = 0;
+    lk->bias_ns = 0;
+}
+
+/* the smallest positive interval between consecutive kept reports, or 0 with fewer than two */
+static int64_t triggers_spacing_ns(const camera_triggers_t *t)
+{
+    int64_t kept = t->n < CAMERA_TRIGGERS_KEPT ? t->n : CAMERA_TRIGGERS_KEPT;
+    int64_t best = 0;
+    for (int64_t k = t->n - kept + 1; k < t->n; k++) {
+        int64_t d = t->ring[k % CAMERA_TRIGGERS_KEPT].t_ns - t->ring[(k - 1) % CAMERA_TRIGGERS_KEPT].t_ns;
+        if (d > 0 && (best == 0 || d < best))
+            best = d;
+    }
+    return best;
+}
+
+int camera_triggers_match_tracked(const camera_triggers_t *t, camera_trigger_lock_t *lk, int64_t t_est_ns,
+                                  int64_t tolerance_ns, camera_trigger_t *out)
+{
+    if (lk->locked) {
+        if (!camera_triggers_match(t, t_est_ns - lk->bias_ns, tolerance_ns, out))
+            return 0;
+        lk->bias_ns += (t_est_ns - out->t_ns - lk->bias_ns) / 8;
+        lk->misses = 0;
+        return 1;
+    }
+    int64_t spacing = triggers_spacing_ns(t);
+    if (spacing <= 0)
+        return camera_triggers_match(t, t_est_ns, tolerance_ns, out);
+    int64_t kept = t->n < CAMERA_TRIGGERS_KEPT ? t->n : CAMERA_TRIGGERS_KEPT;
+    const camera_trigger_t *best = NULL;
+    for (int64_t i = 0; i < kept; i++) {
+        const camera_trigger_t *c = &t->ring[i];
+        if (c->t_ns <= t_est_ns + tolerance_ns && (!best || c->t_ns > best->t_ns))
+            best = c;
+    }
+    if (!best || (double)(t_est_ns - best->t_ns) >= 0.9 * (double)spacing)
+        return 0;
+    *out = *best;
+    lk->locked = 1;
+    lk->misses = 0;
+    lk->bias_ns = t_est_ns - best->t_ns;
+    return 1;
+}
+
+void camera_trigger_lock_miss(camera_trigger_lock_t *lk)
+{
+    if (lk->locked && ++lk->misses >= 3)
+        camera_trigger_lock_reset(lk);
+}
+
 size_t camera_unpack_mono12packed(const uint8_t *in, size_t in_len, uint16_t *out, size_t npix)
 {
     size_t n = 0;

@@ -49,6 +49,28 @@ int camera_triggers_match(const camera_triggers_t *t, int64_t t_exposure_start_n
                           camera_trigger_t *out);
 
 /*
+ * Matching on a biased estimate. A frame timed by passive sync of its own arrivals carries the transport delay
+ * the envelope cannot see (a full 5 MB frame takes ~43 ms over GigE), so its estimated exposure start lies late
+ * of its trigger by more than any sane tolerance. The lock learns that bias:
+ *  - unlocked (acquiring): the frame takes the latest report at or before its estimate (+ tolerance), if that
+ *    report is less than 0.9 of the reports' spacing before it (the delay is never negative and a frame's own
+ *    report comes before its estimate); the difference becomes the bias;
+ *  - locked: the nearest report within tolerance of (estimate - bias), and the bias follows (gain 1/8).
+ * Call camera_trigger_lock_miss once for each frame that stays unmatched while reports come: three in a row
+ * and the lock acquires again. Without two reports to give a spacing it matches within tolerance only.
+ */
+typedef struct camera_trigger_lock {
+    int     locked;
+    int     misses;
+    int64_t bias_ns;       /* frame estimate minus its trigger's instant, ns */
+} camera_trigger_lock_t;
+
+void camera_trigger_lock_reset(camera_trigger_lock_t *lk);
+int  camera_triggers_match_tracked(const camera_triggers_t *t, camera_trigger_lock_t *lk, int64_t t_est_ns,
+                                   int64_t tolerance_ns, camera_trigger_t *out);
+void camera_trigger_lock_miss(camera_trigger_lock_t *lk);
+
+/*
  * PTP (IEEE 1588). A PTP slave camera stamps its frames on its master's
  * timescale. PTP's own timescale is TAI, counted from the PTP epoch
  * (1970-01-01 00:00:00 TAI), and GPS time runs 19 s behind TAI, counted from

@@ -156,6 +156,7 @@ typedef struct cam {
     rs_timebase_t *timebase;
     camera_frame_ids_t ids;
     camera_triggers_t triggers;
+    camera_trigger_lock_t trigger_lock;  /* the passive-sync frames' bias against the board's reports */
     int64_t seq;
     int64_t health_seq;
     /* counters */
@@ -421,6 +422,7 @@ static void cam_ptp_poll(cam_t *c)
             /* (re)locking may have stepped the camera clock onto the master's time: the passive sync, which
              * the frames fall back to, starts over (from the next latch, or from the frames until then) */
             rs_clock_reset(c->clock);
+            camera_trigger_lock_reset(&c->trigger_lock);
             c->latched_since_open = 0;
         }
         if (c->ptp_offset_valid)
@@ -591,6 +593,7 @@ static int cam_open(cam_t *c, int quiet)
     c->ever_opened = 1;
     /* a camera that comes back may have restarted its clock and its frame ids */
     rs_clock_reset(c->clock);
+    camera_trigger_lock_reset(&c->trigger_lock);
     camera_frame_ids_reset(&c->ids);
     c->last_frame_mono_ns = rs_time_monotonic_ns();
     /* the PTP state at connect: no frame can wait for this poll yet */
@@ -877,7 +880,8 @@ static int cam_handle_buffer(cam_t *c, ArvBuffer *buf)
     int64_t t_start_est = t_ns - exposure_ns / 2;
     int64_t t_start_ptp = t_ptp_mid - exposure_ns;
     int matched = c->triggers.n > 0 &&
-                  (camera_triggers_match(&c->triggers, t_start_est, c->cfg.trigger_tolerance_ns, &trig) ||
+                  (camera_triggers_match_tracked(&c->triggers, &c->trigger_lock, t_start_est,
+                                                 c->cfg.trigger_tolerance_ns, &trig) ||
                    (ptp_candidate &&
                     camera_triggers_match(&c->triggers, t_start_ptp, c->cfg.trigger_tolerance_ns, &trig)));
     if (!matched && c->triggers.n > 0 && rs_time_monotonic_ns() - c->last_trigger_rx_ns < 2000000000LL) {
@@ -889,7 +893,8 @@ static int cam_handle_buffer(cam_t *c, ArvBuffer *buf)
             int ms = (int)((deadline - now) / 1000000) + 1;
             if (poll(&pfd, 1, ms) > 0 && (pfd.revents & POLLIN)) {
                 lcm_handle_timeout(c->lcm, 0);
-                matched = camera_triggers_match(&c->triggers, t_start_est, c->cfg.trigger_tolerance_ns, &trig) ||
+                matched = camera_triggers_match_tracked(&c->triggers, &c->trigger_lock, t_start_est,
+                                                        c->cfg.trigger_tolerance_ns, &trig) ||
                           (ptp_candidate &&
                            camera_triggers_match(&c->triggers, t_start_ptp, c->cfg.trigger_tolerance_ns, &trig));
             }
@@ -906,6 +911,7 @@ static int cam_handle_buffer(cam_t *c, ArvBuffer *buf)
         ptp_candidate = 0;
     } else if (c->triggers.n > 0) {
         c->trigger_unmatched++;
+        camera_trigger_lock_miss(&c->trigger_lock);
     }
     m->header.t_ns = t_ns;
     m->header.t_host_ns = t_host;

@@ -65,6 +65,65 @@ static void triggers_match_the_nearest_within_tolerance(void)
     RS_CHECK(camera_triggers_match(&t, 1000000000LL + 10 * 100000000LL, 5000000, &out) == 0);
 }
 
+/* frames whose estimate lies 43 ms late of their trigger (a full frame's transfer), +-2 ms, triggers at 10 Hz */
+static void tracked_match_learns_the_frames_transport_delay(void)
+{
+    static camera_triggers_t t;
+    memset(&t, 0, sizeof(t));
+    camera_trigger_lock_t lk;
+    camera_trigger_lock_reset(&lk);
+    const int64_t t0 = 5000000000LL, period = 100000000LL, tol = 5000000LL;
+    camera_trigger_t out;
+    int right = 0, plain = 0;
+    rs_rng_seed(11);
+    for (int i = 0; i < 200; i++) {
+        camera_trigger_t tr = {.trigger_seq = 1000 + i, .t_ns = t0 + i * period, .sync = 1};
+        int64_t est = tr.t_ns + 43000000LL + (int64_t)(2e6 * (2.0 * rs_rng_uniform() - 1.0));
+        if (i > 0) {
+            /* the frame's own report is not in yet: acquiring must not take the previous one */
+            camera_trigger_lock_t probe = lk;
+            if (camera_triggers_match_tracked(&t, &probe, est, tol, &out))
+                RS_CHECK_MSG(out.trigger_seq == tr.trigger_seq, "frame %d took trigger %lld before its own came", i,
+                             (long long)out.trigger_seq);
+        }
+        camera_triggers_add(&t, &tr);
+        plain += camera_triggers_match(&t, est, tol, &out);
+        if (camera_triggers_match_tracked(&t, &lk, est, tol, &out) && out.trigger_seq == tr.trigger_seq)
+            right++;
+        else
+            camera_trigger_lock_miss(&lk);
+    }
+    RS_CHECK_MSG(plain == 0, "the plain match took %d frames 43 ms off", plain);
+    /* the first frame has no spacing to acquire with; every later one matches its own trigger */
+    RS_CHECK_MSG(right == 199, "%d of 200 matched their own trigger", right);
+    RS_CHECK(lk.locked && llabs(lk.bias_ns - 43000000LL) < 2000000LL);
+}
+
+static void tracked_match_reacquires_after_a_step(void)
+{
+    static camera_triggers_t t;
+    memset(&t, 0, sizeof(t));
+    camera_trigger_lock_t lk;
+    camera_trigger_lock_reset(&lk);
+    const int64_t t0 = 5000000000LL, period = 200000000LL, tol = 5000000LL;
+    camera_trigger_t out;
+    int right_after = 0;
+    for (int i = 0; i < 60; i++) {
+        camera_trigger_t tr = {.trigger_seq = i, .t_ns = t0 + i * period, .sync = 1};
+        camera_triggers_add(&t, &tr);
+        /* the frames' delay steps from 3 ms to 60 ms at frame 30 (a re-learnt passive sync) */
+        int64_t est = tr.t_ns + (i < 30 ? 3000000LL : 60000000LL);
+        int ok = camera_triggers_match_tracked(&t, &lk, est, tol, &out);
+        RS_CHECK_MSG(!ok || out.trigger_seq == i, "frame %d matched trigger %lld", i, (long long)out.trigger_seq);
+        if (!ok)
+            camera_trigger_lock_miss(&lk);
+        else if (i >= 30)
+            right_after++;
+    }
+    /* three misses, then acquired again */
+    RS_CHECK_MSG(right_after == 27, "%d of 30 matched after the step", right_after);
+}
+
 static void mono12packed_unpacks_two_pixels_from_three_bytes(void)
 {
     /* p0 = 0xABC, p1 = 0x123: B0 = 0xAB, B1 = (0x3 << 4) | 0xC, B2 = 0x12 */
@@ -111,6 +170,8 @@ static void ptp_frame_needs_the_whole_exposure_inside_the_slave_run(void)
 int main(void)
 {
     RS_RUN(frame_ids_count_no_gap_in_sequence);
+    RS_RUN(tracked_match_learns_the_frames_transport_delay);
+    RS_RUN(tracked_match_reacquires_after_a_step);
     RS_RUN(frame_ids_wrap_from_65535_to_1_skipping_0);
     RS_RUN(frame_ids_count_gaps_across_the_wrap);
     RS_RUN(frame_ids_flag_duplicates_without_counting_missing);

@@ -10,6 +10,11 @@ SYNC_FREE, SYNC_LOCKED = 0, 1
 SMALL = ("--sensor", "640x480")
 
 
+# the test's sync board is a Python thread tailing the fake's truth file: on a loaded machine its report can come
+# later than the service's default 50 ms wait, which a real board on the rig's network does not
+BOARD_WAIT = ["--trigger-wait-ms", "300"]
+
+
 def ptp_truth(s, run_i=0):
     return {int(k): v for k, v in s["ptp_truth"][run_i].items()}
 
@@ -131,7 +136,7 @@ def test_camera_ptp_off_ignores_the_cameras_ptp(tmp_path):
 
 def test_camera_ptp_trigger_board_time_still_comes_first(tmp_path):
     s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 2, *SMALL, "--ptp", "--triggers",
-            service_args=["--exposure-us", "20000"])
+            service_args=["--exposure-us", "20000", *BOARD_WAIT])
     frames = s["frames"]
     assert len(frames) >= 8
     truth = {r["counter"]: r for r in s["truth"][0]}

@@ -18,6 +18,11 @@ PORT = 7730
 URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
 
 
+# the test's sync board is a Python thread tailing the fake's truth file: on a loaded machine its report can come
+# later than the service's default 50 ms wait, which a real board on the rig's network does not
+BOARD_WAIT = ["--trigger-wait-ms", "300"]
+
+
 def _netns_works():
     try:
         r = subprocess.run([NETNS, "true"], capture_output=True, timeout=10)
@@ -203,7 +208,7 @@ def test_camera_reconnects_after_the_camera_is_killed_and_restarted(tmp_path):
 def test_camera_frames_take_the_trigger_boards_time_and_sequence(tmp_path):
     # the board's report of each exposure start arrives on TRIGGER; frames take its time and sequence
     s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 3, "--sensor", "640x480", "--triggers",
-            service_args=["--exposure-us", "20000"])
+            service_args=["--exposure-us", "20000", *BOARD_WAIT])
     frames = s["frames"]
     assert len(frames) >= 10
     truth = {r["counter"]: r for r in s["truth"][0]}
