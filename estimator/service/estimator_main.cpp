@@ -207,6 +207,7 @@ void encode_pose(const pose_t &m, uint8_t *p)
 // a replay without --out runs the same filter and only counts them).
 class Runner {
 public:
+    int8_t last_sync() const { return last_sync_; }
     Runner(const EstimatorConfig &cfg, const Rig &rig, const Options &o, bool emit = true)
         : cfg_(cfg), est_(cfg, rig), o_(o), emit_(emit)
     {
@@ -393,7 +394,7 @@ int run_live(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
             hm.reconnects = 0;
             hm.errors = runner.decode_errors + n.imu_rejected;
             hm.skipped = n.fixes_stale;
-            hm.sync = 0;
+            hm.sync = runner.last_sync();  // no time base of its own: the state of the IMU stamps it fuses
             hm.clock_skew_ppm = 0;
             hm.clock_residual_ns = 0;
             hm.status = runner.estimator().started() ? "running" : "waiting for the first fix";

@@ -263,6 +263,7 @@ public:
         if (last_image_seq_ >= 0 && msg->header.seq > last_image_seq_ + 1)
             dropped_ += msg->header.seq - last_image_seq_ - 1;
         last_image_seq_ = msg->header.seq;
+        last_sync_ = msg->header.sync;
         if (pending_) skipped_++;
         pending_ = *msg;
         cv_.notify_one();
@@ -373,7 +374,7 @@ public:
         h.errors = errors_;
         h.skipped = skipped_;
         h.dropped = dropped_;
-        h.sync = header_t::SYNC_FREE;
+        h.sync = last_sync_;  // no time base of its own: the state of the frames' stamps it passes on
         char st[256];
         std::snprintf(st, sizeof st,
                       "frames %lld, fixes %lld, skipped %lld, lost %lld, detect mean %.1f ms max %.1f ms%s%s",
@@ -402,6 +403,7 @@ private:
     std::optional<image_t> pending_;
     int64_t received_ = 0, processed_ = 0, skipped_ = 0, errors_ = 0, fixes_ = 0, no_fix_ = 0, dropped_ = 0;
     int64_t last_image_seq_ = -1;
+    int8_t last_sync_ = header_t::SYNC_FREE;
     double detect_ms_sum_ = 0, detect_ms_max_ = 0;
     std::string last_error_;
 };
