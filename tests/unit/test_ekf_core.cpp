@@ -130,9 +130,23 @@ static void glrt_detects_still_and_motion()
     RS_CHECK(!moving_still);
 }
 
-// Runs a constant-velocity scene; the fix arrives `delay_samples` IMU samples after its instant.
+// An IMU record that decoded but cannot be real: huge increments, NaN, a 3000 deg/s spike (kind 0, 1, 2).
+static ImuInput corrupt_imu(ImuInput in, int kind)
+{
+    if (kind == 0)
+        in.dvel_m_s.x() = 1e196;
+    else if (kind == 1)
+        in.dtheta_rad.y() = std::nan("");
+    else
+        in.dtheta_rad.z() = 3000.0 * 3.14159265358979323846 / 180.0 * 0.005;
+    return in;
+}
+
+// Runs a constant-velocity scene; the fix arrives `delay_samples` IMU samples after its instant. With
+// corrupt_every > 0, a corrupt record (corrupt_imu) comes half-way between two samples that often; *n_corrupt
+// counts them.
 static Estimator run_scene(int delay_samples, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov,
-                           int64_t fix_offset_ns = 2000000)
+                           int64_t fix_offset_ns = 2000000, int corrupt_every = 0, int *n_corrupt = nullptr)
 {
     EstimatorConfig cfg;
     cfg.zupt_vertical_enabled = false;
@@ -145,6 +159,10 @@ static Estimator run_scene(int delay_samples, std::vector<PoseRecord> &poses, st
     std::vector<std::pair<int, FixInput>> due;
     for (int k = 0; k < 600; k++) {
         const int64_t t = kT0 + k * 5000000LL;
+        if (corrupt_every > 0 && k % corrupt_every == corrupt_every / 2) {
+            est.on_imu(corrupt_imu(perfect_imu(e, q, v, t - 2500000LL), *n_corrupt % 3), poses, innov);
+            ++*n_corrupt;
+        }
         est.on_imu(perfect_imu(e, q, v, t), poses, innov);
         if (k % 67 == 10) {
             // fix instant inside the interval that ends at sample k+1
@@ -216,38 +234,17 @@ static void implausible_imu_increments_are_rejected_and_the_state_stays_sane()
 {
     std::vector<PoseRecord> p0, p1;
     std::vector<InnovationRecord> i0, i1;
-    Estimator clean = run_scene(1, p0, i0);
-    // the same scene with corrupt records mixed in: huge increments, NaN, a 3000 deg/s spike
-    EstimatorConfig cfg;
-    cfg.zupt_vertical_enabled = false;
-    cfg.zupt_full_enabled = false;
-    Estimator est(cfg, test_rig());
-    EarthModel e = earth_at(45.0, 200.0);
-    const Quat q = quat_from_ypr(0.5, 0.0, 0.0);
     int corrupt = 0;
-    for (int k = 0; k < 600; k++) {
-        const int64_t t = kT0 + k * 5000000LL;
-        if (k % 50 == 25) {
-            ImuInput bad = perfect_imu(e, q, Vec3::Zero(), t - 2500000LL);
-            if (corrupt % 3 == 0)
-                bad.dvel_m_s.x() = 1e196;
-            else if (corrupt % 3 == 1)
-                bad.dtheta_rad.y() = std::nan("");
-            else
-                bad.dtheta_rad.z() = 3000.0 * 3.14159265358979323846 / 180.0 * 0.005;
-            est.on_imu(bad, p1, i1);
-            corrupt++;
-        }
-        est.on_imu(perfect_imu(e, q, Vec3::Zero(), t), p1, i1);
-        if (k % 67 == 10)
-            est.on_fix(fix_at(t + 2000000, Vec3(0.01 * ((k / 67) % 3), -0.02, 0.0), q), i1);
-    }
+    Estimator clean = run_scene(1, p0, i0);
+    Estimator est = run_scene(1, p1, i1, 2000000, 50, &corrupt);
+    RS_CHECK(corrupt == 12);
     RS_CHECK_MSG(est.counters().imu_rejected == corrupt, "rejected %lld of %d", (long long)est.counters().imu_rejected,
                  corrupt);
     RS_CHECK(clean.counters().imu_rejected == 0);
-    RS_CHECK(!p1.empty());
+    RS_CHECK(!p1.empty() && p1.size() == p0.size());
     RS_CHECK(p1.back().x.p_m.allFinite());
-    RS_CHECK_MSG(p1.back().x.p_m.norm() < 1.0, "position %g m from the origin", p1.back().x.p_m.norm());
+    RS_CHECK_MSG((p1.back().x.p_m - p0.back().x.p_m).norm() < 1e-9, "%g m from the clean run",
+                 (p1.back().x.p_m - p0.back().x.p_m).norm());
     RS_CHECK(p1.back().reliable);
 }
 
