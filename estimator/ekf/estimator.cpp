@@ -43,7 +43,7 @@ Estimator::Step &Estimator::hist_push()
     return s;
 }
 
-constexpr double kImuMaxRate_rad_s = 2000.0 * 3.14159265358979323846 / 180.0;
+constexpr double kImuMaxRate_rad_s = 2000.0 * M_PI / 180.0;
 constexpr double kImuMaxAccel_m_s2 = 50.0 * 9.80665;
 
 void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov)

@@ -130,6 +130,15 @@ static void glrt_detects_still_and_motion()
     RS_CHECK(!moving_still);
 }
 
+// whether any innovation record gives this reason
+static bool has_reason(const std::vector<InnovationRecord> &innov, const char *reason)
+{
+    for (const auto &r : innov)
+        if (r.reason == reason)
+            return true;
+    return false;
+}
+
 // An IMU record that decoded but cannot be real: huge increments, NaN, a 3000 deg/s spike (kind 0, 1, 2).
 static ImuInput corrupt_imu(ImuInput in, int kind)
 {
@@ -138,7 +147,7 @@ static ImuInput corrupt_imu(ImuInput in, int kind)
     else if (kind == 1)
         in.dtheta_rad.y() = std::nan("");
     else
-        in.dtheta_rad.z() = 3000.0 * 3.14159265358979323846 / 180.0 * 0.005;
+        in.dtheta_rad.z() = 3000.0 * M_PI / 180.0 * 0.005;
     return in;
 }
 
@@ -194,10 +203,7 @@ static void late_fix_repropagates_to_the_same_state_as_an_on_time_fix()
     RS_CHECK_MSG((pa - pb).norm() < 1e-9, "on time %g %g, late %g %g", pa.x(), pa.y(), pb.x(), pb.y());
     RS_CHECK_NEAR(a.ekf()->cov(Block::pos, Block::pos)(0, 0), b.ekf()->cov(Block::pos, Block::pos)(0, 0), 1e-12);
     RS_CHECK(c.counters().fixes_stale > 0);
-    bool saw_stale = false;
-    for (const auto &r : i2)
-        saw_stale = saw_stale || r.reason == "stale";
-    RS_CHECK(saw_stale);
+    RS_CHECK(has_reason(i2, "stale"));
 }
 
 static void replay_of_the_same_inputs_is_bit_identical()
@@ -224,10 +230,7 @@ static void pose_waits_for_the_first_fix_and_reports_reliability()
     RS_CHECK(poses.back().reliable);
     RS_CHECK(poses.back().horiz_err_2sigma_m < 0.25);
     RS_CHECK(poses.back().aiding == Aiding::camera);
-    bool start = false;
-    for (const auto &r : innov)
-        start = start || r.reason == "start";
-    RS_CHECK(start);
+    RS_CHECK(has_reason(innov, "start"));
 }
 
 static void implausible_imu_increments_are_rejected_and_the_state_stays_sane()
