@@ -73,8 +73,12 @@ def time_sentences(gps_s, leap_s, talker_i):
     return zda, rmc, gga
 
 
-def current_gps_s(leap_s=18):
-    return int(time.time()) - GPS_EPOCH_UNIX_S + leap_s
+def gps_s_at(host_ns, leap_s=18):
+    """The GPS second that the system clock (CLOCK_REALTIME) shows as begun at the host instant host_ns
+    (CLOCK_MONOTONIC): an edge there labelled with it leaves the system clock 0..1 s ahead of GPS-labelled UTC,
+    whenever the simulator starts."""
+    realtime_ns = time.time_ns() + (host_ns - time.clock_gettime_ns(time.CLOCK_MONOTONIC))
+    return realtime_ns // NS - GPS_EPOCH_UNIX_S + leap_s
 
 
 class PpsSim:
@@ -113,7 +117,7 @@ class PpsSim:
 
     def schedule(self, duration_s, start_ns):
         """The events: (release host ns, kind, payload, truth) sorted by release."""
-        gps0 = current_gps_s(self.leap_s) + 1
+        gps0 = gps_s_at(start_ns, self.leap_s)
         model = HostClockModel(start_ns, gps0, self.rate_ppm, self.wander_ppm, self.period_s)
         ev, edges = [], []
         for k in range(int(duration_s)):
