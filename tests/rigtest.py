@@ -9,12 +9,23 @@ import threading
 import time
 
 import lcm
+import pytest
 
 from rigsync import paths
 from rigsync.procs import stop_process, wait_path  # noqa: F401 (tests import wait_path from here)
 
 REPO = paths.REPO
-SHARED_DATA = os.path.join(REPO, "..", "shared", "data")
+TEST_DATA = os.path.join(REPO, "tests", "data")
+
+
+def data_file(rel):
+    """The path of reference file REL in tests/data (tests/data/README.md says where each came from); a missing
+    one fails the test, naming it, instead of an error deep inside the test."""
+    path = os.path.join(TEST_DATA, rel)
+    if not os.path.isfile(path):
+        pytest.fail(f"reference data file {path} is missing (tests/data/README.md lists the files and their sources)",
+                    pytrace=False)
+    return path
 
 
 def lcm_url(port):

@@ -1,5 +1,5 @@
-# tests/rovins: unit tests of the Rovins parsers (real captures from ../shared/data) and their fuzz targets.
-set(ROVINS_DATA_DIR ${CMAKE_SOURCE_DIR}/../shared/data)
+# tests/rovins: unit tests of the Rovins parsers (the real captures in tests/data) and their fuzz targets.
+set(ROVINS_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
 
 rs_add_test(test_rovins_stdbin unit/test_rovins_stdbin.c)
 target_link_libraries(test_rovins_stdbin PRIVATE rovins_parser m)

@@ -1,13 +1,13 @@
-"""Golden tests of the Rovins parsers: the real iXblue captures in ../shared/data decoded by build/tests/rovins_dump
+"""Golden tests of the Rovins parsers: the real iXblue captures in tests/data decoded by build/tests/rovins_dump
 and diffed against the checked text in tests/golden/rovins/. RIGSYNC_GOLDEN_REBUILD=1 rewrites the expectations
 (commit a changed one with the reason)."""
 import os
 import subprocess
 
 import pytest
+from rigtest import data_file
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-DATA = os.path.join(REPO, "..", "shared", "data")
 GOLDEN = os.path.join(REPO, "tests", "golden", "rovins")
 BUILD = os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build"))
 DUMP = os.path.join(BUILD, "tests", "rovins_dump")
@@ -38,7 +38,7 @@ def golden_path(rel):
 
 @pytest.mark.parametrize("rel,protocol", CASES, ids=[os.path.basename(c[0]) for c in CASES])
 def test_rovins_capture_decodes_as_checked_in(rel, protocol):
-    out = dump(os.path.join(DATA, rel), protocol)
+    out = dump(data_file(rel), protocol)
     gp = golden_path(rel)
     if REBUILD:
         with open(gp, "w") as f:
@@ -50,7 +50,7 @@ def test_rovins_capture_decodes_as_checked_in(rel, protocol):
 
 @pytest.mark.parametrize("rel,protocol", CASES, ids=[os.path.basename(c[0]) for c in CASES])
 def test_rovins_decode_does_not_depend_on_read_sizes(rel, protocol):
-    path = os.path.join(DATA, rel)
+    path = data_file(rel)
     whole = dump(path, protocol)
     for chunk in (1, 13):
         assert dump(path, protocol, chunk) == whole, f"{rel}: fed {chunk} B at a time, it decodes differently"
@@ -61,12 +61,12 @@ def facts(text, first_word):
 
 
 def test_rovins_readme_facts_v2_v3():
-    v2 = dump(os.path.join(DATA, "ixblue-stdbin/log_STDBIN_V2.log"), "stdbin")
+    v2 = dump(data_file("ixblue-stdbin/log_STDBIN_V2.log"), "stdbin")
     assert "nav 03e3ffff ext_nav 00000000 ext_sensor 00000000 nav_data 0 validity 9215311 counter 2" in v2
     assert "heading_deg 209.981995" in v2 and "roll_deg 0.0160000008 pitch_deg 0.206" in v2
     assert "lat_deg 2.1332412116407853 lon_deg 48.000037178805215" in v2 and "alt_m 1.05470824" in v2
     assert "date 1/1/2006" in v2 and "cog_deg 266.968475 sog_m_s 0.0277781226" in v2
-    v3 = dump(os.path.join(DATA, "ixblue-stdbin/log_STDBIN_V3.log"), "stdbin")
+    v3 = dump(data_file("ixblue-stdbin/log_STDBIN_V3.log"), "stdbin")
     frames = facts(v3, "frame ")
     assert len(frames) == 17
     counters = [int(f.split()[-1]) for f in frames]
@@ -89,9 +89,9 @@ def test_rovins_readme_facts_v2_v3():
 
 def test_rovins_two_frames_behind_garbage(tmp_path):
     blob = bytes([0, 0x49, 0x58, 9, 0xFF, 0x41, 0x4E, 1, 0x49, 0x58, 4, 0, 0x13, 0x24, 0x49])
-    with open(os.path.join(DATA, "ixblue-stdbin/log_STDBIN_V4.log"), "rb") as f:
+    with open(data_file("ixblue-stdbin/log_STDBIN_V4.log"), "rb") as f:
         v4 = f.read()
-    with open(os.path.join(DATA, "ixblue-stdbin/log_STDBIN_V5.log"), "rb") as f:
+    with open(data_file("ixblue-stdbin/log_STDBIN_V5.log"), "rb") as f:
         v5 = f.read()
     p = tmp_path / "garbage_then_two.bin"
     p.write_bytes(blob + v4 + v5)
@@ -104,7 +104,7 @@ def test_rovins_two_frames_behind_garbage(tmp_path):
 
 
 def test_rovins_bad_checksum_rejected_counted_next_kept(tmp_path):
-    with open(os.path.join(DATA, "ixblue-stdbin/log_STDBIN_V3.log"), "rb") as f:
+    with open(data_file("ixblue-stdbin/log_STDBIN_V3.log"), "rb") as f:
         data = bytearray(f.read())
     data[729 + 300] ^= 0x10          # a payload byte of frame 2
     p = tmp_path / "bad_checksum.bin"
@@ -118,7 +118,7 @@ def test_rovins_bad_checksum_rejected_counted_next_kept(tmp_path):
 
 
 def test_rovins_ascii_bad_checksum_line_rejected():
-    out = dump(os.path.join(DATA, "phins-ascii/captures.nmea"), "ascii")
+    out = dump(data_file("phins-ascii/captures.nmea"), "ascii")
     assert facts(out, "reject") == ["reject -1: checksum: computed 0x70, sentence says 0x78"]
     assert "end bursts 3 sentences 33 unknown 0 checksum_errors 1 format_errors 0" in out
     assert "heading_deg 116.581001" in out and "utm U 32 east 489284.01899999997" in out
@@ -201,10 +201,10 @@ def test_rovins_service_output_as_checked_in(tmp_path, golden):
     if files:
         grams = []
         for f in files:
-            with open(os.path.join(DATA, "ixblue-stdbin", f), "rb") as fh:
+            with open(data_file(f"ixblue-stdbin/{f}"), "rb") as fh:
                 grams += frames_of(fh.read())
     else:
-        with open(os.path.join(DATA, "phins-ascii", "captures.nmea"), "rb") as fh:
+        with open(data_file("phins-ascii/captures.nmea"), "rb") as fh:
             grams = [fh.read()]     # one datagram: the bursts inside it are found by the sentence rules
     ins, log = replay(tmp_path, grams, args, expect)
     assert len(ins) == expect, log

@@ -1,13 +1,13 @@
-"""Golden test of the AprilTag detector wrapper on real photos (../shared/data/apriltag-photos): every listed tag found, corners within 1 px."""
+"""Golden test of the AprilTag detector wrapper on real photos (tests/data/apriltag-photos): every listed tag found, corners within 1 px."""
 import json
 import os
 import re
 import subprocess
 
 import pytest
+from rigtest import data_file
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-PHOTOS = os.path.join(REPO, "..", "shared", "data", "apriltag-photos")
 TAGS = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin", "rigsync-tags")
 STEMS = ["33369213973_9d9bb4cc96_c", "34085369442_304b6bafd9_c", "34139872896_defdb2f8d9_c"]
 # The listed corners come from tag36h11 with quad_decimate 1 and no edge refinement (refine_edges moves
@@ -20,7 +20,7 @@ LINE = re.compile(r"^\s*(\d+)\s*,\s*" + r"\s*,\s*".join([r"\(\s*([-\d.]+)\s+([-\
 
 def expected(stem):
     out = []
-    with open(os.path.join(PHOTOS, stem + ".txt")) as f:
+    with open(data_file(f"apriltag-photos/{stem}.txt")) as f:
         for n, line in enumerate(f, 1):
             if not line.strip():
                 continue
@@ -34,7 +34,7 @@ def expected(stem):
 def detect(stem, *extra):
     if not os.path.exists(TAGS):
         pytest.fail(f"{TAGS} not built: run `make build`")
-    r = subprocess.run([TAGS, *DETECT_ARGS, *extra, "--images", os.path.join(PHOTOS, stem + ".jpg")],
+    r = subprocess.run([TAGS, *DETECT_ARGS, *extra, "--images", data_file(f"apriltag-photos/{stem}.jpg")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     dets = json.loads(r.stdout.splitlines()[0])["detections"]

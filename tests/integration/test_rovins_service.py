@@ -10,7 +10,7 @@ import lcm
 
 import rigsync
 from rigsync import paths
-from rigtest import SHARED_DATA, Collector, lcm_url, python_module, read_truth, start, stop, wait_path
+from rigtest import Collector, data_file, lcm_url, python_module, read_truth, start, stop, wait_path
 
 PORT = 7710
 URL = lcm_url(PORT)
@@ -176,7 +176,7 @@ def frames_of(path):
 
 def test_rovins_replays_real_v3_capture_through_the_service(tmp_path):
     """The real 17-frame V3 capture, one telegram a datagram, through the real service."""
-    frames = frames_of(os.path.join(SHARED_DATA, "ixblue-stdbin", "log_STDBIN_V3.log"))
+    frames = frames_of(data_file("ixblue-stdbin/log_STDBIN_V3.log"))
     assert len(frames) == 17
     port = free_udp_port()
     col = Collector(URL, {"INS": rigsync.ins_t})
@@ -207,7 +207,7 @@ def test_rovins_replays_real_v3_capture_through_the_service(tmp_path):
 
 
 def test_rovins_reads_a_tcp_stream(tmp_path):
-    frames = [open(os.path.join(SHARED_DATA, "ixblue-stdbin", f), "rb").read()
+    frames = [open(data_file(f"ixblue-stdbin/{f}"), "rb").read()
               for f in ("log_STDBIN_V2.log", "log_STDBIN_V4.log", "log_STDBIN_V5.log")]
     srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     srv.bind(("127.0.0.1", 0))

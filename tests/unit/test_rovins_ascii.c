@@ -1,11 +1,12 @@
-/* test_rovins_ascii: the PHINS ASCII parser on the real capture in ../shared/data, and on edge cases. */
+/* test_rovins_ascii: the PHINS ASCII parser on the real capture in tests/data, and on edge cases. */
 #include "rs_test.h"
 #include "rovins_ascii.h"
 
+#include <errno.h>
 #include <string.h>
 
 #ifndef ROVINS_DATA_DIR
-#define ROVINS_DATA_DIR "../shared/data"
+#error "ROVINS_DATA_DIR (the repository's tests/data) must be defined by the build"
 #endif
 
 #define MAXB 16
@@ -40,14 +41,22 @@ static size_t text_len;
 static collect_t col;
 static rovins_ascii_parser_t parser;
 
-static void load(void)
+/* reads tests/data/phins-ascii/captures.nmea; a missing or empty file fails the case, naming the file, and gives 0 */
+static size_t load(void)
 {
-    FILE *f = fopen(ROVINS_DATA_DIR "/phins-ascii/captures.nmea", "rb");
-    RS_CHECK(f != NULL);
-    text_len = f ? fread(text, 1, sizeof(text) - 1, f) : 0;
-    if (f)
-        fclose(f);
+    const char *path = ROVINS_DATA_DIR "/phins-ascii/captures.nmea";
+    FILE *f = fopen(path, "rb");
+    text_len = 0;
+    text[0] = '\0';
+    if (!f) {
+        RS_CHECK_MSG(f != NULL, "reference data file %s: %s (tests/data/README.md lists it)", path, strerror(errno));
+        return 0;
+    }
+    text_len = fread(text, 1, sizeof(text) - 1, f);
+    fclose(f);
     text[text_len] = '\0';
+    RS_CHECK_MSG(text_len > 0, "reference data file %s is empty", path);
+    return text_len;
 }
 
 static void feed(const char *d, size_t n, size_t chunk)
@@ -76,7 +85,8 @@ static void rovins_ascii_checksum_is_xor_between_dollar_and_star(void)
 
 static void rovins_ascii_decodes_capture_into_bursts(void)
 {
-    load();
+    if (!load())
+        return;
     size_t chunks[] = {text_len, 1, 17};
     for (int c = 0; c < 3; c++) {
         feed(text, text_len, chunks[c]);

@@ -1,25 +1,29 @@
-/* test_rovins_stdbin: the Std Bin parser on the real captures in ../shared/data, and on damaged copies of them. */
+/* test_rovins_stdbin: the Std Bin parser on the real captures in tests/data, and on damaged copies of them. */
 #include "rs_test.h"
 #include "rovins_stdbin.h"
 
+#include <errno.h>
 #include <stdint.h>
 #include <string.h>
 
 #ifndef ROVINS_DATA_DIR
-#define ROVINS_DATA_DIR "../shared/data"
+#error "ROVINS_DATA_DIR (the repository's tests/data) must be defined by the build"
 #endif
 
+/* reads tests/data/ixblue-stdbin/NAME; a missing or empty file fails the case, naming the file, and gives 0
+   (every caller then returns: the damaged-copy cases must not edit or feed a buffer that was never loaded) */
 static size_t load(const char *name, uint8_t *buf, size_t cap)
 {
     char path[512];
     snprintf(path, sizeof(path), "%s/ixblue-stdbin/%s", ROVINS_DATA_DIR, name);
     FILE *f = fopen(path, "rb");
     if (!f) {
-        fprintf(stderr, "  cannot open %s\n", path);
+        RS_CHECK_MSG(f != NULL, "reference data file %s: %s (tests/data/README.md lists it)", path, strerror(errno));
         return 0;
     }
     size_t n = fread(buf, 1, cap, f);
     fclose(f);
+    RS_CHECK_MSG(n > 0, "reference data file %s is empty", path);
     return n;
 }
 
@@ -71,6 +75,8 @@ static void feed(const uint8_t *d, size_t n, size_t chunk)
 static void rovins_stdbin_decodes_v2_capture(void)
 {
     size_t n = load("log_STDBIN_V2.log", data, sizeof(data));
+    if (!n)
+        return;
     RS_CHECK(n == 286);
     rovins_nav_t nav;
     char why[160];
@@ -97,6 +103,8 @@ static void rovins_stdbin_decodes_v2_capture(void)
 static void rovins_stdbin_decodes_v3_log_with_external_blocks(void)
 {
     size_t n = load("log_STDBIN_V3.log", data, sizeof(data));
+    if (!n)
+        return;
     RS_CHECK(n == 12301);
     feed(data, n, n);
     RS_CHECK_MSG(col.n == 17, "%d frames", col.n);
@@ -146,12 +154,16 @@ static void rovins_stdbin_decodes_v3_old_v4_v5(void)
     rovins_nav_t nav;
     char why[160];
     size_t n = load("log_STDBIN_V3_old.log", data, sizeof(data));
+    if (!n)
+        return;
     RS_CHECK(n == 390);
     RS_CHECK(rovins_stdbin_decode(data, n, &nav, why, sizeof(why)) == ROVINS_STDBIN_OK);
     RS_CHECK(nav.ext_sensor_mask == 0 && nav.ext_sensor_have == 0);
     RS_CHECK(nav.validity_100us == 9215461 && nav.counter == 1);
 
     n = load("log_STDBIN_V4.log", data, sizeof(data));
+    if (!n)
+        return;
     RS_CHECK(n == 392);
     RS_CHECK(rovins_stdbin_decode(data, n, &nav, why, sizeof(why)) == ROVINS_STDBIN_OK);
     RS_CHECK(nav.version == 4 && nav.nav_data_size == 361);
@@ -164,6 +176,8 @@ static void rovins_stdbin_decodes_v3_old_v4_v5(void)
     RS_CHECK_NEAR(nav.alt_m, 0.15949036, 1e-7);
 
     n = load("log_STDBIN_V5.log", data, sizeof(data));
+    if (!n)
+        return;
     RS_CHECK(n == 392);
     RS_CHECK(rovins_stdbin_decode(data, n, &nav, why, sizeof(why)) == ROVINS_STDBIN_OK);
     RS_CHECK(nav.version == 5 && nav.validity_100us == 8715456 && nav.counter == 22);
@@ -173,6 +187,8 @@ static void rovins_stdbin_finds_two_frames_behind_garbage(void)
 {
     uint8_t v4[400], v5[400];
     size_t n4 = load("log_STDBIN_V4.log", v4, sizeof(v4)), n5 = load("log_STDBIN_V5.log", v5, sizeof(v5));
+    if (!n4 || !n5)
+        return;
     /* garbage that includes look-alike header starts */
     static const uint8_t junk[] = {0x00, 'I', 'X', 0x09, 0xff, 'A', 'N', 0x01, 'I', 'X', 0x04, 0x00, 0x13, '$', 'I'};
     size_t n = 0;
@@ -195,6 +211,8 @@ static void rovins_stdbin_finds_two_frames_behind_garbage(void)
 static void rovins_stdbin_rejects_bad_checksum_and_keeps_next_frame(void)
 {
     size_t n = load("log_STDBIN_V3.log", data, sizeof(data));
+    if (!n)
+        return;
     data[100] ^= 0x40;                       /* one bit in frame 1's payload */
     feed(data, n, 97);
     RS_CHECK_MSG(col.n == 16, "%d frames", col.n);
@@ -204,6 +222,8 @@ static void rovins_stdbin_rejects_bad_checksum_and_keeps_next_frame(void)
 
     /* a bad checksum in the trailing u32 itself */
     n = load("log_STDBIN_V3.log", data, sizeof(data));
+    if (!n)
+        return;
     data[728] ^= 1;
     feed(data, n, n);
     RS_CHECK(col.n == 16 && parser.checksum_errors == 1 && col.nav[0].counter == 9);
@@ -222,12 +242,16 @@ static void rovins_stdbin_rejects_blocks_that_do_not_add_up(void)
     rovins_nav_t nav;
     char why[160];
     size_t n = load("log_STDBIN_V3_old.log", data, sizeof(data));
+    if (!n)
+        return;
     data[6] &= (uint8_t)~0x01;               /* drop nav bit 0 from the mask: 12 B unaccounted */
     fix_checksum(data, n);
     RS_CHECK(rovins_stdbin_decode(data, n, &nav, why, sizeof(why)) == ROVINS_STDBIN_BAD_SIZE);
     RS_CHECK_MSG(strstr(why, "378") && strstr(why, "390"), "%s", why);
 
     n = load("log_STDBIN_V4.log", data, sizeof(data));
+    if (!n)
+        return;
     data[16] += 1;                           /* nav-data size 362 instead of 361 */
     fix_checksum(data, n);
     RS_CHECK(rovins_stdbin_decode(data, n, &nav, why, sizeof(why)) == ROVINS_STDBIN_BAD_SIZE);
@@ -242,6 +266,8 @@ static void rovins_stdbin_stops_at_an_unknown_block(void)
     rovins_nav_t nav;
     char why[160];
     size_t n = load("log_STDBIN_V3.log", data, sizeof(data));
+    if (!n)
+        return;
     n = 729;
     data[12] |= 0x80;                        /* external sensor bit 23: not described, so unknowable */
     fix_checksum(data, n);
@@ -255,6 +281,8 @@ static void rovins_stdbin_stops_at_an_unknown_block(void)
 
     /* nav bit 31 is not defined: nothing after it is believed */
     n = load("log_STDBIN_V3_old.log", data, sizeof(data));
+    if (!n)
+        return;
     data[3] |= 0x80;
     fix_checksum(data, n);
     st = rovins_stdbin_decode(data, n, &nav, why, sizeof(why));
@@ -272,6 +300,8 @@ static void rovins_stdbin_handles_answer_and_truncation(void)
     char why[160];
     RS_CHECK(rovins_stdbin_decode(an, 12, &nav, why, sizeof(why)) == ROVINS_STDBIN_ANSWER);
     size_t n = load("log_STDBIN_V2.log", data + 12, sizeof(data) - 12);
+    if (!n)
+        return;
     memcpy(data, an, 12);
     feed(data, n + 12, 5);
     RS_CHECK(col.n == 1 && parser.answers == 1 && parser.resyncs == 0);
