@@ -73,6 +73,15 @@ int rs_clock_fit_offline(const rs_clock_config_t *config, const int64_t *t_dev_t
  * counter that does not fit the elapsed host time (device reset) is reported
  * by a return of 1 from rs_unwrap_update; the unwrapped value then continues
  * from the host-predicted count so that t_dev stays monotonic.
+ *
+ * Arrival times only ever come late, so the counter may fall behind the host
+ * clock by a host stall, but it may run ahead only of a sample that itself
+ * arrived late. "Ahead" is therefore measured from the earliest-arriving
+ * recent sample (the least host-minus-device time, over the last 10 to 20 s
+ * of host time), never from the previous sample: on a loaded host the
+ * previous telegram often arrived late, or in the same read as this one, and
+ * a device whose counter steps by more than the jitter allowance per sample
+ * (an INS validity time: 100 ms a telegram at 10 Hz) looked reset.
  */
 typedef struct rs_unwrap {
     int bits;
@@ -81,8 +90,14 @@ typedef struct rs_unwrap {
     uint64_t last_raw;
     int64_t last_unwrapped;
     int64_t last_host_ns;
-    int64_t tolerance_ticks;  /* allowed mismatch between counter and host, ticks (-1: counter ahead 8 + 50 ms + 0.1 %,
-                                 behind, as after a host stall, 8 + 2 s + 1 % of the elapsed time) */
+    int64_t tolerance_ticks;  /* allowed mismatch between counter and host, ticks (-1: counter ahead of the earliest
+                                 recent arrival 8 + 50 ms + 0.1 %, behind the previous sample, as after a host
+                                 stall, 8 + 2 s + 1 % of the elapsed time) */
+    int64_t anchor_unwrapped; /* the earliest-arriving sample of the last two anchor periods ... */
+    int64_t anchor_host_ns;   /* ... and its arrival, ns */
+    int64_t next_unwrapped;   /* the earliest of the current period, the anchor once the period ends ... */
+    int64_t next_host_ns;     /* ... and its arrival, ns */
+    int64_t period_start_ns;  /* host time the current anchor period began, ns */
 } rs_unwrap_t;
 
 void rs_unwrap_init(rs_unwrap_t *u, int bits, int64_t tick_ns);

@@ -1,5 +1,6 @@
 """Integration: Rovins simulator (Std Bin / PHINS ASCII) -> pty, UDP or TCP -> rigsync-rovins -> LCM udpm loopback."""
 import os
+import signal
 import socket
 import statistics
 import struct
@@ -25,8 +26,9 @@ def free_udp_port():
     return port
 
 
-def run(tmp_path, sim_args, svc_args, duration, serial=False):
-    """Simulator + service for `duration` s; returns (ins msgs, rovins health msgs, truth rows, service log)."""
+def run(tmp_path, sim_args, svc_args, duration, serial=False, meanwhile=None):
+    """Simulator + service for `duration` s; returns (ins msgs, rovins health msgs, truth rows, service log).
+    meanwhile(svc), when given, runs once both are up (e.g. to stall the service)."""
     truth = str(tmp_path / "truth.csv")
     col = Collector(URL, {"INS": rigsync.ins_t, "HEALTH": rigsync.health_t})
     procs = []
@@ -49,6 +51,8 @@ def run(tmp_path, sim_args, svc_args, duration, serial=False):
                                       "--duration", str(duration), *sim_args), log=str(tmp_path / "sim.log"))
             procs.append(sim)
         procs.append(svc)
+        if meanwhile:
+            meanwhile(svc)
         sim.wait(timeout=duration + 30)
         time.sleep(1.3)   # one more HEALTH after the last output
         assert svc.poll() is None, "service died: " + open(svc_log).read()
@@ -105,6 +109,41 @@ def test_rovins_stdbin_over_pty_end_to_end(tmp_path):
     assert h.samples == len(ins) and h.checksum_errors == 0
     assert any(x.connected for x in health)   # the simulator closes its pty at the end
     assert "stdbin V3" in h.status
+
+
+def stall(svc, at_s, for_s):
+    """Stops the service (SIGSTOP) at each of at_s seconds for for_s, as a loaded machine does to a reader: the
+    telegrams sent meanwhile wait in the pty and arrive together, the one before them late."""
+    t0 = time.monotonic()
+    for at in at_s:
+        time.sleep(max(0.0, t0 + at - time.monotonic()))
+        os.kill(svc.pid, signal.SIGSTOP)
+        time.sleep(for_s)
+        os.kill(svc.pid, signal.SIGCONT)
+
+
+def test_rovins_stdbin_counter_survives_reader_stalls(tmp_path):
+    """A stalled reader gets two or more telegrams in one read, stamped with one arrival time: the validity
+    counter runs 100 ms a telegram ahead of that host time. That is no device reset; t_dev stays the telegram's
+    validity time and the stamps stay on the validity instants (under load a late telegram followed by an on-time
+    one made the unwrapper 're-learn', and t_dev lost the late telegram's delay)."""
+    stalls = (1.2, 2.0, 2.9, 3.6)
+    ins, health, truth, log = run(tmp_path, ["--protocol", "stdbin", "--version", "3", "--rate", "10"],
+                                  ["--protocol", "stdbin", "--origin", ORIGIN], duration=5.0, serial=True,
+                                  meanwhile=lambda svc: stall(svc, stalls, 0.25))
+    assert len(truth) == 50
+    by_k = {int(r["k"]): r for r in truth}
+    assert len(ins) >= 48, log
+    counters = [m.counter for m in ins]
+    assert counters == list(range(counters[0], counters[0] + len(ins))), "telegrams lost or reordered"
+    wrong = [(m.counter, m.header.t_dev, int(by_k[m.counter]["validity_100us"])) for m in ins
+             if m.header.t_dev != int(by_k[m.counter]["validity_100us"])]
+    assert not wrong, f"(counter, t_dev, validity) mis-unwrapped: {wrong}"
+    assert "device counter jumped" not in log, log
+    # the stamps stay on the validity instants: a stall only delays arrivals, it never moves t_ns later
+    errs_ms = [(x.header.t_ns - int(by_k[x.counter]["t_sample_ns"])) / 1e6 for x in ins if x.counter >= 10]
+    assert max(abs(e) for e in errs_ms) < 20.0, errs_ms
+    assert health[-1].checksum_errors == 0 and health[-1].dropped == 0
 
 
 def test_rovins_ascii_over_udp_end_to_end(tmp_path):

@@ -160,6 +160,85 @@ static void rs_unwrap_takes_a_host_stall_for_no_reset(void)
     }
 }
 
+/* an INS validity time: 100 us ticks, one telegram every 1000 ticks (10 Hz), a 32-bit counter */
+#define INS_TICK_NS 100000LL
+#define INS_STEP 1000
+
+static void rs_unwrap_takes_late_and_batched_telegrams_for_no_reset(void)
+{
+    rs_unwrap_t u;
+    rs_unwrap_init(&u, 32, INS_TICK_NS);
+    int64_t out;
+    int resets = 0, wrong = 0;
+    int64_t host0 = 5000000000LL;
+    uint32_t v0 = 155000;
+    for (int k = 0; k < 60; k++) {
+        int64_t on_time = host0 + (int64_t)k * INS_STEP * INS_TICK_NS + 2000000;
+        int64_t host = on_time;
+        if (k == 20)
+            host += 80000000;                        /* this telegram arrives 80 ms late, the next on time */
+        if (k >= 30 && k <= 32)
+            host = host0 + 32LL * INS_STEP * INS_TICK_NS + 3000000;  /* a 250 ms stall: three in one read */
+        if (k == 40 || k == 41)
+            host = host0 + 41LL * INS_STEP * INS_TICK_NS + 95000000; /* two in one read, both late */
+        resets += rs_unwrap_update(&u, v0 + (uint32_t)k * INS_STEP, host, &out);
+        wrong += out != (int64_t)v0 + (int64_t)k * INS_STEP;
+    }
+    RS_CHECK_MSG(resets == 0, "%d resets", resets);
+    RS_CHECK_MSG(wrong == 0, "%d telegrams mis-unwrapped", wrong);
+}
+
+static void rs_unwrap_survives_ten_minutes_of_a_loaded_host(void)
+{
+    /* arrivals late by 0.1 to 3 ms, a tenth by up to 150 ms, one in a hundred after a stall of up to 1 s */
+    rs_rng_seed(11);
+    rs_unwrap_t u;
+    rs_unwrap_init(&u, 32, INS_TICK_NS);
+    int64_t out, host0 = 1000000000LL, last_host = 0;
+    int resets = 0, wrong = 0;
+    for (int k = 0; k < 6000; k++) {
+        int64_t t = host0 + (int64_t)((double)k * INS_STEP * INS_TICK_NS * (1 + 40e-6));
+        double late = 100e3 + rs_rng_exp(1e6);
+        if (rs_rng_uniform() < 0.1)
+            late += rs_rng_uniform() * 150e6;
+        if (rs_rng_uniform() < 0.01)
+            late += rs_rng_uniform() * 1e9;
+        int64_t host = t + (int64_t)late;
+        if (host < last_host)
+            host = last_host;                        /* a late telegram holds back those read after it */
+        last_host = host;
+        resets += rs_unwrap_update(&u, 7u + (uint32_t)k * INS_STEP, host, &out);
+        wrong += out != 7 + (int64_t)k * INS_STEP;
+    }
+    RS_CHECK_MSG(resets == 0, "%d resets", resets);
+    RS_CHECK_MSG(wrong == 0, "%d telegrams mis-unwrapped", wrong);
+}
+
+static void rs_unwrap_still_sees_an_ins_restart_and_a_jump_ahead(void)
+{
+    rs_unwrap_t u;
+    rs_unwrap_init(&u, 32, INS_TICK_NS);
+    int64_t out, prev = 0, host = 0;
+    for (int k = 0; k < 300; k++) {             /* 30 s: the anchor has moved on once */
+        host = 1000000000LL + (int64_t)k * INS_STEP * INS_TICK_NS + 1000000;
+        RS_CHECK(rs_unwrap_update(&u, 50000u + (uint32_t)k * INS_STEP, host, &prev) == 0);
+    }
+    /* the validity time runs 300 ms ahead of the host clock: no arrival delay explains that */
+    host += INS_STEP * INS_TICK_NS;
+    int r = rs_unwrap_update(&u, 50000u + 300u * INS_STEP + 3000u, host, &out);
+    RS_CHECK(r == 1);
+    RS_CHECK(out > prev);
+    prev = out;
+    /* the INS restarts: its validity time starts again near 0 */
+    host += 2000000000LL;
+    r = rs_unwrap_update(&u, 1200, host, &out);
+    RS_CHECK(r == 1);
+    RS_CHECK(out > prev);
+    int64_t after = out;
+    r = rs_unwrap_update(&u, 1200 + INS_STEP, host + INS_STEP * INS_TICK_NS, &out);
+    RS_CHECK(r == 0 && out == after + INS_STEP);
+}
+
 static void rs_clock_relearns_after_device_reset(void)
 {
     /* the service resets the clock when the unwrapper says so; a jump backwards is also caught here */
@@ -216,6 +295,9 @@ int main(void)
     RS_RUN(rs_unwrap_counts_wraps_across_a_long_gap);
     RS_RUN(rs_unwrap_reports_device_reset_and_stays_monotonic);
     RS_RUN(rs_unwrap_takes_a_host_stall_for_no_reset);
+    RS_RUN(rs_unwrap_takes_late_and_batched_telegrams_for_no_reset);
+    RS_RUN(rs_unwrap_survives_ten_minutes_of_a_loaded_host);
+    RS_RUN(rs_unwrap_still_sees_an_ins_restart_and_a_jump_ahead);
     RS_RUN(rs_clock_relearns_after_device_reset);
     RS_RUN(rs_clock_resumes_after_long_gap);
     RS_DONE();
