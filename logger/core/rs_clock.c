@@ -1,5 +1,6 @@
 /* rs_clock: passive synchronisation of a device clock to host time by the lower convex hull. */
 #include "rs_clock.h"
+#include "rs_timebase.h"
 
 #include <math.h>
 #include <stdlib.h>
@@ -486,5 +487,18 @@ int rs_clock_fit_offline(const rs_clock_config_t *config, const int64_t *t_dev_t
     free(bins);
     free(bidx);
     free(bin_of);
+    return 0;
+}
+
+size_t rs_clock_sizeof(const char *type_name)
+{
+    if (!type_name)
+        return 0;
+    if (strcmp(type_name, "rs_clock_config_t") == 0)
+        return sizeof(rs_clock_config_t);
+    if (strcmp(type_name, "rs_unwrap_t") == 0)
+        return sizeof(rs_unwrap_t);
+    if (strcmp(type_name, "rs_timebase_config_t") == 0)
+        return sizeof(rs_timebase_config_t);
     return 0;
 }

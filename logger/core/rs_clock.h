@@ -68,6 +68,13 @@ int rs_clock_fit_offline(const rs_clock_config_t *config, const int64_t *t_dev_t
                          size_t n, int64_t *t_out_ns);
 
 /*
+ * sizeof of one of the time core's public structs by its type name ("rs_clock_config_t", "rs_unwrap_t",
+ * "rs_timebase_config_t"), 0 for any other name: a binding in another language (tools/rigsync/clock.py,
+ * through ctypes) compares its copy of the layout with it when it loads the library.
+ */
+size_t rs_clock_sizeof(const char *type_name);
+
+/*
  * Counter unwrapping: a device counter of `bits` bits (1..63) is extended to
  * 64 bits. Host time resolves any number of wraps across a long gap. A
  * counter that does not fit the elapsed host time (device reset) is reported

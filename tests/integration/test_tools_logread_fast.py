@@ -184,31 +184,6 @@ def test_logread_maps_one_chunk_at_a_time_and_unmaps_at_the_end(rig_log):
     assert kept.data(0)[:8] in logread.lcm_type_by_fingerprint()
 
 
-def test_timefit_pair_table_lower_envelope_equals_the_hull_walk():
-    rng = np.random.default_rng(1)
-    vertex_cases = 0
-    for trial in range(600):
-        n = int(rng.integers(2, 300))
-        if trial % 3 == 0:
-            x = np.sort(rng.uniform(0, 1e10, n))
-        elif trial % 3 == 1:
-            x = np.sort(rng.choice(400, n, replace=False).astype(float) * 1e8)   # the centroid may hit a point
-        else:
-            x = np.sort(rng.integers(0, 20, n).astype(float) * 1e8)              # repeated x
-        y = np.round(rng.exponential(1e5, n)) + 3e-6 * x
-        if len(np.unique(x)) == 1:
-            continue
-        a, b = timefit.lower_envelope_line(x, y)
-        assert np.all(a + b * x <= y + 1e-6 * np.abs(y).max()), trial          # under every point
-        if trial % 3 != 2:
-            a2, b2 = timefit._lower_envelope_line_hull(x, y)
-            xc = x.mean()
-            vertex_cases += bool(np.any(x == xc))
-            assert abs((a + b * xc) - (a2 + b2 * xc)) < 1e-6 * max(1.0, abs(a2)), trial
-            assert abs(b - b2) < 1e-9, trial
-    assert vertex_cases >= 1
-
-
 def test_export_with_the_replayed_index_equals_export_parsing_twice(rig_log, tmp_path, monkeypatch):
     path, _ = rig_log
     p = _damaged(path, tmp_path)

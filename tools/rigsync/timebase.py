@@ -1,14 +1,18 @@
 """The host -> GPS time base (logger/core/rs_timebase.c) from Python, through build/lib/librs_time.so (ctypes)."""
+from __future__ import annotations
+
 import ctypes
 import os
+from typing import Iterable
 
-from rigsync import paths
+from rigsync import clock, paths
 
 FREE, LOCKED, HOLDOVER = 0, 1, 2
 STATE_NAMES = {FREE: "FREE", LOCKED: "LOCKED", HOLDOVER: "HOLDOVER"}
 
 
 class _Config(ctypes.Structure):
+    """rs_timebase_config_t (logger/core/rs_timebase.h), field for field; checked against the C size at load time."""
     _fields_ = [
         ("window_edges", ctypes.c_int),
         ("window_span_ns", ctypes.c_int64),
@@ -26,10 +30,10 @@ class _Config(ctypes.Structure):
     ]
 
 
-_lib = None
+_lib: ctypes.CDLL | None = None
 
 
-def library(path=None):
+def library(path: str | None = None) -> ctypes.CDLL:
     """Loads librs_time.so once (RIGSYNC_TIME_LIB overrides the build-tree path)."""
     global _lib
     if _lib is not None and path is None:
@@ -38,6 +42,7 @@ def library(path=None):
     if not os.path.exists(p):
         raise FileNotFoundError(f"time-core library not found at {p}: run `make`")
     lib = ctypes.CDLL(p)
+    clock.check_layout(lib, "rs_timebase_config_t", _Config, p)
     vp, i64, dbl = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
     lib.rs_timebase_config_default.restype = _Config
     lib.rs_timebase_new_with.argtypes = [ctypes.POINTER(_Config)]
@@ -58,7 +63,7 @@ def library(path=None):
     return lib
 
 
-def default_config():
+def default_config() -> dict[str, float]:
     """The C defaults as a dict (keys as in rs_timebase_config_t)."""
     c = library().rs_timebase_config_default()
     return {name: getattr(c, name) for name, _ in _Config._fields_}
@@ -67,7 +72,7 @@ def default_config():
 class Timebase:
     """One rs_timebase: add PPS edges (host CLOCK_MONOTONIC ns, GPS second or -1), map host ns to GPS ns."""
 
-    def __init__(self, **config):
+    def __init__(self, **config: float) -> None:
         self._lib = library()
         c = self._lib.rs_timebase_config_default()
         for k, v in config.items():
@@ -78,7 +83,7 @@ class Timebase:
         if not self._tb:
             raise ValueError(f"time-base settings out of range: {config}")
 
-    def close(self):
+    def close(self) -> None:
         if self._tb:
             self._lib.rs_timebase_free(self._tb)
             self._tb = None
@@ -89,24 +94,24 @@ class Timebase:
         except Exception:
             pass
 
-    def __enter__(self):
+    def __enter__(self) -> Timebase:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def add_edge(self, edge_host_ns, gps_s=-1):
+    def add_edge(self, edge_host_ns: int, gps_s: int = -1) -> bool:
         """True when the edge was accepted into the fit."""
         return bool(self._lib.rs_timebase_add_edge(self._tb, int(edge_host_ns), int(gps_s)))
 
-    def map(self, t_host_ns):
+    def map(self, t_host_ns: int) -> tuple[int, int, float]:
         """(state, t_ns, sigma_ns) for a host time."""
         t = ctypes.c_int64()
         s = ctypes.c_double()
         st = self._lib.rs_timebase_map(self._tb, int(t_host_ns), ctypes.byref(t), ctypes.byref(s))
         return st, t.value, s.value
 
-    def map_many(self, t_host_ns):
+    def map_many(self, t_host_ns: Iterable[int]) -> tuple[list[int], list[int], list[float]]:
         """Maps a sequence of host times; returns (states, t_ns, sigma_ns) lists."""
         sts, ts, sg = [], [], []
         for h in t_host_ns:

@@ -1,7 +1,10 @@
 """Offline two-sided re-fit of camera frame times (image_t): lower envelope of frame arrival against the camera clock."""
+from __future__ import annotations
+
 import numpy as np
 
-from .timefit import SYNC_FREE, OnlineClock, lower_envelope_line
+from ..clock import envelope_line
+from .timefit import SYNC_FREE, OnlineClock
 
 # rigsync-camera (logger/camera/camera_main.c) stamps a frame's t_ns, the MIDDLE of exposure, in one of these ways
 # (image_t.time_source says which):
@@ -36,8 +39,7 @@ LATCH_WINDOW_NS = 120_000_000_000       # latch pairs fitted over a window this 
 COPIES_FRAME_HEADER = ("tag_detections_t", "camera_fix_t")   # types that copy their frame's header times
 CONSISTENT_SPREAD_NS = 50_000           # online minus the replayed online model: robust spread allowed, ns
 TRIM_MIN_RISE_NS = 20_000               # a low point is an outlier only if it lies this far below the next ones
-LS_BAND_NS = 50_000                     # least-squares slope over the points this close to the hull line (rs_clock's)
-LS_MIN_POINTS = 10                      # ... when there are this many (else the hull slope)
+SUPPORT_NS = 2.0                        # a point this close to the envelope line carries it (the C fit rounds to ns)
 
 
 class CameraHealth:
@@ -63,41 +65,34 @@ class CameraHealth:
                     r.append((int(t), d[RECONNECT_EXTRA]))
 
 
-def robust_envelope_line(x, y, max_trim=3):
+def robust_envelope_line(x: np.ndarray, y: np.ndarray, max_trim: int = 3) -> tuple[float, float, int]:
     """Lower envelope line (a, b) of y = a + b x (x sorted), and how many isolated low points it ignored.
 
-    As rs_clock does online, but over the whole window: the slope of the lower-hull edge under the centroid,
-    refined by least squares over the points within LS_BAND_NS of that line when there are LS_MIN_POINTS of
-    them: two hull vertices carry all their noise into the slope, many low points average it out (a delay
-    whose floor is soft, like host scheduling, has no two points that deserve the slope; a steep exponential
-    floor has few points in the band, and there the hull slope, its maximum-likelihood line, stays).
-    Then the offset from the lowest point under that slope, over the whole window. Before that, points too
-    low (a corrupt t_dev, a logged exposure that was not the frame's) are dropped: the points the hull line
-    rests on, as long as dropping them lifts the line at the centroid by much more than the spacing of the
-    lowest delays expected from n points (8 mean residuals / n) and by more than TRIM_MIN_RISE_NS."""
+    The line is rs_clock's, through rigsync.clock.envelope_line (the C fit over one window: the slope of the
+    lower-hull edge under the centroid, refined by least squares over the points near that line, the offset
+    from the lowest point under that slope). Before that, points too low (a corrupt t_dev, a logged exposure
+    that was not the frame's) are dropped: the points the line rests on, as long as dropping them lifts the line
+    at the centroid by much more than the spacing of the lowest delays expected from n points (8 mean
+    residuals / n) and by more than TRIM_MIN_RISE_NS."""
+    x = np.asarray(x, np.float64)
+    y = np.asarray(y, np.float64)
     keep = np.ones(len(x), bool)
-    a, b = lower_envelope_line(x, y)
+    a, b = envelope_line(x, y)
     for _ in range(max_trim):
         xk, yk = x[keep], y[keep]
         n = len(xk)
         if n < 20:
             break
         r = yk - (a + b * xk)
-        sup = r <= 1.0                          # the points the line rests on
-        if sup.sum() >= n // 10:
+        sup = r <= SUPPORT_NS                   # the points the line rests on
+        if sup.sum() >= n // 10 or sup.all():
             break
-        a2, b2 = lower_envelope_line(xk[~sup], yk[~sup])
+        a2, b2 = envelope_line(xk[~sup], yk[~sup])
         xc = float(np.mean(xk))
         if (a2 + b2 * xc) - (a + b * xc) <= max(8.0 * float(np.mean(r)) / n, TRIM_MIN_RISE_NS):
             break
         keep[np.flatnonzero(keep)[sup]] = False
         a, b = a2, b2
-    xk, yk = x[keep], y[keep]
-    r = yk - (a + b * xk)
-    m = r <= LS_BAND_NS
-    if m.sum() >= LS_MIN_POINTS and np.ptp(xk[m]) > 0:
-        b = float(np.polyfit(xk[m], yk[m], 1)[0])
-        a = float(np.min(yk - b * xk))
     return a, b, int((~keep).sum())
 
 

@@ -1,94 +1,40 @@
 """Offline two-sided re-fit of the clock models (device->host lower envelope, host->GPS from PPS) over a whole log."""
+from __future__ import annotations
+
 import numpy as np
 
+from .. import clock
 
 SYNC_FREE, SYNC_LOCKED, SYNC_HOLDOVER = 0, 1, 2
 REFIT_TYPES = ("imu_t", "ins_t", "trigger_t")   # types whose t_ns comes from the device clock through rs_clock
+# rs_clock_fit_offline's settings for the device clocks: its least-squares slope over the bins near the hull line
+# wants a longer baseline than the online fit's (measured on the tools tests' IMU logs, 12 seeds: rms error
+# 42 ns with these against 78 ns with the online defaults of 0.5 s bins, 60 s window, 15 s recent)
+FIT_WINDOW_NS = 180_000_000_000
+FIT_BIN_NS = 2_000_000_000
+FIT_RECENT_NS = 60_000_000_000
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# the C time core (the online causal fit), through the shared ctypes binding
+# the C time core (rs_clock, through the ctypes binding rigsync.clock) holds the only lower-envelope fit, online
+# (causal) and offline (two-sided); this module feeds it and keeps the bookkeeping (segments, bins, offsets)
 
 
 class OnlineClock:
     """The online causal device->host fit, exactly as the services run it (rs_clock through rigsync.clock)."""
 
-    def __init__(self, tick_ns):
-        from .. import clock
+    def __init__(self, tick_ns: int) -> None:
         self._c = clock.PassiveSync(int(tick_ns))
 
-    def update(self, t_dev, t_host_ns):
+    def update(self, t_dev: np.ndarray, t_host_ns: np.ndarray) -> np.ndarray:
         """Host time of each device instant on the causal envelope (arrays in, int64 array out)."""
-        up = self._c.update
-        return np.array([up(d, h) for d, h in zip(np.asarray(t_dev).tolist(), np.asarray(t_host_ns).tolist())],
-                        np.int64)
+        return self._c.update_many(t_dev, t_host_ns)
 
-    def skew_ppm(self):
+    def skew_ppm(self) -> float:
         return self._c.skew_ppm
 
-    def close(self):
+    def close(self) -> None:
         self._c = None
-
-
-# ---------------------------------------------------------------------------------------------------------------
-# geometry: the line under all points with the least total residual (lower hull edge at the centroid)
-
-
-_PAIR_MAX_POINTS = 512
-
-
-def lower_envelope_line(x, y):
-    """(a, b) of y = a + b x below every point, supporting the points' centroid; x sorted ascending.
-
-    The lower hull at the centroid xc is the lowest chord at xc over the pairs (left of xc, right of xc): the
-    chord that attains it lies under every point (a point under it would make a lower chord with one of its
-    ends), so for a window of a few hundred points one (left x right) numpy table replaces the hull walk."""
-    n = len(x)
-    if n == 1:
-        return float(y[0]), 0.0
-    if n <= _PAIR_MAX_POINTS:
-        x = np.asarray(x, np.float64)
-        y = np.asarray(y, np.float64)
-        xc = float(np.mean(x))
-        left, right, on = x < xc, x > xc, x == xc
-        if left.any() and right.any():
-            xi, yi, xj, yj = x[left, None], y[left, None], x[None, right], y[None, right]
-            b = (yj - yi) / (xj - xi)
-            v = yi + b * (xc - xi)
-            k = int(np.argmin(v))
-            i, j = divmod(k, b.shape[1])
-            if on.any() and float(y[on].min()) <= float(v[i, j]):
-                # a hull vertex on the centroid: the hull edge that ends there (from the left)
-                m = float(y[on].min())
-                bb = float(np.max((m - yi[:, 0]) / (xc - xi[:, 0])))
-                return m - bb * xc, bb
-            bb = float(b[i, j])
-            return float(yi[i, 0]) - bb * float(xi[i, 0]), bb
-    return _lower_envelope_line_hull(x, y)
-
-
-def _lower_envelope_line_hull(x, y):
-    """lower_envelope_line by a monotone-chain walk of the lower hull (any size, points on the centroid)."""
-    n = len(x)
-    if n == 1:
-        return float(y[0]), 0.0
-    hull = []
-    for px, py in zip(x.tolist(), y.tolist()):
-        while len(hull) >= 2:
-            (x1, y1), (x2, y2) = hull[-2], hull[-1]
-            if (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1) <= 0:
-                hull.pop()
-            else:
-                break
-        hull.append((px, py))
-    xc = float(np.mean(x))
-    for (x1, y1), (x2, y2) in zip(hull[:-1], hull[1:]):
-        if x1 <= xc <= x2 or (x2, y2) == hull[-1]:
-            if x2 == x1:
-                return y1, 0.0
-            b = (y2 - y1) / (x2 - x1)
-            return y1 - b * x1, b
-    return float(y[0]), 0.0
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -109,11 +55,14 @@ class DeviceClockRefit:
 
     MERGE_EVERY = 64                # batches of per-bin aggregates held before they are folded together
 
-    def __init__(self, channel, bin_ns=500_000_000, window_ns=60_000_000_000, offset_window_ns=20_000_000_000,
-                 jump_ns=1_000_000_000):
+    def __init__(self, channel: str, bin_ns: int = 500_000_000, window_ns: int = FIT_WINDOW_NS,
+                 offset_window_ns: int = 20_000_000_000, jump_ns: int = 1_000_000_000,
+                 fit_bin_ns: int = FIT_BIN_NS, recent_ns: int = FIT_RECENT_NS) -> None:
         self.channel = channel
         self.bin_ns = bin_ns
         self.window_ns = window_ns
+        self.fit_bin_ns = fit_bin_ns
+        self.recent_ns = recent_ns
         self.offset_window_ns = offset_window_ns
         self.jump_ns = jump_ns
         self.tick_ns = None
@@ -165,7 +114,7 @@ class DeviceClockRefit:
                 tick0 = (h[-1] - h[0]) / (d[-1] - d[0])
                 m = np.concatenate([[True], np.diff(d) > 0])
                 x = (d[m] - d[0]) * tick0
-                a, b = lower_envelope_line(x, (h[m] - h[0]) - x)
+                a, b = clock.envelope_line(x, (h[m] - h[0]) - x)
                 self.tick_ns = float(tick0 * (1 + b))
                 self._learn_delay(d, h, np.concatenate([p[2] for p in self._pending]),
                                   np.concatenate([p[3] for p in self._pending]))
@@ -275,24 +224,18 @@ class DeviceClockRefit:
             o = np.lexsort((my[m], mx[m]))                 # by x, then y
             px = mx[m][o]
             py = my[m][o]
-            ex, ey = [], []
-            half = self.window_ns / 2
-            step = 20                               # a local fit every 20 bins (10 s), linear in between
-            lo = hi = 0
-            for k in range(0, len(px), step):
-                while px[lo] < px[k] - half:
-                    lo += 1
-                while hi < len(px) and px[hi] <= px[k] + half:
-                    hi += 1
-                a, bb = lower_envelope_line(px[lo:hi], py[lo:hi])
-                ex.append(px[k])
-                ey.append(a + bb * px[k])
-                skews.append(bb)
-            if ex[-1] != px[-1]:
-                a, bb = lower_envelope_line(px[lo:hi], py[lo:hi])
-                ex.append(px[-1])
-                ey.append(a + bb * px[-1])
-            self.env[s] = (np.array(ex), np.array(ey))
+            # the bin minima through rs_clock_fit_offline: E at each minimum from the minima within half a window
+            # on either side, exactly as the C offline fit maps a whole log (its bins of fit_bin_ns hold the
+            # lowest of our bins: the same minima it would find in the raw samples)
+            xi = np.round(px).astype(np.int64)
+            env = clock.two_sided_map(xi, xi + np.round(py).astype(np.int64), 1, window_ns=self.window_ns,
+                                      bin_ns=self.fit_bin_ns, recent_ns=self.recent_ns)
+            ey = (env - xi).astype(np.float64)
+            self.env[s] = (px, ey)
+            k = np.searchsorted(px, px + 10e9)          # skew: the envelope's slope over about 10 s
+            ok = k < len(px)
+            if ok.any():
+                skews.extend(((ey[k[ok]] - ey[ok]) / (px[k[ok]] - px[ok])).tolist())
         # offsets per (seg, sync): o = h_online - host0 - x - E(x) at each bin, then a centred running median
         self.off = {}
         if self._off_parts:
@@ -342,6 +285,7 @@ class DeviceClockRefit:
                       "samples": self.samples,
                       "skew_ppm_median": float(np.median(skews) * 1e6) if skews else 0.0,
                       "window_s": self.window_ns / 1e9, "bin_s": self.bin_ns / 1e9,
+                      "fit": f"rs_clock_fit_offline (bins {self.fit_bin_ns / 1e9:g} s, recent {self.recent_ns / 1e9:g} s)",
                       "offset_from": getattr(self, "offset_source", None),
                       "host_to_gps": "pps two-sided re-fit" if pps is not None and pps.ok else "online (no PPS in log)"}
 
