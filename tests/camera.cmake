@@ -1,6 +1,8 @@
 # tests/camera: the fake GigE Vision camera the camera tests run against, and the camera unit tests.
 rs_add_test(test_camera_frames camera/test_camera_frames.c)
 target_link_libraries(test_camera_frames PRIVATE camera_frames)
+rs_add_test(test_camera_time camera/test_camera_time.c)
+target_link_libraries(test_camera_time PRIVATE camera_time)
 if(ARAVIS_FOUND)
   add_executable(rs_fake_camera camera/rs_fake_camera.c)
   target_link_libraries(rs_fake_camera PRIVATE PkgConfig::ARAVIS)

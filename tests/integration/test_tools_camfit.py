@@ -24,7 +24,7 @@ LOCK_S = 20.0                    # PPS lock after the start: the first frames ar
 TRIGGERED = range(300, 340)      # frames the sync board timed (trigger_seq >= 0)
 PTP_FROM = 900                   # from this frame on the camera is a PTP slave (time_source TIME_PTP)
 
-# the names the camera service publishes in its HEALTH extras (logger/camera/camera_main.c), then Aravis' own
+# the names the camera service publishes in its HEALTH extras (logger/camera/camera_health.c), then Aravis' own
 CAMERA_EXTRAS = ["completed", "failures", "underruns", "missing_packets", "resent_packets", "resend_requests",
                  "missing_frames", "incomplete_dropped", "publish_errors", "reconnects", "png_cpu_ms",
                  "trigger_matched", "trigger_unmatched", "timestamp_latches", "timestamp_latch_errors",
@@ -55,7 +55,7 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None
     trig = np.isin(k, list(TRIGGERED))
     pairs = []
     if latched and latch_pairs:
-        # camera_main.c cam_latch: four times a second, host = middle of the latch command's round trip (the
+        # camera_latch.c cam_latch_take: four times a second, host = middle of the latch command's round trip (the
         # camera latches somewhere inside it); rs_clock fed with (latched counter, host); frames mapped with
         # rs_clock_map(t_dev) + exposure/2
         from rigsync.clock import PassiveSync
@@ -79,7 +79,7 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None
         # rs_clock fed by latched (counter, host) pairs: frames mapped within ~20 us of the true instant
         t_mid_host = true_mid_host + rng.integers(-20_000, 20_000, n)
     else:
-        # camera_main.c: t_end_host = rs_clock_update(t_dev + exposure_ns, t_host); t_mid = t_end - exposure/2
+        # camera_time.c camera_time_begin: t_end_host = rs_clock_update(t_dev + exposure_ns, t_host); t_mid = t_end - exposure/2
         env = np.empty(n, np.int64)
         for part in (~after, after):          # the service resets its clock when the camera comes back
             if part.any():
@@ -133,7 +133,7 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None
         values["timestamp_latches"] = 4 * s if latched else 0
         values["reconnects"] = int(restart_at is not None and h > start_host[restart_at])
         if latch_pairs:
-            # the quickest latch of the last second (camera_main.c: timestamp_latch_*)
+            # the quickest latch of the last second (camera_health.c: timestamp_latch_*)
             sec = [p for p in pairs if h - 1_000_000_000 < p[0] <= h]
             best = min(sec, key=lambda p: p[3]) if sec else (0, 0, 0, 0)
             values.update(timestamp_latch_t_dev_ns=best[1], timestamp_latch_host_ns=best[2],

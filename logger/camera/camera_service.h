@@ -1,0 +1,181 @@
+/* camera_service: rigsync-camera's state, split by job, and the functions its files share (internal header). */
+#ifndef CAMERA_SERVICE_H
+#define CAMERA_SERVICE_H
+
+#include "camera_frames.h"
+#include "camera_png.h"
+#include "camera_time.h"
+
+#include "rs_clock.h"
+#include "rs_timebase.h"
+
+#include "rigsync_image_t.h"
+
+#include <arv.h>
+#include <lcm/lcm.h>
+
+#include <stdint.h>
+
+#define CAM_DEFAULT_LCM "udpm://239.255.76.67:7667?ttl=0"
+#define CAM_MAX_EXTRA 32
+#define CAM_PENDING_MAX 8
+#define CAM_PTP_MIN_POLL_NS 20000000LL  /* a waiting frame gets a poll right away, but polls are 20 ms apart at least */
+#define CAM_LATCH_PERIOD_NS 250000000LL /* the timestamp counter is latched four times a second */
+
+enum { CAM_PTP_OFF = 0, CAM_PTP_AUTO = 1, CAM_PTP_REQUIRE = 2 };
+
+/* the command line (camera_options.c) */
+typedef struct cam_config {
+    const char *camera_id;     /* NULL: first camera found */
+    const char *pixel_format;  /* NULL: leave as is */
+    int roi[4];                /* x, y, w, h; w == 0: full sensor */
+    double exposure_us;        /* < 0: leave; NAN with exposure_auto */
+    int exposure_auto;
+    double gain_db;            /* NAN: leave */
+    double fps;                /* > 0 free-running at this rate */
+    const char *trigger;       /* e.g. Line1 */
+    int encoding;              /* RIGSYNC_IMAGE_T_ENCODING_RAW / _PNG */
+    int png_level;             /* zlib level for PNG */
+    const char *lcm_url;
+    const char *channel;
+    int packet_size;           /* 0: negotiate */
+    int64_t bandwidth_bytes_s; /* StreamBytesPerSecond where the camera has it; 0: leave */
+    int n_buffers;
+    int64_t trigger_tolerance_ns;
+    int64_t trigger_wait_ns;   /* how long a frame waits for its trigger report */
+    int packet_socket;         /* use Aravis' packet-socket receiver (less CPU, later system timestamps) */
+    int ptp_mode;              /* CAM_PTP_OFF, _AUTO, _REQUIRE */
+    int ptp_timescale;         /* CAMERA_PTP_TAI (PTP's own) or CAMERA_PTP_GPS (a master on an ARB GPS timescale) */
+    int64_t ptp_poll_ns;       /* period of the PTP status poll */
+    int64_t ptp_guard_ns;      /* a frame's exposure must start this long after the first Slave reading */
+} cam_config_t;
+
+/* stream counters of earlier connections (Aravis' restart with each stream) */
+typedef struct cam_totals {
+    char names[CAM_MAX_EXTRA][40];
+    int64_t base[CAM_MAX_EXTRA];
+    int64_t now[CAM_MAX_EXTRA];
+    int n;
+} cam_totals_t;
+
+/* one connection to the camera (camera_device.c) */
+typedef struct cam_device {
+    ArvCamera *camera;
+    ArvStream *stream;         /* NULL: not connected */
+    volatile gint control_lost;
+    char device_id[128];
+    int ever_opened;
+    int64_t reconnects;
+    int64_t last_frame_mono_ns;
+    double exposure_us;
+    double gain_db;
+    int exposure_is_auto;
+    double tick_hz;            /* camera timestamp ticks per second */
+    cam_totals_t totals;
+} cam_device_t;
+
+/* the camera's timestamp latch, feeding the passive sync (camera_latch.c) */
+typedef struct cam_latch {
+    const char *cmd;           /* latch command feature, NULL when the camera has none */
+    const char *value;
+    int64_t next_ns;
+    int64_t latches;
+    int64_t errors;
+    int64_t rejected;          /* latches dropped for a slow round trip */
+    int since_open;            /* the clock model holds a latch of this connection */
+    int64_t min_rtt_ns;
+    int64_t pair_dev_ns;       /* the accepted latch with the shortest round trip since the last HEALTH, */
+    int64_t pair_host_ns;      /* logged in HEALTH (timestamp_latch_*) for the offline re-fit of the clock */
+    int64_t pair_rtt_ns;       /* 0: none since the last HEALTH */
+} cam_latch_t;
+
+/* IEEE 1588 on the camera (camera_ptp.c): feature names on this camera, NULL where it has none */
+typedef struct cam_ptp {
+    const char *status_feature;
+    const char *latch_feature;
+    const char *offset_feature;
+    int slave;                 /* the last poll read Slave */
+    int64_t slave_since_ns;    /* host time of the first Slave reading of the current run, 0: not a slave */
+    int64_t next_poll_ns;      /* 0 until the poll at connect is done */
+    int64_t last_poll_ns;      /* host time the last poll started */
+    int64_t offset_ns;         /* last PtpOffsetFromMaster, ns */
+    int offset_valid;
+    char status[32];           /* last status read, "" before any */
+    int64_t frames;            /* frames stamped with their PTP time */
+    int64_t fallback_frames;   /* frames stamped by passive sync while PTP is on but the camera no slave */
+    int64_t losses;            /* Slave -> not Slave transitions */
+    int64_t poll_errors;
+} cam_ptp_t;
+
+/* a frame waiting for the PTP status poll that follows its arrival (it holds its Aravis buffer) */
+typedef struct cam_pending {
+    ArvBuffer *buf;
+    rigsync_image_t m;         /* complete but for its times and seq */
+    camera_frame_time_t time;
+    char pfname[32];
+} cam_pending_t;
+
+/* what happened to the frames (camera_stream.c) */
+typedef struct cam_counters {
+    int64_t published;
+    int64_t incomplete;        /* buffers that arrived with a status other than SUCCESS: dropped */
+    int64_t publish_errors;
+    int64_t png_ns_total;      /* CPU time spent encoding PNG, ns */
+    int64_t bytes_published;
+    int64_t trigger_matched;   /* frames timed by the sync board's trigger report */
+    int64_t trigger_unmatched; /* frames that found none while triggers were coming */
+} cam_counters_t;
+
+typedef struct cam {
+    cam_config_t cfg;
+    lcm_t *lcm;
+    rs_clock_t *clock;         /* camera clock (ns) -> host CLOCK_MONOTONIC */
+    rs_timebase_t *timebase;   /* host -> GPS from PPS */
+    cam_device_t dev;
+    cam_latch_t latch;
+    cam_ptp_t ptp;
+    camera_png_t png;
+    camera_frame_ids_t ids;
+    camera_triggers_t triggers;
+    camera_trigger_lock_t trigger_lock; /* the passive-sync frames' bias against the board's reports */
+    int64_t last_trigger_rx_ns;
+    cam_pending_t pending[CAM_PENDING_MAX];
+    int n_pending;
+    cam_counters_t count;
+    int64_t seq;
+    int64_t health_seq;
+    char status[200];
+} cam_t;
+
+/* camera_options.c: defaults, the command line; 0 run, 1 done (--help), 2 bad arguments (said on stderr) */
+void cam_config_defaults(cam_config_t *cfg);
+int  cam_config_parse(cam_config_t *cfg, int argc, char **argv);
+
+/* camera_device.c: opens and configures the camera; 0 streaming, -1 retry later, -2 configuration error */
+int  cam_device_open(cam_t *c, int quiet);
+void cam_device_close(cam_t *c);
+void cam_device_read_exposure_gain(cam_t *c);
+/* whether the connection is gone (control lost, or no frames for 3 s while free-running and no answer) */
+int  cam_device_lost(cam_t *c, int64_t now_ns);
+void cam_totals_read(cam_t *c);
+int64_t cam_totals_get(const cam_t *c, const char *name);
+
+/* camera_latch.c: finds the latch features at connect; latches the counter into the passive sync */
+void cam_latch_find(cam_t *c);
+void cam_latch_take(cam_t *c);
+
+/* camera_ptp.c: finds and turns on PTP at connect (0 ok, -2 --ptp require unmet); polls its state */
+int  cam_ptp_setup(cam_t *c);
+void cam_ptp_poll(cam_t *c);
+/* whether a poll is due: periodic, and soon after a frame that waits for it */
+int  cam_ptp_poll_due(const cam_t *c, int64_t now_ns);
+
+/* camera_stream.c: one buffer from the stream (1: kept, waiting for a poll; 0: done with it); the queue */
+int  cam_frame_handle(cam_t *c, ArvBuffer *buf);
+/* publishes the waiting frames in order with the PTP state of this poll (NULL: no poll, passive times) */
+void cam_frames_flush(cam_t *c, const camera_ptp_poll_state_t *poll);
+
+/* camera_health.c: HEALTH at 1 Hz */
+void cam_health_publish(cam_t *c);
+
+#endif
