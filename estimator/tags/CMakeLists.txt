@@ -10,9 +10,5 @@ target_link_libraries(rigsync_tags PUBLIC rigsync_rig rigsync_lcmtypes_cpp ${APR
                       Threads::Threads)
 
 add_executable(rigsync-tags tags_main.cpp)
-target_link_libraries(rigsync-tags PRIVATE rigsync_tags lcm)
-if(SYSTEMD_FOUND)
-  target_link_libraries(rigsync-tags PRIVATE PkgConfig::SYSTEMD)
-  target_compile_definitions(rigsync-tags PRIVATE RS_HAVE_SYSTEMD=1)
-endif()
+target_link_libraries(rigsync-tags PRIVATE rigsync_tags rigsync_cxx_service lcm)
 install(TARGETS rigsync-tags RUNTIME DESTINATION bin)

@@ -21,26 +21,14 @@
 #include "rigsync/health_t.hpp"
 #include "rigsync/image_t.hpp"
 #include "rigsync/tag_detections_t.hpp"
+#include "lcm_codec.hpp"
+#include "rs_cxx_service.hpp"
 #include "tags_image.hpp"
 #include "tags_pipeline.hpp"
-
-#ifdef RS_HAVE_SYSTEMD
-#include <systemd/sd-daemon.h>
-#endif
 
 using namespace rigsync;
 
 namespace {
-
-std::atomic<bool> g_stop{false};
-void on_signal(int) { g_stop = true; }
-
-int64_t mono_ns()
-{
-    timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
-}
 
 struct Args {
     std::string rig_path;
@@ -54,87 +42,55 @@ struct Args {
     int repeat = 1;
 };
 
-void usage(FILE *f)
-{
-    std::fprintf(f,
-                 "usage: rigsync-tags [--rig RIG.yaml] [--lcm URL] [options]\n"
-                 "       rigsync-tags [--rig RIG.yaml] [options] --images FILE... (offline: one JSON line per file)\n"
-                 "  --rig FILE            camera model, extrinsics and tag map (without it: detections only)\n"
-                 "  --lcm URL             LCM provider (default: LCM's default)\n"
-                 "  --in CH / --tags CH / --fix CH   channels (default CAMERA, TAGS, FIX)\n"
-                 "  --family NAME         tag family (default: the rig's, else tag36h11)\n"
-                 "  --quad-decimate X     quad search decimation (default 1 = full resolution)\n"
-                 "  --quad-sigma X        blur before the quad search, px (default 0)\n"
-                 "  --threads N           detector threads (default: all cores)\n"
-                 "  --refine-edges 0|1    snap quad edges to gradients (default 1)\n"
-                 "  --decode-sharpening X (default 0.25)\n"
-                 "  --max-hamming N       bits corrected (default 2)\n"
-                 "  --min-margin X        drop detections with a lower decision margin (default 0)\n"
-                 "  --max-reproj-px X     reject fixes reprojecting worse (default 4)\n"
-                 "  --pixel-noise-px X    corner 1-sigma for the covariance (default: the rig's)\n"
-                 "  --single-tag-noise-scale X  corner sigma factor for a fix from one tag (default 2)\n"
-                 "  --repeat N            offline: detect each image N times (timing)\n");
-}
-
-bool parse_double(const char *s, double lo, double hi, double &out)
-{
-    char *end = nullptr;
-    double v = std::strtod(s, &end);
-    if (!s[0] || *end || !(v >= lo && v <= hi)) return false;
-    out = v;
-    return true;
-}
-
+// 0: run, 1: run with --family given; otherwise 100 + the exit code (after --help / --version, or 2 when bad)
 int parse_args(int argc, char **argv, Args &a)
 {
     bool family_set = false;
-    for (int i = 1; i < argc; i++) {
-        std::string k = argv[i];
-        auto need = [&](const char *what) -> const char * {
-            if (i + 1 >= argc) {
-                std::fprintf(stderr, "rigsync-tags: %s needs %s\n", k.c_str(), what);
-                std::exit(2);
-            }
-            return argv[++i];
-        };
-        auto num = [&](double lo, double hi) {
-            const char *s = need("a number");
-            double v;
-            if (!parse_double(s, lo, hi, v)) {
-                std::fprintf(stderr, "rigsync-tags: %s: '%s' is not a number in [%g, %g]\n", k.c_str(), s, lo, hi);
-                std::exit(2);
-            }
-            return v;
-        };
-        if (k == "-h" || k == "--help") {
-            usage(stdout);
-            std::exit(0);
-        } else if (k == "--rig") a.rig_path = need("a file");
-        else if (k == "--lcm") a.lcm_url = need("a URL");
-        else if (k == "--in") a.in_channel = need("a channel");
-        else if (k == "--tags") a.tags_channel = need("a channel");
-        else if (k == "--fix") a.fix_channel = need("a channel");
-        else if (k == "--family") { a.det.family = need("a family name"); family_set = true; }
-        else if (k == "--quad-decimate") a.det.quad_decimate = (float)num(1, 8);
-        else if (k == "--quad-sigma") a.det.quad_sigma = (float)num(0, 10);
-        else if (k == "--threads") a.det.nthreads = (int)num(1, 64);
-        else if (k == "--refine-edges") a.det.refine_edges = num(0, 1) != 0;
-        else if (k == "--decode-sharpening") a.det.decode_sharpening = num(0, 10);
-        else if (k == "--max-hamming") a.det.max_hamming = (int)num(0, 3);
-        else if (k == "--min-margin") a.det.min_decision_margin = (float)num(0, 1e6);
-        else if (k == "--max-reproj-px") a.fix.max_reproj_rms_px = num(0, 1e6);
-        else if (k == "--pixel-noise-px") a.fix.pixel_noise_px = num(1e-6, 1e3);
-        else if (k == "--single-tag-noise-scale") a.fix.single_tag_noise_scale = num(1, 100);
-        else if (k == "--repeat") a.repeat = (int)num(1, 1e6);
-        else if (k == "--images") {
-            while (i + 1 < argc && std::strncmp(argv[i + 1], "--", 2) != 0) a.images.push_back(argv[++i]);
-            if (a.images.empty()) { std::fprintf(stderr, "rigsync-tags: --images needs files\n"); std::exit(2); }
-        } else {
-            std::fprintf(stderr, "rigsync-tags: unknown option '%s'\n", k.c_str());
-            usage(stderr);
-            return 2;
-        }
-    }
+    service::Cli cli("rigsync-tags",
+                     "usage: rigsync-tags [--rig RIG.yaml] [--lcm URL] [options]\n"
+                     "       rigsync-tags [--rig RIG.yaml] [options] --images FILE... (offline: one JSON line per file)",
+                     "CAMERA frames (image_t) -> AprilTag detections on TAGS and camera fixes on FIX.");
+    cli.string("rig", "FILE", "camera model, extrinsics and tag map (without it: detections only)", &a.rig_path);
+    cli.channel("camera", &a.in_channel, "frames in (image_t)");
+    cli.channel("tags", &a.tags_channel, "detections out (tag_detections_t)");
+    cli.channel("fix", &a.fix_channel, "camera fixes out (camera_fix_t)");
+    cli.alias("in", "camera-channel");
+    cli.alias("tags", "tags-channel");
+    cli.alias("fix", "fix-channel");
+    cli.value("family", "NAME", "tag family (default: the rig's, else tag36h11)", [&](const std::string &v) {
+        a.det.family = v;
+        family_set = true;
+        return true;
+    });
+    cli.value("quad-decimate", "X", "quad search decimation (default 1 = full resolution)",
+              cli.number("quad-decimate", 1, 8, [&](double v) { a.det.quad_decimate = (float)v; }));
+    cli.value("quad-sigma", "X", "blur before the quad search, px (default 0)",
+              cli.number("quad-sigma", 0, 10, [&](double v) { a.det.quad_sigma = (float)v; }));
+    cli.value("threads", "N", "detector threads (default: all cores)",
+              cli.number("threads", 1, 64, [&](double v) { a.det.nthreads = (int)v; }));
+    cli.value("refine-edges", "0|1", "snap quad edges to gradients (default 1)",
+              cli.number("refine-edges", 0, 1, [&](double v) { a.det.refine_edges = v != 0; }));
+    cli.value("decode-sharpening", "X", "(default 0.25)",
+              cli.number("decode-sharpening", 0, 10, [&](double v) { a.det.decode_sharpening = v; }));
+    cli.value("max-hamming", "N", "bits corrected (default 2)",
+              cli.number("max-hamming", 0, 3, [&](double v) { a.det.max_hamming = (int)v; }));
+    cli.value("min-margin", "X", "drop detections with a lower decision margin (default 0)",
+              cli.number("min-margin", 0, 1e6, [&](double v) { a.det.min_decision_margin = (float)v; }));
+    cli.value("max-reproj-px", "X", "reject fixes reprojecting worse (default 4)",
+              cli.number("max-reproj-px", 0, 1e6, [&](double v) { a.fix.max_reproj_rms_px = v; }));
+    cli.value("pixel-noise-px", "X", "corner 1-sigma for the covariance (default: the rig's)",
+              cli.number("pixel-noise-px", 1e-6, 1e3, [&](double v) { a.fix.pixel_noise_px = v; }));
+    cli.value("single-tag-noise-scale", "X", "corner sigma factor for a fix from one tag (default 2)",
+              cli.number("single-tag-noise-scale", 1, 100, [&](double v) { a.fix.single_tag_noise_scale = v; }));
+    cli.value("repeat", "N", "offline: detect each image N times (timing)",
+              cli.number("repeat", 1, 1e6, [&](double v) { a.repeat = (int)v; }));
+    cli.list("images", "FILE", "offline: run on these image files, print one JSON line each", &a.images);
+    const service::Cli::Result r = cli.parse(argc, argv);
+    if (r == service::Cli::exit_ok)
+        return 100;
+    if (r == service::Cli::exit_usage)
+        return 102;
+    a.lcm_url = cli.lcm_url;
     return family_set ? 1 : 0;
 }
 
@@ -253,10 +209,20 @@ void copy_header(header_t &dst, const header_t &src, int64_t seq)
 // arrives while detection is busy replaces the waiting one (counted as skipped) instead of queueing.
 class TagsService {
 public:
-    TagsService(lcm::LCM &lcm, TagsPipeline &pipe, const Args &a) : lcm_(lcm), pipe_(pipe), a_(a) {}
-
-    void on_image(const lcm::ReceiveBuffer *, const std::string &, const image_t *msg)
+    TagsService(lcm::LCM &lcm, TagsPipeline &pipe, const Args &a, service::Service &svc)
+        : lcm_(lcm), pipe_(pipe), a_(a), svc_(svc)
     {
+    }
+
+    // CAMERA: any bytes; a message that is not exactly one well-formed image_t is counted as malformed
+    void on_frame(const lcm::ReceiveBuffer *rbuf, const std::string &)
+    {
+        image_t decoded;
+        if (!codec::decode_guarded(decoded, rbuf->data, (int)rbuf->data_size)) {
+            svc_.count_malformed();
+            return;
+        }
+        const image_t *msg = &decoded;
         std::lock_guard<std::mutex> lk(mu_);
         received_++;
         // frames that never reached us (the camera's seq jumped): lost on the bus, not skipped here
@@ -265,7 +231,7 @@ public:
         last_image_seq_ = msg->header.seq;
         last_sync_ = msg->header.sync;
         if (pending_) skipped_++;
-        pending_ = *msg;
+        pending_ = std::move(decoded);
         cv_.notify_one();
     }
 
@@ -276,8 +242,8 @@ public:
             image_t img;
             {
                 std::unique_lock<std::mutex> lk(mu_);
-                cv_.wait(lk, [&] { return pending_.has_value() || g_stop; });
-                if (g_stop) return;
+                cv_.wait(lk, [&] { return pending_.has_value() || stop_; });
+                if (stop_) return;
                 img = std::move(*pending_);
                 pending_.reset();
             }
@@ -355,18 +321,22 @@ public:
         }
     }
 
-    void wake() { cv_.notify_all(); }
-
-    void publish_health(int64_t seq)
+    void stop()
     {
-        health_t h{};
+        {
+            std::lock_guard<std::mutex> lk(mu_);
+            stop_ = true;
+        }
+        cv_.notify_all();
+    }
+
+    std::mutex &publish_mutex() { return pub_mu_; }
+
+    // HEALTH's fields (the helper stamps, numbers and publishes it under publish_mutex())
+    void fill_health(health_t &h)
+    {
         std::lock_guard<std::mutex> lk(mu_);
-        const int64_t now = mono_ns();
-        h.header.t_ns = now;
-        h.header.t_host_ns = now;
-        h.header.seq = seq;
         h.header.sync = header_t::SYNC_FREE;
-        h.service = "rigsync-tags";
         h.channel = a_.tags_channel;
         h.device = a_.in_channel;
         h.connected = received_ > 0;
@@ -385,19 +355,18 @@ public:
         const char *names[] = {"received", "fixes", "frames_without_fix", "detect_ms_mean", "detect_ms_max"};
         int64_t vals[] = {received_, fixes_, no_fix_, (int64_t)(processed_ ? detect_ms_sum_ / processed_ : 0),
                           (int64_t)detect_ms_max_};
-        h.nextra = 5;
         for (int i = 0; i < 5; i++) {
             h.extra_names.push_back(names[i]);
             h.extra_values.push_back(vals[i]);
         }
-        std::lock_guard<std::mutex> lp(pub_mu_);
-        lcm_.publish("HEALTH", &h);
     }
 
 private:
     lcm::LCM &lcm_;
     TagsPipeline &pipe_;
     const Args &a_;
+    service::Service &svc_;
+    bool stop_ = false;
     std::mutex mu_, pub_mu_;
     std::condition_variable cv_;
     std::optional<image_t> pending_;
@@ -414,8 +383,8 @@ int main(int argc, char **argv)
 {
     Args a;
     a.det.nthreads = std::max(1u, std::thread::hardware_concurrency());
-    int pr = parse_args(argc, argv, a);
-    if (pr == 2) return 2;
+    const int pr = parse_args(argc, argv, a);
+    if (pr >= 100) return pr - 100;
     std::optional<Rig> rig;
     if (!a.rig_path.empty()) {
         try {
@@ -435,35 +404,22 @@ int main(int argc, char **argv)
     }
     if (!a.images.empty()) return run_offline(*pipe, a);
 
+    service::Service svc("rigsync-tags");
     lcm::LCM lcm(a.lcm_url);
     if (!lcm.good()) {
-        std::fprintf(stderr, "rigsync-tags: cannot open LCM '%s'\n", a.lcm_url.c_str());
+        std::fprintf(stderr, "rigsync-tags: cannot open LCM '%s' (is multicast routed? see systemd/README.md)\n",
+                     a.lcm_url.c_str());
         return 1;
     }
-    std::signal(SIGINT, on_signal);
-    std::signal(SIGTERM, on_signal);
-    TagsService svc(lcm, *pipe, a);
-    lcm.subscribe(a.in_channel, &TagsService::on_image, &svc);
-    std::thread worker([&] { svc.worker(); });
-    std::fprintf(stderr, "rigsync-tags: %s -> %s, %s (%s, %d threads, decimate %g)%s\n", a.in_channel.c_str(),
-                 a.tags_channel.c_str(), a.fix_channel.c_str(), a.det.family.c_str(), a.det.nthreads,
-                 a.det.quad_decimate, rig ? "" : ", no rig: detections only");
-#ifdef RS_HAVE_SYSTEMD
-    sd_notify(0, "READY=1");
-#endif
-    int64_t next_health = mono_ns(), health_seq = 0;
-    while (!g_stop) {
-        if (lcm.handleTimeout(100) < 0) break;
-        if (mono_ns() >= next_health) {
-            svc.publish_health(health_seq++);
-            next_health += 1000000000LL;
-#ifdef RS_HAVE_SYSTEMD
-            sd_notify(0, "WATCHDOG=1");
-#endif
-        }
-    }
-    g_stop = true;
-    svc.wake();
+    TagsService tags(lcm, *pipe, a, svc);
+    // frames are large and the mailbox keeps only the newest: LCM's default queue (30 frames) is kept
+    lcm.subscribe(a.in_channel, &TagsService::on_frame, &tags);
+    std::thread worker([&] { tags.worker(); });
+    std::fprintf(stderr, "rigsync-tags: %s -> %s, %s on %s (%s, %d threads, decimate %g)%s\n", a.in_channel.c_str(),
+                 a.tags_channel.c_str(), a.fix_channel.c_str(), a.lcm_url.c_str(), a.det.family.c_str(),
+                 a.det.nthreads, a.det.quad_decimate, rig ? "" : ", no rig: detections only");
+    const int rc = svc.run(lcm, [&](health_t &h) { tags.fill_health(h); }, &tags.publish_mutex());
+    tags.stop();
     worker.join();
-    return 0;
+    return rc;
 }

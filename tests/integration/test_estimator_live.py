@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-ESTIMATOR = os.path.join(REPO, "build", "bin", "rigsync-estimator")
+ESTIMATOR = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin", "rigsync-estimator")
 URL = "udpm://239.255.76.67:7750?ttl=0"
 
 
@@ -48,7 +48,8 @@ def replay_live(log_path, url, speed=4.0, latency_out=None):
         m = t.pose_t.decode(data)
         got[m.header.t_ns] = (time.monotonic_ns(), m)
 
-    lc.subscribe("POSE", on_pose)
+    # the test's own queue too: LCM keeps 30 messages per subscription unless told otherwise
+    lc.subscribe("POSE", on_pose).set_queue_capacity(100000)
     lc.subscribe("HEALTH", lambda ch, data: health.append(t.health_t.decode(data)))
     # wait until the service is up (its first HEALTH)
     end = time.time() + 10
@@ -164,3 +165,60 @@ def test_replay_resyncs_after_corrupt_bytes_in_the_log(tmp_path):
     assert "skipped bytes 0;" not in r.stderr
     poses = logsim.read_poses(str(tmp_path / "o.lcm"), "POSE")
     assert len(poses["t_ns"]) > 600
+
+
+def test_live_service_loses_no_imu_sample_of_the_burst_a_stall_releases(sim):
+    """Issue 13: under load the estimator lost poses. A stalled process wakes to a burst: its LCM read thread
+    drains the socket into the subscription queue faster than the filter thread empties it, and LCM's default
+    queue (30 messages) dropped the rest silently. SIGSTOP, 150 IMU samples, SIGCONT is that stall, made exact."""
+    import signal
+    import lcm
+    import rigsync as t
+    log, rig, d = sim
+    p = start_service(rig)
+    lc = lcm.LCM(URL + "&recv_buf_size=4194304")
+    got, health = set(), []
+
+    def on_pose(ch, data):
+        got.add(t.pose_t.decode(data).header.t_ns)
+
+    lc.subscribe("POSE", on_pose).set_queue_capacity(100000)
+    lc.subscribe("HEALTH", lambda ch, data: health.append(t.health_t.decode(data)))
+    try:
+        end = time.time() + 10
+        while not health and time.time() < end:
+            drain(lc, 0.1)
+        assert health, "no HEALTH from rigsync-estimator"
+        events = [(e.timestamp, e.channel, e.data) for e in lcm.EventLog(log, "r") if e.channel in ("IMU", "FIX")]
+        # the first 2 s at 4x real time: the filter starts on the first fixes
+        t0_us, wall0 = events[0][0], time.monotonic()
+        k = 0
+        while events[k][0] - t0_us < 2_000_000:
+            ts, ch, data = events[k]
+            while time.monotonic() < wall0 + (ts - t0_us) * 1e-6 / 4.0:
+                drain(lc, 0.001)
+            lc.publish(ch, data)
+            k += 1
+        drain(lc, 0.5)
+        assert got, "no POSE before the stall: the filter did not start"
+        burst = []
+        p.send_signal(signal.SIGSTOP)
+        try:
+            time.sleep(0.1)
+            while len(burst) < 150:
+                ts, ch, data = events[k]
+                k += 1
+                if ch == "IMU":
+                    burst.append(t.imu_t.decode(data).header.t_ns)
+                    lc.publish(ch, data)
+        finally:
+            p.send_signal(signal.SIGCONT)
+        drain(lc, 2.0)
+        h = health[-1]
+        missing = [x for x in burst if x not in got]
+    finally:
+        rc = stop(p)
+    out = p.stdout.read()
+    assert rc == 0, out
+    assert not missing, f"{len(missing)} of {len(burst)} poses of the burst missing (HEALTH dropped {h.dropped})"
+    assert h.dropped == 0
