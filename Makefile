@@ -13,7 +13,7 @@ TEST_FUZZ_SECONDS ?= 10
 
 export PATH := $(VENV)/bin:$(PATH)
 
-.PHONY: all build deps test test-unit test-py demo bench fuzz install clean help soak
+.PHONY: all build deps test test-unit test-py demo bench fuzz install clean help soak lint format format-check
 
 all: build
 
@@ -27,6 +27,9 @@ help:
 	@echo "  make fuzz     run the libFuzzer targets for FUZZ_SECONDS (default $(FUZZ_SECONDS)) each"
 	@echo "  make install  install into DESTDIR/PREFIX (default $(PREFIX))"
 	@echo "  make clean    remove build/ (keeps .venv)"
+	@echo "  make lint     ruff check of tools/ and tests/ (rules in tools/pyproject.toml)"
+	@echo "  make format   clang-format the C/C++ lines changed against FORMAT_BASE (default HEAD), not whole files"
+	@echo "  make format-check  print what \`make format\` would change; fails when it would change anything"
 
 deps:
 	@bash tools/setup/deps.sh
@@ -64,6 +67,20 @@ install: build
 	if ls systemd/*.conf >/dev/null 2>&1; then install -m 644 systemd/*.conf $(DESTDIR)/etc/sysctl.d/; fi
 	install -d $(DESTDIR)$(PREFIX)/lib/rigsync
 	install -m 755 "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/bin/lcm-logger" $(DESTDIR)$(PREFIX)/lib/rigsync/lcm-logger
+
+FORMAT_BASE ?= HEAD
+FORMAT_DIRS := logger estimator firmware tests
+
+lint: deps
+	$(VENV)/bin/ruff check --no-cache --config tools/pyproject.toml tools tests
+
+# .clang-format describes the C style; the older files are hand-aligned, so only changed lines are formatted
+format:
+	git clang-format --force $(FORMAT_BASE) -- $(FORMAT_DIRS)
+
+format-check:
+	@out=$$(git clang-format --diff $(FORMAT_BASE) -- $(FORMAT_DIRS)); echo "$$out"; \
+	  case "$$out" in *"did not modify"*|*"no modified files"*|"") ;; *) exit 1;; esac
 
 clean:
 	rm -rf $(BUILD) $(BUILD)-fuzz

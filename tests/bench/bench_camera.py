@@ -80,8 +80,10 @@ def run_once(out, fps, duration_s, with_dmu11=True, recv_buf=8388608, service_ar
     log = os.path.join(out, "camera.lcm")
     procs = {}
     url_rx = f"{URL}&recv_buf_size={recv_buf}"
-    procs["lcm-logger"] = start([paths.lcm_logger(), "--quiet", f"--lcm-url={url_rx}", log], os.path.join(out, "logger.log"))
-    procs["rs_fake_camera"] = start(simcam.fake_camera_cmd(truth=truth) + list(fake_args), os.path.join(out, "fake.log"))
+    procs["lcm-logger"] = start([paths.lcm_logger(), "--quiet", f"--lcm-url={url_rx}", log],
+                                os.path.join(out, "logger.log"))
+    procs["rs_fake_camera"] = start(simcam.fake_camera_cmd(truth=truth) + list(fake_args),
+                                    os.path.join(out, "fake.log"))
     if with_dmu11:
         link = os.path.join(out, "dmu11")
         procs["dmu11-sim"] = start([sys.executable, "-m", "rigsync.sim.dmu11", "--link", link, "--truth",

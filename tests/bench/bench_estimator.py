@@ -213,9 +213,9 @@ def main():
     print(f"  walk, worst from 2 s after fixes return          {back.max():8.3f} m        <= 0.05 m")
     print(f"  trolley 0.3 Hz, worst horizontal                 {trol.max():8.3f} m        <= 0.25 m")
     print(f"  outliers 1.7 m: accepted / injected              {acc_out:4d} / {n_out:<4d}       0")
-    print(f"  outliers: RMS ratio to the clean run             {np.sqrt(sq_o.mean() / sq_c.mean()):8.3f}          within 1 +- 0.10")
+    ratio = np.sqrt(sq_o.mean() / sq_c.mean())
+    print(f"  outliers: RMS ratio to the clean run             {ratio:8.3f}          within 1 +- 0.10")
     print(f"  reliable flag misses (poses beyond 0.25 m)       {miss:4d} of {over:<6d}     0")
-    anees = []
     for name in ("walk", "trolley"):
         vals = []
         for _, c, _ in res[name].values():

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Export benchmark: throughput and peak memory of rigsync's reader/export on a >= 1 GB simulated log vs the naive loop."""
+"""Export benchmark: throughput and peak memory of rigsync's reader/export on a >= 1 GB simulated log vs naive."""
 import argparse
 import json
 import os
@@ -30,7 +30,8 @@ def make_log(path, target_bytes, seed=1):
         n = 200 * block_s
         t = h + np.arange(n) * 5_000_000 + rng.integers(0, 200_000, n)
         t_dev = k_imu + np.arange(n)
-        cols = ct.imu_columns(t, rng.normal(0, 0.01, (n, 3)), rng.normal(0, 0.05, (n, 3)) + [0, 0, 9.81], t_ns=t - 300_000)
+        cols = ct.imu_columns(t, rng.normal(0, 0.01, (n, 3)), rng.normal(0, 0.05, (n, 3)) + [0, 0, 9.81],
+                              t_ns=t - 300_000)
         cols[("header", "t_dev")] = t_dev
         cols[("header", "seq")] = t_dev
         ct.write_fast_log(path, "IMU", rigsync.imu_t, cols, t, append=True)
@@ -148,7 +149,8 @@ def main():
             r = measure(mode, log, os.path.join(d, "out_" + mode))
             runs.append(r)
             print(f"  {r['mode']:15s} {r['log_bytes'] / 1e6:8.0f} MB  {r['messages']:9d} msgs  {r['seconds']:7.1f} s  "
-                  f"{r['msgs_per_s'] / 1e3:8.1f} kmsg/s  {r['mb_per_s']:7.1f} MB/s  peak {r['peak_rss_bytes'] / 1e6:6.0f} MB",
+                  f"{r['msgs_per_s'] / 1e3:8.1f} kmsg/s  {r['mb_per_s']:7.1f} MB/s  "
+                  f"peak {r['peak_rss_bytes'] / 1e6:6.0f} MB",
                   flush=True)
         by = {(r["mode"], r["log_bytes"]): r for r in runs}
         s = os.path.getsize(small)

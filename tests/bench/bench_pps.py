@@ -52,7 +52,8 @@ def offline(minutes, seed, rate_ppm=40.0):
                 continue
             errs["rigsync fit"].append((t - truth) / 1e3)
             errs["naive: last edge, no rate"].append((last_edge[0] * NS + (ts - last_edge[1]) - truth) / 1e3)
-            errs["naive: NMEA arrival as the second mark"].append((last_nmea[0] * NS + (ts - last_nmea[1]) - truth) / 1e3)
+            naive_ns = last_nmea[0] * NS + (ts - last_nmea[1])
+            errs["naive: NMEA arrival as the second mark"].append((naive_ns - truth) / 1e3)
     return errs, tb
 
 

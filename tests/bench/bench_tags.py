@@ -1,4 +1,4 @@
-"""`make bench` figures for rigsync-tags: detection time per full-resolution frame, fix error vs distance and angle, NEES."""
+"""`make bench` figures for rigsync-tags: detection time per full-size frame, fix error vs distance and angle, NEES."""
 import argparse
 import json
 import os
@@ -105,7 +105,8 @@ def live(seconds, fps):
             lost = bus.health[-1].dropped
             print(f"\nlive over udpm, {img.shape[1]} x {img.shape[0]} Mono8 at {fps:g} Hz for {seconds:g} s: "
                   f"{n} frames sent, {len(bus.tags)} detected ({len(bus.tags) / seconds:.1f} per s), "
-                  f"{skipped} skipped by rigsync-tags, {lost} lost on the bus (udpm buffer), {len(bus.fixes)} fixes, every fix stamped with its frame's t_ns: "
+                  f"{skipped} skipped by rigsync-tags, {lost} lost on the bus (udpm buffer), {len(bus.fixes)} fixes, "
+                  f"every fix stamped with its frame's t_ns: "
                   f"{all(f.header.t_ns in sent for f in bus.fixes)}")
             for i in range(5):                       # one frame at a time: latency from publish to FIX
                 t_ns = svc.T0_NS + 10**12 + i

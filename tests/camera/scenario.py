@@ -65,7 +65,8 @@ def main():
     ap.add_argument("--scene", default=None, help="PGM our fake serves (a rendered tag scene)")
     ap.add_argument("--ptp", action="store_true", help="our fake is a PTP slave (its clock on TAI)")
     ap.add_argument("--ptp-style", default="sfnc", choices=["sfnc", "gev", "avt"], help="its PTP feature names")
-    ap.add_argument("--ptp-drop-at", type=float, default=0.0, help="its master goes away this long after the first frame")
+    ap.add_argument("--ptp-drop-at", type=float, default=0.0,
+                    help="its master goes away this long after the first frame")
     ap.add_argument("--ptp-drop-for", type=float, default=0.0, help="and stays away this long, s")
     ap.add_argument("--triggers", action="store_true",
                     help="play the sync board: publish a TRIGGER (seq 1000 + counter, t_ns = exposure start) per frame")

@@ -1,4 +1,4 @@
-"""Golden test of the AprilTag detector wrapper on real photos (tests/data/apriltag-photos): every listed tag found, corners within 1 px."""
+"""Golden test of the AprilTag wrapper on real photos (tests/data/apriltag-photos): all listed tags, corners to 1 px."""
 import json
 import os
 import re

@@ -1,6 +1,5 @@
 """Synthetic rigsync logs for the tools tests: IMU, PPS, INS, POSE, TRUTH, FIX, IMAGE, TRIGGER, HEALTH with truth."""
 import math
-import os
 
 import lcm
 import numpy as np

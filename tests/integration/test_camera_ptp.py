@@ -103,8 +103,9 @@ def test_camera_ptp_lost_master_falls_back_to_passive_sync_and_returns(tmp_path)
         else:
             assert f["time_source"] == TIME_PASSIVE
             assert f["sync"] == SYNC_FREE, "a passive-sync time without PPS must not claim GPS time"
-            assert abs(f["t_ns"] - true_mid_mono_ns(f, truth)) < 20_000_000, \
-                f"passive-sync time of frame {f['counter']} off by {(f['t_ns'] - true_mid_mono_ns(f, truth)) / 1e6:.1f} ms"
+            assert abs(f["t_ns"] - true_mid_mono_ns(f, truth)) < 20_000_000, (
+                f"passive-sync time of frame {f['counter']} off by "
+                f"{(f['t_ns'] - true_mid_mono_ns(f, truth)) / 1e6:.1f} ms")
     # while the master is away (after one poll period at most) frames are stamped by passive sync
     assert all(f["time_source"] == TIME_PASSIVE for f in away)
     # before the drop and after it (past the poll and the guard), frames take the PTP time again

@@ -1,4 +1,4 @@
-"""rigsync-estimator live on LCM (udpm loopback, port 7750): POSE per IMU sample after the first fix, HEALTH, CLI errors."""
+"""rigsync-estimator live on LCM (udpm loopback, port 7750): POSE per IMU sample after the first fix, HEALTH, CLI."""
 import os
 import select
 import subprocess

@@ -196,7 +196,8 @@ def test_rovins_auto_detects_ascii_on_serial(tmp_path):
     # the burst is stamped from its first sentence's arrival and TIME__ (passive sync), not its last byte
     by_v = {int(r["validity_100us"]): r for r in truth}
     errs_us = sorted((m.header.t_ns - int(by_v[m.validity_100us]["t_sample_ns"])) / 1e3 for m in ins[4:])
-    print(f"rovins ascii pty stamp error: median {statistics.median(errs_us):.0f} us, worst {max(map(abs, errs_us)):.0f} us")
+    print(f"rovins ascii pty stamp error: median {statistics.median(errs_us):.0f} us, "
+          f"worst {max(map(abs, errs_us)):.0f} us")
     assert abs(statistics.median(errs_us)) < 2000, errs_us
 
 

@@ -1,4 +1,4 @@
-"""Integration: our fake GigE camera serves rendered tag scenes along a trajectory -> rigsync-camera -> rigsync-tags -> FIX, in a netns.
+"""Integration, in a netns: fake GigE camera serving rendered tag scenes -> rigsync-camera -> rigsync-tags -> FIX.
 
 The fake serves one still scene per run, so the trajectory is a walk of stops: the fake is restarted with the
 next pose's scene and rigsync-camera reconnects.  Run by pytest; the same file, started as

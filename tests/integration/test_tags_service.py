@@ -1,4 +1,4 @@
-"""Integration: rendered frames on CAMERA (udpm loopback) -> rigsync-tags -> TAGS and FIX with the frame's time; skips under load."""
+"""Integration: rendered frames on CAMERA (udpm loopback) -> rigsync-tags -> TAGS and FIX with the frame's time."""
 import os
 import signal
 import subprocess

@@ -1,4 +1,4 @@
-"""Synthetic accuracy of rigsync-tags fixes on rendered tag scenes from known poses: error vs distance and angle, NEES, occlusion, lenses."""
+"""Accuracy of rigsync-tags fixes on tag scenes rendered from known poses: distance, angle, NEES, occlusion, lenses."""
 import json
 import math
 import os
@@ -163,7 +163,8 @@ def _hide_tag0_and_half_of_tag1(scene, R, p):
 
 def test_tags_synthetic_partial_occlusion_keeps_a_fix_from_the_visible_tags():
     with tempfile.TemporaryDirectory(prefix="tags-occ-") as tmp:
-        rig, frames = render_cases(wall(2), [(3, 20), (5, 0)], tmp, seed=SEED + 2, occluders=_hide_tag0_and_half_of_tag1)
+        rig, frames = render_cases(wall(2), [(3, 20), (5, 0)], tmp, seed=SEED + 2,
+                                   occluders=_hide_tag0_and_half_of_tag1)
         results = run_tags(rig, [f["file"] for f in frames])
         rows = evaluate(frames, results)
     print("\n" + table(rows))

@@ -1,6 +1,5 @@
 """Calibrations on simulated logs with known parameters: IMU multi-position, Allan deviation, camera-IMU."""
 import math
-import os
 import subprocess
 import sys
 
@@ -75,7 +74,6 @@ def test_calibrate_imu_needs_enough_poses(tmp_path):
 
 
 def test_allan_reads_random_walks_off_simulated_noise(tmp_path):
-    from rigsync.calib import allan
     rng = np.random.default_rng(4)
     rate_hz, dur_s = 100.0, 1200.0
     n = int(rate_hz * dur_s)

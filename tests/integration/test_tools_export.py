@@ -11,7 +11,6 @@ import pytest
 import yaml
 
 from rigsync import export, logread
-from rigsync.export import traj
 
 import conftest_tools as ct
 

@@ -1,12 +1,10 @@
 """Log reader: vectorised decode equals lcm-gen's, resync over corrupt regions, truncated tails, chunk borders."""
 import math
-import os
 import struct
 
 import numpy as np
 import pytest
 
-import rigsync
 from rigsync import logread
 
 import conftest_tools as ct

@@ -8,7 +8,6 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-import rigsync
 from rigsync import export, logread
 from rigsync.export import timefit
 
@@ -203,7 +202,8 @@ def test_export_with_the_replayed_index_equals_export_parsing_twice(rig_log, tmp
         ta = pq.read_table(str(tmp_path / "a" / "parquet" / (ch + ".parquet")))
         tb = pq.read_table(str(tmp_path / "b" / "parquet" / (ch + ".parquet")))
         assert ta.equals(tb), ch
-        assert open(tmp_path / "a" / "csv" / (ch + ".csv")).read() == open(tmp_path / "b" / "csv" / (ch + ".csv")).read()
+        a_csv, b_csv = (open(tmp_path / d / "csv" / (ch + ".csv")).read() for d in ("a", "b"))
+        assert a_csv == b_csv
     # statistics where readers filter: on the times, not on the measurements
     md = pq.ParquetFile(str(tmp_path / "a" / "parquet" / "IMU.parquet")).metadata
     cols = {md.row_group(0).column(k).path_in_schema: md.row_group(0).column(k) for k in range(md.num_columns)}

@@ -1,4 +1,4 @@
-"""IMU multi-position calibration: accel bias, scale, misalignment and gyro bias from automatically found static poses."""
+"""IMU multi-position calibration: accel bias, scale, misalignment and gyro bias from still poses it finds."""
 import math
 
 import numpy as np
@@ -96,7 +96,6 @@ def calibrate(t_ns, gyro, accel, gravity_m_s2=G_STANDARD_M_S2, lat_deg=None, **s
     x, info = calibrate_accel(am, gravity_m_s2)
     up = accel_model_apply(x, am)
     up /= np.linalg.norm(up, axis=1)[:, None]
-    earth = np.zeros(3)
     gm_corr = gm.copy()
     if lat_deg is not None:
         # the vertical part of Earth rate is known in every pose; the horizontal part averages over headings

@@ -1,4 +1,4 @@
-"""`rigsync export LOG -o OUT --format ...`: synchronised datasets in analysis formats, after the offline time re-fit."""
+"""`rigsync export LOG -o OUT --format ...`: synchronised datasets in analysis formats, after the offline re-fit."""
 import sys
 
 

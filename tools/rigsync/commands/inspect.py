@@ -1,7 +1,6 @@
 """`rigsync inspect LOG`: per-channel counts, rates, gaps, drops, health, sync state and time residuals (text + PNG)."""
 import collections
 import json
-import os
 
 import numpy as np
 

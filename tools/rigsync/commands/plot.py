@@ -1,4 +1,4 @@
-"""`rigsync plot LOG`: top-view trajectory with the tag map; position and attitude errors against the reference, 3-sigma."""
+"""`rigsync plot LOG`: top-view trajectory with the tag map; position and attitude errors vs a reference, 3-sigma."""
 import numpy as np
 
 

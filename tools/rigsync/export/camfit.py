@@ -1,4 +1,4 @@
-"""Offline two-sided re-fit of camera frame times (image_t): lower envelope of frame arrival against the camera clock."""
+"""Offline two-sided re-fit of camera frame times (image_t): lower envelope of frame arrival against camera clock."""
 from __future__ import annotations
 
 import numpy as np

@@ -50,7 +50,8 @@ class DeviceClockRefit:
     o the offset between the online t_ns (taken to host time) and the envelope: its median over the segment
     keeps the constant delays the service subtracts (wire time, latency) and drops the causal fit's wander.
     (LOCKED samples of a log without PPS keep the online host->GPS map: there the online envelope, replayed
-    exactly through rs_clock, is swapped for the two-sided one.) LOCKED samples then go through the re-fitted host->GPS map when PPS is in the log.
+    exactly through rs_clock, is swapped for the two-sided one.) LOCKED samples then go through the re-fitted
+    host->GPS map when PPS is in the log.
     """
 
     MERGE_EVERY = 64                # batches of per-bin aggregates held before they are folded together
@@ -285,7 +286,8 @@ class DeviceClockRefit:
                       "samples": self.samples,
                       "skew_ppm_median": float(np.median(skews) * 1e6) if skews else 0.0,
                       "window_s": self.window_ns / 1e9, "bin_s": self.bin_ns / 1e9,
-                      "fit": f"rs_clock_fit_offline (bins {self.fit_bin_ns / 1e9:g} s, recent {self.recent_ns / 1e9:g} s)",
+                      "fit": f"rs_clock_fit_offline (bins {self.fit_bin_ns / 1e9:g} s, "
+                             f"recent {self.recent_ns / 1e9:g} s)",
                       "offset_from": getattr(self, "offset_source", None),
                       "host_to_gps": "pps two-sided re-fit" if pps is not None and pps.ok else "online (no PPS in log)"}
 

@@ -275,7 +275,8 @@ def summarise(log_path, truth_files):
         e_map = [(m.header.t_ns - model.gps_of_host_ns(m.edge_host_ns)) / 1e3 for m in locked]
         if e_map:
             med, p99, mx = _q(e_map)
-            lines.append(f"  host->GPS mapping error at the edges: median {med:.2f} us, p99 {p99:.2f} us, max {mx:.2f} us")
+            lines.append(f"  host->GPS mapping error at the edges: median {med:.2f} us, p99 {p99:.2f} us, "
+                         f"max {mx:.2f} us")
         errs["PPS"] = e_map
     def sync_rows(label, pairs):
         """Error lines of (sync, t_ns, t_host_ns, true host instant) tuples: naive, then rigsync by sync state."""

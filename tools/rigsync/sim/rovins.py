@@ -145,7 +145,8 @@ def sentence(body):
 
 
 def encode_ascii(s, tod_s=None, status=(0, 0, 0)):
-    """A PHINS-standard burst: HEHDT, ATITUD, POSITI, SPEED_, HEAVE_, (TIME__), STDHRP, STDPOS, STDSPD, ALGSTS, STATUS, HT_STS."""
+    """A PHINS-standard burst: HEHDT, ATITUD, POSITI, SPEED_, HEAVE_, (TIME__), STDHRP, STDPOS, STDSPD, ALGSTS, STATUS,
+    HT_STS."""
     algo1, sys1, sys2 = status
     out = sentence(f"HEHDT,{s['heading']:.3f},T")
     out += sentence(f"PIXSE,ATITUD,{s['roll']:.3f},{s['pitch']:.3f}")
@@ -344,8 +345,10 @@ def summary_lines(log_path, truth_path=None, rows=5):
     import bisect
     for m in ins[:: max(1, len(ins) // rows)][:rows]:
         j = min(bisect.bisect_left(imu_t, m.header.t_host_ns), len(imu) - 1) if imu else -1
-        g = f"{imu[j].gyro_rad_s[2] * 57.29578:14.3f} {imu[j].accel_m_s2[2]:12.3f}" if j >= 0 else f"{'-':>14} {'-':>12}"
-        lines.append(f"  {(m.header.t_host_ns - t0) * 1e-9:7.2f} {m.heading_deg:8.2f} {m.roll_deg:7.2f} {m.pitch_deg:7.2f} "
+        g = (f"{imu[j].gyro_rad_s[2] * 57.29578:14.3f} {imu[j].accel_m_s2[2]:12.3f}" if j >= 0
+             else f"{'-':>14} {'-':>12}")
+        lines.append(f"  {(m.header.t_host_ns - t0) * 1e-9:7.2f} {m.heading_deg:8.2f} {m.roll_deg:7.2f} "
+                     f"{m.pitch_deg:7.2f} "
                      f"{m.p_local_enu_m[0]:7.2f} {m.p_local_enu_m[1]:7.2f} | {g}")
     if truth_path and os.path.exists(truth_path):
         by_k = {int(r["k"]): r for r in csv.DictReader(open(truth_path))}

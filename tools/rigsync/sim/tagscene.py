@@ -1,4 +1,4 @@
-"""AprilTag scenes rendered from known camera poses: OpenCV projection and warping, lens distortion, blur, noise, occlusion.
+"""AprilTag scenes rendered from known camera poses: OpenCV projection and warping, distortion, blur, noise, occlusion.
 
 Frames (as in the rig file): site = ENU; camera x right, y down, z forward; tag frame x right, y up, z out of
 the printed face, origin at the tag centre, size_m = the black border's outer edge.  Tag bit patterns come

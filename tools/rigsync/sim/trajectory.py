@@ -102,9 +102,7 @@ def walk(duration_s=40.0, seed=0, rate_hz=FINE_RATE_HZ, speed_m_s=1.4, still_s=2
     freqs = rng.uniform(0.03, 0.12, 3)
     phases = rng.uniform(0, 2 * np.pi, 3)
     turn = sum(a * np.sin(2 * np.pi * f * t + ph) for a, f, ph in zip(amps, freqs, phases))
-    dturn = sum(a * 2 * np.pi * f * np.cos(2 * np.pi * f * t + ph) for a, f, ph in zip(amps, freqs, phases))
     r = k * turn                           # path turn rate, rad/s
-    dr = dk * turn + k * dturn
     psi = psi0 + _cumtrapz(r, 1.0 / rate_hz)
     s = speed_m_s * k
     ds = speed_m_s * dk
