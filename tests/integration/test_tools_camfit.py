@@ -79,7 +79,8 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None
         # rs_clock fed by latched (counter, host) pairs: frames mapped within ~20 us of the true instant
         t_mid_host = true_mid_host + rng.integers(-20_000, 20_000, n)
     else:
-        # camera_time.c camera_time_begin: t_end_host = rs_clock_update(t_dev + exposure_ns, t_host); t_mid = t_end - exposure/2
+        # camera_time.c camera_time_begin: t_end_host = rs_clock_update(t_dev + exposure_ns, t_host);
+        # t_mid = t_end - exposure/2
         env = np.empty(n, np.int64)
         for part in (~after, after):          # the service resets its clock when the camera comes back
             if part.any():
