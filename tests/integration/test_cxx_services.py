@@ -1,4 +1,4 @@
-"""rigsync-estimator and rigsync-tags as services: any bytes on their inputs (live and replay), sd_notify/watchdog, SIGHUP, CLI conventions."""
+"""rigsync-estimator and rigsync-tags as services: any input bytes (live, replay), sd_notify/watchdog, SIGHUP, CLI."""
 import os
 import select
 import signal
