@@ -10,6 +10,8 @@ rs_add_test(test_rs_clock unit/test_rs_clock.c)
 target_link_libraries(test_rs_clock PRIVATE rs_core m)
 rs_add_test(test_rs_app unit/test_rs_app.c)
 target_link_libraries(test_rs_app PRIVATE rs_core)
+rs_add_test(test_rs_service unit/test_rs_service.c)
+target_link_libraries(test_rs_service PRIVATE rs_core)
 rs_add_test(test_dmu11_parser unit/test_dmu11_parser.c)
 target_link_libraries(test_dmu11_parser PRIVATE dmu11_parser m)
 

@@ -1,10 +1,11 @@
-/* rs_app: signals, sd_notify and the health tick shared by every service's main loop. */
+/* rs_app: signals, sd_notify, the watchdog interval and the health tick shared by every service's main loop. */
 #include "rs_app.h"
 
 #include <errno.h>
 #include <fcntl.h>
 #include <signal.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
 
@@ -25,9 +26,35 @@ void rs_app_handle_signals(void)
     struct sigaction sa;
     memset(&sa, 0, sizeof(sa));
     sa.sa_handler = on_signal;
+    rs_app_stop = 0;
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGHUP, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
+}
+
+void rs_app_stop_signals(void *sigset)
+{
+    sigset_t *set = sigset;
+    sigemptyset(set);
+    sigaddset(set, SIGINT);
+    sigaddset(set, SIGTERM);
+    sigaddset(set, SIGHUP);
+}
+
+int64_t rs_app_watchdog_ns(void)
+{
+    const char *usec = getenv("WATCHDOG_USEC");
+    const char *pid = getenv("WATCHDOG_PID");
+    if (!usec || !*usec)
+        return 0;
+    if (pid && *pid && strtol(pid, NULL, 10) != (long)getpid())
+        return 0;   /* meant for another process (we were started by a child of the unit's main process) */
+    char *end;
+    long long us = strtoll(usec, &end, 10);
+    if (*end || us <= 0)
+        return 0;
+    return us * 1000LL;
 }
 
 int rs_app_stopping(void)

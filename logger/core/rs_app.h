@@ -1,4 +1,4 @@
-/* rs_app: process plumbing every service shares: stop on SIGINT/SIGTERM, systemd notifications, the 1 Hz tick. */
+/* rs_app: process plumbing every service shares: stop on SIGINT/SIGTERM/SIGHUP, systemd notifications, the 1 Hz tick. */
 #ifndef RS_APP_H
 #define RS_APP_H
 
@@ -9,9 +9,15 @@
 extern "C" {
 #endif
 
-/* SIGINT and SIGTERM ask the service to stop (rs_app_stopping), SIGPIPE is ignored */
+/* SIGINT, SIGTERM and SIGHUP ask the service to stop (rs_app_stopping; the call clears an earlier request),
+   SIGPIPE is ignored. SIGHUP is a stop, not a reload: the configuration lives on the command line. */
 void rs_app_handle_signals(void);
 int  rs_app_stopping(void);
+/* the signals rs_app_handle_signals catches, as a set (to block them around a ppoll) */
+void rs_app_stop_signals(void *sigset);
+
+/* systemd's watchdog interval for this process (WATCHDOG_USEC, when WATCHDOG_PID is unset or ours), ns; 0: none */
+int64_t rs_app_watchdog_ns(void);
 
 /* sd_notify("READY=1"), "WATCHDOG=1", "STOPPING=1"...: a no-op outside systemd */
 void rs_app_notify(const char *state);

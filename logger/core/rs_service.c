@@ -1,50 +1,16 @@
-/* rs_service: CLI, input (serial/UDP/TCP), reconnects, stamping, LCM, health and shutdown for every service. */
-#include "rs_service.h"
+/* rs_service: the service's life (start-up, reconnects with back-off, the loop, shutdown) and stamping. */
 #include "rs_app.h"
 #include "rs_input.h"
 #include "rs_log.h"
+#include "rs_service_priv.h"
 #include "rs_time.h"
 
-#include "rigsync_health_t.h"
 #include "rigsync_pps_t.h"
 
-#include <errno.h>
-#include <getopt.h>
-#include <poll.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-
-
-#ifndef RIGSYNC_VERSION
-#define RIGSYNC_VERSION "0.0.0"
-#endif
-
-#define RS_DEFAULT_LCM "udpm://239.255.76.67:7667?ttl=0"
-
-struct rs_service {
-    const rs_driver_t *drv;
-    void *state;
-    char name[64];
-    const char *lcm_url;
-    const char *channel;
-    rs_input_spec_t spec;
-    int64_t latency_ns;
-    int32_t cpu_latency_us;  /* PM QoS request, us; -1: none */
-    lcm_t *lcm;
-    rs_input_t *input;
-    int ever_opened;
-    rs_counters_t counters;
-    rs_clock_t *clock;
-    rs_unwrap_t unwrap;
-    int64_t last_unwrapped;
-    int have_last;
-    rs_timebase_t *timebase;
-    int64_t seq;
-    int64_t health_seq;
-    int last_sync;
-};
 
 lcm_t *rs_service_lcm(rs_service_t *svc) { return svc->lcm; }
 const char *rs_service_channel(const rs_service_t *svc) { return svc->channel; }
@@ -52,7 +18,7 @@ int rs_service_baud(const rs_service_t *svc) { return svc->spec.baud; }
 int rs_service_input_kind(const rs_service_t *svc) { return svc->spec.kind; }
 rs_counters_t *rs_service_counters(rs_service_t *svc) { return &svc->counters; }
 rs_clock_t *rs_service_clock(rs_service_t *svc) { return svc->clock; }
-const rs_timebase_t *rs_service_timebase(const rs_service_t *svc) { return svc->timebase; }
+rs_timebase_t *rs_service_timebase(rs_service_t *svc) { return svc->timebase; }
 
 int64_t rs_service_next_seq(rs_service_t *svc)
 {
@@ -122,184 +88,124 @@ static void on_pps(const lcm_recv_buf_t *rbuf, const char *channel, const rigsyn
     rs_timebase_add_edge(svc->timebase, msg->edge_host_ns, msg->gps_s);
 }
 
-static void publish_health(rs_service_t *svc)
+static void on_lcm(rs_service_t *svc, int fd, short revents, void *user)
 {
-    rigsync_health_t h;
-    memset(&h, 0, sizeof(h));
-    int64_t now = rs_time_monotonic_ns();
-    rs_service_stamp_host(svc, now, now, now, &h.header);
-    svc->seq--;              /* health does not consume the data channel's sequence */
-    h.header.seq = svc->health_seq++;
-    char status[256] = "";
-    if (svc->drv->health)
-        svc->drv->health(svc, svc->state, status, sizeof(status));
-    if (!status[0])
-        snprintf(status, sizeof(status), "%s", svc->input ? "ok" : "device not connected");
-    h.service = svc->name;
-    h.channel = (char *)svc->channel;
-    h.device = (char *)rs_input_describe(&svc->spec);
-    h.connected = svc->input != NULL;
-    h.samples = svc->counters.samples;
-    h.bytes = svc->counters.bytes;
-    h.checksum_errors = svc->counters.checksum_errors;
-    h.resyncs = svc->counters.resyncs;
-    h.dropped = svc->counters.dropped;
-    h.reconnects = svc->counters.reconnects;
-    h.errors = svc->counters.errors;
-    h.skipped = svc->counters.skipped;
-    h.sync = (int8_t)svc->last_sync;
-    h.clock_skew_ppm = rs_clock_skew_ppm(svc->clock);
-    h.clock_residual_ns = rs_clock_residual_ns(svc->clock);
-    h.status = status;
-    h.nextra = 0;
-    rigsync_health_t_publish(svc->lcm, "HEALTH", &h);
+    (void)fd;
+    (void)revents;
+    (void)user;
+    lcm_handle_timeout(svc->lcm, 0);
 }
 
-static void usage(const rs_driver_t *d, FILE *f)
+static void on_health_tick(rs_service_t *svc, int64_t now_ns, void *user)
 {
-    fprintf(f, "usage: rigsync-%s", d->name);
-    if (d->inputs & RS_INPUT_SERIAL)
-        fprintf(f, " [--port PATH [--baud %d]]", d->default_baud);
-    if (d->inputs & RS_INPUT_UDP)
-        fprintf(f, " [--udp [ADDR:]PORT]");
-    if (d->inputs & RS_INPUT_TCP)
-        fprintf(f, " [--tcp HOST:PORT]");
-    fprintf(f, " [--lcm URL] [--channel NAME] [options]\n\n%s\n\n", d->summary);
-    fprintf(f, "  --port PATH        serial device (a udev symlink is fine)\n");
-    fprintf(f, "  --baud N           serial baud rate, 8N1 (default %d)\n", d->default_baud);
-    if (d->inputs & RS_INPUT_UDP)
-        fprintf(f, "  --udp [ADDR:]PORT  receive datagrams on this port\n");
-    if (d->inputs & RS_INPUT_TCP)
-        fprintf(f, "  --tcp HOST:PORT    connect to a TCP stream\n");
-    fprintf(f, "  --lcm URL          LCM provider (default %s)\n", RS_DEFAULT_LCM);
-    fprintf(f, "  --channel NAME     data channel (default %s); health goes on HEALTH\n", d->default_channel);
-    fprintf(f, "  --latency-us N     fixed device latency to take off every stamp, us (default 0)\n");
-    fprintf(f, "  --cpu-latency-us N hold a PM QoS request (/dev/cpu_dma_latency, root) keeping CPU wake-up\n"
-               "                     latency <= N us while running: sharper stamps, more power (default: none)\n");
-    for (const rs_option_t *o = d->options; o && o->name; o++) {
-        char left[64];
-        snprintf(left, sizeof(left), "--%s%s%s", o->name, o->arg ? " " : "", o->arg ? o->arg : "");
-        fprintf(f, "  %-18s %s\n", left, o->help);
-    }
-    fprintf(f, "  --help             this text\n  --version          print the version\n");
+    (void)now_ns;
+    (void)user;
+    rs_service_publish_health(svc);
 }
 
-static int parse_args(rs_service_t *svc, int argc, char **argv)
+static void on_watchdog_tick(rs_service_t *svc, int64_t now_ns, void *user)
 {
-    const rs_driver_t *d = svc->drv;
-    enum { O_PORT = 1000, O_BAUD, O_UDP, O_TCP, O_LCM, O_CHANNEL, O_LATENCY, O_CPU_LATENCY, O_HELP, O_VERSION, O_DRIVER };
-    struct option opts[64];
-    int n = 0;
-    opts[n++] = (struct option){"port", required_argument, NULL, O_PORT};
-    opts[n++] = (struct option){"baud", required_argument, NULL, O_BAUD};
-    opts[n++] = (struct option){"udp", required_argument, NULL, O_UDP};
-    opts[n++] = (struct option){"tcp", required_argument, NULL, O_TCP};
-    opts[n++] = (struct option){"lcm", required_argument, NULL, O_LCM};
-    opts[n++] = (struct option){"channel", required_argument, NULL, O_CHANNEL};
-    opts[n++] = (struct option){"latency-us", required_argument, NULL, O_LATENCY};
-    opts[n++] = (struct option){"cpu-latency-us", required_argument, NULL, O_CPU_LATENCY};
-    opts[n++] = (struct option){"help", no_argument, NULL, O_HELP};
-    opts[n++] = (struct option){"version", no_argument, NULL, O_VERSION};
-    int first_driver = n;
-    for (const rs_option_t *o = d->options; o && o->name && n < 62; o++) {
-        int k = n - first_driver;   /* not inside the n++ expression: that order is unspecified */
-        opts[n++] = (struct option){o->name, o->arg ? required_argument : no_argument, NULL, O_DRIVER + k};
-    }
-    opts[n] = (struct option){NULL, 0, NULL, 0};
-
-    int c, idx;
-    opterr = 0;
-    while ((c = getopt_long(argc, argv, "h", opts, &idx)) != -1) {
-        char *end = NULL;
-        switch (c) {
-        case O_PORT: svc->spec.kind = RS_INPUT_SERIAL; svc->spec.path = optarg; break;
-        case O_BAUD:
-            svc->spec.baud = (int)strtol(optarg, &end, 10);
-            if (!*optarg || *end || svc->spec.baud <= 0) {
-                fprintf(stderr, "rigsync-%s: --baud: '%s' is not a baud rate\n", d->name, optarg);
-                return 2;
-            }
-            break;
-        case O_UDP: svc->spec.kind = RS_INPUT_UDP; svc->spec.path = optarg; break;
-        case O_TCP: svc->spec.kind = RS_INPUT_TCP; svc->spec.path = optarg; break;
-        case O_LCM: svc->lcm_url = optarg; break;
-        case O_CHANNEL:
-            if (!*optarg) {
-                fprintf(stderr, "rigsync-%s: --channel: empty channel name\n", d->name);
-                return 2;
-            }
-            svc->channel = optarg;
-            break;
-        case O_LATENCY: {
-            double us = strtod(optarg, &end);
-            if (!*optarg || *end || us < 0 || us > 1e6) {
-                fprintf(stderr, "rigsync-%s: --latency-us: '%s' is not a latency in us (0..1e6)\n", d->name, optarg);
-                return 2;
-            }
-            svc->latency_ns = (int64_t)(us * 1000.0);
-            break;
-        }
-        case O_CPU_LATENCY: {
-            long us = strtol(optarg, &end, 10);
-            if (!*optarg || *end || us < 0 || us > 1000000) {
-                fprintf(stderr, "rigsync-%s: --cpu-latency-us: '%s' is not a latency in us (0..1000000)\n", d->name,
-                        optarg);
-                return 2;
-            }
-            svc->cpu_latency_us = (int32_t)us;
-            break;
-        }
-        case 'h':
-        case O_HELP: usage(d, stdout); return 1;
-        case O_VERSION: printf("rigsync-%s %s\n", d->name, RIGSYNC_VERSION); return 1;
-        case '?':
-        case ':':
-            fprintf(stderr, "rigsync-%s: unknown or incomplete option '%s' (see --help)\n", d->name, argv[optind - 1]);
-            return 2;
-        default:
-            if (c >= O_DRIVER && d->option) {
-                const rs_option_t *o = &d->options[c - O_DRIVER];
-                if (d->option(svc, svc->state, o->name, o->arg ? optarg : NULL) != 0)
-                    return 2;
-            }
-            break;
-        }
-    }
-    if (optind < argc) {
-        fprintf(stderr, "rigsync-%s: unexpected argument '%s' (see --help)\n", d->name, argv[optind]);
-        return 2;
-    }
-    if (!svc->spec.path) {
-        fprintf(stderr, "rigsync-%s: no input given: use --port PATH%s (see --help)\n", d->name,
-                (d->inputs & RS_INPUT_UDP) ? ", --udp or --tcp" : "");
-        return 2;
-    }
-    if (!(d->inputs & svc->spec.kind)) {
-        fprintf(stderr, "rigsync-%s: this service does not take that input kind\n", d->name);
-        return 2;
-    }
-    return 0;
+    (void)svc;
+    (void)now_ns;
+    (void)user;
+    rs_app_notify("WATCHDOG=1");
 }
 
-static int try_open(rs_service_t *svc, int quiet)
+/* ---- reopening with back-off: the core's input and the driver's own device alike ---- */
+
+static void reopen_failed(rs_reopen_t *r, const char *err)
+{
+    if (!r->warned)
+        rs_log_warn("%s; retrying with back-off (up to %.0f s)", err, RS_RETRY_MAX_NS / 1e9);
+    r->warned = 1;
+    r->retry_ns = rs_time_monotonic_ns() + r->backoff_ns;
+    r->backoff_ns = r->backoff_ns * 2 > RS_RETRY_MAX_NS ? RS_RETRY_MAX_NS : r->backoff_ns * 2;
+}
+
+static void reopen_ok(rs_service_t *svc, rs_reopen_t *r, const char *what)
+{
+    if (r->ever_opened) {
+        svc->counters.reconnects++;
+        rs_log_info("%s is back (reconnect %lld)", what, (long long)svc->counters.reconnects);
+    }
+    r->open = 1;
+    r->ever_opened = 1;
+    r->warned = 0;
+    r->backoff_ns = RS_RETRY_FIRST_NS;
+}
+
+static void input_try_open(rs_service_t *svc)
 {
     char err[512] = "";
     svc->input = rs_input_open(&svc->spec, err, sizeof(err));
     if (!svc->input) {
-        if (!quiet)
-            rs_log_warn("%s; retrying every 0.5 s", err);
-        return 0;
+        reopen_failed(&svc->in, err);
+        return;
     }
-    if (svc->ever_opened) {
-        svc->counters.reconnects++;
-        rs_log_info("%s is back (reconnect %lld)", rs_input_describe(&svc->spec), (long long)svc->counters.reconnects);
-        if (svc->drv->reopened)
-            svc->drv->reopened(svc, svc->state);
-    } else {
+    int again = svc->in.ever_opened;
+    reopen_ok(svc, &svc->in, rs_input_describe(&svc->spec));
+    if (again && svc->drv->reopened)
+        svc->drv->reopened(svc, svc->state);
+    if (!again)
         rs_log_info("reading %s", rs_input_describe(&svc->spec));
+}
+
+static const char *device_name(const rs_service_t *svc)
+{
+    return svc->device[0] ? svc->device : svc->drv->name;
+}
+
+/* returns the driver's open result; RS_OPEN_FATAL only counts at start-up */
+static int device_try_open(rs_service_t *svc, int at_start)
+{
+    char err[512] = "";
+    int r = svc->drv->open(svc, svc->state, err, sizeof(err));
+    if (r != RS_OPEN_OK) {
+        if (svc->drv->close)
+            svc->drv->close(svc, svc->state);
+        if (r == RS_OPEN_FATAL && at_start) {
+            rs_log_error("%s", err[0] ? err : "cannot open the device");
+            return r;
+        }
+        reopen_failed(&svc->dev, err[0] ? err : "cannot open the device");
+        return r;
     }
-    svc->ever_opened = 1;
-    return 1;
+    reopen_ok(svc, &svc->dev, device_name(svc));
+    return r;
+}
+
+void rs_service_device_lost(rs_service_t *svc, const char *why)
+{
+    if (svc->dev_lost || !svc->dev.open)
+        return;
+    svc->dev_lost = 1;
+    snprintf(svc->dev_lost_why, sizeof(svc->dev_lost_why), "%s", why && *why ? why : "device lost");
+}
+
+/* after the loop round in which the driver said so: close now, reopen later */
+static void device_close_lost(rs_service_t *svc)
+{
+    rs_log_warn("%s; waiting for it to come back", svc->dev_lost_why);
+    if (svc->drv->close)
+        svc->drv->close(svc, svc->state);
+    svc->dev.open = 0;
+    svc->dev_lost = 0;
+    svc->dev.warned = 1;   /* the loss was the warning; quiet retries */
+    svc->dev.backoff_ns = RS_RETRY_FIRST_NS;
+    svc->dev.retry_ns = rs_time_monotonic_ns() + RS_RETRY_FIRST_NS;
+}
+
+static void teardown(rs_service_t *svc, const sigset_t *old_mask)
+{
+    if (svc->input)
+        rs_input_close(svc->input);
+    if (svc->lcm)
+        lcm_destroy(svc->lcm);
+    rs_clock_free(svc->clock);
+    rs_timebase_free(svc->timebase);
+    free(svc->state);
+    rs_app_cpu_latency_release();
+    sigprocmask(SIG_SETMASK, old_mask, NULL);
 }
 
 int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
@@ -307,6 +213,8 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
     rs_service_t svc_storage;
     rs_service_t *svc = &svc_storage;
     memset(svc, 0, sizeof(*svc));
+    for (int i = 0; i < RS_MAX_FDS; i++)
+        svc->fds[i].fd = -1;
     svc->drv = driver;
     snprintf(svc->name, sizeof(svc->name), "rigsync-%s", driver->name);
     rs_log_set_name(svc->name);
@@ -315,11 +223,24 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
     svc->spec.baud = driver->default_baud;
     svc->state = driver->state_size ? calloc(1, driver->state_size) : NULL;
     svc->cpu_latency_us = -1;
+    svc->last_sync = RS_SYNC_FREE;
+    svc->in.backoff_ns = svc->dev.backoff_ns = RS_RETRY_FIRST_NS;
 
-    int rc = parse_args(svc, argc, argv);
-    if (rc)
+    /* the stop signals stay blocked except inside the loop's wait (threads started from here on inherit it) */
+    sigset_t stop_set, old_mask, wait_mask;
+    rs_app_stop_signals(&stop_set);
+    sigprocmask(SIG_BLOCK, &stop_set, &old_mask);
+    wait_mask = old_mask;
+    sigdelset(&wait_mask, SIGINT);
+    sigdelset(&wait_mask, SIGTERM);
+    sigdelset(&wait_mask, SIGHUP);
+    rs_app_handle_signals();
+
+    int rc = rs_service_parse_args(svc, argc, argv);
+    if (rc) {
+        teardown(svc, &old_mask);
         return rc == 1 ? 0 : 2;
-
+    }
     if (svc->cpu_latency_us >= 0) {
         char qerr[256];
         if (rs_app_cpu_latency(NULL, svc->cpu_latency_us, qerr, sizeof(qerr)) == 0)
@@ -336,71 +257,63 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
     svc->lcm = lcm_create(svc->lcm_url);
     if (!svc->lcm) {
         rs_log_error("cannot start LCM on '%s' (is multicast routed? see systemd/README.md)", svc->lcm_url);
+        teardown(svc, &old_mask);
         return 1;
     }
-    rigsync_pps_t_subscribe(svc->lcm, "PPS", on_pps, svc);
+    if (!driver->timebase_source)
+        rigsync_pps_t_subscribe(svc->lcm, "PPS", on_pps, svc);
+    rs_service_add_fd(svc, lcm_get_fileno(svc->lcm), on_lcm, NULL);
 
-    if (driver->init && driver->init(svc, svc->state) != 0) {
-        rs_log_error("driver start-up failed");
-        lcm_destroy(svc->lcm);
+    if (driver->init) {
+        int irc = driver->init(svc, svc->state);
+        if (irc != 0) {
+            if (irc != 2)
+                rs_log_error("driver start-up failed");
+            teardown(svc, &old_mask);
+            return irc == 2 ? 2 : 1;
+        }
+    }
+    /* a device that can never work (a bad spec, the wrong kernel) is an error at start-up */
+    if (driver->open && device_try_open(svc, 1) == RS_OPEN_FATAL) {
+        if (driver->fini)
+            driver->fini(svc, svc->state);
+        teardown(svc, &old_mask);
         return 1;
     }
+    if (driver->inputs)
+        input_try_open(svc);
 
-    rs_app_handle_signals();
-
-    try_open(svc, 0);
+    rs_service_add_timer(svc, 1000000000LL, on_health_tick, NULL);
+    int64_t watchdog_ns = rs_app_watchdog_ns();
+    if (watchdog_ns > 0)
+        rs_service_add_timer(svc, watchdog_ns / 2, on_watchdog_tick, NULL);
     rs_app_notify("READY=1");
 
-    int64_t next_health = rs_time_monotonic_ns() + 1000000000LL;
-    int64_t next_retry = rs_time_monotonic_ns() + 500000000LL;
-    int lcm_fd = lcm_get_fileno(svc->lcm);
-    uint8_t buf[65536];
     while (!rs_app_stopping()) {
-        struct pollfd pfd[2];
-        int nfd = 0;
-        pfd[nfd++] = (struct pollfd){.fd = lcm_fd, .events = POLLIN};
-        if (svc->input)
-            pfd[nfd++] = (struct pollfd){.fd = rs_input_fd(svc->input), .events = POLLIN};
-        int pr = poll(pfd, nfd, 100);
-        if (pr < 0 && errno != EINTR) {
-            rs_log_error("poll: %s", strerror(errno));
+        int64_t deadline = INT64_MAX;
+        if (driver->inputs && !svc->input && svc->in.retry_ns < deadline)
+            deadline = svc->in.retry_ns;
+        if (driver->open && !svc->dev.open && svc->dev.retry_ns < deadline)
+            deadline = svc->dev.retry_ns;
+        if (rs_service_loop_once(svc, deadline, &wait_mask) < 0)
             break;
-        }
-        if (pr > 0 && (pfd[0].revents & POLLIN))
-            lcm_handle_timeout(svc->lcm, 0);
-        if (pr > 0 && svc->input && nfd > 1 && (pfd[1].revents & (POLLIN | POLLHUP | POLLERR))) {
-            int64_t t_host_ns;
-            ssize_t n = rs_input_read(svc->input, buf, sizeof(buf), &t_host_ns);
-            if (n > 0) {
-                svc->counters.bytes += n;
-                driver->input(svc, svc->state, buf, (size_t)n, t_host_ns);
-            } else if (n < 0) {
-                rs_log_warn("%s vanished; waiting for it to come back", rs_input_describe(&svc->spec));
-                rs_input_close(svc->input);
-                svc->input = NULL;
-                next_retry = rs_time_monotonic_ns() + 200000000LL;
-            }
-        }
+        if (svc->dev_lost)
+            device_close_lost(svc);
         int64_t now = rs_time_monotonic_ns();
-        if (!svc->input && now >= next_retry) {
-            try_open(svc, 1);
-            next_retry = now + 500000000LL;
-        }
-        if (rs_app_health_due(&next_health, now))
-            publish_health(svc);
+        if (driver->open && !svc->dev.open && now >= svc->dev.retry_ns)
+            device_try_open(svc, 0);
+        if (driver->inputs && !svc->input && now >= svc->in.retry_ns)
+            input_try_open(svc);
     }
     rs_app_notify("STOPPING=1");
     rs_log_info("stopping: %lld samples, %lld checksum errors, %lld dropped, %lld reconnects",
                 (long long)svc->counters.samples, (long long)svc->counters.checksum_errors,
                 (long long)svc->counters.dropped, (long long)svc->counters.reconnects);
-    publish_health(svc);
+    rs_service_publish_health(svc);
+    if (driver->open && svc->dev.open && driver->close)
+        driver->close(svc, svc->state);
     if (driver->fini)
         driver->fini(svc, svc->state);
-    if (svc->input)
-        rs_input_close(svc->input);
-    lcm_destroy(svc->lcm);
-    rs_clock_free(svc->clock);
-    rs_timebase_free(svc->timebase);
-    free(svc->state);
+    teardown(svc, &old_mask);
     return 0;
 }

@@ -1,4 +1,4 @@
-/* rs_service: the shared core every sensor service runs: CLI, input, time model, LCM, health, shutdown. */
+/* rs_service: the shared core every sensor service runs: CLI, loop, input, reconnects, time model, LCM, health, shutdown. */
 #ifndef RS_SERVICE_H
 #define RS_SERVICE_H
 
@@ -15,7 +15,20 @@
 extern "C" {
 #endif
 
+/*
+ * A service is one driver table run by rs_service_main, which owns everything
+ * that is not the sensor: the command line (common options + the driver's
+ * table, --help, --version), the one poll loop, the byte input (--port/--udp/
+ * --tcp) or the driver's own device (open/close), reconnects with back-off,
+ * stamping, LCM, HEALTH at 1 Hz, sd_notify READY/WATCHDOG/STOPPING, signals
+ * and teardown. SIGINT, SIGTERM and SIGHUP all stop the service cleanly: the
+ * loop ends, a final HEALTH goes out, close and fini run, the exit code is 0.
+ * logger/README.md has the whole contract and a checklist for a new sensor.
+ */
 typedef struct rs_service rs_service_t;
+
+/* the LCM URL every rigsync service uses unless --lcm says otherwise: multicast that never leaves the box */
+#define RS_DEFAULT_LCM "udpm://239.255.76.67:7667?ttl=0"
 
 /* a driver-specific command-line option (long form only) */
 typedef struct rs_option {
@@ -27,19 +40,24 @@ typedef struct rs_option {
 /* health counters the core publishes on HEALTH at 1 Hz; drivers add to them */
 typedef struct rs_counters {
     int64_t samples;          /* published */
-    int64_t bytes;            /* read from the device */
+    int64_t bytes;            /* read from the device (the core counts its own input's) */
     int64_t checksum_errors;
     int64_t resyncs;
     int64_t dropped;          /* device counter gaps */
-    int64_t reconnects;
+    int64_t reconnects;       /* the core counts them */
     int64_t errors;           /* other rejected input */
     int64_t skipped;
 } rs_counters_t;
 
+/* what open returns */
+enum { RS_OPEN_OK = 0, RS_OPEN_RETRY = -1, RS_OPEN_FATAL = -2 };
+
 /*
- * A sensor driver: turns bytes into samples. The core does the rest. Every
- * callback but input may be NULL. Adding a sensor is one driver file, one
- * main() calling rs_service_main, one CMake line.
+ * A sensor driver: turns bytes (or its own device's events) into samples.
+ * Every callback may be NULL. A driver reads bytes from the core's input
+ * (inputs != 0: input gets them), or has a device of its own (open/close:
+ * a GPIO line, a camera), or both (rigsync-pps: NMEA bytes in, PPS edges
+ * from its own device).
  */
 typedef struct rs_driver {
     const char *name;             /* the service is rigsync-<name> */
@@ -48,29 +66,76 @@ typedef struct rs_driver {
     int         default_baud;     /* serial baud when --baud is not given */
     int64_t     tick_ns;          /* nominal device clock tick for the passive sync, ns */
     int         counter_bits;     /* width of the device counter the core unwraps (0: 64-bit already) */
-    int         inputs;           /* RS_INPUT_* bits the driver accepts */
+    int         inputs;           /* RS_INPUT_* bits the driver accepts; 0: no byte input */
+    const char *port_option;      /* name of the serial-port option (NULL: "port"); "nmea" gives --nmea, --nmea-baud */
+    int         timebase_source;  /* 1: the driver feeds the time base (rigsync-pps): the core does not subscribe to
+                                     PPS, and HEALTH's clock fields are the time base's rate error and residual */
     const rs_option_t *options;   /* extra options, NULL-terminated, or NULL */
     size_t      state_size;       /* bytes of driver state the core allocates (zeroed) */
-    int  (*option)(rs_service_t *svc, void *state, const char *name, const char *value); /* 0 ok, else error printed */
-    int  (*init)(rs_service_t *svc, void *state);     /* 0 ok */
-    void (*fini)(rs_service_t *svc, void *state);
+
+    /* each driver option as it is parsed (value NULL for a flag); 0 ok, else the driver printed the error */
+    int  (*option)(rs_service_t *svc, void *state, const char *name, const char *value);
+    /* once, after the options, before any device is opened; 0 ok, else the service exits 1 */
+    int  (*init)(rs_service_t *svc, void *state);
+    /* opens the driver's own device and registers its fds and timers. RS_OPEN_RETRY (err says why): the
+       core calls open again with back-off; RS_OPEN_FATAL at start-up: the service exits 1 (a later one is
+       retried like RS_OPEN_RETRY) */
+    int  (*open)(rs_service_t *svc, void *state, char *err, size_t errlen);
+    /* closes it and removes its fds and timers: after rs_service_device_lost, a failed open, and at teardown */
+    void (*close)(rs_service_t *svc, void *state);
+    /* bytes from the core's input, t_host_ns = CLOCK_MONOTONIC right after the read */
     void (*input)(rs_service_t *svc, void *state, const uint8_t *buf, size_t len, int64_t t_host_ns);
-    void (*reopened)(rs_service_t *svc, void *state); /* device came back: drop partial frames */
-    void (*health)(rs_service_t *svc, void *state, char *status, size_t len); /* add a status text */
+    /* the core's input came back after a loss: drop partial frames */
+    void (*reopened)(rs_service_t *svc, void *state);
+    /* before every HEALTH: write a status line (optional) and add extras with rs_service_health_extra */
+    void (*health)(rs_service_t *svc, void *state, char *status, size_t len);
+    /* once, at teardown, after the final HEALTH and close */
+    void (*fini)(rs_service_t *svc, void *state);
 } rs_driver_t;
 
 enum { RS_INPUT_SERIAL = 1, RS_INPUT_UDP = 2, RS_INPUT_TCP = 4 };
 
-/* runs the service until SIGINT/SIGTERM; returns the process exit code */
+/* runs the service until SIGINT, SIGTERM or SIGHUP; returns the process exit code (0, 1 start-up, 2 usage) */
 int rs_service_main(const rs_driver_t *driver, int argc, char **argv);
+
+/* ---- the loop: fds and timers (callbacks run in the core's one thread, never re-entered) ---- */
+
+/* revents: POLLIN, POLLHUP, POLLERR as poll() gave them */
+typedef void (*rs_fd_cb)(rs_service_t *svc, int fd, short revents, void *user);
+/* now_ns: CLOCK_MONOTONIC when the timer ran */
+typedef void (*rs_timer_cb)(rs_service_t *svc, int64_t now_ns, void *user);
+
+/* calls cb whenever fd is readable (or hung up); fds added by the driver are served before the core's input.
+   0, or -1 when fd < 0, already added, or the table (16) is full */
+int  rs_service_add_fd(rs_service_t *svc, int fd, rs_fd_cb cb, void *user);
+void rs_service_remove_fd(rs_service_t *svc, int fd);   /* safe inside any callback, also for its own fd */
+
+/* calls cb every period_ns (first call one period from now; a late loop skips, never bursts).
+   A timer id >= 0, or -1 when period_ns <= 0 or the table (16) is full */
+int  rs_service_add_timer(rs_service_t *svc, int64_t period_ns, rs_timer_cb cb, void *user);
+void rs_service_remove_timer(rs_service_t *svc, int id); /* safe inside any callback: a one-shot removes itself */
+
+/* ---- devices, health ---- */
+
+/* the driver's own device went away (from an fd callback, say): the core logs why, calls close, and open
+   again with back-off; a successful reopen counts as a reconnect */
+void rs_service_device_lost(rs_service_t *svc, const char *why);
+/* what HEALTH's device field says for the driver's own device (e.g. "fifo:/run/pps", a camera id); copied */
+void rs_service_set_device(rs_service_t *svc, const char *device);
+/* 1 while the core's byte input is open (0 also when the driver has none) */
+int  rs_service_input_connected(const rs_service_t *svc);
+
+/* adds one named counter to the next HEALTH (call it from the health callback; the name is copied, at most 63
+   characters; the same name twice keeps the last value; up to 96 a message) */
+void rs_service_health_extra(rs_service_t *svc, const char *name, int64_t value);
 
 lcm_t         *rs_service_lcm(rs_service_t *svc);
 const char    *rs_service_channel(const rs_service_t *svc);
 int            rs_service_baud(const rs_service_t *svc);
-int            rs_service_input_kind(const rs_service_t *svc); /* RS_INPUT_* of the input in use */
+int            rs_service_input_kind(const rs_service_t *svc); /* RS_INPUT_* of the input in use, 0: none */
 rs_counters_t *rs_service_counters(rs_service_t *svc);
 rs_clock_t    *rs_service_clock(rs_service_t *svc);
-const rs_timebase_t *rs_service_timebase(const rs_service_t *svc);
+rs_timebase_t *rs_service_timebase(rs_service_t *svc);   /* a timebase_source driver adds its edges to it */
 
 /*
  * Stamps one sample. raw_counter is the device counter as sent (the core
