@@ -2,6 +2,7 @@
 #include "camera_frames.h"
 
 #include <stddef.h>
+#include <stdlib.h>
 #include <string.h>
 #include <strings.h>
 
@@ -151,4 +152,291 @@ int camera_ptp_frame_in_slave_run(int slave_now, int64_t slave_since_ns, int64_t
     if (!slave_now || slave_since_ns <= 0)
         return 0;
     return t_arrival_host_ns - exposure_ns - guard_ns >= slave_since_ns;
+}
+
+/* ---- matching by sequence (see camera_frames.h) ---- */
+
+void camera_matcher_init(camera_matcher_t *m, int64_t tolerance_ns)
+{
+    memset(m, 0, sizeof(*m));
+    m->tolerance_ns = tolerance_ns;
+    m->seq_floor = -1;
+    m->last_claimed_seq = -1;
+}
+
+void camera_matcher_unlock(camera_matcher_t *m)
+{
+    m->locked = 0;
+    m->misses = 0;
+    m->have_prev = 0;
+    m->n_resid = 0;
+    m->have_frame = 0;   /* the block ids may have started over too */
+    m->clock_stepped = 0;
+}
+
+void camera_matcher_clock_stepped(camera_matcher_t *m)
+{
+    m->clock_stepped = 1;
+    m->have_prev = 0;   /* an unmatched frame's camera time is on the old clock too */
+    m->n_resid = 0;
+}
+
+void camera_matcher_add_trigger(camera_matcher_t *m, const camera_trigger_t *trig)
+{
+    camera_triggers_add(&m->triggers, trig);
+}
+
+static int64_t kept_triggers(const camera_triggers_t *t)
+{
+    return t->n < CAMERA_TRIGGERS_KEPT ? t->n : CAMERA_TRIGGERS_KEPT;
+}
+
+static const camera_trigger_t *trigger_by_seq(const camera_triggers_t *t, int64_t seq)
+{
+    int64_t kept = kept_triggers(t);
+    for (int64_t k = t->n - 1; k >= t->n - kept; k--) {
+        const camera_trigger_t *c = &t->ring[k % CAMERA_TRIGGERS_KEPT];
+        if (c->trigger_seq == seq)
+            return c;
+    }
+    return NULL;
+}
+
+static const camera_trigger_t *trigger_newest(const camera_triggers_t *t)
+{
+    int64_t kept = kept_triggers(t);
+    const camera_trigger_t *best = NULL;
+    for (int64_t k = t->n - kept; k < t->n; k++) {
+        const camera_trigger_t *c = &t->ring[k % CAMERA_TRIGGERS_KEPT];
+        if (!best || c->trigger_seq > best->trigger_seq)
+            best = c;
+    }
+    return best;
+}
+
+static int cmp_i64(const void *a, const void *b)
+{
+    int64_t x = *(const int64_t *)a, y = *(const int64_t *)b;
+    return (x > y) - (x < y);
+}
+
+static int cmp_seq(const void *a, const void *b)
+{
+    int64_t x = ((const camera_trigger_t *)a)->trigger_seq, y = ((const camera_trigger_t *)b)->trigger_seq;
+    return (x > y) - (x < y);
+}
+
+/* the median interval between kept reports of consecutive seqs (in whatever order they came), 0 without a pair */
+static int64_t triggers_median_spacing_ns(const camera_triggers_t *t)
+{
+    camera_trigger_t by_seq[CAMERA_TRIGGERS_KEPT];
+    int64_t d[CAMERA_TRIGGERS_KEPT];
+    size_t nk = 0, nd = 0;
+    int64_t kept = kept_triggers(t);
+    for (int64_t k = t->n - kept; k < t->n; k++)
+        by_seq[nk++] = t->ring[k % CAMERA_TRIGGERS_KEPT];
+    qsort(by_seq, nk, sizeof(by_seq[0]), cmp_seq);
+    for (size_t i = 1; i < nk; i++)
+        if (by_seq[i].trigger_seq == by_seq[i - 1].trigger_seq + 1 && by_seq[i].t_ns > by_seq[i - 1].t_ns)
+            d[nd++] = by_seq[i].t_ns - by_seq[i - 1].t_ns;
+    if (nd == 0)
+        return 0;
+    qsort(d, nd, sizeof(d[0]), cmp_i64);
+    return d[nd / 2];
+}
+
+/* camera clock vs board clock over an interval: 100 us of latency jitter + 200 ppm of both crystals */
+static int64_t interval_tolerance_ns(int64_t dt_ns)
+{
+    if (dt_ns < 0)
+        dt_ns = -dt_ns;
+    return 100000 + dt_ns / 5000;
+}
+
+#define MATCH_MAX_INTERVAL_NS 10000000000LL   /* beyond this the camera clock is not trusted to tell seqs apart */
+
+/*
+ * The trigger of a frame (camera time dev, frame count n) from a known frame (known_dev, known_n) and its
+ * trigger: the seq the frame counts give, if the camera clock's interval agrees with the board's (or the camera
+ * clock cannot tell), else the trigger on the same side whose interval fits best. NULL when none fits.
+ */
+static const camera_trigger_t *trigger_tie(const camera_triggers_t *t, const camera_trigger_t *known, int64_t known_dev,
+                                           int64_t known_n, int64_t dev, int64_t n)
+{
+    int64_t ddev = dev - known_dev, dn = n - known_n;
+    int clock_ok = ddev != 0 && (ddev > 0) == (dn > 0) && llabs(ddev) < MATCH_MAX_INTERVAL_NS;
+    const camera_trigger_t *by_count = trigger_by_seq(t, known->trigger_seq + dn);
+    if (!clock_ok)
+        return by_count;
+    int64_t tol = interval_tolerance_ns(ddev);
+    if (by_count && llabs((by_count->t_ns - known->t_ns) - ddev) <= tol)
+        return by_count;
+    const camera_trigger_t *best = NULL;
+    int64_t best_err = 0;
+    int64_t kept = kept_triggers(t);
+    for (int64_t k = t->n - kept; k < t->n; k++) {
+        const camera_trigger_t *c = &t->ring[k % CAMERA_TRIGGERS_KEPT];
+        if ((dn > 0 && c->trigger_seq <= known->trigger_seq) || (dn < 0 && c->trigger_seq >= known->trigger_seq))
+            continue;
+        int64_t err = llabs((c->t_ns - known->t_ns) - ddev);
+        if (err <= tol && (!best || err < best_err)) {
+            best = c;
+            best_err = err;
+        }
+    }
+    return best;
+}
+
+/* the frame count of f after the last frame (16-bit GigE Vision ids step modulo 65535, 64-bit ids as they are) */
+static int64_t matcher_frame_n(const camera_matcher_t *m, uint64_t id)
+{
+    if (!m->have_frame)
+        return m->frame_n + 1;
+    uint64_t last = m->last_frame_id;
+    int64_t step;
+    if (last >= 1 && last <= 65535 && id >= 1 && id <= 65535)
+        step = ((int64_t)id - (int64_t)last + 65535) % 65535;
+    else
+        step = id > last ? (int64_t)(id - last) : 0;
+    if (step <= 0 || step > 32767)
+        step = 1;   /* a duplicate or a restart: the camera clock decides */
+    return m->frame_n + step;
+}
+
+static void matcher_commit_frame(camera_matcher_t *m, const camera_match_frame_t *f, int64_t n)
+{
+    m->have_frame = 1;
+    m->last_frame_id = f->frame_id;
+    m->frame_n = n;
+}
+
+static void matcher_anchor(camera_matcher_t *m, const camera_match_frame_t *f, int64_t n, const camera_trigger_t *tr)
+{
+    m->a_n = n;
+    m->a_t_dev_ns = f->t_dev_ns;
+    m->a_seq = tr->trigger_seq;
+    m->a_t_ns = tr->t_ns;
+    m->unmatched_since_anchor = 0;
+    m->seq_floor = tr->trigger_seq;
+    m->last_claimed_seq = tr->trigger_seq;
+    m->misses = 0;
+    m->have_prev = 0;
+    m->clock_stepped = 0;
+    matcher_commit_frame(m, f, n);
+}
+
+static void matcher_push_residual(camera_matcher_t *m, int64_t r_ns)
+{
+    if (m->n_resid == CAMERA_MATCH_RESIDUALS) {
+        memmove(m->resid_ns, m->resid_ns + 1, sizeof(m->resid_ns[0]) * (CAMERA_MATCH_RESIDUALS - 1));
+        m->n_resid--;
+    }
+    m->resid_ns[m->n_resid++] = r_ns;
+}
+
+static int matcher_acquire(camera_matcher_t *m, const camera_match_frame_t *f, int64_t n, int final,
+                           camera_trigger_t *out)
+{
+    const camera_triggers_t *t = &m->triggers;
+    int64_t tol = m->tolerance_ns;
+    int64_t spacing = triggers_median_spacing_ns(t);
+    const camera_trigger_t *newest = trigger_newest(t);
+    if (newest && spacing > 0 && m->have_prev) {
+        const camera_trigger_t *best = NULL;
+        int64_t kept = kept_triggers(t);
+        for (int64_t k = t->n - kept; k < t->n; k++) {
+            const camera_trigger_t *c = &t->ring[k % CAMERA_TRIGGERS_KEPT];
+            int64_t r_f = f->t_est_ns - c->t_ns;
+            if (c->trigger_seq <= m->seq_floor || r_f < -tol || (best && c->trigger_seq <= best->trigger_seq))
+                continue;
+            const camera_trigger_t *p = trigger_tie(t, c, f->t_dev_ns, n, m->prev.t_dev_ns, m->prev_n);
+            if (!p || p->trigger_seq <= m->seq_floor || p->trigger_seq >= c->trigger_seq)
+                continue;
+            int64_t r_p = m->prev.t_est_ns - p->t_ns;
+            int64_t r_min = r_p < r_f ? r_p : r_f;
+            if (r_p < -tol || (double)r_min >= 0.9 * (double)spacing)
+                continue;
+            best = c;
+        }
+        if (best) {
+            *out = *best;
+            m->locked = 1;
+            m->n_resid = 0;
+            matcher_push_residual(m, f->t_est_ns - best->t_ns);
+            matcher_anchor(m, f, n, best);
+            m->matched_by_time++;
+            return CAMERA_MATCH_TIME;
+        }
+    }
+    /* the frame's own report may be on its way: no spacing known yet, or the newest is more than 0.9 spacing
+     * before its estimate */
+    if (!final && newest && m->have_prev &&
+        (spacing <= 0 || (double)(f->t_est_ns - newest->t_ns) >= 0.9 * (double)spacing))
+        return CAMERA_MATCH_WAIT;
+    m->prev = *f;
+    m->prev_n = n;
+    m->have_prev = 1;
+    matcher_commit_frame(m, f, n);
+    return CAMERA_MATCH_NONE;
+}
+
+int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int final, camera_trigger_t *out)
+{
+    int64_t n = matcher_frame_n(m, f->frame_id);
+    if (!m->locked || m->triggers.n == 0)
+        return matcher_acquire(m, f, n, final, out);
+    const camera_triggers_t *t = &m->triggers;
+    camera_trigger_t anchor = {.trigger_seq = m->a_seq, .t_ns = m->a_t_ns};
+    /* after a step of the camera clock the count alone ties the frame (an anchor time equal to the frame's: none) */
+    const camera_trigger_t *tr = trigger_tie(t, &anchor, m->clock_stepped ? f->t_dev_ns : m->a_t_dev_ns, m->a_n,
+                                             f->t_dev_ns, n);
+    if (tr && tr->trigger_seq <= m->a_seq)
+        tr = NULL;
+    if (!tr) {
+        /* the fitting report may be on its way: the newest is older than where this frame's trigger should be */
+        const camera_trigger_t *newest = trigger_newest(t);
+        int64_t ddev = m->clock_stepped ? 0 : f->t_dev_ns - m->a_t_dev_ns;
+        int64_t due_ns = ddev > 0 ? m->a_t_ns + ddev - interval_tolerance_ns(ddev) : m->a_t_ns;
+        int64_t due_seq = m->a_seq + (n - m->a_n);
+        if (!final && newest && (newest->t_ns < due_ns || !trigger_by_seq(t, due_seq)))
+            return CAMERA_MATCH_WAIT;
+        m->frames_without_trigger++;
+        m->unmatched_since_anchor++;
+        matcher_commit_frame(m, f, n);
+        if (++m->misses >= 3) {
+            m->locked = 0;
+            m->relocks++;
+            m->have_prev = 0;
+        }
+        return CAMERA_MATCH_NONE;
+    }
+    int64_t r = f->t_est_ns - tr->t_ns;
+    int late = r < -m->tolerance_ns;
+    int early = 0;
+    if (!late && m->n_resid == CAMERA_MATCH_RESIDUALS - 1) {
+        /* this frame would make eight in a row all 0.9 spacing or more after their triggers */
+        int64_t spacing = triggers_median_spacing_ns(t), r_min = r;
+        for (int i = 0; i < m->n_resid; i++)
+            if (m->resid_ns[i] < r_min)
+                r_min = m->resid_ns[i];
+        early = spacing > 0 && (double)r_min >= 0.9 * (double)spacing;
+    }
+    if (late || early) {
+        /* the lock is a trigger off: acquire again by time (the seqs given since may have been too high) */
+        m->locked = 0;
+        m->relocks++;
+        m->have_prev = 0;
+        m->n_resid = 0;
+        if (late)
+            m->seq_floor = -1;
+        return matcher_acquire(m, f, n, final, out);
+    }
+    int64_t skipped = tr->trigger_seq - m->a_seq - 1 - m->unmatched_since_anchor;
+    if (skipped > 0)
+        m->triggers_without_frame += skipped;
+    *out = *tr;
+    matcher_push_residual(m, r);
+    matcher_anchor(m, f, n, tr);
+    m->matched_by_seq++;
+    return CAMERA_MATCH_SEQ;
 }

@@ -71,6 +71,72 @@ int  camera_triggers_match_tracked(const camera_triggers_t *t, camera_trigger_lo
 void camera_trigger_lock_miss(camera_trigger_lock_t *lk);
 
 /*
+ * Matching by sequence (the camera service's matcher). Time alone is fragile: a frame's estimated exposure start
+ * carries its transport and scheduling delay, which on a loaded box varies by more than the triggers' spacing, so
+ * the nearest report can be another trigger's. Sequence is not: once one frame is tied to its trigger, the next
+ * frame's trigger is the previous one's seq + the frames counted between them (GigE block ids, unwrapped), checked
+ * by the camera's own clock: the interval between the two frames' camera timestamps (t_dev) must equal the
+ * interval between the two triggers' board times within 100 us + 200 ppm (neither clock sees the host's load).
+ * If it does not, the trigger whose interval fits is taken (the camera missed a trigger, or a report was lost).
+ *
+ * Acquiring (and re-acquiring) is by time, on two frames: the newest frame and the one before it, tied to two
+ * triggers by that same interval check, must both have estimates at or after their triggers (- tolerance: a
+ * delay is never negative) and the quicker of the two less than 0.9 of the reports' median spacing after its
+ * trigger; of the candidates that pass, the latest trigger wins. Seqs only ever increase from frame to frame.
+ * While locked the lock checks itself: an estimate before its trigger by more than the tolerance means the lock
+ * is late (it re-acquires at once, that frame unmatched); eight matched frames all 0.9 spacing or more after
+ * their triggers mean it is early (re-acquires); three frames in a row without their trigger and it re-acquires.
+ *
+ * Flags: a frame that ends without a trigger while reports come (frames_without_trigger), and every trigger
+ * passed over between two matched frames (triggers_without_frame: the camera missed it or its frame was lost).
+ */
+enum { CAMERA_MATCH_NONE = 0, CAMERA_MATCH_SEQ = 1, CAMERA_MATCH_TIME = 2, CAMERA_MATCH_WAIT = 3 };
+
+#define CAMERA_MATCH_RESIDUALS 8
+
+typedef struct camera_match_frame {
+    uint64_t frame_id;     /* GVSP block id as sent (16-bit ids wrap 65535 -> 1) */
+    int64_t  t_dev_ns;     /* camera timestamp of the exposure start, ns of the camera clock */
+    int64_t  t_est_ns;     /* estimated exposure start on the rig time base (passive sync or PTP) */
+} camera_match_frame_t;
+
+typedef struct camera_matcher {
+    camera_triggers_t triggers;
+    int64_t tolerance_ns;
+    int     locked;
+    int     misses;                  /* frames in a row without their trigger while locked */
+    int     have_frame;              /* a frame has been seen: frame_n counts on from last_frame_id */
+    int     clock_stepped;           /* the anchor's camera time is on the camera clock before a step */
+    uint64_t last_frame_id;
+    int64_t frame_n;                 /* unwrapped frame count of the last frame */
+    int     have_prev;               /* acquisition: the last unmatched frame */
+    camera_match_frame_t prev;
+    int64_t prev_n;
+    int64_t a_n, a_t_dev_ns, a_seq, a_t_ns;   /* anchor: the last matched frame and its trigger */
+    int64_t unmatched_since_anchor;  /* frames that arrived unmatched after the anchor */
+    int64_t seq_floor;               /* a frame takes a seq above this (-1: any) */
+    int64_t last_claimed_seq;        /* for counting triggers without a frame (-1: none yet) */
+    int64_t resid_ns[CAMERA_MATCH_RESIDUALS]; /* estimate - trigger time of the last matched frames */
+    int     n_resid;
+    /* counters since start */
+    int64_t matched_by_seq, matched_by_time, frames_without_trigger, triggers_without_frame, relocks;
+} camera_matcher_t;
+
+void camera_matcher_init(camera_matcher_t *m, int64_t tolerance_ns);
+/* the camera's block ids (and clock) may have started over (a reconnect): acquire again by time */
+void camera_matcher_unlock(camera_matcher_t *m);
+/* the camera clock stepped but its block ids go on (PTP relock): the next frame is tied by its count alone */
+void camera_matcher_clock_stepped(camera_matcher_t *m);
+void camera_matcher_add_trigger(camera_matcher_t *m, const camera_trigger_t *trig);
+/*
+ * The trigger of frame f. Returns CAMERA_MATCH_SEQ or CAMERA_MATCH_TIME with *out filled, CAMERA_MATCH_WAIT when
+ * the frame's report may still come (call again, with the same frame, after more reports; nothing is committed),
+ * or CAMERA_MATCH_NONE. With final set, WAIT is never returned: the frame is decided (NONE counts it in
+ * frames_without_trigger when there are reports). Call it for every frame, in order.
+ */
+int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int final, camera_trigger_t *out);
+
+/*
  * PTP (IEEE 1588). A PTP slave camera stamps its frames on its master's
  * timescale. PTP's own timescale is TAI, counted from the PTP epoch
  * (1970-01-01 00:00:00 TAI), and GPS time runs 19 s behind TAI, counted from

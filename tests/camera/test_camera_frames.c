@@ -1,7 +1,8 @@
-/* test_camera_frames: frame-id gap counting (16-bit, skips 0, wraps), trigger matching, PTP time, Mono12Packed unpacking. */
+/* test_camera_frames: frame-id gap counting (16-bit, skips 0, wraps), trigger matching (by time and by sequence), PTP time, Mono12Packed unpacking. */
 #include "camera_frames.h"
 #include "rs_test.h"
 
+#include <stdlib.h>
 #include <string.h>
 
 static void frame_ids_count_no_gap_in_sequence(void)
@@ -167,8 +168,310 @@ static void ptp_frame_needs_the_whole_exposure_inside_the_slave_run(void)
     RS_CHECK(!camera_ptp_frame_in_slave_run(1, 0, since, exp, guard));                     /* never a slave */
 }
 
+/* ---- matching by sequence ---- */
+
+/*
+ * A loaded box, simulated: triggers at 5 Hz whose spacing wanders +-60 ms (the test board is a thread of a busy
+ * process), reports that come 2 ms after their trigger or, one time in five, up to 280 ms late; frames whose
+ * estimated exposure start lies 3-5 ms after their trigger or, one time in seven, 20-450 ms late (the first one
+ * 260 ms: the passive sync has only itself), each waiting up to 300 ms for its report; the camera clock 40 ppm
+ * fast. Frames are handled one after the other, as the service does.
+ */
+typedef struct load_sim {
+    int n;
+    int64_t T[400], rep_at[400], est[400], proc[400], dev[400];
+} load_sim_t;
+
+static void load_sim_make(load_sim_t *s, unsigned long long seed)
+{
+    rs_rng_seed(seed);
+    s->n = 400;
+    int64_t T = 7000000000LL;
+    for (int i = 0; i < s->n; i++) {
+        if (i > 0)
+            T += 200000000LL + (int64_t)(60e6 * (2.0 * rs_rng_uniform() - 1.0));
+        s->T[i] = T;
+        s->rep_at[i] = T + 2000000LL + (rs_rng_uniform() < 0.2 ? (int64_t)(280e6 * rs_rng_uniform()) : 0);
+        int64_t d = 3000000LL + (int64_t)(2e6 * rs_rng_uniform());
+        if (rs_rng_uniform() < 1.0 / 7)
+            d = 20000000LL + (int64_t)(430e6 * rs_rng_uniform());
+        if (i == 0)
+            d = 260000000LL;
+        s->est[i] = T + d;
+        s->proc[i] = T + 20000000LL + d;
+        s->dev[i] = 123456789LL + (int64_t)((double)(T - s->T[0]) * (1.0 + 40e-6));
+    }
+}
+
+typedef struct load_result {
+    int matched, wrong, repeated;
+} load_result_t;
+
+/* runs the simulation through the matcher (use_matcher) or through the time-only tracked match */
+static load_result_t load_sim_run(const load_sim_t *s, int use_matcher)
+{
+    static camera_matcher_t m;
+    static camera_triggers_t t;
+    camera_matcher_init(&m, 5000000LL);
+    memset(&t, 0, sizeof(t));
+    camera_trigger_lock_t lk;
+    camera_trigger_lock_reset(&lk);
+    load_result_t res = {0, 0, 0};
+    int next_rep = 0;
+    int64_t now = 0, last_seq = -1;
+    const int64_t wait_ns = 300000000LL;
+    /* reports in order of arrival */
+    int order[400];
+    for (int i = 0; i < s->n; i++)
+        order[i] = i;
+    for (int i = 1; i < s->n; i++)
+        for (int j = i; j > 0 && s->rep_at[order[j]] < s->rep_at[order[j - 1]]; j--) {
+            int x = order[j];
+            order[j] = order[j - 1];
+            order[j - 1] = x;
+        }
+#define DELIVER_UNTIL(tt)                                                                                   \
+    while (next_rep < s->n && s->rep_at[order[next_rep]] <= (tt)) {                                         \
+        int k_ = order[next_rep++];                                                                         \
+        camera_trigger_t tr_ = {.trigger_seq = 1000 + k_, .t_ns = s->T[k_], .sync = 1};                     \
+        if (use_matcher)                                                                                    \
+            camera_matcher_add_trigger(&m, &tr_);                                                           \
+        else                                                                                                \
+            camera_triggers_add(&t, &tr_);                                                                  \
+    }
+    for (int i = 0; i < s->n; i++) {
+        now = now > s->proc[i] ? now : s->proc[i];
+        int64_t deadline = now + wait_ns;
+        DELIVER_UNTIL(now);
+        camera_trigger_t out;
+        int ok;
+        if (use_matcher) {
+            camera_match_frame_t f = {.frame_id = (uint64_t)(i % 65535) + 1, .t_dev_ns = s->dev[i], .t_est_ns = s->est[i]};
+            int r = camera_matcher_frame(&m, &f, 0, &out);
+            while (r == CAMERA_MATCH_WAIT) {
+                int64_t nxt = next_rep < s->n ? s->rep_at[order[next_rep]] : deadline + 1;
+                if (nxt > deadline) {
+                    now = deadline;
+                    r = camera_matcher_frame(&m, &f, 1, &out);
+                } else {
+                    now = nxt;
+                    DELIVER_UNTIL(now);
+                    r = camera_matcher_frame(&m, &f, 0, &out);
+                }
+            }
+            ok = r == CAMERA_MATCH_SEQ || r == CAMERA_MATCH_TIME;
+        } else {
+            ok = t.n > 0 && camera_triggers_match_tracked(&t, &lk, s->est[i], 5000000LL, &out);
+            while (!ok && t.n > 0) {
+                int64_t nxt = next_rep < s->n ? s->rep_at[order[next_rep]] : deadline + 1;
+                if (nxt > deadline) {
+                    now = deadline;
+                    break;
+                }
+                now = nxt;
+                DELIVER_UNTIL(now);
+                ok = camera_triggers_match_tracked(&t, &lk, s->est[i], 5000000LL, &out);
+            }
+            if (!ok && t.n > 0)
+                camera_trigger_lock_miss(&lk);
+        }
+        if (ok) {
+            res.matched++;
+            if (out.trigger_seq != 1000 + i)
+                res.wrong++;
+            if (out.trigger_seq <= last_seq)
+                res.repeated++;
+            last_seq = out.trigger_seq;
+        }
+    }
+#undef DELIVER_UNTIL
+    return res;
+}
+
+static void matcher_on_a_loaded_box_gives_every_frame_its_own_trigger(void)
+{
+    load_sim_t *s = calloc(1, sizeof(*s));
+    int old_wrong = 0;
+    for (unsigned long long seed = 1; seed <= 20; seed++) {
+        load_sim_make(s, seed);
+        load_result_t old = load_sim_run(s, 0), now = load_sim_run(s, 1);
+        old_wrong += old.wrong;
+        RS_CHECK_MSG(now.wrong == 0 && now.repeated == 0, "seed %llu: %d of %d matched frames took another trigger",
+                     seed, now.wrong, now.matched);
+        RS_CHECK_MSG(now.matched >= s->n - 3, "seed %llu: only %d of %d frames matched", seed, now.matched, s->n);
+        if (seed == 1)
+            printf("  loaded box, seed 1: by sequence %d/%d matched, %d wrong; by time only %d matched, %d wrong\n",
+                   now.matched, s->n, now.wrong, old.matched, old.wrong);
+    }
+    /* the simulation reproduces the fault: the time-only match takes other triggers in it */
+    RS_CHECK_MSG(old_wrong > 0, "the time-only match made no wrong match: the simulation is too kind");
+    free(s);
+}
+
+/* a regular 10 Hz board, frames 3 ms late, camera clock 30 ppm slow */
+static void feed_regular(camera_matcher_t *m, int i, int64_t *T)
+{
+    *T = 5000000000LL + i * 100000000LL;
+    camera_trigger_t tr = {.trigger_seq = 500 + i, .t_ns = *T, .sync = 1};
+    camera_matcher_add_trigger(m, &tr);
+}
+
+static int64_t dev_of(int64_t T) { return 42 + (int64_t)((double)(T - 5000000000LL) * (1.0 - 30e-6)); }
+
+static void matcher_counts_a_lost_frame_as_a_trigger_without_frame(void)
+{
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    int64_t T;
+    for (int i = 0; i < 40; i++) {
+        feed_regular(&m, i, &T);
+        if (i == 20)
+            continue;   /* the frame of trigger 520 never arrives (block id 21 missing) */
+        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = dev_of(T), .t_est_ns = T + 3000000LL};
+        int r = camera_matcher_frame(&m, &f, 1, &out);
+        if (i >= 1)
+            RS_CHECK_MSG((r == CAMERA_MATCH_SEQ || r == CAMERA_MATCH_TIME) && out.trigger_seq == 500 + i,
+                         "frame %d: %d seq %lld", i, r, (long long)out.trigger_seq);
+    }
+    RS_CHECK(m.triggers_without_frame == 1 && m.frames_without_trigger == 0);
+    RS_CHECK(m.matched_by_time == 1 && m.matched_by_seq == 37);
+}
+
+static void matcher_finds_the_trigger_the_camera_missed_by_its_clock(void)
+{
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    int64_t T;
+    uint64_t id = 65530;   /* across the 16-bit wrap too */
+    for (int i = 0; i < 40; i++) {
+        feed_regular(&m, i, &T);
+        if (i == 15 || i == 16)
+            continue;   /* the camera was not ready: no exposure, no block id used */
+        camera_match_frame_t f = {.frame_id = id, .t_dev_ns = dev_of(T), .t_est_ns = T + 3000000LL};
+        id = id == 65535 ? 1 : id + 1;
+        int r = camera_matcher_frame(&m, &f, 1, &out);
+        if (i >= 1)
+            RS_CHECK_MSG(r != CAMERA_MATCH_NONE && out.trigger_seq == 500 + i, "frame %d: %d seq %lld", i, r,
+                         (long long)out.trigger_seq);
+    }
+    RS_CHECK(m.triggers_without_frame == 2 && m.frames_without_trigger == 0 && m.locked);
+}
+
+static void matcher_flags_a_frame_without_trigger_and_keeps_the_sequence(void)
+{
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    int64_t T;
+    uint64_t id = 1;
+    for (int i = 0; i < 30; i++) {
+        feed_regular(&m, i, &T);
+        if (i == 10) {
+            /* a frame the camera took on its own, between two triggers */
+            camera_match_frame_t x = {.frame_id = id++, .t_dev_ns = dev_of(T - 50000000LL), .t_est_ns = T - 47000000LL};
+            RS_CHECK(camera_matcher_frame(&m, &x, 1, &out) == CAMERA_MATCH_NONE);
+        }
+        camera_match_frame_t f = {.frame_id = id++, .t_dev_ns = dev_of(T), .t_est_ns = T + 3000000LL};
+        int r = camera_matcher_frame(&m, &f, 1, &out);
+        if (i >= 1)
+            RS_CHECK_MSG(r != CAMERA_MATCH_NONE && out.trigger_seq == 500 + i, "frame %d: %d seq %lld", i, r,
+                         (long long)out.trigger_seq);
+    }
+    RS_CHECK(m.frames_without_trigger == 1 && m.triggers_without_frame == 0);
+}
+
+static void matcher_waits_for_a_report_still_on_its_way(void)
+{
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    int64_t T = 0;
+    for (int i = 0; i < 10; i++) {
+        camera_match_frame_t f;
+        int64_t Ti = 5000000000LL + i * 100000000LL;
+        f = (camera_match_frame_t){.frame_id = (uint64_t)i + 1, .t_dev_ns = dev_of(Ti), .t_est_ns = Ti + 3000000LL};
+        if (i >= 2)
+            RS_CHECK_MSG(camera_matcher_frame(&m, &f, 0, &out) == CAMERA_MATCH_WAIT, "frame %d did not wait", i);
+        feed_regular(&m, i, &T);
+        int r = camera_matcher_frame(&m, &f, 0, &out);
+        if (i >= 1)
+            RS_CHECK(r != CAMERA_MATCH_NONE && r != CAMERA_MATCH_WAIT && out.trigger_seq == 500 + i);
+    }
+    /* a report that never comes: the final call decides, the frame flagged */
+    int64_t T10 = 5000000000LL + 10 * 100000000LL;
+    camera_match_frame_t f = {.frame_id = 11, .t_dev_ns = dev_of(T10), .t_est_ns = T10 + 3000000LL};
+    RS_CHECK(camera_matcher_frame(&m, &f, 0, &out) == CAMERA_MATCH_WAIT);
+    RS_CHECK(camera_matcher_frame(&m, &f, 1, &out) == CAMERA_MATCH_NONE);
+    RS_CHECK(m.frames_without_trigger == 1);
+    feed_regular(&m, 10, &T);
+    feed_regular(&m, 11, &T);
+    f = (camera_match_frame_t){.frame_id = 12, .t_dev_ns = dev_of(T), .t_est_ns = T + 3000000LL};
+    RS_CHECK(camera_matcher_frame(&m, &f, 0, &out) == CAMERA_MATCH_SEQ && out.trigger_seq == 511);
+    RS_CHECK(m.triggers_without_frame == 0);
+}
+
+static void matcher_late_lock_corrects_itself(void)
+{
+    /* the first two frames come so late (205 ms at 5 Hz, the next report already in) that acquiring takes the
+       next trigger; the first quick frame after shows the lock is late (its estimate lies 197 ms before the
+       trigger its sequence gives) and the matcher acquires again */
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    int wrong_after = 0, right_after = 0;
+    for (int i = 0; i < 30; i++) {
+        for (int k = i == 0 ? 0 : i + 1; k <= i + 1; k++) {
+            camera_trigger_t tr = {.trigger_seq = k, .t_ns = 5000000000LL + k * 200000000LL, .sync = 1};
+            camera_matcher_add_trigger(&m, &tr);
+        }
+        int64_t Ti = 5000000000LL + i * 200000000LL;
+        int64_t d = i < 2 ? 205000000LL : 3000000LL;
+        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = Ti, .t_est_ns = Ti + d};
+        int r = camera_matcher_frame(&m, &f, 1, &out);
+        if (i >= 3) {
+            if (r == CAMERA_MATCH_NONE || out.trigger_seq != i)
+                wrong_after++;
+            else
+                right_after++;
+        }
+    }
+    RS_CHECK_MSG(wrong_after == 0 && right_after == 27, "after the late start: %d right, %d not", right_after,
+                 wrong_after);
+    RS_CHECK(m.relocks == 1);
+}
+
+static void matcher_keeps_the_sequence_across_a_step_of_the_camera_clock(void)
+{
+    /* the camera becomes a PTP slave at frame 10: its clock jumps onto TAI, its block ids go on */
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    int64_t T;
+    for (int i = 0; i < 20; i++) {
+        feed_regular(&m, i, &T);
+        if (i == 10)
+            camera_matcher_clock_stepped(&m);
+        int64_t dev = dev_of(T) + (i >= 10 ? 1797120037000000000LL : 0);
+        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = dev, .t_est_ns = T + (i >= 10 ? 40000000LL : 3000000LL)};
+        int r = camera_matcher_frame(&m, &f, 1, &out);
+        if (i >= 1)
+            RS_CHECK_MSG(r == (i == 1 ? CAMERA_MATCH_TIME : CAMERA_MATCH_SEQ) && out.trigger_seq == 500 + i,
+                         "frame %d: %d seq %lld", i, r, (long long)out.trigger_seq);
+    }
+    RS_CHECK(m.frames_without_trigger == 0 && m.triggers_without_frame == 0 && m.relocks == 0);
+}
+
 int main(void)
 {
+    RS_RUN(matcher_keeps_the_sequence_across_a_step_of_the_camera_clock);
+    RS_RUN(matcher_on_a_loaded_box_gives_every_frame_its_own_trigger);
+    RS_RUN(matcher_counts_a_lost_frame_as_a_trigger_without_frame);
+    RS_RUN(matcher_finds_the_trigger_the_camera_missed_by_its_clock);
+    RS_RUN(matcher_flags_a_frame_without_trigger_and_keeps_the_sequence);
+    RS_RUN(matcher_waits_for_a_report_still_on_its_way);
+    RS_RUN(matcher_late_lock_corrects_itself);
     RS_RUN(frame_ids_count_no_gap_in_sequence);
     RS_RUN(tracked_match_learns_the_frames_transport_delay);
     RS_RUN(tracked_match_reacquires_after_a_step);
