@@ -253,7 +253,7 @@ int cam_device_open(cam_t *c, int quiet)
     d->ever_opened = 1;
     /* a camera that comes back may have restarted its clock and its frame ids */
     rs_clock_reset(c->clock);
-    camera_trigger_lock_reset(&c->trigger_lock);
+    camera_matcher_unlock(&c->trigger_match);
     camera_frame_ids_reset(&c->ids);
     d->last_frame_mono_ns = rs_time_monotonic_ns();
     /* the PTP state at connect: no frame can wait for this poll yet */

@@ -33,6 +33,8 @@ static int cam_health_extras(cam_t *c, cam_extra_t *x)
     x[n++] = (cam_extra_t){"png_cpu_ms", c->count.png_ns_total / 1000000};
     x[n++] = (cam_extra_t){"trigger_matched", c->count.trigger_matched};
     x[n++] = (cam_extra_t){"trigger_unmatched", c->count.trigger_unmatched};
+    x[n++] = (cam_extra_t){"frames_without_trigger", c->trigger_match.frames_without_trigger};
+    x[n++] = (cam_extra_t){"triggers_without_frame", c->trigger_match.triggers_without_frame};
     x[n++] = (cam_extra_t){"timestamp_latches", l->latches};
     x[n++] = (cam_extra_t){"timestamp_latch_errors", l->errors};
     x[n++] = (cam_extra_t){"timestamp_latch_rejected", l->rejected};

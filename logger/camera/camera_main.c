@@ -76,7 +76,7 @@ static void on_trigger(const lcm_recv_buf_t *rbuf, const char *channel, const ri
     (void)channel;
     camera_trigger_t t = {.trigger_seq = msg->trigger_seq, .t_ns = msg->header.t_ns, .sync = msg->header.sync,
                           .t_sigma_ns = msg->header.t_sigma_ns};
-    camera_triggers_add(&c->triggers, &t);
+    camera_matcher_add_trigger(&c->trigger_match, &t);
     c->last_trigger_rx_ns = rs_time_monotonic_ns();
 }
 
@@ -118,6 +118,7 @@ int main(int argc, char **argv)
     rs_clock_config_t ccfg = rs_clock_config_default(1);
     c->clock = rs_clock_new(&ccfg);
     c->timebase = rs_timebase_new();
+    camera_matcher_init(&c->trigger_match, c->cfg.trigger_tolerance_ns);
     c->lcm = lcm_create(c->cfg.lcm_url);
     if (!c->lcm) {
         rs_log_error("cannot start LCM on '%s' (is multicast routed? see systemd/README.md)", c->cfg.lcm_url);

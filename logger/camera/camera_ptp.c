@@ -125,7 +125,7 @@ void cam_ptp_poll(cam_t *c)
             /* (re)locking may have stepped the camera clock onto the master's time: the passive sync, which
              * the frames fall back to, starts over (from the next latch, or from the frames until then) */
             rs_clock_reset(c->clock);
-            camera_trigger_lock_reset(&c->trigger_lock);
+            camera_matcher_clock_stepped(&c->trigger_match);
             c->latch.since_open = 0;
         }
         if (p->offset_valid)

@@ -136,8 +136,7 @@ typedef struct cam {
     cam_ptp_t ptp;
     camera_png_t png;
     camera_frame_ids_t ids;
-    camera_triggers_t triggers;
-    camera_trigger_lock_t trigger_lock; /* the passive-sync frames' bias against the board's reports */
+    camera_matcher_t trigger_match;     /* the board's reports, and which frame took which (by sequence) */
     int64_t last_trigger_rx_ns;
     cam_pending_t pending[CAM_PENDING_MAX];
     int n_pending;

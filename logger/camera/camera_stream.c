@@ -106,20 +106,22 @@ static void cam_pixel_format_name(ArvPixelFormat pf, char *out, size_t len)
 }
 
 /* the board is reporting triggers: this frame's report may still be on its way; waits up to --trigger-wait-ms */
-static int cam_wait_for_trigger(cam_t *c, camera_frame_time_t *ft)
+static int cam_wait_for_trigger(cam_t *c, camera_frame_time_t *ft, uint64_t frame_id)
 {
     int64_t deadline = rs_time_monotonic_ns() + c->cfg.trigger_wait_ns;
     int lcm_fd = lcm_get_fileno(c->lcm);
-    int matched = 0;
-    for (int64_t now = rs_time_monotonic_ns(); !matched && now < deadline; now = rs_time_monotonic_ns()) {
+    int r = CAMERA_MATCH_WAIT;
+    for (int64_t now = rs_time_monotonic_ns(); r == CAMERA_MATCH_WAIT && now < deadline; now = rs_time_monotonic_ns()) {
         struct pollfd pfd = {.fd = lcm_fd, .events = POLLIN};
         int ms = (int)((deadline - now) / 1000000) + 1;
         if (poll(&pfd, 1, ms) > 0 && (pfd.revents & POLLIN)) {
             lcm_handle_timeout(c->lcm, 0);
-            matched = camera_time_match_trigger(ft, &c->triggers, &c->trigger_lock, c->cfg.trigger_tolerance_ns);
+            r = camera_time_match_trigger_by_seq(ft, &c->trigger_match, frame_id, 0);
         }
     }
-    return matched;
+    if (r == CAMERA_MATCH_WAIT)
+        r = camera_time_match_trigger_by_seq(ft, &c->trigger_match, frame_id, 1);
+    return r;
 }
 
 int cam_frame_handle(cam_t *c, ArvBuffer *buf)
@@ -159,12 +161,13 @@ int cam_frame_handle(cam_t *c, ArvBuffer *buf)
     camera_frame_time_t *ft = &fr.time;
     camera_time_begin(ft, t_dev, t_host, exposure_ns, c->clock, c->latch.cmd && c->latch.since_open, c->timebase,
                       c->ptp.status_feature && c->ptp.slave, c->cfg.ptp_timescale);
-    int matched = camera_time_match_trigger(ft, &c->triggers, &c->trigger_lock, c->cfg.trigger_tolerance_ns);
-    if (!matched && camera_time_trigger_expected(&c->triggers, c->last_trigger_rx_ns, rs_time_monotonic_ns()))
-        matched = cam_wait_for_trigger(c, ft);
-    if (matched)
+    /* by sequence (camera_frames.h); a frame whose report may still come waits for it while the board reports */
+    int expected = camera_time_trigger_expected(&c->trigger_match.triggers, c->last_trigger_rx_ns, rs_time_monotonic_ns());
+    if (camera_time_match_trigger_by_seq(ft, &c->trigger_match, frame_id, !expected) == CAMERA_MATCH_WAIT)
+        cam_wait_for_trigger(c, ft, frame_id);
+    if (ft->trigger_matched)
         c->count.trigger_matched++;
-    else if (camera_time_trigger_missed(ft, &c->triggers, &c->trigger_lock))
+    else if (c->trigger_match.triggers.n > 0)
         c->count.trigger_unmatched++;
 
     m->width = w;

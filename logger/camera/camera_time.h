@@ -16,8 +16,8 @@ extern "C" {
 /*
  * A frame's t_ns is the MIDDLE of its exposure on the rig time base, taken from the first of these that holds:
  *
- *  1. TRIGGER  the sync board reported the trigger that exposed it (TRIGGER, matched by time to the frame's
- *              passive estimate through the bias-learning lock of camera_frames, or to its PTP time):
+ *  1. TRIGGER  the sync board reported the trigger that exposed it (TRIGGER, matched by sequence through
+ *              camera_frames' matcher, acquired by time on the frame's passive estimate, or its PTP time):
  *              t_ns = trigger + exposure / 2, with the report's sync and sigma.
  *  2. PTP      the camera was a PTP slave at every status poll from before its exposure up to the first poll
  *              after its arrival (camera_ptp_frame_in_slave_run): t_ns = PTP timestamp on GPS + exposure / 2,
@@ -87,6 +87,14 @@ void camera_time_begin(camera_frame_time_t *f, int64_t t_dev_ns, int64_t t_host_
  */
 int camera_time_match_trigger(camera_frame_time_t *f, const camera_triggers_t *triggers,
                               camera_trigger_lock_t *lock, int64_t tolerance_ns);
+
+/*
+ * The frame's step of the sequence matcher (camera_matcher_frame, CAMERA_MATCH_*), acquiring on its PTP exposure
+ * start when it is a PTP candidate and the board's latest report is on GPS time (not FREE), else on its passive
+ * one. SEQ or TIME set f->trigger_matched. WAIT: call again as reports come in (nothing committed); final: the
+ * frame is decided. This is what the service calls; camera_time_match_trigger is the time-only match.
+ */
+int camera_time_match_trigger_by_seq(camera_frame_time_t *f, camera_matcher_t *m, uint64_t frame_id, int final);
 
 /* a frame that stays unmatched while reports come counts against the lock: returns 1 then (count it), else 0 */
 int camera_time_trigger_missed(const camera_frame_time_t *f, const camera_triggers_t *triggers,

@@ -3,6 +3,7 @@ rigsync-camera, and an LCM subscriber that checks every frame; writes a JSON sum
 import argparse
 import json
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -70,6 +71,12 @@ def main():
     ap.add_argument("--ptp-drop-for", type=float, default=0.0, help="and stays away this long, s")
     ap.add_argument("--triggers", action="store_true",
                     help="play the sync board: publish a TRIGGER (seq 1000 + counter, t_ns = exposure start) per frame")
+    ap.add_argument("--stall-ms", type=float, default=0.0,
+                    help="a loaded box: stop the fake camera or the service (SIGSTOP) for up to this long, every "
+                         "0.2-0.8 s, the board's reports late by as much (seeded)")
+    ap.add_argument("--stall-seed", type=int, default=13)
+    ap.add_argument("--stall-every", type=float, default=1.0, help="scales the 0.2-0.8 s between stalls")
+    ap.add_argument("--stall-fake-share", type=float, default=0.5, help="share of the stalls that stop the fake")
     ap.add_argument("service_args", nargs="*", help="extra rigsync-camera arguments (after --)")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
@@ -133,6 +140,7 @@ def main():
     def board():
         """The sync board: reports each exposure start (from our fake's truth file) on TRIGGER, as it happens."""
         blc = lcm.LCM(a.url)
+        board_rng = random.Random(7)
         path = os.path.join(a.out, "truth.0.txt")
         pos = 0
         while not stop_board.is_set():
@@ -143,6 +151,8 @@ def main():
                     cut = chunk.rfind("\n") + 1
                     pos += cut
                 for line in chunk[:cut].splitlines():
+                    if a.stall_ms > 0 and board_rng.random() < 0.2:
+                        time.sleep(board_rng.uniform(0.0, a.stall_ms / 1e3))  # the board's thread was not run
                     p = line.split()
                     t = rigsync.trigger_t()
                     t.header = rigsync.header_t()
@@ -164,6 +174,23 @@ def main():
     svc_cmd = [paths.service("rigsync-camera"), "--camera", f"Aravis-Fake-{serial}", "--lcm", a.url] + \
         ([] if a.no_fps else ["--fps", str(a.fps)]) + a.service_args
     svc = start(svc_cmd, os.path.join(a.out, "service.log"))
+
+    def staller():
+        """The scheduler of a loaded box, exaggerated: processes stopped for a while, one at a time."""
+        rng = random.Random(a.stall_seed)
+        while not stop_board.is_set():
+            time.sleep(rng.uniform(0.2, 0.8) * a.stall_every)
+            victim = fake if rng.random() < a.stall_fake_share else svc
+            if victim.poll() is not None:
+                continue
+            try:
+                victim.send_signal(signal.SIGSTOP)
+                time.sleep(rng.uniform(0.3, 1.0) * a.stall_ms / 1e3)
+            finally:
+                victim.send_signal(signal.SIGCONT)
+
+    if a.stall_ms > 0:
+        threading.Thread(target=staller, daemon=True).start()
 
     t0 = time.monotonic()
     killed_at = None

@@ -221,6 +221,41 @@ def test_camera_frames_take_the_trigger_boards_time_and_sequence(tmp_path):
     assert h["extra"]["trigger_matched"] >= len(frames) - 1
 
 
+
+def _busy_processes(n):
+    """n processes that spin on a CPU each (the load of a rig's box: camera, tag detection, the recorder)."""
+    code = "import time\nend = time.monotonic() + 120\nwhile time.monotonic() < end:\n    pass\n"
+    return [subprocess.Popen([sys.executable, "-c", code]) for _ in range(n)]
+
+
+def test_camera_frames_keep_their_own_trigger_on_a_busy_machine(tmp_path):
+    # issue 13: under load a frame took another trigger's time. Two busy processes per core, and the fake camera
+    # and the service stopped for up to 250 ms at a time (frames bunch, reports come late): every frame that takes
+    # a trigger must take its own, and the seqs must strictly increase. (tests/camera/test_camera_frames.c has the
+    # deterministic reproduction that the time-only match fails)
+    busy = _busy_processes(2 * (os.cpu_count() or 2))
+    try:
+        s = run(tmp_path, "--fake", "ours", "--fps", 10, "--duration", 8, "--sensor", "640x480", "--triggers",
+                "--stall-ms", 250, service_args=["--exposure-us", "20000", *BOARD_WAIT])
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+    frames = s["frames"]
+    assert len(frames) >= 20, f"only {len(frames)} frames"
+    truth = {r["counter"]: r for r in s["truth"][0]}
+    taken = [f for f in frames if f["trigger_seq"] >= 0]
+    wrong = [(f["counter"], f["trigger_seq"]) for f in taken if f["trigger_seq"] != 1000 + f["counter"]]
+    assert not wrong, f"{len(wrong)} of {len(taken)} frames matched to the wrong trigger (counter, seq): {wrong[:5]}"
+    for f in taken:
+        assert f["t_ns"] == truth[f["counter"]]["t_start_ns"] + 10_000_000, "t_ns is not the trigger time + exposure / 2"
+    seqs = [f["trigger_seq"] for f in taken]
+    assert all(b > a for a, b in zip(seqs, seqs[1:])), "trigger seqs do not strictly increase"
+    # a frame whose report comes later than its wait, or that the service stalled past, goes without: most do not
+    assert len(taken) >= 0.7 * len(frames), f"only {len(taken)} of {len(frames)} frames took a trigger"
+    h = last_health(s)
+    assert h["extra"]["trigger_matched"] == len(taken)
+
 def test_camera_serves_a_rendered_tag_scene_pixel_exact(tmp_path):
     pytest.importorskip("cv2")
     from rigsync.sim import camera as simcam
