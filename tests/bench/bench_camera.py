@@ -16,6 +16,7 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 NETNS = os.path.join(REPO, "tests", "camera", "netns.sh")
 sys.path.insert(0, os.path.join(REPO, "tools"))
+from rigsync.procs import stop_process  # noqa: E402
 
 PORT = 7730
 URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
@@ -40,14 +41,7 @@ def start(cmd, log, env=None):
 
 
 def stop(p, sig=signal.SIGINT, timeout=10):
-    if p.poll() is not None:
-        return p.returncode
-    p.send_signal(sig)
-    try:
-        return p.wait(timeout)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        return p.wait()
+    return stop_process(p, sig, timeout)
 
 
 def count_log(path, channel="CAMERA"):

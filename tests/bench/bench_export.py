@@ -17,15 +17,14 @@ sys.path.insert(0, os.path.join(REPO, "tests", "integration"))
 def make_log(path, target_bytes, seed=1):
     """IMU 200 Hz, POSE 100 Hz (fixed-layout, written with numpy), INS 10 Hz and PPS 1 Hz (lcm-gen encoded)."""
     import numpy as np
-    import lcm
     import rigsync
     import conftest_tools as ct
+    from rigsync.logwrite import write_events
     rng = np.random.default_rng(seed)
     block_s = 10
     h = 5_000_000_000
     open(path, "wb").close()
     k_imu = k_pose = k_ins = 0
-    ins_tmp = path + ".ins"
     while os.path.getsize(path) < target_bytes:
         n = 200 * block_s
         t = h + np.arange(n) * 5_000_000 + rng.integers(0, 200_000, n)
@@ -43,24 +42,21 @@ def make_log(path, target_bytes, seed=1):
             "p_m": rng.normal(0, 1, (m, 3)), "q_site_from_body": [1.0, 0, 0, 0], "cov_p_m2": np.eye(3).ravel() * 0.01},
             tp + 1_000_000, append=True)
         k_pose += m
-        log = lcm.EventLog(ins_tmp, "w", overwrite=True)
+        slow = []
         for j in range(10 * block_s):
             ti = h + j * 100_000_000
             msg = rigsync.ins_t()
             msg.header.t_ns, msg.header.t_host_ns, msg.header.t_dev, msg.header.seq = ti, ti, ti // 100_000, k_ins
             msg.blocks, msg.nblocks = ["attitude"], 1
-            log.write_event(ti // 1000, "INS", msg.encode())
+            slow.append((ti, "INS", msg.encode()))
             k_ins += 1
         for j in range(block_s):
             edge = h + j * 1_000_000_000
             p = rigsync.pps_t()
             p.header.t_host_ns, p.edge_host_ns, p.gps_s, p.source = edge, edge, 1_400_000_000 + edge // 10**9, "bench"
-            log.write_event(edge // 1000, "PPS", p.encode())
-        log.close()
-        with open(path, "ab") as f, open(ins_tmp, "rb") as g:
-            f.write(g.read())
+            slow.append((edge, "PPS", p.encode()))
+        write_events(path, slow, epoch_us=0, sort=False, append=True)
         h += block_s * 1_000_000_000
-    os.remove(ins_tmp)
     return os.path.getsize(path)
 
 

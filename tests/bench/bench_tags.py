@@ -14,6 +14,7 @@ sys.path.insert(0, os.path.join(REPO, "tools"))
 import cv2  # noqa: E402
 
 import test_tags_synthetic as syn  # noqa: E402
+from rigsync.procs import stop_process  # noqa: E402
 from rigsync.sim import tagscene as ts  # noqa: E402
 
 
@@ -67,7 +68,6 @@ def accuracy(tmp, seeds, distances, angles, ntags_side, label):
 
 def live(seconds, fps):
     """rigsync-tags over udpm fed full-resolution frames at fps: frames processed, skipped, fix latency."""
-    import signal
     import time
     sys.path.insert(0, os.path.join(REPO, "tests", "integration"))
     import test_tags_service as svc
@@ -119,8 +119,7 @@ def live(seconds, fps):
                 print(f"latency frame published -> FIX received (idle service): median {np.median(lat):.0f} ms, "
                       f"max {max(lat):.0f} ms over {len(lat)} frames")
         finally:
-            p.send_signal(signal.SIGINT)
-            p.wait(10)
+            stop_process(p, timeout=10)
             bus.close()
 
 

@@ -18,23 +18,13 @@ import numpy as np  # noqa: E402
 
 import rigsync  # noqa: E402
 from rigsync import paths  # noqa: E402
+from rigsync.procs import stop_process as stop  # noqa: E402
 from rigsync.sim import camera as simcam  # noqa: E402
 
 
 def start(cmd, log_path):
     log = open(log_path, "ab")
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
-
-
-def stop(p, sig=signal.SIGINT, timeout=5.0):
-    if p is None or p.poll() is not None:
-        return
-    p.send_signal(sig)
-    try:
-        p.wait(timeout)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.wait()
 
 
 def read_ptp_truth(path):

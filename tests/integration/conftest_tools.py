@@ -1,11 +1,12 @@
 """Synthetic rigsync logs for the tools tests: IMU, PPS, INS, POSE, TRUTH, FIX, IMAGE, TRIGGER, HEALTH with truth."""
 import math
 
-import lcm
 import numpy as np
 
 import rigsync
 from rigsync.export.timefit import OnlineClock
+from rigsync.logwrite import write_events
+from rigsync.logwrite import write_fixed as write_fast_log  # noqa: F401 (the tests' name for it)
 
 GPS0_NS = 1_400_000_000 * 1_000_000_000        # GPS time at host time 0 (a 2024 epoch)
 HOST_RATE_ERR = 3e-6                             # host clock runs 3 ppm slow against GPS
@@ -159,11 +160,7 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
             fx.tag_ids = [1, 2, 3][: 1 + j % 3]
             fx.ntags = len(fx.tag_ids)
             events.append((h + 60_000_000, "FIX", fx.encode()))
-    events.sort(key=lambda e: e[0])
-    log = lcm.EventLog(path, "w", overwrite=True)
-    for t, ch, data in events:
-        log.write_event(t // 1000 + 1_700_000_000_000_000, ch, data)
-    log.close()
+    write_events(path, events)
     truth["counts"] = {}
     for _, ch, _ in events:
         truth["counts"][ch] = truth["counts"].get(ch, 0) + 1
@@ -184,41 +181,6 @@ def event_offsets(path):
         out.append((pos, size, b[pos + 28:pos + 28 + cl].decode()))
         pos += size
     return out
-
-
-def write_fast_log(path, channel, cls, columns, arrival_ns, append=False):
-    """Writes many fixed-layout messages at once (numpy, no per-message objects) in the documented event format.
-
-    columns: {field path as in the structured dtype, e.g. ("header", "t_ns") or "gyro_rad_s": array}.
-    """
-    from rigsync.logread import LCM_SYNC_WORD, TypeDecoder
-    dec = TypeDecoder(cls)
-    assert dec.fixed, cls
-    n = len(arrival_ns)
-    ch = channel.encode()
-    ev = np.dtype([("sync", ">u4"), ("num", ">i8"), ("ts", ">i8"), ("cl", ">i4"), ("dl", ">i4"),
-                   ("ch", f"S{len(ch)}"), ("data", dec.dtype)])
-    a = np.zeros(n, ev)
-    a["sync"] = LCM_SYNC_WORD
-    a["num"] = np.arange(n)
-    a["ts"] = np.asarray(arrival_ns, np.int64) // 1000 + 1_700_000_000_000_000
-    a["cl"] = len(ch)
-    a["dl"] = dec.dtype.itemsize
-    a["ch"] = ch
-    a["data"]["_fingerprint"] = struct_fp(dec.fingerprint)
-    for key, val in columns.items():
-        if isinstance(key, tuple):
-            a["data"][key[0]][key[1]] = val
-        else:
-            a["data"][key] = val
-    with open(path, "ab" if append else "wb") as f:
-        a.tofile(f)
-    return n
-
-
-def struct_fp(fp):
-    import struct
-    return struct.unpack(">Q", fp)[0]
 
 
 def imu_columns(t_host_ns, gyro, accel, t_ns=None, sync=0, dt_s=0.005):

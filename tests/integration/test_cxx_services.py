@@ -154,19 +154,21 @@ def test_estimator_live_survives_camera_fix_with_impossible_ntags_and_junk(sim):
 
 def test_estimator_replay_with_impossible_fixes_gives_the_clean_runs_output(sim, tmp_path):
     import lcm
+
+    from rigsync.logwrite import write_events
     log, rig, d = sim
     events = [(e.timestamp, e.channel, e.data) for e in lcm.EventLog(log, "r")]
     good_fix = next(data for _, ch, data in events if ch == "FIX")
     bad = bad_fixes(good_fix)
     dirty = str(tmp_path / "dirty.lcm")
-    w = lcm.EventLog(dirty, "w", overwrite=True)
+    out_events = []
     inserted = 0
     for k, (ts, ch, data) in enumerate(events):
         if k % 37 == 20:
-            w.write_event(ts, "FIX", bad[inserted % 2])
+            out_events.append((ts * 1000, "FIX", bad[inserted % 2]))
             inserted += 1
-        w.write_event(ts, ch, data)
-    w.close()
+        out_events.append((ts * 1000, ch, data))
+    write_events(dirty, out_events, epoch_us=0, sort=False)
     outs = []
     for name, src in (("clean", log), ("dirty", dirty)):
         out = str(tmp_path / f"{name}.out.lcm")

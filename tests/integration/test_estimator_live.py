@@ -7,6 +7,9 @@ import time
 import numpy as np
 import pytest
 
+from rigsync import logwrite
+from rigsync.procs import stop_process
+
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ESTIMATOR = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin", "rigsync-estimator")
 URL = "udpm://239.255.76.67:7750?ttl=0"
@@ -15,17 +18,6 @@ URL = "udpm://239.255.76.67:7750?ttl=0"
 def start_service(rig, extra=()):
     return subprocess.Popen([ESTIMATOR, "--rig", rig, "--lcm", URL, *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
-def stop(p):
-    if p.poll() is None:
-        p.send_signal(2)
-        try:
-            p.wait(5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    return p.returncode
 
 
 def drain(lc, seconds):
@@ -94,7 +86,7 @@ def test_live_service_publishes_one_pose_per_imu_sample_after_the_first_fix(sim)
     try:
         sent, got, health = replay_live(log, URL, speed=3.0)
     finally:
-        rc = stop(p)
+        rc = stop_process(p)
     out = p.stdout.read()
     assert rc == 0, out
     assert len(sent) >= 1000
@@ -131,17 +123,14 @@ def test_cli_errors_name_the_file_and_the_key(tmp_path):
 
 
 def test_replay_survives_garbage_on_its_channels(tmp_path):
-    import lcm
     from rigsync.sim import logsim
     log = str(tmp_path / "junk.lcm")
     rig = str(tmp_path / "rig.yaml")
     logsim.write_rig(rig)
     rng = np.random.default_rng(1)
-    w = lcm.EventLog(log, "w", overwrite=True)
-    for k in range(300):
-        ch = ["IMU", "FIX", "INS"][k % 3]
-        w.write_event(k * 1000, ch, rng.integers(0, 256, int(rng.integers(0, 400)), dtype=np.uint8).tobytes())
-    w.close()
+    logwrite.write_events(log, [(k * 1_000_000, ["IMU", "FIX", "INS"][k % 3],
+                                 rng.integers(0, 256, int(rng.integers(0, 400)), dtype=np.uint8).tobytes())
+                                for k in range(300)], epoch_us=0)
     r = subprocess.run([ESTIMATOR, "--rig", rig, "--replay", log, "--out", str(tmp_path / "o.lcm")],
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 0, r.stderr
@@ -217,7 +206,7 @@ def test_live_service_loses_no_imu_sample_of_the_burst_a_stall_releases(sim):
         h = health[-1]
         missing = [x for x in burst if x not in got]
     finally:
-        rc = stop(p)
+        rc = stop_process(p)
     out = p.stdout.read()
     assert rc == 0, out
     assert not missing, f"{len(missing)} of {len(burst)} poses of the burst missing (HEALTH dropped {h.dropped})"

@@ -6,7 +6,6 @@ next pose's scene and rigsync-camera reconnects.  Run by pytest; the same file, 
 """
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -17,6 +16,7 @@ import pytest
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.join(REPO, "tools"))
 from rigsync import paths  # noqa: E402
+from rigsync.procs import stop_process  # noqa: E402
 
 NETNS = os.path.join(REPO, "tests", "camera", "netns.sh")
 PORT = 7740
@@ -30,14 +30,7 @@ def _start(cmd, log):
 
 
 def _stop(p):
-    if p.poll() is None:
-        p.send_signal(signal.SIGINT)
-        try:
-            p.wait(8)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    return p.returncode
+    return stop_process(p, timeout=8)
 
 
 def inside(out, rig, *scenes):

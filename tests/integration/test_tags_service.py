@@ -15,6 +15,7 @@ sys.path.insert(0, os.path.join(REPO, "tools"))
 import lcm  # noqa: E402
 
 import rigsync  # noqa: E402
+from rigsync.procs import stop_process  # noqa: E402
 from rigsync.sim import tagscene as ts  # noqa: E402
 
 TAGS = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin", "rigsync-tags")
@@ -111,12 +112,7 @@ def service():
         assert bus.wait(lambda: bus.health, 10), "no HEALTH from rigsync-tags"
         yield dict(proc=p, bus=bus, scene=scene, tmp=tmp)
     finally:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_process(p, timeout=10)
         bus.close()
         log.close()
         tmp.cleanup()

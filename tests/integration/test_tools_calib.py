@@ -9,6 +9,7 @@ import yaml
 
 import rigsync
 from rigsync.calib import imu as cimu
+from rigsync.logwrite import write_events
 
 import conftest_tools as ct
 
@@ -134,8 +135,7 @@ def make_cam_imu_log(path, seed=6, dur_s=60.0, t_off_s=0.0073, cam_hz=20.0, cam_
     t_imu = t0 + np.round(ti * 1e9).astype(np.int64)
     ct.write_fast_log(path, "IMU", rigsync.imu_t, ct.imu_columns(t_imu, gyro, np.zeros_like(gyro)), t_imu)
     # camera frames stamped on the camera's clock: the physical instant is t_cam + t_off on the IMU's
-    import lcm
-    log = lcm.EventLog(path + ".tags", "w", overwrite=True)
+    events = []
     tcam = np.arange(1.0, dur_s - 1.0, 1 / cam_hz)
     for k, tc in enumerate(tcam):
         i = int(round((tc + t_off_s) / fine_dt))
@@ -152,10 +152,8 @@ def make_cam_imu_log(path, seed=6, dur_s=60.0, t_off_s=0.0073, cam_hz=20.0, cam_
         d.p_tag_in_cam_m = [0.0, 0.0, 2.0]
         m.detections = [d]
         m.ndetections = 1
-        log.write_event(1_700_000_000_000_000 + int(tc * 1e6), "TAGS", m.encode())
-    log.close()
-    with open(path, "ab") as f, open(path + ".tags", "rb") as g:
-        f.write(g.read())
+        events.append((int(tc * 1e6) * 1000, "TAGS", m.encode()))
+    write_events(path, events, sort=False, append=True)
     return {"q_cb": q_cb, "bias": bias, "scale": scale, "t_off": t_off_s}
 
 

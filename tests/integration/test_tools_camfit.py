@@ -2,7 +2,6 @@
 import json
 import os
 
-import lcm
 import numpy as np
 import pandas as pd
 import pytest
@@ -11,6 +10,7 @@ import rigsync
 from rigsync import export
 from rigsync.export import camfit
 from rigsync.export.timefit import OnlineClock
+from rigsync.logwrite import write_events
 
 import conftest_tools as ct
 
@@ -153,11 +153,7 @@ def make_camera_log(path, latched=False, seed=11, restart_at=None, ptp_from=None
         m.header = ct._header(gs * 1_000_000_000 if lk else edge, edge, gs, s, 1 if lk else 0)
         m.edge_host_ns, m.gps_s, m.leap_s, m.state, m.source = edge, gs, 18, 1 if lk else 0, "fifo:test"
         events.append((edge + 50_000, "PPS", m.encode()))
-    events.sort(key=lambda e: e[0])
-    log = lcm.EventLog(path, "w", overwrite=True)
-    for t, ch, data in events:
-        log.write_event(t // 1000 + 1_700_000_000_000_000, ch, data)
-    log.close()
+    write_events(path, events)
     return {"truth_ns": truth, "online_ns": t_ns, "triggered": trig, "ptp": ptp, "sync": sync, "n": n}
 
 

@@ -6,6 +6,7 @@ import sys
 import lcm
 
 from rigsync.commands import inspect as insp
+from rigsync.logwrite import write_events
 
 import conftest_tools as ct
 
@@ -15,10 +16,9 @@ def test_inspect_finds_drops_gaps_and_corruption(tmp_path):
     truth = ct.make_rig_log(src, duration_s=40.0, seed=11, image_hz=1.0)
     # drop 7 IMU messages in a row (a sequence gap of 7) and 1 s of INS (a gap), then add garbage
     bad = str(tmp_path / "bad.lcm")
-    rd = lcm.EventLog(src, "r")
-    wr = lcm.EventLog(bad, "w", overwrite=True)
+    kept = []
     imu_k = ins_k = 0
-    for ev in rd:
+    for ev in lcm.EventLog(src, "r"):
         if ev.channel == "IMU":
             imu_k += 1
             if 3000 <= imu_k < 3007:
@@ -27,8 +27,8 @@ def test_inspect_finds_drops_gaps_and_corruption(tmp_path):
             ins_k += 1
             if 200 <= ins_k < 210:
                 continue
-        wr.write_event(ev.timestamp, ev.channel, ev.data)
-    wr.close()
+        kept.append((ev.timestamp * 1000, ev.channel, ev.data))
+    write_events(bad, kept, epoch_us=0, sort=False)
     with open(bad, "ab") as f:
         f.write(b"\x00garbage" * 10)
     res = insp.analyse(bad)

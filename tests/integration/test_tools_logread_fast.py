@@ -2,13 +2,12 @@
 memory-mapped chunks, the pair-table lower envelope; each against the plain path it replaces."""
 import math
 import os
-import struct
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from rigsync import export, logread
+from rigsync import export, logread, logwrite
 from rigsync.export import timefit
 
 import conftest_tools as ct
@@ -62,11 +61,7 @@ def test_logread_tail_columns_equal_lcm_gen_decode_for_every_message(rig_log):
 
 
 def _write_events(path, events):
-    with open(path, "wb") as f:
-        for k, (ch, data) in enumerate(events):
-            c = ch.encode()
-            f.write(struct.pack(">IqqiI", logread.LCM_SYNC_WORD, k, 1_700_000_000_000_000 + k, len(c), len(data)))
-            f.write(c + data)
+    logwrite.write_events(path, [(k * 1000, ch, data) for k, (ch, data) in enumerate(events)])
 
 
 def test_logread_channel_groups_exact_for_names_sharing_words_and_at_the_chunk_end(tmp_path):

@@ -12,6 +12,7 @@ import sys
 
 import numpy as np
 
+from .. import logwrite
 from . import imu_model, trajectory
 
 T0_NS = 1_400_000_000 * 1_000_000_000   # log epoch on the rig time base (GPS time), ns
@@ -76,7 +77,6 @@ def simulate(path, scenario="walk", duration_s=40.0, seed=0, fix_rate_hz=15.0, o
              ins_rate_hz=0.0, ins_sigma_deg=0.01, origin=(45.0, 5.0, 200.0), imu_errors=None, fix_start_s=0.5,
              truth=True, traj_kw=None):
     """Writes the log at `path`; returns a dict of what was simulated (fix instants, outliers, outages)."""
-    import lcm
     import rigsync as t
     t.require_types()
     lat, lon, alt = origin
@@ -186,10 +186,8 @@ def simulate(path, scenario="walk", duration_s=40.0, seed=0, fix_rate_hz=15.0, o
             order += 1
 
     events.sort(key=lambda e: (e[0], e[1]))
-    log = lcm.EventLog(path, "w", overwrite=True)
-    for utime, _, ch, data in events:
-        log.write_event(int(utime), ch, data)
-    log.close()
+    logwrite.write_events(path, [(int(utime) * 1000, ch, data) for utime, _, ch, data in events], epoch_us=0,
+                          sort=False)
     return {"scenario": scenario, "seed": seed, "duration_s": duration_s, "t0_ns": T0_NS,
             "fix_t_ns": tf_ns.tolist(), "fix_outlier": is_out.tolist(), "outages": [list(o) for o in outages],
             "fix_rate_hz": fix_rate_hz, "imu_samples": int(len(t_ns))}
