@@ -248,7 +248,8 @@ def test_camera_frames_keep_their_own_trigger_on_a_busy_machine(tmp_path):
     wrong = [(f["counter"], f["trigger_seq"]) for f in taken if f["trigger_seq"] != 1000 + f["counter"]]
     assert not wrong, f"{len(wrong)} of {len(taken)} frames matched to the wrong trigger (counter, seq): {wrong[:5]}"
     for f in taken:
-        assert f["t_ns"] == truth[f["counter"]]["t_start_ns"] + 10_000_000, "t_ns is not the trigger time + exposure / 2"
+        assert f["t_ns"] == truth[f["counter"]]["t_start_ns"] + 10_000_000, \
+            "t_ns is not the trigger time + exposure / 2"
     seqs = [f["trigger_seq"] for f in taken]
     assert all(b > a for a, b in zip(seqs, seqs[1:])), "trigger seqs do not strictly increase"
     # a frame whose report comes later than its wait, or that the service stalled past, goes without: most do not
