@@ -10,6 +10,8 @@ import time
 import numpy as np
 import pytest
 
+from rigsync.procs import stop_process
+
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 BIN = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin")
 ESTIMATOR = os.path.join(BIN, "rigsync-estimator")
@@ -86,14 +88,7 @@ def extra(h, name):
 
 
 def stop(p, sig=signal.SIGINT):
-    if p.poll() is None:
-        p.send_signal(sig)
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    return p.returncode
+    return stop_process(p, sig, timeout=10)
 
 
 @pytest.fixture(scope="module")
