@@ -184,3 +184,36 @@ def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
     # tens of us with the CPUs' idle states and only a one-second mislabel or a FREE stamp is ruled out
     bound = 20.0 if qos is not None else 200.0
     assert p99 < bound, f"p99 {p99:.1f} us"
+
+
+def test_pps_service_picks_up_an_edge_source_that_appears_later(tmp_path):
+    """The edge source is the driver's own device: the core retries its open with back-off until it works."""
+    col = Collector(URL, {"PPS": rigsync.pps_t, "HEALTH": rigsync.health_t})
+    fifo = str(tmp_path / "late" / "pps.fifo")   # the fifo source makes the fifo; its folder comes later
+    log = str(tmp_path / "pps_service.log")
+    svc = start([paths.service("rigsync-pps"), "--edge", "fifo:" + fifo, "--nmea", str(tmp_path / "no-gnss"),
+                 "--lcm", URL], log=log)
+    try:
+        assert col.wait_for("HEALTH", lambda h: h.service == "rigsync-pps", timeout=10), open(log).read()
+        h0 = [h for h in col.get("HEALTH") if h.service == "rigsync-pps"][-1]
+        assert "edge source not open" in h0.status and not h0.connected
+        os.mkdir(tmp_path / "late")
+        # the core's back-off is at most 4 s
+        assert wait_path(fifo, timeout=8), "the service did not retry its edge source: " + open(log).read()
+        fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+        t0 = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+        stamps = [t0 + k * 1_000_000_000 for k in range(3)]
+        for s in stamps:
+            os.write(fd, f"{s}\n".encode())
+        assert col.wait_for("PPS", lambda m: m.edge_host_ns == stamps[-1], timeout=5), open(log).read()
+        assert col.wait_for("HEALTH", lambda h: h.service == "rigsync-pps" and h.samples == 3, timeout=3)
+        assert stop(svc) == 0
+        os.close(fd)
+    finally:
+        stop(svc)
+        col.close()
+    assert [m.edge_host_ns for m in col.get("PPS")] == stamps
+    text = open(log).read()
+    assert "retrying with back-off" in text and "edges from fifo" in text
+    last = [h for h in col.get("HEALTH") if h.service == "rigsync-pps"][-1]
+    assert last.samples == 3 and "edge source not open" not in last.status and "NMEA port not open" in last.status
