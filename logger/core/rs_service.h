@@ -75,7 +75,7 @@ typedef struct rs_driver {
 
     /* each driver option as it is parsed (value NULL for a flag); 0 ok, else the driver printed the error */
     int  (*option)(rs_service_t *svc, void *state, const char *name, const char *value);
-    /* once, after the options, before any device is opened; 0 ok, else the service exits 1 */
+    /* once, after the options, before any device is opened; 0 ok, 2 a usage error (exit 2), else exit 1 */
     int  (*init)(rs_service_t *svc, void *state);
     /* opens the driver's own device and registers its fds and timers. RS_OPEN_RETRY (err says why): the
        core calls open again with back-off; RS_OPEN_FATAL at start-up: the service exits 1 (a later one is

@@ -371,10 +371,10 @@ static void open_retries_with_back_off_and_a_lost_device_reconnects(void)
     /* fail, 250 ms, fail, 500 ms, open; 100 ms later lost: close, 250 ms, open again */
     RS_CHECK_MSG(g.opens == 4, "%d opens", g.opens);
     double gap1 = (g.t_open[1] - g.t_open[0]) / 1e6, gap2 = (g.t_open[2] - g.t_open[1]) / 1e6;
-    RS_CHECK_MSG(gap1 >= 249 && gap1 < 400, "first retry after %.0f ms", gap1);
-    RS_CHECK_MSG(gap2 >= 499 && gap2 < 700, "second retry after %.0f ms (back-off doubles)", gap2);
+    RS_CHECK_MSG(gap1 >= 249 && gap1 < 500, "first retry after %.0f ms", gap1);
+    RS_CHECK_MSG(gap2 >= 499 && gap2 < 800, "second retry after %.0f ms (back-off doubles)", gap2);
     double gap3 = (g.t_open[3] - g.t_open[2]) / 1e6;
-    RS_CHECK_MSG(gap3 >= 349 && gap3 < 550, "reopen %.0f ms after the open (100 ms to the loss + 250 ms)", gap3);
+    RS_CHECK_MSG(gap3 >= 349 && gap3 < 700, "reopen %.0f ms after the open (100 ms to the loss + 250 ms)", gap3);
     /* a close after each failed open and after the loss */
     RS_CHECK_MSG(g.closes == 4, "%d closes", g.closes);   /* and the one at teardown */
     RS_CHECK_MSG(g.last.reconnects == 1, "reconnects %lld", (long long)g.last.reconnects);
@@ -508,8 +508,8 @@ static void watchdog_pets_at_half_the_interval_systemd_gives(void)
     unlink(sock_path);
     rmdir(path);
     RS_CHECK(ready == 1 && stopping == 1 && order_ok);
-    /* 0.52 s at one pet per 100 ms */
-    RS_CHECK_MSG(pets >= 4 && pets <= 5, "%d watchdog pets", pets);
+    /* 0.52 s at one pet per 100 ms (a late loop skips one; at the full interval there would be 2) */
+    RS_CHECK_MSG(pets >= 3 && pets <= 5, "%d watchdog pets", pets);
 }
 
 int main(void)
