@@ -4,14 +4,30 @@
 #include <deque>
 
 #include "aiding.hpp"
-#include "ekf_config.hpp"
 #include "rig.hpp"
 
 namespace rigsync {
 
+// tuning section camera (events: FIX)
+struct CameraAidConfig : AidingConfigOf<CameraAidConfig> {
+    bool enabled = true;
+    bool use_attitude = false;         // full pose when the fix has one
+    bool lever_arm = true;             // model the camera position with the rig's lever arm
+    double pos_sigma_floor_m = 0.003;
+    double att_sigma_deg = 1.0;        // when the fix carries no attitude covariance
+    double gate_chi2 = 16.27;          // 3 dof, 99.9 %
+    double att_gate_chi2 = 16.27;
+    int median_window = 0;             // the study's median filter on fix positions (0: off)
+    double median_max_dev_m = 0.5;
+    int reset_after_rejections = 8;    // consecutive rejected fixes that force a reset to the fix
+    double reset_min_s = 1.5;          // ... spanning at least this long
+    double max_latency_s = 0.5;        // history kept for late fixes
+};
+
 class CameraAid {
 public:
-    CameraAid(const EstimatorConfig &c, const Rig &rig);
+    // reset_vel_sigma_m_s: the velocity 1-sigma after a reset to a fix (the start section's init_vel_sigma_m_s)
+    CameraAid(const CameraAidConfig &c, double reset_vel_sigma_m_s, const Rig &rig);
     // Applies one fix at the filter's current instant (the caller propagated to fix.t_ns).
     // Appends the records; returns true when the position was accepted (or the filter was reset to it).
     bool apply(Ekf &ekf, const FixInput &fix, std::vector<InnovationRecord> &out);
@@ -19,7 +35,8 @@ public:
     bool median_ok(const FixInput &fix);
 
 private:
-    const EstimatorConfig &cfg_;
+    const CameraAidConfig &cfg_;
+    double reset_vel_sigma_m_s_;
     Vec3 lever_m_;                 // camera centre in the body frame
     std::deque<Vec3> recent_m_;    // recent fix positions for the median window
     int consecutive_rejected_ = 0;

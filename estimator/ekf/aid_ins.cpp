@@ -3,14 +3,16 @@
 
 #include <algorithm>
 
+#include "yaml_read.hpp"
+
 namespace rigsync {
 
-void ins_apply(Ekf &ekf, const EstimatorConfig &cfg, const InsInput &ins, std::vector<InnovationRecord> &out)
+void ins_apply(Ekf &ekf, const InsAidConfig &cfg, const InsInput &ins, std::vector<InnovationRecord> &out)
 {
     const double d = M_PI / 180.0;
-    const double floor = cfg.ins_sigma_floor_deg * d;
+    const double floor = cfg.sigma_floor_deg * d;
     const Quat q_ins = ins.q_site_from_body();
-    if (cfg.ins_attitude_enabled) {
+    if (cfg.attitude_enabled) {
         Measurement m;
         m.init(3);
         m.residual = quat_log(q_ins * ekf.x.q_site_from_body.conjugate());
@@ -21,12 +23,12 @@ void ins_apply(Ekf &ekf, const EstimatorConfig &cfg, const InsInput &ins, std::v
         m.r(0, 0) = sr * sr;
         m.r(1, 1) = sp * sp;
         m.r(2, 2) = sh * sh;
-        m.gate_chi2 = cfg.ins_gate_chi2;
+        m.gate_chi2 = cfg.gate_chi2;
         const UpdateResult r = ekf.update(m);
         out.push_back(innovation_record(ins.t_ns, "ins_attitude", m, r));
         return;
     }
-    if (cfg.ins_heading_enabled) {
+    if (cfg.heading_enabled) {
         Measurement m;
         m.init(1);
         const Mat3 c = ekf.x.q_site_from_body.toRotationMatrix();
@@ -41,10 +43,27 @@ void ins_apply(Ekf &ekf, const EstimatorConfig &cfg, const InsInput &ins, std::v
         h(0, 2) = 1.0;
         const double sh = std::max(ins.heading_sigma_deg * d, floor);
         m.r(0, 0) = sh * sh;
-        m.gate_chi2 = cfg.ins_gate_chi2 > 0 ? 10.83 * cfg.ins_gate_chi2 / 16.27 : 0.0;  // 1 dof at 99.9 %
+        m.gate_chi2 = cfg.gate_chi2 > 0 ? 10.83 * cfg.gate_chi2 / 16.27 : 0.0;  // 1 dof at 99.9 %
         const UpdateResult r = ekf.update(m);
         out.push_back(innovation_record(ins.t_ns, "ins_heading", m, r));
     }
 }
+
+namespace {
+
+void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
+{
+    auto &c = static_cast<InsAidConfig &>(base);
+    yaml_check_keys(n, at, {"heading", "attitude", "sigma_floor_deg", "gate_chi2"});
+    yaml_opt(n, "heading", at, c.heading_enabled);
+    yaml_opt(n, "attitude", at, c.attitude_enabled);
+    yaml_opt(n, "sigma_floor_deg", at, c.sigma_floor_deg, 0.0, 180.0);
+    yaml_opt(n, "gate_chi2", at, c.gate_chi2, 0.0, 1e6);
+}
+
+}  // namespace
+
+extern const AidingSourceInfo aid_ins = {
+    "ins", AidingKind::ins_event, [] { return std::unique_ptr<AidingConfig>(new InsAidConfig); }, parse, nullptr};
 
 }  // namespace rigsync

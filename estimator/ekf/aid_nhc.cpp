@@ -1,9 +1,11 @@
 // Non-holonomic constraint for the trolley set-up: no sideways and no vertical velocity in the body frame.
 #include "aid_zupt.hpp"
+#include "ekf_config.hpp"
+#include "yaml_read.hpp"
 
 namespace rigsync {
 
-void nhc_apply(Ekf &ekf, const EstimatorConfig &cfg, int64_t t_ns, std::vector<InnovationRecord> &out)
+void nhc_apply(Ekf &ekf, const NhcConfig &cfg, int64_t t_ns, std::vector<InnovationRecord> &out)
 {
     // h = (C' v)_{y,z}; with C_true = (I + [phi]x) C: dh = C' dv + C' [v]x phi
     const Mat3 ct = ekf.x.q_site_from_body.toRotationMatrix().transpose();
@@ -13,8 +15,8 @@ void nhc_apply(Ekf &ekf, const EstimatorConfig &cfg, int64_t t_ns, std::vector<I
     m.init(2);
     m.residual(0) = -v_body.y();
     m.residual(1) = -v_body.z();
-    m.r(0, 0) = m.r(1, 1) = cfg.nhc_sigma_m_s * cfg.nhc_sigma_m_s;
-    m.gate_chi2 = cfg.nhc_gate_chi2;
+    m.r(0, 0) = m.r(1, 1) = cfg.sigma_m_s * cfg.sigma_m_s;
+    m.gate_chi2 = cfg.gate_chi2;
     MeasJac &hv = m.jac(Block::vel);
     hv = ct.bottomRows<2>();
     MeasJac &ha = m.jac(Block::att);
@@ -22,5 +24,39 @@ void nhc_apply(Ekf &ekf, const EstimatorConfig &cfg, int64_t t_ns, std::vector<I
     const UpdateResult r = ekf.update(m);
     out.push_back(innovation_record(t_ns, "nhc", m, r));
 }
+
+namespace {
+
+class Nhc : public RateAid {
+public:
+    explicit Nhc(const NhcConfig &c) : c_(c) {}
+    bool enabled() const override { return c_.enabled; }
+    double rate_hz() const override { return c_.rate_hz; }
+    void apply(Ekf &ekf, AidStep &step, std::vector<InnovationRecord> &out) override
+    {
+        nhc_apply(ekf, c_, step.t_ns, out);
+    }
+
+private:
+    const NhcConfig &c_;
+};
+
+void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
+{
+    auto &c = static_cast<NhcConfig &>(base);
+    yaml_check_keys(n, at, {"enabled", "sigma_m_s", "rate_hz", "gate_chi2"});
+    yaml_opt(n, "enabled", at, c.enabled);
+    yaml_opt(n, "sigma_m_s", at, c.sigma_m_s, 1e-5, 100.0);
+    yaml_opt(n, "rate_hz", at, c.rate_hz, 0.01, 100000.0);
+    yaml_opt(n, "gate_chi2", at, c.gate_chi2, 0.0, 1e6);
+}
+
+}  // namespace
+
+extern const AidingSourceInfo aid_nhc = {
+    "nhc", AidingKind::imu_rate, [] { return std::unique_ptr<AidingConfig>(new NhcConfig); }, parse,
+    [](const EstimatorConfig &cfg, const EarthModel &) -> std::unique_ptr<RateAid> {
+        return std::make_unique<Nhc>(cfg.aiding.get<NhcConfig>());
+    }};
 
 }  // namespace rigsync

@@ -4,9 +4,37 @@
 #include <vector>
 
 #include "aiding.hpp"
-#include "ekf_config.hpp"
 
 namespace rigsync {
+
+// tuning section zupt_vertical (aid_zupt_vertical.cpp)
+struct ZuptVerticalConfig : AidingConfigOf<ZuptVerticalConfig> {
+    bool enabled = true;
+    double sigma_m_s = 0.25;
+    double rate_hz = 10.0;
+    double gate_chi2 = 0.0;     // 0: never gated (a pseudo-measurement)
+};
+
+// tuning section zupt_full: the full ZUPT with a GLRT stationary detector (aid_zupt_full.cpp)
+struct ZuptFullConfig : AidingConfigOf<ZuptFullConfig> {
+    bool enabled = true;
+    int window = 20;                      // IMU samples
+    double threshold = 50.0;              // T per sample ~ 6 at rest for the DMU-11 class
+    double accel_sigma_m_s2 = 0.01;       // detector noise figures
+    double gyro_sigma_rad_s = 0.002;
+    double vel_sigma_m_s = 0.01;
+    double rate_sigma_rad_s = 0.0005;     // ~ ARW over the 0.1 s window, with margin
+    double rate_hz = 10.0;
+    double gate_chi2 = 22.46;             // 6 dof, 99.9 %
+};
+
+// tuning section nhc: non-holonomic constraint, zero lateral and vertical body velocity (aid_nhc.cpp)
+struct NhcConfig : AidingConfigOf<NhcConfig> {
+    bool enabled = false;
+    double sigma_m_s = 0.03;
+    double rate_hz = 20.0;
+    double gate_chi2 = 0.0;
+};
 
 // Generalised likelihood ratio test on a window of specific force and rate (Skog et al., IEEE TBME 2010).
 class GlrtDetector {
@@ -35,11 +63,11 @@ private:
 };
 
 // z = 0 on the vertical velocity.
-void zupt_vertical_apply(Ekf &ekf, const EstimatorConfig &cfg, int64_t t_ns, std::vector<InnovationRecord> &out);
+void zupt_vertical_apply(Ekf &ekf, const ZuptVerticalConfig &cfg, int64_t t_ns, std::vector<InnovationRecord> &out);
 // z = 0 on the body-frame lateral and vertical velocity (wheeled trolley; aid_nhc.cpp).
-void nhc_apply(Ekf &ekf, const EstimatorConfig &cfg, int64_t t_ns, std::vector<InnovationRecord> &out);
-// z = 0 on the velocity and the Earth-relative angular rate (gyro bias observed).
-bool zupt_full_apply(Ekf &ekf, const EstimatorConfig &cfg, const EarthModel &earth, int64_t t_ns,
+void nhc_apply(Ekf &ekf, const NhcConfig &cfg, int64_t t_ns, std::vector<InnovationRecord> &out);
+// z = 0 on the velocity and the Earth-relative angular rate (gyro bias observed); true when accepted.
+bool zupt_full_apply(Ekf &ekf, const ZuptFullConfig &cfg, const EarthModel &earth, int64_t t_ns,
                      const Vec3 &mean_gyro_rad_s, std::vector<InnovationRecord> &out);
 
 }  // namespace rigsync

@@ -1,5 +1,7 @@
 // Full ZUPT: GLRT stationary detector on the IMU window, then zero velocity and zero Earth-relative rate.
 #include "aid_zupt.hpp"
+#include "ekf_config.hpp"
+#include "yaml_read.hpp"
 
 namespace rigsync {
 
@@ -43,7 +45,7 @@ bool GlrtDetector::stationary()
     return stat_ < threshold_;
 }
 
-bool zupt_full_apply(Ekf &ekf, const EstimatorConfig &cfg, const EarthModel &earth, int64_t t_ns,
+bool zupt_full_apply(Ekf &ekf, const ZuptFullConfig &cfg, const EarthModel &earth, int64_t t_ns,
                      const Vec3 &mean_gyro_rad_s, std::vector<InnovationRecord> &out)
 {
     Measurement m;
@@ -57,15 +59,72 @@ bool zupt_full_apply(Ekf &ekf, const EstimatorConfig &cfg, const EarthModel &ear
     const Vec3 w_corr = mean_gyro_rad_s.cwiseQuotient(Vec3::Ones() + ekf.x.gyro_scale);
     m.residual.tail<3>() = w_corr - w_ie_body - ekf.x.gyro_bias_rad_s;
     m.jac(Block::gyro_bias).bottomRows<3>() = Mat3::Identity();
-    const double sv = cfg.zupt_full_vel_sigma_m_s, sw = cfg.zupt_full_rate_sigma_rad_s;
+    const double sv = cfg.vel_sigma_m_s, sw = cfg.rate_sigma_rad_s;
     for (int i = 0; i < 3; i++) {
         m.r(i, i) = sv * sv;
         m.r(i + 3, i + 3) = sw * sw;
     }
-    m.gate_chi2 = cfg.zupt_full_gate_chi2;
+    m.gate_chi2 = cfg.gate_chi2;
     const UpdateResult r = ekf.update(m);
     out.push_back(innovation_record(t_ns, "zupt_full", m, r));
     return r.accepted;
 }
+
+namespace {
+
+// The detector sees every IMU sample; it is evaluated only where the ZUPT is due (its statistic costs O(window)).
+class ZuptFull : public RateAid {
+public:
+    ZuptFull(const ZuptFullConfig &c, const EarthModel &earth)
+        : c_(c), earth_(earth), glrt_(c.window, c.accel_sigma_m_s2, c.gyro_sigma_rad_s, c.threshold)
+    {
+    }
+    bool enabled() const override { return c_.enabled; }
+    double rate_hz() const override { return c_.rate_hz; }
+    void observe(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2, bool due, AidNote &note) override
+    {
+        glrt_.push(gyro_rad_s, accel_m_s2);
+        note.stationary = due && glrt_.stationary();
+        note.mean_gyro_rad_s = glrt_.mean_gyro_rad_s();
+    }
+    void apply(Ekf &ekf, AidStep &step, std::vector<InnovationRecord> &out) override
+    {
+        if (!step.note.stationary)
+            return;
+        step.velocity_held = true;
+        if (zupt_full_apply(ekf, c_, earth_, step.t_ns, step.note.mean_gyro_rad_s, out))
+            step.zero_velocity_accepted = true;
+    }
+
+private:
+    const ZuptFullConfig &c_;
+    const EarthModel &earth_;
+    GlrtDetector glrt_;
+};
+
+void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
+{
+    auto &c = static_cast<ZuptFullConfig &>(base);
+    yaml_check_keys(n, at,
+                    {"enabled", "window", "threshold", "accel_sigma_m_s2", "gyro_sigma_rad_s", "vel_sigma_m_s",
+                     "rate_sigma_rad_s", "rate_hz", "gate_chi2"});
+    yaml_opt(n, "enabled", at, c.enabled);
+    yaml_opt(n, "window", at, c.window, 2, 10000);
+    yaml_opt(n, "threshold", at, c.threshold, 0.0, 1e12);
+    yaml_opt(n, "accel_sigma_m_s2", at, c.accel_sigma_m_s2, 1e-6, 100.0);
+    yaml_opt(n, "gyro_sigma_rad_s", at, c.gyro_sigma_rad_s, 1e-7, 100.0);
+    yaml_opt(n, "vel_sigma_m_s", at, c.vel_sigma_m_s, 1e-5, 100.0);
+    yaml_opt(n, "rate_sigma_rad_s", at, c.rate_sigma_rad_s, 1e-7, 100.0);
+    yaml_opt(n, "rate_hz", at, c.rate_hz, 0.01, 100000.0);
+    yaml_opt(n, "gate_chi2", at, c.gate_chi2, 0.0, 1e6);
+}
+
+}  // namespace
+
+extern const AidingSourceInfo aid_zupt_full = {
+    "zupt_full", AidingKind::imu_rate, [] { return std::unique_ptr<AidingConfig>(new ZuptFullConfig); }, parse,
+    [](const EstimatorConfig &cfg, const EarthModel &earth) -> std::unique_ptr<RateAid> {
+        return std::make_unique<ZuptFull>(cfg.aiding.get<ZuptFullConfig>(), earth);
+    }};
 
 }  // namespace rigsync

@@ -1,7 +1,42 @@
-// Shared pieces of the aiding sources: the innovation record and the INS attitude convention.
+// Shared pieces of the aiding sources: the innovation record, the INS attitude convention, the registry and the configs.
 #include "aiding.hpp"
 
 namespace rigsync {
+
+#define RIGSYNC_AIDING_SOURCE(name) extern const AidingSourceInfo name;
+#include "aiding_sources.def"
+#undef RIGSYNC_AIDING_SOURCE
+
+const std::vector<const AidingSourceInfo *> &aiding_sources()
+{
+    static const std::vector<const AidingSourceInfo *> all = {
+#define RIGSYNC_AIDING_SOURCE(name) &name,
+#include "aiding_sources.def"
+#undef RIGSYNC_AIDING_SOURCE
+    };
+    return all;
+}
+
+AidingConfigs::AidingConfigs()
+{
+    for (const AidingSourceInfo *s : aiding_sources())
+        v_.push_back(s->defaults());
+}
+
+AidingConfigs::AidingConfigs(const AidingConfigs &o)
+{
+    for (const auto &c : o.v_)
+        v_.push_back(c->clone());
+}
+
+AidingConfigs &AidingConfigs::operator=(const AidingConfigs &o)
+{
+    if (this != &o) {
+        AidingConfigs copy(o);
+        v_.swap(copy.v_);
+    }
+    return *this;
+}
 
 InnovationRecord innovation_record(int64_t t_ns, const char *source, const Measurement &m, const UpdateResult &r)
 {

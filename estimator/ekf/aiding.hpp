@@ -1,12 +1,29 @@
-// Aiding inputs and the innovation record every aiding source reports (camera, ZUPTs, INS).
+// Aiding sources: their inputs, the innovation record each reports, their own tuning sections and the registry of them.
+//
+// An aiding source is one aid_*.cpp that owns
+// - its tuning: a config struct (defaults in the struct) and the parser of its section of the tuning file;
+// - when it runs (its kind): at IMU steps at its own rate (ZUPTs, NHC), or on an input event (FIX, INS);
+// - for a rate-driven source, the update itself (a RateAid).
+// It describes itself in one AidingSourceInfo and is registered with one line in aiding_sources.def; the
+// estimator, the tuning parser and the build find it from there. A new rate-driven source is its file plus that
+// line. (A new event source also needs its input: the LCM type, the channel and an Estimator entry point.)
 #pragma once
 
+#include <memory>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "earth.hpp"
 #include "ekf.hpp"
 
+namespace YAML {
+class Node;
+}
+
 namespace rigsync {
+
+struct YamlAt;
 
 struct FixInput {
     int64_t t_ns = 0;                 // the frame's instant
@@ -39,5 +56,101 @@ struct InnovationRecord {
 
 // Fills a record from a measurement and its update result.
 InnovationRecord innovation_record(int64_t t_ns, const char *source, const Measurement &m, const UpdateResult &r);
+
+// ---- a source's tuning ----
+
+// Base of every source's config struct (copied with the EstimatorConfig that holds it).
+struct AidingConfig {
+    virtual ~AidingConfig() = default;
+    virtual std::unique_ptr<AidingConfig> clone() const = 0;
+};
+template <class Self>
+struct AidingConfigOf : AidingConfig {
+    std::unique_ptr<AidingConfig> clone() const override
+    {
+        return std::make_unique<Self>(static_cast<const Self &>(*this));
+    }
+};
+
+// The configs of every registered source, in registry order; get<C>() finds a source's by its type.
+class AidingConfigs {
+public:
+    AidingConfigs();  // every source's defaults
+    AidingConfigs(const AidingConfigs &o);
+    AidingConfigs &operator=(const AidingConfigs &o);
+    AidingConfigs(AidingConfigs &&) = default;
+    AidingConfigs &operator=(AidingConfigs &&) = default;
+
+    template <class C>
+    const C &get() const
+    {
+        for (const auto &c : v_)
+            if (const C *p = dynamic_cast<const C *>(c.get()))
+                return *p;
+        throw std::logic_error("aiding config type not registered in aiding_sources.def");
+    }
+    template <class C>
+    C &get()
+    {
+        return const_cast<C &>(static_cast<const AidingConfigs &>(*this).get<C>());
+    }
+    AidingConfig &at(size_t registry_index) { return *v_[registry_index]; }
+    const AidingConfig &at(size_t registry_index) const { return *v_[registry_index]; }
+
+private:
+    std::vector<std::unique_ptr<AidingConfig>> v_;
+};
+
+// ---- rate-driven sources ----
+
+// What a rate-driven source noted of the IMU up to a step (kept with the step for re-propagation).
+struct AidNote {
+    bool stationary = false;                // a stationary detector fired at this step
+    Vec3 mean_gyro_rad_s = Vec3::Zero();    // the detector window's mean rate
+};
+
+// One due step of a rate-driven source: its instant, its note, and what the sources before it in the registry
+// order did at the same instant.
+struct AidStep {
+    int64_t t_ns = 0;
+    AidNote note;
+    bool velocity_held = false;       // in/out: a source already constrained the velocity at this instant
+    bool zero_velocity_accepted = false;  // out: an accepted zero-velocity update (the pose reports aiding ZUPT)
+};
+
+struct EstimatorConfig;
+
+// The runtime of a rate-driven source (one per estimator).
+class RateAid {
+public:
+    virtual ~RateAid() = default;
+    virtual bool enabled() const = 0;
+    virtual double rate_hz() const = 0;  // due every round(imu_rate_hz / rate_hz) IMU steps
+    // Every IMU sample (specific force and rate, body), due or not; due: the source runs at this step (the filter
+    // has started). What it notes here travels with the step.
+    virtual void observe(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2, bool due, AidNote &note)
+    {
+        (void)gyro_rad_s, (void)accel_m_s2, (void)due, (void)note;
+    }
+    // At a due step, after the propagation to its end.
+    virtual void apply(Ekf &ekf, AidStep &step, std::vector<InnovationRecord> &out) = 0;
+};
+
+// ---- the registry ----
+
+enum class AidingKind { imu_rate, fix_event, ins_event };
+
+struct AidingSourceInfo {
+    const char *section;  // its tuning-file section (lower_case)
+    AidingKind kind;      // when it runs
+    std::unique_ptr<AidingConfig> (*defaults)();
+    // its section (a mapping) into its config; errors name the file and the key (RigError)
+    void (*parse)(const YAML::Node &section, const YamlAt &at, AidingConfig &cfg);
+    // imu_rate sources: the runtime (nullptr for event sources, which the estimator drives)
+    std::unique_ptr<RateAid> (*create)(const EstimatorConfig &cfg, const EarthModel &earth);
+};
+
+// Every registered source, in aiding_sources.def order (the order they update at one instant).
+const std::vector<const AidingSourceInfo *> &aiding_sources();
 
 }  // namespace rigsync

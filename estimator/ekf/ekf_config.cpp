@@ -1,6 +1,7 @@
 // Tuning file parser: every key optional over the defaults, every bad value an error naming the key and file.
 #include "ekf_config.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "yaml_read.hpp"
@@ -33,7 +34,21 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
     const YAML::Node root = yaml_load_text(text, name);
     if (!root.IsDefined() || root.IsNull())
         return c;
-    yaml_check_keys(root, top, {"imu", "state", "start", "camera", "zupt_vertical", "zupt_full", "nhc", "ins", "output"});
+    // the top-level sections: the filter's own, then one per registered aiding source
+    std::vector<std::string> known = {"imu", "state", "start", "output"};
+    for (const AidingSourceInfo *src : aiding_sources())
+        known.push_back(src->section);
+    if (!root.IsMap())
+        top.fail("expected a mapping of sections");
+    for (const auto &kv : root) {
+        const std::string k = kv.first.IsScalar() ? kv.first.Scalar() : std::string("?");
+        if (std::find(known.begin(), known.end(), k) == known.end()) {
+            std::string list;
+            for (const auto &n : known)
+                list += (list.empty() ? "" : ", ") + n;
+            top.child(k).fail("unknown key (known here: " + list + ")");
+        }
+    }
     const double big = 1e9;
 
     const YamlAt ia = top.child("imu");
@@ -80,68 +95,12 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
         yaml_opt(t, "init_heading_sigma_deg", ta, c.init_heading_sigma_deg, 1e-4, 180.0);
         yaml_opt(t, "init_heading_sigma_unknown_deg", ta, c.init_heading_sigma_unknown_deg, 1e-4, 180.0);
     }
-    const YamlAt ca = top.child("camera");
-    const YAML::Node cm = root["camera"];
-    if (yaml_is_map_or_absent(cm, ca)) {
-        yaml_check_keys(cm, ca,
-                        {"enabled", "use_attitude", "lever_arm", "pos_sigma_floor_m", "att_sigma_deg", "gate_chi2",
-                         "att_gate_chi2", "median_window", "median_max_dev_m", "reset_after_rejections",
-                         "reset_min_s", "max_latency_s"});
-        yaml_opt(cm, "enabled", ca, c.camera_enabled);
-        yaml_opt(cm, "use_attitude", ca, c.camera_use_attitude);
-        yaml_opt(cm, "lever_arm", ca, c.camera_lever_arm);
-        yaml_opt(cm, "pos_sigma_floor_m", ca, c.camera_pos_sigma_floor_m, 0.0, 100.0);
-        yaml_opt(cm, "att_sigma_deg", ca, c.camera_att_sigma_deg, 1e-4, 180.0);
-        yaml_opt(cm, "gate_chi2", ca, c.camera_gate_chi2, 0.0, 1e6);
-        yaml_opt(cm, "att_gate_chi2", ca, c.camera_att_gate_chi2, 0.0, 1e6);
-        yaml_opt(cm, "median_window", ca, c.camera_median_window, 0, 101);
-        yaml_opt(cm, "median_max_dev_m", ca, c.camera_median_max_dev_m, 0.0, 1000.0);
-        yaml_opt(cm, "reset_after_rejections", ca, c.camera_reset_after_rejections, 0, 100000);
-        yaml_opt(cm, "reset_min_s", ca, c.camera_reset_min_s, 0.0, 3600.0);
-        yaml_opt(cm, "max_latency_s", ca, c.max_fix_latency_s, 0.0, 2.0);
-    }
-    const YamlAt va = top.child("zupt_vertical");
-    const YAML::Node v = root["zupt_vertical"];
-    if (yaml_is_map_or_absent(v, va)) {
-        yaml_check_keys(v, va, {"enabled", "sigma_m_s", "rate_hz", "gate_chi2"});
-        yaml_opt(v, "enabled", va, c.zupt_vertical_enabled);
-        yaml_opt(v, "sigma_m_s", va, c.zupt_vertical_sigma_m_s, 1e-5, 100.0);
-        yaml_opt(v, "rate_hz", va, c.zupt_vertical_rate_hz, 0.01, 100000.0);
-        yaml_opt(v, "gate_chi2", va, c.zupt_vertical_gate_chi2, 0.0, 1e6);
-    }
-    const YamlAt fa = top.child("zupt_full");
-    const YAML::Node f = root["zupt_full"];
-    if (yaml_is_map_or_absent(f, fa)) {
-        yaml_check_keys(f, fa,
-                        {"enabled", "window", "threshold", "accel_sigma_m_s2", "gyro_sigma_rad_s", "vel_sigma_m_s",
-                         "rate_sigma_rad_s", "rate_hz", "gate_chi2"});
-        yaml_opt(f, "enabled", fa, c.zupt_full_enabled);
-        yaml_opt(f, "window", fa, c.glrt_window, 2, 10000);
-        yaml_opt(f, "threshold", fa, c.glrt_threshold, 0.0, 1e12);
-        yaml_opt(f, "accel_sigma_m_s2", fa, c.glrt_accel_sigma_m_s2, 1e-6, 100.0);
-        yaml_opt(f, "gyro_sigma_rad_s", fa, c.glrt_gyro_sigma_rad_s, 1e-7, 100.0);
-        yaml_opt(f, "vel_sigma_m_s", fa, c.zupt_full_vel_sigma_m_s, 1e-5, 100.0);
-        yaml_opt(f, "rate_sigma_rad_s", fa, c.zupt_full_rate_sigma_rad_s, 1e-7, 100.0);
-        yaml_opt(f, "rate_hz", fa, c.zupt_full_rate_hz, 0.01, 100000.0);
-        yaml_opt(f, "gate_chi2", fa, c.zupt_full_gate_chi2, 0.0, 1e6);
-    }
-    const YamlAt ha = top.child("nhc");
-    const YAML::Node h = root["nhc"];
-    if (yaml_is_map_or_absent(h, ha)) {
-        yaml_check_keys(h, ha, {"enabled", "sigma_m_s", "rate_hz", "gate_chi2"});
-        yaml_opt(h, "enabled", ha, c.nhc_enabled);
-        yaml_opt(h, "sigma_m_s", ha, c.nhc_sigma_m_s, 1e-5, 100.0);
-        yaml_opt(h, "rate_hz", ha, c.nhc_rate_hz, 0.01, 100000.0);
-        yaml_opt(h, "gate_chi2", ha, c.nhc_gate_chi2, 0.0, 1e6);
-    }
-    const YamlAt na = top.child("ins");
-    const YAML::Node n = root["ins"];
-    if (yaml_is_map_or_absent(n, na)) {
-        yaml_check_keys(n, na, {"heading", "attitude", "sigma_floor_deg", "gate_chi2"});
-        yaml_opt(n, "heading", na, c.ins_heading_enabled);
-        yaml_opt(n, "attitude", na, c.ins_attitude_enabled);
-        yaml_opt(n, "sigma_floor_deg", na, c.ins_sigma_floor_deg, 0.0, 180.0);
-        yaml_opt(n, "gate_chi2", na, c.ins_gate_chi2, 0.0, 1e6);
+    const auto &sources = aiding_sources();
+    for (size_t k = 0; k < sources.size(); k++) {
+        const YamlAt at = top.child(sources[k]->section);
+        const YAML::Node n = root[sources[k]->section];
+        if (yaml_is_map_or_absent(n, at))
+            sources[k]->parse(n, at, c.aiding.at(k));
     }
     const YamlAt oa = top.child("output");
     const YAML::Node o = root["output"];

@@ -1,8 +1,12 @@
-// Estimator tuning: sensor noise figures, state options, aiding switches and gates (from the tuning YAML file).
+// Estimator tuning: sensor noise figures, state options, start, output, and each aiding source's own section (from the tuning YAML file).
 #pragma once
 
 #include <string>
 
+#include "aid_camera.hpp"
+#include "aid_ins.hpp"
+#include "aid_zupt.hpp"
+#include "aiding.hpp"
 #include "ekf.hpp"
 
 namespace rigsync {
@@ -37,48 +41,9 @@ struct EstimatorConfig {
     double init_heading_sigma_deg = 3.0;      // heading from the INS, or a fix without attitude covariance
     double init_heading_sigma_unknown_deg = 30.0;
 
-    // camera fix
-    bool camera_enabled = true;
-    bool camera_use_attitude = false;         // full pose when the fix has one
-    bool camera_lever_arm = true;             // model the camera position with the rig's lever arm
-    double camera_pos_sigma_floor_m = 0.003;
-    double camera_att_sigma_deg = 1.0;        // when the fix carries no attitude covariance
-    double camera_gate_chi2 = 16.27;          // 3 dof, 99.9 %
-    double camera_att_gate_chi2 = 16.27;
-    int camera_median_window = 0;             // the study's median filter on fix positions (0: off)
-    double camera_median_max_dev_m = 0.5;
-    int camera_reset_after_rejections = 8;    // consecutive rejected fixes that force a reset to the fix
-    double camera_reset_min_s = 1.5;          // ... spanning at least this long
-    double max_fix_latency_s = 0.5;           // history kept for late fixes
-
-    // vertical ZUPT
-    bool zupt_vertical_enabled = true;
-    double zupt_vertical_sigma_m_s = 0.25;
-    double zupt_vertical_rate_hz = 10.0;
-    double zupt_vertical_gate_chi2 = 0.0;     // 0: never gated (a pseudo-measurement)
-
-    // full ZUPT with a GLRT stationary detector
-    bool zupt_full_enabled = true;
-    int glrt_window = 20;                     // IMU samples
-    double glrt_threshold = 50.0;             // T per sample ~ 6 at rest for the DMU-11 class
-    double glrt_accel_sigma_m_s2 = 0.01;      // detector noise figures
-    double glrt_gyro_sigma_rad_s = 0.002;
-    double zupt_full_vel_sigma_m_s = 0.01;
-    double zupt_full_rate_sigma_rad_s = 0.0005;  // ~ ARW over the 0.1 s window, with margin
-    double zupt_full_rate_hz = 10.0;
-    double zupt_full_gate_chi2 = 22.46;       // 6 dof, 99.9 %
-
-    // non-holonomic constraint (trolley set-up): zero lateral and vertical body velocity
-    bool nhc_enabled = false;
-    double nhc_sigma_m_s = 0.03;
-    double nhc_rate_hz = 20.0;
-    double nhc_gate_chi2 = 0.0;
-
-    // INS aiding
-    bool ins_heading_enabled = false;
-    bool ins_attitude_enabled = false;
-    double ins_sigma_floor_deg = 0.05;
-    double ins_gate_chi2 = 16.27;
+    // every aiding source's own section (camera, ins, zupt_full, zupt_vertical, nhc: see aiding_sources.def),
+    // e.g. aiding.get<NhcConfig>().enabled
+    AidingConfigs aiding;
 
     // output
     double tolerance_m = 0.25;                // reliable when the 2-sigma horizontal error is within it

@@ -3,17 +3,28 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
 
 namespace rigsync {
 
 Estimator::Estimator(const EstimatorConfig &cfg, const Rig &rig)
-    : cfg_(cfg), rig_(rig), earth_(earth_at(rig.origin.lat_deg, rig.origin.alt_m)), camera_(cfg_, rig_),
-      glrt_(cfg.glrt_window, cfg.glrt_accel_sigma_m_s2, cfg.glrt_gyro_sigma_rad_s, cfg.glrt_threshold)
+    : cfg_(cfg), rig_(rig), earth_(earth_at(rig.origin.lat_deg, rig.origin.alt_m)),
+      camera_cfg_(cfg_.aiding.get<CameraAidConfig>()), ins_cfg_(cfg_.aiding.get<InsAidConfig>()),
+      camera_(camera_cfg_, cfg_.init_vel_sigma_m_s, rig_)
 {
-    zupt_v_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.zupt_vertical_rate_hz));
-    zupt_f_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.zupt_full_rate_hz));
-    nhc_every_ = std::max(1, (int)std::lround(cfg_.imu_rate_hz / cfg_.nhc_rate_hz));
-    history_max_ = (size_t)std::ceil(cfg_.max_fix_latency_s * cfg_.imu_rate_hz) + 4;
+    for (const AidingSourceInfo *src : aiding_sources()) {
+        if (src->kind != AidingKind::imu_rate || !src->create)
+            continue;
+        RateSlot slot;
+        slot.aid = src->create(cfg_, earth_);
+        if (!slot.aid->enabled())
+            continue;
+        slot.every = std::max(1, (int)std::lround(cfg_.imu_rate_hz / slot.aid->rate_hz()));
+        rate_aids_.push_back(std::move(slot));
+    }
+    if (rate_aids_.size() > kMaxRateAids)
+        throw std::logic_error("more rate-driven aiding sources than Estimator::kMaxRateAids");
+    history_max_ = (size_t)std::ceil(camera_cfg_.max_latency_s * cfg_.imu_rate_hz) + 4;
     ring_.resize(history_max_);
 }
 
@@ -82,9 +93,14 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
     t_last_imu_ns_ = in.t_ns;
     n_.imu_samples++;
     const Vec3 gyro = in.dtheta_rad / nominal_dt, accel = in.dvel_m_s / nominal_dt;
-    glrt_.push(gyro, accel);
-    // the detector is only evaluated where a full ZUPT could be applied
-    const bool stationary = ekf_ && cfg_.zupt_full_enabled && phase_f_ == 0 && glrt_.stationary();
+    // every rate-driven source sees the sample; it is due where its phase is 0 once the filter runs
+    uint32_t due = 0;
+    const size_t nrate = rate_aids_.size();
+    for (size_t k = 0; k < nrate; k++) {
+        const bool due_k = ekf_ && rate_aids_[k].phase == 0;
+        rate_aids_[k].aid->observe(gyro, accel, due_k, notes_[k]);
+        due |= (uint32_t)due_k << k;
+    }
 
     if (!ekf_) {
         const size_t nwin = std::max<size_t>(2, (size_t)std::lround(cfg_.still_window_s * cfg_.imu_rate_hz));
@@ -116,15 +132,11 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
     s.imu = imu;
     s.index = step_index_++;
     s.t0_ns = in.t_ns - (int64_t)std::llround(dt * 1e9);
-    // which rate-divided aiding falls on this step: step_index % every == 0, kept as phases (no division per step)
-    s.due_f = phase_f_ == 0;
-    s.due_v = phase_v_ == 0;
-    s.due_n = phase_n_ == 0;
-    phase_f_ = phase_f_ + 1 == zupt_f_every_ ? 0 : phase_f_ + 1;
-    phase_v_ = phase_v_ + 1 == zupt_v_every_ ? 0 : phase_v_ + 1;
-    phase_n_ = phase_n_ + 1 == nhc_every_ ? 0 : phase_n_ + 1;
-    s.stationary = stationary;
-    s.mean_gyro_rad_s = glrt_.mean_gyro_rad_s();
+    // which rate-divided aiding falls on this step: step_index % every == 0
+    s.due = due;
+    std::copy(notes_.begin(), notes_.begin() + nrate, s.notes.begin());
+    for (RateSlot &r : rate_aids_)
+        r.phase = r.phase + 1 == r.every ? 0 : r.phase + 1;
     // aiding whose instant falls inside this interval is applied there
     if (!pending_.empty()) {
         size_t keep = 0;
@@ -169,14 +181,18 @@ void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
     scratch_.clear();
     const bool replaying = &innov == &scratch_;
     std::vector<InnovationRecord> &zout = replaying ? scratch_ : innov;
-    if (cfg_.zupt_full_enabled && s.stationary && s.due_f) {
-        if (zupt_full_apply(*ekf_, cfg_, earth_, t1, s.mean_gyro_rad_s, zout))
-            last_zupt_full_ns_ = t1;
-    } else if (cfg_.zupt_vertical_enabled && s.due_v) {
-        zupt_vertical_apply(*ekf_, cfg_, t1, zout);
+    // the rate-driven sources due at the step's end, in registry order (a full ZUPT holds the velocity: the
+    // vertical ZUPT after it then stands aside)
+    AidStep step;
+    step.t_ns = t1;
+    for (size_t k = 0; k < rate_aids_.size(); k++) {
+        if (!(s.due >> k & 1u))
+            continue;
+        step.note = s.notes[k];
+        rate_aids_[k].aid->apply(*ekf_, step, zout);
     }
-    if (cfg_.nhc_enabled && s.due_n)
-        nhc_apply(*ekf_, cfg_, t1, zout);
+    if (step.zero_velocity_accepted)
+        last_zupt_full_ns_ = t1;
     scratch_.clear();
 }
 
@@ -202,7 +218,7 @@ void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
             }
         }
     } else {
-        ins_apply(*ekf_, cfg_, e.ins, innov);
+        ins_apply(*ekf_, ins_cfg_, e.ins, innov);
     }
 }
 
@@ -223,7 +239,7 @@ void Estimator::queue_event(Event e, std::vector<InnovationRecord> &innov)
         }
     }
     const double age_s = (t_last_imu_ns_ - e.t_ns) * 1e-9;
-    if (k == ring_count_ || age_s > cfg_.max_fix_latency_s) {
+    if (k == ring_count_ || age_s > camera_cfg_.max_latency_s) {
         if (e.is_fix) {
             n_.fixes_stale++;
             InnovationRecord r;
@@ -264,7 +280,7 @@ void Estimator::on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov
         n_.fixes_rejected++;
         return;
     }
-    if (!cfg_.camera_enabled)
+    if (!camera_cfg_.enabled)
         return;
     if (!camera_.median_ok(fix)) {
         InnovationRecord r;
@@ -300,7 +316,7 @@ void Estimator::on_ins(const InsInput &ins, std::vector<InnovationRecord> &innov
         return;
     have_ins_ = true;
     last_ins_ = ins;
-    if (!ekf_ || !(cfg_.ins_heading_enabled || cfg_.ins_attitude_enabled))
+    if (!ekf_ || !ins_cfg_.enabled())
         return;
     Event e;
     e.is_fix = false;

@@ -1,6 +1,7 @@
 // The estimator: start-up, IMU-driven propagation, aiding at each measurement's own instant, late-fix history.
 #pragma once
 
+#include <array>
 #include <deque>
 #include <memory>
 #include <vector>
@@ -58,13 +59,13 @@ private:
         bool published = false;   // records already reported (re-propagation does not report again)
         bool did_reset = false;
     };
+    static constexpr size_t kMaxRateAids = 8;
     struct Step {
         ImuInterval imu;
         int64_t index = 0;
         int64_t t0_ns = 0;        // start of the interval (t_ns - dt)
-        bool due_f = false, due_v = false, due_n = false;  // full ZUPT, vertical ZUPT, NHC rate divisions
-        bool stationary = false;
-        Vec3 mean_gyro_rad_s = Vec3::Zero();
+        uint32_t due = 0;         // bit k: rate-driven source k (rate_aids_) runs at this step
+        std::array<AidNote, kMaxRateAids> notes;  // what each rate-driven source noted of the IMU up to the step
         EkfSnapshot before;       // the filter at the start of the interval
         std::vector<Event> events;
     };
@@ -79,8 +80,17 @@ private:
     Rig rig_;
     EarthModel earth_;
     std::unique_ptr<Ekf> ekf_;
+    const CameraAidConfig &camera_cfg_;
+    const InsAidConfig &ins_cfg_;
     CameraAid camera_;
-    GlrtDetector glrt_;
+    // the enabled rate-driven sources, in registry order, with their rate divisions and phases
+    // (step_index % every, kept as counters: no division per step)
+    struct RateSlot {
+        std::unique_ptr<RateAid> aid;
+        int every = 1, phase = 0;
+    };
+    std::vector<RateSlot> rate_aids_;
+    std::array<AidNote, kMaxRateAids> notes_;  // this sample's notes, before they go into its step
     // the history: a ring of steps reused in place (no allocation per IMU sample)
     std::vector<Step> ring_;
     size_t ring_head_ = 0, ring_count_ = 0;
@@ -96,8 +106,6 @@ private:
     int64_t t_last_imu_ns_ = 0;
     bool have_imu_ = false;
     int64_t step_index_ = 0;
-    int phase_f_ = 0, phase_v_ = 0, phase_n_ = 0;  // step_index_ % zupt_f_every_, zupt_v_every_, nhc_every_
-    int zupt_v_every_ = 20, zupt_f_every_ = 20, nhc_every_ = 10;
     size_t history_max_ = 120;
     bool have_ins_ = false;
     InsInput last_ins_;

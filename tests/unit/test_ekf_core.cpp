@@ -158,8 +158,8 @@ static Estimator run_scene(int delay_samples, std::vector<PoseRecord> &poses, st
                            int64_t fix_offset_ns = 2000000, int corrupt_every = 0, int *n_corrupt = nullptr)
 {
     EstimatorConfig cfg;
-    cfg.zupt_vertical_enabled = false;
-    cfg.zupt_full_enabled = false;
+    cfg.aiding.get<ZuptVerticalConfig>().enabled = false;
+    cfg.aiding.get<ZuptFullConfig>().enabled = false;
     Rig rig = test_rig();
     Estimator est(cfg, rig);
     EarthModel e = earth_at(45.0, 200.0);
@@ -255,8 +255,8 @@ static void fix_inside_an_imu_interval_is_applied_at_its_instant()
 {
     // moving at 1 m/s east: a fix at mid-interval must be compared with the state at that instant
     EstimatorConfig cfg;
-    cfg.zupt_vertical_enabled = false;
-    cfg.zupt_full_enabled = false;
+    cfg.aiding.get<ZuptVerticalConfig>().enabled = false;
+    cfg.aiding.get<ZuptFullConfig>().enabled = false;
     Estimator est(cfg, test_rig());
     EarthModel e = earth_at(45.0, 200.0);
     const Quat q = Quat::Identity();
@@ -301,7 +301,7 @@ static void tuning_file_errors_name_the_key()
     }
     RS_CHECK_MSG(e.find("camera.gate") != std::string::npos, "%s", e.c_str());
     EstimatorConfig c = config_load(TUNING_EXAMPLE_PATH);
-    RS_CHECK(c.zupt_vertical_enabled);
+    RS_CHECK(c.aiding.get<ZuptVerticalConfig>().enabled);
 }
 
 // The block-wise propagation against a dense reference F P F' + Q written from the model, for every layout
