@@ -68,3 +68,18 @@ def test_rig_sim_whole_rig_locks_to_gps_and_fuses_camera_fixes(tmp_path):
     tags = pq.read_table(exp / "parquet" / "TAGS.parquet").column("detections").to_pylist()
     assert any(sorted(d["id"] for d in row) == [0, 1, 2, 3] for row in tags)
     assert "detections" in open(exp / "csv" / "TAGS.csv").readline()
+
+
+def test_rig_sim_sensors_come_from_the_one_registry():
+    from rigsync.sim import sensors
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "sim", "--help"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    help_text = " ".join(r.stdout.split())
+    for s in sensors.SENSORS:
+        assert f"{s.name}:" in help_text, (s.name, r.stdout)
+    assert "default: " + ",".join(sensors.defaults()) in help_text
+    assert sensors.parse("camera, dmu11,pps") == ("pps", "dmu11", "camera")      # start order: the time base first
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "sim", "--sensors", "dmu11,lidar"], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode != 0 and "unknown sensor(s) lidar" in r.stderr and "rovins" in r.stderr, r.stderr

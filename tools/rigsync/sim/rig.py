@@ -4,12 +4,12 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import tempfile
 import time
 
 from .. import paths
 from ..procs import stop_process, wait_path
+from . import sensors as registry
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
 
@@ -55,99 +55,72 @@ class Rig:
         # same request for itself, so the latency probe measures the transport the services will see
         self.low_latency = low_latency
         self.qos_fd = None
+        self.serial_opts: list[str] = []
+        self.pps_lead_s = 0.0
+        self.scene_pgm = self.rig_yaml = None
 
     def say(self, msg):
         if not self.quiet:
             print(msg, flush=True)
 
-    def _start(self, name, cmd, env=None):
-        # the sensor services run under SCHED_FIFO as the appliance's units ask; the detector and the filter do not
-        if self.realtime and name in ("rigsync-dmu11", "rigsync-pps", "rigsync-rovins", "rigsync-camera"):
+    def start_process(self, name: str, cmd: list[str], env: dict[str, str] | None = None) -> Proc:
+        """Starts one process of the rig (its output in OUT/<name>.log); sensor services under SCHED_FIFO."""
+        if self.realtime and name in registry.realtime_services():
             cmd = ["chrt", "-f", "20", *cmd]
         p = Proc(name, cmd, os.path.join(self.out, name + ".log"), env)
         self.procs.append(p)
         return p
 
-    def _sim_and_service(self, sim, svc, link):
+    def sim_and_service(self, sim: tuple, svc: tuple, link: str | None) -> None:
         """Starts a simulator, waits for its pty link (when it has one), then the service."""
         name, argv, _ = sim
-        self.sims.append(self._start(name, argv))
+        self.sims.append(self.start_process(name, argv))
         if link and not wait_path(link):
             raise RuntimeError(f"{name} did not create {link}; see {os.path.join(self.out, name + '.log')}")
         sname, sargv, wants_shim = svc
         # simulators serve ptys; libserialport needs the test shim to open them
-        self._start(sname, sargv, {"LD_PRELOAD": paths.pty_shim()} if wants_shim else None)
+        self.start_process(sname, sargv, {"LD_PRELOAD": paths.pty_shim()} if wants_shim else None)
 
-    def start(self, duration_s):
+    def start(self, duration_s: float) -> None:
+        """Starts lcm-logger, then every asked sensor's simulator and service in the registry's order."""
         os.makedirs(self.out, exist_ok=True)
         if os.path.exists(self.log_path):
             os.unlink(self.log_path)
-        self._start("lcm-logger", [paths.lcm_logger(), "--quiet", f"--lcm-url={self.url}", self.log_path])
+        self.start_process("lcm-logger", [paths.lcm_logger(), "--quiet", f"--lcm-url={self.url}", self.log_path])
+        chosen = [registry.get(n) for n in registry.ordered(self.sensors)]
         # with PPS the sensors start once the time base has had a few edges to lock on
         self.pps_lead_s = 12.0 if "pps" in self.sensors else 0.0
         t_start = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_500_000_000 + int(self.pps_lead_s * 1e9)
-        py = sys.executable
-        if "pps" in self.sensors:
-            # the time base first: PPS edges start a second early so every sensor can lock on them
-            fifo = os.path.join(self.out, "pps.fifo")
-            link = os.path.join(self.out, "gnss")
-            self.truth["PPS"] = os.path.join(self.out, "pps-truth.json")
-            self._sim_and_service(
-                ("sim-pps", [py, "-m", "rigsync.sim.pps", "--fifo", fifo, "--link", link,
-                             "--truth", self.truth["PPS"], "--duration", str(duration_s + self.pps_lead_s + 3),
-                             "--seed", str(self.seed),
-                             "--start-ns", str(t_start - int(self.pps_lead_s * 1e9))], False),
-                ("rigsync-pps", [paths.service("rigsync-pps"), "--edge", "fifo:" + fifo, "--nmea", link,
-                                 "--lcm", self.url], True), link)
-        if "camera" in self.sensors:
-            self._prepare_scene()
-        serial_opts = []
-        if self.low_latency and ("dmu11" in self.sensors or "rovins" in self.sensors):
+        for s in chosen:
+            if s.time_base:
+                s.start(self, t_start, duration_s)
+        for s in chosen:
+            if s.prepare:
+                s.prepare(self)
+        if any(s.serial for s in chosen):
+            self._prepare_serial()
+        for s in chosen:
+            if not s.time_base:
+                s.start(self, t_start, duration_s)
+        self.say(f"rig: {', '.join(s.name for s in chosen)} simulated for {duration_s:.0f} s; recording "
+                 f"{self.log_path}")
+
+    def _prepare_serial(self) -> None:
+        """PM QoS and the pty latency calibration the serial services get (--cpu-latency-us, --latency-us)."""
+        if self.low_latency:
             from .ptyprobe import hold_cpu_latency
             self.qos_fd = hold_cpu_latency(0)
             if self.qos_fd is not None:
-                serial_opts = ["--cpu-latency-us", "0"]
+                self.serial_opts = ["--cpu-latency-us", "0"]
             else:
                 self.say("rig: no PM QoS here (needs root): CPU wake-ups stay slow and so do the serial stamps")
-        if ("dmu11" in self.sensors or "rovins" in self.sensors) and self.calibrate_latency:
+        if self.calibrate_latency:
             from .ptyprobe import pty_floor_ns
             self.latency_us = pty_floor_ns() / 1e3
             self.say(f"rig: pty delivery floor {self.latency_us:.1f} us, given to the serial services as "
                      f"--latency-us (the latency calibration a real adapter gets once)")
-        if "dmu11" in self.sensors:
-            link = os.path.join(self.out, "dmu11")
-            self.truth["IMU"] = os.path.join(self.out, "dmu11-truth.csv")
-            self._sim_and_service(
-                ("sim-dmu11", [py, "-m", "rigsync.sim.dmu11", "--link", link, "--truth", self.truth["IMU"],
-                               "--duration", str(duration_s), "--drift-ppm", str(self.drift_ppm),
-                               "--seed", str(self.seed), "--start-ns", str(t_start)]
-                 + (["--realtime"] if self.realtime else [])
-                 + (["--attitude", ",".join(repr(float(v)) for v in self.scene_truth["q_site_from_body"]),
-                     "--lat", str(self.origin[0])] if self.scene_truth else []), False),
-                ("rigsync-dmu11", [paths.service("rigsync-dmu11"), "--port", link, "--lcm", self.url,
-                                   "--latency-us", f"{self.latency_us:.1f}", *serial_opts], True), link)
-        if "rovins" in self.sensors:
-            from . import rovins
-            sim, svc, link, truth = rovins.rig_commands(self.out, duration_s, t_start, paths.service("rigsync-rovins"),
-                                                        self.url, seed=self.seed)
-            self.truth["INS"] = truth
-            self._sim_and_service(sim, (svc[0], svc[1] + serial_opts, svc[2]), link)
-        if "camera" in self.sensors:
-            from . import camera as simcam
-            self.truth["CAMERA"] = os.path.join(self.out, "camera-truth.csv")
-            self.sims.append(self._start("sim-camera", simcam.fake_camera_cmd(
-                serial="DEMO", scene=self.scene_pgm, truth=self.truth["CAMERA"], latch=True)))
-            time.sleep(0.5)
-            # one detector thread at half resolution: two cores also carry every other service here
-            self._start("rigsync-tags", [paths.service("rigsync-tags"), "--rig", self.rig_yaml, "--lcm", self.url,
-                                         "--threads", "1", "--quad-decimate", "2"])
-            self._start("rigsync-estimator", [paths.service("rigsync-estimator"), "--rig", self.rig_yaml,
-                                              "--lcm", self.url])
-            self._start("rigsync-camera", [paths.service("rigsync-camera"), "--camera", "Aravis-Fake-DEMO",
-                                           "--fps", str(self.camera_fps), "--lcm", self.url])
-        self.say(f"rig: {', '.join(self.sensors)} simulated for {duration_s:.0f} s; recording {self.log_path}")
 
-    def _prepare_scene(self):
+    def prepare_scene(self) -> None:
         """A wall of four tags seen from 3 m; the rig stands still, so IMU, camera and truth agree."""
         import numpy as np
 
@@ -394,8 +367,13 @@ def _visual_summary(log_path, scene_truth_path):
     return lines
 
 
-def run(duration_s=20.0, out_dir=None, url=DEFAULT_URL, sensors=("pps", "dmu11", "rovins"), seed=0, quiet=False,
-        realtime=True):
+def run(duration_s: float = 20.0, out_dir: str | None = None, url: str = DEFAULT_URL,
+        sensors: tuple[str, ...] | None = None, seed: int = 0, quiet: bool = False,
+        realtime: bool = True) -> tuple[str, list[str], dict]:
+    """Runs the rig for duration_s (default sensors: the registry's that need no network namespace); returns
+    (output folder, summary lines, errors by channel)."""
+    if sensors is None:
+        sensors = tuple(s.name for s in registry.SENSORS if s.default and not s.needs_netns)
     out = out_dir or tempfile.mkdtemp(prefix="rigsync-sim-")
     rig = Rig(out, url, sensors, seed, quiet=quiet, realtime=realtime)
     try:

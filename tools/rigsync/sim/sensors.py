@@ -1,0 +1,133 @@
+"""The simulated rig's sensors, in one registry: each entry starts its simulator and the real service it feeds.
+
+Adding a sensor to the simulator is one entry here (and its simulator module): `rigsync sim --sensors`, its help,
+the rig's start order, the serial-port set-up and the services that run SCHED_FIFO all come from SENSORS.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
+
+from .. import paths
+
+if TYPE_CHECKING:
+    from .rig import Rig
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """One simulated sensor and the service it drives."""
+    name: str                   # its name in --sensors
+    what: str                   # what it simulates, for --help
+    service: str                # the rigsync service the simulator feeds
+    start: Callable[[Rig, int, float], None]   # (rig, t_start_ns of the sensors, duration_s): simulator + service
+    serial: bool = False        # talks over a pty (the serial services' PM QoS request and latency calibration)
+    realtime: bool = True       # its service runs SCHED_FIFO, as the appliance's unit asks
+    default: bool = True        # part of `rigsync sim` without --sensors
+    needs_netns: bool = False   # only inside a private network namespace (GigE Vision discovery broadcasts)
+    prepare: Callable[[Rig], None] | None = None   # once the time base runs, before the other sensors start
+    time_base: bool = False     # starts first, before any sensor is prepared (the others lock on it)
+
+
+def _start_pps(rig: Rig, t_start_ns: int, duration_s: float) -> None:
+    """The time base first: PPS edges start pps_lead_s early so every sensor can lock on them."""
+    fifo = os.path.join(rig.out, "pps.fifo")
+    link = os.path.join(rig.out, "gnss")
+    rig.truth["PPS"] = os.path.join(rig.out, "pps-truth.json")
+    rig.sim_and_service(
+        ("sim-pps", [sys.executable, "-m", "rigsync.sim.pps", "--fifo", fifo, "--link", link,
+                     "--truth", rig.truth["PPS"], "--duration", str(duration_s + rig.pps_lead_s + 3),
+                     "--seed", str(rig.seed), "--start-ns", str(t_start_ns - int(rig.pps_lead_s * 1e9))], False),
+        ("rigsync-pps", [paths.service("rigsync-pps"), "--edge", "fifo:" + fifo, "--nmea", link, "--lcm", rig.url],
+         True), link)
+
+
+def _start_dmu11(rig: Rig, t_start_ns: int, duration_s: float) -> None:
+    link = os.path.join(rig.out, "dmu11")
+    rig.truth["IMU"] = os.path.join(rig.out, "dmu11-truth.csv")
+    attitude = []
+    if rig.scene_truth:
+        attitude = ["--attitude", ",".join(repr(float(v)) for v in rig.scene_truth["q_site_from_body"]),
+                    "--lat", str(rig.origin[0])]
+    rig.sim_and_service(
+        ("sim-dmu11", [sys.executable, "-m", "rigsync.sim.dmu11", "--link", link, "--truth", rig.truth["IMU"],
+                       "--duration", str(duration_s), "--drift-ppm", str(rig.drift_ppm), "--seed", str(rig.seed),
+                       "--start-ns", str(t_start_ns)] + (["--realtime"] if rig.realtime else []) + attitude, False),
+        ("rigsync-dmu11", [paths.service("rigsync-dmu11"), "--port", link, "--lcm", rig.url,
+                           "--latency-us", f"{rig.latency_us:.1f}", *rig.serial_opts], True), link)
+
+
+def _start_rovins(rig: Rig, t_start_ns: int, duration_s: float) -> None:
+    from . import rovins
+    sim, svc, link, truth = rovins.rig_commands(rig.out, duration_s, t_start_ns, paths.service("rigsync-rovins"),
+                                                rig.url, seed=rig.seed)
+    rig.truth["INS"] = truth
+    rig.sim_and_service(sim, (svc[0], svc[1] + rig.serial_opts, svc[2]), link)
+
+
+def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
+    """The fake GigE camera serving the scene, the tag front-end and the estimator, then rigsync-camera."""
+    import time
+
+    from . import camera as simcam
+    rig.truth["CAMERA"] = os.path.join(rig.out, "camera-truth.csv")
+    rig.sims.append(rig.start_process("sim-camera", simcam.fake_camera_cmd(
+        serial="DEMO", scene=rig.scene_pgm, truth=rig.truth["CAMERA"], latch=True)))
+    time.sleep(0.5)
+    # one detector thread at half resolution: two cores also carry every other service here
+    rig.start_process("rigsync-tags", [paths.service("rigsync-tags"), "--rig", rig.rig_yaml, "--lcm", rig.url,
+                                       "--threads", "1", "--quad-decimate", "2"])
+    rig.start_process("rigsync-estimator", [paths.service("rigsync-estimator"), "--rig", rig.rig_yaml,
+                                            "--lcm", rig.url])
+    rig.start_process("rigsync-camera", [paths.service("rigsync-camera"), "--camera", "Aravis-Fake-DEMO",
+                                         "--fps", str(rig.camera_fps), "--lcm", rig.url])
+
+
+def _prepare_camera(rig: Rig) -> None:
+    rig.prepare_scene()
+
+
+# in start order: the time base first, the camera last (its scene is prepared before the IMU starts: the IMU's
+# attitude follows it)
+SENSORS: tuple[Sensor, ...] = (
+    Sensor("pps", "GNSS receiver: PPS edges and NMEA", "rigsync-pps", _start_pps, time_base=True),
+    Sensor("dmu11", "DMU-11 IMU on a serial port", "rigsync-dmu11", _start_dmu11, serial=True),
+    Sensor("rovins", "Rovins FOG INS on a serial port", "rigsync-rovins", _start_rovins, serial=True),
+    Sensor("camera", "Manta GigE camera (fake, with tag scenes; brings rigsync-tags and the estimator)",
+           "rigsync-camera", _start_camera, needs_netns=True, prepare=_prepare_camera),
+)
+
+
+def names() -> tuple[str, ...]:
+    return tuple(s.name for s in SENSORS)
+
+
+def defaults() -> tuple[str, ...]:
+    return tuple(s.name for s in SENSORS if s.default)
+
+
+def get(name: str) -> Sensor:
+    for s in SENSORS:
+        if s.name == name:
+            return s
+    raise ValueError(f"unknown sensor {name!r} (known: {', '.join(names())})")
+
+
+def parse(text: str, option: str = "--sensors") -> tuple[str, ...]:
+    """Comma-separated sensor names -> names in start order; a ValueError names the unknown ones."""
+    asked = [s.strip() for s in text.split(",") if s.strip()]
+    unknown = [s for s in asked if s not in names()]
+    if unknown:
+        raise ValueError(f"{option}: unknown sensor(s) {', '.join(unknown)} ({', '.join(names())})")
+    return ordered(asked)
+
+
+def ordered(asked: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """The asked names in the registry's start order (each once)."""
+    return tuple(s.name for s in SENSORS if s.name in asked)
+
+
+def realtime_services() -> tuple[str, ...]:
+    return tuple(s.service for s in SENSORS if s.realtime)
