@@ -292,3 +292,29 @@ def test_cxx_units_are_notify_services_under_the_watchdog(unit):
     assert keys.get("Type") == "notify" and keys.get("NotifyAccess") == "main", keys
     assert float(keys["WatchdogSec"]) >= 2.0     # pings come at least every second (HEALTH's period)
     assert "--lcm ${RIGSYNC_LCM_URL}" in keys["ExecStart"]
+
+
+def test_estimator_health_counts_imu_messages_lost_before_it(sim):
+    """Published and received can be compared: the IMU messages that never reached the filter (gaps in the
+    publisher's header.seq) are HEALTH's dropped."""
+    log, rig, d = sim
+    import rigsync as t
+    imus = [t.imu_t.decode(data) for _, ch, data in log_events(log, ("IMU",))][:300]
+    lost = set(range(100, 107)) | {200, 250}
+    p = subprocess.Popen([ESTIMATOR, "--rig", rig, "--lcm", URL], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True)
+    try:
+        bus = Bus(service="rigsync-estimator")
+        assert bus.wait(lambda: bus.health, 10), "no HEALTH from rigsync-estimator"
+        for k, m in enumerate(imus):
+            m.header.seq = k
+            if k not in lost:
+                bus.lc.publish("IMU", m.encode())
+            if k % 10 == 0:
+                bus.drain(0.005)
+        assert bus.wait(lambda: bus.health[-1][1].dropped == len(lost), 5), bus.health[-1][1].dropped
+    finally:
+        rc = stop(p)
+    out = p.stdout.read()
+    assert rc == 0, out
+    assert f"{len(lost)} IMU messages lost" in out, out
