@@ -4,15 +4,43 @@
 #include "rs_log.h"
 #include "rs_time.h"
 
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
+#include <sys/eventfd.h>
+#include <unistd.h>
+
+/* from Aravis' threads: wakes the service's loop through the event fd */
+static void cam_wake(cam_t *c)
+{
+    uint64_t one = 1;
+    ssize_t r = write(c->dev.event_fd, &one, sizeof(one));
+    (void)r;  /* EAGAIN: the counter is full, the loop is woken anyway */
+}
 
 static void on_control_lost(ArvGvDevice *dev, gpointer user)
 {
     cam_t *c = user;
     (void)dev;
     g_atomic_int_set(&c->dev.control_lost, 1);
+    cam_wake(c);
+}
+
+static void on_new_buffer(ArvStream *stream, gpointer user)
+{
+    (void)stream;
+    cam_wake(user);
+}
+
+int cam_device_init(cam_t *c)
+{
+    c->dev.event_fd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+    if (c->dev.event_fd < 0) {
+        rs_log_error("eventfd for the camera stream: %s", strerror(errno));
+        return -1;
+    }
+    return 0;
 }
 
 static void totals_fold(cam_totals_t *t)
@@ -62,8 +90,8 @@ int64_t cam_totals_get(const cam_t *c, const char *name)
 void cam_device_close(cam_t *c)
 {
     cam_device_t *d = &c->dev;
-    /* frames waiting for a PTP poll: there will be none, so they go out with their passive-sync times */
-    cam_frames_flush(c, NULL);
+    /* frames waiting for a PTP poll or a report: there will be none, so they go out with what they have */
+    cam_frames_release(c, rs_time_monotonic_ns(), 1);
     if (d->stream || d->camera)
         cam_totals_read(c);
     totals_fold(&d->totals);
@@ -75,6 +103,7 @@ void cam_device_close(cam_t *c)
     }
     if (d->stream) {
         arv_stream_set_emit_signals(d->stream, FALSE);
+        g_signal_handlers_disconnect_by_func(d->stream, G_CALLBACK(on_new_buffer), c);
         g_clear_object(&d->stream);
     }
     g_clear_object(&d->camera);
@@ -233,6 +262,9 @@ int cam_device_open(cam_t *c, int quiet)
         return cam_fail(c, "payload size", err);
     for (int i = 0; i < cfg->n_buffers; i++)
         arv_stream_push_buffer(d->stream, arv_buffer_new_allocate(payload));
+    /* each complete buffer is announced on the event fd (from the stream thread) */
+    g_signal_connect(d->stream, "new-buffer", G_CALLBACK(on_new_buffer), c);
+    arv_stream_set_emit_signals(d->stream, TRUE);
 
     arv_camera_start_acquisition(d->camera, &err);
     if (err)

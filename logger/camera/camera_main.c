@@ -3,6 +3,9 @@
  * Not a byte-stream sensor, so this service has its own main loop (the
  * core's rs_service drives serial/UDP/TCP drivers) but uses the same core
  * pieces: rs_log, rs_time, rs_clock (passive sync), rs_timebase (PPS).
+ * The loop sleeps in poll() on the LCM fd and an eventfd that Aravis' stream
+ * thread signals for every new buffer; it wakes for the latch, the PTP poll
+ * and the trigger deadlines of the frames waiting in the queue.
  * The jobs live in their own files: camera_options.c (command line),
  * camera_device.c (Aravis), camera_latch.c, camera_ptp.c, camera_stream.c
  * (frames out, in order), camera_time.c (which time a frame takes: pure,
@@ -58,6 +61,7 @@
 
 #include <poll.h>
 #include <stdlib.h>
+#include <unistd.h>
 
 /* ---- LCM inputs: PPS edges (time base) and the sync board's triggers ---- */
 
@@ -78,30 +82,41 @@ static void on_trigger(const lcm_recv_buf_t *rbuf, const char *channel, const ri
                           .t_sigma_ns = msg->header.t_sigma_ns};
     camera_matcher_add_trigger(&c->trigger_match, &t);
     c->last_trigger_rx_ns = rs_time_monotonic_ns();
+    cam_frames_on_trigger(c);
 }
 
-/* one turn while streaming: the latch, one buffer (20 ms at most), the PTP poll, the connection check */
-static void cam_stream_turn(cam_t *c, int64_t *next_retry)
+/* the periodic work while streaming: the latch, the PTP poll, the frames whose wait is over, the connection */
+static void cam_tick(cam_t *c, int64_t now, int64_t *next_retry)
 {
-    int64_t now = rs_time_monotonic_ns();
     if (c->latch.cmd && now >= c->latch.next_ns) {
         cam_latch_take(c);
         c->latch.next_ns = now + CAM_LATCH_PERIOD_NS;
     }
-    ArvBuffer *buf = arv_stream_timeout_pop_buffer(c->dev.stream, 20000);
-    if (buf && !cam_frame_handle(c, buf))
-        arv_stream_push_buffer(c->dev.stream, buf);
-    now = rs_time_monotonic_ns();
     /* the PTP poll: periodic, and soon after a frame that waits for it (a few GVCP round trips, between
      * frames: the stream thread keeps receiving meanwhile) */
     if (cam_ptp_poll_due(c, now)) {
         cam_ptp_poll(c);
         c->ptp.next_poll_ns = now + c->cfg.ptp_poll_ns;
     }
+    cam_frames_release(c, now, 0);
     if (cam_device_lost(c, now)) {
         cam_device_close(c);
         *next_retry = now + 1000000000LL;
     }
+}
+
+/* when the loop must wake next, host monotonic ns */
+static int64_t cam_next_wake(const cam_t *c, int64_t now, int64_t next_health, int64_t next_retry)
+{
+    int64_t t = next_health;
+    if (!c->dev.stream)
+        return next_retry < t ? next_retry : t;
+    int64_t cand[4] = {now + 100000000LL /* the connection check */, cam_ptp_next_due(c),
+                       cam_frames_next_deadline(c), c->latch.cmd ? c->latch.next_ns : INT64_MAX};
+    for (int i = 0; i < 4; i++)
+        if (cand[i] < t)
+            t = cand[i];
+    return t;
 }
 
 int main(int argc, char **argv)
@@ -127,6 +142,8 @@ int main(int argc, char **argv)
     rigsync_pps_t_subscribe(c->lcm, "PPS", on_pps, c);
     rigsync_trigger_t_subscribe(c->lcm, "TRIGGER", on_trigger, c);
 
+    if (cam_device_init(c) != 0)
+        return 1;
     rs_app_handle_signals();
 
     int orc = cam_device_open(c, 0);
@@ -143,26 +160,29 @@ int main(int argc, char **argv)
     int64_t next_health = rs_time_monotonic_ns() + 1000000000LL;
     int64_t next_retry = rs_time_monotonic_ns() + 1000000000LL;
     while (!rs_app_stopping()) {
-        struct pollfd pfd = {.fd = lcm_fd, .events = POLLIN};
-        if (poll(&pfd, 1, 0) > 0 && (pfd.revents & POLLIN))
-            lcm_handle_timeout(c->lcm, 0);
         int64_t now = rs_time_monotonic_ns();
+        int64_t wait_ns = cam_next_wake(c, now, next_health, next_retry) - now;
+        int timeout_ms = wait_ns <= 0 ? 0 : (int)((wait_ns + 999999) / 1000000);
+        struct pollfd pfd[2] = {{.fd = lcm_fd, .events = POLLIN}, {.fd = c->dev.event_fd, .events = POLLIN}};
+        int pr = poll(pfd, 2, timeout_ms);
+        if (pr > 0 && (pfd[0].revents & POLLIN))
+            lcm_handle_timeout(c->lcm, 0);
+        if (pr > 0 && (pfd[1].revents & POLLIN))
+            cam_frames_take(c);
+        now = rs_time_monotonic_ns();
         if (c->dev.stream) {
-            cam_stream_turn(c, &next_retry);
+            cam_tick(c, now, &next_retry);
         } else if (now >= next_retry) {
             if (cam_device_open(c, 1) < 0)
                 cam_device_close(c);
             next_retry = rs_time_monotonic_ns() + 1000000000LL;
-        } else {
-            struct pollfd p2 = {.fd = lcm_fd, .events = POLLIN};
-            poll(&p2, 1, 50);
         }
         now = rs_time_monotonic_ns();
         if (rs_app_health_due(&next_health, now))
             cam_health_publish(c);
     }
     rs_app_notify("STOPPING=1");
-    if (c->n_pending && c->dev.camera && !g_atomic_int_get(&c->dev.control_lost))
+    if (cam_frames_wait_for_poll(c) && c->dev.camera && !g_atomic_int_get(&c->dev.control_lost))
         cam_ptp_poll(c);  /* the frames still waiting for a poll get it, rather than passive times */
     cam_health_publish(c);
     rs_log_info("stopping: %lld frames published, %lld incomplete dropped, %lld missing, %lld reconnects",
@@ -173,5 +193,6 @@ int main(int argc, char **argv)
     rs_clock_free(c->clock);
     rs_timebase_free(c->timebase);
     camera_png_free(&c->png);
+    close(c->dev.event_fd);
     return 0;
 }

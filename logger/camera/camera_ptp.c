@@ -83,8 +83,16 @@ int cam_ptp_setup(cam_t *c)
 int cam_ptp_poll_due(const cam_t *c, int64_t now_ns)
 {
     const cam_ptp_t *p = &c->ptp;
-    return p->status_feature &&
-           (now_ns >= p->next_poll_ns || (c->n_pending && now_ns - p->last_poll_ns >= CAM_PTP_MIN_POLL_NS));
+    return p->status_feature && now_ns >= cam_ptp_next_due(c);
+}
+
+int64_t cam_ptp_next_due(const cam_t *c)
+{
+    const cam_ptp_t *p = &c->ptp;
+    if (!p->status_feature)
+        return INT64_MAX;
+    int64_t soon = p->last_poll_ns + CAM_PTP_MIN_POLL_NS;
+    return cam_frames_wait_for_poll(c) && soon < p->next_poll_ns ? soon : p->next_poll_ns;
 }
 
 /*
@@ -147,5 +155,5 @@ void cam_ptp_poll(cam_t *c)
     camera_ptp_poll_state_t st_now = {.slave_now = slave, .slave_since_ns = p->slave_since_ns,
                                       .guard_ns = c->cfg.ptp_guard_ns, .offset_valid = p->offset_valid,
                                       .offset_ns = p->offset_ns};
-    cam_frames_flush(c, &st_now);
+    cam_frames_on_poll(c, &st_now);
 }

@@ -62,6 +62,7 @@ typedef struct cam_totals {
 typedef struct cam_device {
     ArvCamera *camera;
     ArvStream *stream;         /* NULL: not connected */
+    int event_fd;              /* eventfd: Aravis' stream thread says "new buffer" or "control lost" here */
     volatile gint control_lost;
     char device_id[128];
     int ever_opened;
@@ -107,12 +108,20 @@ typedef struct cam_ptp {
     int64_t poll_errors;
 } cam_ptp_t;
 
-/* a frame waiting for the PTP status poll that follows its arrival (it holds its Aravis buffer) */
+/*
+ * A frame whose time is not final yet (it holds its Aravis buffer): it waits for its TRIGGER report until a
+ * deadline, and a PTP candidate for the first status poll after its arrival. Frames go through the trigger
+ * matcher in order and leave the queue in order.
+ */
 typedef struct cam_pending {
     ArvBuffer *buf;
     rigsync_image_t m;         /* complete but for its times and seq */
     camera_frame_time_t time;
     char pfname[32];
+    int64_t trigger_deadline_ns; /* waits for its report until then (host monotonic); 0: does not wait */
+    int trigger_decided;       /* the matcher has decided its trigger (or that it has none) */
+    int polled;                /* poll holds the first PTP status poll after its arrival */
+    camera_ptp_poll_state_t poll;
 } cam_pending_t;
 
 /* what happened to the frames (camera_stream.c) */
@@ -150,7 +159,9 @@ typedef struct cam {
 void cam_config_defaults(cam_config_t *cfg);
 int  cam_config_parse(cam_config_t *cfg, int argc, char **argv);
 
-/* camera_device.c: opens and configures the camera; 0 streaming, -1 retry later, -2 configuration error */
+/* camera_device.c: the event fd (once, at start: 0, or -1 said); opens and configures the camera: 0 streaming,
+ * -1 retry later, -2 configuration error */
+int  cam_device_init(cam_t *c);
 int  cam_device_open(cam_t *c, int quiet);
 void cam_device_close(cam_t *c);
 void cam_device_read_exposure_gain(cam_t *c);
@@ -166,13 +177,22 @@ void cam_latch_take(cam_t *c);
 /* camera_ptp.c: finds and turns on PTP at connect (0 ok, -2 --ptp require unmet); polls its state */
 int  cam_ptp_setup(cam_t *c);
 void cam_ptp_poll(cam_t *c);
-/* whether a poll is due: periodic, and soon after a frame that waits for it */
+/* whether a poll is due: periodic, and soon after a frame that waits for it; when the next one is due */
 int  cam_ptp_poll_due(const cam_t *c, int64_t now_ns);
+int64_t cam_ptp_next_due(const cam_t *c);
 
-/* camera_stream.c: one buffer from the stream (1: kept, waiting for a poll; 0: done with it); the queue */
-int  cam_frame_handle(cam_t *c, ArvBuffer *buf);
-/* publishes the waiting frames in order with the PTP state of this poll (NULL: no poll, passive times) */
-void cam_frames_flush(cam_t *c, const camera_ptp_poll_state_t *poll);
+/* camera_stream.c: the buffers the stream has ready (on the event fd); each becomes a frame, published in order */
+void cam_frames_take(cam_t *c);
+/* a PTP status poll happened: the waiting candidates that arrived before it take its state */
+void cam_frames_on_poll(cam_t *c, const camera_ptp_poll_state_t *poll);
+/* a TRIGGER report came in: the frames waiting for theirs try again */
+void cam_frames_on_trigger(cam_t *c);
+/* publishes the frames whose time is final (force: all of them, the waits given up) */
+void cam_frames_release(cam_t *c, int64_t now_ns, int force);
+/* the earliest trigger deadline in the queue, INT64_MAX when none */
+int64_t cam_frames_next_deadline(const cam_t *c);
+/* whether a frame in the queue waits for a PTP poll */
+int  cam_frames_wait_for_poll(const cam_t *c);
 
 /* camera_health.c: HEALTH at 1 Hz */
 void cam_health_publish(cam_t *c);

@@ -5,10 +5,10 @@
 #include "rs_time.h"
 
 #include <math.h>
-#include <poll.h>
 #include <stdio.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 _Static_assert(CAMERA_TIME_PASSIVE == RIGSYNC_IMAGE_T_TIME_PASSIVE && CAMERA_TIME_TRIGGER == RIGSYNC_IMAGE_T_TIME_TRIGGER &&
                    CAMERA_TIME_PTP == RIGSYNC_IMAGE_T_TIME_PTP,
@@ -70,22 +70,103 @@ static void cam_set_time(rigsync_image_t *m, const camera_frame_time_t *ft, cons
     m->trigger_seq = t.trigger_seq;
 }
 
-void cam_frames_flush(cam_t *c, const camera_ptp_poll_state_t *poll)
+/* whether the frame's time is final: its trigger is decided, and it had its PTP poll if it needs one */
+static int cam_pending_ready(const cam_pending_t *p)
+{
+    return p->trigger_decided && (!camera_time_needs_ptp_poll(&p->time) || p->polled);
+}
+
+/* the frame's time is final: publishes it (the buffer stays the caller's) */
+static void cam_pending_publish(cam_t *c, cam_pending_t *p)
+{
+    cam_set_time(&p->m, &p->time, p->polled ? &p->poll : NULL);
+    p->m.pixel_format = p->pfname;
+    size_t size = 0;
+    const uint8_t *data = p->buf ? arv_buffer_get_image_data(p->buf, &size) : NULL;
+    cam_publish_frame(c, &p->m, data, size);
+}
+
+/*
+ * The matcher's step for the frames of the queue, in order (camera_matcher_frame wants every frame, in order): a
+ * frame is final once its wait is over (force: now). Stops at the first frame whose report may still come.
+ */
+static void cam_frames_match(cam_t *c, int64_t now_ns, int force)
 {
     for (int i = 0; i < c->n_pending; i++) {
         cam_pending_t *p = &c->pending[i];
-        cam_set_time(&p->m, &p->time, poll);
-        p->m.pixel_format = p->pfname;
-        size_t size = 0;
-        const uint8_t *data = arv_buffer_get_image_data(p->buf, &size);
-        cam_publish_frame(c, &p->m, data, size);
-        if (c->dev.stream)
-            arv_stream_push_buffer(c->dev.stream, p->buf);
-        else
-            g_object_unref(p->buf);
-        p->buf = NULL;
+        if (p->trigger_decided)
+            continue;
+        int final = force || p->trigger_deadline_ns == 0 || now_ns >= p->trigger_deadline_ns;
+        if (camera_time_match_trigger_by_seq(&p->time, &c->trigger_match, (uint64_t)p->m.frame_id, final) ==
+            CAMERA_MATCH_WAIT)
+            return;
+        p->trigger_decided = 1;
+        if (p->time.trigger_matched)
+            c->count.trigger_matched++;
+        else if (c->trigger_match.triggers.n > 0)
+            c->count.trigger_unmatched++;
     }
-    c->n_pending = 0;
+}
+
+static void cam_pending_give_back(cam_t *c, cam_pending_t *p)
+{
+    if (c->dev.stream)
+        arv_stream_push_buffer(c->dev.stream, p->buf);
+    else
+        g_object_unref(p->buf);
+    p->buf = NULL;
+}
+
+void cam_frames_release(cam_t *c, int64_t now_ns, int force)
+{
+    cam_frames_match(c, now_ns, force);
+    int k = 0;
+    while (k < c->n_pending && (force || cam_pending_ready(&c->pending[k]))) {
+        cam_pending_publish(c, &c->pending[k]);
+        cam_pending_give_back(c, &c->pending[k]);
+        k++;
+    }
+    if (k == 0)
+        return;
+    memmove(c->pending, c->pending + k, (size_t)(c->n_pending - k) * sizeof(c->pending[0]));
+    c->n_pending -= k;
+}
+
+void cam_frames_on_poll(cam_t *c, const camera_ptp_poll_state_t *poll)
+{
+    for (int i = 0; i < c->n_pending; i++) {
+        cam_pending_t *p = &c->pending[i];
+        if (!p->polled) {
+            p->poll = *poll;
+            p->polled = 1;
+        }
+    }
+    cam_frames_release(c, rs_time_monotonic_ns(), 0);
+}
+
+void cam_frames_on_trigger(cam_t *c)
+{
+    if (c->n_pending)
+        cam_frames_release(c, rs_time_monotonic_ns(), 0);
+}
+
+int64_t cam_frames_next_deadline(const cam_t *c)
+{
+    int64_t t = INT64_MAX;
+    for (int i = 0; i < c->n_pending; i++) {
+        const cam_pending_t *p = &c->pending[i];
+        if (!p->trigger_decided && p->trigger_deadline_ns && p->trigger_deadline_ns < t)
+            t = p->trigger_deadline_ns;
+    }
+    return t;
+}
+
+int cam_frames_wait_for_poll(const cam_t *c)
+{
+    for (int i = 0; i < c->n_pending; i++)
+        if (!c->pending[i].polled && camera_time_needs_ptp_poll(&c->pending[i].time))
+            return 1;
+    return 0;
 }
 
 static void cam_pixel_format_name(ArvPixelFormat pf, char *out, size_t len)
@@ -105,26 +186,8 @@ static void cam_pixel_format_name(ArvPixelFormat pf, char *out, size_t len)
         snprintf(out, len, "0x%08x", (unsigned)pf);
 }
 
-/* the board is reporting triggers: this frame's report may still be on its way; waits up to --trigger-wait-ms */
-static int cam_wait_for_trigger(cam_t *c, camera_frame_time_t *ft, uint64_t frame_id)
-{
-    int64_t deadline = rs_time_monotonic_ns() + c->cfg.trigger_wait_ns;
-    int lcm_fd = lcm_get_fileno(c->lcm);
-    int r = CAMERA_MATCH_WAIT;
-    for (int64_t now = rs_time_monotonic_ns(); r == CAMERA_MATCH_WAIT && now < deadline; now = rs_time_monotonic_ns()) {
-        struct pollfd pfd = {.fd = lcm_fd, .events = POLLIN};
-        int ms = (int)((deadline - now) / 1000000) + 1;
-        if (poll(&pfd, 1, ms) > 0 && (pfd.revents & POLLIN)) {
-            lcm_handle_timeout(c->lcm, 0);
-            r = camera_time_match_trigger_by_seq(ft, &c->trigger_match, frame_id, 0);
-        }
-    }
-    if (r == CAMERA_MATCH_WAIT)
-        r = camera_time_match_trigger_by_seq(ft, &c->trigger_match, frame_id, 1);
-    return r;
-}
-
-int cam_frame_handle(cam_t *c, ArvBuffer *buf)
+/* one buffer from the stream: 1 when it is kept (its frame waits in the queue), 0 when done with it */
+static int cam_frame_handle(cam_t *c, ArvBuffer *buf)
 {
     int64_t rt_minus_mono = rs_time_realtime_minus_monotonic_ns();
     ArvBufferStatus st = arv_buffer_get_status(buf);
@@ -134,7 +197,8 @@ int cam_frame_handle(cam_t *c, ArvBuffer *buf)
     if (gap > 0)
         rs_log_warn("camera %s: %lld frame(s) missing before frame id %llu", c->dev.device_id, (long long)gap,
                     (unsigned long long)frame_id);
-    c->dev.last_frame_mono_ns = rs_time_monotonic_ns();
+    int64_t now = rs_time_monotonic_ns();
+    c->dev.last_frame_mono_ns = now;
     if (st != ARV_BUFFER_STATUS_SUCCESS || arv_buffer_get_payload_type(buf) != ARV_BUFFER_PAYLOAD_TYPE_IMAGE) {
         /* incomplete or broken: counted and dropped, never published as if whole */
         c->count.incomplete++;
@@ -161,14 +225,10 @@ int cam_frame_handle(cam_t *c, ArvBuffer *buf)
     camera_frame_time_t *ft = &fr.time;
     camera_time_begin(ft, t_dev, t_host, exposure_ns, c->clock, c->latch.cmd && c->latch.since_open, c->timebase,
                       c->ptp.status_feature && c->ptp.slave, c->cfg.ptp_timescale);
-    /* by sequence (camera_frames.h); a frame whose report may still come waits for it while the board reports */
-    int expected = camera_time_trigger_expected(&c->trigger_match.triggers, c->last_trigger_rx_ns, rs_time_monotonic_ns());
-    if (camera_time_match_trigger_by_seq(ft, &c->trigger_match, frame_id, !expected) == CAMERA_MATCH_WAIT)
-        cam_wait_for_trigger(c, ft, frame_id);
-    if (ft->trigger_matched)
-        c->count.trigger_matched++;
-    else if (c->trigger_match.triggers.n > 0)
-        c->count.trigger_unmatched++;
+    /* the board is reporting triggers: this frame's report may still be on its way, it waits for it until then */
+    if (c->cfg.trigger_wait_ns > 0 &&
+        camera_time_trigger_expected(&c->trigger_match.triggers, c->last_trigger_rx_ns, now))
+        fr.trigger_deadline_ns = now + c->cfg.trigger_wait_ns;
 
     m->width = w;
     m->height = h;
@@ -178,17 +238,41 @@ int cam_frame_handle(cam_t *c, ArvBuffer *buf)
     m->frame_id = (int64_t)frame_id;
     m->exposure_us = (float)c->dev.exposure_us;
     m->gain_db = (float)c->dev.gain_db;
-    if (!camera_time_needs_ptp_poll(ft) && c->n_pending == 0) {
-        cam_set_time(m, ft, NULL);
-        cam_publish_frame(c, m, data, size);
-        return 0;
-    }
-    /* a PTP candidate waits for the next status poll; any frame after one waits too, to keep the order */
-    if (c->n_pending == CAM_PENDING_MAX)
-        cam_ptp_poll(c);  /* resolves (and empties) the queue now */
     fr.buf = buf;
+    /* the queue: it waits for its report or its PTP poll; any frame after one waits too, to keep the order */
+    if (c->n_pending == CAM_PENDING_MAX) {
+        /* full: the oldest frames get a poll now if they need one, or give up their wait */
+        if (cam_frames_wait_for_poll(c))
+            cam_ptp_poll(c);
+        if (c->n_pending == CAM_PENDING_MAX)
+            cam_frames_release(c, now, 1);
+    }
     c->pending[c->n_pending] = fr;
     c->pending[c->n_pending].m.pixel_format = c->pending[c->n_pending].pfname;
     c->n_pending++;
+    /* most frames are final at once and leave right here, their buffers given back by the caller */
+    cam_frames_match(c, now, 0);
+    cam_pending_t *last = &c->pending[c->n_pending - 1];
+    if (c->n_pending == 1 && cam_pending_ready(last)) {
+        cam_pending_publish(c, last);
+        last->buf = NULL;
+        c->n_pending = 0;
+        return 0;
+    }
+    cam_frames_release(c, now, 0);  /* frames before it may be final now */
     return 1;
+}
+
+void cam_frames_take(cam_t *c)
+{
+    uint64_t n;
+    ssize_t r = read(c->dev.event_fd, &n, sizeof(n));  /* first: a buffer that comes meanwhile wakes us again */
+    (void)r;
+    while (c->dev.stream) {
+        ArvBuffer *buf = arv_stream_try_pop_buffer(c->dev.stream);
+        if (!buf)
+            break;
+        if (!cam_frame_handle(c, buf))
+            arv_stream_push_buffer(c->dev.stream, buf);
+    }
 }
