@@ -13,7 +13,7 @@ TEST_FUZZ_SECONDS ?= 10
 
 export PATH := $(VENV)/bin:$(PATH)
 
-.PHONY: all build deps test test-unit test-py demo bench fuzz install clean help soak lint format format-check
+.PHONY: firmware all build deps test test-unit test-py demo bench fuzz install clean help soak lint format format-check
 
 all: build
 
@@ -24,6 +24,7 @@ help:
 	@echo "  make test     deps + build + every test that runs on this machine"
 	@echo "  make demo     deps + build + the whole rig, simulated, for about 20 s"
 	@echo "  make bench    print the timing, throughput and CPU figures"
+	@echo "  make firmware cross-build the sync board's STM32F4 image (build/firmware-stm32f4/), print its size"
 	@echo "  make fuzz     run the libFuzzer targets for FUZZ_SECONDS (default $(FUZZ_SECONDS)) each"
 	@echo "  make install  install into DESTDIR/PREFIX (default $(PREFIX))"
 	@echo "  make clean    remove build/ (keeps .venv)"
@@ -33,6 +34,9 @@ help:
 
 deps:
 	@bash tools/setup/deps.sh
+
+firmware:
+	$(MAKE) --no-print-directory -C firmware/port/stm32f4 BUILD=$(BUILD)/firmware-stm32f4
 
 $(BUILD)/CMakeCache.txt:
 	@$(MAKE) --no-print-directory deps

@@ -17,3 +17,8 @@ foreach(t test_sb_proto test_sb_board)
   set_target_properties(${t} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
   add_test(NAME ${t} COMMAND ${t})
 endforeach()
+
+# prints a board's byte stream as text (the QEMU test reads the emulated board's UART with it)
+add_executable(sb_dump sim/sb_dump.c)
+target_link_libraries(sb_dump PRIVATE sb_core)
+set_target_properties(sb_dump PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

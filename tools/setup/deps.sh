@@ -7,7 +7,7 @@ venv="${VENV:-$top/.venv}"
 
 apt_pkgs=(build-essential cmake pkg-config libserialport-dev libaravis-dev libusb-1.0-0-dev aravis-tools
           libopencv-dev libapriltag-dev libeigen3-dev libgpiod-dev pps-tools libgeographiclib-dev libyaml-cpp-dev
-          libsystemd-dev clang clang-format libclang-rt-14-dev gcc-arm-none-eabi libnewlib-arm-none-eabi
+          libsystemd-dev clang clang-format libclang-rt-14-dev gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
           default-jdk-headless xvfb socat iproute2 util-linux procps)
 
 missing=()
