@@ -94,6 +94,11 @@ def main():
             if v:
                 m, p99, mx = quant(v)
                 print(f"  {label:<40} median {m:10.1f} us  p99 {p99:10.1f} us  max {mx:10.1f} us")
+        if by_sync[1]:
+            p99 = quant(by_sync[1])[1]
+            one, five, _ = os.getloadavg()
+            print(f"  IMU t_ns on GPS time p99 target < 20 us: {'met' if p99 < 20 else 'NOT met'} "
+                  f"(load average {one:.2f} {five:.2f}; tests/integration/test_pps_service.py asserts 1 ms)")
         if "PPS" in e and e["PPS"]:
             m, p99, mx = quant(e["PPS"])
             print(f"  {'PPS edges, published GPS time':<40} median {m:10.2f} us  p99 {p99:10.2f} us  max {mx:10.2f} us")

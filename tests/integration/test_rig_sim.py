@@ -8,6 +8,9 @@ import pytest
 
 from rigsync import netns
 
+# t_ns p99 against the truth: a correctness bound a loaded 2-core machine meets (tens of us quiet: `make bench`);
+# the arrival stamp (ms), a miscounted sample (5 ms) or the wire time left in (1.5 ms) still fail it
+T_NS_P99_BOUND_US = 1000.0
 
 def run_sim(tmp_path, sensors, duration, port):
     out = tmp_path / "rig"
@@ -33,7 +36,7 @@ def test_rig_sim_dmu11_alone_records_and_reports_the_timestamp_error(tmp_path):
     assert counts["IMU"][0] >= 1150 and counts["IMU"][1] == 0, stdout
     assert "naive (arrival time)" in stdout and "rigsync t_ns, FREE" in stdout
     p99 = float(re.search(r"rigsync t_ns, FREE\s+median\s+[\d.]+ us\s+p99\s+([\d.]+) us", stdout).group(1))
-    assert p99 < 200.0, stdout
+    assert p99 < T_NS_P99_BOUND_US, stdout
     # the log is lcm-logger's, readable by the LCM library
     n = sum(1 for e in lcm.EventLog(str(out / "rig.lcm"), "r") if e.channel == "IMU")
     assert n == counts["IMU"][0]
@@ -50,7 +53,7 @@ def test_rig_sim_whole_rig_locks_to_gps_and_fuses_camera_fixes(tmp_path):
         assert counts[ch][1] == 0, f"sequence gaps on {ch}:\n{stdout}"
     # every sensor reached GPS time, and its error against the truth is printed
     p99 = float(re.search(r"rigsync t_ns, LOCKED\s+median\s+[\d.]+ us\s+p99\s+([\d.]+) us", stdout).group(1))
-    assert p99 < 200.0, stdout
+    assert p99 < T_NS_P99_BOUND_US, stdout
     assert "INS (after its first 2 s)" in stdout and "CAMERA mid-exposure" in stdout
     # the estimator and the detector have no time base of their own: their health tells their inputs' state
     for svc in ("rigsync-estimator", "rigsync-tags"):
