@@ -10,10 +10,11 @@ PREFIX ?= /usr/local
 DESTDIR ?=
 FUZZ_SECONDS ?= 300
 TEST_FUZZ_SECONDS ?= 10
+BUSY ?= $(shell nproc)
 
 export PATH := $(VENV)/bin:$(PATH)
 
-.PHONY: firmware all build deps test test-unit test-py demo bench fuzz install clean help soak lint format format-check
+.PHONY: firmware all build deps test test-loaded test-unit test-py demo bench fuzz install clean help soak lint format format-check
 
 all: build
 
@@ -21,9 +22,12 @@ help:
 	@echo "rigsync make targets:"
 	@echo "  make deps     install Debian packages and the Python venv (.venv) when missing"
 	@echo "  make          build everything into build/ (services in build/bin/)"
-	@echo "  make test     deps + build + every test that runs on this machine"
+	@echo "  make test     deps + build + every test that runs on this machine (ctest, short fuzz, pytest),"
+	@echo "               then each step's time, the load average and the total"
+	@echo "  make test-loaded  the same suite while BUSY busy processes load the CPUs (default: one a core,"
+	@echo "               $(BUSY) here); they are stopped at the end, pass or fail"
 	@echo "  make demo     deps + build + the whole rig, simulated, for about 20 s"
-	@echo "  make bench    print the timing, throughput and CPU figures"
+	@echo "  make bench    print the timing, throughput and CPU figures (p99 against targets), with the load average"
 	@echo "  make firmware cross-build the sync board's STM32F4 image (build/firmware-stm32f4/), print its size"
 	@echo "  make fuzz     run the libFuzzer targets for FUZZ_SECONDS (default $(FUZZ_SECONDS)) each"
 	@echo "  make install  install into DESTDIR/PREFIX (default $(PREFIX))"
@@ -47,9 +51,11 @@ build: $(BUILD)/CMakeCache.txt
 	cmake --build $(BUILD) -j $(JOBS)
 
 test: deps build
-	cd $(BUILD) && ctest --output-on-failure -j $(JOBS)
-	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(TEST_FUZZ_SECONDS)
-	$(PY) -m pytest -q -p no:cacheprovider tests
+	$(PY) tests/suite.py --build $(BUILD) --jobs $(JOBS) --fuzz-seconds $(TEST_FUZZ_SECONDS) --make "$(MAKE)"
+
+test-loaded: deps build
+	$(PY) tests/suite.py --build $(BUILD) --jobs $(JOBS) --fuzz-seconds $(TEST_FUZZ_SECONDS) --make "$(MAKE)" \
+	  --busy $(BUSY)
 
 demo: deps build
 	$(PY) -m rigsync.cli sim --duration 20
