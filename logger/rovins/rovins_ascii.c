@@ -340,7 +340,7 @@ int rovins_ascii_decode(const char *line, size_t len, rovins_nav_t *n, const cha
 void rovins_ascii_parser_init(rovins_ascii_parser_t *p)
 {
     memset(p, 0, sizeof(*p));
-    p->gap_ns = 20000000;
+    p->gap_ns = 0;   /* bursts are told apart by their sentences, never by the reader's timing */
     nav_begin(&p->nav);
 }
 

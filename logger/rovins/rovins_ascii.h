@@ -32,14 +32,17 @@ typedef void (*rovins_ascii_reject_cb)(void *user, int status, const char *why);
 
 /*
  * A burst ends when a sentence repeats one already in it, when $HEHDT
- * starts the next, when the gap since the last byte exceeds gap_ns, or on
- * rovins_ascii_parser_flush (end of a datagram, end of a file).
+ * starts the next, or on rovins_ascii_parser_flush (end of a datagram, end
+ * of a file); when gap_ns is set, also when that long passed between two
+ * reads. gap_ns is 0 by default: on a loaded host a reader that was not
+ * scheduled for a while sees a gap between reads in the middle of a burst,
+ * and a time gap split the burst in two (the first half without its TIME__).
  */
 typedef struct rovins_ascii_parser {
     char line[ROVINS_ASCII_MAX_LINE + 1];
     size_t len;
     int in_line;
-    int64_t gap_ns;                  /* idle gap that ends a burst (default 20 ms) */
+    int64_t gap_ns;                  /* time between reads that ends a burst (default 0: none, see above) */
     int64_t t_last_host_ns;
     int64_t t_first_host_ns;         /* host time of the read that completed the burst's first sentence */
     size_t first_sentence_bytes;     /* its length with CR LF, for its time on the wire */

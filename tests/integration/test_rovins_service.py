@@ -146,6 +146,20 @@ def test_rovins_stdbin_counter_survives_reader_stalls(tmp_path):
     assert health[-1].checksum_errors == 0 and health[-1].dropped == 0
 
 
+def test_rovins_ascii_bursts_survive_reader_stalls(tmp_path):
+    """A reader stopped in the middle of a PHINS ASCII burst reads the rest of it later, in one go: still one burst,
+    with its TIME__ (a gap between reads used to end the burst, and its first half went out without a time)."""
+    stalls = [0.9 + 0.27 * i for i in range(10)]
+    ins, health, truth, log = run(tmp_path, ["--protocol", "ascii", "--rate", "5"], ["--protocol", "ascii"],
+                                  duration=4.0, serial=True, meanwhile=lambda svc: stall(svc, stalls, 0.12))
+    by_v = {int(r["validity_100us"]): r for r in truth}
+    assert len(ins) >= len(truth) - 2, log
+    split = [(m.header.seq, m.validity_100us, list(m.blocks)) for m in ins[1:] if len(m.blocks) != 12]
+    assert not split, f"bursts split by a reader stall: {split}"
+    assert all(m.validity_100us in by_v for m in ins[1:])
+    assert len({m.validity_100us for m in ins}) == len(ins), "a burst was published twice"
+
+
 def test_rovins_ascii_over_udp_end_to_end(tmp_path):
     ins, health, truth, log = run(tmp_path, ["--protocol", "ascii", "--rate", "10"],
                                   ["--protocol", "ascii", "--origin", ORIGIN], duration=3.0)

@@ -170,6 +170,7 @@ static void rovins_ascii_gap_ends_a_burst(void)
     snprintf(b, sizeof(b), "$PIXSE,ATITUD,1.0,2.0*%02X\r\n", rovins_ascii_checksum("PIXSE,ATITUD,1.0,2.0", 20));
     memset(&col, 0, sizeof(col));
     rovins_ascii_parser_init(&parser);
+    parser.gap_ns = 20000000;                /* asked for: a time gap is no burst boundary by default */
     rovins_ascii_parser_push(&parser, (const uint8_t *)a, strlen(a), 1000000000, on_burst, on_reject, &col);
     rovins_ascii_parser_push(&parser, (const uint8_t *)b, strlen(b), 1005000000, on_burst, on_reject, &col);
     RS_CHECK(col.n == 0);
@@ -178,11 +179,34 @@ static void rovins_ascii_gap_ends_a_burst(void)
     RS_CHECK(col.n == 1 && col.nav[0].nblocks == 2 && col.t_first[0] == 1000000000);
 }
 
+static void rovins_ascii_reader_stall_mid_burst_keeps_the_burst_whole(void)
+{
+    /* the reader got the heading, then was not scheduled for 100 ms: the rest of the burst comes in one read, and
+       the next burst's heading after it. One burst each, with all their sentences (a gap between reads is no
+       burst boundary: on a loaded host it is the reader's stall, not the line's idle time) */
+    char h[64], a[64], t[64], rest[256];
+    sentence(h, sizeof(h), "HEHDT,10.0,T");
+    sentence(a, sizeof(a), "PIXSE,ATITUD,1.000,2.000");
+    sentence(t, sizeof(t), "PIXSE,TIME__,101702.016560");
+    snprintf(rest, sizeof(rest), "%s%s", a, t);
+    memset(&col, 0, sizeof(col));
+    rovins_ascii_parser_init(&parser);
+    rovins_ascii_parser_push(&parser, (const uint8_t *)h, strlen(h), 1000000000, on_burst, on_reject, &col);
+    rovins_ascii_parser_push(&parser, (const uint8_t *)rest, strlen(rest), 1100000000, on_burst, on_reject, &col);
+    RS_CHECK_MSG(col.n == 0, "%d bursts before the next heading", col.n);
+    rovins_ascii_parser_push(&parser, (const uint8_t *)h, strlen(h), 1200000000, on_burst, on_reject, &col);
+    RS_CHECK_MSG(col.n == 1, "%d bursts", col.n);
+    RS_CHECK(col.nav[0].nblocks == 3);
+    RS_CHECK(col.nav[0].have & ROVINS_HAVE_UTC);
+    RS_CHECK(col.t_first[0] == 1000000000);
+}
+
 int main(void)
 {
     RS_RUN(rovins_ascii_checksum_is_xor_between_dollar_and_star);
     RS_RUN(rovins_ascii_decodes_capture_into_bursts);
     RS_RUN(rovins_ascii_survives_noise_and_bad_fields);
     RS_RUN(rovins_ascii_gap_ends_a_burst);
+    RS_RUN(rovins_ascii_reader_stall_mid_burst_keeps_the_burst_whole);
     RS_DONE();
 }
