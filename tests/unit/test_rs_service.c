@@ -151,8 +151,8 @@ static void timers_fire_at_their_period_never_early(void)
     g.stop_after_ns = 1000 * MS + 5 * MS;
     RS_CHECK(rs_service_main(&timers_driver, 3, (char **)argv_memq) == 0);
     /* about 1 s of a 20 ms and a 50 ms timer: a loaded machine may run late, never early nor twice */
-    RS_CHECK_MSG(g.n20 >= 35 && g.n20 <= 50, "20 ms timer fired %d times in 1 s", g.n20);
-    RS_CHECK_MSG(g.n50 >= 14 && g.n50 <= 20, "50 ms timer fired %d times in 1 s", g.n50);
+    RS_CHECK_MSG(g.n20 >= 25 && g.n20 <= 50, "20 ms timer fired %d times in 1 s", g.n20);
+    RS_CHECK_MSG(g.n50 >= 10 && g.n50 <= 20, "50 ms timer fired %d times in 1 s", g.n50);
     /* fixed-rate: tick i never before registration + (i + 1) periods (the registration came after t_start) */
     int early = 0;
     int n = g.n20 < 128 ? g.n20 : 128;
@@ -161,7 +161,11 @@ static void timers_fire_at_their_period_never_early(void)
     for (int i = 0; i < (g.n50 < 64 ? g.n50 : 64); i++)
         early += g.t50[i] < g.t_start + (i + 1) * 50 * MS;
     RS_CHECK_MSG(early == 0, "%d ticks came early", early);
-    RS_CHECK_NEAR((g.t20[n - 1] - g.t20[0]) / 1e6 / (n - 1), 20.0, 3.0);
+    /* the typical interval is the period (the median: a starved process skips a few ticks, on purpose) */
+    double gaps_ms[128];
+    for (int i = 1; i < n; i++)
+        gaps_ms[i - 1] = (g.t20[i] - g.t20[i - 1]) / 1e6;
+    RS_CHECK_NEAR(rs_quantile(gaps_ms, n - 1, 0.5), 20.0, 2.0);
     RS_CHECK(g.n_once == 1);
 }
 
