@@ -33,7 +33,7 @@ if TYPES_DIR is not None:
         LCM_TYPE_NAMES.append(_name)
 
 
-def require_types():
+def require_types() -> None:
     """Raise a clear error when the generated LCM types are missing."""
     if TYPES_DIR is None:
         raise RuntimeError("rigsync LCM types not found: run `make` (they are generated into build/lcmtypes)")

@@ -1,4 +1,6 @@
 """The `rigsync` command line: one subcommand per module in rigsync.commands (each has add_parser(subparsers))."""
+from __future__ import annotations
+
 import argparse
 import importlib
 import pkgutil
@@ -7,7 +9,7 @@ import sys
 from . import commands
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rigsync",
         description="rigsync tools: simulate the rig, export, inspect, plot and calibrate rigsync LCM logs.")
@@ -21,7 +23,7 @@ def build_parser():
     return parser
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -1,4 +1,6 @@
 """Streaming LCM log reader with bounded memory, corruption resync and vectorised decode of rigsync types."""
+from __future__ import annotations
+
 import collections
 import copy
 import io
@@ -7,6 +9,7 @@ import os
 import pickle
 import struct
 import tempfile
+from typing import Iterator
 
 import numpy as np
 
@@ -28,7 +31,7 @@ _PRIM_DTYPES = {
 class LogReport:
     """What the reader saw: events read, byte ranges skipped as corrupt, a truncated tail."""
 
-    def __init__(self, path):
+    def __init__(self, path: str) -> None:
         self.path = path
         self.file_bytes = 0
         self.events = 0
@@ -36,10 +39,10 @@ class LogReport:
         self.truncated = None    # (offset, bytes_present, bytes_declared) of an incomplete last event
 
     @property
-    def skipped_bytes(self):
+    def skipped_bytes(self) -> int:
         return sum(e - s for s, e in self.skipped)
 
-    def summary(self):
+    def summary(self) -> str:
         lines = [f"{self.path}: {self.events} events, {self.file_bytes} bytes"]
         for s, e in self.skipped:
             lines.append(f"  skipped corrupt bytes {s}..{e} ({e - s} bytes)")
@@ -48,7 +51,7 @@ class LogReport:
             lines.append(f"  truncated last event at byte {off}: {have} of {want} bytes present")
         return "\n".join(lines)
 
-    def as_dict(self):
+    def as_dict(self) -> dict:
         return {"file_bytes": self.file_bytes, "events": self.events,
                 "skipped": [[int(s), int(e)] for s, e in self.skipped],
                 "truncated": list(self.truncated) if self.truncated else None}
@@ -57,7 +60,8 @@ class LogReport:
 class EventBatch:
     """Events parsed out of one chunk of the file; data stays in the chunk buffer (no per-event objects)."""
 
-    def __init__(self, buf, file_offset, offsets, event_nums, timestamps_us, chan_lens, data_lens):
+    def __init__(self, buf: np.ndarray, file_offset: int, offsets: np.ndarray, event_nums: np.ndarray,
+                 timestamps_us: np.ndarray, chan_lens: np.ndarray, data_lens: np.ndarray) -> None:
         self.buf = buf                          # np.uint8 view of the chunk
         self.file_offset = file_offset          # file offset of buf[0]
         self.offsets = offsets                  # event start offsets within buf (int64)
@@ -71,19 +75,19 @@ class EventBatch:
     def __len__(self):
         return len(self.offsets)
 
-    def channel_groups(self):
+    def channel_groups(self) -> dict[str, np.ndarray]:
         """{channel name: index array into this batch}, vectorised: one gather of the channel bytes, a 64-bit
         key per event (the name's words, mixed), one compare per distinct channel, every member verified."""
         if self._channels is None:
             self._channels = _group_channels(self.buf, self.offsets + EVENT_HEADER_BYTES, self.chan_lens)
         return self._channels
 
-    def data(self, i):
+    def data(self, i: int) -> bytes:
         """Bytes of event i's payload."""
         o = int(self.data_offsets[i])
         return self.buf[o:o + int(self.data_lens[i])].tobytes()
 
-    def rows(self, idx, nbytes):
+    def rows(self, idx: np.ndarray, nbytes: int) -> np.ndarray:
         """(len(idx), nbytes) uint8 array: the first nbytes of each selected payload (caller checks lengths)."""
         if len(idx) == 0:
             return np.zeros((0, nbytes), np.uint8)
@@ -152,7 +156,8 @@ def _group_channels_sorted(names, width):
 class LogReader:
     """Streams an LCM log file chunk by chunk. Iterate batches(); afterwards self.report says what was skipped."""
 
-    def __init__(self, path, chunk_bytes=8 << 20, progress=False, fingerprints="rigsync"):
+    def __init__(self, path: str, chunk_bytes: int = 8 << 20, progress: bool = False,
+                 fingerprints: str | set[bytes] | None = "rigsync") -> None:
         """fingerprints: payload fingerprints an event not followed by a sync word must carry to be kept
         ("rigsync": every rigsync type; None: keep any such event)."""
         if fingerprints == "rigsync":
@@ -163,7 +168,7 @@ class LogReader:
         self.progress = progress
         self.report = LogReport(path)
 
-    def batches(self, index=None):
+    def batches(self, index: LogIndex | None = None) -> Iterator[EventBatch]:
         """EventBatch per chunk. index: a LogIndex; an empty one records where this pass found the events, a
         complete one recorded over the same unchanged file is replayed (no parse, no channel grouping)."""
         if index is not None and index.complete:
@@ -285,7 +290,7 @@ class LogIndex:
     spooled to an anonymous temporary file (4 bytes per event, memory flat in the log size), so that a
     second pass over the same unchanged file reads the chunks without parsing them again."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._f = None
         self.complete = False
         self.report = None
@@ -296,25 +301,25 @@ class LogIndex:
         st = os.stat(path)
         return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
 
-    def start(self, path):
+    def start(self, path: str) -> None:
         self.close()
         self._f = tempfile.TemporaryFile(prefix="rigsync_logindex_")
         self._ident = self._identity(path)
         self.complete = False
 
-    def add(self, pos, nraw, offs, groups):
+    def add(self, pos: int, nraw: int, offs: np.ndarray, groups: dict[str, np.ndarray]) -> None:
         names = list(groups)
         pickle.dump((int(pos), int(nraw), offs.astype(np.int32), names,
                      [groups[n].astype(np.int32) for n in names]), self._f, protocol=pickle.HIGHEST_PROTOCOL)
 
-    def finish(self, report):
+    def finish(self, report: LogReport) -> None:
         self.report = copy.deepcopy(report)
         self.complete = self._identity(report.path) == self._ident
 
-    def matches(self, path):
+    def matches(self, path: str) -> bool:
         return self.complete and self._identity(path) == self._ident
 
-    def records(self):
+    def records(self) -> Iterator[tuple[int, int, np.ndarray, dict[str, np.ndarray]]]:
         """(file offset, bytes read, event offsets, {channel: indices}) per chunk, in file order."""
         self._f.seek(0)
         while True:
@@ -324,7 +329,7 @@ class LogIndex:
                 return
             yield pos, nraw, offs.astype(np.int64), {n: i.astype(np.intp) for n, i in zip(names, idx)}
 
-    def close(self):
+    def close(self) -> None:
         if self._f is not None:
             self._f.close()
             self._f = None
@@ -593,7 +598,7 @@ def _progress(total, enabled, desc):
 # vectorised decode
 
 
-def lcm_type_by_fingerprint():
+def lcm_type_by_fingerprint() -> dict[bytes, type]:
     """{8-byte fingerprint: generated class} for every rigsync type."""
     rigsync.require_types()
     return {cls._get_packed_fingerprint(): cls for cls in (getattr(rigsync, n) for n in rigsync.LCM_TYPE_NAMES)}
@@ -641,7 +646,7 @@ def _tail_column(a, tname, count):
 class TypeDecoder:
     """Decodes many messages of one rigsync type at once: numpy for the fixed-layout prefix, lcm-gen for the rest."""
 
-    def __init__(self, cls):
+    def __init__(self, cls: type) -> None:
         self.cls = cls
         self.name = cls.__name__
         self.fingerprint = cls._get_packed_fingerprint()
@@ -654,7 +659,7 @@ class TypeDecoder:
         self.runs = leaf_runs(self.dtype)
         self.only_runs = {}
 
-    def decode_rows(self, batch, idx):
+    def decode_rows(self, batch: EventBatch, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Structured array for the selected events, and the mask of events that decoded (fingerprint, size)."""
         lens = batch.data_lens[idx]
         ok = (lens == self.prefix_bytes) if self.fixed else (lens >= self.prefix_bytes)
@@ -666,7 +671,7 @@ class TypeDecoder:
             ok[np.flatnonzero(ok)[~fp_ok]] = False
         return arr, ok
 
-    def decode_tail(self, batch, idx, fields=None):
+    def decode_tail(self, batch: EventBatch, idx: np.ndarray, fields: list[str] | None = None) -> dict[str, list]:
         """{field: list of values} for variable fields (strings, variable arrays), parsed from the end of the
         fixed prefix with struct; types with nested variable parts fall back to one lcm-gen decode each."""
         fields = self.tail_names if fields is None else fields
@@ -907,7 +912,7 @@ def _vector_names(name, n):
     return [f"{name}_{k}" for k in range(n)]
 
 
-def flatten(arr, prefix=""):
+def flatten(arr: np.ndarray, prefix: str = "") -> dict[str, np.ndarray]:
     """Ordered {column: native numpy array} from a structured array; header fields keep their own names."""
     cols = collections.OrderedDict()
     for name in arr.dtype.names:
@@ -928,7 +933,7 @@ def flatten(arr, prefix=""):
     return cols
 
 
-def leaf_runs(dtype, keep=None):
+def leaf_runs(dtype: np.dtype, keep: set[str] | None = None) -> list[tuple[int, np.dtype, list[str]]]:
     """Column layout of a packed structured dtype: runs of same-typed contiguous leaves.
 
     Returns [(offset, base dtype, [column names])]; a run is decoded with one slice, one byte swap.
@@ -963,7 +968,7 @@ def leaf_runs(dtype, keep=None):
     return runs
 
 
-def flatten_rows(rows, runs):
+def flatten_rows(rows: np.ndarray, runs: list[tuple[int, np.dtype, list[str]]]) -> dict[str, np.ndarray]:
     """Ordered {column: native array} from (n, size) uint8 rows: each run read once, swapped into a (k, n)
     native block whose rows are the columns."""
     cols = collections.OrderedDict()
@@ -982,14 +987,14 @@ def flatten_rows(rows, runs):
 class ChannelDecoder:
     """Per-channel decode of batches into column dicts; finds each channel's type from its first fingerprint."""
 
-    def __init__(self, tail=True):
+    def __init__(self, tail: bool = True) -> None:
         self.by_fp = lcm_type_by_fingerprint()
         self.decoders = {}
         self.channel_type = {}
         self.undecodable = collections.Counter()   # channel -> events that matched no type / bad size
         self.tail = tail
 
-    def type_of(self, batch, channel, idx):
+    def type_of(self, batch: EventBatch, channel: str, idx: np.ndarray) -> type | None:
         if channel not in self.channel_type:
             cls = None
             for i in idx[:16]:
@@ -1003,7 +1008,8 @@ class ChannelDecoder:
                 self.decoders[cls] = TypeDecoder(cls)
         return self.channel_type[channel]
 
-    def decode(self, batch, channel, idx, skip_tail=(), only=None):
+    def decode(self, batch: EventBatch, channel: str, idx: np.ndarray, skip_tail: tuple[str, ...] = (),
+               only: list[str] | None = None) -> tuple[dict[str, np.ndarray] | None, type | None]:
         """(columns dict, type class) for the events idx of channel in batch; None when the type is unknown.
         only: top-level fields to decode (e.g. ["header"]); default every field."""
         cls = self.type_of(batch, channel, idx)
@@ -1032,7 +1038,9 @@ class ChannelDecoder:
         return cols, cls
 
 
-def read_log(path, channels=None, progress=False, skip_tail=("data",)):
+def read_log(path: str, channels: list[str] | None = None, progress: bool = False,
+             skip_tail: tuple[str, ...] = ("data",)
+             ) -> tuple[dict[str, dict[str, np.ndarray]], LogReport, ChannelDecoder]:
     """Whole log into memory as {channel: {column: array}} (for tests and small logs), plus the LogReport."""
     rd = LogReader(path, progress=progress)
     dec = ChannelDecoder()
@@ -1048,7 +1056,7 @@ def read_log(path, channels=None, progress=False, skip_tail=("data",)):
     return out, rd.report, dec
 
 
-def concat_columns(parts):
+def concat_columns(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     out = collections.OrderedDict()
     for k in parts[0]:
         vals = [p[k] for p in parts]
@@ -1059,7 +1067,7 @@ def concat_columns(parts):
     return out
 
 
-def iter_messages(path, channels=None):
+def iter_messages(path: str, channels: list[str] | None = None) -> Iterator[tuple[str, int, object]]:
     """(channel, log_t_us, message object) for every decodable event, lcm-gen decode (for low-rate channels)."""
     rd = LogReader(path)
     by_fp = lcm_type_by_fingerprint()

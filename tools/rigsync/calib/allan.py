@@ -1,4 +1,6 @@
 """Allan deviation per IMU axis, and angle/velocity random walk, bias instability and rate random walk read off it."""
+from __future__ import annotations
+
 import math
 
 import numpy as np
@@ -6,7 +8,8 @@ import numpy as np
 G_STANDARD_M_S2 = 9.80665
 
 
-def allan_deviation(rate, dt_s, taus_per_decade=10, min_clusters=9):
+def allan_deviation(rate: np.ndarray, dt_s: float, taus_per_decade: int = 10,
+                    min_clusters: int = 9) -> tuple[np.ndarray, np.ndarray]:
     """(tau_s, adev) of the overlapping Allan deviation of a rate signal sampled every dt_s."""
     rate = np.asarray(rate, np.float64)
     n = len(rate)
@@ -25,7 +28,7 @@ def allan_deviation(rate, dt_s, taus_per_decade=10, min_clusters=9):
     return np.array(taus), np.array(adev)
 
 
-def read_noise_terms(tau, adev):
+def read_noise_terms(tau: np.ndarray, adev: np.ndarray) -> dict[str, float]:
     """White-noise density N (unit*sqrt(s)), bias instability B, its tau, and rate random walk K from the curve."""
     lt, la = np.log10(tau), np.log10(adev)
     slope = np.gradient(la, lt)
@@ -42,7 +45,7 @@ def read_noise_terms(tau, adev):
     return {"white_density": n_white, "bias_instability": b, "bias_tau_s": float(tau[kmin]), "rate_random_walk": k_rrw}
 
 
-def analyse(t_ns, gyro, accel):
+def analyse(t_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> dict:
     """Per-axis curves and noise terms for gyro (rad/s) and accel (m/s^2)."""
     dt = float(np.median(np.diff(t_ns))) / 1e9
     out = {"rate_hz": 1.0 / dt, "duration_s": float((t_ns[-1] - t_ns[0]) / 1e9), "axes": {}, "curves": {}}
@@ -64,7 +67,7 @@ def analyse(t_ns, gyro, accel):
     return out
 
 
-def estimator_noise_file(res):
+def estimator_noise_file(res: dict) -> dict:
     """The `imu:` block the estimator's tuning file takes (worst axis of each sensor)."""
     g = [res["axes"][f"gyro_{a}"] for a in "xyz"]
     a = [res["axes"][f"accel_{a}"] for a in "xyz"]
@@ -81,7 +84,7 @@ def estimator_noise_file(res):
     }}
 
 
-def plot(res, path):
+def plot(res: dict, path: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -1,4 +1,6 @@
 """Camera-IMU calibration: rotation, gyro bias and scale, time offset, matching camera rotations with the gyro (LM)."""
+from __future__ import annotations
+
 import collections
 import math
 
@@ -10,18 +12,18 @@ from .lm import levenberg_marquardt
 # -- quaternions (w, x, y, z), vectorised over leading axes
 
 
-def qmul(a, b):
+def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)
     return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
 
 
-def qconj(q):
+def qconj(q: np.ndarray) -> np.ndarray:
     return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
-def q_from_rotvec(v):
+def q_from_rotvec(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, np.float64)
     th = np.linalg.norm(v, axis=-1, keepdims=True)
     half = 0.5 * th
@@ -30,7 +32,7 @@ def q_from_rotvec(v):
     return np.concatenate([np.cos(half), v * k], -1)
 
 
-def rotvec_from_q(q):
+def rotvec_from_q(q: np.ndarray) -> np.ndarray:
     q = np.where(q[..., :1] < 0, -q, q)
     s = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
     th = 2 * np.arctan2(s, q[..., :1])
@@ -39,14 +41,14 @@ def rotvec_from_q(q):
     return q[..., 1:] * k
 
 
-def q_to_matrix(q):
+def q_to_matrix(q: np.ndarray) -> np.ndarray:
     w, x, y, z = q
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
-def rotate(q, v):
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     qv = np.concatenate([np.zeros(v.shape[:-1] + (1,)), v], -1)
     return qmul(qmul(q, qv), qconj(q))[..., 1:]
 
@@ -57,12 +59,12 @@ def rotate(q, v):
 class GyroIntegrator:
     """Body rotation between pairs of IMU times from the corrected gyro, vectorised over the pairs."""
 
-    def __init__(self, t_imu_s, gyro, substeps=16):
+    def __init__(self, t_imu_s: np.ndarray, gyro: np.ndarray, substeps: int = 16) -> None:
         self.t = t_imu_s
         self.g = gyro
         self.m = substeps
 
-    def delta(self, ta, tb, bias, scale):
+    def delta(self, ta: np.ndarray, tb: np.ndarray, bias: np.ndarray, scale: np.ndarray) -> np.ndarray:
         """q of body(tb) in body(ta) for every pair, rates (g - bias) / (1 + scale), midpoint sub-steps."""
         m = self.m
         frac = (np.arange(m) + 0.5) / m
@@ -100,7 +102,8 @@ def _wahba(a, b):
     return np.array(q)
 
 
-def calibrate(t_cam_ns, q_cam_from_tag, t_imu_ns, gyro, max_offset_s=0.05, max_gap_s=0.2):
+def calibrate(t_cam_ns: np.ndarray, q_cam_from_tag: np.ndarray, t_imu_ns: np.ndarray, gyro: np.ndarray,
+              max_offset_s: float = 0.05, max_gap_s: float = 0.2) -> dict:
     """Fit of R_cam_from_imu, gyro bias and scale and t_offset (t_imu = t_cam + t_offset) from camera rotations."""
     t0 = int(t_imu_ns[0])
     ti = (np.asarray(t_imu_ns, np.int64) - t0) / 1e9
@@ -163,7 +166,8 @@ def calibrate(t_cam_ns, q_cam_from_tag, t_imu_ns, gyro, max_offset_s=0.05, max_g
     }
 
 
-def read_tag_rotations(log, tags_channel="TAGS", tag_id=None):
+def read_tag_rotations(log: str, tags_channel: str = "TAGS",
+                       tag_id: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """(t_ns, q_cam_from_tag) of one tag's detections with a pose (the tag seen most unless tag_id is given)."""
     from .. import logread
     per_tag = collections.defaultdict(list)
@@ -181,7 +185,8 @@ def read_tag_rotations(log, tags_channel="TAGS", tag_id=None):
     return np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows]), tag_id
 
 
-def calibrate_log(log, imu_channel="IMU", tags_channel="TAGS", tag_id=None, max_offset_s=0.05):
+def calibrate_log(log: str, imu_channel: str = "IMU", tags_channel: str = "TAGS", tag_id: int | None = None,
+                  max_offset_s: float = 0.05) -> dict:
     from .imu import read_imu
     t_imu, gyro, _ = read_imu(log, imu_channel)
     t_cam, q, tag = read_tag_rotations(log, tags_channel, tag_id)
@@ -191,7 +196,7 @@ def calibrate_log(log, imu_channel="IMU", tags_channel="TAGS", tag_id=None, max_
     return res
 
 
-def kalibr_layout(res):
+def kalibr_layout(res: dict) -> dict:
     """Kalibr's camchain-imucam.yaml layout (rotation only: the translation is not observable here)."""
     T = np.eye(4)
     T[:3, :3] = np.array(res["R_cam_from_imu"])

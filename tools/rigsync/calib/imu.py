@@ -1,4 +1,6 @@
 """IMU multi-position calibration: accel bias, scale, misalignment and gyro bias from still poses it finds."""
+from __future__ import annotations
+
 import math
 
 import numpy as np
@@ -9,14 +11,14 @@ EARTH_RATE_RAD_S = 7.292115e-5
 G_STANDARD_M_S2 = 9.80665
 
 
-def normal_gravity_m_s2(lat_deg, height_m=0.0):
+def normal_gravity_m_s2(lat_deg: float, height_m: float = 0.0) -> float:
     """WGS84 normal gravity (Somigliana) with the free-air term, m/s^2."""
     s2 = math.sin(math.radians(lat_deg)) ** 2
     g0 = 9.7803253359 * (1 + 0.00193185265241 * s2) / math.sqrt(1 - 0.00669437999013 * s2)
     return g0 - 3.086e-6 * height_m
 
 
-def read_imu(log, channel="IMU"):
+def read_imu(log: str, channel: str = "IMU") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t_ns, gyro Nx3 rad/s, accel Nx3 m/s^2) of an IMU channel, through the vectorised reader."""
     from .. import logread
     tables, rep, _ = logread.read_log(log, channels={channel})
@@ -29,7 +31,9 @@ def read_imu(log, channel="IMU"):
     return t["t_ns"][order], gyro[order], accel[order]
 
 
-def find_static_segments(t_ns, gyro, accel, window_s=1.0, min_s=3.0, accel_std_m_s2=None, gyro_std_rad_s=None):
+def find_static_segments(t_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray, window_s: float = 1.0,
+                         min_s: float = 3.0, accel_std_m_s2: float | None = None,
+                         gyro_std_rad_s: float | None = None) -> list[tuple[int, int]]:
     """[(start, stop)] index ranges where the IMU stood still (window std below threshold, trimmed at the edges)."""
     n = len(t_ns)
     if n < 10:
@@ -66,13 +70,13 @@ def _misalignment(gam):
     return np.array([[1.0, -gyz, gzy], [0.0, 1.0, -gzx], [0.0, 0.0, 1.0]])
 
 
-def accel_model_apply(x, a_meas):
+def accel_model_apply(x: np.ndarray, a_meas: np.ndarray) -> np.ndarray:
     """Calibrated specific force T K (a - b) for x = [b(3), scale(3), misalignment(3)]."""
     b, s, gam = x[0:3], x[3:6], x[6:9]
     return (_misalignment(gam) @ (np.diag(1 + s) @ (a_meas - b).T)).T
 
 
-def calibrate_accel(means, gravity_m_s2):
+def calibrate_accel(means: np.ndarray, gravity_m_s2: float) -> tuple[np.ndarray, dict]:
     """LM fit so that every static pose's calibrated specific force has the local gravity's magnitude."""
     if len(means) < 9:
         raise ValueError(f"{len(means)} static poses found; the 9-parameter accel fit needs at least 9 (12+ better)")
@@ -85,7 +89,8 @@ def calibrate_accel(means, gravity_m_s2):
     return x, info
 
 
-def calibrate(t_ns, gyro, accel, gravity_m_s2=G_STANDARD_M_S2, lat_deg=None, **seg_opts):
+def calibrate(t_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray, gravity_m_s2: float = G_STANDARD_M_S2,
+              lat_deg: float | None = None, **seg_opts: float) -> dict:
     """Full multi-position calibration; returns a result dict (SI units, plus mg / ppm / deg for reading)."""
     segs = find_static_segments(t_ns, gyro, accel, **seg_opts)
     if not segs:

@@ -1,8 +1,13 @@
 """A small Levenberg-Marquardt least-squares solver (numeric Jacobian) for the calibration fits."""
+from __future__ import annotations
+
+from typing import Callable
+
 import numpy as np
 
 
-def numeric_jacobian(fun, x, r0, steps):
+def numeric_jacobian(fun: Callable[[np.ndarray], np.ndarray], x: np.ndarray, r0: np.ndarray,
+                     steps: np.ndarray) -> np.ndarray:
     J = np.empty((len(r0), len(x)))
     for j in range(len(x)):
         xp = x.copy()
@@ -11,7 +16,8 @@ def numeric_jacobian(fun, x, r0, steps):
     return J
 
 
-def levenberg_marquardt(fun, x0, steps=None, max_iter=100, tol=1e-12, lam0=1e-3):
+def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, steps: np.ndarray | None = None,
+                        max_iter: int = 100, tol: float = 1e-12, lam0: float = 1e-3) -> tuple[np.ndarray, dict]:
     """Minimises sum(fun(x)**2). Returns (x, info) with info: cost, iterations, covariance (J^T J)^-1 * s^2."""
     x = np.asarray(x0, np.float64).copy()
     steps = np.full(len(x), 1e-7) if steps is None else np.asarray(steps, np.float64)

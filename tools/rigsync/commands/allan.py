@@ -1,10 +1,13 @@
 """`rigsync allan LOG`: Allan deviation per IMU axis (PNG) and the noise file the estimator's tuning takes."""
+from __future__ import annotations
+
+import argparse
 import os
 
 import yaml
 
 
-def add_parser(subparsers):
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser("allan", help="Allan deviation per axis, random walks and bias instability",
                               description="Allan deviation of a static IMU recording, per axis (PNG), with "
                                           "angle/velocity random walk, bias instability and rate random walk "
@@ -17,7 +20,7 @@ def add_parser(subparsers):
     return p
 
 
-def run(args):
+def run(args: argparse.Namespace) -> int:
     from ..calib import allan, imu
     t, g, a = imu.read_imu(args.log, args.channel)
     if len(t) < 1000:

@@ -1,10 +1,13 @@
 """`rigsync calibrate imu|cam-imu LOG`: IMU multi-position calibration and camera-IMU rotation/time offset."""
+from __future__ import annotations
+
+import argparse
 import os
 
 import yaml
 
 
-def add_parser(subparsers):
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser("calibrate", help="calibrate the IMU (multi-position) or camera-IMU rotation/time",
                               description="Calibrations from a rigsync log.")
     sub = p.add_subparsers(dest="what", metavar="WHAT")
@@ -43,7 +46,7 @@ def _default_out(log, suffix):
     return log + suffix
 
 
-def run_imu(args):
+def run_imu(args: argparse.Namespace) -> int:
     from ..calib import imu
     t, g, a = imu.read_imu(args.log, args.channel)
     grav = args.gravity
@@ -64,7 +67,7 @@ def run_imu(args):
     return 0
 
 
-def run_cam_imu(args):
+def run_cam_imu(args: argparse.Namespace) -> int:
     from ..calib import camimu
     res = camimu.calibrate_log(args.log, imu_channel=args.imu_channel, tags_channel=args.tags_channel,
                                tag_id=args.tag_id, max_offset_s=args.max_offset_ms / 1e3)

@@ -1,8 +1,11 @@
 """`rigsync export LOG -o OUT --format ...`: synchronised datasets in analysis formats, after the offline re-fit."""
+from __future__ import annotations
+
+import argparse
 import sys
 
 
-def add_parser(subparsers):
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser("export", help="export a log to parquet, csv, euroc, tum, mcap, rosbag2",
                               description="Export a rigsync LCM log. Every clock model is re-fitted over the "
                                           "whole log first (two-sided); t_ns holds the re-fitted time where "
@@ -22,7 +25,7 @@ def add_parser(subparsers):
     return p
 
 
-def run(args):
+def run(args: argparse.Namespace) -> int:
     from .. import export as ex
     fmts = []
     for f in args.format or ["parquet"]:

@@ -1,11 +1,14 @@
 """`rigsync inspect LOG`: per-channel counts, rates, gaps, drops, health, sync state and time residuals (text + PNG)."""
+from __future__ import annotations
+
+import argparse
 import collections
 import json
 
 import numpy as np
 
 
-def add_parser(subparsers):
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser("inspect", help="summarise a log: rates, gaps, drops, health, sync, residuals",
                               description="One-page report of a rigsync LCM log: a text summary on stdout "
                                           "(and in OUT.txt) and PNG plots (OUT.png).")
@@ -21,7 +24,7 @@ def add_parser(subparsers):
 SYNC_NAMES = {0: "FREE", 1: "LOCKED", 2: "HOLDOVER"}
 
 
-def analyse(log, progress=False):
+def analyse(log: str, progress: bool = False) -> dict:
     """Per-channel statistics of a log, as a dict (also used by the tests)."""
     from .. import export, logread
     from ..export import timefit
@@ -106,7 +109,7 @@ def analyse(log, progress=False):
             "_series": chans, "_t0_us": t0_us}
 
 
-def summary_text(res):
+def summary_text(res: dict) -> str:
     lines = [f"log {res['log']}: {res['reader']['events']} events, {res['reader']['file_bytes']} bytes"]
     for s, e in res["reader"]["skipped"]:
         lines.append(f"  CORRUPT bytes {s}..{e} skipped ({e - s} bytes)")
@@ -140,7 +143,7 @@ def summary_text(res):
     return "\n".join(lines)
 
 
-def plot(res, path):
+def plot(res: dict, path: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -178,7 +181,7 @@ def plot(res, path):
     plt.close(fig)
 
 
-def run(args):
+def run(args: argparse.Namespace) -> int:
     res = analyse(args.log, progress=not args.quiet)
     out = args.out or (args.log + ".inspect")
     text = summary_text(res)

@@ -1,8 +1,11 @@
 """`rigsync plot LOG`: top-view trajectory with the tag map; position and attitude errors vs a reference, 3-sigma."""
+from __future__ import annotations
+
+import argparse
 import numpy as np
 
 
-def add_parser(subparsers):
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser("plot", help="trajectory with the tag map, errors against the reference (PNG)",
                               description="Top view of the fused trajectory, camera fixes and the tag map, and "
                                           "position and attitude against the reference with the filter's "
@@ -24,7 +27,7 @@ def _quat_err_rad(q_ref, q_est):
     return rotvec_from_q(dq)
 
 
-def compare(tables, pose_ch, ref_ch):
+def compare(tables: dict[str, dict[str, np.ndarray]], pose_ch: str, ref_ch: str) -> dict:
     """Errors of the estimate against the reference at the estimate's stamps (reference interpolated)."""
     from ..export.traj import trajectory_columns
     est = tables[pose_ch]
@@ -46,14 +49,14 @@ def compare(tables, pose_ch, ref_ch):
             "datt": _quat_err_rad(q_ref, q_est), "sig_att": sig_a, "ref_xy": rp[:, :2]}
 
 
-def ref_ch_type(tables, ch):
+def ref_ch_type(tables: dict[str, dict[str, np.ndarray]], ch: str) -> str:
     cols = tables[ch]
     if "p_local_enu_x_m" in cols:
         return "ins_t"
     return "pose_t"
 
 
-def run(args):
+def run(args: argparse.Namespace) -> int:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

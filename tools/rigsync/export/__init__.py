@@ -1,4 +1,6 @@
 """Export a rigsync LCM log to analysis formats, streaming, after a two-sided re-fit of every clock model."""
+from __future__ import annotations
+
 import collections
 import datetime
 import json
@@ -41,7 +43,7 @@ def _writer_class(fmt):
 class ExportContext:
     """What every writer may need: options, channel types, the time re-fit, the log report."""
 
-    def __init__(self, log, out, options):
+    def __init__(self, log: str, out: str, options: dict | None) -> None:
         self.log = log
         self.out = out
         self.options = options          # dict: camera_yaml, reference, ...
@@ -134,7 +136,8 @@ NO_REFIT_REASON = {
 }
 
 
-def export(log, out, formats, refit=True, progress=False, options=None, channels=None):
+def export(log: str, out: str, formats: list[str], refit: bool = True, progress: bool = False,
+           options: dict | None = None, channels: list[str] | None = None) -> dict:
     """Writes the log in every format asked into out/<format>/; returns the manifest dict."""
     if not os.path.isfile(log):
         raise FileNotFoundError(f"log {log} not found")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..clock import envelope_line
-from .timefit import SYNC_FREE, OnlineClock
+from .timefit import SYNC_FREE, OnlineClock, PpsRefit
 
 # rigsync-camera (logger/camera/camera_main.c) stamps a frame's t_ns, the MIDDLE of exposure, in one of these ways
 # (image_t.time_source says which):
@@ -45,12 +45,13 @@ SUPPORT_NS = 2.0                        # a point this close to the envelope lin
 class CameraHealth:
     """What the camera services' HEALTH says about each image channel: latches, reconnect times."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.latches = {}               # channel -> max timestamp_latches seen
         self.reconnects = {}            # channel -> [(t_host_ns of the HEALTH, reconnects count)] at each change
         self.latch_pairs = {}           # channel -> [(t_dev ns, host ns, round trip ns)] (one a second)
 
-    def add(self, t_host_ns, channels, extra_names, extra_values):
+    def add(self, t_host_ns: np.ndarray, channels: list[str | None], extra_names: list[list[str]],
+            extra_values: list[list[int]]) -> None:
         for t, ch, names, vals in zip(np.asarray(t_host_ns).tolist(), channels, extra_names, extra_values):
             if ch is None or not names:
                 continue
@@ -103,8 +104,9 @@ class CameraFrameRefit:
     fraction of the log). apply() looks frames up by (t_dev, t_host_ns), so it serves the channels that copy a
     frame's header too (TAGS, FIX) and callers without the exposure column (inspect)."""
 
-    def __init__(self, channel, window_ns=None, min_window_ns=120_000_000_000, max_window_ns=600_000_000_000,
-                 window_frames=1000, knot_ns=5_000_000_000, jump_ns=1_000_000_000):
+    def __init__(self, channel: str, window_ns: int | None = None, min_window_ns: int = 120_000_000_000,
+                 max_window_ns: int = 600_000_000_000, window_frames: int = 1000, knot_ns: int = 5_000_000_000,
+                 jump_ns: int = 1_000_000_000) -> None:
         self.channel = channel
         self.window_ns = window_ns
         self.min_window_ns = min_window_ns
@@ -116,7 +118,8 @@ class CameraFrameRefit:
         self.ready = False
         self.stats = {}
 
-    def add(self, t_dev, t_host_ns, t_ns_online, sync, exposure_us, trigger_seq, time_source=None):
+    def add(self, t_dev: np.ndarray, t_host_ns: np.ndarray, t_ns_online: np.ndarray, sync: np.ndarray,
+            exposure_us: np.ndarray, trigger_seq: np.ndarray, time_source: np.ndarray | None = None) -> None:
         n = len(t_dev)
         src = np.zeros(n, np.int8) if time_source is None else np.asarray(time_source, np.int8)
         self._parts.append((np.asarray(t_dev, np.int64), np.asarray(t_host_ns, np.int64),
@@ -125,7 +128,7 @@ class CameraFrameRefit:
 
     # -- the fit
 
-    def finish(self, pps=None, health=None):
+    def finish(self, pps: PpsRefit | None = None, health: CameraHealth | None = None) -> None:
         health = health or CameraHealth()
         if not self._parts:
             self.stats = {"refit": False, "reason": "no frames"}
@@ -398,7 +401,8 @@ class CameraFrameRefit:
         o = np.lexsort((dev, host))
         self._host, self._dev, self._tns, self._done = host[o], dev[o], tns[o], done[o]
 
-    def apply(self, t_dev, t_host_ns, t_ns_online, sync=None):
+    def apply(self, t_dev: np.ndarray, t_host_ns: np.ndarray, t_ns_online: np.ndarray,
+              sync: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(t_ns re-fitted, mask of the re-fitted) for frames (or copies of frame headers) by (t_dev, t_host_ns);
         anything that is no frame of this channel keeps its online time."""
         dev = np.asarray(t_dev, np.int64)
@@ -446,16 +450,16 @@ class CopiedFrameTimes:
     """Times of a channel that copies its camera frame's header (tag_detections_t, camera_fix_t): the
     re-fitted time of the frame with the same (t_dev, t_host_ns), on any re-fitted image channel."""
 
-    def __init__(self, channel, cameras):
+    def __init__(self, channel: str, cameras: dict[str, CameraFrameRefit]) -> None:
         self.channel = channel
         self.cameras = cameras          # {image channel: CameraFrameRefit}, filled by pass 1
         self.stats = {}
 
     @property
-    def ready(self):
+    def ready(self) -> bool:
         return any(c.ready for c in self.cameras.values())
 
-    def finish(self):
+    def finish(self) -> None:
         src = sorted(ch for ch, c in self.cameras.items() if c.ready)
         if src:
             self.stats = {"refit": True, "from": f"the re-fitted time of the frame (on {', '.join(src)}) whose "
@@ -463,7 +467,8 @@ class CopiedFrameTimes:
         else:
             self.stats = {"refit": False, "reason": "copies its frame's time, and no image channel was re-fitted"}
 
-    def apply(self, t_dev, t_host_ns, t_ns_online, sync=None):
+    def apply(self, t_dev: np.ndarray, t_host_ns: np.ndarray, t_ns_online: np.ndarray,
+              sync: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         out = np.asarray(t_ns_online, np.int64).copy()
         done = np.zeros(len(out), bool)
         for cam in self.cameras.values():

@@ -1,10 +1,16 @@
 """MCAP export Foxglove opens: its JSON schemas for poses, transforms, images and location; JSON for the rest."""
+from __future__ import annotations
+
 import base64
 import json
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
+
+if TYPE_CHECKING:
+    from . import ExportContext
 
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
@@ -61,7 +67,7 @@ class McapWriter:
 
     wants_images = True
 
-    def __init__(self, out, ctx):
+    def __init__(self, out: str, ctx: ExportContext) -> None:
         os.makedirs(out, exist_ok=True)
         self.path = os.path.join(out, "rigsync.mcap")
         self.f = open(self.path, "wb")
@@ -87,7 +93,7 @@ class McapWriter:
                            data=json.dumps(obj, separators=(",", ":")).encode())
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
-    def write(self, channel, type_name, cols, images):
+    def write(self, channel: str, type_name: str, cols: dict[str, np.ndarray], images: list[bytes] | None) -> None:
         from .traj import trajectory_columns
         t = cols["t_ns"]
         seq = cols["seq"]
@@ -156,7 +162,7 @@ class McapWriter:
             obj = {k: _jsonable(vals[j][i]) for j, k in enumerate(names)}
             self._put(topic, cid_name, schema, t[i], obj, seq[i])
 
-    def close(self, manifest):
+    def close(self, manifest: dict) -> None:
         self.w.finish()
         self.f.close()
         manifest["mcap"] = {"file": os.path.basename(self.path), "topics": dict(self.counts)}

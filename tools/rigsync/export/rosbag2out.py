@@ -1,8 +1,14 @@
 """rosbag2 export through `rosbags`: sensor_msgs/Imu, sensor_msgs/Image, geometry_msgs/PoseStamped for ROS users."""
+from __future__ import annotations
+
 import os
 import shutil
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from . import ExportContext
 
 
 class Rosbag2Writer:
@@ -10,7 +16,7 @@ class Rosbag2Writer:
 
     wants_images = True
 
-    def __init__(self, out, ctx):
+    def __init__(self, out: str, ctx: ExportContext) -> None:
         from rosbags.rosbag2 import Writer
         from rosbags.typesys import Stores, get_typestore
         if os.path.exists(out):
@@ -39,7 +45,7 @@ class Rosbag2Writer:
         self.w.write(self._conn(topic, msgtype), int(t_ns), self.ts.serialize_cdr(msg, msgtype))
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
-    def write(self, channel, type_name, cols, images):
+    def write(self, channel: str, type_name: str, cols: dict[str, np.ndarray], images: list[bytes] | None) -> None:
         from .traj import trajectory_columns
         T = self.T
         topic = "/rigsync/" + channel
@@ -85,6 +91,6 @@ class Rosbag2Writer:
                                                  w=float(q[k, 0]))))
                 self._put(topic, "geometry_msgs/msg/PoseStamped", tt[k], msg)
 
-    def close(self, manifest):
+    def close(self, manifest: dict) -> None:
         self.w.close()
         manifest["rosbag2"] = {"topics": dict(self.counts), "images_not_exported": self.skipped_images}

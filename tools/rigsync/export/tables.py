@@ -1,10 +1,16 @@
 """Parquet and CSV export: one table per channel, SI columns with units in their names, t_ns first."""
+from __future__ import annotations
+
 import json
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+if TYPE_CHECKING:
+    from . import ExportContext
 
 ROWS_PER_GROUP = 1 << 16
 PENDING_BYTES = 16 << 20          # per channel: rows waiting for their row group
@@ -121,7 +127,7 @@ def _cols_bytes(cols):
 class ParquetWriter:
     """out/parquet/<channel>.parquet, written in row groups as the log streams past."""
 
-    def __init__(self, out, ctx):
+    def __init__(self, out: str, ctx: ExportContext) -> None:
         self.out = out
         self.ctx = ctx
         os.makedirs(out, exist_ok=True)
@@ -130,7 +136,7 @@ class ParquetWriter:
         self.pending_rows = {}
         self.pending_bytes = {}
 
-    def write(self, channel, type_name, cols, images):
+    def write(self, channel: str, type_name: str, cols: dict[str, np.ndarray], images: list[bytes] | None) -> None:
         self.pending.setdefault(channel, []).append((type_name, cols))
         self.pending_rows[channel] = self.pending_rows.get(channel, 0) + len(cols["t_ns"])
         self.pending_bytes[channel] = self.pending_bytes.get(channel, 0) + _cols_bytes(cols)
@@ -161,11 +167,11 @@ class ParquetWriter:
             self.writers[channel] = w
         w.write_table(table.cast(w.schema))
 
-    def ctx_note(self):
+    def ctx_note(self) -> str:
         from . import TIME_NOTE
         return TIME_NOTE
 
-    def close(self, manifest):
+    def close(self, manifest: dict) -> None:
         for ch in list(self.pending):
             self._flush(ch)
         for w in self.writers.values():
@@ -190,12 +196,12 @@ def _csv_cell(v):
 class CsvWriter:
     """out/csv/<channel>.csv with a header row; variable-length fields as ';'-joined quoted cells."""
 
-    def __init__(self, out, ctx):
+    def __init__(self, out: str, ctx: ExportContext) -> None:
         self.out = out
         os.makedirs(out, exist_ok=True)
         self.files = {}
 
-    def write(self, channel, type_name, cols, images):
+    def write(self, channel: str, type_name: str, cols: dict[str, np.ndarray], images: list[bytes] | None) -> None:
         f = self.files.get(channel)
         if f is None:
             f = open(os.path.join(self.out, _safe(channel) + ".csv"), "w", newline="")
@@ -218,6 +224,6 @@ class CsvWriter:
         rows = np.stack([s.astype(object) for s in strs], axis=1) if n else []
         f.write("".join(",".join(r) + "\n" for r in rows))
 
-    def close(self, manifest):
+    def close(self, manifest: dict) -> None:
         for f in self.files.values():
             f.close()

@@ -100,7 +100,7 @@ class DeviceClockRefit:
         seg[:] = base + np.cumsum(brk)
         return seg, (int(dev[-1]), int(host[-1]), int(seg[-1]))
 
-    def add(self, t_dev, t_host_ns, t_ns_online, sync):
+    def add(self, t_dev: np.ndarray, t_host_ns: np.ndarray, t_ns_online: np.ndarray, sync: np.ndarray) -> None:
         t_dev = np.asarray(t_dev, np.int64)
         if getattr(self, "_gave_up", False):
             return
@@ -208,7 +208,7 @@ class DeviceClockRefit:
             self._off_parts = [(k[st], np.add.reduceat(n, st), np.add.reduceat(sx, st), r0[st],
                                 np.add.reduceat(sdr + (r0 - r0f).astype(np.float64) * n, st))]
 
-    def finish(self, pps=None):
+    def finish(self, pps: PpsRefit | None = None) -> None:
         """Fits E and o from the pass-1 aggregates; pps is a fitted PpsRefit or None."""
         if self.tick_ns is None:
             self.stats = {"refit": False, "reason": "too few samples to learn the device tick"}
@@ -291,7 +291,8 @@ class DeviceClockRefit:
                       "offset_from": getattr(self, "offset_source", None),
                       "host_to_gps": "pps two-sided re-fit" if pps is not None and pps.ok else "online (no PPS in log)"}
 
-    def apply(self, t_dev, t_host_ns, t_ns_online, sync):
+    def apply(self, t_dev: np.ndarray, t_host_ns: np.ndarray, t_ns_online: np.ndarray,
+              sync: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(t_ns re-fitted, mask of samples that were re-fitted) for one batch, in pass-2 order."""
         dev = np.asarray(t_dev, np.int64)
         host = np.asarray(t_host_ns, np.int64)
@@ -361,7 +362,7 @@ def _running_median(x, y, window):
 class PpsRefit:
     """Two-sided fit of GPS time against host time from labelled PPS edges (robust local lines)."""
 
-    def __init__(self, window_ns=30_000_000_000, holdover_ns=60_000_000_000):
+    def __init__(self, window_ns: int = 30_000_000_000, holdover_ns: int = 60_000_000_000) -> None:
         self.window_ns = window_ns
         self.holdover_ns = holdover_ns
         self._h = []
@@ -369,14 +370,14 @@ class PpsRefit:
         self.ok = False
         self.stats = {}
 
-    def add(self, edge_host_ns, gps_s):
+    def add(self, edge_host_ns: np.ndarray, gps_s: np.ndarray) -> None:
         edge_host_ns = np.asarray(edge_host_ns, np.int64)
         gps_s = np.asarray(gps_s, np.int64)
         m = gps_s >= 0
         self._h.append(edge_host_ns[m])
         self._g.append(gps_s[m])
 
-    def finish(self):
+    def finish(self) -> PpsRefit:
         h = np.concatenate(self._h) if self._h else np.zeros(0, np.int64)
         g = np.concatenate(self._g) * 1_000_000_000 if self._g else np.zeros(0, np.int64)
         order = np.argsort(h, kind="stable")
@@ -414,7 +415,7 @@ class PpsRefit:
         d[hi] = self.fit[-1] + self.slope_hi * (hx[hi] - self.hx[-1])
         return d
 
-    def to_gps(self, h):
+    def to_gps(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(GPS ns, inside coverage) for host ns."""
         h = np.asarray(h, np.int64)
         hx = (h - self.h0).astype(np.float64)
@@ -422,7 +423,7 @@ class PpsRefit:
         inside = (hx >= self.hx[0] - self.holdover_ns) & (hx <= self.hx[-1] + self.holdover_ns)
         return g, inside
 
-    def to_host(self, g):
+    def to_host(self, g: np.ndarray) -> np.ndarray:
         """host ns for GPS ns (inverse map, two fixed-point steps)."""
         g = np.asarray(g, np.int64)
         h = self.h0 + (g - self.g0)

@@ -1,14 +1,20 @@
 """TUM trajectories and the EuRoC/ASL dataset folder (imu0, cam0 with PNGs, sensor.yaml, reference trajectory)."""
+from __future__ import annotations
+
 import io
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
 
 from .tables import _safe
 
+if TYPE_CHECKING:
+    from . import ExportContext
 
-def trajectory_columns(type_name, cols):
+
+def trajectory_columns(type_name: str, cols: dict[str, np.ndarray]) -> tuple | None:
     """(t_ns, p Nx3 m, q Nx4 w,x,y,z, v Nx3 m/s or None) for a trajectory channel, or None for other types."""
     if type_name == "pose_t":
         p = np.stack([cols["p_x_m"], cols["p_y_m"], cols["p_z_m"]], 1)
@@ -42,12 +48,12 @@ def _fmt(a, spec="%.9f"):
 class TumWriter:
     """out/tum/<channel>.txt: 't x y z qx qy qz qw' with t in seconds, for every pose, fix and INS channel."""
 
-    def __init__(self, out, ctx):
+    def __init__(self, out: str, ctx: ExportContext) -> None:
         self.out = out
         os.makedirs(out, exist_ok=True)
         self.files = {}
 
-    def write(self, channel, type_name, cols, images):
+    def write(self, channel: str, type_name: str, cols: dict[str, np.ndarray], images: list[bytes] | None) -> None:
         tr = trajectory_columns(type_name, cols)
         if tr is None or len(tr[0]) == 0:
             return
@@ -59,7 +65,7 @@ class TumWriter:
         cells = [_sec_str(t)] + [_fmt(p[:, k]) for k in range(3)] + [_fmt(q[:, k], "%.9f") for k in (1, 2, 3, 0)]
         f.write("".join(" ".join(r) + "\n" for r in zip(*cells)))
 
-    def close(self, manifest):
+    def close(self, manifest: dict) -> None:
         for f in self.files.values():
             f.close()
         tum = manifest.setdefault("tum", {})
@@ -79,13 +85,13 @@ class TumWriter:
                 tum["ape"][ch] = dict(err, reference=ref)
 
 
-def read_tum(path):
+def read_tum(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t_s, p Nx3, q Nx4 x,y,z,w) from a TUM file."""
     a = np.loadtxt(path, comments="#", ndmin=2)
     return a[:, 0], a[:, 1:4], a[:, 4:8]
 
 
-def ape_translation(ref, est, max_dt_s=0.005):
+def ape_translation(ref: tuple, est: tuple, max_dt_s: float = 0.005) -> dict | None:
     """RMSE/mean/max of |p_est - p_ref| over estimate stamps matched to the nearest reference stamp."""
     tr, pr, _ = ref
     te, pe, _ = est
@@ -112,7 +118,7 @@ def _default_camera():
             "T_BS": np.eye(4).ravel().tolist(), "note": "camera calibration not given (export --camera-yaml)"}
 
 
-def camera_from_rig(path):
+def camera_from_rig(path: str) -> dict:
     """EuRoC camera entries from the estimator's rig YAML (camera: fx, fy, cx, cy, distortion, q_body_from_cam...)."""
     from ..calib.camimu import q_to_matrix
     with open(path) as f:
@@ -162,7 +168,7 @@ class EurocWriter:
 
     wants_images = True
 
-    def __init__(self, out, ctx):
+    def __init__(self, out: str, ctx: ExportContext) -> None:
         self.out = out
         self.ctx = ctx
         self.mav = os.path.join(out, "mav0")
@@ -174,7 +180,7 @@ class EurocWriter:
         self.gt = {}                # channel -> (type, tmp file)
         self.images_failed = 0
 
-    def write(self, channel, type_name, cols, images):
+    def write(self, channel: str, type_name: str, cols: dict[str, np.ndarray], images: list[bytes] | None) -> None:
         if type_name == "imu_t":
             if self.imu_channel is None:
                 self.imu_channel = channel
@@ -253,7 +259,7 @@ class EurocWriter:
                     return ch
         return "TRUTH" if "TRUTH" in self.gt else None
 
-    def close(self, manifest):
+    def close(self, manifest: dict) -> None:
         for f in (self.imu_f, self.cam_f):
             if f:
                 f.close()
