@@ -3,6 +3,7 @@
 
 #include <algorithm>
 
+#include "ekf_config.hpp"
 #include "yaml_read.hpp"
 
 namespace rigsync {
@@ -51,6 +52,19 @@ void ins_apply(Ekf &ekf, const InsAidConfig &cfg, const InsInput &ins, std::vect
 
 namespace {
 
+class InsAttitude : public InsAid {
+public:
+    explicit InsAttitude(const InsAidConfig &c) : c_(c) {}
+    bool enabled() const override { return c_.enabled(); }
+    void apply(Ekf &ekf, const InsInput &ins, std::vector<InnovationRecord> &out) override
+    {
+        ins_apply(ekf, c_, ins, out);
+    }
+
+private:
+    const InsAidConfig &c_;
+};
+
 void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
 {
     auto &c = static_cast<InsAidConfig &>(base);
@@ -64,6 +78,9 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
 }  // namespace
 
 extern const AidingSourceInfo aid_ins = {
-    "ins", AidingKind::ins_event, [] { return std::unique_ptr<AidingConfig>(new InsAidConfig); }, parse, nullptr};
+    "ins", AidingKind::ins_event, [] { return std::unique_ptr<AidingConfig>(new InsAidConfig); }, parse,
+    [](const EstimatorConfig &cfg, const EarthModel &) -> std::unique_ptr<AidSource> {
+        return std::make_unique<InsAttitude>(cfg.aiding.get<InsAidConfig>());
+    }};
 
 }  // namespace rigsync

@@ -55,7 +55,7 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
 
 extern const AidingSourceInfo aid_nhc = {
     "nhc", AidingKind::imu_rate, [] { return std::unique_ptr<AidingConfig>(new NhcConfig); }, parse,
-    [](const EstimatorConfig &cfg, const EarthModel &) -> std::unique_ptr<RateAid> {
+    [](const EstimatorConfig &cfg, const EarthModel &) -> std::unique_ptr<AidSource> {
         return std::make_unique<Nhc>(cfg.aiding.get<NhcConfig>());
     }};
 

@@ -123,7 +123,7 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
 
 extern const AidingSourceInfo aid_zupt_full = {
     "zupt_full", AidingKind::imu_rate, [] { return std::unique_ptr<AidingConfig>(new ZuptFullConfig); }, parse,
-    [](const EstimatorConfig &cfg, const EarthModel &earth) -> std::unique_ptr<RateAid> {
+    [](const EstimatorConfig &cfg, const EarthModel &earth) -> std::unique_ptr<AidSource> {
         return std::make_unique<ZuptFull>(cfg.aiding.get<ZuptFullConfig>(), earth);
     }};
 

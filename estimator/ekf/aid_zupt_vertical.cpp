@@ -50,7 +50,7 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
 
 extern const AidingSourceInfo aid_zupt_vertical = {
     "zupt_vertical", AidingKind::imu_rate, [] { return std::unique_ptr<AidingConfig>(new ZuptVerticalConfig); }, parse,
-    [](const EstimatorConfig &cfg, const EarthModel &) -> std::unique_ptr<RateAid> {
+    [](const EstimatorConfig &cfg, const EarthModel &) -> std::unique_ptr<AidSource> {
         return std::make_unique<ZuptVertical>(cfg.aiding.get<ZuptVerticalConfig>());
     }};
 

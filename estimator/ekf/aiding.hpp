@@ -3,10 +3,12 @@
 // An aiding source is one aid_*.cpp that owns
 // - its tuning: a config struct (defaults in the struct) and the parser of its section of the tuning file;
 // - when it runs (its kind): at IMU steps at its own rate (ZUPTs, NHC), or on an input event (FIX, INS);
-// - for a rate-driven source, the update itself (a RateAid).
+// - its update: a RateAid (at IMU steps) or an InsAid (on each INS event); the camera, which also starts and
+//   resets the filter, is the estimator's own.
 // It describes itself in one AidingSourceInfo and is registered with one line in aiding_sources.def; the
-// estimator, the tuning parser and the build find it from there. A new rate-driven source is its file plus that
-// line. (A new event source also needs its input: the LCM type, the channel and an Estimator entry point.)
+// estimator, the tuning parser and the build find it from there. A new source at IMU steps or on INS events is
+// its file plus that line. (A source on a new input also needs the input: its LCM type, its channel in the
+// service and an Estimator entry point like on_ins.)
 #pragma once
 
 #include <memory>
@@ -120,11 +122,16 @@ struct AidStep {
 
 struct EstimatorConfig;
 
-// The runtime of a rate-driven source (one per estimator).
-class RateAid {
+// The runtime of a source (one per estimator).
+class AidSource {
 public:
-    virtual ~RateAid() = default;
+    virtual ~AidSource() = default;
     virtual bool enabled() const = 0;
+};
+
+// A rate-driven source.
+class RateAid : public AidSource {
+public:
     virtual double rate_hz() const = 0;  // due every round(imu_rate_hz / rate_hz) IMU steps
     // Every IMU sample (specific force and rate, body), due or not; due: the source runs at this step (the filter
     // has started). What it notes here travels with the step.
@@ -134,6 +141,12 @@ public:
     }
     // At a due step, after the propagation to its end.
     virtual void apply(Ekf &ekf, AidStep &step, std::vector<InnovationRecord> &out) = 0;
+};
+
+// A source on INS events: applied at the event's instant (inside an IMU interval, or by re-propagation).
+class InsAid : public AidSource {
+public:
+    virtual void apply(Ekf &ekf, const InsInput &ins, std::vector<InnovationRecord> &out) = 0;
 };
 
 // ---- the registry ----
@@ -146,8 +159,9 @@ struct AidingSourceInfo {
     std::unique_ptr<AidingConfig> (*defaults)();
     // its section (a mapping) into its config; errors name the file and the key (RigError)
     void (*parse)(const YAML::Node &section, const YamlAt &at, AidingConfig &cfg);
-    // imu_rate sources: the runtime (nullptr for event sources, which the estimator drives)
-    std::unique_ptr<RateAid> (*create)(const EstimatorConfig &cfg, const EarthModel &earth);
+    // the runtime: a RateAid for imu_rate, an InsAid for ins_event; nullptr for the camera (fix_event), which the
+    // estimator drives itself
+    std::unique_ptr<AidSource> (*create)(const EstimatorConfig &cfg, const EarthModel &earth);
 };
 
 // Every registered source, in aiding_sources.def order (the order they update at one instant).

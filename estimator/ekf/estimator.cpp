@@ -4,23 +4,32 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 namespace rigsync {
 
 Estimator::Estimator(const EstimatorConfig &cfg, const Rig &rig)
     : cfg_(cfg), rig_(rig), earth_(earth_at(rig.origin.lat_deg, rig.origin.alt_m)),
-      camera_cfg_(cfg_.aiding.get<CameraAidConfig>()), ins_cfg_(cfg_.aiding.get<InsAidConfig>()),
-      camera_(camera_cfg_, cfg_.init_vel_sigma_m_s, rig_)
+      camera_cfg_(cfg_.aiding.get<CameraAidConfig>()), camera_(camera_cfg_, cfg_.init_vel_sigma_m_s, rig_)
 {
     for (const AidingSourceInfo *src : aiding_sources()) {
-        if (src->kind != AidingKind::imu_rate || !src->create)
+        if (!src->create)
+            continue;  // the camera: driven here (start, median window, resets)
+        std::unique_ptr<AidSource> aid = src->create(cfg_, earth_);
+        if (!aid->enabled())
             continue;
-        RateSlot slot;
-        slot.aid = src->create(cfg_, earth_);
-        if (!slot.aid->enabled())
-            continue;
-        slot.every = std::max(1, (int)std::lround(cfg_.imu_rate_hz / slot.aid->rate_hz()));
-        rate_aids_.push_back(std::move(slot));
+        const bool rate = src->kind == AidingKind::imu_rate, ins = src->kind == AidingKind::ins_event;
+        if ((rate && !dynamic_cast<RateAid *>(aid.get())) || (ins && !dynamic_cast<InsAid *>(aid.get())) ||
+            (!rate && !ins))
+            throw std::logic_error(std::string("aiding source ") + src->section + ": runtime does not match its kind");
+        if (rate) {
+            RateSlot slot;
+            slot.aid.reset(static_cast<RateAid *>(aid.release()));
+            slot.every = std::max(1, (int)std::lround(cfg_.imu_rate_hz / slot.aid->rate_hz()));
+            rate_aids_.push_back(std::move(slot));
+        } else {
+            ins_aids_.emplace_back(static_cast<InsAid *>(aid.release()));
+        }
     }
     if (rate_aids_.size() > kMaxRateAids)
         throw std::logic_error("more rate-driven aiding sources than Estimator::kMaxRateAids");
@@ -218,7 +227,8 @@ void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
             }
         }
     } else {
-        ins_apply(*ekf_, ins_cfg_, e.ins, innov);
+        for (auto &a : ins_aids_)
+            a->apply(*ekf_, e.ins, innov);
     }
 }
 
@@ -316,7 +326,7 @@ void Estimator::on_ins(const InsInput &ins, std::vector<InnovationRecord> &innov
         return;
     have_ins_ = true;
     last_ins_ = ins;
-    if (!ekf_ || !ins_cfg_.enabled())
+    if (!ekf_ || ins_aids_.empty())
         return;
     Event e;
     e.is_fix = false;

@@ -81,8 +81,8 @@ private:
     EarthModel earth_;
     std::unique_ptr<Ekf> ekf_;
     const CameraAidConfig &camera_cfg_;
-    const InsAidConfig &ins_cfg_;
     CameraAid camera_;
+    std::vector<std::unique_ptr<InsAid>> ins_aids_;  // the enabled sources on INS events, in registry order
     // the enabled rate-driven sources, in registry order, with their rate divisions and phases
     // (step_index % every, kept as counters: no division per step)
     struct RateSlot {

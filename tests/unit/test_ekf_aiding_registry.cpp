@@ -14,7 +14,8 @@ static void every_source_is_registered_once_with_its_section()
     std::set<std::string> sections;
     for (const AidingSourceInfo *s : aiding_sources()) {
         RS_CHECK(s->section && s->defaults && s->parse);
-        RS_CHECK((s->kind == AidingKind::imu_rate) == (s->create != nullptr));
+        // only the camera is driven by the estimator itself; every other source brings its runtime
+        RS_CHECK((s->kind == AidingKind::fix_event) == (s->create == nullptr));
         RS_CHECK_MSG(sections.insert(s->section).second, "section %s twice", s->section);
     }
     for (const char *want : {"camera", "ins", "zupt_full", "zupt_vertical", "nhc"})
