@@ -22,3 +22,8 @@ endforeach()
 add_executable(sb_dump sim/sb_dump.c)
 target_link_libraries(sb_dump PRIVATE sb_core)
 set_target_properties(sb_dump PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+# the board simulator behind a pty (tools/rigsync/sim/trigger.py runs it)
+add_executable(sb_sim_pty sim/sb_sim_pty.c)
+target_link_libraries(sb_sim_pty PRIVATE sb_sim)
+set_target_properties(sb_sim_pty PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
