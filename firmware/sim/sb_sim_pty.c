@@ -25,6 +25,48 @@ static int64_t mono_ns(void)
     return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
 }
 
+/* true GPS time of host CLOCK_MONOTONIC instants: a constant offset, or a table of (GPS second, host ns of its edge)
+   interpolated linearly (the rig simulator's host clock runs tens of ppm off GPS) */
+typedef struct gps_map {
+    int64_t gps_minus_mono;
+    size_t n;
+    int64_t *gps_s;
+    double *host_ns;
+} gps_map_t;
+
+static double gps_of_mono(const gps_map_t *g, int64_t mono)
+{
+    if (g->n < 2)
+        return (double)mono + (double)g->gps_minus_mono;
+    size_t i = 0;
+    while (i + 2 < g->n && (double)mono >= g->host_ns[i + 1])
+        i++;
+    double slope = 1e9 * (double)(g->gps_s[i + 1] - g->gps_s[i]) / (g->host_ns[i + 1] - g->host_ns[i]);
+    return (double)g->gps_s[i] * 1e9 + ((double)mono - g->host_ns[i]) * slope;
+}
+
+static int load_table(gps_map_t *g, const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (!f)
+        return -1;
+    size_t cap = 0;
+    long long a;
+    double b;
+    while (fscanf(f, "%lld %lf", &a, &b) == 2) {
+        if (g->n == cap) {
+            cap = cap ? 2 * cap : 256;
+            g->gps_s = realloc(g->gps_s, cap * sizeof(int64_t));
+            g->host_ns = realloc(g->host_ns, cap * sizeof(double));
+        }
+        g->gps_s[g->n] = a;
+        g->host_ns[g->n] = b;
+        g->n++;
+    }
+    fclose(f);
+    return g->n >= 2 ? 0 : -1;
+}
+
 static void usage(void)
 {
     fprintf(stderr,
@@ -34,6 +76,7 @@ static void usage(void)
             "  --link PATH          symlink to the pty's slave side (what rigsync-trigger --port opens)\n"
             "  --truth FILE         one line per trigger fired: seq true_rising_edge_gps_ns\n"
             "  --gps-minus-mono-ns  true GPS time minus host CLOCK_MONOTONIC, ns (default: from the system clock)\n"
+            "  --gps-host-table F   or: lines 'gps_second host_monotonic_ns_of_its_edge' (the rig's PPS truth)\n"
             "  --ppm, --wander-ppm  the board crystal's offset and slow wander, ppm (default 20, 1)\n"
             "  --jitter-ns          PPS jitter, 1-sigma (default 50); --missing: share of pulses lost (0)\n"
             "  --spurious-per-s     spurious PPS pulses a second (0); --no-pps-from/--until: an outage, seconds\n"
@@ -42,7 +85,7 @@ static void usage(void)
 
 int main(int argc, char **argv)
 {
-    const char *link_path = NULL, *truth_path = NULL;
+    const char *link_path = NULL, *truth_path = NULL, *table_path = NULL;
     double ppm = 20.0, wander = 1.0, jitter = 50.0, missing = 0.0, spurious = 0.0, duration = 0.0;
     double no_from = -1, no_until = -1;
     long long seed = 1;
@@ -50,7 +93,7 @@ int main(int argc, char **argv)
     int64_t gps_minus_mono = 0;
     static const struct option opts[] = {
         {"link", required_argument, NULL, 'l'}, {"truth", required_argument, NULL, 't'},
-        {"gps-minus-mono-ns", required_argument, NULL, 'g'}, {"ppm", required_argument, NULL, 'p'},
+        {"gps-minus-mono-ns", required_argument, NULL, 'g'}, {"gps-host-table", required_argument, NULL, 'T'}, {"ppm", required_argument, NULL, 'p'},
         {"wander-ppm", required_argument, NULL, 'w'}, {"jitter-ns", required_argument, NULL, 'j'},
         {"missing", required_argument, NULL, 'm'}, {"spurious-per-s", required_argument, NULL, 's'},
         {"no-pps-from", required_argument, NULL, 'f'}, {"no-pps-until", required_argument, NULL, 'u'},
@@ -61,6 +104,7 @@ int main(int argc, char **argv)
         switch (c) {
         case 'l': link_path = optarg; break;
         case 't': truth_path = optarg; break;
+        case 'T': table_path = optarg; break;
         case 'g': gps_minus_mono = strtoll(optarg, NULL, 10); have_offset = 1; break;
         case 'p': ppm = atof(optarg); break;
         case 'w': wander = atof(optarg); break;
@@ -85,6 +129,11 @@ int main(int argc, char **argv)
         clock_gettime(CLOCK_REALTIME, &rt);
         int64_t gps_now = ((int64_t)rt.tv_sec - 315964800LL + 18) * 1000000000LL + rt.tv_nsec;
         gps_minus_mono = gps_now - mono_ns();
+    }
+    gps_map_t gmap = {.gps_minus_mono = gps_minus_mono};
+    if (table_path && load_table(&gmap, table_path)) {
+        fprintf(stderr, "sb_sim_pty: %s: no table of 'gps_second host_ns' lines\n", table_path);
+        return 2;
     }
     int master = posix_openpt(O_RDWR | O_NOCTTY);
     if (master < 0 || grantpt(master) || unlockpt(master)) {
@@ -114,8 +163,7 @@ int main(int argc, char **argv)
     s.p_missing = missing;
     s.spurious_per_s = spurious;
     /* simulated time 0 is a whole GPS second, just ahead of now */
-    int64_t gps_start = ((mono_ns() + gps_minus_mono) / 1000000000LL + 1) * 1000000000LL;
-    int64_t mono0 = gps_start - gps_minus_mono;
+    int64_t gps_start = ((int64_t)(gps_of_mono(&gmap, mono_ns()) / 1e9) + 1) * 1000000000LL;
     if (no_from >= 0 && no_until > no_from) {
         s.outage_from_s = (int64_t)ceil(no_from);
         s.outage_until_s = (int64_t)ceil(no_until);
@@ -124,14 +172,14 @@ int main(int argc, char **argv)
     fflush(stdout);
     uint64_t written = 0;
     while (!stop) {
-        int64_t now = mono_ns();
-        if (duration > 0 && now - mono0 > (int64_t)(duration * 1e9))
+        int64_t t = (int64_t)(gps_of_mono(&gmap, mono_ns()) - (double)gps_start);   /* simulated time */
+        if (duration > 0 && t > (int64_t)(duration * 1e9))
             break;
-        if (now > mono0)
-            sb_sim_run_until(&s, now - mono0, 1000000);
+        if (t > 0)
+            sb_sim_run_until(&s, t, 1000000);
         for (; truth && written < s.n_fired; written++) {
             uint64_t k = written % SB_SIM_FIRED_KEPT;
-            fprintf(truth, "%u %lld\n", s.fired_seq[k], (long long)llround(s.fired_true_ns[k] + (double)gps_start));
+            fprintf(truth, "%u %lld\n", s.fired_seq[k], (long long)(llround(s.fired_true_ns[k]) + gps_start));
         }
         if (truth)
             fflush(truth);

@@ -194,7 +194,7 @@ def summarise(log_path, truth_files):
     rigsync.require_types()
     chans = {}
     last_health = {}
-    msgs = {"IMU": [], "PPS": [], "INS": [], "CAMERA": []}
+    msgs = {"IMU": [], "PPS": [], "INS": [], "CAMERA": [], "TRIGGER": []}
     for ev in lcm.EventLog(log_path, "r"):
         c = chans.setdefault(ev.channel, {"n": 0, "first": ev.timestamp, "last": ev.timestamp, "seq_gaps": 0,
                                           "last_seq": None, "bytes": 0, "sync": [0, 0, 0]})
@@ -293,6 +293,22 @@ def summarise(log_path, truth_files):
         rows, by_sync, _ = sync_rows("INS (after its first 2 s)", pairs)
         lines.extend(rows)
         errs["INS_by_sync"] = by_sync
+    if "TRIGGER" in truth_files and msgs["TRIGGER"] and os.path.exists(truth_files["TRIGGER"]):
+        from . import trigger as trig_sim
+        truth = trig_sim.read_truth(truth_files["TRIGGER"])
+        # the service's trigger_seq starts at the board's first seq it saw; the board's own seqs are the truth's
+        on_gps = [m for m in msgs["TRIGGER"] if m.header.sync == 1 and m.trigger_seq in truth]
+        e_trig = [(m.header.t_ns - truth[m.trigger_seq]) / 1e3 for m in on_gps]
+        seqs = [m.trigger_seq for m in msgs["TRIGGER"]]
+        steps = sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1)
+        lines.append("")
+        lines.append(f"TRIGGER: {len(seqs)} reports, {len(on_gps)} LOCKED on GPS seconds, {steps} sequence steps "
+                     f"other than +1")
+        if e_trig:
+            med, p99, mx = _q(e_trig)
+            lines.append(f"  trigger edge t_ns - true GPS time: median {med:.3f} us, p99 {p99:.3f} us, "
+                         f"max {mx:.3f} us")
+        errs["TRIGGER"] = e_trig
     cam_truth = truth_files.get("CAMERA")
     if cam_truth and msgs["CAMERA"] and os.path.exists(cam_truth):
         from . import camera as simcam

@@ -85,6 +85,16 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
                                          "--fps", str(rig.camera_fps), "--lcm", rig.url])
 
 
+def _start_trigger(rig: Rig, t_start_ns: int, duration_s: float) -> None:
+    """The sync board: its firmware core on the rig's GPS time behind a pty, then rigsync-trigger."""
+    from . import trigger
+    if "PPS" not in rig.truth:
+        raise RuntimeError("--sensors ...,trigger needs pps: the sync board locks to the rig's PPS")
+    sim, svc, link, truth = trigger.rig_commands(rig.out, rig.truth["PPS"], rig.url, seed=rig.seed)
+    rig.truth["TRIGGER"] = truth
+    rig.sim_and_service(sim, svc, link)
+
+
 def _prepare_camera(rig: Rig) -> None:
     rig.prepare_scene()
 
@@ -95,6 +105,8 @@ SENSORS: tuple[Sensor, ...] = (
     Sensor("pps", "GNSS receiver: PPS edges and NMEA", "rigsync-pps", _start_pps, time_base=True),
     Sensor("dmu11", "DMU-11 IMU on a serial port", "rigsync-dmu11", _start_dmu11, serial=True),
     Sensor("rovins", "Rovins FOG INS on a serial port", "rigsync-rovins", _start_rovins, serial=True),
+    Sensor("trigger", "sync board (its firmware core) triggering on the PPS grid, on a serial port", "rigsync-trigger",
+           _start_trigger, serial=True, default=False),
     Sensor("camera", "Manta GigE camera (fake, with tag scenes; brings rigsync-tags and the estimator)",
            "rigsync-camera", _start_camera, needs_netns=True, prepare=_prepare_camera),
 )
