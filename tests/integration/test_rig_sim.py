@@ -55,9 +55,10 @@ def test_rig_sim_whole_rig_locks_to_gps_and_fuses_camera_fixes(tmp_path):
     p99 = float(re.search(r"rigsync t_ns, LOCKED\s+median\s+[\d.]+ us\s+p99\s+([\d.]+) us", stdout).group(1))
     assert p99 < T_NS_P99_BOUND_US, stdout
     assert "INS (after its first 2 s)" in stdout and "CAMERA mid-exposure" in stdout
-    # the estimator and the detector have no time base of their own: their health tells their inputs' state
+    # the estimator and the detector have no time base of their own: their health tells their inputs' state (GPS
+    # time; their final HEALTH at shutdown may carry HOLDOVER when the PPS simulator stopped before the last frame)
     for svc in ("rigsync-estimator", "rigsync-tags"):
-        assert re.search(svc + r": samples .*, sync LOCKED,", stdout), stdout
+        assert re.search(svc + r": samples .*, sync (LOCKED|HOLDOVER),", stdout), stdout
     fix_cm = float(re.search(r"FIX: \d+ camera fixes .*position error median ([\d.]+) cm", stdout).group(1))
     assert fix_cm < 5.0, stdout
     pose_cm = float(re.search(r"POSE: \d+ fused poses; last ([\d.]+) cm", stdout).group(1))
