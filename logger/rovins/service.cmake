@@ -3,6 +3,8 @@ find_library(ROVINS_GEOGRAPHICLIB GeographicLib REQUIRED)
 
 add_library(rovins_parser STATIC
   ${CMAKE_CURRENT_LIST_DIR}/rovins_stdbin.c
+  ${CMAKE_CURRENT_LIST_DIR}/rovins_stdbin_blocks.c
+  ${CMAKE_CURRENT_LIST_DIR}/rovins_stdbin_stream.c
   ${CMAKE_CURRENT_LIST_DIR}/rovins_ascii.c
   ${CMAKE_CURRENT_LIST_DIR}/rovins_nav.c
   ${CMAKE_CURRENT_LIST_DIR}/rovins_time.c)
