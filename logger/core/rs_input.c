@@ -7,11 +7,15 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <netdb.h>
+#include <poll.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/socket.h>
 #include <unistd.h>
+
+/* longest a TCP connect may hold the service's loop: a server that drops our SYN is a failed open, retried later */
+#define RS_INPUT_CONNECT_TIMEOUT_MS 300
 
 struct rs_input {
     int kind;
@@ -36,6 +40,38 @@ static int split_host_port(const char *s, char *host, size_t hostlen, char *port
     char *end;
     long p = strtol(port, &end, 10);
     return (*port && !*end && p > 0 && p < 65536) ? 0 : -1;
+}
+
+/* finishes a non-blocking connect: 0 when connected, -1 with errno (ETIMEDOUT after timeout_ms) */
+static int connect_wait(int fd, int timeout_ms)
+{
+    int64_t deadline_ns = rs_time_monotonic_ns() + (int64_t)timeout_ms * 1000000;
+    for (;;) {
+        int64_t left_ms = (deadline_ns - rs_time_monotonic_ns()) / 1000000;
+        if (left_ms <= 0) {
+            errno = ETIMEDOUT;
+            return -1;
+        }
+        struct pollfd pfd = {.fd = fd, .events = POLLOUT};
+        int n = poll(&pfd, 1, (int)left_ms);
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n < 0)
+            return -1;
+        if (n == 0) {
+            errno = ETIMEDOUT;
+            return -1;
+        }
+        int so_err = 0;
+        socklen_t so_len = sizeof(so_err);
+        if (getsockopt(fd, SOL_SOCKET, SO_ERROR, &so_err, &so_len) != 0)
+            return -1;
+        if (so_err != 0) {
+            errno = so_err;
+            return -1;
+        }
+        return 0;
+    }
 }
 
 static int open_socket(const rs_input_spec_t *spec, char *err, size_t errlen)
@@ -64,14 +100,23 @@ static int open_socket(const rs_input_spec_t *spec, char *err, size_t errlen)
     }
     int one = 1;
     setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one));
+    fcntl(fd, F_SETFL, fcntl(fd, F_GETFL) | O_NONBLOCK);
     int r = udp ? bind(fd, res->ai_addr, res->ai_addrlen) : connect(fd, res->ai_addr, res->ai_addrlen);
     freeaddrinfo(res);
+    if (r != 0 && !udp && errno == EINPROGRESS) {
+        r = connect_wait(fd, RS_INPUT_CONNECT_TIMEOUT_MS);
+        if (r != 0 && errno == ETIMEDOUT) {
+            snprintf(err, errlen, "cannot connect to TCP %s: no answer within %d ms", spec->path,
+                     RS_INPUT_CONNECT_TIMEOUT_MS);
+            close(fd);
+            return -1;
+        }
+    }
     if (r != 0) {
         snprintf(err, errlen, "%s %s: %s", udp ? "cannot bind UDP" : "cannot connect to TCP", spec->path, strerror(errno));
         close(fd);
         return -1;
     }
-    fcntl(fd, F_SETFL, fcntl(fd, F_GETFL) | O_NONBLOCK);
     return fd;
 }
 

@@ -384,3 +384,48 @@ def test_rovins_checks_ins_time_against_a_locked_pps_base(tmp_path):
     assert all(m.t_ins_minus_pps_ns != 0 for m in ins[5:])      # the check is live, not the n/a value
     p90 = sorted(abs(x) for x in offs_us)[int(0.9 * (len(offs_us) - 1))]
     assert abs(statistics.median(offs_us)) < 2000 and p90 < 5000, offs_us
+
+
+def test_rovins_tcp_server_that_stops_accepting_does_not_block_the_service(tmp_path):
+    """A TCP server whose accept queue is full drops the SYN: connect() must time out, not hang the loop."""
+    srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(0)                         # never accepts: the queue holds one connection
+    port = srv.getsockname()[1]
+    fillers = []
+    try:
+        for _ in range(4):                # fill the accept queue
+            c = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            c.setblocking(False)
+            c.connect_ex(("127.0.0.1", port))
+            fillers.append(c)
+        time.sleep(0.2)
+        probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        probe.settimeout(0.5)
+        try:
+            probe.connect(("127.0.0.1", port))
+            hangs = False
+        except (socket.timeout, TimeoutError):
+            hangs = True
+        finally:
+            probe.close()
+        assert hangs, "precondition: a connect to the full server should hang"
+        col = Collector(URL, {"HEALTH": rigsync.health_t})
+        log = str(tmp_path / "svc.log")
+        svc = start([paths.service("rigsync-rovins"), "--tcp", f"127.0.0.1:{port}", "--lcm", URL], log=log)
+        try:
+            time.sleep(5.0)
+            assert svc.poll() is None, open(log).read()
+            health = [h for h in col.get("HEALTH") if h.service == "rigsync-rovins"]
+            # HEALTH at 1 Hz goes on while the server does not answer (blocked in connect(): none for 20 s)
+            assert len(health) >= 3, f"{len(health)} HEALTH in 5 s: " + open(log).read()
+            assert stop(svc) == 0, "service did not exit cleanly on SIGTERM while connecting"
+        finally:
+            stop(svc, timeout=3)
+            col.close()
+        text = open(log).read()
+        assert "cannot connect to TCP" in text and f"127.0.0.1:{port}" in text, text
+    finally:
+        for c in fillers:
+            c.close()
+        srv.close()
