@@ -25,7 +25,9 @@ def test_firmware_image_boots_in_qemu_and_sends_its_banner_and_telegrams(tmp_pat
     assert "rigsync-syncboard.elf" in r.stdout and "text" in r.stdout, "make did not print the image size"
     uart = tmp_path / "uart.bin"
     q = subprocess.Popen(["qemu-system-arm", "-M", "netduinoplus2", "-kernel", str(out / "rigsync-syncboard.elf"),
-                          "-nographic", "-monitor", "none", "-serial", f"file:{uart}"],
+                          "-nographic", "-monitor", "none", "-serial", f"file:{uart}",
+                          # virtual time from the instructions run: a busy host cannot make the guest late
+                          "-icount", "shift=4,sleep=off"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 30
