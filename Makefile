@@ -83,6 +83,7 @@ FORMAT_DIRS := logger estimator firmware tests
 
 lint: deps
 	$(VENV)/bin/ruff check --no-cache --config tools/pyproject.toml tools tests
+	$(VENV)/bin/ruff check --no-cache --config tools/pyproject.toml --extend-select ANN201 tools/rigsync
 
 # .clang-format describes the C style; the older files are hand-aligned, so only changed lines are formatted
 format:

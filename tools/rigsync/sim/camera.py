@@ -4,6 +4,8 @@ pixels they serve, their truth files, and checks of received image_t frames agai
 Both fakes must run in a private network namespace (tests/camera/netns.sh): GigE Vision discovery broadcasts
 on every interface, and no camera traffic may leave the machine.
 """
+from __future__ import annotations
+
 import os
 import shutil
 
@@ -16,7 +18,7 @@ MANTA_WIDTH = 2452
 MANTA_HEIGHT = 2056
 
 
-def fake_camera_binary():
+def fake_camera_binary() -> str:
     """Path of our fake camera (built into build/tests by `make`)."""
     p = os.path.join(paths.BUILD, "tests", "rs_fake_camera")
     if not os.path.exists(p):
@@ -24,13 +26,14 @@ def fake_camera_binary():
     return p
 
 
-def aravis_fake_binary():
+def aravis_fake_binary() -> str | None:
     """Aravis' own fake camera (Debian aravis-tools), or None."""
     return shutil.which("arv-fake-gv-camera-0.8")
 
 
-def fake_camera_cmd(serial="RS01", truth=None, loss_permille=0.0, sensor=(MANTA_WIDTH, MANTA_HEIGHT),
-                    skew_ppm=40.0, interface="127.0.0.1", scene=None, latch=False):
+def fake_camera_cmd(serial: str = "RS01", truth: str | None = None, loss_permille: float = 0.0,
+                    sensor: tuple[int, int] = (MANTA_WIDTH, MANTA_HEIGHT), skew_ppm: float = 40.0,
+                    interface: str = "127.0.0.1", scene: str | None = None, latch: bool = False) -> list[str]:
     """Command line of our fake camera; it is found as Aravis-Fake-<serial> (device id <serial>)."""
     cmd = [fake_camera_binary(), "--interface", interface, "--serial", serial,
            "--sensor", f"{sensor[0]}x{sensor[1]}", "--skew-ppm", str(skew_ppm)]
@@ -45,14 +48,14 @@ def fake_camera_cmd(serial="RS01", truth=None, loss_permille=0.0, sensor=(MANTA_
     return cmd
 
 
-def aravis_fake_cmd(serial="GV01", loss_permille=0.0, interface="127.0.0.1"):
+def aravis_fake_cmd(serial: str = "GV01", loss_permille: float = 0.0, interface: str = "127.0.0.1") -> list[str]:
     cmd = [aravis_fake_binary() or "arv-fake-gv-camera-0.8", "-i", interface, "-s", serial]
     if loss_permille:
         cmd += ["-r", str(loss_permille)]
     return cmd
 
 
-def our_pattern(counter, height, stride):
+def our_pattern(counter: int, height: int, stride: int) -> np.ndarray:
     """The bytes our fake fills frame `counter` with: (x + 3 y + 7 n) & 0xff, counter in bytes 0..7 of row 0."""
     x = np.arange(stride, dtype=np.int64)[None, :]
     y = np.arange(height, dtype=np.int64)[:, None]
@@ -62,7 +65,7 @@ def our_pattern(counter, height, stride):
     return img
 
 
-def scene_frame(scene, counter, height, width, x0=0, y0=0):
+def scene_frame(scene: np.ndarray, counter: int, height: int, width: int, x0: int = 0, y0: int = 0) -> np.ndarray:
     """What our fake serves with --scene: the scene cropped to the ROI, the counter in bytes 0..7."""
     img = np.zeros((height, width), np.uint8)
     crop = scene[y0:y0 + height, x0:x0 + width]
@@ -72,7 +75,7 @@ def scene_frame(scene, counter, height, width, x0=0, y0=0):
     return img
 
 
-def write_pgm(path, img):
+def write_pgm(path: str, img: np.ndarray) -> None:
     """An 8-bit grey image as a binary PGM (the format our fake's --scene reads)."""
     img = np.ascontiguousarray(img, dtype=np.uint8)
     with open(path, "wb") as f:
@@ -80,7 +83,7 @@ def write_pgm(path, img):
         f.write(img.tobytes())
 
 
-def read_pgm(path):
+def read_pgm(path: str) -> np.ndarray:
     with open(path, "rb") as f:
         data = f.read()
     parts = data.split(maxsplit=4)
@@ -88,7 +91,7 @@ def read_pgm(path):
     return np.frombuffer(parts[4][:w * h], dtype=np.uint8).reshape(h, w)
 
 
-def render_tag_scene(path, seed=0, distance_m=3.0, angle_deg=15.0):
+def render_tag_scene(path: str, seed: int = 0, distance_m: float = 3.0, angle_deg: float = 15.0) -> tuple:
     """Renders a wall of AprilTags seen by the Manta (rigsync.sim.tagscene) into a PGM for --scene.
     Returns (image, scene, R_site_from_cam, p_cam_site) so tests know the truth of the view."""
     from . import tagscene
@@ -100,41 +103,42 @@ def render_tag_scene(path, seed=0, distance_m=3.0, angle_deg=15.0):
     return img, scene, R, p
 
 
-def aravis_pattern(frame_id, height, width):
+def aravis_pattern(frame_id: int, height: int, width: int) -> np.ndarray:
     """Aravis' fake (diagonal ramp, Mono8, default exposure and gain): (x + y + frame_id) % 255."""
     x = np.arange(width, dtype=np.int64)[None, :]
     y = np.arange(height, dtype=np.int64)[:, None]
     return ((x + y + int(frame_id)) % 255).astype(np.uint8)
 
 
-def frame_pixels(msg):
+def frame_pixels(msg: object) -> np.ndarray:
     """The pixels of an image_t as a (height, stride) uint8 array (raw Mono8, or decoded from PNG)."""
     if msg.encoding == 1:  # ENCODING_PNG
         import io
+
         from PIL import Image
         img = np.asarray(Image.open(io.BytesIO(bytes(msg.data))))
         return img.reshape(msg.height, -1)
     return np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(msg.height, msg.stride)
 
 
-def counter_of(msg):
+def counter_of(msg: object) -> int:
     """The counter our fake burnt into bytes 0..7 of the frame."""
     return int.from_bytes(frame_pixels(msg).reshape(-1)[:8].tobytes(), "little")
 
 
-def check_our_frame(msg):
+def check_our_frame(msg: object) -> tuple[int, bool]:
     """(counter, exact): the counter in the pixels and whether every byte is the one our fake sent."""
     px = frame_pixels(msg)
     n = int.from_bytes(px.reshape(-1)[:8].tobytes(), "little")
     return n, bool(np.array_equal(px, our_pattern(n, px.shape[0], px.shape[1])))
 
 
-def check_aravis_frame(msg):
+def check_aravis_frame(msg: object) -> bool:
     px = frame_pixels(msg)
     return bool(np.array_equal(px[:, :msg.width], aravis_pattern(msg.frame_id, msg.height, msg.width)))
 
 
-def read_truth(path):
+def read_truth(path: str) -> list[dict]:
     """Our fake's truth file: one dict per frame it filled (counter, frame_id, t_dev, t_start_ns, exposure_us, w, h)."""
     rows = []
     if not os.path.exists(path):
@@ -149,7 +153,7 @@ def read_truth(path):
     return rows
 
 
-def truth_mid_exposure_ns(row):
+def truth_mid_exposure_ns(row: dict) -> int:
     """The true middle of exposure (host CLOCK_MONOTONIC) of a truth row: what image_t.header.t_ns should be."""
     return row["t_start_ns"] + row["exposure_us"] * 500
 
@@ -158,14 +162,15 @@ def truth_mid_exposure_ns(row):
 RECV_BUF_QUERY = "recv_buf_size=8388608"
 
 
-def with_recv_buf(url):
+def with_recv_buf(url: str) -> str:
     """The udpm URL with a receive buffer big enough for full frames (unchanged when it has one already)."""
     if not url.startswith("udpm://") or "recv_buf_size=" in url:
         return url
     return url + ("&" if "?" in url else "?") + RECV_BUF_QUERY
 
 
-def rig_parts(out_dir, url, fps=2.0, scene=True, seed=0, serial="RS01"):
+def rig_parts(out_dir: str, url: str, fps: float = 2.0, scene: bool = True, seed: int = 0,
+              serial: str = "RS01") -> tuple:
     """The camera's (simulator, service) pair for rigsync.sim.rig: our fake serving a rendered tag scene (or the
     counter pattern) and rigsync-camera on it. The whole rig must then run inside tests/camera/netns.sh, and
     the rig's lcm-logger URL needs with_recv_buf(url). Returns ((name, argv, False), (name, argv, False)) and

@@ -1,5 +1,7 @@
 """DMU-11 simulator: real 68-byte frames at 200 Hz into a pseudo-terminal, with clock drift, USB-like delays,
 corruption and unplugs, and the true instant of every sample (CLOCK_MONOTONIC) in a side file."""
+from __future__ import annotations
+
 import argparse
 import errno
 import math
@@ -8,6 +10,7 @@ import random
 import struct
 import sys
 import time
+from typing import Sequence
 
 from .ptylink import close_pty_link, open_pty_link
 
@@ -16,8 +19,9 @@ HEADER = 0x55AA
 G = 9.80665
 
 
-def encode_frame(counter, rate_dps, accel_g, dtheta_deg, dvel_m_s, aux_v=5.0, temp_c=30.0,
-                 startup=0, operation=0, bit=0):
+def encode_frame(counter: int, rate_dps: Sequence[float], accel_g: Sequence[float], dtheta_deg: Sequence[float],
+                 dvel_m_s: Sequence[float], aux_v: float = 5.0, temp_c: float = 30.0, startup: int = 0,
+                 operation: int = 0, bit: int = 0) -> bytes:
     """One DMU-11 frame (34 big-endian words, checksum makes all words sum to 0 mod 65536)."""
     body = struct.pack(
         ">HH" + "ff" * 3 + "ff" + "ff" * 3 + "HHH",
@@ -31,7 +35,7 @@ def encode_frame(counter, rate_dps, accel_g, dtheta_deg, dvel_m_s, aux_v=5.0, te
     return body + struct.pack(">H", checksum)
 
 
-def f32(x):
+def f32(x: float) -> float:
     return struct.unpack(">f", struct.pack(">f", x))[0]
 
 
@@ -40,7 +44,8 @@ class StaticMotion:
     With q_site_from_body (w, x, y, z; site ENU) the specific force and the Earth rate at lat_deg follow that
     attitude, so that an estimator fed with it sees a rig consistent with a camera pose."""
 
-    def __init__(self, seed=0, gyro_noise_dps=0.01, accel_noise_g=0.0005, q_site_from_body=None, lat_deg=None):
+    def __init__(self, seed: int = 0, gyro_noise_dps: float = 0.01, accel_noise_g: float = 0.0005,
+                 q_site_from_body: Sequence[float] | None = None, lat_deg: float | None = None) -> None:
         self.rng = random.Random(seed)
         self.gn = gyro_noise_dps
         self.an = accel_noise_g
@@ -61,7 +66,7 @@ class StaticMotion:
             omega_dps = math.degrees(7.2921150e-5)
             self.w_dps = to_body((0.0, omega_dps * math.cos(lat), omega_dps * math.sin(lat)))
 
-    def sample(self, t_s, dt_s):
+    def sample(self, t_s: float, dt_s: float) -> tuple[list[float], list[float]]:
         r = [self.w_dps[i] + self.rng.gauss(0.0, self.gn) for i in range(3)]
         a = [self.f_g[i] + self.rng.gauss(0.0, self.an) for i in range(3)]
         return r, a
@@ -71,8 +76,8 @@ class DelayModel:
     """Host-side delivery delay after the last byte left the wire: a floor, scheduler jitter,
     USB latency-timer holds (up to 16 ms) and a rare heavy tail (up to 20 ms)."""
 
-    def __init__(self, seed=0, kind="usb", floor_us=0.0, jitter_us=100.0, hold_prob=0.3, hold_max_ms=16.0,
-                 tail_prob=0.01):
+    def __init__(self, seed: int = 0, kind: str = "usb", floor_us: float = 0.0, jitter_us: float = 100.0,
+                 hold_prob: float = 0.3, hold_max_ms: float = 16.0, tail_prob: float = 0.01) -> None:
         self.rng = random.Random(seed + 1000)
         self.kind = kind
         self.floor_us = floor_us
@@ -81,7 +86,7 @@ class DelayModel:
         self.hold_max_ms = hold_max_ms
         self.tail_prob = tail_prob
 
-    def delay_ns(self):
+    def delay_ns(self) -> int:
         if self.kind == "none":
             return 0
         d = self.floor_us * 1e3 + self.rng.expovariate(1.0 / (self.jitter_us * 1e3))
@@ -96,9 +101,10 @@ class DelayModel:
 class Dmu11Sim:
     """Writes DMU-11 frames into a pty whose slave is reachable through the symlink `link`."""
 
-    def __init__(self, link, truth_path=None, rate_hz=200.0, baud=460800, drift_ppm=0.0, delay=None,
-                 motion=None, corrupt_rate=0.0, unplug_at=(), unplug_for_s=1.0, seed=0, start_counter=0,
-                 reset_at=()):
+    def __init__(self, link: str, truth_path: str | None = None, rate_hz: float = 200.0, baud: int = 460800,
+                 drift_ppm: float = 0.0, delay: DelayModel | None = None, motion: StaticMotion | None = None,
+                 corrupt_rate: float = 0.0, unplug_at: Sequence[float] = (), unplug_for_s: float = 1.0, seed: int = 0,
+                 start_counter: int = 0, reset_at: Sequence[float] = ()) -> None:
         self.link = link
         self.truth_path = truth_path
         self.period_ns = 1e9 / rate_hz * (1.0 + drift_ppm * 1e-6)
@@ -146,7 +152,7 @@ class Dmu11Sim:
             return g + frame, "garbage_before"
         return frame[: self.rng.randrange(4, FRAME_BYTES - 4)], "truncated"
 
-    def run(self, duration_s, t_start_ns=None):
+    def run(self, duration_s: float, t_start_ns: int | None = None) -> dict:
         """Runs for duration_s; every sample's true instant goes to the truth file. Returns the stats."""
         self._plug()
         truth = open(self.truth_path, "w") if self.truth_path else None
@@ -242,7 +248,7 @@ class Dmu11Sim:
             pending = self._release_due(pending)
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m rigsync.sim.dmu11", description=__doc__)
     p.add_argument("--link", required=True, help="symlink to create, pointing at the pty slave")
     p.add_argument("--truth", help="CSV side file with the true instant of every sample")

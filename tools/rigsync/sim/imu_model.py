@@ -7,9 +7,15 @@ time), turn-on biases of 100 deg/h and 1 mg (1 sigma), scale factors of 300 ppm 
 The Earth model (WGS84 normal gravity by Somigliana with the second-order height correction, Earth rate)
 matches what the estimator takes from GeographicLib to well below the sensor noise.
 """
+from __future__ import annotations
+
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .trajectory import Trajectory
 
 OMEGA_IE = 7.292115e-5        # WGS84 Earth rotation rate, rad/s
 WGS84_A = 6378137.0
@@ -21,7 +27,7 @@ WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 WGS84_M = OMEGA_IE ** 2 * WGS84_A ** 2 * (WGS84_A * (1 - WGS84_F)) / WGS84_GM
 
 
-def normal_gravity(lat_deg, alt_m):
+def normal_gravity(lat_deg: float, alt_m: float) -> float:
     """WGS84 normal gravity magnitude at latitude and ellipsoidal height, m/s^2 (pointing down)."""
     s2 = np.sin(np.radians(lat_deg)) ** 2
     g0 = GAMMA_E * (1 + SOMIGLIANA_K * s2) / np.sqrt(1 - WGS84_E2 * s2)
@@ -29,7 +35,7 @@ def normal_gravity(lat_deg, alt_m):
                  + 3.0 * alt_m ** 2 / WGS84_A ** 2)
 
 
-def earth_rate_site(lat_deg):
+def earth_rate_site(lat_deg: float) -> np.ndarray:
     lat = np.radians(lat_deg)
     return np.array([0.0, OMEGA_IE * np.cos(lat), OMEGA_IE * np.sin(lat)])
 
@@ -77,7 +83,8 @@ def _gauss_markov(rng, n, dt, sigma, tau, x0):
     return out
 
 
-def synthesize(traj, lat_deg=45.0, alt_m=200.0, errors=None, seed=0, perfect=False):
+def synthesize(traj: Trajectory, lat_deg: float = 45.0, alt_m: float = 200.0, errors: dict | None = None, seed: int = 0,
+               perfect: bool = False) -> dict:
     """IMU samples at errors.rate_hz from a trajectory on a fine grid (an integer multiple of the rate)."""
     errors = errors or ImuErrors()
     rng = np.random.default_rng([seed, 11])

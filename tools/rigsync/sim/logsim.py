@@ -6,9 +6,12 @@ comes after the frame instant), INS ins_t heading/roll/pitch (optional), and TRU
 the true state at every IMU instant (biases too). Deterministic for a seed; vectorised NumPy.
 Usage: python -m rigsync.sim.logsim OUT.lcm [--scenario walk|trolley|static] [--seed N] ...
 """
+from __future__ import annotations
+
 import argparse
 import json
 import sys
+from typing import Sequence
 
 import numpy as np
 
@@ -19,7 +22,7 @@ T0_NS = 1_400_000_000 * 1_000_000_000   # log epoch on the rig time base (GPS ti
 SYNC_LOCKED = 1
 
 
-def rot_to_quat_wxyz(R):
+def rot_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
     """Rotation matrices (n, 3, 3) -> unit quaternions (n, 4) w, x, y, z with w >= 0."""
     R = np.asarray(R)
     tr = R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2]
@@ -52,7 +55,7 @@ def rot_to_quat_wxyz(R):
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def rotvec_to_matrix(rv):
+def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
     """Rotation vectors (n, 3) -> matrices (n, 3, 3) (Rodrigues)."""
     a = np.linalg.norm(rv, axis=1)
     k = rv / np.where(a > 1e-15, a, 1.0)[:, None]
@@ -72,10 +75,12 @@ def _header(t, t_ns, t_host_ns, t_dev, seq, sigma_ns=0.0):
     return h
 
 
-def simulate(path, scenario="walk", duration_s=40.0, seed=0, fix_rate_hz=15.0, outages=(), outlier_fraction=0.0,
-             outlier_m=1.7, fix_sigma_m=(0.015, 0.015, 0.02), att_sigma_deg=0.5, latency_s=(0.04, 0.09),
-             ins_rate_hz=0.0, ins_sigma_deg=0.01, origin=(45.0, 5.0, 200.0), imu_errors=None, fix_start_s=0.5,
-             truth=True, traj_kw=None):
+def simulate(path: str, scenario: str = "walk", duration_s: float = 40.0, seed: int = 0, fix_rate_hz: float = 15.0,
+             outages: Sequence[tuple[float, float]] = (), outlier_fraction: float = 0.0, outlier_m: float = 1.7,
+             fix_sigma_m: tuple[float, float, float] = (0.015, 0.015, 0.02), att_sigma_deg: float = 0.5,
+             latency_s: tuple[float, float] = (0.04, 0.09), ins_rate_hz: float = 0.0, ins_sigma_deg: float = 0.01,
+             origin: tuple[float, float, float] = (45.0, 5.0, 200.0), imu_errors: dict | None = None,
+             fix_start_s: float = 0.5, truth: bool = True, traj_kw: dict | None = None) -> dict:
     """Writes the log at `path`; returns a dict of what was simulated (fix instants, outliers, outages)."""
     import rigsync as t
     t.require_types()
@@ -193,14 +198,14 @@ def simulate(path, scenario="walk", duration_s=40.0, seed=0, fix_rate_hz=15.0, o
             "fix_rate_hz": fix_rate_hz, "imu_samples": int(len(t_ns))}
 
 
-def write_rig(path, origin=(45.0, 5.0, 200.0)):
+def write_rig(path: str, origin: tuple[float, float, float] = (45.0, 5.0, 200.0)) -> None:
     """The minimal rig file: only the site origin."""
     with open(path, "w") as f:
         f.write("# simulated rig: only the site origin (everything else takes the documented defaults)\n")
         f.write(f"site: {{origin: {{lat_deg: {origin[0]}, lon_deg: {origin[1]}, alt_m: {origin[2]}}}}}\n")
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
     ap.add_argument("--scenario", default="walk", choices=sorted(trajectory.TRAJECTORIES))
@@ -225,9 +230,10 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-def read_poses(path, channel):
+def read_poses(path: str, channel: str) -> dict[str, np.ndarray]:
     """pose_t records of one channel in a log -> dict of arrays (t_ns, p, v, q, cov_p, reliable, ...)."""
     import lcm
+
     import rigsync as t
     rows = []
     for ev in lcm.EventLog(path, "r"):
@@ -248,13 +254,14 @@ def read_poses(path, channel):
     return out
 
 
-def read_innovations(path, channel="INNOVATION"):
+def read_innovations(path: str, channel: str = "INNOVATION") -> list:
     import lcm
+
     import rigsync as t
     return [t.innovation_t.decode(ev.data) for ev in lcm.EventLog(path, "r") if ev.channel == channel]
 
 
-def compare(est, truth):
+def compare(est: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> dict:
     """Aligns POSE with TRUTH on t_ns; returns t_s (from the log epoch), position error (n, 3), and est rows."""
     common, ie, it = np.intersect1d(est["t_ns"], truth["t_ns"], return_indices=True)
     err = est["p"][ie] - truth["p"][it]

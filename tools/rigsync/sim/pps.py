@@ -1,5 +1,7 @@
 """PPS + NMEA simulator: kernel-like CLOCK_MONOTONIC edge stamps into the fifo edge source and ZDA/RMC into a pty,
 with a simulated host clock error (rate + slow wander) against GPS time, and the truth in a JSON side file."""
+from __future__ import annotations
+
 import argparse
 import errno
 import json
@@ -9,6 +11,7 @@ import random
 import stat
 import sys
 import time
+from typing import Sequence
 
 from .ptylink import open_pty_link
 
@@ -20,31 +23,32 @@ class HostClockModel:
     """Host CLOCK_MONOTONIC against GPS time: host runs fast by rate_ppm + wander_ppm * sin(2 pi t / period_s).
     Anchored so that host_ref_ns is the host stamp of GPS second gps_ref_s."""
 
-    def __init__(self, host_ref_ns, gps_ref_s, rate_ppm=30.0, wander_ppm=0.2, period_s=1800.0):
+    def __init__(self, host_ref_ns: int, gps_ref_s: int, rate_ppm: float = 30.0, wander_ppm: float = 0.2,
+                 period_s: float = 1800.0) -> None:
         self.host_ref_ns = int(host_ref_ns)
         self.gps_ref_s = int(gps_ref_s)
         self.rate_ppm = float(rate_ppm)
         self.wander_ppm = float(wander_ppm)
         self.period_s = float(period_s)
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
         return dict(host_ref_ns=self.host_ref_ns, gps_ref_s=self.gps_ref_s, rate_ppm=self.rate_ppm,
                     wander_ppm=self.wander_ppm, period_s=self.period_s)
 
     @classmethod
-    def from_dict(cls, d):
+    def from_dict(cls, d: dict) -> HostClockModel:
         return cls(**d)
 
     def _host_offset_ns(self, t_s):
         w = self.wander_ppm * 1e-6 * self.period_s / (2 * math.pi) * (1 - math.cos(2 * math.pi * t_s / self.period_s))
         return (self.rate_ppm * 1e-6 * t_s + w) * 1e9
 
-    def host_of_gps_ns(self, gps_ns):
+    def host_of_gps_ns(self, gps_ns: int) -> int:
         """Host ns of a GPS instant (ns since the GPS epoch)."""
         t_ns = gps_ns - self.gps_ref_s * NS
         return self.host_ref_ns + t_ns + self._host_offset_ns(t_ns * 1e-9)
 
-    def gps_of_host_ns(self, host_ns):
+    def gps_of_host_ns(self, host_ns: int) -> int:
         """True GPS ns of a host CLOCK_MONOTONIC time (float, sub-ns)."""
         h = host_ns - self.host_ref_ns
         t = float(h)
@@ -53,14 +57,14 @@ class HostClockModel:
         return self.gps_ref_s * NS + t
 
 
-def nmea(body):
+def nmea(body: str) -> str:
     x = 0
     for c in body[1:]:
         x ^= ord(c)
     return f"{body}*{x:02X}\r\n"
 
 
-def time_sentences(gps_s, leap_s, talker_i):
+def time_sentences(gps_s: int, leap_s: int, talker_i: int) -> tuple[str, str, str]:
     """ZDA and RMC for the UTC second of gps_s, alternating talkers."""
     utc = time.gmtime(gps_s + GPS_EPOCH_UNIX_S - leap_s)
     hms = time.strftime("%H%M%S", utc) + ".00"
@@ -73,7 +77,7 @@ def time_sentences(gps_s, leap_s, talker_i):
     return zda, rmc, gga
 
 
-def gps_s_at(host_ns, leap_s=18):
+def gps_s_at(host_ns: int, leap_s: int = 18) -> int:
     """The GPS second that the system clock (CLOCK_REALTIME) shows as begun at the host instant host_ns
     (CLOCK_MONOTONIC): an edge there labelled with it leaves the system clock 0..1 s ahead of GPS-labelled UTC,
     whenever the simulator starts."""
@@ -82,9 +86,11 @@ def gps_s_at(host_ns, leap_s=18):
 
 
 class PpsSim:
-    def __init__(self, fifo, link, truth_path=None, rate_ppm=30.0, wander_ppm=0.2, period_s=1800.0,
-                 jitter_ns=1000.0, nmea_delay_ms=(50.0, 900.0), bad_checksum=0.05, missing_edges=0.0,
-                 spurious_per_s=0.0, lost=(), nmea_gaps=(), leap_s=18, seed=0):
+    def __init__(self, fifo: str, link: str | None, truth_path: str | None = None, rate_ppm: float = 30.0,
+                 wander_ppm: float = 0.2, period_s: float = 1800.0, jitter_ns: float = 1000.0,
+                 nmea_delay_ms: tuple[float, float] = (50.0, 900.0), bad_checksum: float = 0.05,
+                 missing_edges: float = 0.0, spurious_per_s: float = 0.0, lost: Sequence[tuple[float, float]] = (),
+                 nmea_gaps: Sequence[tuple[float, float]] = (), leap_s: int = 18, seed: int = 0) -> None:
         self.fifo = fifo
         self.link = link
         self.truth_path = truth_path
@@ -115,7 +121,7 @@ class PpsSim:
     def _in(windows, k):
         return any(a <= k < b for a, b in windows)
 
-    def schedule(self, duration_s, start_ns):
+    def schedule(self, duration_s: float, start_ns: int) -> tuple:
         """The events: (release host ns, kind, payload, truth) sorted by release."""
         gps0 = gps_s_at(start_ns, self.leap_s)
         model = HostClockModel(start_ns, gps0, self.rate_ppm, self.wander_ppm, self.period_s)
@@ -143,7 +149,7 @@ class PpsSim:
         ev.sort(key=lambda e: e[0])
         return model, ev, edges
 
-    def run(self, duration_s, start_ns=None):
+    def run(self, duration_s: float, start_ns: int | None = None) -> dict:
         start_ns = start_ns or time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 500_000_000
         model, ev, edges = self.schedule(duration_s, start_ns)
         if self.truth_path:
@@ -181,14 +187,14 @@ class PpsSim:
         return self.stats
 
 
-def load_truth(path):
+def load_truth(path: str) -> tuple[HostClockModel, dict]:
     """(HostClockModel, truth dict) from the side file."""
     with open(path) as f:
         d = json.load(f)
     return HostClockModel.from_dict(d["model"]), d
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m rigsync.sim.pps", description=__doc__)
     p.add_argument("--fifo", required=True, help="named pipe of the fifo edge source (created when missing)")
     p.add_argument("--link", required=True, help="symlink to create, pointing at the NMEA pty slave")

@@ -1,6 +1,8 @@
 """Measures a pseudo-terminal's delivery floor (write on the master to read on the slave): the constant part of
 the simulated serial transport, which no passive sync can see. The rig passes it to the services as
 --latency-us, standing in for the one-off latency calibration a real serial adapter gets."""
+from __future__ import annotations
+
 import os
 import select
 import struct
@@ -8,7 +10,7 @@ import time
 import tty
 
 
-def pty_floor_ns(n=1000, period_s=0.001):
+def pty_floor_ns(n: int = 1000, period_s: float = 0.001) -> int:
     """Lowest write->read latency over n probes, ns (a forked reader, so the two sides do not share a GIL).
     A thousand probes over a second: the lowest of fewer wanders by several us with the load."""
     master, slave = os.openpty()
@@ -57,7 +59,7 @@ def pty_floor_ns(n=1000, period_s=0.001):
 CPU_LATENCY_PATH = "/dev/cpu_dma_latency"
 
 
-def hold_cpu_latency(max_us=0, path=CPU_LATENCY_PATH):
+def hold_cpu_latency(max_us: int = 0, path: str = CPU_LATENCY_PATH) -> int | None:
     """Holds a PM QoS CPU wake-up latency request (as the services' --cpu-latency-us does) for as long as the
     returned descriptor stays open, so that a probe sees the transport the services will see. None when this
     process may not (not root, no PM QoS)."""

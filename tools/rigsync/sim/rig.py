@@ -1,4 +1,6 @@
 """The whole rig, simulated: sensor simulators drive the real services, lcm-logger records, truth is compared."""
+from __future__ import annotations
+
 import json
 import os
 import shutil
@@ -15,25 +17,26 @@ DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
 
 
 class Proc:
-    def __init__(self, name, cmd, log, env=None):
+    def __init__(self, name: str, cmd: list[str], log: str, env: dict[str, str] | None = None) -> None:
         self.name = name
         self.log = log
         e = dict(os.environ)
         e.update(env or {})
         self.p = subprocess.Popen(cmd, env=e, stdout=open(log, "w"), stderr=subprocess.STDOUT)
 
-    def alive(self):
+    def alive(self) -> bool:
         return self.p.poll() is None
 
-    def stop(self, timeout=5):
+    def stop(self, timeout: float = 5) -> int | None:
         return stop_process(self.p, signal.SIGINT, timeout)
 
 
 class Rig:
     """Starts simulators and services for the sensors asked for; records everything with lcm-logger."""
 
-    def __init__(self, out_dir, url=DEFAULT_URL, sensors=("dmu11",), seed=0, drift_ppm=35.0, quiet=False,
-                 realtime=False, calibrate_latency=True, low_latency=True):
+    def __init__(self, out_dir: str, url: str = DEFAULT_URL, sensors: tuple[str, ...] = ("dmu11",), seed: int = 0,
+                 drift_ppm: float = 35.0, quiet: bool = False, realtime: bool = False, calibrate_latency: bool = True,
+                 low_latency: bool = True) -> None:
         self.out = out_dir
         self.url = url
         self.sensors = sensors
@@ -59,7 +62,7 @@ class Rig:
         self.pps_lead_s = 0.0
         self.scene_pgm = self.rig_yaml = None
 
-    def say(self, msg):
+    def say(self, msg: str) -> None:
         if not self.quiet:
             print(msg, flush=True)
 
@@ -142,7 +145,7 @@ class Rig:
             json.dump(self.scene_truth, f)
         self.truth["SCENE"] = os.path.join(self.out, "scene-truth.json")
 
-    def wait(self, duration_s, progress=True):
+    def wait(self, duration_s: float, progress: bool = True) -> None:
         end = time.time() + duration_s + 3.0 + getattr(self, "pps_lead_s", 0.0)
         last = -1
         while time.time() < end and any(s.alive() for s in self.sims):
@@ -155,7 +158,7 @@ class Rig:
                     raise RuntimeError(f"{p.name} died; see {p.log}:\n" + open(p.log).read()[-2000:])
             time.sleep(0.2)
 
-    def stop(self):
+    def stop(self) -> None:
         # services first (they publish a last HEALTH), the logger last
         for p in reversed(self.procs):
             if p.name != "lcm-logger":
@@ -183,7 +186,7 @@ def _q(values):
     return pick(0.5), pick(0.99), a[-1]
 
 
-def summarise(log_path, truth_files):
+def summarise(log_path: str, truth_files: dict[str, str]) -> tuple[list[str], dict]:
     """Per-channel counts, rates, sequence gaps and sync states; each service's health; the timestamp error of
     every sensor against its simulator's truth (text lines), and the raw errors by channel."""
     import csv

@@ -1,5 +1,7 @@
 """Rovins simulator: iXblue Std Bin (V2..V5) telegrams or PHINS-standard ASCII bursts from a motion, into a
 pseudo-terminal or UDP datagrams, with the true instant and pose of every output in a side file."""
+from __future__ import annotations
+
 import argparse
 import errno
 import math
@@ -29,11 +31,11 @@ SENSOR2_DEGRADED = 1 << 30
 HEADER_BYTES = {2: 21, 3: 25, 4: 27, 5: 27}
 
 
-def f32(x):
+def f32(x: float) -> float:
     return struct.unpack(">f", struct.pack(">f", x))[0]
 
 
-def enu_to_geodetic(origin, e, n, u):
+def enu_to_geodetic(origin: tuple[float, float, float], e: float, n: float, u: float) -> tuple[float, float, float]:
     """Small-offset ENU -> lat, lon, h with the WGS84 radii of curvature at the origin (mm-exact over metres)."""
     lat0, lon0, h0 = origin
     phi = math.radians(lat0)
@@ -49,13 +51,14 @@ def enu_to_geodetic(origin, e, n, u):
 class CircleMotion:
     """A trolley pushed round a circle: heading follows the tangent, roll and pitch rock gently; ENU metres."""
 
-    def __init__(self, radius_m=4.0, period_s=40.0, roll_amp_deg=2.0, pitch_amp_deg=1.0):
+    def __init__(self, radius_m: float = 4.0, period_s: float = 40.0, roll_amp_deg: float = 2.0,
+                 pitch_amp_deg: float = 1.0) -> None:
         self.r = radius_m
         self.T = period_s
         self.ra = roll_amp_deg
         self.pa = pitch_amp_deg
 
-    def at(self, t):
+    def at(self, t: float) -> dict[str, float]:
         w = 2 * math.pi / self.T
         ang = w * t
         e, n, u = self.r * math.sin(ang), self.r * math.cos(ang), 0.0
@@ -71,15 +74,15 @@ class CircleMotion:
 class StaticMotion:
     """A rig standing still and level at a fixed heading (matches the DMU-11 simulator's static rig)."""
 
-    def __init__(self, heading_deg=30.0):
+    def __init__(self, heading_deg: float = 30.0) -> None:
         self.heading = heading_deg
 
-    def at(self, t):
+    def at(self, t: float) -> dict[str, float]:
         return {"e": 0.0, "n": 0.0, "u": 0.0, "v_e": 0.0, "v_n": 0.0, "v_u": 0.0, "heading": self.heading,
                 "roll": 0.0, "pitch": 0.0, "rate": (0.0, 0.0, 0.0), "accel": (0.0, 0.0, 9.81)}
 
 
-def quat_from_hrp(heading_deg, roll_deg, pitch_deg):
+def quat_from_hrp(heading_deg: float, roll_deg: float, pitch_deg: float) -> tuple[float, float, float, float]:
     """A unit quaternion (w, x, y, z) from heading/roll/pitch (Z-Y-X); the service passes it through as sent."""
     h, r, p = (math.radians(x) / 2 for x in (heading_deg, roll_deg, pitch_deg))
     ch, sh, cr, sr, cp, sp = math.cos(h), math.sin(h), math.cos(r), math.sin(r), math.cos(p), math.sin(p)
@@ -87,8 +90,9 @@ def quat_from_hrp(heading_deg, roll_deg, pitch_deg):
             sh * cp * cr - ch * sp * sr)
 
 
-def encode_stdbin(version, counter, validity_100us, s, date=None, status=(0, 0, 0), utc_validity=None,
-                  with_quaternion=True):
+def encode_stdbin(version: int, counter: int, validity_100us: int, s: dict, date: tuple | None = None,
+                  status: tuple[int, int, int] = (0, 0, 0), utc_validity: int | None = None,
+                  with_quaternion: bool = True) -> bytes:
     """One Std Bin navigation telegram: attitude, sds, rates, accel, position, speed, date, status (+ UTC block)."""
     algo1, sys1, sys2 = status
     nav = b""
@@ -137,14 +141,14 @@ def encode_stdbin(version, counter, validity_100us, s, date=None, status=(0, 0, 
     return body + struct.pack(">I", sum(body) & 0xFFFFFFFF)
 
 
-def sentence(body):
+def sentence(body: str) -> bytes:
     x = 0
     for c in body.encode():
         x ^= c
     return f"${body}*{x:02X}\r\n".encode()
 
 
-def encode_ascii(s, tod_s=None, status=(0, 0, 0)):
+def encode_ascii(s: dict, tod_s: float | None = None, status: tuple[int, int, int] = (0, 0, 0)) -> bytes:
     """A PHINS-standard burst: HEHDT, ATITUD, POSITI, SPEED_, HEAVE_, (TIME__), STDHRP, STDPOS, STDSPD, ALGSTS, STATUS,
     HT_STS."""
     algo1, sys1, sys2 = status
@@ -170,9 +174,12 @@ def encode_ascii(s, tod_s=None, status=(0, 0, 0)):
 class RovinsSim:
     """Writes Rovins output at `rate_hz` into a pty (symlink `link`) or to a UDP address."""
 
-    def __init__(self, link=None, udp=None, protocol="stdbin", version=3, rate_hz=10.0, baud=115200,
-                 origin=(45.0, 5.0, 200.0), motion=None, drift_ppm=0.0, pps_utc=False, corrupt_every=0,
-                 truth_path=None, seed=0, power_up_100us=123456):
+    def __init__(self, link: str | None = None, udp: tuple[str, int] | None = None, protocol: str = "stdbin",
+                 version: int = 3, rate_hz: float = 10.0, baud: int = 115200,
+                 origin: tuple[float, float, float] = (45.0, 5.0, 200.0),
+                 motion: CircleMotion | StaticMotion | None = None, drift_ppm: float = 0.0, pps_utc: bool = False,
+                 corrupt_every: int = 0, truth_path: str | None = None, seed: int = 0,
+                 power_up_100us: int = 123456) -> None:
         self.link = link
         self.udp = udp
         self.protocol = protocol
@@ -222,7 +229,7 @@ class RovinsSim:
                 return False
             raise
 
-    def sample(self, k, t_mono_ns, t_s):
+    def sample(self, k: int, t_mono_ns: int, t_s: float) -> tuple[bytes, dict]:
         """The k-th output: its bytes and its truth row."""
         m = self.motion.at(t_s)
         lat, lon, alt = enu_to_geodetic(self.origin, m["e"], m["n"], m["u"])
@@ -259,7 +266,7 @@ class RovinsSim:
                m["e"], m["n"], m["u"])
         return data, row
 
-    def run(self, duration_s, t_start_ns=None):
+    def run(self, duration_s: float, t_start_ns: int | None = None) -> dict:
         self._open()
         truth = open(self.truth_path, "w") if self.truth_path else None
         if truth:
@@ -306,7 +313,8 @@ class RovinsSim:
                 time.sleep((left - 500_000) * 1e-9)
 
 
-def rig_commands(out_dir, duration_s, t_start_ns, service_path, url, seed=0, motion="circle"):
+def rig_commands(out_dir: str, duration_s: float, t_start_ns: int, service_path: str, url: str, seed: int = 0,
+                 motion: str = "circle") -> tuple[tuple, tuple, str, str]:
     """For the rig orchestrator: (name, argv, wants_pty_shim) of the simulator and the service, and the truth file.
     The simulator must be started first and its pty link waited for (the returned link path)."""
     link = os.path.join(out_dir, "rovins")
@@ -318,7 +326,7 @@ def rig_commands(out_dir, duration_s, t_start_ns, service_path, url, seed=0, mot
     return sim, svc, link, truth
 
 
-def summary_lines(log_path, truth_path=None, rows=5):
+def summary_lines(log_path: str, truth_path: str | None = None, rows: int = 5) -> list[str]:
     """INS attitude beside the DMU-11 stream, from a rig log: a few instants of both, and the INS error to truth."""
     import csv
 
@@ -359,7 +367,7 @@ def summary_lines(log_path, truth_path=None, rows=5):
     return lines
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m rigsync.sim.rovins", description=__doc__)
     out = p.add_mutually_exclusive_group(required=True)
     out.add_argument("--link", help="symlink to create, pointing at the pty slave (serial)")

@@ -4,19 +4,21 @@ Frames (as in the rig file): site = ENU; camera x right, y down, z forward; tag 
 the printed face, origin at the tag centre, size_m = the black border's outer edge.  Tag bit patterns come
 from libapriltag itself (apriltag_to_image through ctypes), so the scenes carry the real family codes.
 """
+from __future__ import annotations
+
 import ctypes
 import ctypes.util
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import cv2
 import numpy as np
 
-
 # ---------------------------------------------------------------- geometry
 
-def quat_to_rot(q_wxyz):
+def quat_to_rot(q_wxyz: Sequence[float] | np.ndarray) -> np.ndarray:
     w, x, y, z = (float(v) for v in q_wxyz)
     n = math.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = w / n, x / n, y / n, z / n
@@ -26,7 +28,7 @@ def quat_to_rot(q_wxyz):
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
-def rot_to_quat(R):
+def rot_to_quat(R: np.ndarray) -> np.ndarray:
     """w, x, y, z with w >= 0."""
     R = np.asarray(R, float)
     tr = np.trace(R)
@@ -47,7 +49,8 @@ def rot_to_quat(R):
     return q if q[0] >= 0 else -q
 
 
-def look_at(p_cam_site, target_site, up_site=(0.0, 0.0, 1.0), roll_rad=0.0):
+def look_at(p_cam_site: Sequence[float] | np.ndarray, target_site: Sequence[float] | np.ndarray,
+            up_site: Sequence[float] = (0.0, 0.0, 1.0), roll_rad: float = 0.0) -> np.ndarray:
     """R_site_from_cam for a camera at p_cam_site whose optical axis (z) points at target_site, image y down."""
     z = np.asarray(target_site, float) - np.asarray(p_cam_site, float)
     z /= np.linalg.norm(z)
@@ -63,7 +66,8 @@ def look_at(p_cam_site, target_site, up_site=(0.0, 0.0, 1.0), roll_rad=0.0):
     return R
 
 
-def facing(p_tag_site, toward_site, up_site=(0.0, 0.0, 1.0)):
+def facing(p_tag_site: Sequence[float] | np.ndarray, toward_site: Sequence[float] | np.ndarray,
+           up_site: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
     """R_site_from_tag for a tag at p_tag_site whose face (z) points toward toward_site, tag y as up as possible."""
     z = np.asarray(toward_site, float) - np.asarray(p_tag_site, float)
     z /= np.linalg.norm(z)
@@ -90,17 +94,17 @@ class Camera:
     pixel_noise_px: float = 0.5
 
     @property
-    def K(self):
+    def K(self) -> np.ndarray:
         return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 
     @property
-    def D(self):
+    def D(self) -> np.ndarray:
         return np.asarray(self.distortion, float)
 
-    def ideal(self):
+    def ideal(self) -> bool:
         return self.model == "pinhole" and not np.any(self.D)
 
-    def key(self):
+    def key(self) -> tuple:
         return (self.width, self.height, self.fx, self.fy, self.cx, self.cy, tuple(self.distortion), self.model)
 
 
@@ -112,7 +116,7 @@ class Tag:
     R_site_from_tag: np.ndarray
     family: str = "tag36h11"
 
-    def corners_site(self):
+    def corners_site(self) -> np.ndarray:
         """Corners in the detector's order: (-h,-h), (+h,-h), (+h,+h), (-h,+h) in the tag frame."""
         h = self.size_m / 2
         c = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]])
@@ -127,7 +131,7 @@ class RigScene:
     p_cam_in_body_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
-def load_rig(path):
+def load_rig(path: str) -> RigScene:
     """Camera, extrinsics and tag map from a rig YAML file (the schema of estimator/rig)."""
     import yaml
     with open(path) as f:
@@ -149,7 +153,7 @@ def load_rig(path):
                     np.asarray(c.get("p_cam_in_body_m", [0, 0, 0]), float))
 
 
-def rig_yaml(scene, origin=(45.0, 5.0, 200.0)):
+def rig_yaml(scene: RigScene, origin: tuple[float, float, float] = (45.0, 5.0, 200.0)) -> str:
     """Rig file text for a scene (what rigsync-tags and the estimator read)."""
     c = scene.camera
     lines = ["# Rig file written by rigsync.sim.tagscene", "site:",
@@ -219,7 +223,7 @@ def _family(name):
 
 
 @functools.lru_cache(maxsize=4096)
-def tag_cells(tag_id, family="tag36h11"):
+def tag_cells(tag_id: int, family: str = "tag36h11") -> tuple[np.ndarray, int]:
     """The tag's pattern, one uint8 per cell (0 black, 255 white), total_width square, and width_at_border."""
     fam, ncodes, wab, tw = _family(family)
     if not 0 <= tag_id < ncodes:
@@ -236,7 +240,8 @@ def tag_cells(tag_id, family="tag36h11"):
 
 # ---------------------------------------------------------------- rendering
 
-def project(camera, R_site_from_cam, p_cam_site, pts_site):
+def project(camera: Camera, R_site_from_cam: np.ndarray, p_cam_site: np.ndarray,
+            pts_site: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distorted pixels of site points (N x 3) and their depth (z in the camera frame)."""
     R_cs = np.asarray(R_site_from_cam, float).T
     pc = (R_cs @ (np.asarray(pts_site, float) - np.asarray(p_cam_site, float)).T).T
@@ -281,8 +286,10 @@ def _background(camera, rng, level):
     return np.clip(level + 35.0 * bg, 0, 255).astype(np.float32)
 
 
-def render(camera, R_site_from_cam, p_cam_site, tags, rng=None, noise_sigma=2.0, blur_sigma=0.0,
-           occluders=(), background_level=110.0, black=30.0, white=220.0, supersample=4):
+def render(camera: Camera, R_site_from_cam: np.ndarray, p_cam_site: np.ndarray, tags: Sequence[Tag],
+           rng: np.random.Generator | None = None, noise_sigma: float = 2.0, blur_sigma: float = 0.0,
+           occluders: Sequence = (), background_level: float = 110.0, black: float = 30.0, white: float = 220.0,
+           supersample: int = 4) -> np.ndarray:
     """An 8-bit gray frame of the tags seen from a camera at p_cam_site with attitude R_site_from_cam.
 
     occluders: (x0, y0, x1, y1, gray) rectangles in distorted pixels painted over the scene (a hand, a pipe).
@@ -349,8 +356,8 @@ def _draw_tag(img, camera, R_sc, p_c, tag, black, white, S):
 
 # ---------------------------------------------------------------- ready-made scenes for tests and benches
 
-def wall_scene(n_cols=2, n_rows=2, spacing_m=0.5, size_m=0.16, wall_y_m=6.0, centre_z_m=1.5, first_id=0,
-               camera=None):
+def wall_scene(n_cols: int = 2, n_rows: int = 2, spacing_m: float = 0.5, size_m: float = 0.16, wall_y_m: float = 6.0,
+               centre_z_m: float = 1.5, first_id: int = 0, camera: Camera | None = None) -> RigScene:
     """Tags on a wall facing south (toward -y), centred at (0, wall_y_m, centre_z_m), with the example rig's
     extrinsics (camera looking along body x, lever arm 0.10/0/0.05 m)."""
     tags = []
@@ -366,7 +373,8 @@ def wall_scene(n_cols=2, n_rows=2, spacing_m=0.5, size_m=0.16, wall_y_m=6.0, cen
     return RigScene(camera or Camera(), tags, R_body_from_cam, np.array([0.10, 0.0, 0.05]))
 
 
-def view_of_wall(scene, distance_m, angle_deg, rng, jitter_m=0.05, jitter_rad=0.02, height_m=None):
+def view_of_wall(scene: RigScene, distance_m: float, angle_deg: float, rng: np.random.Generator, jitter_m: float = 0.05,
+                 jitter_rad: float = 0.02, height_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """A camera pose distance_m from the wall centre, angle_deg off the wall normal (in the horizontal plane),
     aimed at the centre with small random pointing errors; returns (R_site_from_cam, p_cam_site)."""
     centre = np.mean([t.p_site_m for t in scene.tags], axis=0)
@@ -379,7 +387,7 @@ def view_of_wall(scene, distance_m, angle_deg, rng, jitter_m=0.05, jitter_rad=0.
     return look_at(p, target, roll_rad=float(rng.normal(0.0, 0.05))), p
 
 
-def body_truth(scene, R_site_from_cam, p_cam_site):
+def body_truth(scene: RigScene, R_site_from_cam: np.ndarray, p_cam_site: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """IMU origin and attitude in the site frame for a camera pose: (p_body_site, R_site_from_body)."""
     R_sb = np.asarray(R_site_from_cam) @ scene.R_body_from_cam.T
     return np.asarray(p_cam_site) - R_sb @ scene.p_cam_in_body_m, R_sb

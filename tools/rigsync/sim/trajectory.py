@@ -6,6 +6,10 @@ R_site_from_body (body axes: x forward, y left, z up) and the body angular rate 
 (rad/s, body axes). Velocities and accelerations are analytic; the position integrates the velocity,
 so the three are consistent to the integration order.
 """
+from __future__ import annotations
+
+from typing import Sequence
+
 import numpy as np
 
 FINE_RATE_HZ = 1000.0
@@ -23,7 +27,7 @@ def _dsmoothstep(x):
     return np.where(inside, 30.0 * x * x * (1.0 - x) * (1.0 - x), 0.0)
 
 
-def rot_zyx(yaw, pitch, roll):
+def rot_zyx(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll), shape (N, 3, 3)."""
     cy, sy = np.cos(yaw), np.sin(yaw)
     cp, sp = np.cos(pitch), np.sin(pitch)
@@ -41,7 +45,8 @@ def rot_zyx(yaw, pitch, roll):
     return R
 
 
-def body_rate_zyx(yaw, pitch, roll, dyaw, dpitch, droll):
+def body_rate_zyx(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray, dyaw: np.ndarray, dpitch: np.ndarray,
+                  droll: np.ndarray) -> np.ndarray:
     """Body angular rate (w.r.t. the site frame) for ZYX Euler angles and their rates, shape (N, 3)."""
     sp, cp = np.sin(pitch), np.cos(pitch)
     sr, cr = np.sin(roll), np.cos(roll)
@@ -59,7 +64,9 @@ def _cumtrapz(y, dt):
 class Trajectory:
     """Sampled trajectory: t_s, p_m, v_m_s, a_m_s2, R_site_from_body, w_body_rad_s (all on the fine grid)."""
 
-    def __init__(self, name, t_s, p_m, v_m_s, a_m_s2, yaw, pitch, roll, dyaw, dpitch, droll, moving):
+    def __init__(self, name: str, t_s: np.ndarray, p_m: np.ndarray, v_m_s: np.ndarray, a_m_s2: np.ndarray,
+                 yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray, dyaw: np.ndarray, dpitch: np.ndarray,
+                 droll: np.ndarray, moving: np.ndarray) -> None:
         self.name = name
         self.t_s = t_s
         self.p_m = p_m
@@ -76,7 +83,7 @@ def _grid(duration_s, rate_hz):
     return np.arange(n) / rate_hz
 
 
-def static(duration_s=30.0, seed=0, rate_hz=FINE_RATE_HZ, yaw_deg=30.0):
+def static(duration_s: float = 30.0, seed: int = 0, rate_hz: float = FINE_RATE_HZ, yaw_deg: float = 30.0) -> Trajectory:
     """The rig at rest on a stand: a fixed pose."""
     t = _grid(duration_s, rate_hz)
     n = len(t)
@@ -87,8 +94,8 @@ def static(duration_s=30.0, seed=0, rate_hz=FINE_RATE_HZ, yaw_deg=30.0):
                       np.zeros(n, bool))
 
 
-def walk(duration_s=40.0, seed=0, rate_hz=FINE_RATE_HZ, speed_m_s=1.4, still_s=2.0, bob_m=0.02,
-         step_hz=1.8, looks=None):
+def walk(duration_s: float = 40.0, seed: int = 0, rate_hz: float = FINE_RATE_HZ, speed_m_s: float = 1.4,
+         still_s: float = 2.0, bob_m: float = 0.02, step_hz: float = 1.8, looks: Sequence | None = None) -> Trajectory:
     """Hand-held walk: still for still_s, then 1.4 m/s along a smoothly turning path with a vertical bob,
     turning the body (not the path) to look at flanges now and then."""
     rng = np.random.default_rng(seed)
@@ -141,8 +148,9 @@ def walk(duration_s=40.0, seed=0, rate_hz=FINE_RATE_HZ, speed_m_s=1.4, still_s=2
     return Trajectory("walk", t, p, v, a, yaw, pitch, roll, dyaw, dpitch, droll, t > still_s)
 
 
-def trolley_circle(duration_s=60.0, seed=0, rate_hz=FINE_RATE_HZ, diameter_m=8.0, speed_m_s=0.5, still_s=5.0,
-                   centre_m=(0.0, 0.0), height_m=1.0):
+def trolley_circle(duration_s: float = 60.0, seed: int = 0, rate_hz: float = FINE_RATE_HZ, diameter_m: float = 8.0,
+                   speed_m_s: float = 0.5, still_s: float = 5.0, centre_m: tuple[float, float] = (0.0, 0.0),
+                   height_m: float = 1.0) -> Trajectory:
     """Trolley pushed around a circle of 8 m diameter (around a square of crates), counter-clockwise,
     body x along the path, still for still_s first. Slight floor vibration in pitch and roll."""
     rng = np.random.default_rng(seed)
@@ -181,7 +189,7 @@ def trolley_circle(duration_s=60.0, seed=0, rate_hz=FINE_RATE_HZ, diameter_m=8.0
 TRAJECTORIES = {"static": static, "walk": walk, "trolley": trolley_circle}
 
 
-def make(name, duration_s, seed=0, **kw):
+def make(name: str, duration_s: float, seed: int = 0, **kw: float) -> Trajectory:
     if name not in TRAJECTORIES:
         raise ValueError(f"unknown trajectory {name!r} (known: {', '.join(TRAJECTORIES)})")
     return TRAJECTORIES[name](duration_s=duration_s, seed=seed, **kw)
