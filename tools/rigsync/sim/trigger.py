@@ -25,7 +25,7 @@ def gps_host_table(pps_truth_path: str, out_path: str, timeout_s: float = 10.0) 
 
 
 def rig_commands(out_dir: str, pps_truth_path: str, url: str, rate_hz: int = 10, exposure_us: int = 2000,
-                 seed: int = 0):
+                 seed: int = 0) -> tuple[tuple, tuple, str, str]:
     """(simulator, service, link, truth) for Rig.sim_and_service: the board with mid-exposure triggers."""
     link = os.path.join(out_dir, "syncboard")
     truth = os.path.join(out_dir, "trigger-truth.txt")
