@@ -34,7 +34,13 @@ if [ ! -f "$stamp" ]; then
   echo "deps: setting up the Python venv in $venv"
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
   "$venv/bin/pip" install -q --disable-pip-version-check -r "$req" -c "$top/tools/constraints.txt"
-  "$venv/bin/pip" install -q --disable-pip-version-check --no-deps --no-build-isolation -e "$top/tools"
-  rm -f "$venv"/.rigsync-deps-*
-  touch "$stamp"
+  if [ -L "$top/.venv" ] && [ "$venv" = "$top/.venv" ]; then
+    # a venv shared by several checkouts (a symlink): its editable rigsync stays the one its owner installed;
+    # this checkout's tools come first through PYTHONPATH=$top/tools
+    echo "deps: $top/.venv is shared (a symlink): packages checked, the editable rigsync install left as it is"
+  else
+    "$venv/bin/pip" install -q --disable-pip-version-check --no-deps --no-build-isolation -e "$top/tools"
+    rm -f "$venv"/.rigsync-deps-*
+    touch "$stamp"
+  fi
 fi
