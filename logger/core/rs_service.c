@@ -7,7 +7,9 @@
 
 #include "rigsync_pps_t.h"
 
+#include <math.h>
 #include <signal.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -40,6 +42,73 @@ static void fill_time(rs_service_t *svc, int64_t t_sample_host_ns, rigsync_heade
     }
 }
 
+static void rate_restart(rs_service_t *svc)
+{
+    svc->rate_n = 0;
+    svc->rate_head = 0;
+}
+
+/*
+ * Checks the device's counter against host time; returns 1 while the device counts at a rate it cannot have
+ * (then its time must not reach the clock model). When the fault ends the clock is re-learnt from scratch.
+ */
+static int rate_check(rs_service_t *svc, int64_t t_dev, int64_t t_host_ns)
+{
+    int64_t tick = svc->drv->tick_ns;
+    if (svc->rate_n == 0 || t_host_ns - svc->rate_host_ns[(svc->rate_head + svc->rate_n - 1) % RS_RATE_ANCHORS] >=
+                                RS_RATE_ANCHOR_NS) {
+        if (svc->rate_n == RS_RATE_ANCHORS) {
+            svc->rate_head = (svc->rate_head + 1) % RS_RATE_ANCHORS;
+            svc->rate_n--;
+        }
+        int i = (svc->rate_head + svc->rate_n) % RS_RATE_ANCHORS;
+        svc->rate_host_ns[i] = t_host_ns;
+        svc->rate_dev[i] = t_dev;
+        svc->rate_n++;
+    }
+    int64_t offset = t_host_ns - t_dev * tick;
+    int64_t ref_min = INT64_MAX;
+    int nref = 0, span = -1;
+    for (int k = 0; k < svc->rate_n; k++) {
+        int i = (svc->rate_head + k) % RS_RATE_ANCHORS;
+        int64_t age = t_host_ns - svc->rate_host_ns[i];
+        if (age < RS_RATE_REF_AGE_NS)
+            continue;
+        int64_t o = svc->rate_host_ns[i] - svc->rate_dev[i] * tick;
+        if (o < ref_min)
+            ref_min = o;
+        nref++;
+        if (age >= RS_RATE_SPAN_NS)
+            span = i;
+    }
+    if (span >= 0)
+        svc->rate_x = (double)(t_dev - svc->rate_dev[span]) * (double)tick / (double)(t_host_ns - svc->rate_host_ns[span]);
+    if (nref < RS_RATE_REF_MIN)
+        return svc->rate_fault;
+    int64_t ahead = ref_min - offset;
+    if (!svc->rate_fault && ahead > RS_RATE_AHEAD_NS) {
+        svc->rate_fault = 1;
+        svc->rate_faults++;
+        svc->rate_clear_since_ns = -1;
+        rs_log_warn("device clock %.1f ms ahead of host time: it counts faster than it can (rate fault %lld); "
+                    "its time is not believed, samples are stamped on arrival until its rate is back",
+                    ahead / 1e6, (long long)svc->rate_faults);
+    } else if (svc->rate_fault) {
+        if (ahead > RS_RATE_AHEAD_NS / 2)
+            svc->rate_clear_since_ns = -1;
+        else if (svc->rate_clear_since_ns < 0)
+            svc->rate_clear_since_ns = t_host_ns;
+        else if (t_host_ns - svc->rate_clear_since_ns >= RS_RATE_CLEAR_NS) {
+            svc->rate_fault = 0;
+            rs_log_warn("device clock in step with host time again for %.0f s: re-learning its clock", RS_RATE_CLEAR_NS / 1e9);
+            rs_clock_reset(svc->clock);
+        }
+    }
+    if (ahead > 0)
+        svc->rate_ahead_ns = ahead;
+    return svc->rate_fault;
+}
+
 int64_t rs_service_stamp(rs_service_t *svc, uint64_t raw_counter, int64_t t_host_ns,
                          int64_t wire_ns, rigsync_header_t *hdr)
 {
@@ -51,6 +120,7 @@ int64_t rs_service_stamp(rs_service_t *svc, uint64_t raw_counter, int64_t t_host
             rs_log_warn("device counter jumped (device reset?): re-learning its clock");
             rs_clock_reset(svc->clock);
             svc->have_last = 0;
+            rate_restart(svc);
         }
     } else {
         t_dev = (int64_t)raw_counter;
@@ -60,7 +130,12 @@ int64_t rs_service_stamp(rs_service_t *svc, uint64_t raw_counter, int64_t t_host
     svc->last_unwrapped = t_dev;
     svc->have_last = 1;
 
-    int64_t t_end_host = rs_clock_update(svc->clock, t_dev, t_host_ns);
+    int64_t t_end_host;
+    int rate_fault = svc->drv->fixed_rate && svc->drv->tick_ns > 0 && rate_check(svc, t_dev, t_host_ns);
+    if (rate_fault)
+        t_end_host = t_host_ns;   /* a device clock at an impossible rate: on arrival, and the model left alone */
+    else
+        t_end_host = rs_clock_update(svc->clock, t_dev, t_host_ns);
     if (rs_clock_resets(svc->clock) && step < 0)
         step = 0;
     int64_t t_sample_host = t_end_host - wire_ns - svc->latency_ns;
@@ -68,6 +143,8 @@ int64_t rs_service_stamp(rs_service_t *svc, uint64_t raw_counter, int64_t t_host
     hdr->t_dev = t_dev;
     hdr->seq = rs_service_next_seq(svc);
     fill_time(svc, t_sample_host, hdr);
+    if (rate_fault && hdr->t_sigma_ns < RS_RATE_FAULT_SIGMA_NS)
+        hdr->t_sigma_ns = RS_RATE_FAULT_SIGMA_NS;   /* on arrival: the host's delivery delay is in it */
     return step;
 }
 

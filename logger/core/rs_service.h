@@ -66,6 +66,10 @@ typedef struct rs_driver {
     int         default_baud;     /* serial baud when --baud is not given */
     int64_t     tick_ns;          /* nominal device clock tick for the passive sync, ns */
     int         counter_bits;     /* width of the device counter the core unwraps (0: 64-bit already) */
+    int         fixed_rate;       /* 1: the counter advances at exactly its nominal rate (a message counter): a count
+                                     ahead of host time (it cannot be: delays only make data late) is a fault, on
+                                     HEALTH as rate_faults, kept out of the clock model (samples stamped on arrival,
+                                     the clock re-learnt after it) */
     int         inputs;           /* RS_INPUT_* bits the driver accepts; 0: no byte input */
     const char *port_option;      /* name of the serial-port option (NULL: "port"); "nmea" gives --nmea, --nmea-baud */
     int         timebase_source;  /* 1: the driver feeds the time base (rigsync-pps): the core does not subscribe to

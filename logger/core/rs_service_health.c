@@ -6,6 +6,7 @@
 
 #include "rigsync_health_t.h"
 
+#include <math.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -54,6 +55,12 @@ void rs_service_publish_health(rs_service_t *svc)
     char status[256] = "";
     if (d->health)
         d->health(svc, svc->state, status, sizeof(status));
+    if (svc->rate_faults || svc->rate_fault) {
+        rs_service_health_extra(svc, "rate_faults", svc->rate_faults);
+        rs_service_health_extra(svc, "rate_fault_now", svc->rate_fault);
+        rs_service_health_extra(svc, "rate_x1000", (int64_t)llround(svc->rate_x * 1000.0));
+        rs_service_health_extra(svc, "rate_ahead_us", svc->rate_ahead_ns / 1000);
+    }
     int connected = (!d->inputs || svc->input) && (!d->open || svc->dev.open);
     if (!status[0])
         snprintf(status, sizeof(status), "%s", connected ? "ok" : "device not connected");

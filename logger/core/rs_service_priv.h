@@ -37,6 +37,21 @@ typedef struct rs_extra {
     int64_t value;
 } rs_extra_t;
 
+/*
+ * Device rate check (rs_service_stamp, drivers with fixed_rate): anchor pairs every 250 ms of host time. Delays
+ * only make pairs late, so the device cannot get ahead of host time: a pair whose host-minus-device offset lies
+ * RS_RATE_AHEAD_NS below the lowest of at least 3 anchors 0.5 s or more old comes from a device counting faster
+ * than it can (a 1 s stall lifts one anchor, the first after it, not three).
+ */
+#define RS_RATE_ANCHORS 16
+#define RS_RATE_ANCHOR_NS 250000000LL
+#define RS_RATE_REF_AGE_NS 500000000LL
+#define RS_RATE_REF_MIN 3
+#define RS_RATE_AHEAD_NS 20000000LL
+#define RS_RATE_CLEAR_NS 1000000000LL   /* no longer ahead for this long ends the fault */
+#define RS_RATE_SPAN_NS 2000000000LL    /* the rate shown on HEALTH is measured over this much host time */
+#define RS_RATE_FAULT_SIGMA_NS 10e6f     /* t_sigma_ns of a sample stamped on arrival in a rate fault */
+
 struct rs_service {
     const rs_driver_t *drv;
     void *state;
@@ -52,6 +67,14 @@ struct rs_service {
     rs_unwrap_t unwrap;
     int64_t last_unwrapped;
     int have_last;
+    /* the device's rate checked against host time (rs_service_stamp): anchors every RS_RATE_ANCHOR_NS of host time */
+    int64_t rate_host_ns[RS_RATE_ANCHORS], rate_dev[RS_RATE_ANCHORS];
+    int rate_n, rate_head;
+    int rate_fault;            /* in a rate fault now: device time is not believed */
+    int64_t rate_faults;       /* episodes since start, on HEALTH as rate_faults */
+    double rate_x;             /* device rate / nominal over the last RS_RATE_SPAN_NS */
+    int64_t rate_ahead_ns;     /* how far the device was last ahead of what it can be, ns */
+    int64_t rate_clear_since_ns; /* host time since the device was not ahead, -1 while it is */
     rs_timebase_t *timebase;
     int64_t seq;
     int64_t health_seq;

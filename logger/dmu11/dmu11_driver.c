@@ -89,6 +89,7 @@ const rs_driver_t dmu11_driver = {
     .default_baud = 460800,
     .tick_ns = 5000000,       /* the message counter runs at the 200 Hz output rate */
     .counter_bits = 16,
+    .fixed_rate = 1,          /* one count per message: a faster count is a fault, not a skew */
     .inputs = RS_INPUT_SERIAL,
     .state_size = sizeof(dmu11_state_t),
     .init = dmu11_init,

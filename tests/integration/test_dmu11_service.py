@@ -153,6 +153,39 @@ def test_dmu11_device_reset_and_counter_wrap_keep_t_dev_monotonic_and_t_ns_right
     assert health[-1].dropped == 0
 
 
+def test_dmu11_at_twice_its_rate_is_a_diagnosed_fault_and_does_not_poison_the_clock(tmp_path):
+    # from 3 s to 5 s the device sends 400 frames a second, one count each: a rate the DMU-11 cannot have
+    imu, health, truth, _ = run_rig(tmp_path, 12.0, ("--rate-x", "2", "--rate-x-at", "3", "--rate-x-for", "2"))
+    log = open(tmp_path / "service.log").read()
+    assert health[-1].samples == len(truth) and health[-1].dropped == 0, (health[-1].samples, log)
+    extras = [dict(zip(h.extra_names, h.extra_values)) for h in health]
+    assert extras[-1].get("rate_faults") == 1, (extras[-1], log)
+    assert any(e.get("rate_fault_now") == 1 and e.get("rate_x1000", 0) > 1600 for e in extras), extras
+    assert extras[-1].get("rate_fault_now") == 0, extras[-1]
+    assert "counts faster than it can" in log and "re-learning its clock" in log, log
+    t0 = int(truth[0]["t_sample_ns"])
+    by_k = {int(r["k"]): r for r in truth}
+    first = imu[0]
+    k0 = next(int(r["k"]) for r in truth if int(r["counter"]) == first.counter)
+    rows = [(m, by_k[m.header.t_dev - first.header.t_dev + k0]) for m in imu]   # the collector may miss a few
+    assert all(m.counter == int(r["counter"]) for m, r in rows)
+    by_s = [((int(r["t_sample_ns"]) - t0) / 1e9, (m.header.t_ns - int(r["t_sample_ns"])) / 1e3, m.header.t_sigma_ns)
+            for m, r in rows]
+    # once diagnosed (within tens of ms) the fault's samples are stamped on arrival and say so in t_sigma_ns
+    during = [abs(e) for s, e, sg in by_s if 3.1 <= s < 5.0]
+    assert all(sg >= 10e6 for s, e, sg in by_s if 3.1 <= s < 5.0)
+    assert all(sg < 10e6 for s, e, sg in by_s if s >= 10.0)
+    # the clock model was not dragged by it: 5 s after the rate came back t_ns is on the sample instants again
+    # (before: 5.7 ms off 6 s after)
+    after = [abs(e) for s, e, _ in by_s if s >= 10.0]
+    med, p99, mx = quantiles(after)
+    med_during = quantiles(during)[0]
+    print(f"during the fault median {med_during:.0f} us, max {max(during):.0f} us (the host's delivery); "
+          f"5 s after it: median {med:.1f} us, p99 {p99:.1f} us")
+    assert med_during < 20_000, f"median error {med_during:.0f} us during the fault"
+    assert p99 < T_NS_P99_BOUND_US, f"p99 {p99:.1f} us 5 s after the fault"
+
+
 def test_dmu11_service_rejects_bad_arguments_with_clear_errors(tmp_path):
     import subprocess
     exe = paths.service("rigsync-dmu11")

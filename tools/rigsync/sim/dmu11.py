@@ -104,8 +104,13 @@ class Dmu11Sim:
     def __init__(self, link: str, truth_path: str | None = None, rate_hz: float = 200.0, baud: int = 460800,
                  drift_ppm: float = 0.0, delay: DelayModel | None = None, motion: StaticMotion | None = None,
                  corrupt_rate: float = 0.0, unplug_at: Sequence[float] = (), unplug_for_s: float = 1.0, seed: int = 0,
-                 start_counter: int = 0, reset_at: Sequence[float] = ()) -> None:
+                 start_counter: int = 0, reset_at: Sequence[float] = (), rate_x: float = 1.0,
+                 rate_x_at_s: float = 0.0, rate_x_for_s: float = 0.0) -> None:
         self.link = link
+        # a faulty device: from rate_x_at_s for rate_x_for_s it sends rate_x times as many frames, one count each
+        self.rate_x = rate_x
+        self.rate_x_at_s = rate_x_at_s
+        self.rate_x_for_s = rate_x_for_s if rate_x != 1.0 else 0.0
         self.truth_path = truth_path
         self.period_ns = 1e9 / rate_hz * (1.0 + drift_ppm * 1e-6)
         self.wire_ns = int(FRAME_BYTES * 10 * 1e9 / baud)
@@ -152,6 +157,19 @@ class Dmu11Sim:
             return g + frame, "garbage_before"
         return frame[: self.rng.randrange(4, FRAME_BYTES - 4)], "truncated"
 
+    def _sample_offset_ns(self, k: int) -> int:
+        """Time of sample k after the first, ns: the nominal period, rate_x times faster inside the fault window."""
+        if not self.rate_x_for_s:
+            return int(k * self.period_ns)
+        ka = math.ceil(self.rate_x_at_s * 1e9 / self.period_ns)
+        fast = self.period_ns / self.rate_x
+        kb = ka + math.ceil(self.rate_x_for_s * 1e9 / fast)
+        if k <= ka:
+            return int(k * self.period_ns)
+        if k <= kb:
+            return int(ka * self.period_ns + (k - ka) * fast)
+        return int(ka * self.period_ns + (kb - ka) * fast + (k - kb) * self.period_ns)
+
     def run(self, duration_s: float, t_start_ns: int | None = None) -> dict:
         """Runs for duration_s; every sample's true instant goes to the truth file. Returns the stats."""
         self._plug()
@@ -161,6 +179,9 @@ class Dmu11Sim:
                         "accel_x_g,accel_y_g,accel_z_g\n")
         t0 = t_start_ns or (time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 200_000_000)
         n = int(duration_s * 1e9 / self.period_ns)
+        if self.rate_x_for_s:
+            while self._sample_offset_ns(n) < duration_s * 1e9:
+                n += 1
         last_release = 0
         unplug = list(self.unplug_at)
         resets = list(self.reset_at)
@@ -170,7 +191,7 @@ class Dmu11Sim:
         dt = self.period_ns * 1e-9
         try:
             for k in range(n):
-                t_sample = t0 + int(k * self.period_ns)
+                t_sample = t0 + self._sample_offset_ns(k)
                 t_s = (t_sample - t0) * 1e-9
                 if resets and t_s >= resets[0]:
                     resets.pop(0)
@@ -206,7 +227,7 @@ class Dmu11Sim:
                                 f"{a[0]!r},{a[1]!r},{a[2]!r}\n")
                 counter = (counter + 1) & 0xFFFF
                 # write out everything due before the next sample's release could be
-                next_sample = t0 + int((k + 1) * self.period_ns)
+                next_sample = t0 + self._sample_offset_ns(k + 1)
                 while pending and pending[0][0] <= next_sample + self.wire_ns:
                     pending = self._release_due(pending)
             self._flush(pending)
@@ -261,6 +282,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--start-counter", type=int, default=0, help="first message counter (to test wraps)")
     p.add_argument("--reset-at", type=float, action="append", default=[],
                    help="the device restarts its counter from 0 at this second (repeat)")
+    p.add_argument("--rate-x", type=float, default=1.0,
+                   help="a faulty device: sends this many times its nominal rate (one count per frame) ...")
+    p.add_argument("--rate-x-at", type=float, default=0.0, help="... from this second ...")
+    p.add_argument("--rate-x-for", type=float, default=0.0, help="... for this many seconds")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first sample (default now + 0.2 s)")
     p.add_argument("--attitude", help="W,X,Y,Z: q_site_from_body of the standing rig (site ENU; default level, z down)")
@@ -284,7 +309,8 @@ def main(argv: list[str] | None = None) -> int:
     sim = Dmu11Sim(a.link, a.truth, drift_ppm=a.drift_ppm, delay=DelayModel(a.seed, kind=a.delay),
                    motion=StaticMotion(a.seed, q_site_from_body=q, lat_deg=a.lat),
                    corrupt_rate=a.corrupt_rate, unplug_at=a.unplug_at, unplug_for_s=a.unplug_for,
-                   seed=a.seed, start_counter=a.start_counter, reset_at=a.reset_at)
+                   seed=a.seed, start_counter=a.start_counter, reset_at=a.reset_at,
+                   rate_x=a.rate_x, rate_x_at_s=a.rate_x_at, rate_x_for_s=a.rate_x_for)
     stats = sim.run(a.duration, a.start_ns)
     print("dmu11-sim: " + ", ".join(f"{k} {v}" for k, v in stats.items()), file=sys.stderr)
     return 0
