@@ -1,9 +1,10 @@
-// The error-state EKF core: strapdown propagation with block-sparse covariance, one generic Joseph-form update.
+// The error-state EKF: its API (propagate over an IMU interval, one generic Joseph-form update, named blocks of P).
 #pragma once
 
 #include <memory>
 
 #include "earth.hpp"
+#include "ekf_model.hpp"
 #include "ekf_state.hpp"
 
 namespace rigsync {
@@ -51,19 +52,6 @@ struct UpdateResult {
     bool numeric_failure = false;
 };
 
-// Process noise and bias models, SI units (see tuning file).
-struct ProcessNoise {
-    double arw_rad_sqrt_s = 0.0;          // angle random walk
-    double vrw_m_s_sqrt_s = 0.0;          // velocity random walk
-    double gyro_bias_sigma_rad_s = 0.0;   // bias instability (Gauss-Markov steady-state sigma)
-    double gyro_bias_tau_s = 300.0;
-    double accel_bias_sigma_m_s2 = 0.0;
-    double accel_bias_tau_s = 300.0;
-    double scale_rw_per_sqrt_s = 1e-7;    // scale factors drift as a slow random walk
-    double misalign_rw_rad_sqrt_s = 1e-7;
-    double pos_rw_m_sqrt_s = 0.0;         // extra position noise (unmodelled second-order terms)
-};
-
 // Saved filter (nominal + covariance) for the late-fix history; p is the filter's own padded covariance storage
 // (only the filter that saved it reads it back: Ekf::covariance() is the matrix).
 constexpr int kMaxPaddedDim = (kMaxStateDim + 7) / 8 * 8;
@@ -73,9 +61,11 @@ struct EkfSnapshot {
     bool p_finite = true;
 };
 
-// SIMD width of the covariance propagation. Every width gives bit-for-bit the same result (the same operations
-// lane by lane, no FMA); the widest the CPU supports is chosen at run time (RIGSYNC_EKF_ISA caps it).
-enum class EkfIsa : int { sse2 = 0, avx = 1, avx512 = 2 };
+// How the covariance is propagated and updated: the SIMD kernels (cov_kernels.hpp) at a width of 2, 4 or 8 lanes,
+// which all give bit-for-bit the same result (the same operations lane by lane, no FMA), or the plain Eigen
+// reference of the model (ekf_model.hpp), equal to them to rounding. The widest width the CPU supports is chosen at
+// run time; RIGSYNC_EKF_ISA=sse2|avx|avx512 caps it, RIGSYNC_EKF_ISA=reference selects the reference.
+enum class EkfIsa : int { reference = -1, sse2 = 0, avx = 1, avx512 = 2 };
 bool ekf_isa_supported(EkfIsa isa);
 const char *ekf_isa_name(EkfIsa isa);
 EkfIsa ekf_isa_best();
