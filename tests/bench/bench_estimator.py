@@ -1,5 +1,9 @@
 """Estimator figures: offline throughput vs a NumPy total-state EKF (same data, same run), live latency p99,
-and the accuracy table of issue 7 (Monte Carlo on simulated logs)."""
+and the accuracy table of issue 7 (Monte Carlo on simulated logs).
+
+--before BIN also measures another rigsync-estimator (e.g. one built from an older commit) on the same logs,
+its runs interleaved with this tree's, and prints both figures; --throughput-only skips latency and accuracy."""
+import argparse
 import os
 import resource
 import subprocess
@@ -120,25 +124,55 @@ def numpy_throughput(log, max_imu=3000):
     return len(imu) / cpu
 
 
-def cpp_throughput(rig, log, runs=5, out=None):
-    """CPU seconds of the full replay (reading the log, full covariance, late-fix history; with out, also encoding
-    and writing every POSE and INNOVATION), the best of runs."""
-    best = None
+def pose_difference(log_a, log_b):
+    """How far two replays' POSE outputs lie apart, in words."""
+    import lcm
+    import rigsync as t
+
+    def poses(path):
+        return [t.pose_t.decode(e.data) for e in lcm.EventLog(path, "r") if e.channel == "POSE"]
+    a, b = poses(log_a), poses(log_b)
+    if len(a) != len(b) or any(x.header.t_ns != y.header.t_ns or x.reliable != y.reliable for x, y in zip(a, b)):
+        return f"DIFFER: {len(a)} and {len(b)} poses, or their times or reliable flags"
+    dp = max(np.abs(np.subtract(x.p_m, y.p_m)).max() for x, y in zip(a, b))
+    cov = np.array([x.cov_p_m2 + x.cov_v_m2_s2 + x.cov_att_rad2 for x in a])
+    dc = np.abs(cov - np.array([y.cov_p_m2 + y.cov_v_m2_s2 + y.cov_att_rad2 for y in b])).max() / np.abs(cov).max()
+    return f"{len(a)} poses, position at most {dp:.2g} m apart, covariances {dc:.2g} of their largest entry"
+
+
+def cpu_seconds(binary, rig, log, out=None, env=None):
+    """CPU seconds of one full replay (reading the log, full covariance, late-fix history; with out, also encoding
+    and writing every POSE and INNOVATION)."""
     extra = ["--out", out] if out else []
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    r = subprocess.run([binary, "--rig", rig, "--replay", log, "--quiet"] + extra, capture_output=True, text=True,
+                       env=env)
+    assert r.returncode == 0, r.stderr
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def cpp_throughput(rig, log, runs=5, out=None, binaries=(ESTIMATOR,), env=None):
+    """The best CPU seconds of runs replays for each binary, their runs interleaved (a load that comes and goes
+    then weighs on each alike)."""
+    best = [None] * len(binaries)
     for _ in range(runs):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        r = subprocess.run([ESTIMATOR, "--rig", rig, "--replay", log, "--quiet"] + extra, capture_output=True,
-                           text=True)
-        assert r.returncode == 0, r.stderr
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-        best = cpu if best is None else min(best, cpu)
-    return best
+        for i, b in enumerate(binaries):
+            cpu = cpu_seconds(b, rig, log, out, env)
+            best[i] = cpu if best[i] is None else min(best[i], cpu)
+    return best if len(binaries) > 1 else best[0]
 
 
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--before", metavar="BIN", help="another rigsync-estimator to measure beside this tree's")
+    ap.add_argument("--throughput-only", action="store_true", help="skip the live latency and the accuracy table")
+    args = ap.parse_args()
     if not os.path.exists(ESTIMATOR):
         print("rigsync-estimator not built: run make")
+        return 1
+    if args.before and not os.access(args.before, os.X_OK):
+        print(f"--before {args.before}: not an executable")
         return 1
     from rigsync.sim import logsim
     import test_estimator_live as live
@@ -150,6 +184,20 @@ def main():
     duration = 300.0
     logsim.simulate(log, scenario="walk", duration_s=duration, seed=1, truth=False, outages=[(100.0, 105.0)])
     n_imu = int(duration * 200)
+    if args.before:
+        # this tree against BIN on the same logs, interleaved; both replays' outputs compared
+        now_s, before_s = cpp_throughput(rig, log, runs=9, binaries=(ESTIMATOR, args.before))
+        ref_s = cpp_throughput(rig, log, runs=3, env=dict(os.environ, RIGSYNC_EKF_ISA="reference"))
+        print("offline throughput, this tree against --before (300 s walk, fixes 40-90 ms late, best of 9 "
+              "interleaved runs, CPU time including start-up):")
+        for name, sec in ((args.before, before_s), (ESTIMATOR, now_s), (ESTIMATOR + " RIGSYNC_EKF_ISA=reference", ref_s)):
+            print(f"  {n_imu / sec:10.0f} IMU samples/s CPU ({n_imu / sec / 200.0:6.0f} x real time)  {name}")
+        print(f"  this tree / before: {before_s / now_s:.3f}")
+        outs = []
+        for b in (args.before, ESTIMATOR):
+            outs.append(os.path.join(d, f"cmp_{len(outs)}.lcm"))
+            subprocess.run([b, "--rig", rig, "--replay", log, "--quiet", "--out", outs[-1]], check=True)
+        print("  outputs: " + pose_difference(*outs))
     cpp_rate = n_imu / cpp_throughput(rig, log)
     # like for like with the NumPy filter: fixes on time (no re-propagation)
     log0 = os.path.join(d, "walk_on_time.lcm")
@@ -173,6 +221,8 @@ def main():
     print(f"  ratio on the same data                            {cpp0_rate / np_rate:10.0f} x  "
           f"(late fixes: {cpp_rate / np_rate:.0f} x; with --out: {cpp0_out_rate / np_rate:.0f} x; "
           f"aim >= 100 x and >= 2000 x real time)")
+    if args.throughput_only:
+        return 0
 
     # live latency: IMU message -> its POSE, udpm loopback
     llog = os.path.join(d, "live.lcm")
