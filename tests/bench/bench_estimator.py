@@ -190,7 +190,8 @@ def main():
         ref_s = cpp_throughput(rig, log, runs=3, env=dict(os.environ, RIGSYNC_EKF_ISA="reference"))
         print("offline throughput, this tree against --before (300 s walk, fixes 40-90 ms late, best of 9 "
               "interleaved runs, CPU time including start-up):")
-        for name, sec in ((args.before, before_s), (ESTIMATOR, now_s), (ESTIMATOR + " RIGSYNC_EKF_ISA=reference", ref_s)):
+        rows = ((args.before, before_s), (ESTIMATOR, now_s), (ESTIMATOR + " RIGSYNC_EKF_ISA=reference", ref_s))
+        for name, sec in rows:
             print(f"  {n_imu / sec:10.0f} IMU samples/s CPU ({n_imu / sec / 200.0:6.0f} x real time)  {name}")
         print(f"  this tree / before: {before_s / now_s:.3f}")
         outs = []
