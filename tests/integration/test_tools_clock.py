@@ -46,8 +46,11 @@ def test_envelope_line_lies_under_every_point_and_rests_on_one():
             continue
         a, b = clock.envelope_line(x, y)
         r = y - (a + b * x)
-        assert r.min() >= -3.0, trial                       # under every point (the C fit rounds to ns)
-        assert r.min() <= 3.0, trial                        # and resting on the lowest one
+        # under every point and resting on one: to the ns the C fit rounds to, and to the line's rise across one
+        # bin (the C fit keeps the lowest point of each bin of device time: span / 250 here)
+        slack = 3.0 + abs(b) * np.ptp(x) / 250
+        assert r.min() >= -slack, (trial, r.min(), slack)
+        assert r.min() <= slack, (trial, r.min(), slack)
 
 
 def test_envelope_line_finds_the_floor_of_exponential_delays():

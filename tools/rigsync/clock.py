@@ -160,8 +160,9 @@ def two_sided_map(t_dev_ticks: Sequence[int] | np.ndarray, t_host_ns: Sequence[i
     return out
 
 
-# the C fit keeps at most this many bins per window (RS_CLOCK_MAX_BINS = 512, two spare)
-_LINE_MAX_BINS = 500
+# bins of one envelope_line window: the C fit holds at most RS_CLOCK_MAX_BINS (512) and fits every bin (cost
+# ~ bins^2); 250 gave the tools tests' camera re-fit the same figures as 500, four times faster
+_LINE_MAX_BINS = 250
 
 
 def envelope_line(x_ns: Sequence[float] | np.ndarray, y_ns: Sequence[float] | np.ndarray) -> tuple[float, float]:
@@ -169,7 +170,7 @@ def envelope_line(x_ns: Sequence[float] | np.ndarray, y_ns: Sequence[float] | np
     as rs_clock fits one window: the lower-hull edge under the centroid for the slope, refined by least squares
     over the points near that line, the offset from the lowest point under that slope (so the line lies under
     every point). It is rs_clock_fit_offline over one window that holds every point (x, y rounded to ns;
-    points closer together than span / 500 share a bin: its lowest point stands for it)."""
+    points closer together than span / 250 share a bin: its lowest point stands for it)."""
     x = np.asarray(x_ns, np.float64)
     y = np.asarray(y_ns, np.float64)
     if x.shape != y.shape or x.ndim != 1 or len(x) == 0:
