@@ -1,5 +1,6 @@
 """tools/pyproject.toml builds a non-editable wheel holding every subpackage, with its dependencies declared."""
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -18,8 +19,12 @@ def _packages():
 
 
 def test_wheel_holds_every_subpackage_and_declares_its_dependencies(tmp_path):
+    # built from a clean copy: setuptools' in-tree build/ would keep files a checkout no longer has
+    src = tmp_path / "tools"
+    shutil.copytree(TOOLS, src, ignore=shutil.ignore_patterns("build", "dist", "*.egg-info", "__pycache__",
+                                                               "_lcmtypes_gen"))
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                        "-w", str(tmp_path / "dist"), TOOLS], capture_output=True, text=True, timeout=300)
+                        "-w", str(tmp_path / "dist"), str(src)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     wheels = os.listdir(tmp_path / "dist")
     assert len(wheels) == 1 and wheels[0].startswith("rigsync-") and wheels[0].endswith(".whl"), wheels
@@ -30,7 +35,7 @@ def test_wheel_holds_every_subpackage_and_declares_its_dependencies(tmp_path):
         entry = z.read(next(n for n in names if n.endswith(".dist-info/entry_points.txt"))).decode()
     for pkg in _packages():
         assert f"{pkg}/__init__.py" in names, pkg
-    assert not any("_lcmtypes_gen" in n for n in names)              # generated code stays out
+    assert not any("_lcmtypes_gen" in n or "__pycache__" in n for n in names)     # generated code stays out
     requires = {line.split(":", 1)[1].strip().split(">")[0].split("=")[0].split(";")[0].strip().lower()
                 for line in meta.splitlines() if line.startswith("Requires-Dist:") and "extra ==" not in line}
     for dep in ("lcm", "numpy", "pyarrow", "matplotlib", "pyyaml", "tqdm", "opencv-python-headless", "mcap",
