@@ -77,6 +77,9 @@ install: build
 	if ls systemd/*.conf >/dev/null 2>&1; then install -m 644 systemd/*.conf $(DESTDIR)/etc/sysctl.d/; fi
 	install -d $(DESTDIR)$(PREFIX)/lib/rigsync
 	install -m 755 "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/bin/lcm-logger" $(DESTDIR)$(PREFIX)/lib/rigsync/lcm-logger
+	install -m 755 systemd/rigsync-lcm-local $(DESTDIR)$(PREFIX)/lib/rigsync/rigsync-lcm-local
+	install -d $(DESTDIR)/etc/default
+	test -e $(DESTDIR)/etc/default/rigsync || install -m 644 systemd/rigsync.default $(DESTDIR)/etc/default/rigsync
 
 FORMAT_BASE ?= HEAD
 FORMAT_DIRS := logger estimator firmware tests
