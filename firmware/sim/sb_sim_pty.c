@@ -45,6 +45,19 @@ static double gps_of_mono(const gps_map_t *g, int64_t mono)
     return (double)g->gps_s[i] * 1e9 + ((double)mono - g->host_ns[i]) * slope;
 }
 
+/* the host CLOCK_MONOTONIC instant of a true GPS time (the inverse of gps_of_mono) */
+static double mono_of_gps(const gps_map_t *g, int64_t gps_ns)
+{
+    if (g->n < 2)
+        return (double)(gps_ns - g->gps_minus_mono);
+    size_t i = 0;
+    while (i + 2 < g->n && gps_ns >= g->gps_s[i + 1] * 1000000000LL)
+        i++;
+    double slope = (g->host_ns[i + 1] - g->host_ns[i]) / (1e9 * (double)(g->gps_s[i + 1] - g->gps_s[i]));
+    /* the difference in integers first: a double at GPS epoch scale keeps only 256 ns */
+    return g->host_ns[i] + (double)(gps_ns - g->gps_s[i] * 1000000000LL) * slope;
+}
+
 static int load_table(gps_map_t *g, const char *path)
 {
     FILE *f = fopen(path, "r");
@@ -74,7 +87,7 @@ static void usage(void)
             "                  [--jitter-ns J] [--missing P] [--spurious-per-s R] [--no-pps-from S --no-pps-until S]\n"
             "                  [--seed N] [--duration S]\n"
             "  --link PATH          symlink to the pty's slave side (what rigsync-trigger --port opens)\n"
-            "  --truth FILE         one line per trigger fired: seq true_rising_edge_gps_ns\n"
+            "  --truth FILE         one line per trigger fired: seq true_rising_edge_gps_ns its_host_monotonic_ns\n"
             "  --gps-minus-mono-ns  true GPS time minus host CLOCK_MONOTONIC, ns (default: from the system clock)\n"
             "  --gps-host-table F   or: lines 'gps_second host_monotonic_ns_of_its_edge' (the rig's PPS truth)\n"
             "  --ppm, --wander-ppm  the board crystal's offset and slow wander, ppm (default 20, 1)\n"
@@ -179,7 +192,9 @@ int main(int argc, char **argv)
             sb_sim_run_until(&s, t, 1000000);
         for (; truth && written < s.n_fired; written++) {
             uint64_t k = written % SB_SIM_FIRED_KEPT;
-            fprintf(truth, "%u %lld\n", s.fired_seq[k], (long long)(llround(s.fired_true_ns[k]) + gps_start));
+            int64_t gps_ns = llround(s.fired_true_ns[k]) + gps_start;
+            fprintf(truth, "%u %lld %lld\n", s.fired_seq[k], (long long)gps_ns,
+                    (long long)llround(mono_of_gps(&gmap, gps_ns)));
         }
         if (truth)
             fflush(truth);

@@ -181,8 +181,13 @@ void camera_matcher_clock_stepped(camera_matcher_t *m)
     m->n_resid = 0;
 }
 
+static int on_gps(int sync) { return sync != 0; }   /* LOCKED or HOLDOVER: GPS time; FREE: host */
+
 void camera_matcher_add_trigger(camera_matcher_t *m, const camera_trigger_t *trig)
 {
+    if (m->triggers.n > 0 &&
+        on_gps(m->triggers.ring[(m->triggers.n - 1) % CAMERA_TRIGGERS_KEPT].sync) != on_gps(trig->sync))
+        m->anchor_stale = 1;
     camera_triggers_add(&m->triggers, trig);
 }
 
@@ -322,6 +327,7 @@ static void matcher_anchor(camera_matcher_t *m, const camera_match_frame_t *f, i
     m->misses = 0;
     m->have_prev = 0;
     m->clock_stepped = 0;
+    m->anchor_stale = 0;
     matcher_commit_frame(m, f, n);
 }
 
@@ -341,13 +347,16 @@ static int matcher_acquire(camera_matcher_t *m, const camera_match_frame_t *f, i
     int64_t tol = m->tolerance_ns;
     int64_t spacing = triggers_median_spacing_ns(t);
     const camera_trigger_t *newest = trigger_newest(t);
-    if (newest && spacing > 0 && m->have_prev) {
+    int same_base = newest && on_gps(newest->sync) == on_gps(f->t_est_sync) &&
+                    on_gps(m->prev.t_est_sync) == on_gps(f->t_est_sync);
+    if (newest && spacing > 0 && m->have_prev && same_base) {
         const camera_trigger_t *best = NULL;
         int64_t kept = kept_triggers(t);
         for (int64_t k = t->n - kept; k < t->n; k++) {
             const camera_trigger_t *c = &t->ring[k % CAMERA_TRIGGERS_KEPT];
             int64_t r_f = f->t_est_ns - c->t_ns;
-            if (c->trigger_seq <= m->seq_floor || r_f < -tol || (best && c->trigger_seq <= best->trigger_seq))
+            if (c->trigger_seq <= m->seq_floor || r_f < -tol || (best && c->trigger_seq <= best->trigger_seq) ||
+                on_gps(c->sync) != on_gps(f->t_est_sync))
                 continue;
             const camera_trigger_t *p = trigger_tie(t, c, f->t_dev_ns, n, m->prev.t_dev_ns, m->prev_n);
             if (!p || p->trigger_seq <= m->seq_floor || p->trigger_seq >= c->trigger_seq)
@@ -370,7 +379,7 @@ static int matcher_acquire(camera_matcher_t *m, const camera_match_frame_t *f, i
     }
     /* the frame's own report may be on its way: no spacing known yet, or the newest is more than 0.9 spacing
      * before its estimate */
-    if (!final && newest && m->have_prev &&
+    if (!final && newest && m->have_prev && same_base &&
         (spacing <= 0 || (double)(f->t_est_ns - newest->t_ns) >= 0.9 * (double)spacing))
         return CAMERA_MATCH_WAIT;
     m->prev = *f;
@@ -388,14 +397,15 @@ int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int
     const camera_triggers_t *t = &m->triggers;
     camera_trigger_t anchor = {.trigger_seq = m->a_seq, .t_ns = m->a_t_ns};
     /* after a step of the camera clock the count alone ties the frame (an anchor time equal to the frame's: none) */
-    const camera_trigger_t *tr = trigger_tie(t, &anchor, m->clock_stepped ? f->t_dev_ns : m->a_t_dev_ns, m->a_n,
+    int count_only = m->clock_stepped || m->anchor_stale;
+    const camera_trigger_t *tr = trigger_tie(t, &anchor, count_only ? f->t_dev_ns : m->a_t_dev_ns, m->a_n,
                                              f->t_dev_ns, n);
     if (tr && tr->trigger_seq <= m->a_seq)
         tr = NULL;
     if (!tr) {
         /* the fitting report may be on its way: the newest is older than where this frame's trigger should be */
         const camera_trigger_t *newest = trigger_newest(t);
-        int64_t ddev = m->clock_stepped ? 0 : f->t_dev_ns - m->a_t_dev_ns;
+        int64_t ddev = count_only ? 0 : f->t_dev_ns - m->a_t_dev_ns;
         int64_t due_ns = ddev > 0 ? m->a_t_ns + ddev - interval_tolerance_ns(ddev) : m->a_t_ns;
         int64_t due_seq = m->a_seq + (n - m->a_n);
         if (!final && newest && (newest->t_ns < due_ns || !trigger_by_seq(t, due_seq)))
@@ -411,9 +421,10 @@ int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int
         return CAMERA_MATCH_NONE;
     }
     int64_t r = f->t_est_ns - tr->t_ns;
-    int late = r < -m->tolerance_ns;
+    int comparable = on_gps(tr->sync) == on_gps(f->t_est_sync);
+    int late = comparable && r < -m->tolerance_ns;
     int early = 0;
-    if (!late && m->n_resid == CAMERA_MATCH_RESIDUALS - 1) {
+    if (comparable && !late && m->n_resid == CAMERA_MATCH_RESIDUALS - 1) {
         /* this frame would make eight in a row all 0.9 spacing or more after their triggers */
         int64_t spacing = triggers_median_spacing_ns(t), r_min = r;
         for (int i = 0; i < m->n_resid; i++)
@@ -435,7 +446,10 @@ int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int
     if (skipped > 0)
         m->triggers_without_frame += skipped;
     *out = *tr;
-    matcher_push_residual(m, r);
+    if (comparable)
+        matcher_push_residual(m, r);
+    else
+        m->n_resid = 0;
     matcher_anchor(m, f, n, tr);
     m->matched_by_seq++;
     return CAMERA_MATCH_SEQ;

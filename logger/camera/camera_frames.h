@@ -87,6 +87,10 @@ void camera_trigger_lock_miss(camera_trigger_lock_t *lk);
  * is late (it re-acquires at once, that frame unmatched); eight matched frames all 0.9 spacing or more after
  * their triggers mean it is early (re-acquires); three frames in a row without their trigger and it re-acquires.
  *
+ * Times on different bases are never compared: a report on GPS time (LOCKED, HOLDOVER) and an estimate on the
+ * host base (FREE) neither acquire nor check the lock; when the reports change base the next frame is tied by
+ * its count alone.
+ *
  * Flags: a frame that ends without a trigger while reports come (frames_without_trigger), and every trigger
  * passed over between two matched frames (triggers_without_frame: the camera missed it or its frame was lost).
  */
@@ -98,6 +102,7 @@ typedef struct camera_match_frame {
     uint64_t frame_id;     /* GVSP block id as sent (16-bit ids wrap 65535 -> 1) */
     int64_t  t_dev_ns;     /* camera timestamp of the exposure start, ns of the camera clock */
     int64_t  t_est_ns;     /* estimated exposure start on the rig time base (passive sync or PTP) */
+    int8_t   t_est_sync;   /* its sync state (FREE: host base; LOCKED/HOLDOVER: GPS), compared with the reports' */
 } camera_match_frame_t;
 
 typedef struct camera_matcher {
@@ -107,6 +112,7 @@ typedef struct camera_matcher {
     int     misses;                  /* frames in a row without their trigger while locked */
     int     have_frame;              /* a frame has been seen: frame_n counts on from last_frame_id */
     int     clock_stepped;           /* the anchor's camera time is on the camera clock before a step */
+    int     anchor_stale;            /* the reports changed time base (FREE <-> GPS): the anchor's time is on the old */
     uint64_t last_frame_id;
     int64_t frame_n;                 /* unwrapped frame count of the last frame */
     int     have_prev;               /* acquisition: the last unmatched frame */

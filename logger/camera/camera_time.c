@@ -57,7 +57,9 @@ int camera_time_match_trigger_by_seq(camera_frame_time_t *f, camera_matcher_t *m
     int reports_gps = t->n > 0 && t->ring[(t->n - 1) % CAMERA_TRIGGERS_KEPT].sync != RS_SYNC_FREE;
     int64_t t_start = f->ptp_candidate && reports_gps ? f->t_ptp_ns - f->exposure_ns / 2
                                                       : f->t_passive_ns - f->exposure_ns / 2;
-    camera_match_frame_t mf = {.frame_id = frame_id, .t_dev_ns = f->t_dev_ns, .t_est_ns = t_start};
+    int ptp = f->ptp_candidate && reports_gps;
+    camera_match_frame_t mf = {.frame_id = frame_id, .t_dev_ns = f->t_dev_ns, .t_est_ns = t_start,
+                               .t_est_sync = ptp ? (int8_t)RS_SYNC_LOCKED : f->passive_sync};
     camera_trigger_t trig;
     int r = camera_matcher_frame(m, &mf, final, &trig);
     if (r == CAMERA_MATCH_SEQ || r == CAMERA_MATCH_TIME) {

@@ -26,6 +26,11 @@
  * then steps back onto TAI when the master returns. PtpDataSetLatch latches the status and offset read
  * afterwards, as SFNC says. --ptp-truth FILE: counter t_exposure_start_gps_ns slave(1/0) per frame.
  *
+ * Triggered by the sync board (--trigger-times FILE, the truth the board simulator sb_sim_pty writes: seq,
+ * GPS ns, host ns of each trigger edge): a frame's exposure starts on the newest trigger whose exposure has
+ * ended and that no frame took (older ones are missed: triggers without a frame), else it free-runs;
+ * --skip-trigger SEQ: the camera misses that trigger.
+ *
  * The camera clock (without --ptp): ticks at 1 GHz nominal (the Manta's PTP models), running
  * skew_ppm fast against the host CLOCK_MONOTONIC, from tick_offset at start;
  * the timestamp is latched at the START of exposure like the Manta's, and the
@@ -70,7 +75,40 @@ typedef struct fake_state {
     int ptp_style;             /* RS_PTP_SFNC, _GEV, _AVT */
     int64_t lock_at_ns;        /* host time the camera locks onto its master, 0 while PTP is off */
     FILE *ptp_truth;
+    /* --trigger-times: the sync board simulator's triggers (seq gps_ns host_ns lines), exposures start on them */
+    FILE *trig;
+    int64_t trig_host_ns[64];
+    int trig_n;
+    long long skip_trigger;    /* --skip-trigger: this board seq never exposes a frame (the camera missed it) */
 } fake_state_t;
+
+/* the newest trigger whose exposure has ended by t_end (host ns) and that no frame took yet; older ones were
+   missed. Returns 1 and its host time; 0 when there is none (the frame is free-running) */
+static int fake_take_trigger(fake_state_t *st, int64_t t_end, int64_t exposure_ns, int64_t *t_start)
+{
+    char line[128];
+    long long seq, gps, host;
+    while (fgets(line, sizeof(line), st->trig)) {
+        if (sscanf(line, "%lld %lld %lld", &seq, &gps, &host) != 3 || seq == st->skip_trigger)
+            continue;
+        if (st->trig_n == 64) {
+            memmove(st->trig_host_ns, st->trig_host_ns + 1, 63 * sizeof(int64_t));
+            st->trig_n--;
+        }
+        st->trig_host_ns[st->trig_n++] = host;
+    }
+    clearerr(st->trig);
+    int best = -1;
+    for (int i = 0; i < st->trig_n; i++)
+        if (st->trig_host_ns[i] + exposure_ns <= t_end)
+            best = i;
+    if (best < 0)
+        return 0;
+    *t_start = st->trig_host_ns[best];
+    memmove(st->trig_host_ns, st->trig_host_ns + best + 1, (size_t)(st->trig_n - best - 1) * sizeof(int64_t));
+    st->trig_n -= best + 1;
+    return 1;
+}
 
 #define RS_PTP_REG_ENABLE 0x8000
 #define RS_PTP_REG_STATUS 0x8004
@@ -173,6 +211,8 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
         __atomic_store_n(&st->drop_start_ns, d0, __ATOMIC_RELEASE);
     }
     int64_t t_start = t_end - (int64_t)exposure_time_us * 1000;
+    if (st->trig)
+        fake_take_trigger(st, t_end, (int64_t)exposure_time_us * 1000, &t_start);
     int64_t ticks = fake_ticks_at(st, t_start);
     arv_buffer_set_timestamp(buffer, (guint64)ticks);
     if (st->truth) {
@@ -593,7 +633,7 @@ static void usage(FILE *f)
     fprintf(f, "usage: rs_fake_camera [--interface ADDR] [--serial S] [--sensor WxH] [--loss-permille N]\n"
                "                      [--skew-ppm P] [--tick-offset T] [--truth FILE] [--scene FILE.pgm] [--latch]\n"
                "                      [--ptp [--ptp-style sfnc|gev|avt] [--ptp-drop-at S --ptp-drop-for S]\n"
-               "                      [--ptp-truth FILE]]\n"
+               "                      [--ptp-truth FILE]] [--trigger-times FILE [--skip-trigger SEQ]]\n"
                "A GigE Vision fake camera (Aravis-Fake-<serial>) serving counter frames with known timestamps.\n");
 }
 
@@ -603,7 +643,7 @@ int main(int argc, char **argv)
     int sensor_w = 2452, sensor_h = 2056;
     double loss = 0.0;
     int latch = 0;
-    fake_state_t st = {.skew_ppm = 40.0, .tick_offset = 1000000000000LL};
+    fake_state_t st = {.skew_ppm = 40.0, .tick_offset = 1000000000000LL, .skip_trigger = -1};
     static const struct option opts[] = {
         {"interface", required_argument, NULL, 'i'}, {"serial", required_argument, NULL, 's'},
         {"sensor", required_argument, NULL, 'S'},    {"loss-permille", required_argument, NULL, 'r'},
@@ -613,6 +653,7 @@ int main(int argc, char **argv)
         {"ptp", no_argument, NULL, 'T'},             {"ptp-drop-at", required_argument, NULL, 'D'},
         {"ptp-drop-for", required_argument, NULL, 'F'}, {"ptp-truth", required_argument, NULL, 'R'},
         {"ptp-style", required_argument, NULL, 'Y'},
+        {"trigger-times", required_argument, NULL, 'G'}, {"skip-trigger", required_argument, NULL, 'K'},
         {NULL, 0, NULL, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "i:s:r:h", opts, NULL)) != -1) {
@@ -634,6 +675,14 @@ int main(int argc, char **argv)
         case 'D': st.drop_at_s = atof(optarg); break;
         case 'F': st.drop_for_s = atof(optarg); break;
         case 'R': ptp_truth_path = optarg; break;
+        case 'G':
+            st.trig = fopen(optarg, "r");
+            if (!st.trig) {
+                fprintf(stderr, "rs_fake_camera: --trigger-times %s: %s\n", optarg, strerror(errno));
+                return 2;
+            }
+            break;
+        case 'K': st.skip_trigger = atoll(optarg); break;
         case 'Y':
             if (strcmp(optarg, "sfnc") == 0)
                 st.ptp_style = RS_PTP_SFNC;

@@ -246,7 +246,7 @@ static load_result_t load_sim_run(const load_sim_t *s, int use_matcher)
         camera_trigger_t out;
         int ok;
         if (use_matcher) {
-            camera_match_frame_t f = {.frame_id = (uint64_t)(i % 65535) + 1, .t_dev_ns = s->dev[i], .t_est_ns = s->est[i]};
+            camera_match_frame_t f = {.frame_id = (uint64_t)(i % 65535) + 1, .t_dev_ns = s->dev[i], .t_est_sync = 1, .t_est_ns = s->est[i]};
             int r = camera_matcher_frame(&m, &f, 0, &out);
             while (r == CAMERA_MATCH_WAIT) {
                 int64_t nxt = next_rep < s->n ? s->rep_at[order[next_rep]] : deadline + 1;
@@ -328,7 +328,7 @@ static void matcher_counts_a_lost_frame_as_a_trigger_without_frame(void)
         feed_regular(&m, i, &T);
         if (i == 20)
             continue;   /* the frame of trigger 520 never arrives (block id 21 missing) */
-        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = dev_of(T), .t_est_ns = T + 3000000LL};
+        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = dev_of(T), .t_est_sync = 1, .t_est_ns = T + 3000000LL};
         int r = camera_matcher_frame(&m, &f, 1, &out);
         if (i >= 1)
             RS_CHECK_MSG((r == CAMERA_MATCH_SEQ || r == CAMERA_MATCH_TIME) && out.trigger_seq == 500 + i,
@@ -349,7 +349,7 @@ static void matcher_finds_the_trigger_the_camera_missed_by_its_clock(void)
         feed_regular(&m, i, &T);
         if (i == 15 || i == 16)
             continue;   /* the camera was not ready: no exposure, no block id used */
-        camera_match_frame_t f = {.frame_id = id, .t_dev_ns = dev_of(T), .t_est_ns = T + 3000000LL};
+        camera_match_frame_t f = {.frame_id = id, .t_dev_ns = dev_of(T), .t_est_sync = 1, .t_est_ns = T + 3000000LL};
         id = id == 65535 ? 1 : id + 1;
         int r = camera_matcher_frame(&m, &f, 1, &out);
         if (i >= 1)
@@ -370,10 +370,10 @@ static void matcher_flags_a_frame_without_trigger_and_keeps_the_sequence(void)
         feed_regular(&m, i, &T);
         if (i == 10) {
             /* a frame the camera took on its own, between two triggers */
-            camera_match_frame_t x = {.frame_id = id++, .t_dev_ns = dev_of(T - 50000000LL), .t_est_ns = T - 47000000LL};
+            camera_match_frame_t x = {.frame_id = id++, .t_dev_ns = dev_of(T - 50000000LL), .t_est_sync = 1, .t_est_ns = T - 47000000LL};
             RS_CHECK(camera_matcher_frame(&m, &x, 1, &out) == CAMERA_MATCH_NONE);
         }
-        camera_match_frame_t f = {.frame_id = id++, .t_dev_ns = dev_of(T), .t_est_ns = T + 3000000LL};
+        camera_match_frame_t f = {.frame_id = id++, .t_dev_ns = dev_of(T), .t_est_sync = 1, .t_est_ns = T + 3000000LL};
         int r = camera_matcher_frame(&m, &f, 1, &out);
         if (i >= 1)
             RS_CHECK_MSG(r != CAMERA_MATCH_NONE && out.trigger_seq == 500 + i, "frame %d: %d seq %lld", i, r,
@@ -391,7 +391,7 @@ static void matcher_waits_for_a_report_still_on_its_way(void)
     for (int i = 0; i < 10; i++) {
         camera_match_frame_t f;
         int64_t Ti = 5000000000LL + i * 100000000LL;
-        f = (camera_match_frame_t){.frame_id = (uint64_t)i + 1, .t_dev_ns = dev_of(Ti), .t_est_ns = Ti + 3000000LL};
+        f = (camera_match_frame_t){.frame_id = (uint64_t)i + 1, .t_dev_ns = dev_of(Ti), .t_est_sync = 1, .t_est_ns = Ti + 3000000LL};
         if (i >= 2)
             RS_CHECK_MSG(camera_matcher_frame(&m, &f, 0, &out) == CAMERA_MATCH_WAIT, "frame %d did not wait", i);
         feed_regular(&m, i, &T);
@@ -401,13 +401,13 @@ static void matcher_waits_for_a_report_still_on_its_way(void)
     }
     /* a report that never comes: the final call decides, the frame flagged */
     int64_t T10 = 5000000000LL + 10 * 100000000LL;
-    camera_match_frame_t f = {.frame_id = 11, .t_dev_ns = dev_of(T10), .t_est_ns = T10 + 3000000LL};
+    camera_match_frame_t f = {.frame_id = 11, .t_dev_ns = dev_of(T10), .t_est_sync = 1, .t_est_ns = T10 + 3000000LL};
     RS_CHECK(camera_matcher_frame(&m, &f, 0, &out) == CAMERA_MATCH_WAIT);
     RS_CHECK(camera_matcher_frame(&m, &f, 1, &out) == CAMERA_MATCH_NONE);
     RS_CHECK(m.frames_without_trigger == 1);
     feed_regular(&m, 10, &T);
     feed_regular(&m, 11, &T);
-    f = (camera_match_frame_t){.frame_id = 12, .t_dev_ns = dev_of(T), .t_est_ns = T + 3000000LL};
+    f = (camera_match_frame_t){.frame_id = 12, .t_dev_ns = dev_of(T), .t_est_sync = 1, .t_est_ns = T + 3000000LL};
     RS_CHECK(camera_matcher_frame(&m, &f, 0, &out) == CAMERA_MATCH_SEQ && out.trigger_seq == 511);
     RS_CHECK(m.triggers_without_frame == 0);
 }
@@ -428,7 +428,7 @@ static void matcher_late_lock_corrects_itself(void)
         }
         int64_t Ti = 5000000000LL + i * 200000000LL;
         int64_t d = i < 2 ? 205000000LL : 3000000LL;
-        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = Ti, .t_est_ns = Ti + d};
+        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = Ti, .t_est_sync = 1, .t_est_ns = Ti + d};
         int r = camera_matcher_frame(&m, &f, 1, &out);
         if (i >= 3) {
             if (r == CAMERA_MATCH_NONE || out.trigger_seq != i)
@@ -454,7 +454,7 @@ static void matcher_keeps_the_sequence_across_a_step_of_the_camera_clock(void)
         if (i == 10)
             camera_matcher_clock_stepped(&m);
         int64_t dev = dev_of(T) + (i >= 10 ? 1797120037000000000LL : 0);
-        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = dev, .t_est_ns = T + (i >= 10 ? 40000000LL : 3000000LL)};
+        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = dev, .t_est_sync = 1, .t_est_ns = T + (i >= 10 ? 40000000LL : 3000000LL)};
         int r = camera_matcher_frame(&m, &f, 1, &out);
         if (i >= 1)
             RS_CHECK_MSG(r == (i == 1 ? CAMERA_MATCH_TIME : CAMERA_MATCH_SEQ) && out.trigger_seq == 500 + i,
@@ -463,8 +463,35 @@ static void matcher_keeps_the_sequence_across_a_step_of_the_camera_clock(void)
     RS_CHECK(m.frames_without_trigger == 0 && m.triggers_without_frame == 0 && m.relocks == 0);
 }
 
+static void matcher_keeps_the_sequence_when_the_reports_move_onto_gps_time(void)
+{
+    /* the board's reports are on the host base (FREE) until the host's time base locks, then on GPS time; the
+       frames' estimates follow a few frames later: the sequence goes on by the frame count, and times on
+       different bases are never compared */
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    const int64_t gps_minus_host = 1481545000000000000LL;
+    for (int i = 0; i < 30; i++) {
+        int64_t T_host = 5000000000LL + i * 100000000LL;
+        int board_gps = i >= 10, frame_gps = i >= 14;
+        camera_trigger_t tr = {.trigger_seq = 700 + i, .t_ns = T_host + (board_gps ? gps_minus_host : 0),
+                               .sync = (int8_t)board_gps};
+        camera_matcher_add_trigger(&m, &tr);
+        camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = dev_of(T_host),
+                                  .t_est_sync = (int8_t)frame_gps,
+                                  .t_est_ns = T_host + 3000000LL + (frame_gps ? gps_minus_host : 0)};
+        int r = camera_matcher_frame(&m, &f, 1, &out);
+        if (i >= 1)
+            RS_CHECK_MSG(r != CAMERA_MATCH_NONE && out.trigger_seq == 700 + i, "frame %d: %d seq %lld", i, r,
+                         (long long)out.trigger_seq);
+    }
+    RS_CHECK(m.frames_without_trigger == 0 && m.relocks == 0);
+}
+
 int main(void)
 {
+    RS_RUN(matcher_keeps_the_sequence_when_the_reports_move_onto_gps_time);
     RS_RUN(matcher_keeps_the_sequence_across_a_step_of_the_camera_clock);
     RS_RUN(matcher_on_a_loaded_box_gives_every_frame_its_own_trigger);
     RS_RUN(matcher_counts_a_lost_frame_as_a_trigger_without_frame);

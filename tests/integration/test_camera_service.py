@@ -273,7 +273,8 @@ def test_camera_frames_keep_their_own_trigger_on_a_busy_machine(tmp_path):
     # a frame whose report comes later than its wait, or that the service stalled past, goes without: most do not
     assert len(taken) >= 0.7 * len(frames), f"only {len(taken)} of {len(frames)} frames took a trigger"
     h = last_health(s)
-    assert h["extra"]["trigger_matched"] == len(taken)
+    # (a frame message the subscriber lost under load is still counted by the service)
+    assert h["extra"]["trigger_matched"] >= len(taken)
 
 def test_camera_serves_a_rendered_tag_scene_pixel_exact(tmp_path):
     pytest.importorskip("cv2")

@@ -78,7 +78,7 @@ def run_board(tmp_path, service_args, seconds, sim_args=()):
     with open(str(tmp_path / "service.log")) as f:
         slog = f.read()
     with open(truth) as f:
-        t = {int(a): int(b) for a, b in (line.split() for line in f if line.strip())}
+        t = {int(w[0]): int(w[1]) for w in (line.split() for line in f) if len(w) >= 2}
     health = [h for h in col.get("HEALTH") if h.service == "rigsync-trigger"]
     return dict(triggers=col.get("TRIGGER"), truth=t, health=health, log=slog, rc=rc)
 

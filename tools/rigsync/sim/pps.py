@@ -48,13 +48,20 @@ class HostClockModel:
         t_ns = gps_ns - self.gps_ref_s * NS
         return self.host_ref_ns + t_ns + self._host_offset_ns(t_ns * 1e-9)
 
-    def gps_of_host_ns(self, host_ns: int) -> int:
-        """True GPS ns of a host CLOCK_MONOTONIC time (float, sub-ns)."""
+    def _gps_since_ref_ns(self, host_ns: int) -> float:
         h = host_ns - self.host_ref_ns
         t = float(h)
         for _ in range(3):
             t -= (t + self._host_offset_ns(t * 1e-9) - h) / (1 + self.rate_ppm * 1e-6)
-        return self.gps_ref_s * NS + t
+        return t
+
+    def gps_of_host_ns(self, host_ns: int) -> float:
+        """True GPS ns of a host CLOCK_MONOTONIC time (float, sub-ns)."""
+        return self.gps_ref_s * NS + self._gps_since_ref_ns(host_ns)
+
+    def gps_of_host_ns_int(self, host_ns: int) -> int:
+        """The same as a whole number of ns: exact to the ns (a float at GPS epoch scale keeps only 256 ns)."""
+        return self.gps_ref_s * NS + round(self._gps_since_ref_ns(host_ns))
 
 
 def nmea(body: str) -> str:

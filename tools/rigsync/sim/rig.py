@@ -321,6 +321,8 @@ def summarise(log_path: str, truth_files: dict[str, str]) -> tuple[list[str], di
         rows, by_sync, _ = sync_rows("CAMERA mid-exposure (after its first 3 frames)", pairs)
         lines.extend(rows)
         errs["CAMERA_by_sync"] = by_sync
+    if "TRIGGER" in truth_files and cam_truth and msgs["CAMERA"] and msgs["TRIGGER"] and os.path.exists(cam_truth):
+        lines.extend(_triggered_frames(msgs, cam_truth, last_health.get("rigsync-camera"), model, errs))
     if "SCENE" in truth_files and os.path.exists(truth_files["SCENE"]):
         lines.append("")
         lines.extend(_visual_summary(log_path, truth_files["SCENE"]))
@@ -329,6 +331,31 @@ def summarise(log_path: str, truth_files: dict[str, str]) -> tuple[list[str], di
         lines.append("")
         lines.extend(rovins.summary_lines(log_path, truth_files["INS"]))
     return lines, errs
+
+
+def _triggered_frames(msgs, cam_truth, cam_health, model, errs):
+    """Frames timed by the sync board: t_ns = their trigger's t_ns + exposure / 2 exactly, the middle of exposure
+    against the fake's truth, and what the camera service flagged (frames without trigger, triggers without
+    frame)."""
+    from . import camera as simcam
+    trig = {m.trigger_seq: m for m in msgs["TRIGGER"]}
+    by_id = {r["frame_id"]: simcam.truth_mid_exposure_ns(r) for r in simcam.read_truth(cam_truth)}
+    timed = [m for m in msgs["CAMERA"] if m.time_source == 1 and m.trigger_seq in trig]
+    exact = sum(1 for m in timed
+                if m.header.t_ns == trig[m.trigger_seq].header.t_ns + int(round(m.exposure_us * 1000)) // 2)
+    e_mid = [(m.header.t_ns - model.gps_of_host_ns_int(by_id[m.frame_id])) / 1e3 for m in timed
+             if m.header.sync == 1 and m.frame_id in by_id and model is not None]
+    x = dict(zip(cam_health.extra_names, cam_health.extra_values)) if cam_health else {}
+    out = ["", f"CAMERA x TRIGGER: {len(msgs['CAMERA'])} frames, {len(timed)} timed by the sync board, "
+               f"{exact} with t_ns = trigger t_ns + exposure / 2 exactly; camera flags: "
+               f"{x.get('frames_without_trigger', 0)} frames without trigger, "
+               f"{x.get('triggers_without_frame', 0)} triggers without frame"]
+    if e_mid:
+        med, p99, mx = _q(e_mid)
+        out.append(f"  mid-exposure t_ns - true GPS time: median {med:.3f} us, p99 {p99:.3f} us, max {mx:.3f} us "
+                   f"({len(e_mid)} LOCKED frames)")
+    errs["CAMERA_TRIGGERED"] = e_mid
+    return out
 
 
 def _image_head(rigsync, data):
@@ -342,7 +369,10 @@ def _image_head(rigsync, data):
     n = struct.unpack_from(">I", data, off)[0]
     off += 4 + n + 1                          # pixel_format string, encoding
     frame_id = struct.unpack_from(">q", data, off)[0]
-    return SimpleNamespace(header=h, frame_id=frame_id)
+    exposure_us, _gain_db, trigger_seq = struct.unpack_from(">ffq", data, off + 8)
+    # time_source is the last field, after the pixels
+    return SimpleNamespace(header=h, frame_id=frame_id, exposure_us=exposure_us, trigger_seq=trigger_seq,
+                           time_source=data[-1])
 
 
 def _visual_summary(log_path, scene_truth_path):

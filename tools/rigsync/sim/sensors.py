@@ -73,8 +73,12 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
 
     from . import camera as simcam
     rig.truth["CAMERA"] = os.path.join(rig.out, "camera-truth.csv")
-    rig.sims.append(rig.start_process("sim-camera", simcam.fake_camera_cmd(
-        serial="DEMO", scene=rig.scene_pgm, truth=rig.truth["CAMERA"], latch=True)))
+    triggered = "TRIGGER" in rig.truth
+    fake = simcam.fake_camera_cmd(serial="DEMO", scene=rig.scene_pgm, truth=rig.truth["CAMERA"], latch=True)
+    if triggered:
+        # exposures start on the sync board's triggers; one trigger is missed
+        fake += ["--trigger-times", rig.truth["TRIGGER"], "--skip-trigger", str(TRIGGER_SKIPPED_SEQ)]
+    rig.sims.append(rig.start_process("sim-camera", fake))
     time.sleep(0.5)
     # one detector thread at half resolution: two cores also carry every other service here
     rig.start_process("rigsync-tags", [paths.service("rigsync-tags"), "--rig", rig.rig_yaml, "--lcm", rig.url,
@@ -82,7 +86,12 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
     rig.start_process("rigsync-estimator", [paths.service("rigsync-estimator"), "--rig", rig.rig_yaml,
                                             "--lcm", rig.url])
     rig.start_process("rigsync-camera", [paths.service("rigsync-camera"), "--camera", "Aravis-Fake-DEMO",
-                                         "--fps", str(rig.camera_fps), "--lcm", rig.url])
+                                         "--fps", str(rig.camera_fps), "--lcm", rig.url] +
+                      (["--exposure-us", str(TRIGGER_EXPOSURE_US)] if triggered else []))
+
+
+TRIGGER_EXPOSURE_US = 2000   # the camera's exposure when the sync board triggers it (mid-exposure on the grid)
+TRIGGER_SKIPPED_SEQ = 20     # the board's trigger the simulated camera misses (a frame without its trigger)
 
 
 def _start_trigger(rig: Rig, t_start_ns: int, duration_s: float) -> None:
@@ -90,7 +99,10 @@ def _start_trigger(rig: Rig, t_start_ns: int, duration_s: float) -> None:
     from . import trigger
     if "PPS" not in rig.truth:
         raise RuntimeError("--sensors ...,trigger needs pps: the sync board locks to the rig's PPS")
-    sim, svc, link, truth = trigger.rig_commands(rig.out, rig.truth["PPS"], rig.url, seed=rig.seed)
+    # with the camera the board triggers it at its frame rate (a whole number dividing the second)
+    rate = int(rig.camera_fps) if "camera" in rig.sensors else 10
+    sim, svc, link, truth = trigger.rig_commands(rig.out, rig.truth["PPS"], rig.url, rate_hz=max(rate, 1),
+                                                 exposure_us=TRIGGER_EXPOSURE_US, seed=rig.seed)
     rig.truth["TRIGGER"] = truth
     rig.sim_and_service(sim, svc, link)
 

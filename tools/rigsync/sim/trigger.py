@@ -40,4 +40,4 @@ def rig_commands(out_dir: str, pps_truth_path: str, url: str, rate_hz: int = 10,
 def read_truth(path: str) -> dict[int, int]:
     """seq -> true GPS ns of the trigger's rising edge."""
     with open(path) as f:
-        return {int(a): int(b) for a, b in (line.split() for line in f if line.strip())}
+        return {int(w[0]): int(w[1]) for w in (line.split() for line in f) if len(w) >= 2}
