@@ -102,6 +102,7 @@ static int rate_check(rs_service_t *svc, int64_t t_dev, int64_t t_host_ns)
             svc->rate_fault = 0;
             rs_log_warn("device clock in step with host time again for %.0f s: re-learning its clock", RS_RATE_CLEAR_NS / 1e9);
             rs_clock_reset(svc->clock);
+            svc->clock_gen++;
         }
     }
     if (ahead > 0)
@@ -109,8 +110,9 @@ static int rate_check(rs_service_t *svc, int64_t t_dev, int64_t t_host_ns)
     return svc->rate_fault;
 }
 
-int64_t rs_service_stamp(rs_service_t *svc, uint64_t raw_counter, int64_t t_host_ns,
-                         int64_t wire_ns, rigsync_header_t *hdr)
+/* one pair into the clock: unwraps, checks the rate, updates the model; t_end_host_ns is the online estimate */
+static int64_t stamp_feed(rs_service_t *svc, uint64_t raw_counter, int64_t t_host_ns, int64_t *t_dev_out,
+                          int64_t *t_end_host_ns, int *rate_fault_out)
 {
     int64_t t_dev;
     int64_t step = 0;
@@ -119,6 +121,7 @@ int64_t rs_service_stamp(rs_service_t *svc, uint64_t raw_counter, int64_t t_host
         if (reset) {
             rs_log_warn("device counter jumped (device reset?): re-learning its clock");
             rs_clock_reset(svc->clock);
+            svc->clock_gen++;
             svc->have_last = 0;
             rate_restart(svc);
         }
@@ -130,22 +133,66 @@ int64_t rs_service_stamp(rs_service_t *svc, uint64_t raw_counter, int64_t t_host
     svc->last_unwrapped = t_dev;
     svc->have_last = 1;
 
-    int64_t t_end_host;
     int rate_fault = svc->drv->fixed_rate && svc->drv->tick_ns > 0 && rate_check(svc, t_dev, t_host_ns);
     if (rate_fault)
-        t_end_host = t_host_ns;   /* a device clock at an impossible rate: on arrival, and the model left alone */
+        *t_end_host_ns = t_host_ns;   /* a device clock at an impossible rate: on arrival, the model left alone */
     else
-        t_end_host = rs_clock_update(svc->clock, t_dev, t_host_ns);
+        *t_end_host_ns = rs_clock_update(svc->clock, t_dev, t_host_ns);
     if (rs_clock_resets(svc->clock) && step < 0)
         step = 0;
-    int64_t t_sample_host = t_end_host - wire_ns - svc->latency_ns;
+    *t_dev_out = t_dev;
+    *rate_fault_out = rate_fault;
+    return step;
+}
+
+static void stamp_fill(rs_service_t *svc, int64_t t_dev, int64_t t_host_ns, int64_t t_end_host_ns, int64_t wire_ns,
+                       int rate_fault, rigsync_header_t *hdr)
+{
     hdr->t_host_ns = t_host_ns;
     hdr->t_dev = t_dev;
     hdr->seq = rs_service_next_seq(svc);
-    fill_time(svc, t_sample_host, hdr);
+    fill_time(svc, t_end_host_ns - wire_ns - svc->latency_ns, hdr);
     if (rate_fault && hdr->t_sigma_ns < RS_RATE_FAULT_SIGMA_NS)
         hdr->t_sigma_ns = RS_RATE_FAULT_SIGMA_NS;   /* on arrival: the host's delivery delay is in it */
+}
+
+int64_t rs_service_stamp(rs_service_t *svc, uint64_t raw_counter, int64_t t_host_ns,
+                         int64_t wire_ns, rigsync_header_t *hdr)
+{
+    int64_t t_dev, t_end;
+    int fault;
+    int64_t step = stamp_feed(svc, raw_counter, t_host_ns, &t_dev, &t_end, &fault);
+    stamp_fill(svc, t_dev, t_host_ns, t_end, wire_ns, fault, hdr);
     return step;
+}
+
+void rs_service_stamp_read(rs_service_t *svc, size_t n, const uint64_t *raw_counters, int64_t t_host_ns,
+                           int64_t wire_ns, rigsync_header_t *hdrs, int64_t *steps)
+{
+    int64_t t_dev[RS_STAMP_READ_MAX], t_end[RS_STAMP_READ_MAX], gen[RS_STAMP_READ_MAX];
+    int fault[RS_STAMP_READ_MAX];
+    while (n > RS_STAMP_READ_MAX) {
+        rs_service_stamp_read(svc, RS_STAMP_READ_MAX, raw_counters, t_host_ns, wire_ns, hdrs, steps);
+        raw_counters += RS_STAMP_READ_MAX;
+        hdrs += RS_STAMP_READ_MAX;
+        steps += RS_STAMP_READ_MAX;
+        n -= RS_STAMP_READ_MAX;
+    }
+    for (size_t i = 0; i < n; i++) {
+        steps[i] = stamp_feed(svc, raw_counters[i], t_host_ns, &t_dev[i], &t_end[i], &fault[i]);
+        gen[i] = svc->clock_gen + rs_clock_resets(svc->clock);
+    }
+    /* every frame of the read under the model that has seen them all (the later ones bound the earlier: frames
+       that waited in a buffer arrive together, the last of them nearest its instant), unless it restarted since */
+    int64_t gen_end = svc->clock_gen + rs_clock_resets(svc->clock);
+    for (size_t i = 0; i < n; i++) {
+        if (!fault[i] && gen[i] == gen_end) {
+            int64_t m = rs_clock_map(svc->clock, t_dev[i]);
+            if (m < t_end[i])
+                t_end[i] = m;
+        }
+        stamp_fill(svc, t_dev[i], t_host_ns, t_end[i], wire_ns, fault[i], &hdrs[i]);
+    }
 }
 
 void rs_service_stamp_host(rs_service_t *svc, int64_t t_dev, int64_t t_host_ns,

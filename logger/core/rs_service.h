@@ -152,6 +152,15 @@ rs_timebase_t *rs_service_timebase(rs_service_t *svc);   /* a timebase_source dr
 int64_t rs_service_stamp(rs_service_t *svc, uint64_t raw_counter, int64_t t_host_ns,
                          int64_t wire_ns, rigsync_header_t *hdr);
 
+/*
+ * Stamps the n samples of one read (all arrived by t_host_ns, in order) at once: each is stamped under the
+ * clock model that has seen the whole read, so that frames that waited in a buffer (at start, after a stall)
+ * get their own instants, not the read's. hdrs[i] and steps[i] as rs_service_stamp gives them.
+ */
+#define RS_STAMP_READ_MAX 1024
+void rs_service_stamp_read(rs_service_t *svc, size_t n, const uint64_t *raw_counters, int64_t t_host_ns,
+                           int64_t wire_ns, rigsync_header_t *hdrs, int64_t *steps);
+
 /* fills a header for a message whose t_ns the driver knows already (host base) */
 void rs_service_stamp_host(rs_service_t *svc, int64_t t_dev, int64_t t_host_ns,
                            int64_t t_sample_host_ns, rigsync_header_t *hdr);

@@ -75,6 +75,7 @@ struct rs_service {
     double rate_x;             /* device rate / nominal over the last RS_RATE_SPAN_NS */
     int64_t rate_ahead_ns;     /* how far the device was last ahead of what it can be, ns */
     int64_t rate_clear_since_ns; /* host time since the device was not ahead, -1 while it is */
+    int64_t clock_gen;         /* the core's own clock restarts (device reset, end of a rate fault) */
     rs_timebase_t *timebase;
     int64_t seq;
     int64_t health_seq;

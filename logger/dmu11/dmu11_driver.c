@@ -18,16 +18,20 @@ typedef struct dmu11_state {
     int64_t t_host_ns;
     int64_t wire_ns;
     uint64_t last_checksum_errors, last_resyncs;
+    /* the samples of one read, stamped together (rs_service_stamp_read) */
+    dmu11_sample_t pending[RS_STAMP_READ_MAX];
+    uint64_t counters[RS_STAMP_READ_MAX];
+    rigsync_header_t hdrs[RS_STAMP_READ_MAX];
+    int64_t steps[RS_STAMP_READ_MAX];
+    size_t npending;
 } dmu11_state_t;
 
-static void on_sample(void *user, const dmu11_sample_t *s, size_t end_offset)
+static void publish(dmu11_state_t *st, const dmu11_sample_t *s, const rigsync_header_t *hdr, int64_t step)
 {
-    dmu11_state_t *st = user;
     rs_service_t *svc = st->svc;
-    (void)end_offset;
     rigsync_imu_t m;
     memset(&m, 0, sizeof(m));
-    int64_t step = rs_service_stamp(svc, s->counter, st->t_host_ns, st->wire_ns, &m.header);
+    m.header = *hdr;
     if (step > 1)
         rs_service_counters(svc)->dropped += step - 1;
     for (int i = 0; i < 3; i++) {
@@ -46,6 +50,29 @@ static void on_sample(void *user, const dmu11_sample_t *s, size_t end_offset)
     rs_service_counters(svc)->samples++;
 }
 
+/* stamps the samples of the read together, then publishes them in order */
+static void flush(dmu11_state_t *st)
+{
+    size_t n = st->npending;
+    if (!n)
+        return;
+    rs_service_stamp_read(st->svc, n, st->counters, st->t_host_ns, st->wire_ns, st->hdrs, st->steps);
+    for (size_t i = 0; i < n; i++)
+        publish(st, &st->pending[i], &st->hdrs[i], st->steps[i]);
+    st->npending = 0;
+}
+
+static void on_sample(void *user, const dmu11_sample_t *s, size_t end_offset)
+{
+    dmu11_state_t *st = user;
+    (void)end_offset;
+    if (st->npending == RS_STAMP_READ_MAX)
+        flush(st);
+    st->pending[st->npending] = *s;
+    st->counters[st->npending] = s->counter;
+    st->npending++;
+}
+
 static int dmu11_init(rs_service_t *svc, void *state)
 {
     dmu11_state_t *st = state;
@@ -60,6 +87,7 @@ static void dmu11_input(rs_service_t *svc, void *state, const uint8_t *buf, size
     dmu11_state_t *st = state;
     st->t_host_ns = t_host_ns;
     dmu11_parser_push(&st->parser, buf, len, on_sample, st);
+    flush(st);
     rs_counters_t *c = rs_service_counters(svc);
     c->checksum_errors += (int64_t)(st->parser.checksum_errors - st->last_checksum_errors);
     c->resyncs += (int64_t)(st->parser.resyncs - st->last_resyncs);

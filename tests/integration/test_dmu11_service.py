@@ -17,8 +17,9 @@ URL = lcm_url(PORT)
 T_NS_P99_BOUND_US = 1000.0
 
 
-def run_rig(tmp_path, duration, sim_args=(), logger=False):
-    """Runs simulator + service (+ lcm-logger) for `duration` s; returns (imu msgs, health msgs, truth, log path)."""
+def run_rig(tmp_path, duration, sim_args=(), logger=False, service_after_s=None):
+    """Runs simulator + service (+ lcm-logger) for `duration` s; returns (imu msgs, health msgs, truth, log path).
+    service_after_s: the service starts that long after the first sample (the frames before wait in the pty)."""
     link = str(tmp_path / "dmu11")
     truth = str(tmp_path / "truth.csv")
     col = Collector(URL, {"IMU": rigsync.imu_t, "HEALTH": rigsync.health_t})
@@ -34,6 +35,8 @@ def run_rig(tmp_path, duration, sim_args=(), logger=False):
                     log=str(tmp_path / "sim.log"))
         procs.append(sim)
         assert wait_path(link), "simulator did not create its pty link"
+        if service_after_s is not None:
+            time.sleep(max(0.0, (start_ns - time.clock_gettime_ns(time.CLOCK_MONOTONIC)) / 1e9 + service_after_s))
         svc = start([paths.service("rigsync-dmu11"), "--port", link, "--lcm", URL],
                     log=str(tmp_path / "service.log"), preload_shim=True)
         procs.append(svc)
@@ -184,6 +187,27 @@ def test_dmu11_at_twice_its_rate_is_a_diagnosed_fault_and_does_not_poison_the_cl
           f"5 s after it: median {med:.1f} us, p99 {p99:.1f} us")
     assert med_during < 20_000, f"median error {med_during:.0f} us during the fault"
     assert p99 < T_NS_P99_BOUND_US, f"p99 {p99:.1f} us 5 s after the fault"
+
+
+def test_dmu11_frames_buffered_before_start_get_their_own_instants(tmp_path):
+    # the service starts 0.15 s after the device: ~30 frames wait in the pty and arrive in one read
+    imu, health, truth, _ = run_rig(tmp_path, 3.0, ("--delay", "none"), service_after_s=0.15)
+    by_k = {int(r["k"]): r for r in truth}
+    first = imu[0]
+    k0 = next(int(r["k"]) for r in truth if int(r["counter"]) == first.counter)
+    burst = [m for m in imu if m.header.t_host_ns == first.header.t_host_ns]
+    assert len(burst) >= 10, f"only {len(burst)} frames in the first read: none waited"
+    errs_ms = [(m.header.t_ns - int(by_k[m.header.t_dev - first.header.t_dev + k0]["t_sample_ns"])) / 1e6
+               for m in burst]
+    print(f"{len(burst)} frames in the first read; their t_ns errors {min(errs_ms):.2f}..{max(errs_ms):.2f} ms")
+    # before: every frame of that read got the read's time, errors growing with each frame's wait (up to 156 ms
+    # here for 31 frames). After: each is stamped from the newest frame of the read by the device's counter, so
+    # all share only the newest frame's own wait (which no stamp made at that read can know)
+    assert len({m.header.t_ns for m in burst}) == len(burst), "frames of one read share a t_ns"
+    steps = [b.header.t_ns - a.header.t_ns for a, b in zip(burst, burst[1:])]
+    assert all(abs(d - 5_000_000) < 100_000 for d in steps), steps
+    assert max(errs_ms) - min(errs_ms) < 1.0, errs_ms
+    assert max(abs(e) for e in errs_ms) < 50.0, errs_ms
 
 
 def test_dmu11_service_rejects_bad_arguments_with_clear_errors(tmp_path):

@@ -135,8 +135,33 @@ class PassiveSync:
 
 def causal_map(t_dev_ticks: Sequence[int] | np.ndarray, t_host_ns: Sequence[int] | np.ndarray,
                tick_ns: int) -> np.ndarray:
-    """The online (causal) estimate for every pair, exactly as a service computes it."""
-    return PassiveSync(tick_ns).update_many(t_dev_ticks, t_host_ns)
+    """The online (causal) estimate for every pair, exactly as a service computes it (rs_service_stamp_read):
+    the pairs of one read (consecutive pairs with one host time) are fed together, then each is stamped no later
+    than the model that has seen the whole read maps it, unless the clock restarted since."""
+    d = np.ascontiguousarray(t_dev_ticks, dtype=np.int64)
+    h = np.ascontiguousarray(t_host_ns, dtype=np.int64)
+    sync = PassiveSync(tick_ns)
+    out = sync.update_many(d, h)
+    if d.size == 0:
+        return out
+    starts = np.flatnonzero(np.r_[True, h[1:] != h[:-1]])
+    ends = np.r_[starts[1:], d.size]
+    groups = [(a, b) for a, b in zip(starts, ends) if b - a > 1]
+    if not groups:
+        return out
+    # replay with the read boundaries: the same C core, fed pair by pair, mapped at each read's end
+    sync = PassiveSync(tick_ns)
+    out = np.empty_like(d)
+    for a, b in zip(starts, ends):
+        resets = np.empty(b - a, dtype=np.int64)
+        for i in range(a, b):
+            out[i] = sync.update(int(d[i]), int(h[i]))
+            resets[i - a] = sync.resets
+        end_resets = sync.resets
+        for i in range(a, b):
+            if resets[i - a] == end_resets:
+                out[i] = min(out[i], sync.map(int(d[i])))
+    return out
 
 
 def two_sided_map(t_dev_ticks: Sequence[int] | np.ndarray, t_host_ns: Sequence[int] | np.ndarray, tick_ns: int,
