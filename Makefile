@@ -69,17 +69,38 @@ fuzz: deps
 	cmake --build $(BUILD)-fuzz -j $(JOBS) --target fuzz_targets
 	bash tests/fuzz/run.sh $(BUILD)-fuzz $(FUZZ_SECONDS)
 
+# where make install puts what (systemd searches PREFIX/lib/{systemd/system,sysusers.d,tmpfiles.d} for
+# PREFIX /usr and /usr/local); the units are templated with the real paths (systemd/README.md, "Installing")
+UNITDIR ?= $(PREFIX)/lib/systemd/system
+PKGLIBDIR := $(PREFIX)/lib/rigsync
+SUBST := sed -e 's|@BINDIR@|$(PREFIX)/bin|g' -e 's|@PKGLIBDIR@|$(PKGLIBDIR)|g' -e 's|@DATADIR@|$(PREFIX)/share|g'
+# an /etc file the rig already has is kept (it holds the rig's own settings)
+INSTALL_CONF = test -e $(2) || install -m 644 $(1) $(2)
+
 install: build
 	DESTDIR=$(DESTDIR) cmake --install $(BUILD) --prefix $(PREFIX)
-	install -d $(DESTDIR)$(PREFIX)/lib/systemd/system $(DESTDIR)/etc/udev/rules.d $(DESTDIR)/etc/sysctl.d
-	install -m 644 systemd/*.service systemd/*.target $(DESTDIR)$(PREFIX)/lib/systemd/system/
+	install -d $(DESTDIR)$(UNITDIR) $(DESTDIR)$(PREFIX)/lib/sysusers.d $(DESTDIR)$(PREFIX)/lib/tmpfiles.d \
+	  $(DESTDIR)/etc/udev/rules.d $(DESTDIR)/etc/sysctl.d $(DESTDIR)/etc/default $(DESTDIR)/etc/rigsync \
+	  $(DESTDIR)$(PKGLIBDIR)/python $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/doc/rigsync/examples
+	for u in systemd/*.service systemd/*.target; do \
+	  $(SUBST) $$u > $(DESTDIR)$(UNITDIR)/$$(basename $$u) && chmod 644 $(DESTDIR)$(UNITDIR)/$$(basename $$u) || exit 1; \
+	done
+	install -m 644 systemd/rigsync.sysusers $(DESTDIR)$(PREFIX)/lib/sysusers.d/rigsync.conf
+	install -m 644 systemd/rigsync.tmpfiles $(DESTDIR)$(PREFIX)/lib/tmpfiles.d/rigsync.conf
 	install -m 644 systemd/*.rules $(DESTDIR)/etc/udev/rules.d/
-	if ls systemd/*.conf >/dev/null 2>&1; then install -m 644 systemd/*.conf $(DESTDIR)/etc/sysctl.d/; fi
-	install -d $(DESTDIR)$(PREFIX)/lib/rigsync
-	install -m 755 "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/bin/lcm-logger" $(DESTDIR)$(PREFIX)/lib/rigsync/lcm-logger
-	install -m 755 systemd/rigsync-lcm-local $(DESTDIR)$(PREFIX)/lib/rigsync/rigsync-lcm-local
-	install -d $(DESTDIR)/etc/default
-	test -e $(DESTDIR)/etc/default/rigsync || install -m 644 systemd/rigsync.default $(DESTDIR)/etc/default/rigsync
+	install -m 644 systemd/rigsync-lcm.conf $(DESTDIR)/etc/sysctl.d/rigsync-lcm.conf
+	install -m 755 "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/bin/lcm-logger" $(DESTDIR)$(PKGLIBDIR)/lcm-logger
+	install -m 755 systemd/rigsync-lcm-local $(DESTDIR)$(PKGLIBDIR)/rigsync-lcm-local
+	rm -rf $(DESTDIR)$(PKGLIBDIR)/python/rigsync
+	cd tools && find rigsync -name __pycache__ -prune -o -name _lcmtypes_gen -prune -o -type f -name '*.py' -print | \
+	  while read -r f; do install -D -m 644 "$$f" "$(DESTDIR)$(PKGLIBDIR)/python/$$f" || exit 1; done
+	$(SUBST) systemd/rigsync-cli.in > $(DESTDIR)$(PREFIX)/bin/rigsync && chmod 755 $(DESTDIR)$(PREFIX)/bin/rigsync
+	install -m 644 systemd/rigsync.default $(DESTDIR)$(PREFIX)/share/doc/rigsync/examples/default-rigsync
+	install -m 644 estimator/rig.example.yaml estimator/tuning.example.yaml estimator/tuning.trolley.yaml \
+	  $(DESTDIR)$(PREFIX)/share/doc/rigsync/examples/
+	$(call INSTALL_CONF,systemd/rigsync.default,$(DESTDIR)/etc/default/rigsync)
+	$(call INSTALL_CONF,estimator/rig.example.yaml,$(DESTDIR)/etc/rigsync/rig.yaml)
+	$(call INSTALL_CONF,estimator/tuning.example.yaml,$(DESTDIR)/etc/rigsync/tuning.yaml)
 
 FORMAT_BASE ?= HEAD
 FORMAT_DIRS := logger estimator firmware tests

@@ -1,4 +1,4 @@
-"""The appliance side: sd_notify readiness and watchdog, systemd units that verify, make install into a DESTDIR."""
+"""The appliance side: sd_notify readiness and watchdog, make install into a DESTDIR (verify: test_install.py)."""
 import os
 import shutil
 import socket
@@ -47,19 +47,6 @@ def test_service_reports_ready_and_watchdog_to_systemd(tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
-def test_systemd_units_verify(tmp_path):
-    units = [os.path.join(paths.REPO, "systemd", f) for f in os.listdir(os.path.join(paths.REPO, "systemd"))
-             if f.endswith((".service", ".target"))]
-    assert any(u.endswith("rigsync-dmu11.service") for u in units)
-    # verify against a root where the binaries exist, as after make install
-    r = subprocess.run(["systemd-analyze", "verify", "--man=no", *units], capture_output=True, text=True)
-    problems = [l for l in (r.stdout + r.stderr).splitlines()
-                if l.strip() and "Command /usr/local/" not in l and "is not executable" not in l
-                and "Failed to prepare filename" not in l and "No such file" not in l
-                and "Unit is bound to inactive unit" not in l]
-    assert not problems, "\n".join(problems)
-
-
 def test_make_install_puts_services_units_and_lcm_logger_in_destdir(tmp_path):
     dest = tmp_path / "root"
     r = subprocess.run(["make", "-C", paths.REPO, "--no-print-directory", "install", f"DESTDIR={dest}",
