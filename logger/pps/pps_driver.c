@@ -32,7 +32,12 @@ typedef struct pps_state {
     pps_label_t label;
     int64_t nmea_t_host_ns;
     int64_t edges, labelled, invalid_times;
+    uint64_t jumps_seen;           /* label jumps already raised as alarms */
+    int64_t alarm_until_ns;        /* HEALTH says ALARM until then (host ns) */
 } pps_state_t;
+
+/* a label jump keeps the alarm on HEALTH this long */
+#define PPS_JUMP_ALARM_NS (60LL * 1000000000LL)
 
 static const rs_option_t pps_options[] = {
     {"edge", "SOURCE", "gpiod:CHIP:LINE[:falling]  GPIO line events (kernel stamps, CLOCK_MONOTONIC)\n"
@@ -171,6 +176,17 @@ static void on_time(void *user, const pps_nmea_time_t *t)
         return;
     }
     pps_label_time(&st->label, pps_gps_from_utc_s(t->utc_s, st->leap_s), st->nmea_t_host_ns);
+    if (st->label.offset_changes != st->jumps_seen) {
+        /* the receiver's time moved against the PPS grid: never a silent step of the time base */
+        st->jumps_seen = st->label.offset_changes;
+        st->alarm_until_ns = st->nmea_t_host_ns + PPS_JUMP_ALARM_NS;
+        rs_log_error("ALARM: the GPS time label jumped by %+lld s against the PPS grid (jump %llu): the receiver's "
+                     "time now says %+lld s from what it said; the time base follows the new label, so GPS times "
+                     "after this differ by that much%s",
+                     (long long)st->label.last_jump_s, (unsigned long long)st->label.offset_changes,
+                     (long long)st->label.last_jump_s,
+                     st->label.last_jump_s == -1 || st->label.last_jump_s == 1 ? " (a leap second? --leap-s is fixed)" : "");
+    }
 }
 
 static void pps_input(rs_service_t *svc, void *state, const uint8_t *buf, size_t len, int64_t t_host_ns)
@@ -196,7 +212,10 @@ static void pps_health(rs_service_t *svc, void *state, char *status, size_t len)
     int64_t t_ns;
     double sigma;
     int s = rs_timebase_map(tb, rs_time_monotonic_ns(), &t_ns, &sigma);
-    snprintf(status, len, "%s, %lld edges (%lld labelled), rate error %.3f ppm, sigma %.0f ns%s%s",
+    char alarm[96] = "";
+    if (st->label.offset_changes && rs_time_monotonic_ns() < st->alarm_until_ns)
+        snprintf(alarm, sizeof(alarm), "ALARM: GPS time label jumped %+lld s, ", (long long)st->label.last_jump_s);
+    snprintf(status, len, "%s%s, %lld edges (%lld labelled), rate error %.3f ppm, sigma %.0f ns%s%s", alarm,
              s == RS_SYNC_LOCKED ? "LOCKED" : s == RS_SYNC_HOLDOVER ? "HOLDOVER" : "FREE", (long long)st->edges,
              (long long)st->labelled, rs_timebase_rate_error_ppm(tb), sigma, st->edge ? "" : ", edge source not open",
              rs_service_input_connected(svc) ? "" : ", NMEA port not open");
@@ -212,6 +231,8 @@ static void pps_health(rs_service_t *svc, void *state, char *status, size_t len)
     rs_service_health_extra(svc, "nmea_times", (int64_t)st->parser.times);
     rs_service_health_extra(svc, "nmea_invalid_times", st->invalid_times);
     rs_service_health_extra(svc, "label_changes", (int64_t)st->label.offset_changes);
+    rs_service_health_extra(svc, "label_jump_s", st->label.last_jump_s);
+    rs_service_health_extra(svc, "time_alarm", st->label.offset_changes && rs_time_monotonic_ns() < st->alarm_until_ns);
     rs_service_health_extra(svc, "chrony_samples", (int64_t)st->chrony.sent);
 }
 

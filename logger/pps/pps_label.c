@@ -130,8 +130,10 @@ void pps_label_time(pps_label_t *l, int64_t gps_s, int64_t t_host_ns)
     for (int i = 0; i < l->nvote; i++)
         count += l->vote[i] == v;
     if (count >= l->cfg.votes_needed && 2 * count > l->nvote && (!l->have_offset || l->offset != v)) {
-        if (l->have_offset)
+        if (l->have_offset) {
             l->offset_changes++;
+            l->last_jump_s = v - l->offset;
+        }
         l->offset = v;
         l->have_offset = 1;
     }

@@ -46,6 +46,7 @@ typedef struct pps_label {
     int     have_offset;
     int64_t offset;            /* L = GPS second - grid number */
     uint64_t regrids, offset_changes, off_grid;
+    int64_t last_jump_s;       /* the last change of the offset: the labels stepped by this many seconds */
 } pps_label_t;
 
 pps_label_config_t pps_label_config_default(void);

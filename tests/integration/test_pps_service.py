@@ -218,3 +218,29 @@ def test_pps_service_picks_up_an_edge_source_that_appears_later(tmp_path):
     assert "retrying with back-off" in text and "edges from fifo" in text
     last = [h for h in col.get("HEALTH") if h.service == "rigsync-pps"][-1]
     assert last.samples == 3 and "edge source not open" not in last.status and "NMEA port not open" in last.status
+
+
+def test_pps_nmea_time_that_jumps_for_good_raises_a_loud_alarm(tmp_path):
+    """NMEA time +1 h from second 8 on: the label jump is an alarm (log, HEALTH status, extras), never silent."""
+    col = Collector(URL, {"HEALTH": rigsync.health_t})
+    duration = 20
+    start_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_000_000_000
+    sim, svc, _ = start_pps(tmp_path, duration, start_ns, ("--bad-checksum", "0", "--time-step", "8", "3600"))
+    try:
+        sim.wait(timeout=duration + 20)
+        time.sleep(1.3)
+        assert svc.poll() is None, "service died: " + open(tmp_path / "pps_service.log").read()
+        assert stop(svc) == 0
+    finally:
+        stop(sim)
+        stop(svc)
+        col.close()
+    log = open(tmp_path / "pps_service.log").read()
+    health = [h for h in col.get("HEALTH") if h.service == "rigsync-pps"]
+    extras = [dict(zip(h.extra_names, h.extra_values)) for h in health]
+    before = [e for h, e in zip(health, extras) if h.header.t_host_ns < start_ns + 7_000_000_000]
+    assert before and all(e["time_alarm"] == 0 for e in before), before
+    # before: 5 s HOLDOVER, then LOCKED 3600 s off with only "label_changes 1"
+    assert "ALARM: the GPS time label jumped by +3600 s" in log, log
+    assert extras[-1]["label_changes"] == 1 and extras[-1]["label_jump_s"] == 3600, extras[-1]
+    assert extras[-1]["time_alarm"] == 1 and health[-1].status.startswith("ALARM: GPS time label jumped +3600 s")

@@ -97,7 +97,8 @@ class PpsSim:
                  wander_ppm: float = 0.2, period_s: float = 1800.0, jitter_ns: float = 1000.0,
                  nmea_delay_ms: tuple[float, float] = (50.0, 900.0), bad_checksum: float = 0.05,
                  missing_edges: float = 0.0, spurious_per_s: float = 0.0, lost: Sequence[tuple[float, float]] = (),
-                 nmea_gaps: Sequence[tuple[float, float]] = (), leap_s: int = 18, seed: int = 0) -> None:
+                 nmea_gaps: Sequence[tuple[float, float]] = (), leap_s: int = 18, seed: int = 0,
+                 time_steps: Sequence[tuple[float, int]] = ()) -> None:
         self.fifo = fifo
         self.link = link
         self.truth_path = truth_path
@@ -110,6 +111,7 @@ class PpsSim:
         self.lost = list(lost)          # (from_s, to_s) windows without edges
         self.nmea_gaps = list(nmea_gaps)
         self.leap_s = leap_s
+        self.time_steps = list(time_steps)   # (from_s, step_s): from that edge on, the NMEA time is off by step_s
         self.rng = random.Random(seed)
         self.stats = {"edges": 0, "spurious": 0, "sentences": 0, "bad_checksums": 0}
 
@@ -144,7 +146,8 @@ class PpsSim:
             edges.append({"k": k, "gps_s": g, "host_true_ns": h_true, "stamp_ns": stamp, "sent": sent})
             if not self._in(self.nmea_gaps, k):
                 d = self.rng.uniform(*self.nmea_delay_ms) * 1e6
-                zda, rmc, gga = time_sentences(g, self.leap_s, k)
+                said = g + sum(int(step) for at, step in self.time_steps if k >= at)
+                zda, rmc, gga = time_sentences(said, self.leap_s, k)
                 for i, s in enumerate((zda, gga, rmc)):
                     if self.rng.random() < self.bad_checksum:
                         s = s[:-4] + ("00" if s[-4:-2] != "00" else "11") + "\r\n"
@@ -221,12 +224,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--nmea-gap", type=float, nargs=2, action="append", default=[], metavar=("FROM", "TO"),
                    help="no NMEA in this window of seconds (repeat)")
     p.add_argument("--leap-s", type=int, default=18)
+    p.add_argument("--time-step", type=float, nargs=2, action="append", default=[], metavar=("FROM", "STEP"),
+                   help="a faulty receiver: from this second on its NMEA time is off by STEP s (repeat)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first edge (default now + 0.5 s)")
     a = p.parse_args(argv)
     sim = PpsSim(a.fifo, a.link, a.truth, a.rate_ppm, a.wander_ppm, a.wander_period, a.jitter_ns,
                  tuple(a.nmea_delay_ms), a.bad_checksum, a.missing_edges, a.spurious_per_s,
-                 [tuple(w) for w in a.lost], [tuple(w) for w in a.nmea_gap], a.leap_s, a.seed)
+                 [tuple(w) for w in a.lost], [tuple(w) for w in a.nmea_gap], a.leap_s, a.seed,
+                 [(w[0], int(w[1])) for w in a.time_step])
     stats = sim.run(a.duration, a.start_ns)
     print("pps-sim: " + ", ".join(f"{k} {v}" for k, v in stats.items()), file=sys.stderr)
     return 0
