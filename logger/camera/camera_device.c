@@ -6,6 +6,7 @@
 
 #include <errno.h>
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
 #include <sys/eventfd.h>
@@ -110,12 +111,25 @@ void cam_device_close(cam_t *c)
     g_atomic_int_set(&d->control_lost, 0);
 }
 
-/* a failed configuration step: says what and where, returns -1 */
-static int cam_fail(cam_t *c, const char *what, GError *err)
+void cam_open_fail(cam_t *c, const char *fmt, ...)
 {
-    rs_log_error("camera %s: %s: %s", c->dev.device_id, what, err ? err->message : "failed");
+    char msg[512];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof(msg), fmt, ap);
+    va_end(ap);
+    if (c->open_err && c->open_errlen)
+        snprintf(c->open_err, c->open_errlen, "%s", msg);
+    else
+        rs_log_error("%s", msg);
+}
+
+/* a failed configuration step: says what and where; RS_OPEN_RETRY, or RS_OPEN_FATAL for a bad option */
+static int cam_fail(cam_t *c, const char *what, GError *err, int fatal)
+{
+    cam_open_fail(c, "camera %s: %s: %s", c->dev.device_id, what, err ? err->message : "failed");
     g_clear_error(&err);
-    return -1;
+    return fatal ? RS_OPEN_FATAL : RS_OPEN_RETRY;
 }
 
 void cam_device_read_exposure_gain(cam_t *c)
@@ -136,7 +150,7 @@ void cam_device_read_exposure_gain(cam_t *c)
     }
 }
 
-/* region, pixel format, exposure, gain, trigger or rate, packets: the --options; 0, -1 retry, -2 config error */
+/* region, pixel format, exposure, gain, trigger or rate, packets: the --options; RS_OPEN_* */
 static int cam_configure(cam_t *c)
 {
     const cam_config_t *cfg = &c->cfg;
@@ -145,7 +159,7 @@ static int cam_configure(cam_t *c)
     if (cfg->pixel_format) {
         arv_camera_set_pixel_format_from_string(cam, cfg->pixel_format, &err);
         if (err)
-            return cam_fail(c, "--pixel-format", err) * 2;
+            return cam_fail(c, "--pixel-format", err, 1);
     }
     if (cfg->roi[2] > 0) {
         arv_camera_set_region(cam, cfg->roi[0], cfg->roi[1], cfg->roi[2], cfg->roi[3], &err);
@@ -156,7 +170,7 @@ static int cam_configure(cam_t *c)
             arv_camera_set_region(cam, 0, 0, sw, sh, &err);
     }
     if (err)
-        return cam_fail(c, "--roi (region of interest)", err) * 2;
+        return cam_fail(c, "--roi (region of interest)", err, 1);
 
     if (cfg->exposure_auto) {
         if (arv_camera_is_exposure_auto_available(cam, NULL))
@@ -168,24 +182,24 @@ static int cam_configure(cam_t *c)
         arv_camera_set_exposure_time(cam, cfg->exposure_us, &err);
     }
     if (err)
-        return cam_fail(c, "--exposure-us", err) * 2;
+        return cam_fail(c, "--exposure-us", err, 1);
     if (!isnan(cfg->gain_db)) {
         arv_camera_set_gain(cam, cfg->gain_db, &err);
         if (err)
-            return cam_fail(c, "--gain", err) * 2;
+            return cam_fail(c, "--gain", err, 1);
     }
 
     if (cfg->trigger) {
         arv_camera_set_trigger(cam, cfg->trigger, &err);
         if (err)
-            return cam_fail(c, "--trigger", err) * 2;
+            return cam_fail(c, "--trigger", err, 1);
     } else {
         arv_camera_clear_triggers(cam, &err);
         g_clear_error(&err);  /* cameras without trigger features are free-running already */
         if (cfg->fps > 0) {
             arv_camera_set_frame_rate(cam, cfg->fps, &err);
             if (err)
-                return cam_fail(c, "--fps", err) * 2;
+                return cam_fail(c, "--fps", err, 1);
         }
     }
 
@@ -195,7 +209,7 @@ static int cam_configure(cam_t *c)
         else
             arv_camera_gv_auto_packet_size(cam, &err);
         if (err)
-            return cam_fail(c, "packet size", err);
+            return cam_fail(c, "packet size", err, 0);
         if (cfg->bandwidth_bytes_s > 0 && arv_camera_is_feature_available(cam, "StreamBytesPerSecond", NULL)) {
             arv_camera_set_integer(cam, "StreamBytesPerSecond", cfg->bandwidth_bytes_s, &err);
             if (err) {
@@ -207,7 +221,7 @@ static int cam_configure(cam_t *c)
     return 0;
 }
 
-int cam_device_open(cam_t *c, int quiet)
+int cam_device_open(cam_t *c)
 {
     const cam_config_t *cfg = &c->cfg;
     cam_device_t *d = &c->dev;
@@ -215,11 +229,10 @@ int cam_device_open(cam_t *c, int quiet)
     arv_update_device_list();
     d->camera = arv_camera_new(cfg->camera_id, &err);
     if (!d->camera) {
-        if (!quiet)
-            rs_log_warn("camera %s not found (%s); retrying every 1 s", cfg->camera_id ? cfg->camera_id : "(first)",
-                        err ? err->message : "no camera");
+        cam_open_fail(c, "camera %s not found (%s)", cfg->camera_id ? cfg->camera_id : "(first)",
+                      err ? err->message : "no camera");
         g_clear_error(&err);
-        return -1;
+        return RS_OPEN_RETRY;
     }
     snprintf(d->device_id, sizeof(d->device_id), "%s", arv_camera_get_device_id(d->camera, NULL) ?: "?");
 
@@ -227,13 +240,13 @@ int cam_device_open(cam_t *c, int quiet)
         g_signal_connect(arv_camera_get_device(d->camera), "control-lost", G_CALLBACK(on_control_lost), c);
 
     int rc = cam_configure(c);
-    if (rc != 0)
+    if (rc != RS_OPEN_OK)
         return rc;
     cam_device_read_exposure_gain(c);
 
     /* PTP first: turning it on may change the timestamp clock (Allied Vision: 1 GHz with PTP) */
     if (cam_ptp_setup(c) != 0)
-        return -2;
+        return RS_OPEN_FATAL;
 
     cam_latch_find(c);
     d->tick_hz = 1e9;
@@ -253,13 +266,13 @@ int cam_device_open(cam_t *c, int quiet)
         arv_camera_gv_set_stream_options(d->camera, ARV_GV_STREAM_OPTION_PACKET_SOCKET_DISABLED);
     d->stream = arv_camera_create_stream(d->camera, NULL, NULL, &err);
     if (!d->stream)
-        return cam_fail(c, "stream", err);
+        return cam_fail(c, "stream", err, 0);
     if (ARV_IS_GV_STREAM(d->stream))
         g_object_set(d->stream, "packet-resend", ARV_GV_STREAM_PACKET_RESEND_ALWAYS, "socket-buffer",
                      ARV_GV_STREAM_SOCKET_BUFFER_AUTO, NULL);
     guint payload = arv_camera_get_payload(d->camera, &err);
     if (err)
-        return cam_fail(c, "payload size", err);
+        return cam_fail(c, "payload size", err, 0);
     for (int i = 0; i < cfg->n_buffers; i++)
         arv_stream_push_buffer(d->stream, arv_buffer_new_allocate(payload));
     /* each complete buffer is announced on the event fd (from the stream thread) */
@@ -268,15 +281,12 @@ int cam_device_open(cam_t *c, int quiet)
 
     arv_camera_start_acquisition(d->camera, &err);
     if (err)
-        return cam_fail(c, "start acquisition", err);
+        return cam_fail(c, "start acquisition", err, 0);
 
     gint x = 0, y = 0, w = 0, h = 0;
     arv_camera_get_region(d->camera, &x, &y, &w, &h, NULL);
     const char *pf = arv_camera_get_pixel_format_as_string(d->camera, NULL);
-    if (d->ever_opened) {
-        d->reconnects++;
-        rs_log_info("camera %s is back (reconnect %lld)", d->device_id, (long long)d->reconnects);
-    } else {
+    if (!d->ever_opened) {  /* when it comes back, the core says so */
         rs_log_info("camera %s: %dx%d+%d+%d %s, %s, exposure %.0f us, gain %.1f dB, payload %u B, %d buffers",
                     d->device_id, w, h, x, y, pf ? pf : "?",
                     cfg->trigger ? cfg->trigger : (cfg->fps > 0 ? "free-running" : "camera's own rate"),
@@ -291,14 +301,14 @@ int cam_device_open(cam_t *c, int quiet)
     /* the PTP state at connect: no frame can wait for this poll yet */
     cam_ptp_poll(c);
     c->ptp.next_poll_ns = rs_time_monotonic_ns() + c->cfg.ptp_poll_ns;
-    return 0;
+    return RS_OPEN_OK;
 }
 
-int cam_device_lost(cam_t *c, int64_t now_ns)
+int cam_device_lost(cam_t *c, int64_t now_ns, char *why, size_t len)
 {
     cam_device_t *d = &c->dev;
     int lost = g_atomic_int_get(&d->control_lost);
-    int silent = now_ns - d->last_frame_mono_ns > 3000000000LL && !c->cfg.trigger;
+    int silent = now_ns - d->last_frame_mono_ns > CAM_SILENT_NS && !c->cfg.trigger;
     if (!lost && !silent)
         return 0;
     if (!lost) {
@@ -313,7 +323,6 @@ int cam_device_lost(cam_t *c, int64_t now_ns)
         }
         g_clear_error(&err);
     }
-    rs_log_warn("camera %s vanished (%s); waiting for it to come back", d->device_id,
-                lost ? "control lost" : "no frames, no answer");
+    snprintf(why, len, "camera %s vanished (%s)", d->device_id, lost ? "control lost" : "no frames, no answer");
     return 1;
 }

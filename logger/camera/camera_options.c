@@ -1,61 +1,46 @@
-/* camera_options: rigsync-camera's command line: defaults, each option's value checked, --help. */
+/* camera_options: rigsync-camera's own options for the core's command line: defaults, table, each value checked. */
 #include "camera_service.h"
 
-#include <getopt.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#ifndef RIGSYNC_VERSION
-#define RIGSYNC_VERSION "0.0.0"
-#endif
-
 void cam_config_defaults(cam_config_t *cfg)
 {
     *cfg = (cam_config_t){.exposure_us = -1, .gain_db = NAN, .encoding = RIGSYNC_IMAGE_T_ENCODING_RAW,
-                          .png_level = 1, .lcm_url = CAM_DEFAULT_LCM, .channel = "CAMERA",
-                          .bandwidth_bytes_s = 115000000, .n_buffers = 16, .trigger_tolerance_ns = 5000000,
-                          .trigger_wait_ns = 50000000, .ptp_mode = CAM_PTP_AUTO, .ptp_timescale = CAMERA_PTP_TAI,
-                          .ptp_poll_ns = 100000000, .ptp_guard_ns = 100000000};
+                          .png_level = 1, .bandwidth_bytes_s = 115000000, .n_buffers = 16,
+                          .trigger_tolerance_ns = 5000000, .trigger_wait_ns = 50000000, .ptp_mode = CAM_PTP_AUTO,
+                          .ptp_timescale = CAMERA_PTP_TAI, .ptp_poll_ns = 100000000, .ptp_guard_ns = 100000000};
 }
 
-static void usage(FILE *f)
-{
-    fprintf(f,
-            "usage: rigsync-camera [--camera ID] [--pixel-format Mono8] [--roi X,Y,W,H] [--exposure-us N|auto]\n"
-            "                      [--gain DB] (--fps F | --trigger Line1) [--encoding raw|png] [--lcm URL]\n"
-            "                      [--channel CAMERA]\n\n"
-            "GigE Vision camera (Aravis) -> image_t frames on LCM; health on HEALTH at 1 Hz.\n\n"
-            "  --camera ID          Aravis device id (e.g. Aravis-Fake-RS01, an IP address); default: first found\n"
-            "  --pixel-format NAME  Mono8, Mono12, Mono12Packed, ... (default: the camera's)\n"
-            "  --roi X,Y,W,H        region of interest, pixels (default: the full sensor)\n"
-            "  --exposure-us N|auto exposure time in us, or continuous auto exposure\n"
-            "  --gain DB            analog gain, dB\n"
-            "  --fps F              free-running frame rate, Hz\n"
-            "  --trigger LINE       hardware trigger on LINE (FrameStart, rising edge), e.g. Line1\n"
-            "  --encoding raw|png   raw (default, lossless) or PNG (lossless; a full Manta frame of a tag scene\n"
-            "                       costs ~70 ms of one core at level 1 and keeps ~53 %% of the bytes)\n"
-            "  --png-level N        zlib level for PNG, 0..9 (default 1)\n"
-            "  --lcm URL            LCM provider (default %s); big frames need recv_buf_size (systemd/README.md)\n"
-            "  --channel NAME       image channel (default CAMERA)\n"
-            "  --packet-size N      GVSP packet size, bytes (default: negotiated with the camera)\n"
-            "  --bandwidth B        StreamBytesPerSecond where the camera has it (default 115000000)\n"
-            "  --buffers N          frame buffers in the pool (default 16)\n"
-            "  --trigger-tolerance-us N  max distance frame <-> TRIGGER report for matching (default 5000)\n"
-            "  --trigger-wait-ms N  how long a frame waits for its TRIGGER report while reports come (default 50)\n"
-            "  --packet-socket      use Aravis' packet-socket receiver (root; less CPU, system timestamps ms late)\n"
-            "  --ptp off|auto|require  IEEE 1588: auto (default) turns PTP on where the camera has it (slave) and\n"
-            "                       times frames by the camera's PTP clock while it is a slave; require: exit when\n"
-            "                       the camera has no PTP; off: never. Needs a master on the rig time base\n"
-            "                       (ptp4l + phc2sys on the PPS-disciplined host clock: logger/camera/README.md)\n"
-            "  --ptp-timescale tai|gps  the master's timescale: tai (default, PTP's own: GPS = TAI - 19 s, from the\n"
-            "                       GPS epoch) or gps (an ARB timescale set to GPS time)\n"
-            "  --ptp-poll-ms N      PTP status poll period (default 100); a frame waits for the poll after it (taken\n"
-            "                       right away, polls 20 ms apart at least) before it takes its PTP time\n"
-            "  --help, --version\n",
-            CAM_DEFAULT_LCM);
-}
+/* the camera's options, after the core's (--lcm, --channel, ...) in --help */
+const rs_option_t cam_options[] = {
+    {"camera", "ID", "Aravis device id (e.g. Aravis-Fake-RS01, an IP address); default: first found"},
+    {"pixel-format", "NAME", "Mono8, Mono12, Mono12Packed, ... (default: the camera's)"},
+    {"roi", "X,Y,W,H", "region of interest, pixels (default: the full sensor)"},
+    {"exposure-us", "N|auto", "exposure time in us, or continuous auto exposure"},
+    {"gain", "DB", "analog gain, dB"},
+    {"fps", "F", "free-running frame rate, Hz"},
+    {"trigger", "LINE", "hardware trigger on LINE (FrameStart, rising edge), e.g. Line1"},
+    {"encoding", "raw|png", "raw (default, lossless) or PNG (lossless; a full Manta frame of a tag scene\n"
+                            "costs ~70 ms of one core at level 1 and keeps ~53 % of the bytes)"},
+    {"png-level", "N", "zlib level for PNG, 0..9 (default 1)"},
+    {"packet-size", "N", "GVSP packet size, bytes (default: negotiated with the camera)"},
+    {"bandwidth", "B", "StreamBytesPerSecond where the camera has it (default 115000000)"},
+    {"buffers", "N", "frame buffers in the pool (default 16)"},
+    {"trigger-tolerance-us", "N", "max distance frame <-> TRIGGER report for matching (default 5000)"},
+    {"trigger-wait-ms", "N", "how long a frame waits for its TRIGGER report while reports come (default 50)"},
+    {"packet-socket", NULL, "use Aravis' packet-socket receiver (root; less CPU, system timestamps ms late)"},
+    {"ptp", "off|auto|require", "IEEE 1588: auto (default) turns PTP on where the camera has it (slave) and\n"
+                                "times frames by the camera's PTP clock while it is a slave; require: exit when\n"
+                                "the camera has no PTP; off: never. Needs a master on the rig time base\n"
+                                "(ptp4l + phc2sys on the PPS-disciplined host clock: logger/camera/README.md)"},
+    {"ptp-timescale", "tai|gps", "the master's timescale: tai (default, PTP's own: GPS = TAI - 19 s, from the\n"
+                                 "GPS epoch) or gps (an ARB timescale set to GPS time)"},
+    {"ptp-poll-ms", "N", "PTP status poll period (default 100); a frame waits for the poll after it (taken\n"
+                         "right away, polls 20 ms apart at least) before it takes its PTP time"},
+    {NULL, NULL, NULL}};
 
 static int parse_double(const char *opt, const char *s, double lo, double hi, double *out)
 {
@@ -82,8 +67,7 @@ static int parse_word(const char *opt, const char *s, const char *const *words, 
     return -1;
 }
 
-/* one option (name without dashes, value NULL for a flag): 0, or -1 with the error on stderr */
-static int cam_config_option(cam_config_t *cfg, const char *name, const char *value)
+int cam_config_option(cam_config_t *cfg, const char *name, const char *value)
 {
     double v;
     if (strcmp(name, "camera") == 0) {
@@ -115,14 +99,6 @@ static int cam_config_option(cam_config_t *cfg, const char *name, const char *va
         if (parse_double("--png-level", value, 0, 9, &v))
             return -1;
         cfg->png_level = (int)v;
-    } else if (strcmp(name, "lcm") == 0) {
-        cfg->lcm_url = value;
-    } else if (strcmp(name, "channel") == 0) {
-        if (!*value) {
-            fprintf(stderr, "rigsync-camera: --channel: empty channel name\n");
-            return -1;
-        }
-        cfg->channel = value;
     } else if (strcmp(name, "packet-size") == 0) {
         if (parse_double("--packet-size", value, 576, 65500, &v))
             return -1;
@@ -164,47 +140,11 @@ static int cam_config_option(cam_config_t *cfg, const char *name, const char *va
     return 0;
 }
 
-int cam_config_parse(cam_config_t *cfg, int argc, char **argv)
+int cam_config_check(const cam_config_t *cfg)
 {
-    enum { O_FIRST = 1000, O_HELP = 2000, O_VERSION };
-    static const struct option opts[] = {
-        {"camera", required_argument, NULL, O_FIRST},     {"pixel-format", required_argument, NULL, O_FIRST},
-        {"roi", required_argument, NULL, O_FIRST},        {"exposure-us", required_argument, NULL, O_FIRST},
-        {"gain", required_argument, NULL, O_FIRST},       {"fps", required_argument, NULL, O_FIRST},
-        {"trigger", required_argument, NULL, O_FIRST},    {"encoding", required_argument, NULL, O_FIRST},
-        {"png-level", required_argument, NULL, O_FIRST},  {"lcm", required_argument, NULL, O_FIRST},
-        {"channel", required_argument, NULL, O_FIRST},    {"packet-size", required_argument, NULL, O_FIRST},
-        {"bandwidth", required_argument, NULL, O_FIRST},  {"buffers", required_argument, NULL, O_FIRST},
-        {"trigger-tolerance-us", required_argument, NULL, O_FIRST},
-        {"trigger-wait-ms", required_argument, NULL, O_FIRST},
-        {"packet-socket", no_argument, NULL, O_FIRST},
-        {"ptp", required_argument, NULL, O_FIRST},        {"ptp-timescale", required_argument, NULL, O_FIRST},
-        {"ptp-poll-ms", required_argument, NULL, O_FIRST},
-        {"help", no_argument, NULL, O_HELP},              {"version", no_argument, NULL, O_VERSION},
-        {NULL, 0, NULL, 0}};
-    int ch, idx = 0;
-    opterr = 0;
-    while ((ch = getopt_long(argc, argv, "h", opts, &idx)) != -1) {
-        switch (ch) {
-        case O_FIRST:
-            if (cam_config_option(cfg, opts[idx].name, optarg) != 0)
-                return 2;
-            break;
-        case 'h':
-        case O_HELP: usage(stdout); return 1;
-        case O_VERSION: printf("rigsync-camera %s\n", RIGSYNC_VERSION); return 1;
-        default:
-            fprintf(stderr, "rigsync-camera: unknown or incomplete option '%s' (see --help)\n", argv[optind - 1]);
-            return 2;
-        }
-    }
-    if (optind < argc) {
-        fprintf(stderr, "rigsync-camera: unexpected argument '%s' (see --help)\n", argv[optind]);
-        return 2;
-    }
     if (cfg->fps > 0 && cfg->trigger) {
         fprintf(stderr, "rigsync-camera: give --fps or --trigger, not both\n");
-        return 2;
+        return -1;
     }
     return 0;
 }

@@ -40,8 +40,8 @@ int cam_ptp_setup(cam_t *c)
     const char *status = cam_first_feature(c, status_names, 2);
     if (!status) {
         if (c->cfg.ptp_mode == CAM_PTP_REQUIRE) {
-            rs_log_error("camera %s: --ptp require: the camera has no PTP features (PtpStatus, GevIEEE1588Status)",
-                         dev);
+            cam_open_fail(c, "camera %s: --ptp require: the camera has no PTP features (PtpStatus, GevIEEE1588Status)",
+                          dev);
             return -2;
         }
         rs_log_info("camera %s has no PTP features: frames are timed by passive sync", dev);
@@ -63,7 +63,7 @@ int cam_ptp_setup(cam_t *c)
     if (err || !how) {
         const char *why = err ? err->message : "no PtpMode, PtpEnable or GevIEEE1588 feature";
         if (c->cfg.ptp_mode == CAM_PTP_REQUIRE) {
-            rs_log_error("camera %s: --ptp require: cannot turn PTP on: %s", dev, why);
+            cam_open_fail(c, "camera %s: --ptp require: cannot turn PTP on: %s", dev, why);
             g_clear_error(&err);
             return -2;
         }

@@ -7,6 +7,7 @@
 #include "camera_time.h"
 
 #include "rs_clock.h"
+#include "rs_service.h"
 #include "rs_timebase.h"
 
 #include "rigsync_image_t.h"
@@ -16,15 +17,16 @@
 
 #include <stdint.h>
 
-#define CAM_DEFAULT_LCM "udpm://239.255.76.67:7667?ttl=0"
 #define CAM_MAX_EXTRA 32
 #define CAM_PENDING_MAX 8
 #define CAM_PTP_MIN_POLL_NS 20000000LL  /* a waiting frame gets a poll right away, but polls are 20 ms apart at least */
 #define CAM_LATCH_PERIOD_NS 250000000LL /* the timestamp counter is latched four times a second */
+#define CAM_SILENT_NS 3000000000LL       /* free-running and no frame this long: is the camera still there? */
+#define CAM_REOPEN_AFTER_LOSS_NS 1000000000LL /* a lost camera is looked for again this long after the loss */
 
 enum { CAM_PTP_OFF = 0, CAM_PTP_AUTO = 1, CAM_PTP_REQUIRE = 2 };
 
-/* the command line (camera_options.c) */
+/* the camera's own options (camera_options.c); --lcm and --channel are the core's */
 typedef struct cam_config {
     const char *camera_id;     /* NULL: first camera found */
     const char *pixel_format;  /* NULL: leave as is */
@@ -36,8 +38,6 @@ typedef struct cam_config {
     const char *trigger;       /* e.g. Line1 */
     int encoding;              /* RIGSYNC_IMAGE_T_ENCODING_RAW / _PNG */
     int png_level;             /* zlib level for PNG */
-    const char *lcm_url;
-    const char *channel;
     int packet_size;           /* 0: negotiate */
     int64_t bandwidth_bytes_s; /* StreamBytesPerSecond where the camera has it; 0: leave */
     int n_buffers;
@@ -66,7 +66,6 @@ typedef struct cam_device {
     volatile gint control_lost;
     char device_id[128];
     int ever_opened;
-    int64_t reconnects;
     int64_t last_frame_mono_ns;
     double exposure_us;
     double gain_db;
@@ -135,11 +134,19 @@ typedef struct cam_counters {
     int64_t trigger_unmatched; /* frames that found none while triggers were coming */
 } cam_counters_t;
 
+/* the driver's state: the core allocates it zeroed */
 typedef struct cam {
     cam_config_t cfg;
-    lcm_t *lcm;
-    rs_clock_t *clock;         /* camera clock (ns) -> host CLOCK_MONOTONIC */
-    rs_timebase_t *timebase;   /* host -> GPS from PPS */
+    int cfg_ready;             /* cfg holds the defaults (set at the first option, or at init) */
+    rs_service_t *svc;
+    lcm_t *lcm;                /* the core's */
+    rs_clock_t *clock;         /* the core's: camera clock (ns) -> host CLOCK_MONOTONIC */
+    const rs_timebase_t *timebase; /* the core's: host -> GPS from PPS */
+    char *open_err;            /* while open runs: where a failure is said (the core logs it) */
+    size_t open_errlen;
+    int latch_timer, wake_timer; /* the core's timer ids, -1: none */
+    int64_t wake_at_ns;        /* when wake_timer fires */
+    int64_t lost_at_ns;        /* when the camera was last lost, 0: never */
     cam_device_t dev;
     cam_latch_t latch;
     cam_ptp_t ptp;
@@ -150,23 +157,25 @@ typedef struct cam {
     cam_pending_t pending[CAM_PENDING_MAX];
     int n_pending;
     cam_counters_t count;
-    int64_t seq;
-    int64_t health_seq;
-    char status[200];
 } cam_t;
 
-/* camera_options.c: defaults, the command line; 0 run, 1 done (--help), 2 bad arguments (said on stderr) */
+/* camera_options.c: the option table for the core's command line, each option's value, the final check */
+extern const rs_option_t cam_options[];
 void cam_config_defaults(cam_config_t *cfg);
-int  cam_config_parse(cam_config_t *cfg, int argc, char **argv);
+int  cam_config_option(cam_config_t *cfg, const char *name, const char *value); /* 0, or -1 said on stderr */
+int  cam_config_check(const cam_config_t *cfg);                                 /* 0, or -1 said on stderr */
 
-/* camera_device.c: the event fd (once, at start: 0, or -1 said); opens and configures the camera: 0 streaming,
- * -1 retry later, -2 configuration error */
+/* camera_device.c: the event fd (once, at init: 0, or -1 said); opens and configures the camera: RS_OPEN_OK
+ * streaming, RS_OPEN_RETRY later, RS_OPEN_FATAL a configuration error (c->open_err says which) */
 int  cam_device_init(cam_t *c);
-int  cam_device_open(cam_t *c, int quiet);
+int  cam_device_open(cam_t *c);
 void cam_device_close(cam_t *c);
 void cam_device_read_exposure_gain(cam_t *c);
-/* whether the connection is gone (control lost, or no frames for 3 s while free-running and no answer) */
-int  cam_device_lost(cam_t *c, int64_t now_ns);
+/* whether the connection is gone (control lost, or no frames for 3 s while free-running and no answer): 1 with
+ * why filled */
+int  cam_device_lost(cam_t *c, int64_t now_ns, char *why, size_t len);
+/* a failed step of open: says what and where into c->open_err */
+void cam_open_fail(cam_t *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 void cam_totals_read(cam_t *c);
 int64_t cam_totals_get(const cam_t *c, const char *name);
 
@@ -194,7 +203,7 @@ int64_t cam_frames_next_deadline(const cam_t *c);
 /* whether a frame in the queue waits for a PTP poll */
 int  cam_frames_wait_for_poll(const cam_t *c);
 
-/* camera_health.c: HEALTH at 1 Hz */
-void cam_health_publish(cam_t *c);
+/* camera_health.c: the driver's part of HEALTH (status, counters, extras by name) */
+void cam_health(rs_service_t *svc, void *state, char *status, size_t len);
 
 #endif

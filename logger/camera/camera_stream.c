@@ -24,7 +24,7 @@ static int64_t cpu_ns(void)
 /* PNG-encodes where asked, publishes and counts one frame; m gets its seq here (frames go out in order) */
 static void cam_publish_frame(cam_t *c, rigsync_image_t *m, const uint8_t *data, size_t size)
 {
-    m->header.seq = c->seq++;
+    m->header.seq = rs_service_next_seq(c->svc);
     m->encoding = RIGSYNC_IMAGE_T_ENCODING_RAW;
     m->size = (int32_t)size;
     m->data = (uint8_t *)data;
@@ -46,14 +46,19 @@ static void cam_publish_frame(cam_t *c, rigsync_image_t *m, const uint8_t *data,
         c->ptp.frames++;
     else if (m->time_source == RIGSYNC_IMAGE_T_TIME_PASSIVE && c->ptp.status_feature)
         c->ptp.fallback_frames++;
-    if (rigsync_image_t_publish(c->lcm, c->cfg.channel, m) != 0) {
+    const char *channel = rs_service_channel(c->svc);
+    rs_counters_t *n = rs_service_counters(c->svc);
+    if (rigsync_image_t_publish(c->lcm, channel, m) != 0) {
         c->count.publish_errors++;
+        n->errors++;
         rs_log_warn("LCM publish of frame id %llu (%d bytes) on %s failed", (unsigned long long)m->frame_id, m->size,
-                    c->cfg.channel);
+                    channel);
         return;
     }
     c->count.published++;
     c->count.bytes_published += m->size;
+    n->samples++;
+    n->bytes += m->size;
 }
 
 /* the frame's header times and time_source from the choice */
@@ -197,11 +202,13 @@ static int cam_frame_handle(cam_t *c, ArvBuffer *buf)
     if (gap > 0)
         rs_log_warn("camera %s: %lld frame(s) missing before frame id %llu", c->dev.device_id, (long long)gap,
                     (unsigned long long)frame_id);
+    rs_service_counters(c->svc)->dropped = c->ids.missing;
     int64_t now = rs_time_monotonic_ns();
     c->dev.last_frame_mono_ns = now;
     if (st != ARV_BUFFER_STATUS_SUCCESS || arv_buffer_get_payload_type(buf) != ARV_BUFFER_PAYLOAD_TYPE_IMAGE) {
         /* incomplete or broken: counted and dropped, never published as if whole */
         c->count.incomplete++;
+        rs_service_counters(c->svc)->errors++;
         return 0;
     }
     size_t size = 0;
@@ -210,6 +217,7 @@ static int cam_frame_handle(cam_t *c, ArvBuffer *buf)
     ArvPixelFormat pf = arv_buffer_get_image_pixel_format(buf);
     if (!data || w <= 0 || h <= 0) {
         c->count.incomplete++;
+        rs_service_counters(c->svc)->errors++;
         return 0;
     }
     if (c->dev.exposure_is_auto)

@@ -6,7 +6,7 @@ import numpy as np
 from ..clock import envelope_line
 from .timefit import SYNC_FREE, OnlineClock, PpsRefit
 
-# rigsync-camera (logger/camera/camera_main.c) stamps a frame's t_ns, the MIDDLE of exposure, in one of these ways
+# rigsync-camera (logger/camera/camera_time.c) stamps a frame's t_ns, the MIDDLE of exposure, in one of these ways
 # (image_t.time_source says which):
 #   1. TIME_TRIGGER, the trigger board: the frame matched a TRIGGER report: t_ns = trigger time + exposure/2.
 #      That is the board's own time of the exposure start, better than any clock fit: kept as stamped.
