@@ -266,7 +266,7 @@ static int64_t interval_tolerance_ns(int64_t dt_ns)
  * clock cannot tell), else the trigger on the same side whose interval fits best. NULL when none fits.
  */
 static const camera_trigger_t *trigger_tie(const camera_triggers_t *t, const camera_trigger_t *known, int64_t known_dev,
-                                           int64_t known_n, int64_t dev, int64_t n)
+                                           int64_t known_n, int64_t dev, int64_t n, int64_t free_tol_ns)
 {
     int64_t ddev = dev - known_dev, dn = n - known_n;
     int clock_ok = ddev != 0 && (ddev > 0) == (dn > 0) && llabs(ddev) < MATCH_MAX_INTERVAL_NS;
@@ -274,7 +274,9 @@ static const camera_trigger_t *trigger_tie(const camera_triggers_t *t, const cam
     if (!clock_ok)
         return by_count;
     int64_t tol = interval_tolerance_ns(ddev);
-    if (by_count && llabs((by_count->t_ns - known->t_ns) - ddev) <= tol)
+    /* reports on the host base (FREE) carry the host's scheduling in their times: the looser tolerance */
+    int64_t tol_free = tol > free_tol_ns ? tol : free_tol_ns;
+    if (by_count && llabs((by_count->t_ns - known->t_ns) - ddev) <= (known->sync && by_count->sync ? tol : tol_free))
         return by_count;
     const camera_trigger_t *best = NULL;
     int64_t best_err = 0;
@@ -284,7 +286,7 @@ static const camera_trigger_t *trigger_tie(const camera_triggers_t *t, const cam
         if ((dn > 0 && c->trigger_seq <= known->trigger_seq) || (dn < 0 && c->trigger_seq >= known->trigger_seq))
             continue;
         int64_t err = llabs((c->t_ns - known->t_ns) - ddev);
-        if (err <= tol && (!best || err < best_err)) {
+        if (err <= (known->sync && c->sync ? tol : tol_free) && (!best || err < best_err)) {
             best = c;
             best_err = err;
         }
@@ -321,6 +323,7 @@ static void matcher_anchor(camera_matcher_t *m, const camera_match_frame_t *f, i
     m->a_t_dev_ns = f->t_dev_ns;
     m->a_seq = tr->trigger_seq;
     m->a_t_ns = tr->t_ns;
+    m->a_sync = tr->sync;
     m->unmatched_since_anchor = 0;
     m->seq_floor = tr->trigger_seq;
     m->last_claimed_seq = tr->trigger_seq;
@@ -358,7 +361,7 @@ static int matcher_acquire(camera_matcher_t *m, const camera_match_frame_t *f, i
             if (c->trigger_seq <= m->seq_floor || r_f < -tol || (best && c->trigger_seq <= best->trigger_seq) ||
                 on_gps(c->sync) != on_gps(f->t_est_sync))
                 continue;
-            const camera_trigger_t *p = trigger_tie(t, c, f->t_dev_ns, n, m->prev.t_dev_ns, m->prev_n);
+            const camera_trigger_t *p = trigger_tie(t, c, f->t_dev_ns, n, m->prev.t_dev_ns, m->prev_n, tol);
             if (!p || p->trigger_seq <= m->seq_floor || p->trigger_seq >= c->trigger_seq)
                 continue;
             int64_t r_p = m->prev.t_est_ns - p->t_ns;
@@ -395,11 +398,11 @@ int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int
     if (!m->locked || m->triggers.n == 0)
         return matcher_acquire(m, f, n, final, out);
     const camera_triggers_t *t = &m->triggers;
-    camera_trigger_t anchor = {.trigger_seq = m->a_seq, .t_ns = m->a_t_ns};
+    camera_trigger_t anchor = {.trigger_seq = m->a_seq, .t_ns = m->a_t_ns, .sync = m->a_sync};
     /* after a step of the camera clock the count alone ties the frame (an anchor time equal to the frame's: none) */
     int count_only = m->clock_stepped || m->anchor_stale;
     const camera_trigger_t *tr = trigger_tie(t, &anchor, count_only ? f->t_dev_ns : m->a_t_dev_ns, m->a_n,
-                                             f->t_dev_ns, n);
+                                             f->t_dev_ns, n, m->tolerance_ns);
     if (tr && tr->trigger_seq <= m->a_seq)
         tr = NULL;
     if (!tr) {

@@ -76,7 +76,8 @@ void camera_trigger_lock_miss(camera_trigger_lock_t *lk);
  * the nearest report can be another trigger's. Sequence is not: once one frame is tied to its trigger, the next
  * frame's trigger is the previous one's seq + the frames counted between them (GigE block ids, unwrapped), checked
  * by the camera's own clock: the interval between the two frames' camera timestamps (t_dev) must equal the
- * interval between the two triggers' board times within 100 us + 200 ppm (neither clock sees the host's load).
+ * interval between the two triggers' board times within 100 us + 200 ppm (neither clock sees the host's load;
+ * reports on the host base, FREE, carry the host's scheduling: within the matching tolerance for them).
  * If it does not, the trigger whose interval fits is taken (the camera missed a trigger, or a report was lost).
  *
  * Acquiring (and re-acquiring) is by time, on two frames: the newest frame and the one before it, tied to two
@@ -119,6 +120,7 @@ typedef struct camera_matcher {
     camera_match_frame_t prev;
     int64_t prev_n;
     int64_t a_n, a_t_dev_ns, a_seq, a_t_ns;   /* anchor: the last matched frame and its trigger */
+    int8_t  a_sync;                  /* the anchor trigger's sync */
     int64_t unmatched_since_anchor;  /* frames that arrived unmatched after the anchor */
     int64_t seq_floor;               /* a frame takes a seq above this (-1: any) */
     int64_t last_claimed_seq;        /* for counting triggers without a frame (-1: none yet) */

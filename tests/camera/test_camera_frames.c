@@ -467,7 +467,7 @@ static void matcher_keeps_the_sequence_when_the_reports_move_onto_gps_time(void)
 {
     /* the board's reports are on the host base (FREE) until the host's time base locks, then on GPS time; the
        frames' estimates follow a few frames later: the sequence goes on by the frame count, and times on
-       different bases are never compared */
+       different bases are never compared; the host-base reports' own jitter does not break the tie */
     static camera_matcher_t m;
     camera_matcher_init(&m, 5000000LL);
     camera_trigger_t out;
@@ -475,7 +475,9 @@ static void matcher_keeps_the_sequence_when_the_reports_move_onto_gps_time(void)
     for (int i = 0; i < 30; i++) {
         int64_t T_host = 5000000000LL + i * 100000000LL;
         int board_gps = i >= 10, frame_gps = i >= 14;
-        camera_trigger_t tr = {.trigger_seq = 700 + i, .t_ns = T_host + (board_gps ? gps_minus_host : 0),
+        /* on the host base the reports carry the host's scheduling: up to 1.5 ms late */
+        int64_t host_late = board_gps ? 0 : (int64_t)((i * 7919) % 1500) * 1000;
+        camera_trigger_t tr = {.trigger_seq = 700 + i, .t_ns = T_host + (board_gps ? gps_minus_host : host_late),
                                .sync = (int8_t)board_gps};
         camera_matcher_add_trigger(&m, &tr);
         camera_match_frame_t f = {.frame_id = (uint64_t)i + 1, .t_dev_ns = dev_of(T_host),
