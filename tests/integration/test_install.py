@@ -70,7 +70,7 @@ def test_installed_units_verify_with_zero_problems(installed, tmp_path):
             exe = cmd.split()[0].lstrip("-@+!")
             assert exe.startswith("/usr/") and "/usr/local" not in exe, (u, exe)
             assert os.access(str(root) + exe, os.X_OK), (u, exe)
-        assert "@" not in open(u).read().replace("%%", ""), f"{u}: a template placeholder was left"
+        assert not re.search(r"@[A-Z]+@", open(u).read()), f"{u}: a template placeholder was left"
 
 
 def test_sysusers_and_tmpfiles_create_the_user_groups_and_data_folder(installed, tmp_path):

@@ -1,0 +1,166 @@
+"""systemd-analyze security --offline=yes: each installed unit's exposure <= 2.5, keeping what each service needs."""
+import os
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from rigsync import paths
+
+MAX_EXPOSURE = 2.5
+SERVICES = ["camera", "dmu11", "estimator", "lcm-local", "pps", "recorder", "rovins", "tags", "trigger"]
+
+
+@pytest.fixture(scope="module")
+def unitdir(tmp_path_factory):
+    if shutil.which("systemd-analyze") is None:
+        pytest.skip("systemd-analyze missing (package systemd)")
+    dest = tmp_path_factory.mktemp("install") / "root"
+    r = subprocess.run(["make", "-C", paths.REPO, "--no-print-directory", "install", f"DESTDIR={dest}",
+                        "PREFIX=/usr"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return dest / "usr" / "lib" / "systemd" / "system"
+
+
+def settings(path):
+    out = {}
+    for line in open(path):
+        line = line.strip()
+        if line and not line.startswith(("#", "[")):
+            k, _, v = line.partition("=")
+            out.setdefault(k, []).append(v)
+    return out
+
+
+def test_every_unit_scores_at_most_2_5(unitdir):
+    units = sorted(f for f in os.listdir(unitdir) if f.endswith(".service"))
+    assert units == sorted(f"rigsync-{s}.service" for s in SERVICES), units
+    scores = {}
+    for u in units:
+        r = subprocess.run(["systemd-analyze", "security", "--offline=yes", "--no-pager", u], cwd=unitdir,
+                           capture_output=True, text=True)
+        m = re.search(r"Overall exposure level for (\S+): (\d+\.\d+)", r.stdout + r.stderr)
+        assert m and m.group(1) == u, f"{u}: no overall exposure in\n{r.stdout}\n{r.stderr}"
+        scores[u] = float(m.group(2))
+    print("exposure:", ", ".join(f"{u} {s:.1f}" for u, s in scores.items()))
+    over = {u: s for u, s in scores.items() if s > MAX_EXPOSURE}
+    assert not over, f"exposure above {MAX_EXPOSURE}: {over}"
+
+
+def test_hardening_leaves_each_service_what_it_needs(unitdir):
+    for s in SERVICES:
+        u = settings(unitdir / f"rigsync-{s}.service")
+        fam = " ".join(u.get("RestrictAddressFamilies", [])).split()
+        assert "PrivateNetwork" not in u, f"{s}: a private network cuts it off the bus"
+        if s == "lcm-local":
+            assert fam and "AF_NETLINK" in fam and u["CapabilityBoundingSet"] == ["CAP_NET_ADMIN"]
+            continue
+        # LCM udpm and sd_notify; no capabilities at all; a system call allow list
+        assert {"AF_INET", "AF_UNIX"} <= set(fam), f"{s}: {fam}"
+        assert u.get("CapabilityBoundingSet") == [""], s
+        assert "@system-service" in u.get("SystemCallFilter", []), s
+        assert u.get("User") == ["rigsync"], s
+        allow = " ".join(u.get("DeviceAllow", []))
+        if s in ("dmu11", "rovins", "trigger", "pps"):
+            # hot-plugged serial adapters: the host's /dev behind a closed device policy
+            assert u.get("DevicePolicy") == ["closed"] and "char-ttyUSB" in allow, s
+        else:
+            assert u.get("PrivateDevices") == ["yes"], s
+        if s in ("dmu11", "rovins"):
+            assert "/dev/cpu_dma_latency" in allow, s
+        if s == "pps":
+            assert "char-gpiochip" in allow and "char-pps" in allow
+            # systemd sets the FIFO policy itself; RestrictRealtime= would forbid it
+            assert u.get("CPUSchedulingPolicy") == ["fifo"] and "RestrictRealtime" not in u
+        if s == "camera":
+            assert "AF_NETLINK" in fam, "Aravis lists interfaces over netlink"
+        if s == "recorder":
+            assert "/var/lib/rigsync" in " ".join(u.get("ReadWritePaths", [])) and u.get("StateDirectory")
+
+
+def expand(group, seen=None):
+    """The system calls of a systemd filter group, its nested groups expanded (systemd-analyze syscall-filter)."""
+    seen = set() if seen is None else seen
+    out = subprocess.run(["systemd-analyze", "syscall-filter", "--no-pager", group], capture_output=True,
+                         text=True).stdout
+    calls = set()
+    for line in out.splitlines()[1:]:
+        w = line.strip()
+        if not w or w.startswith("#"):
+            continue
+        if w.startswith("@"):
+            if w not in seen:
+                seen.add(w)
+                calls |= expand(w, seen)
+        else:
+            calls.add(w)
+    return calls
+
+
+def traced_calls(cmd, seconds, tmp_path, env=None):
+    """The system calls a real process makes (strace -f) while it runs for `seconds`."""
+    out = tmp_path / "strace.txt"
+    from rigtest import start, stop
+    p = start(["strace", "-f", "-qq", "-o", str(out), *cmd], env=env, log=str(tmp_path / "traced.log"))
+    import time
+    time.sleep(seconds)
+    stop(p, timeout=5)
+    names = set()
+    for line in out.read_text().splitlines():
+        m = re.match(r"^\d+\s+(?:<\.\.\. )?([a-z0-9_]+)[( ]", line)
+        if m and m.group(1) not in ("exit", "resumed"):
+            names.add(m.group(1))
+    return names
+
+
+def test_the_system_call_filter_allows_what_the_services_really_call(unitdir, tmp_path):
+    """rigsync-dmu11 (serial, PM QoS, LCM, sd_notify) and the recorder's lcm-logger, traced while they work:
+    every call they make is in the units' filter (@system-service without @privileged and @resources)."""
+    if shutil.which("strace") is None:
+        pytest.skip("strace missing (package strace)")
+    from rigtest import lcm_url, python_module, start, stop, wait_path
+    allowed = expand("@system-service") - expand("@privileged") - expand("@resources")
+    assert {"read", "write", "ioctl", "sendmsg", "recvmsg"} <= allowed
+    for s in ("dmu11", "recorder"):
+        u = settings(unitdir / f"rigsync-{s}.service")
+        assert u["SystemCallFilter"] == ["@system-service", "~@privileged @resources"], s
+    url = lcm_url(7788)
+    link = str(tmp_path / "dmu11")
+    sim = start(python_module("rigsync.sim.dmu11", "--link", link, "--duration", "8"), log=str(tmp_path / "sim.log"))
+    try:
+        assert wait_path(link)
+        sock = tmp_path / "notify.sock"
+        import socket
+        ns = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        ns.bind(str(sock))
+        logdir = tmp_path / "logs"
+        logdir.mkdir()
+        rec_dir = tmp_path / "rec"
+        rec_dir.mkdir()
+        logger = start(["strace", "-f", "-qq", "-o", str(rec_dir / "strace.txt"), paths.lcm_logger(), "--quiet",
+                        f"--lcm-url={url}", "--strftime", "--increment", "--split-mb=1", "--flush-interval=100",
+                        str(logdir / "rig-%Y%m%d-%H%M%S.lcm")], log=str(rec_dir / "log"))
+        dmu = tmp_path / "dmu"
+        dmu.mkdir()
+        calls = traced_calls([paths.service("rigsync-dmu11"), "--port", link, "--cpu-latency-us", "0", "--lcm", url],
+                             4.0, dmu, env={"NOTIFY_SOCKET": str(sock), "WATCHDOG_USEC": "2000000",
+                                            "LD_PRELOAD": paths.pty_shim()})
+        stop(logger, sig=2, timeout=5)
+        ns.close()
+    finally:
+        stop(sim, timeout=3)
+    # it did its job while traced: opened the port and the PM QoS device, read frames, published, notified
+    assert {"openat", "ioctl", "read", "sendmsg"} <= calls, sorted(calls)
+    assert "READY=1" in (dmu / "strace.txt").read_text() and "/dev/cpu_dma_latency" in (dmu / "strace.txt").read_text()
+    # the pty shim of the tests (LD_PRELOAD) is not on the rig; execve is the tracer starting the program
+    missing = calls - allowed - {"execve"}
+    assert not missing, f"rigsync-dmu11 makes calls the filter forbids: {sorted(missing)}"
+    rec_calls = set()
+    for line in (rec_dir / "strace.txt").read_text().splitlines():
+        m = re.match(r"^\d+\s+([a-z0-9_]+)\(", line)
+        if m:
+            rec_calls.add(m.group(1))
+    assert os.listdir(logdir), "lcm-logger wrote no log"
+    missing = rec_calls - allowed - {"execve"}
+    assert not missing, f"lcm-logger makes calls the filter forbids: {sorted(missing)}"
