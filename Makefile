@@ -11,6 +11,8 @@ DESTDIR ?=
 FUZZ_SECONDS ?= 300
 TEST_FUZZ_SECONDS ?= 10
 BUSY ?= $(shell nproc)
+# make demo: its folder (log, truth files, process logs), given to the user who ran sudo
+DEMO_OUT ?= $(BUILD)/demo/$(shell date +%Y%m%d-%H%M%S)
 
 export PATH := $(VENV)/bin:$(PATH)
 
@@ -26,7 +28,8 @@ help:
 	@echo "               then each step's time, the load average and the total"
 	@echo "  make test-loaded  the same suite while BUSY busy processes load the CPUs (default: one a core,"
 	@echo "               $(BUSY) here); they are stopped at the end, pass or fail"
-	@echo "  make demo     deps + build + the whole rig, simulated, for about 20 s"
+	@echo "  make demo     deps + build + the whole rig, simulated, for about 20 s; log and truth in DEMO_OUT"
+	@echo "               (default build/demo/DATE, given to the sudo user; socket buffers raised for the run only)"
 	@echo "  make bench    print the timing, throughput and CPU figures (p99 against targets), with the load average"
 	@echo "  make firmware cross-build the sync board's STM32F4 image (build/firmware-stm32f4/), print its size"
 	@echo "  make fuzz     run the libFuzzer targets for FUZZ_SECONDS (default $(FUZZ_SECONDS)) each"
@@ -58,7 +61,7 @@ test-loaded: deps build
 	  --busy $(BUSY)
 
 demo: deps build
-	$(PY) -m rigsync.cli sim --duration 20
+	$(PY) -m rigsync.cli sim --duration 20 --out "$(DEMO_OUT)"
 
 bench: deps build
 	$(PY) tests/bench/bench_all.py $(BENCH)
