@@ -99,7 +99,7 @@ constexpr int kImageBeforeSize = 1 + 8 + 4 + 4 + 8;
 constexpr int kImageAfterData = 1;
 constexpr int kInsBeforeBlocks = kHeaderBytes + 1 + 1 + 8 + 3 * 8 + 4 * 8 + 3 * 8 + 3 * 3 * 8 + 3 * 8 + 3 * 8 +
                                  3 * 8 + 3 * 8 + 3 * 8 + 1 + 4 + 8 + 2 * 4 + 4 * 4 + 3 * 4 + 4 + 8 * 1 + 8;
-constexpr int kInsAfterBlocks = 3 * 4 + 1 + 1 + 3 * 8 + 3 * 8 + 4 + 1 + 1 + 8;
+constexpr int kInsAfterBlocks = 3 * 4 + 1 + 1 + 3 * 8 + 3 * 8 + 4 + 1 + 1 + 8 + 4;
 
 }  // namespace
 

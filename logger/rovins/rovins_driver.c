@@ -159,6 +159,56 @@ static int64_t ins_gps_ns(const rovins_state_t *st, const rovins_nav_t *n, const
     return -1;
 }
 
+/* which of ins_t's field groups the INS sent (a rejected sentence sent nothing) */
+static int32_t valid_bits(uint64_t have)
+{
+    int32_t v = 0;
+    if ((have & ROVINS_HAVE_HEADING) && (have & ROVINS_HAVE_ROLL_PITCH))
+        v |= RIGSYNC_INS_T_VALID_ATTITUDE;
+    if (have & ROVINS_HAVE_ATT_SD)
+        v |= RIGSYNC_INS_T_VALID_ATTITUDE_SIGMA;
+    if (have & ROVINS_HAVE_POSITION)
+        v |= RIGSYNC_INS_T_VALID_POSITION;
+    if (have & ROVINS_HAVE_POS_SD)
+        v |= RIGSYNC_INS_T_VALID_POSITION_SIGMA;
+    if (have & ROVINS_HAVE_SPEED_GEO)
+        v |= RIGSYNC_INS_T_VALID_VELOCITY;
+    if (have & ROVINS_HAVE_SPEED_GEO_SD)
+        v |= RIGSYNC_INS_T_VALID_VELOCITY_SIGMA;
+    if (have & ROVINS_HAVE_ROT_RATE)
+        v |= RIGSYNC_INS_T_VALID_RATE;
+    if (have & ROVINS_HAVE_ACCEL)
+        v |= RIGSYNC_INS_T_VALID_ACCEL;
+    if (have & ROVINS_HAVE_RT_HEAVE)
+        v |= RIGSYNC_INS_T_VALID_HEAVE;
+    return v;
+}
+
+/* the doubles of a group not sent are NaN, never a zero that reads as a value */
+static void set_missing_nan(rigsync_ins_t *m)
+{
+    if (!(m->valid & RIGSYNC_INS_T_VALID_ATTITUDE))
+        m->heading_deg = m->roll_deg = m->pitch_deg = NAN;
+    if (!(m->valid & RIGSYNC_INS_T_VALID_ATTITUDE_SIGMA))
+        m->heading_sigma_deg = m->roll_sigma_deg = m->pitch_sigma_deg = NAN;
+    if (!(m->valid & RIGSYNC_INS_T_VALID_POSITION))
+        m->lat_deg = m->lon_deg = m->alt_m = NAN;
+    for (int i = 0; i < 3; i++) {
+        if (!(m->valid & RIGSYNC_INS_T_VALID_POSITION_SIGMA))
+            m->pos_sigma_m[i] = NAN;
+        if (!(m->valid & RIGSYNC_INS_T_VALID_VELOCITY))
+            m->v_enu_m_s[i] = NAN;
+        if (!(m->valid & RIGSYNC_INS_T_VALID_VELOCITY_SIGMA))
+            m->v_sigma_m_s[i] = NAN;
+        if (!(m->valid & RIGSYNC_INS_T_VALID_RATE))
+            m->rate_rad_s[i] = NAN;
+        if (!(m->valid & RIGSYNC_INS_T_VALID_ACCEL))
+            m->accel_m_s2[i] = NAN;
+        if (!(m->valid & RIGSYNC_INS_T_VALID_HEAVE))
+            m->heave_surge_sway_m[i] = NAN;
+    }
+}
+
 static void publish(rovins_state_t *st, const rovins_nav_t *n, int complete, int64_t t_host_ns, int64_t t_first_host_ns,
                     int64_t wire)
 {
@@ -260,6 +310,8 @@ static void publish(rovins_state_t *st, const rovins_nav_t *n, int complete, int
     m.ht_status = (int32_t)n->ht_status;
     m.validity_100us = (n->have & ROVINS_HAVE_UTC) || stdbin ? (int64_t)n->validity_100us : -1;
     m.gnss_quality = (n->ext_sensor_have & (1u << 1)) ? (int8_t)n->ext.gnss[0].quality : -1;
+    m.valid = valid_bits(n->have);
+    set_missing_nan(&m);
     rigsync_ins_t_publish(rs_service_lcm(svc), rs_service_channel(svc), &m);
     rs_service_counters(svc)->samples++;
     st->last_version = n->version;

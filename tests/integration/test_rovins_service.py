@@ -429,3 +429,41 @@ def test_rovins_tcp_server_that_stops_accepting_does_not_block_the_service(tmp_p
         for c in fillers:
             c.close()
         srv.close()
+
+
+def test_rovins_ascii_burst_without_its_positi_has_no_position_not_zeros(tmp_path):
+    """A burst whose POSITI was rejected (bad checksum): its position is missing (valid bit clear, NaN), not 0/0/0."""
+    import math
+
+    from rigsync.sim import rovins as rovins_sim
+    s = {"heading": 10.0, "roll": 1.0, "pitch": -2.0, "lat": 45.1, "lon": 5.2, "alt": 210.0,
+         "v_e": 1.0, "v_n": 2.0, "v_u": 0.0}
+    good = rovins_sim.encode_ascii(s)
+    i = good.index(b"$PIXSE,POSITI")
+    j = good.index(b"\r\n", i)
+    bad = good[:j - 2] + (b"00" if good[j - 2:j] != b"00" else b"11") + good[j:]   # POSITI's checksum broken
+    port = free_udp_port()
+    col = Collector(URL, {"INS": rigsync.ins_t})
+    svc = start([paths.service("rigsync-rovins"), "--udp", f"127.0.0.1:{port}", "--lcm", URL, "--protocol", "ascii"],
+                log=str(tmp_path / "svc.log"))
+    try:
+        time.sleep(0.4)
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for d in (good, bad, good):
+            tx.sendto(d, ("127.0.0.1", port))
+            time.sleep(0.1)
+        tx.close()
+        assert col.wait_for("INS", lambda m: len(col.get("INS")) >= 3, 5), open(tmp_path / "svc.log").read()
+    finally:
+        stop(svc)
+        col.close()
+    ins = col.get("INS")
+    P = rigsync.ins_t.VALID_POSITION
+    assert [bool(m.valid & P) for m in ins] == [True, False, True]
+    assert abs(ins[0].lat_deg - 45.1) < 1e-8 and abs(ins[2].alt_m - 210.0) < 1e-3
+    # before: lat 0 / lon 0 / alt 0 with a 2 cm sigma, published as a complete output
+    m = ins[1]
+    assert math.isnan(m.lat_deg) and math.isnan(m.lon_deg) and math.isnan(m.alt_m), (m.lat_deg, m.lon_deg, m.alt_m)
+    assert not m.has_local and "POSITI" not in m.blocks
+    # what it did send is there
+    assert m.valid & rigsync.ins_t.VALID_ATTITUDE and abs(m.heading_deg - 10.0) < 1e-3

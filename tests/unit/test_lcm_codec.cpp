@@ -295,7 +295,7 @@ static void image_and_ins_with_bad_lengths_are_malformed()
     ins.nblocks = 1;
     ins.blocks = {"ATITUD"};
     const std::vector<uint8_t> g2 = encode(ins);
-    const size_t nb_off = g2.size() - 76 - (4 + 7) - 4;
+    const size_t nb_off = g2.size() - 80 - (4 + 7) - 4;   // 80: the fields after blocks (kInsAfterBlocks)
     {
         std::vector<uint8_t> b = g2;
         ins_t d;

@@ -115,6 +115,8 @@ class McapWriter:
                            "rotation": pose["orientation"]}, seq[i])
         if type_name == "ins_t":
             for i in range(n):
+                if not np.isfinite(cols["lat_deg"][i]):
+                    continue   # the INS sent no position in this output (ins_t.valid): no fix
                 self._put(topic + "/fix", "foxglove.LocationFix", FOXGLOVE_SCHEMAS["foxglove.LocationFix"], t[i],
                           {"timestamp": _stamp(t[i]), "frame_id": channel.lower(),
                            "latitude": float(cols["lat_deg"][i]),
