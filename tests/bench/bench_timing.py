@@ -1,7 +1,8 @@
 """Bench: the timing figures the integration tests measure but assert only loosely (correctness bounds a loaded
 machine meets), each against its quiet-machine target and with the load average: DMU-11 t_ns after a device reset
-and a counter wrap, Rovins stamps through a pty with reader stalls, camera t_ns, resend recovery and re-learning
-after a reconnect. It runs the tests' own scenarios (their helpers), so the figures are those of the tests."""
+and a counter wrap, Rovins stamps through a pty with reader stalls and INS time against a PPS base, camera t_ns,
+resend recovery and re-learning after a reconnect. It runs the tests' own scenarios (their helpers), so the figures
+are those of the tests."""
 import argparse
 import os
 import pathlib
@@ -54,6 +55,16 @@ def rovins_stalls():
           f"t_dev mis-unwrapped: {wrong}")
 
 
+def rovins_pps_base():
+    import test_rovins_service as t
+    ins, _ = t.ins_minus_pps_base(tmpdir("rovins-pps"))
+    offs = [abs(m.t_ins_minus_pps_ns) / 1e3 for m in ins[10:]]
+    print(f"== Rovins INS time minus the PPS-base stamp over UDP ({len(offs)} telegrams after the first 10), {load()}")
+    if offs:
+        med, p90, mx = quantiles(offs, (0.5, 0.9, 1.0))
+        print(f"  |offset| median {med:.0f} us  p90 {p90:.0f} us  max {mx:.0f} us   median {verdict(med, 2000)}")
+
+
 def camera():
     import test_camera_service as t
     if not (t._built() and t._netns_works()):
@@ -87,9 +98,10 @@ def camera():
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--only", default="dmu11,rovins,camera", help="which parts (default dmu11,rovins,camera)")
+    ap.add_argument("--only", default="dmu11,rovins,rovins-pps,camera",
+                    help="which parts (default dmu11,rovins,rovins-pps,camera)")
     a = ap.parse_args()
-    parts = {"dmu11": dmu11_reset, "rovins": rovins_stalls, "camera": camera}
+    parts = {"dmu11": dmu11_reset, "rovins": rovins_stalls, "rovins-pps": rovins_pps_base, "camera": camera}
     for name in a.only.split(","):
         parts[name]()
     return 0
