@@ -3,10 +3,11 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 
 import pytest
 
-from rigsync import paths
+from rigsync import netns, paths
 
 MAX_EXPOSURE = 2.5
 SERVICES = ["camera", "dmu11", "estimator", "lcm-local", "pps", "recorder", "rovins", "tags", "trigger"]
@@ -59,7 +60,7 @@ def test_hardening_leaves_each_service_what_it_needs(unitdir):
         # LCM udpm and sd_notify; no capabilities at all; a system call allow list
         assert {"AF_INET", "AF_UNIX"} <= set(fam), f"{s}: {fam}"
         assert u.get("CapabilityBoundingSet") == [""], s
-        assert "@system-service" in u.get("SystemCallFilter", []), s
+        assert u.get("SystemCallFilter", [""])[0] == "@system-service", s
         assert u.get("User") == ["rigsync"], s
         allow = " ".join(u.get("DeviceAllow", []))
         if s in ("dmu11", "rovins", "trigger", "pps"):
@@ -123,8 +124,7 @@ def test_the_system_call_filter_allows_what_the_services_really_call(unitdir, tm
     allowed = expand("@system-service") - expand("@privileged") - expand("@resources")
     assert {"read", "write", "ioctl", "sendmsg", "recvmsg"} <= allowed
     for s in ("dmu11", "recorder"):
-        u = settings(unitdir / f"rigsync-{s}.service")
-        assert u["SystemCallFilter"] == ["@system-service", "~@privileged @resources"], s
+        assert unit_filter(unitdir / f"rigsync-{s}.service") == allowed, s
     url = lcm_url(7788)
     link = str(tmp_path / "dmu11")
     sim = start(python_module("rigsync.sim.dmu11", "--link", link, "--duration", "8"), log=str(tmp_path / "sim.log"))
@@ -164,3 +164,64 @@ def test_the_system_call_filter_allows_what_the_services_really_call(unitdir, tm
     assert os.listdir(logdir), "lcm-logger wrote no log"
     missing = rec_calls - allowed - {"execve"}
     assert not missing, f"lcm-logger makes calls the filter forbids: {sorted(missing)}"
+
+
+def unit_filter(path):
+    """The system calls a unit's SystemCallFilter= lines allow, applied in order (the first is an allow list)."""
+    lines = settings(path)["SystemCallFilter"]
+    assert not lines[0].startswith("~"), f"{path}: the first SystemCallFilter= must be an allow list"
+    allowed = set()
+    for line in lines:
+        deny = line.startswith("~")
+        for item in line.lstrip("~").split():
+            calls = expand(item) if item.startswith("@") else {item}
+            allowed = allowed - calls if deny else allowed | calls
+    return allowed
+
+
+def test_every_service_of_the_simulated_rig_stays_inside_its_units_filter(unitdir, tmp_path):
+    """The whole rig simulated (`rigsync sim`, the camera in its namespace) under strace -f: the system calls of
+    each service and of lcm-logger, from its execve on (threads included), are all allowed by its unit."""
+    if shutil.which("strace") is None:
+        pytest.skip("strace missing (package strace)")
+    why = netns.available() if os.geteuid() == 0 else "not root"
+    if why is not None:
+        pytest.skip(f"the simulated rig with its camera needs a network namespace as root ({why})")
+    trace = tmp_path / "trace.txt"
+    env = {k: v for k, v in os.environ.items() if k != netns.INSIDE_ENV}
+    r = subprocess.run(["strace", "-f", "-qq", "-o", str(trace), sys.executable, "-m", "rigsync.cli", "sim",
+                        "--duration", "4", "--out", str(tmp_path / "out")], capture_output=True, text=True, env=env,
+                       timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    exe, calls = {}, {}
+    with open(trace) as f:
+        for line in f:
+            m = re.match(r"^(\d+)\s+(?:<\.\.\. )?([a-z0-9_]+)(?:\(| resumed>)(.*)$", line)
+            if not m:
+                continue
+            pid, name, rest = m.groups()
+            if name == "execve":
+                e = re.match(r'"([^"]+)"', rest)
+                if e and "= -1" not in line:
+                    exe[pid] = os.path.basename(e.group(1))
+                continue
+            if name in ("clone", "clone3", "fork", "vfork"):
+                child = re.search(r"= (\d+)\s*$", line)
+                if child and pid in exe:
+                    exe.setdefault(child.group(1), exe[pid])  # a vfork returns after the child's own execve
+            x = exe.get(pid)
+            if x and (x.startswith("rigsync-") or x == "lcm-logger"):
+                calls.setdefault(x, set()).add(name)
+    units = {"lcm-logger": "rigsync-recorder.service"}
+    want = {"rigsync-camera", "rigsync-dmu11", "rigsync-estimator", "rigsync-pps", "rigsync-rovins", "rigsync-tags",
+            "lcm-logger"}
+    assert want <= set(calls), f"not traced: {want - set(calls)}"
+    print({x: len(c) for x, c in sorted(calls.items())})
+    bad = {}
+    for x, c in calls.items():
+        unit = unitdir / units.get(x, f"{x}.service")
+        if unit.exists():
+            missing = c - unit_filter(unit)
+            if missing:
+                bad[x] = sorted(missing)
+    assert not bad, f"system calls the units would forbid: {bad}"
