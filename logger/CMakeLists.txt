@@ -1,6 +1,6 @@
 # logger/: the shared C core and one service per sensor driver.
 add_library(rs_core STATIC
-  core/rs_clock.c core/rs_time.c core/rs_log.c core/rs_serial.c core/rs_input.c
+  core/rs_clock.c core/rs_unwrap.c core/rs_time.c core/rs_log.c core/rs_serial.c core/rs_input.c
   core/rs_timebase.c core/rs_service.c core/rs_service_cli.c core/rs_service_health.c
   core/rs_service_loop.c core/rs_app.c)
 target_include_directories(rs_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/core)
@@ -12,7 +12,7 @@ if(SYSTEMD_FOUND)
 endif()
 
 # the time core as a shared library the Python tools load with ctypes
-add_library(rs_time SHARED core/rs_clock.c core/rs_timebase.c)
+add_library(rs_time SHARED core/rs_clock.c core/rs_unwrap.c core/rs_timebase.c)
 target_include_directories(rs_time PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/core)
 target_link_libraries(rs_time PRIVATE m)
 install(TARGETS rs_time LIBRARY DESTINATION lib)
