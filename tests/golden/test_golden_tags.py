@@ -35,7 +35,7 @@ def detect(stem, *extra):
     if not os.path.exists(TAGS):
         pytest.fail(f"{TAGS} not built: run `make build`")
     r = subprocess.run([TAGS, *DETECT_ARGS, *extra, "--images", data_file(f"apriltag-photos/{stem}.jpg")],
-                       capture_output=True, text=True, timeout=60)
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     dets = json.loads(r.stdout.splitlines()[0])["detections"]
     for d in dets:

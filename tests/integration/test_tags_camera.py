@@ -22,7 +22,8 @@ NETNS = os.path.join(REPO, "tests", "camera", "netns.sh")
 PORT = 7740
 URL = f"udpm://239.255.76.67:{PORT}?ttl=0&recv_buf_size=8388608"
 FPS = 3.0
-STOP_S = 3.0          # seconds of frames per stop once frames flow
+STOP_S = 3.0          # seconds of frames per stop once frames flow (then held until a fix from the stop)
+STOP_DEADLINE_S = 120.0  # a broken program fails after this; a slow one only takes longer
 
 
 def _start(cmd, log):
@@ -34,12 +35,19 @@ def _stop(p):
 
 
 def inside(out, rig, *scenes):
-    """The scenario, inside the namespace: writes out/summary.json (frames labelled with the stop they came from)."""
+    """The scenario, inside the namespace: writes out/summary.json (frames labelled with the stop they came from).
+
+    Paced by the detector, not by the clock: each stop is held until rigsync-tags has published a fix from
+    one of that stop's frames, and the run ends once its HEALTH says every frame it received is accounted for
+    (detected, skipped or rejected), so a loaded machine makes the run longer, never wrong.  The deadlines are
+    only there so a broken program fails instead of hanging.
+    """
     import lcm
     import rigsync
     from rigsync.sim import camera as simcam
 
-    frames, tags, fixes = [], [], []
+    frames, tags, fixes, health = [], [], [], []
+    cam_sent = [0]                       # frames rigsync-camera published (its HEALTH samples; final at exit)
     stop = [0]
     lc = lcm.LCM(URL)
 
@@ -57,14 +65,34 @@ def inside(out, rig, *scenes):
         fixes.append(dict(t_ns=m.header.t_ns, p=list(m.p_body_m), cov=list(m.cov_p_m2), ids=list(m.tag_ids),
                           q=list(m.q_site_from_body), reproj=m.reproj_rms_px))
 
+    def on_health(c, d):
+        m = rigsync.health_t.decode(d)
+        if m.service == "rigsync-camera":
+            cam_sent[0] = max(cam_sent[0], m.samples)
+        if m.service == "rigsync-tags":
+            health.append(dict(received=dict(zip(m.extra_names, m.extra_values)).get("received", -1),
+                               samples=m.samples, skipped=m.skipped, dropped=m.dropped, errors=m.errors,
+                               status=m.status))
+
     def pump(seconds, until=None):
         end = time.monotonic() + seconds
         while time.monotonic() < end and not (until and until()):
             lc.handle_timeout(50)
+        return bool(until and until())
+
+    def fixed_stop(k):
+        ts_k = {f["t_ns"] for f in frames if f["stop"] == k}
+        return any(fx["t_ns"] in ts_k for fx in fixes)
+
+    def all_accounted():
+        h = health[-1] if health else None
+        return bool(h and h["received"] > 0 and h["samples"] + h["skipped"] + h["errors"] == h["received"])
 
     lc.subscribe("CAMERA", on_image)
     lc.subscribe("TAGS", on_tags)
     lc.subscribe("FIX", on_fix)
+    lc.subscribe("HEALTH", on_health)
+    waits = []
     fake = _start(simcam.fake_camera_cmd(serial="TG01", scene=scenes[0]), os.path.join(out, "fake.log"))
     time.sleep(0.5)
     tagsp = _start([paths.service("rigsync-tags"), "--rig", rig, "--lcm", URL, "--threads", "2"],
@@ -79,17 +107,23 @@ def inside(out, rig, *scenes):
             stop[0] = i
             fake = _start(simcam.fake_camera_cmd(serial="TG01", scene=scene), os.path.join(out, "fake.log"))
         n0 = len(frames)
-        pump(25.0, until=lambda: len(frames) > n0)
+        t0 = time.monotonic()
+        pump(STOP_DEADLINE_S, until=lambda: len(frames) > n0)
         pump(STOP_S)
-    _stop(cam)                           # camera stops; let detection finish the last frame
-    pump(4.0)
+        pump(STOP_DEADLINE_S, until=lambda: fixed_stop(i))   # held until the detector got to this view
+        waits.append(time.monotonic() - t0)
+    _stop(cam)                           # camera stops; detection finishes what it holds
+    n_h = len(health)
+    pump(STOP_DEADLINE_S, until=lambda: len(health) > n_h and all_accounted())
+    pump(1.5)                            # one more HEALTH after the last frame, to see the counts settled
     rcs = [_stop(tagsp), cam.returncode, _stop(fake)]
     logs = {}
     for n in ("fake", "tags", "camera"):
         with open(os.path.join(out, n + ".log"), errors="replace") as f:
             logs[n] = f.read()[-3000:]
     with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(dict(frames=frames, tags=tags, fixes=fixes, rcs=rcs, logs=logs), f)
+        json.dump(dict(frames=frames, tags=tags, fixes=fixes, health=health, rcs=rcs, logs=logs, waits=waits,
+                       cam_sent=cam_sent[0]), f)
 
 
 def _ready():
@@ -129,7 +163,7 @@ def test_tags_fixes_from_the_fake_camera_follow_a_walk_through_rigsync_camera(tm
     with open(rig, "w") as f:
         f.write(ts.rig_yaml(scene))
     r = subprocess.run([NETNS, sys.executable, os.path.abspath(__file__), "--inside", str(tmp_path), rig, *pgms],
-                       capture_output=True, text=True, timeout=200)
+                       capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     with open(tmp_path / "summary.json") as f:
         s = json.load(f)
@@ -141,8 +175,15 @@ def test_tags_fixes_from_the_fake_camera_follow_a_walk_through_rigsync_camera(tm
     for t in tags:
         assert t["t_ns"] in seq_of and seq_of[t["t_ns"]] == t["image_seq"]   # the frame's own time
         assert t["ids"] == [0, 1, 2, 3]
-    # frames are detected or counted as skipped, none queued without bound (the last may be in flight)
-    assert len(tags) + tags[-1]["skipped"] >= len(frames) - 1
+    # every frame rigsync-tags received is detected, skipped (busy) or rejected, none queued or forgotten;
+    # every frame the camera sent and it did not receive is counted as lost (camera seq gaps)
+    assert s["health"], s["logs"]["tags"]
+    h = s["health"][-1]
+    assert h["samples"] + h["skipped"] + h["errors"] == h["received"] and h["errors"] == 0, h
+    assert len(tags) <= h["samples"] and h["samples"] - len(tags) <= 1 + h["samples"] // 10, (len(tags), h)
+    sent = s["cam_sent"]              # the camera's seq runs on across the fake's restarts
+    # the first and the last frame can be lost without a later one to show the gap; nothing else uncounted
+    assert sent - 2 <= h["received"] + h["dropped"] <= sent, (sent, len(frames), h)
     truth = [ts.body_truth(scene, R, p)[0] for R, p in stops]
     seen = set()
     for fx in fixes:
@@ -156,7 +197,8 @@ def test_tags_fixes_from_the_fake_camera_follow_a_walk_through_rigsync_camera(tm
     assert seen == {0, 1, 2}, f"fixes from stops {sorted(seen)} only"
     assert s["rcs"][0] == 0, s["logs"]["tags"]
     print(f"\n{len(frames)} frames at {FPS} Hz over {len(stops)} stops, {len(tags)} detected, "
-          f"{tags[-1]['skipped']} skipped, {len(fixes)} fixes; "
+          f"{h['skipped']} skipped, {h['dropped']} lost, {len(fixes)} fixes; "
+          f"stops took {', '.join(f'{w:.1f}' for w in s['waits'])} s; "
           f"detect {np.mean([t['detect_ms'] for t in tags]):.0f} ms per full frame")
 
 

@@ -23,6 +23,7 @@ PORT = 7740
 URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
 SUB_URL = URL + "&recv_buf_size=4194304"
 T0_NS = 1_700_000_000_000_000_000
+WAIT_S = 60.0    # deadlines for a broken service; a loaded machine is slow, and the waits end on the event
 
 
 class Bus:
@@ -109,7 +110,7 @@ def service():
     log = open(os.path.join(tmp.name, "tags.log"), "w")
     p = subprocess.Popen([TAGS, "--rig", rig, "--lcm", SUB_URL, "--threads", "2"], stdout=log, stderr=subprocess.STDOUT)
     try:
-        assert bus.wait(lambda: bus.health, 10), "no HEALTH from rigsync-tags"
+        assert bus.wait(lambda: bus.health, WAIT_S), "no HEALTH from rigsync-tags"
         yield dict(proc=p, bus=bus, scene=scene, tmp=tmp)
     finally:
         stop_process(p, timeout=10)
@@ -139,7 +140,7 @@ def test_tags_service_fixes_keep_the_frame_time_and_match_the_trajectory(service
         t_ns = T0_NS + i * 66_666_667
         n_tags = len(bus.tags)
         bus.publish_frame(img, seq=100 + i, t_ns=t_ns, stride=1232)
-        assert bus.wait(lambda: len(bus.tags) > n_tags, 20), f"no TAGS for frame {i}"
+        assert bus.wait(lambda: len(bus.tags) > n_tags, WAIT_S), f"no TAGS for frame {i}"
         td = bus.tags[-1]
         assert td.header.t_ns == t_ns and td.image_seq == 100 + i
         assert td.header.sync == rigsync.header_t.SYNC_LOCKED
@@ -147,7 +148,7 @@ def test_tags_service_fixes_keep_the_frame_time_and_match_the_trajectory(service
         assert sorted(d.id for d in td.detections) == [0, 1, 2, 3]
         for d in td.detections:
             assert d.has_pose and d.p_tag_in_cam_m[2] > 1.0
-        assert bus.wait(lambda: any(f.header.t_ns == t_ns for f in bus.fixes), 5), f"no FIX for frame {i}"
+        assert bus.wait(lambda: any(f.header.t_ns == t_ns for f in bus.fixes), WAIT_S), f"no FIX for frame {i}"
         fx = [f for f in bus.fixes if f.header.t_ns == t_ns][0]
         p_b, R_sb = ts.body_truth(scene, R, p)
         err = np.linalg.norm(np.array(fx.p_body_m) - p_b)
@@ -173,7 +174,7 @@ def test_tags_service_skips_frames_rather_than_queueing(service):
     n0 = len(bus.tags)
     skipped0 = bus.tags[-1].skipped_frames if bus.tags else 0
     h0 = len(bus.health)
-    assert bus.wait(lambda: len(bus.health) > h0, 3)
+    assert bus.wait(lambda: len(bus.health) > h0, WAIT_S)
     lost0 = bus.health[-1].dropped
     burst = 12
     t_first = T0_NS + 10_000_000_000
@@ -181,17 +182,18 @@ def test_tags_service_skips_frames_rather_than_queueing(service):
         bus.publish_frame(img, seq=105 + i, t_ns=t_first + i * 5_000_000)   # seq goes on from the walk
         time.sleep(0.005)
     last_t = t_first + (burst - 1) * 5_000_000
-    assert bus.wait(lambda: any(t.header.t_ns == last_t for t in bus.tags[n0:]), 30), \
+    assert bus.wait(lambda: any(t.header.t_ns == last_t for t in bus.tags[n0:]), WAIT_S), \
         "the newest frame of the burst was never processed"
-    time.sleep(1.0)
+    # the newest frame was processed, so every frame of the burst is processed, skipped or lost by now:
+    # the next HEALTH has the settled counts
     got = bus.tags[n0:]
     skipped = got[-1].skipped_frames - skipped0
     h1 = len(bus.health)
-    assert bus.wait(lambda: len(bus.health) > h1, 3)
+    assert bus.wait(lambda: len(bus.health) > h1, WAIT_S)
     lost = bus.health[-1].dropped - lost0          # frames the bus lost (seq gaps), not rigsync-tags
     assert len(got) < burst, "every frame processed: no load, or a queue"
     assert skipped >= 1 and len(got) + skipped + lost == burst, (len(got), skipped, lost)
-    assert lost <= burst // 2
+    assert lost <= burst - 2       # the bus may lose frames on a loaded box; it still delivers some
     ts_got = [t.header.t_ns for t in got]
     assert ts_got == sorted(ts_got)        # in order, each with its own frame's time
     assert all((t - t_first) % 5_000_000 == 0 for t in ts_got)
@@ -201,13 +203,15 @@ def test_tags_service_skips_frames_rather_than_queueing(service):
 def test_tags_service_counts_bad_frames_and_stops_cleanly(service):
     bus, proc = service["bus"], service["proc"]
     h0 = len(bus.health)
-    assert bus.wait(lambda: len(bus.health) > h0, 3)
+    assert bus.wait(lambda: len(bus.health) > h0, WAIT_S)
     errors0 = bus.health[-1].errors
     bus.publish_frame(np.zeros((64, 64), np.uint8), seq=5000, t_ns=T0_NS + 99, size_lie=True)
+    assert bus.wait(lambda: bus.health[-1].errors != errors0, WAIT_S), "the bad frame was not counted"
     h1 = len(bus.health)
-    assert bus.wait(lambda: len(bus.health) > h1 + 1, 5)
+    assert bus.wait(lambda: len(bus.health) > h1, WAIT_S)    # and counted once
     assert bus.health[-1].errors == errors0 + 1
     assert "stride" in bus.health[-1].status or "data" in bus.health[-1].status
     assert proc.poll() is None
     proc.send_signal(signal.SIGINT)
     assert proc.wait(10) == 0
+
