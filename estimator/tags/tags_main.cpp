@@ -5,7 +5,9 @@
 
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <condition_variable>
+#include <deque>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -20,6 +22,7 @@
 #include "rigsync/camera_fix_t.hpp"
 #include "rigsync/health_t.hpp"
 #include "rigsync/image_t.hpp"
+#include "rigsync/pose_t.hpp"
 #include "rigsync/tag_detections_t.hpp"
 #include "lcm_codec.hpp"
 #include "rs_cxx_service.hpp"
@@ -36,6 +39,8 @@ struct Args {
     std::string in_channel = "CAMERA";
     std::string tags_channel = "TAGS";
     std::string fix_channel = "FIX";
+    std::string pose_channel = "POSE";
+    double prior_max_age_s = 0.5;
     std::vector<std::string> images;
     TagsDetectorOptions det;
     TagsFixOptions fix;
@@ -54,9 +59,13 @@ int parse_args(int argc, char **argv, Args &a)
     cli.channel("camera", &a.in_channel, "frames in (image_t)");
     cli.channel("tags", &a.tags_channel, "detections out (tag_detections_t)");
     cli.channel("fix", &a.fix_channel, "camera fixes out (camera_fix_t)");
+    cli.channel("pose", &a.pose_channel, "fused pose in (pose_t): its attitude chooses between a lone tag's two poses");
+    cli.value("prior-max-age-s", "S", "use a POSE only this close to the frame's instant (default 0.5)",
+              cli.number("prior-max-age-s", 0, 60, [&](double v) { a.prior_max_age_s = v; }));
     cli.alias("in", "camera-channel");
     cli.alias("tags", "tags-channel");
     cli.alias("fix", "fix-channel");
+    cli.alias("pose", "pose-channel");
     cli.value("family", "NAME", "tag family (default: the rig's, else tag36h11)", [&](const std::string &v) {
         a.det.family = v;
         family_set = true;
@@ -164,8 +173,10 @@ std::string result_json(const std::string &file, const TagsFrameResult &r, doubl
         json_v(s, cp.data(), 9);
         s += ", \"cov_att_rad2\": ";
         json_v(s, ca.data(), 9);
-        std::snprintf(b, sizeof b, ", \"reproj_rms_px\": %.4f, \"npoints\": %d, \"ambiguous\": %s, \"tag_ids\": ",
-                      f.reproj_rms_px, f.npoints, f.ambiguous ? "true" : "false");
+        std::snprintf(b, sizeof b,
+                      ", \"reproj_rms_px\": %.4f, \"npoints\": %d, \"ambiguous\": %s, \"resolved_by_prior\": %s, "
+                      "\"tag_ids\": ",
+                      f.reproj_rms_px, f.npoints, f.ambiguous ? "true" : "false", f.resolved_by_prior ? "true" : "false");
         s += b;
         std::vector<double> ids(f.tag_ids.begin(), f.tag_ids.end());
         json_v(s, ids.data(), (int)ids.size());
@@ -194,6 +205,10 @@ int run_offline(TagsPipeline &pipe, const Args &a)
             best = std::min(best, r.detect_ms);
         }
         std::printf("%s\n", result_json(f, r, best).c_str());
+        if (r.wrong_size) {
+            std::fprintf(stderr, "rigsync-tags: %s: %s\n", f.c_str(), r.fix.why.c_str());
+            bad++;
+        }
         std::fflush(stdout);
     }
     return bad ? 1 : 0;
@@ -235,6 +250,41 @@ public:
         cv_.notify_one();
     }
 
+    // POSE: the newest fused attitudes, for the frame's instant
+    void on_pose(const lcm::ReceiveBuffer *rbuf, const std::string &)
+    {
+        pose_t p;  // no variable-length field: exactly its size, then the generated decoder is safe
+        if (!rbuf->data || (int)rbuf->data_size != p.getEncodedSize() ||
+            p.decode(rbuf->data, 0, (int)rbuf->data_size) != (int)rbuf->data_size) {
+            svc_.count_malformed();
+            return;
+        }
+        Pose q;
+        q.t_ns = p.header.t_ns;
+        q.q = Eigen::Quaterniond(p.q_site_from_body[0], p.q_site_from_body[1], p.q_site_from_body[2],
+                                 p.q_site_from_body[3]);
+        const double tr = p.cov_att_rad2[0] + p.cov_att_rad2[4] + p.cov_att_rad2[8];
+        if (!(q.q.norm() > 0.5) || !std::isfinite(tr) || tr < 0) return;
+        q.q.normalize();
+        q.sigma_rad = std::sqrt(tr);
+        std::lock_guard<std::mutex> lk(mu_);
+        poses_.push_back(q);
+        while (poses_.size() > 4096) poses_.pop_front();
+    }
+
+    // the fused attitude nearest the frame's instant, when one is within prior_max_age_s
+    bool prior_at(int64_t t_ns, TagsAttitudePrior &out)
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        const Pose *best = nullptr;
+        for (const auto &p : poses_)
+            if (!best || std::llabs(p.t_ns - t_ns) < std::llabs(best->t_ns - t_ns)) best = &p;
+        if (!best || std::llabs(best->t_ns - t_ns) > (int64_t)(a_.prior_max_age_s * 1e9)) return false;
+        out.q_site_from_body = best->q;
+        out.sigma_rad = best->sigma_rad;
+        return true;
+    }
+
     void worker()
     {
         int64_t tags_seq = 0, fix_seq = 0;
@@ -255,7 +305,17 @@ public:
                 last_error_ = why;
                 continue;
             }
-            TagsFrameResult r = pipe_.process(gray.data, gray.cols, gray.rows, (int)gray.step);
+            TagsAttitudePrior prior;
+            const bool have_prior = prior_at(img.header.t_ns, prior);
+            TagsFrameResult r =
+                pipe_.process(gray.data, gray.cols, gray.rows, (int)gray.step, have_prior ? &prior : nullptr);
+            if (r.wrong_size) {  // the rig's intrinsics do not hold for it: no detections, no fix
+                std::lock_guard<std::mutex> lk(mu_);
+                errors_++;
+                wrong_size_++;
+                last_error_ = r.fix.why;
+                continue;
+            }
             tag_detections_t td;
             copy_header(td.header, img.header, tags_seq++);
             td.image_seq = img.header.seq;
@@ -315,6 +375,8 @@ public:
             std::lock_guard<std::mutex> lk(mu_);
             processed_++;
             if (r.fix.ok) fixes_++;
+            if (r.fix.ok && r.fix.ambiguous) ambiguous_++;
+            if (r.fix.ok && r.fix.resolved_by_prior) resolved_++;
             else if (!r.detections.empty()) no_fix_++;
             detect_ms_sum_ += r.detect_ms;
             detect_ms_max_ = std::max(detect_ms_max_, r.detect_ms);
@@ -352,10 +414,17 @@ public:
                       processed_ ? detect_ms_sum_ / processed_ : 0.0, detect_ms_max_,
                       last_error_.empty() ? "" : ", last error: ", last_error_.c_str());
         h.status = st;
-        const char *names[] = {"received", "fixes", "frames_without_fix", "detect_ms_mean", "detect_ms_max"};
-        int64_t vals[] = {received_, fixes_, no_fix_, (int64_t)(processed_ ? detect_ms_sum_ / processed_ : 0),
-                          (int64_t)detect_ms_max_};
-        for (int i = 0; i < 5; i++) {
+        const char *names[] = {"received",       "fixes",         "frames_without_fix", "detect_ms_mean",
+                               "detect_ms_max",  "wrong_size",    "fixes_ambiguous",    "fixes_resolved_by_pose"};
+        int64_t vals[] = {received_,
+                          fixes_,
+                          no_fix_,
+                          (int64_t)(processed_ ? detect_ms_sum_ / processed_ : 0),
+                          (int64_t)detect_ms_max_,
+                          wrong_size_,
+                          ambiguous_,
+                          resolved_};
+        for (int i = 0; i < 8; i++) {
             h.extra_names.push_back(names[i]);
             h.extra_values.push_back(vals[i]);
         }
@@ -372,6 +441,13 @@ private:
     std::optional<image_t> pending_;
     int64_t received_ = 0, processed_ = 0, skipped_ = 0, errors_ = 0, fixes_ = 0, no_fix_ = 0, dropped_ = 0;
     int64_t last_image_seq_ = -1;
+    int64_t wrong_size_ = 0, ambiguous_ = 0, resolved_ = 0;
+    struct Pose {
+        int64_t t_ns = 0;
+        Eigen::Quaterniond q;
+        double sigma_rad = 0;
+    };
+    std::deque<Pose> poses_;
     int8_t last_sync_ = header_t::SYNC_FREE;
     double detect_ms_sum_ = 0, detect_ms_max_ = 0;
     std::string last_error_;
@@ -414,6 +490,7 @@ int main(int argc, char **argv)
     TagsService tags(lcm, *pipe, a, svc);
     // frames are large and the mailbox keeps only the newest: LCM's default queue (30 frames) is kept
     lcm.subscribe(a.in_channel, &TagsService::on_frame, &tags);
+    lcm.subscribe(a.pose_channel, &TagsService::on_pose, &tags);
     std::thread worker([&] { tags.worker(); });
     std::fprintf(stderr, "rigsync-tags: %s -> %s, %s on %s (%s, %d threads, decimate %g)%s\n", a.in_channel.c_str(),
                  a.tags_channel.c_str(), a.fix_channel.c_str(), a.lcm_url.c_str(), a.det.family.c_str(),

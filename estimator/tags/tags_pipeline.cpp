@@ -1,7 +1,9 @@
 // One frame through the tags service: timing of detection and solving, tag sizes from the map.
 #include "tags_pipeline.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <string>
 
 namespace rigsync {
 
@@ -11,21 +13,33 @@ TagsPipeline::TagsPipeline(const TagsDetectorOptions &det_opt, std::optional<Rig
     if (rig_) cam_.emplace(rig_->camera);
 }
 
-TagsFrameResult TagsPipeline::process(const uint8_t *gray, int width, int height, int stride_bytes)
+TagsFrameResult TagsPipeline::process(const uint8_t *gray, int width, int height, int stride_bytes,
+                                      const TagsAttitudePrior *prior)
 {
     using clk = std::chrono::steady_clock;
     TagsFrameResult r;
+    // the rig's intrinsics hold for its camera's frame size only: another size is another camera (or binning)
+    if (rig_ && (width != rig_->camera.width_px || height != rig_->camera.height_px)) {
+        r.wrong_size = true;
+        r.fix.why = "frame " + std::to_string(width) + "x" + std::to_string(height) + " px, the rig's camera is " +
+                    std::to_string(rig_->camera.width_px) + "x" + std::to_string(rig_->camera.height_px);
+        return r;
+    }
     auto t0 = clk::now();
     r.detections = detector_.detect(gray, width, height, stride_bytes);
     auto t1 = clk::now();
     r.tag_poses.resize(r.detections.size());
     if (rig_) {
+        r.fix = tags_solve_fix(*cam_, rig_->tags, rig_->camera.q_body_from_cam, rig_->camera.p_cam_in_body_m,
+                               r.detections, fix_opt_, prior);
         for (size_t i = 0; i < r.detections.size(); i++) {
             const RigTag *t = rig_->tags.find(r.detections[i].id);
-            r.tag_poses[i] = tags_tag_pose(*cam_, r.detections[i], t ? t->size_m : rig_->tags.default_size_m);
+            const bool in_fix = r.fix.ok && t &&
+                                std::find(r.fix.tag_ids.begin(), r.fix.tag_ids.end(), r.detections[i].id) !=
+                                    r.fix.tag_ids.end();
+            r.tag_poses[i] = in_fix ? tags_tag_pose_from_fix(*cam_, r.fix, *t, r.detections[i])
+                                    : tags_tag_pose(*cam_, r.detections[i], t ? t->size_m : rig_->tags.default_size_m);
         }
-        r.fix = tags_solve_fix(*cam_, rig_->tags, rig_->camera.q_body_from_cam, rig_->camera.p_cam_in_body_m,
-                               r.detections, fix_opt_);
     } else {
         r.fix.why = "no rig file";
     }

@@ -14,8 +14,11 @@ namespace rigsync {
 
 struct TagsFrameResult {
     std::vector<TagsDetection> detections;
-    std::vector<TagsTagPose> tag_poses;  // same order; ok=false when the camera or the size is unknown
+    // same order; ok=false when the camera or the size is unknown. A tag the fix used: its pose from the
+    // refined fix (agrees with it); any other: from its own corners, refined
+    std::vector<TagsTagPose> tag_poses;
     TagsFix fix;                         // ok=false when no rig, or no mapped tag seen, or rejected (why)
+    bool wrong_size = false;             // the frame is not the rig camera's size: not detected (fix.why says)
     double detect_ms = 0.0;              // detection wall time
     double solve_ms = 0.0;               // pose and fix wall time
 };
@@ -24,7 +27,9 @@ class TagsPipeline {
 public:
     // rig may be empty: detections only (no poses, no fix)
     TagsPipeline(const TagsDetectorOptions &det_opt, std::optional<Rig> rig, const TagsFixOptions &fix_opt = {});
-    TagsFrameResult process(const uint8_t *gray, int width, int height, int stride_bytes);
+    // prior: the predicted attitude at the frame's instant, or null (see tags_solve_fix)
+    TagsFrameResult process(const uint8_t *gray, int width, int height, int stride_bytes,
+                            const TagsAttitudePrior *prior = nullptr);
     const std::optional<Rig> &rig() const { return rig_; }
     const TagsDetectorOptions &detector_options() const { return detector_.options(); }
 

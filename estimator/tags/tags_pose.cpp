@@ -5,6 +5,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -84,18 +85,35 @@ TagsTagPose tags_tag_pose(const TagsCamera &cam, const TagsDetection &det, doubl
         u.push_back(px);
     }
     std::vector<cv::Mat> rvecs, tvecs;
+    const cv::Mat Kcv = k_cv(cam);
     try {
-        cv::solvePnPGeneric(obj, img, k_cv(cam), cv::noArray(), rvecs, tvecs, false, cv::SOLVEPNP_IPPE_SQUARE);
+        cv::solvePnPGeneric(obj, img, Kcv, cv::noArray(), rvecs, tvecs, false, cv::SOLVEPNP_IPPE_SQUARE);
     } catch (const cv::Exception &) {
         return out;
     }
     const Eigen::Matrix3d K = cam.K();
     double best = std::numeric_limits<double>::infinity();
-    for (size_t i = 0; i < rvecs.size(); i++) {
+    for (size_t i = 0; i < rvecs.size() && i < tvecs.size(); i++) {
         Eigen::Matrix3d R;
         Eigen::Vector3d t;
         rt_from_cv(rvecs[i], tvecs[i], R, t);
         double e = rms_ideal(K, R, t, X, u);
+        // IPPE minimises the homography's error, not the corners' reprojection: refine each solution on them
+        cv::Mat rv = rvecs[i].clone(), tv = tvecs[i].clone();
+        try {
+            cv::solvePnPRefineLM(obj, img, Kcv, cv::noArray(), rv, tv,
+                                 cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 1e-12));
+            Eigen::Matrix3d R2;
+            Eigen::Vector3d t2;
+            rt_from_cv(rv, tv, R2, t2);
+            const double e2 = rms_ideal(K, R2, t2, X, u);
+            if (e2 <= e) {
+                R = R2;
+                t = t2;
+                e = e2;
+            }
+        } catch (const cv::Exception &) {
+        }
         if (e < best) {
             best = e;
             out.ok = true;
@@ -107,9 +125,31 @@ TagsTagPose tags_tag_pose(const TagsCamera &cam, const TagsDetection &det, doubl
     return out;
 }
 
+TagsTagPose tags_tag_pose_from_fix(const TagsCamera &cam, const TagsFix &fix, const RigTag &tag,
+                                   const TagsDetection &det)
+{
+    TagsTagPose out;
+    if (!fix.ok) return out;
+    const Eigen::Matrix3d R_cs = fix.q_site_from_cam.toRotationMatrix().transpose();
+    const Eigen::Matrix3d R_st = tag.q_site_from_tag.toRotationMatrix();
+    const Eigen::Matrix3d R_ct = R_cs * R_st;
+    const Eigen::Vector3d t_ct = R_cs * (tag.p_tag_in_site_m - fix.p_cam_in_site_m);
+    std::vector<Eigen::Vector3d> X;
+    std::vector<Eigen::Vector2d> u;
+    for (int k = 0; k < 4; k++) {
+        X.push_back(tags_corner_in_tag(k, tag.size_m));
+        u.push_back(cam.undistort({det.corners_px[k][0], det.corners_px[k][1]}));
+    }
+    out.ok = true;
+    out.q_cam_from_tag = Eigen::Quaterniond(R_ct).normalized();
+    out.p_tag_in_cam_m = t_ct;
+    out.reproj_rms_px = rms_ideal(cam.K(), R_ct, t_ct, X, u);
+    return out;
+}
+
 TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::Quaterniond &q_body_from_cam,
                        const Eigen::Vector3d &p_cam_in_body_m, const std::vector<TagsDetection> &dets,
-                       const TagsFixOptions &opt)
+                       const TagsFixOptions &opt, const TagsAttitudePrior *prior)
 {
     TagsFix fix;
     double sigma_px = opt.pixel_noise_px > 0 ? opt.pixel_noise_px : cam.rig().pixel_noise_px;
@@ -250,6 +290,28 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
     size_t ib = 0;
     for (size_t i = 1; i < cands.size(); i++)
         if (cands[i].rms < cands[ib].rms) ib = i;
+    // the poses the corners cannot tell from the best (the planar flip of a lone or distant tag set)
+    const Eigen::Matrix3d R_bc_x = q_body_from_cam.toRotationMatrix();
+    auto dchi2_of = [&](size_t i) {
+        return (cands[i].rms * cands[i].rms - cands[ib].rms * cands[ib].rms) * X.size() / (sigma_px * sigma_px);
+    };
+    std::vector<size_t> close;
+    for (size_t i = 0; i < cands.size(); i++)
+        if (i == ib || dchi2_of(i) <= opt.ambiguity_chi2) close.push_back(i);
+    bool by_prior = false;
+    if (prior && close.size() > 1) {
+        // the attitude the filter predicts picks the branch when it is clearly nearer to one than to the rest
+        const Eigen::Matrix3d R_sc_pred = prior->q_site_from_body.toRotationMatrix() * R_bc_x;
+        std::vector<std::pair<double, size_t>> ang;
+        for (size_t i : close)
+            ang.push_back({Eigen::AngleAxisd(cands[i].R.transpose() * R_sc_pred.transpose()).angle(), i});
+        std::sort(ang.begin(), ang.end());
+        if (ang[1].first - ang[0].first > opt.prior_margin_sigma * prior->sigma_rad &&
+            ang[0].first < 0.5 * ang[1].first) {
+            ib = ang[0].second;
+            by_prior = true;
+        }
+    }
     const Eigen::Matrix3d best_R = cands[ib].R;
     const Eigen::Vector3d best_t = cands[ib].t;
     const Eigen::Matrix3d R_cs = best_R;
@@ -302,11 +364,8 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
     Jb.rightCols<3>() = Eigen::Matrix3d::Identity();
     // another local minimum that the corners do not clearly reject (the planar flip of a lone tag seen
     // obliquely): widen the covariance to cover it rather than claim the first one is certain
-    const double ss_best = cands[ib].rms * cands[ib].rms * X.size();
-    for (size_t i = 0; i < cands.size(); i++) {
-        if (i == ib) continue;
-        const double dchi2 = (cands[i].rms * cands[i].rms * X.size() - ss_best) / (sigma_px * sigma_px);
-        if (dchi2 > opt.ambiguity_chi2) continue;
+    for (size_t i : close) {
+        if (by_prior || i == ib) continue;  // chosen by the prior: the chosen pose's own covariance
         const Eigen::Matrix3d R_sc_i = cands[i].R.transpose();
         const Eigen::Vector3d p_c_i = -R_sc_i * cands[i].t;
         Eigen::Matrix<double, 6, 1> d;
@@ -316,6 +375,7 @@ TagsFix tags_solve_fix(const TagsCamera &cam, const RigTags &tags, const Eigen::
         fix.cov_cam += d * d.transpose();
         fix.ambiguous = true;
     }
+    fix.resolved_by_prior = by_prior;
     fix.cov_p_body_m2 = Jb * fix.cov_cam * Jb.transpose();
     fix.cov_p_body_m2 = 0.5 * (fix.cov_p_body_m2 + fix.cov_p_body_m2.transpose()).eval();
     fix.cov_att_rad2 = fix.cov_cam.topLeftCorner<3, 3>();

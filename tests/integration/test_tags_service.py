@@ -29,8 +29,8 @@ WAIT_S = 60.0    # deadlines for a broken service; a loaded machine is slow, and
 class Bus:
     """Publishes CAMERA frames and collects TAGS, FIX and HEALTH from rigsync-tags."""
 
-    def __init__(self):
-        self.lc = lcm.LCM(SUB_URL)
+    def __init__(self, url=None):
+        self.lc = lcm.LCM(url or SUB_URL)
         self.tags, self.fixes, self.health = [], [], []
         self.cv = threading.Condition()
         self.lc.subscribe("TAGS", lambda c, d: self._add(self.tags, rigsync.tag_detections_t.decode(d)))
@@ -89,6 +89,24 @@ class Bus:
         m.data = data
         m.size = len(data)
         self.lc.publish("CAMERA", m.encode())
+
+    def publish_pose(self, t_ns, R_site_from_body, sigma_att_rad):
+        m = rigsync.pose_t()
+        m.header = rigsync.header_t()
+        m.header.t_ns = t_ns
+        m.header.t_host_ns = time.monotonic_ns()
+        m.header.sync = rigsync.header_t.SYNC_LOCKED
+        m.q_site_from_body = [float(x) for x in ts.rot_to_quat(R_site_from_body)]
+        m.cov_att_rad2 = [float(x) for x in (np.eye(3) * sigma_att_rad ** 2).ravel()]
+        m.cov_p_m2 = [float(x) for x in (np.eye(3) * 0.01).ravel()]
+        m.cov_v_m2_s2 = [float(x) for x in (np.eye(3) * 0.01).ravel()]
+        m.reliable = True
+        self.lc.publish("POSE", m.encode())
+
+    def extra(self, name):
+        """The newest HEALTH's service-specific counter (None if it has none of that name)."""
+        h = self.health[-1]
+        return dict(zip(h.extra_names, h.extra_values)).get(name)
 
     def close(self):
         self.stop = True
@@ -200,6 +218,33 @@ def test_tags_service_skips_frames_rather_than_queueing(service):
     assert bus.health[-1].skipped >= skipped
 
 
+def test_tags_service_rejects_a_frame_of_another_size_than_the_rigs_camera(service):
+    bus, scene = service["bus"], service["scene"]
+    # the same scene through a 640 x 480 camera: tags a detector would find, intrinsics that do not hold
+    small = ts.Camera(width=640, height=480, fx=620.0, fy=620.0, cx=320.0, cy=240.0)
+    rng = np.random.default_rng(23)
+    R, p = walk(scene, 3, rng)[2]
+    img = ts.render(small, R, p, scene.tags, rng, noise_sigma=4.0, blur_sigma=0.8)
+    h0 = len(bus.health)
+    assert bus.wait(lambda: len(bus.health) > h0, WAIT_S)
+    errors0, wrong0 = bus.health[-1].errors, bus.extra("wrong_size")
+    assert wrong0 is not None, "HEALTH has no wrong_size counter"
+    t_ns = T0_NS + 20_000_000_000
+    bus.publish_frame(img, seq=6000, t_ns=t_ns)
+    assert bus.wait(lambda: bus.extra("wrong_size") == wrong0 + 1, WAIT_S), "the 640x480 frame was not counted"
+    assert bus.health[-1].errors == errors0 + 1
+    assert "640x480" in bus.health[-1].status and "1226x1028" in bus.health[-1].status, bus.health[-1].status
+    h1 = len(bus.health)
+    assert bus.wait(lambda: len(bus.health) > h1, WAIT_S)
+    assert not any(t.header.t_ns == t_ns for t in bus.tags), "detections published from a frame of the wrong size"
+    assert not any(f.header.t_ns == t_ns for f in bus.fixes), "a fix from a frame of the wrong size"
+    # and the service goes on with frames of the right size
+    R, p = walk(scene, 3, rng)[1]
+    img = ts.render(scene.camera, R, p, scene.tags, rng, noise_sigma=6.0, blur_sigma=1.0)
+    bus.publish_frame(img, seq=6001, t_ns=t_ns + 66_666_667)
+    assert bus.wait(lambda: any(f.header.t_ns == t_ns + 66_666_667 for f in bus.fixes), WAIT_S)
+
+
 def test_tags_service_counts_bad_frames_and_stops_cleanly(service):
     bus, proc = service["bus"], service["proc"]
     h0 = len(bus.health)
@@ -215,3 +260,85 @@ def test_tags_service_counts_bad_frames_and_stops_cleanly(service):
     proc.send_signal(signal.SIGINT)
     assert proc.wait(10) == 0
 
+
+LONE_URL = f"udpm://239.255.76.67:{PORT + 1}?ttl=0&recv_buf_size=4194304"
+
+
+@pytest.fixture(scope="module")
+def lone_service():
+    """rigsync-tags with a map of one tag (0.16 m), on its own port."""
+    if not os.path.exists(TAGS):
+        pytest.fail(f"{TAGS} not built: run `make build`")
+    cam = ts.Camera(width=1226, height=1028, fx=1200.0, fy=1200.0, cx=613.0, cy=514.0)
+    scene = ts.wall_scene(1, 1, camera=cam)
+    scene.camera.pixel_noise_px = 0.15
+    tmp = tempfile.TemporaryDirectory(prefix="tags-lone-")
+    rig = os.path.join(tmp.name, "rig.yaml")
+    with open(rig, "w") as f:
+        f.write(ts.rig_yaml(scene))
+    bus = Bus(LONE_URL)
+    log = open(os.path.join(tmp.name, "tags.log"), "w")
+    p = subprocess.Popen([TAGS, "--rig", rig, "--lcm", LONE_URL, "--threads", "2"], stdout=log,
+                         stderr=subprocess.STDOUT)
+    try:
+        assert bus.wait(lambda: bus.health, WAIT_S), "no HEALTH from rigsync-tags"
+        yield dict(proc=p, bus=bus, scene=scene)
+    finally:
+        stop_process(p, timeout=10)
+        bus.close()
+        log.close()
+        tmp.cleanup()
+
+
+def _att_err_deg(q, R_true):
+    dR = ts.quat_to_rot(q).T @ R_true
+    return float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))))
+
+
+def test_tags_service_predicted_attitude_chooses_a_small_lone_tags_pose(lone_service):
+    """A lone tag of 20-45 px fits two poses (the planar flip): without a prediction the fix's covariance covers
+    both (metres, tens of degrees); with the fused POSE's attitude at the frame's instant the nearer one is
+    chosen and its own covariance stated, and that covariance still covers the error."""
+    bus, scene = lone_service["bus"], lone_service["scene"]
+    rng = np.random.default_rng(24)
+    sigma_pred = np.radians(1.0)
+    t_ns = T0_NS + 100_000_000_000
+    resolved0 = bus.extra("fixes_resolved_by_pose") or 0
+    rows = []
+    for k, (d, a) in enumerate([(4.5, 20), (4.5, 40), (6.0, 20), (6.0, 40), (8.0, 30)]):
+        R, p = ts.view_of_wall(scene, d, a, rng)
+        img = ts.render(scene.camera, R, p, scene.tags, rng, noise_sigma=4.0, blur_sigma=0.8)
+        p_b, R_sb = ts.body_truth(scene, R, p)
+        # first with no POSE near the frame's instant (the last one is 10 s away), then right after a POSE
+        got = []
+        for with_pose in (False, True):
+            t_ns += 10_000_000_000
+            if with_pose:
+                R_pred = R_sb @ ts.quat_to_rot([np.cos(0.004), np.sin(0.004), 0.0, 0.0])   # 0.46 deg off
+                bus.publish_pose(t_ns - 2_000_000, R_pred, sigma_pred)
+                time.sleep(0.2)
+            bus.publish_frame(img, seq=7000 + 2 * k + with_pose, t_ns=t_ns)
+            assert bus.wait(lambda: any(f.header.t_ns == t_ns for f in bus.fixes), WAIT_S), (d, a, with_pose)
+            fx = [f for f in bus.fixes if f.header.t_ns == t_ns][0]
+            e = np.array(fx.p_body_m) - p_b
+            P = np.array(fx.cov_p_m2).reshape(3, 3)
+            A = np.array(fx.cov_att_rad2).reshape(3, 3)
+            got.append(dict(err_m=float(np.linalg.norm(e)), nees=float(e @ np.linalg.solve(P, e)),
+                            sig_p_m=float(np.sqrt(np.diag(P)).max()),
+                            sig_att_deg=float(np.degrees(np.sqrt(np.diag(A)).max())),
+                            att_err_deg=_att_err_deg(fx.q_site_from_body, R_sb)))
+        rows.append((d, a, got))
+    print("\n   d    a | no POSE: err_m sig_p_m sig_att_deg | POSE: err_m sig_p_m sig_att_deg att_err_deg nees")
+    for d, a, (no, yes) in rows:
+        print(f"{d:4.1f} {a:4d} | {no['err_m']:7.3f} {no['sig_p_m']:7.3f} {no['sig_att_deg']:7.1f} | "
+              f"{yes['err_m']:7.3f} {yes['sig_p_m']:7.3f} {yes['sig_att_deg']:7.2f} {yes['att_err_deg']:7.2f} "
+              f"{yes['nees']:6.2f}")
+    for d, a, (no, yes) in rows:
+        assert no["sig_att_deg"] > 10, (d, a, no)             # without a prediction: both poses covered
+        assert yes["att_err_deg"] < 2.0, (d, a, yes)          # the predicted branch, not the flip
+        assert yes["sig_att_deg"] < 0.3 * no["sig_att_deg"] and yes["sig_p_m"] < 0.3 * no["sig_p_m"], (d, a, yes)
+        assert yes["sig_att_deg"] < 5.0 and yes["sig_p_m"] < 0.5, (d, a, yes)
+        assert yes["nees"] < 16.27, (d, a, yes)                # the chosen branch's covariance covers its error
+    h1 = len(bus.health)
+    assert bus.wait(lambda: len(bus.health) > h1, WAIT_S)
+    assert bus.extra("fixes_resolved_by_pose") == resolved0 + len(rows)

@@ -200,3 +200,31 @@ def test_tags_synthetic_distorted_lens_is_undistorted_before_the_solve(model, di
         assert r["fix"] and r["err_m"] < 0.01 and r["att_err_deg"] < 0.5, r
         assert r["reproj_px"] < 0.5
         assert not b["fix"] or (b["reproj_px"] > 3 * r["reproj_px"] and b["err_m"] > 2 * r["err_m"]), (r, b)
+
+
+def _angle_deg(Ra, Rb):
+    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
+
+
+def test_tags_synthetic_published_tag_poses_are_the_refined_fixs_near_head_on():
+    """Near head-on a tag's own corners leave its tilt loose (IPPE alone was 1-6 deg off, the fix 0.1-0.3): the
+    pose published for a tag the fix used is the refined fix's camera pose with the map, so it agrees with FIX."""
+    scene = wall(2)
+    with tempfile.TemporaryDirectory(prefix="tags-head-") as tmp:
+        rig, frames = render_cases(scene, [(d, a) for d in (3.0, 5.0, 7.0) for a in (0, 5)], tmp, seed=SEED + 4)
+        results = run_tags(rig, [f["file"] for f in frames])
+    worst_fix, worst_truth = 0.0, 0.0
+    for fr, res in zip(frames, results):
+        assert res["fix"], res.get("why")
+        R_sc_fix = ts.quat_to_rot(res["fix"]["q_site_from_cam"])
+        p_c_fix = np.array(res["fix"]["p_cam_m"])
+        assert sorted(d["id"] for d in res["detections"]) == [0, 1, 2, 3]
+        for d in res["detections"]:
+            t = scene.tags[d["id"]]
+            R_ct = ts.quat_to_rot(d["q_cam_from_tag"])
+            worst_fix = max(worst_fix, _angle_deg(R_ct, R_sc_fix.T @ t.R_site_from_tag))
+            assert np.linalg.norm(np.array(d["p_tag_in_cam_m"]) - R_sc_fix.T @ (t.p_site_m - p_c_fix)) < 1e-6
+            worst_truth = max(worst_truth, _angle_deg(R_ct, fr["R_site_from_cam"].T @ t.R_site_from_tag))
+    print(f"\ntag poses: worst {worst_fix:.4f} deg from the fix's, {worst_truth:.2f} deg from the truth")
+    assert worst_fix < 0.01
+    assert worst_truth < 1.0
