@@ -72,10 +72,12 @@ public:
             return fail();
         return skip(4);
     }
-    bool string()  // int32 length including the terminating NUL, then the bytes: the length is at least 1
+    // int32 length including the terminating NUL, then the bytes: the length is at least 1, the last byte is the
+    // NUL and no other byte is one (lcm-gen's decoder would keep the bytes after an inner NUL, its encoder drop them)
+    bool string()
     {
         int32_t n = 0;
-        if (!count(n) || n < 1)
+        if (!count(n) || n < 1 || n > left_ || p_[n - 1] != 0 || std::memchr(p_, 0, (size_t)n - 1) != nullptr)
             return fail();
         return skip(n);
     }

@@ -19,10 +19,16 @@ namespace {
 template <class T>
 void check_reencodes(const T &m, const std::vector<uint8_t> &msg)
 {
-    // what the guard let through is exactly one message: it encodes back to the same bytes
+    // what the guard let through is exactly one message: it encodes back to as many bytes, and what it writes is
+    // a fixed point of decoding and encoding again (the bytes themselves may differ where LCM reads leniently: any
+    // non-zero boolean byte is true and is written as 1, a string's terminating byte is not read and is written 0)
     std::vector<uint8_t> b((size_t)m.getEncodedSize());
-    if (b.size() != msg.size() || m.encode(b.data(), 0, (int)b.size()) != (int)b.size() ||
-        std::memcmp(b.data(), msg.data(), b.size()) != 0)
+    if (b.size() != msg.size() || m.encode(b.data(), 0, (int)b.size()) != (int)b.size())
+        __builtin_trap();
+    T again;
+    std::vector<uint8_t> b2(b.size());
+    if (again.decode(b.data(), 0, (int)b.size()) != (int)b.size() ||
+        again.encode(b2.data(), 0, (int)b2.size()) != (int)b2.size() || b2 != b)
         __builtin_trap();
 }
 
