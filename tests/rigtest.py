@@ -28,6 +28,14 @@ def data_file(rel):
     return path
 
 
+def make_install(dest, prefix="/usr"):
+    """Runs the project's `make install` into the folder dest with PREFIX=prefix; fails the test with make's output."""
+    r = subprocess.run(["make", "-C", paths.REPO, "--no-print-directory", "install", f"DESTDIR={dest}",
+                        f"PREFIX={prefix}"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return dest
+
+
 def lcm_url(port):
     return f"udpm://239.255.76.67:{port}?ttl=0"
 

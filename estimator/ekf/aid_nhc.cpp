@@ -43,12 +43,7 @@ private:
 
 void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
 {
-    auto &c = static_cast<NhcConfig &>(base);
-    yaml_check_keys(n, at, {"enabled", "sigma_m_s", "rate_hz", "gate_chi2"});
-    yaml_opt(n, "enabled", at, c.enabled);
-    yaml_opt(n, "sigma_m_s", at, c.sigma_m_s, 1e-5, 100.0);
-    yaml_opt(n, "rate_hz", at, c.rate_hz, 0.01, 100000.0);
-    yaml_opt(n, "gate_chi2", at, c.gate_chi2, 0.0, 1e6);
+    parse_velocity_constraint(n, at, static_cast<NhcConfig &>(base));
 }
 
 }  // namespace

@@ -7,12 +7,19 @@
 
 namespace rigsync {
 
+// the tuning of a velocity pseudo-measurement at a fixed rate (zupt_vertical, nhc): one section, four keys
+struct VelocityConstraintTuning {
+    bool enabled;
+    double sigma_m_s;
+    double rate_hz;
+    double gate_chi2;           // 0: never gated (a pseudo-measurement)
+};
+// reads enabled, sigma_m_s, rate_hz and gate_chi2 of such a section, refusing any other key (aid_zupt_vertical.cpp)
+void parse_velocity_constraint(const YAML::Node &n, const YamlAt &at, VelocityConstraintTuning &c);
+
 // tuning section zupt_vertical (aid_zupt_vertical.cpp)
-struct ZuptVerticalConfig : AidingConfigOf<ZuptVerticalConfig> {
-    bool enabled = true;
-    double sigma_m_s = 0.25;
-    double rate_hz = 10.0;
-    double gate_chi2 = 0.0;     // 0: never gated (a pseudo-measurement)
+struct ZuptVerticalConfig : AidingConfigOf<ZuptVerticalConfig>, VelocityConstraintTuning {
+    ZuptVerticalConfig() : VelocityConstraintTuning{true, 0.25, 10.0, 0.0} {}
 };
 
 // tuning section zupt_full: the full ZUPT with a GLRT stationary detector (aid_zupt_full.cpp)
@@ -29,11 +36,8 @@ struct ZuptFullConfig : AidingConfigOf<ZuptFullConfig> {
 };
 
 // tuning section nhc: non-holonomic constraint, zero lateral and vertical body velocity (aid_nhc.cpp)
-struct NhcConfig : AidingConfigOf<NhcConfig> {
-    bool enabled = false;
-    double sigma_m_s = 0.03;
-    double rate_hz = 20.0;
-    double gate_chi2 = 0.0;
+struct NhcConfig : AidingConfigOf<NhcConfig>, VelocityConstraintTuning {
+    NhcConfig() : VelocityConstraintTuning{false, 0.03, 20.0, 0.0} {}
 };
 
 // Generalised likelihood ratio test on a window of specific force and rate (Skog et al., IEEE TBME 2010).

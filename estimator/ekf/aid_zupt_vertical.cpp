@@ -18,6 +18,15 @@ void zupt_vertical_apply(Ekf &ekf, const ZuptVerticalConfig &cfg, int64_t t_ns, 
     out.push_back(innovation_record(t_ns, "zupt_vertical", m, r));
 }
 
+void parse_velocity_constraint(const YAML::Node &n, const YamlAt &at, VelocityConstraintTuning &c)
+{
+    yaml_check_keys(n, at, {"enabled", "sigma_m_s", "rate_hz", "gate_chi2"});
+    yaml_opt(n, "enabled", at, c.enabled);
+    yaml_opt(n, "sigma_m_s", at, c.sigma_m_s, 1e-5, 100.0);
+    yaml_opt(n, "rate_hz", at, c.rate_hz, 0.01, 100000.0);
+    yaml_opt(n, "gate_chi2", at, c.gate_chi2, 0.0, 1e6);
+}
+
 namespace {
 
 class ZuptVertical : public RateAid {
@@ -38,12 +47,7 @@ private:
 
 void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
 {
-    auto &c = static_cast<ZuptVerticalConfig &>(base);
-    yaml_check_keys(n, at, {"enabled", "sigma_m_s", "rate_hz", "gate_chi2"});
-    yaml_opt(n, "enabled", at, c.enabled);
-    yaml_opt(n, "sigma_m_s", at, c.sigma_m_s, 1e-5, 100.0);
-    yaml_opt(n, "rate_hz", at, c.rate_hz, 0.01, 100000.0);
-    yaml_opt(n, "gate_chi2", at, c.gate_chi2, 0.0, 1e6);
+    parse_velocity_constraint(n, at, static_cast<ZuptVerticalConfig &>(base));
 }
 
 }  // namespace

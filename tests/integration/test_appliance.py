@@ -8,7 +8,7 @@ import time
 import pytest
 
 from rigsync import paths
-from rigtest import lcm_url, python_module, start, stop, wait_path
+from rigtest import lcm_url, make_install, python_module, start, stop, wait_path
 
 URL = lcm_url(7701)
 
@@ -49,9 +49,7 @@ def test_service_reports_ready_and_watchdog_to_systemd(tmp_path):
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
 def test_make_install_puts_services_units_and_lcm_logger_in_destdir(tmp_path):
     dest = tmp_path / "root"
-    r = subprocess.run(["make", "-C", paths.REPO, "--no-print-directory", "install", f"DESTDIR={dest}",
-                        "PREFIX=/opt/rigsync"], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    make_install(dest, "/opt/rigsync")
     root = dest / "opt" / "rigsync"
     exe = root / "bin" / "rigsync-dmu11"
     assert exe.exists()

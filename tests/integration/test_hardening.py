@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from rigsync import netns, paths
+from rigtest import make_install
 
 MAX_EXPOSURE = 2.5
 SERVICES = ["camera", "dmu11", "estimator", "lcm-local", "pps", "recorder", "rovins", "tags", "trigger"]
@@ -18,9 +19,7 @@ def unitdir(tmp_path_factory):
     if shutil.which("systemd-analyze") is None:
         pytest.skip("systemd-analyze missing (package systemd)")
     dest = tmp_path_factory.mktemp("install") / "root"
-    r = subprocess.run(["make", "-C", paths.REPO, "--no-print-directory", "install", f"DESTDIR={dest}",
-                        "PREFIX=/usr"], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    make_install(dest)
     return dest / "usr" / "lib" / "systemd" / "system"
 
 

@@ -6,7 +6,7 @@ import subprocess
 
 import pytest
 
-from rigsync import paths
+from rigtest import make_install
 
 HOST_UNITS = "/usr/lib/systemd/system"
 # groups Debian 12's base-passwd has; every other group a unit or rule names must come from our sysusers.d file
@@ -18,9 +18,7 @@ def installed(tmp_path_factory):
     if shutil.which("systemd-analyze") is None:
         pytest.skip("systemd-analyze missing (package systemd)")
     dest = tmp_path_factory.mktemp("install") / "root"
-    r = subprocess.run(["make", "-C", paths.REPO, "--no-print-directory", "install", f"DESTDIR={dest}",
-                        "PREFIX=/usr"], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    make_install(dest)
     return dest
 
 
