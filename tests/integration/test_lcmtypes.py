@@ -11,7 +11,7 @@ from rigsync import paths
 
 LCM_FILES = sorted(os.path.basename(f)[:-4] for f in glob.glob(os.path.join(paths.REPO, "lcmtypes", "*.lcm")))
 REQUIRED = ["header_t", "imu_t", "ins_t", "image_t", "pps_t", "trigger_t", "tag_detections_t", "camera_fix_t",
-            "pose_t", "innovation_t", "health_t"]
+            "pose_t", "innovation_t", "health_t", "truth_t"]
 
 
 def test_every_required_type_is_defined_one_file_each():

@@ -174,7 +174,7 @@ class Rig:
 
 CHANNEL_TYPES = {"IMU": "imu_t", "INS": "ins_t", "PPS": "pps_t", "HEALTH": "health_t", "CAMERA": "image_t",
                  "TAGS": "tag_detections_t", "FIX": "camera_fix_t", "POSE": "pose_t", "INNOVATION": "innovation_t",
-                 "TRIGGER": "trigger_t", "TRUTH": "pose_t"}
+                 "TRIGGER": "trigger_t", "TRUTH": "truth_t"}
 SYNC_NAMES = ["FREE", "LOCKED", "HOLDOVER"]
 
 
