@@ -74,7 +74,7 @@ static void on_trigger(const lcm_recv_buf_t *rbuf, const char *channel, const ri
 {
     cam_t *c = user;
     (void)rbuf;
-    (void)channel;
+    rs_service_rx(c->svc, channel, msg->header.seq);
     camera_trigger_t t = {.trigger_seq = msg->trigger_seq, .t_ns = msg->header.t_ns, .sync = msg->header.sync,
                           .t_sigma_ns = msg->header.t_sigma_ns};
     camera_matcher_add_trigger(&c->trigger_match, &t);
@@ -197,7 +197,8 @@ static int cam_init(rs_service_t *svc, void *state)
     camera_matcher_init(&c->trigger_match, c->cfg.trigger_tolerance_ns);
     if (cam_device_init(c) != 0 || rs_service_add_fd(svc, c->dev.event_fd, on_event, c) != 0)
         return 1;
-    rigsync_trigger_t_subscribe(c->lcm, "TRIGGER", on_trigger, c);
+    rigsync_trigger_t_subscription_set_queue_capacity(rigsync_trigger_t_subscribe(c->lcm, "TRIGGER", on_trigger, c),
+                                                      RS_LCM_QUEUE);
     rs_service_set_device(svc, c->cfg.camera_id ? c->cfg.camera_id : "(first camera)");
     return 0;
 }

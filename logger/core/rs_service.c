@@ -204,11 +204,35 @@ void rs_service_stamp_host(rs_service_t *svc, int64_t t_dev, int64_t t_host_ns,
     fill_time(svc, t_sample_host_ns, hdr);
 }
 
+void rs_service_rx(rs_service_t *svc, const char *channel, int64_t seq)
+{
+    rs_rx_t *r = NULL;
+    for (int i = 0; i < svc->nrx && !r; i++)
+        if (strcmp(svc->rx[i].channel, channel) == 0)
+            r = &svc->rx[i];
+    if (!r) {
+        if (svc->nrx == RS_RX_MAX)
+            return;
+        r = &svc->rx[svc->nrx++];
+        snprintf(r->channel, sizeof(r->channel), "%s", channel);
+        r->last_seq = seq - 1;
+    }
+    r->received++;
+    if (seq > r->last_seq + 1) {
+        if (r->dropped == 0)
+            rs_log_warn("%lld %s messages lost before this one (seq %lld after %lld): counted in HEALTH "
+                        "rx_dropped_%s",
+                        (long long)(seq - r->last_seq - 1), channel, (long long)seq, (long long)r->last_seq, channel);
+        r->dropped += seq - r->last_seq - 1;
+    }
+    r->last_seq = seq; /* one that goes back: the sender restarted, counting starts again from it */
+}
+
 static void on_pps(const lcm_recv_buf_t *rbuf, const char *channel, const rigsync_pps_t *msg, void *user)
 {
     rs_service_t *svc = user;
     (void)rbuf;
-    (void)channel;
+    rs_service_rx(svc, channel, msg->header.seq);
     rs_timebase_add_edge(svc->timebase, msg->edge_host_ns, msg->gps_s);
 }
 
@@ -385,7 +409,8 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
         return 1;
     }
     if (!driver->timebase_source)
-        rigsync_pps_t_subscribe(svc->lcm, "PPS", on_pps, svc);
+        rigsync_pps_t_subscription_set_queue_capacity(rigsync_pps_t_subscribe(svc->lcm, "PPS", on_pps, svc),
+                                                      RS_LCM_QUEUE);
     rs_service_add_fd(svc, lcm_get_fileno(svc->lcm), on_lcm, NULL);
 
     if (driver->init) {

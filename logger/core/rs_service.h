@@ -165,6 +165,22 @@ void rs_service_stamp_read(rs_service_t *svc, size_t n, const uint64_t *raw_coun
 void rs_service_stamp_host(rs_service_t *svc, int64_t t_dev, int64_t t_host_ns,
                            int64_t t_sample_host_ns, rigsync_header_t *hdr);
 
+/*
+ * Receiving. LCM queues at most 30 messages a subscription by default and drops the rest without a word; every
+ * subscription of a service is sized by rs_service_size_queue to RS_LCM_QUEUE messages: the worst burst a stall
+ * can release is a stall's length times the channel's rate (TRIGGER at 200 Hz for 10 s: 2000; PPS 1 Hz), and a
+ * queue holds only what did arrive (a few hundred bytes a message here), so 10000 costs nothing until it is
+ * needed (each subscribe is followed by its type's <type>_subscription_set_queue_capacity(sub, RS_LCM_QUEUE)).
+ * What is lost anyway (the kernel's socket buffer, a sender's own loss) shows as a gap in the senders'
+ * header.seq: rs_service_rx counts every message received and every one missing on HEALTH as rx_<CHANNEL> and
+ * rx_dropped_<CHANNEL> (the sum over channels as rx_dropped), so a receiver never loses input silently.
+ * (RS_RX_MAX channels are counted.)
+ */
+#define RS_LCM_QUEUE 10000
+#define RS_RX_MAX 8
+/* one message received on channel with the sender's header.seq (a seq that goes back: the sender restarted) */
+void rs_service_rx(rs_service_t *svc, const char *channel, int64_t seq);
+
 /* next per-channel sequence number (rs_service_stamp uses it too) */
 int64_t rs_service_next_seq(rs_service_t *svc);
 

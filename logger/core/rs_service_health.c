@@ -61,6 +61,17 @@ void rs_service_publish_health(rs_service_t *svc)
         rs_service_health_extra(svc, "rate_x1000", (int64_t)llround(svc->rate_x * 1000.0));
         rs_service_health_extra(svc, "rate_ahead_us", svc->rate_ahead_ns / 1000);
     }
+    int64_t rx_dropped = 0;
+    for (int i = 0; i < svc->nrx; i++) {
+        char name[64];
+        snprintf(name, sizeof(name), "rx_%s", svc->rx[i].channel);
+        rs_service_health_extra(svc, name, svc->rx[i].received);
+        snprintf(name, sizeof(name), "rx_dropped_%s", svc->rx[i].channel);
+        rs_service_health_extra(svc, name, svc->rx[i].dropped);
+        rx_dropped += svc->rx[i].dropped;
+    }
+    if (svc->nrx)
+        rs_service_health_extra(svc, "rx_dropped", rx_dropped);
     int connected = (!d->inputs || svc->input) && (!d->open || svc->dev.open);
     if (!status[0])
         snprintf(status, sizeof(status), "%s", connected ? "ok" : "device not connected");

@@ -32,6 +32,12 @@ typedef struct rs_reopen {
     int64_t backoff_ns;
 } rs_reopen_t;
 
+/* one received channel's accounting (rs_service_rx) */
+typedef struct rs_rx {
+    char channel[48];
+    int64_t received, dropped, last_seq;
+} rs_rx_t;
+
 typedef struct rs_extra {
     char name[64];
     int64_t value;
@@ -94,6 +100,9 @@ struct rs_service {
     int dev_lost;
     char dev_lost_why[256];
     char device[128];
+
+    rs_rx_t rx[RS_RX_MAX];
+    int nrx;
 
     rs_extra_t extras[RS_MAX_EXTRA];
     int nextra;

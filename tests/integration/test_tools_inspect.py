@@ -51,3 +51,39 @@ def test_inspect_finds_drops_gaps_and_corruption(tmp_path):
     with open(out + ".png", "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
     assert os.path.getsize(out + ".txt") > 200
+
+
+def test_inspect_compares_what_each_service_published_with_what_the_log_recorded(tmp_path):
+    """The recorder lost 181 IMU messages of a stall and 69 of 70 camera frames (stock socket buffers): inspect
+    says so loudly from the services' HEALTH, also for a channel with no row at all in the log."""
+    import rigsync
+    src = str(tmp_path / "rig.lcm")
+    ct.make_rig_log(src, duration_s=30.0, seed=3, image_hz=0.0)
+    events, imu_k, h_k = [], 0, 0
+    for ev in lcm.EventLog(src, "r"):
+        t_ns = ev.timestamp * 1000
+        if ev.channel == "IMU":
+            imu_k += 1
+            if 2000 <= imu_k < 2181:
+                continue
+        events.append((t_ns, ev.channel, ev.data))
+        if ev.channel == "HEALTH":
+            # a camera service beside it that published 70 frames in the log's span; the recorder kept none
+            hm = rigsync.health_t.decode(ev.data)
+            hm.service, hm.channel, hm.device = "rigsync-camera", "CAMERA", "fake"
+            hm.samples = 10 + 3 * h_k
+            h_k += 1
+            events.append((t_ns + 1000, "HEALTH", hm.encode()))
+    bad = str(tmp_path / "lossy.lcm")
+    write_events(bad, events, epoch_us=0, sort=False)
+    res = insp.analyse(bad)
+    lost = {x["channel"]: x for x in res["losses"] if x["what"] == "recorder"}
+    assert lost["IMU"]["lost"] == 181 and lost["IMU"]["service"] == "rigsync-dmu11"
+    assert lost["CAMERA"]["recorded"] == 0 and lost["CAMERA"]["published"] == 3 * (h_k - 1)
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "inspect", bad, "--no-plot", "--quiet"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "WARNING: IMU: rigsync-dmu11 published" in r.stderr and "181 LOST" in r.stderr
+    assert "WARNING: CAMERA: rigsync-camera published" in r.stdout
+    # the untouched log: nothing to warn about
+    assert insp.analyse(src)["losses"] == []

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import sys
 
 import numpy as np
 
@@ -34,6 +35,7 @@ def analyse(log: str, progress: bool = False) -> dict:
     dec = logread.ChannelDecoder(tail=False)
     cols = collections.defaultdict(lambda: collections.defaultdict(list))
     health = {}
+    health_first = {}
     types = {}
     for batch in rd.batches():
         for ch, idx in batch.channel_groups().items():
@@ -47,17 +49,23 @@ def analyse(log: str, progress: bool = False) -> dict:
                 continue
             if cls.__name__ == "health_t":
                 tail = dec.decoders[cls].decode_tail(batch, idx)
+                log_t = c["log_t_us"]
                 for k in range(len(tail["service"])):
                     if tail["service"][k] is None:
                         continue
                     key = tail["service"][k] or ch
+                    names, values = tail.get("extra_names", [None] * (k + 1))[k], tail.get("extra_values")
+                    extra = {} if names is None else dict(zip(names, [int(v) for v in values[k]]))
+                    if key not in health_first:
+                        health_first[key] = {"samples": int(tail["samples"][k]), "log_t_us": int(log_t[k])}
                     health[key] = {f: int(tail[f][k]) for f in ("samples", "bytes", "checksum_errors", "resyncs",
                                                                 "dropped", "reconnects", "errors", "skipped")}
                     health[key].update(channel=tail["channel"][k], status=tail["status"][k],
                                        connected=bool(tail["connected"][k]),
                                        sync=SYNC_NAMES.get(int(tail["sync"][k])),
                                        clock_skew_ppm=float(tail["clock_skew_ppm"][k]),
-                                       clock_residual_ns=float(tail["clock_residual_ns"][k]))
+                                       clock_residual_ns=float(tail["clock_residual_ns"][k]),
+                                       log_t_us=int(log_t[k]), extra=extra)
             d = cols[ch]
             for f in ("log_t_us", "t_ns", "t_host_ns", "seq", "sync"):
                 d[f].append(c[f])
@@ -104,13 +112,57 @@ def analyse(log: str, progress: bool = False) -> dict:
                                            "p99_abs": float(np.percentile(np.abs(r), 99)),
                                            "max_abs": float(np.abs(r).max())}
         stats[ch] = st
-    return {"log": log, "reader": rd.report.as_dict(), "channels": stats, "health": health,
+    losses = published_vs_recorded(chans, health_first, health)
+    return {"log": log, "reader": rd.report.as_dict(), "channels": stats, "health": health, "losses": losses,
             "undecodable": dict(dec.undecodable), "pps_refit": ctx.pps.stats if ctx.pps else None,
             "_series": chans, "_t0_us": t0_us}
 
 
+# published and recorded may differ by the messages in flight at the first and the last HEALTH
+RECORDED_SLACK = 3
+
+
+def published_vs_recorded(chans: dict, first: dict, last: dict) -> list[dict]:
+    """Each service's data channel: what its HEALTH says it published between its first and its last HEALTH in the
+    log against the events the log holds on that channel then (lost by the recorder, or on the way to it), and what
+    its HEALTH says it lost as a receiver (rx_dropped_<CHANNEL>). One dict per finding."""
+    out = []
+    for svc, h in sorted(last.items()):
+        f = first.get(svc)
+        ch = h.get("channel")
+        if f and ch and h["log_t_us"] > f["log_t_us"]:
+            published = h["samples"] - f["samples"]
+            t = chans.get(ch, {}).get("log_t_us")
+            recorded = 0 if t is None else int(np.sum((t > f["log_t_us"]) & (t <= h["log_t_us"])))
+            lost = published - recorded
+            if published > 0 and lost > max(RECORDED_SLACK, 0.001 * published):
+                out.append({"service": svc, "channel": ch, "published": published, "recorded": recorded,
+                            "lost": lost, "what": "recorder"})
+        for name, v in h.get("extra", {}).items():
+            if name.startswith("rx_dropped_") and v > 0:
+                out.append({"service": svc, "channel": name[len("rx_dropped_"):], "lost": v, "what": "receiver",
+                            "received": h["extra"].get("rx_" + name[len("rx_dropped_"):])})
+    return out
+
+
+def loss_lines(res: dict) -> list[str]:
+    """The loud part of the report: every message lost between a publisher and the log, or by a receiver."""
+    lines = []
+    for x in res.get("losses", []):
+        if x["what"] == "recorder":
+            lines.append(f"WARNING: {x['channel']}: {x['service']} published {x['published']} messages, the log "
+                         f"recorded {x['recorded']}: {x['lost']} LOST by the recorder or on the way to it "
+                         f"({100.0 * x['lost'] / x['published']:.1f} %; socket buffers too small? see "
+                         f"systemd/README.md)")
+        else:
+            lines.append(f"WARNING: {x['service']} lost {x['lost']} {x['channel']} messages as a receiver "
+                         f"(received {x['received']})")
+    return lines
+
+
 def summary_text(res: dict) -> str:
     lines = [f"log {res['log']}: {res['reader']['events']} events, {res['reader']['file_bytes']} bytes"]
+    lines.extend(loss_lines(res))
     for s, e in res["reader"]["skipped"]:
         lines.append(f"  CORRUPT bytes {s}..{e} skipped ({e - s} bytes)")
     if res["reader"]["truncated"]:
@@ -186,6 +238,8 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or (args.log + ".inspect")
     text = summary_text(res)
     print(text)
+    for line in loss_lines(res):
+        print(line, file=sys.stderr)
     with open(out + ".txt", "w") as f:
         f.write(text + "\n")
     if args.json:

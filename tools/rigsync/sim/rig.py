@@ -197,6 +197,8 @@ def summarise(log_path: str, truth_files: dict[str, str]) -> tuple[list[str], di
     rigsync.require_types()
     chans = {}
     last_health = {}
+    first_health = {}
+    stamps = {}
     msgs = {"IMU": [], "PPS": [], "INS": [], "CAMERA": [], "TRIGGER": []}
     for ev in lcm.EventLog(log_path, "r"):
         c = chans.setdefault(ev.channel, {"n": 0, "first": ev.timestamp, "last": ev.timestamp, "seq_gaps": 0,
@@ -204,6 +206,7 @@ def summarise(log_path: str, truth_files: dict[str, str]) -> tuple[list[str], di
         c["n"] += 1
         c["last"] = ev.timestamp
         c["bytes"] += len(ev.data)
+        stamps.setdefault(ev.channel, []).append(ev.timestamp)
         tname = CHANNEL_TYPES.get(ev.channel)
         if tname is None or not hasattr(rigsync, tname):
             continue
@@ -216,7 +219,8 @@ def summarise(log_path: str, truth_files: dict[str, str]) -> tuple[list[str], di
         except ValueError:
             continue
         if ev.channel == "HEALTH":
-            last_health[m.service] = m
+            last_health[m.service] = (m, ev.timestamp)
+            first_health.setdefault(m.service, (m, ev.timestamp))
             continue
         seq = m.header.seq
         if c["last_seq"] is not None and seq != c["last_seq"] + 1:
@@ -233,6 +237,17 @@ def summarise(log_path: str, truth_files: dict[str, str]) -> tuple[list[str], di
         sync = "/".join(str(x) for x in c["sync"]) if any(c["sync"]) else "-"
         lines.append(f"{name:<11} {c['n']:>7} {rate:>8.1f} {c['seq_gaps']:>8} {c['bytes'] / 1e6:>8.2f}   {sync}")
     lines.append("")
+    import numpy as np
+
+    from ..commands.inspect import loss_lines, published_vs_recorded
+    hl = {svc: {"channel": m.channel, "samples": m.samples, "log_t_us": t,
+                "extra": dict(zip(m.extra_names, m.extra_values))} for svc, (m, t) in last_health.items()}
+    hf = {svc: {"samples": m.samples, "log_t_us": t} for svc, (m, t) in first_health.items()}
+    losses = loss_lines({"losses": published_vs_recorded(
+        {ch: {"log_t_us": np.array(v)} for ch, v in stamps.items()}, hf, hl)})
+    if losses:
+        lines.extend([""] + losses)
+    last_health = {svc: m for svc, (m, _) in last_health.items()}
     for svc, h in sorted(last_health.items()):
         lines.append(f"{svc}: samples {h.samples}, checksum errors {h.checksum_errors}, resyncs {h.resyncs}, "
                      f"dropped {h.dropped}, reconnects {h.reconnects}, sync {SYNC_NAMES[h.sync % 3]}, "
