@@ -95,7 +95,7 @@ install: build
 	install -m 755 "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/bin/lcm-logger" $(DESTDIR)$(PKGLIBDIR)/lcm-logger
 	install -m 755 systemd/rigsync-lcm-local $(DESTDIR)$(PKGLIBDIR)/rigsync-lcm-local
 	rm -rf $(DESTDIR)$(PKGLIBDIR)/python/rigsync
-	cd tools && find rigsync -name __pycache__ -prune -o -name _lcmtypes_gen -prune -o -type f -name '*.py' -print | \
+	cd tools && find rigsync -name __pycache__ -prune -o -name _lcmtypes_gen -prune -o -type f \( -name '*.py' -o -name '*.html' \) -print | \
 	  while read -r f; do install -D -m 644 "$$f" "$(DESTDIR)$(PKGLIBDIR)/python/$$f" || exit 1; done
 	$(SUBST) systemd/rigsync-cli.in > $(DESTDIR)$(PREFIX)/bin/rigsync && chmod 755 $(DESTDIR)$(PREFIX)/bin/rigsync
 	install -m 644 systemd/rigsync.default $(DESTDIR)$(PREFIX)/share/doc/rigsync/examples/default-rigsync

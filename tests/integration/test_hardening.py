@@ -11,7 +11,7 @@ from rigsync import netns, paths
 from rigtest import make_install
 
 MAX_EXPOSURE = 2.5
-SERVICES = ["camera", "dmu11", "estimator", "lcm-local", "pps", "recorder", "rovins", "tags", "trigger"]
+SERVICES = ["camera", "dmu11", "estimator", "lcm-local", "pps", "recorder", "rovins", "tags", "trigger", "web"]
 
 
 @pytest.fixture(scope="module")
@@ -224,3 +224,68 @@ def test_every_service_of_the_simulated_rig_stays_inside_its_units_filter(unitdi
             if missing:
                 bad[x] = sorted(missing)
     assert not bad, f"system calls the units would forbid: {bad}"
+
+
+def test_the_status_page_stays_inside_its_units_filter(unitdir, tmp_path):
+    """rigsync web (Python) traced while it serves the page, its events, a thumbnail and state from LCM: every
+    system call it makes, threads included, is allowed by rigsync-web.service."""
+    if shutil.which("strace") is None:
+        pytest.skip("strace missing (package strace)")
+    import http.client
+    import socket
+    import time
+
+    import lcm
+
+    import rigsync
+    from rigtest import lcm_url, python_module, start, stop
+    url = lcm_url(7797)
+    trace = tmp_path / "strace.txt"
+    ns = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    ns.bind(str(tmp_path / "notify.sock"))
+    ns.settimeout(20)
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "rig.lcm").write_bytes(b"x")
+    web = start(["strace", "-f", "-qq", "-o", str(trace), *python_module(
+        "rigsync.cli", "web", "--port", "0", "--lcm", url, "--log-dir", str(tmp_path / "logs"))],
+        env={"NOTIFY_SOCKET": str(tmp_path / "notify.sock")}, log=str(tmp_path / "web.log"))
+    try:
+        assert b"READY=1" in ns.recv(100)
+        port = int(re.search(r":(\d+)/ \(LCM", (tmp_path / "web.log").read_text()).group(1))
+        lc = lcm.LCM(url)
+        img = rigsync.image_t()
+        img.header = rigsync.header_t()
+        img.width, img.height, img.stride, img.pixel_format, img.trigger_seq = 64, 48, 64, "Mono8", -1
+        img.data = bytes(range(256)) * 12
+        img.size = len(img.data)
+        h = rigsync.health_t()
+        h.header = rigsync.header_t()
+        h.service, h.channel, h.status, h.connected = "rigsync-x", "IMU", "ok", True
+        for _ in range(5):
+            lc.publish("CAMERA", img.encode())
+            lc.publish("HEALTH", h.encode())
+            time.sleep(0.1)
+        got = {}
+        for path in ("/", "/state.json", "/frame.png", "/events"):
+            c = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+            c.request("GET", path)
+            r = c.getresponse()
+            got[path] = (r.status, r.read(400) if path == "/events" else r.read())
+            c.close()
+        assert all(s == 200 for s, _ in got.values()), {p: s for p, (s, _) in got.items()}
+        assert b"rigsync-x" in got["/state.json"][1] and got["/frame.png"][1][:4] == b"\x89PNG"
+        # SIGTERM to the traced program (strace's child): it stops cleanly, strace ends with it
+        child = int(open(f"/proc/{web.pid}/task/{web.pid}/children").read().split()[0])
+        os.kill(child, 15)
+        assert web.wait(timeout=10) == 0
+    finally:
+        stop(web)
+        ns.close()
+    calls = set()
+    for line in trace.read_text().splitlines():
+        m = re.match(r"^\d+\s+(?:<\.\.\. )?([a-z0-9_]+)(?:\(| resumed>)", line)
+        if m and m.group(1) not in ("exit", "resumed", "execve"):
+            calls.add(m.group(1))
+    assert {"accept4", "sendto", "recvfrom", "statfs"} & calls, sorted(calls)
+    missing = calls - unit_filter(unitdir / "rigsync-web.service")
+    assert not missing, f"rigsync web makes calls its unit forbids: {sorted(missing)}"

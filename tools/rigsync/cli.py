@@ -9,22 +9,24 @@ import sys
 from . import commands
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or of `only` when it names one (its module alone is imported: `rigsync web`
+    on the box then loads neither numpy nor what the other commands need)."""
     parser = argparse.ArgumentParser(
         prog="rigsync",
         description="rigsync tools: simulate the rig, export, inspect, plot and calibrate rigsync LCM logs.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        mod = importlib.import_module(f"{commands.__name__}.{info.name}")
+    names = sorted(m.name for m in pkgutil.iter_modules(commands.__path__) if not m.name.startswith("_"))
+    for name in ([only] if only in names else names):
+        mod = importlib.import_module(f"{commands.__name__}.{name}")
         if hasattr(mod, "add_parser"):
             mod.add_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
