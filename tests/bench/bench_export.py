@@ -60,6 +60,98 @@ def make_log(path, target_bytes, seed=1):
     return os.path.getsize(path)
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# exported times against the simulator's truth: a whole-rig simulated log (`rigsync sim`) exported to every format
+
+
+def truth_instants(sim_dir, out):
+    """{channel: (exported t_ns, online t_ns, true ns on the exported sample's base, true ns on the online base)}
+    from the parquet export in out and the truth files in sim_dir (int64 arrays, samples the truth knows)."""
+    import csv
+    import numpy as np
+    import pandas as pd
+    from rigsync.sim import camera as simcam
+    from rigsync.sim import pps as pps_sim
+    model, _ = pps_sim.load_truth(os.path.join(sim_dir, "pps-truth.json"))
+    gps = np.vectorize(model.gps_of_host_ns_int, otypes=[np.int64])
+    res = {}
+
+    def add(ch, df, true_host):
+        ok = true_host >= 0
+        df, true_host = df[ok], true_host[ok]
+        if not len(df):
+            return
+        # the online time is on GPS when LOCKED/HOLDOVER, else on the host clock; the exported one on GPS when
+        # its sync says so or when it was mapped from FREE (t_gps_mapped), else on the host clock
+        on_gps = df["sync"].to_numpy() != 0
+        ex_gps = on_gps | (df["t_free_mapped"].to_numpy() if "t_free_mapped" in df else False)
+        tg = gps(true_host)
+        res[ch] = (df["t_ns"].to_numpy(), df["t_ns_online"].to_numpy(), np.where(ex_gps, tg, true_host),
+                   np.where(on_gps, tg, true_host))
+
+    pq = os.path.join(out, "parquet")
+    if os.path.exists(os.path.join(pq, "IMU.parquet")):
+        imu = pd.read_parquet(os.path.join(pq, "IMU.parquet"))
+        with open(os.path.join(sim_dir, "dmu11-truth.csv")) as f:
+            rows = list(csv.DictReader(f))
+        by_k = {int(r["k"]): int(r["t_sample_ns"]) for r in rows}
+        c0 = int(imu["counter"].iloc[0])
+        k0 = next(int(r["k"]) for r in rows if r["status"] != "unplugged" and int(r["counter"]) == c0)
+        k = imu["t_dev"].to_numpy() - imu["t_dev"].iloc[0] + k0
+        m = k >= 400                               # the first 2 s: the online envelope is still forming
+        add("IMU", imu[m], np.array([by_k.get(int(x), -1) for x in k[m]], np.int64))
+    if os.path.exists(os.path.join(pq, "INS.parquet")):
+        ins = pd.read_parquet(os.path.join(pq, "INS.parquet")).iloc[20:]
+        with open(os.path.join(sim_dir, "rovins-truth.csv")) as f:
+            by_k = {int(r["k"]): int(r["t_sample_ns"]) for r in csv.DictReader(f)}
+        add("INS", ins, np.array([by_k.get(int(c), -1) for c in ins["counter"]], np.int64))
+    if os.path.exists(os.path.join(pq, "CAMERA.parquet")):
+        cam = pd.read_parquet(os.path.join(pq, "CAMERA.parquet"), columns=None).iloc[3:]
+        by_id = {r["frame_id"]: simcam.truth_mid_exposure_ns(r)
+                 for r in simcam.read_truth(os.path.join(sim_dir, "camera-truth.csv"))}
+        add("CAMERA", cam, np.array([by_id.get(int(f), -1) for f in cam["frame_id"]], np.int64))
+    return res
+
+
+def truth_table(res):
+    """Lines: per channel, median / p99 / max |error| of the exported and the online times, us."""
+    import numpy as np
+    lines = [f"{'channel':8s} {'n':>6s}  {'exported med/p99/max us':>28s}   {'online med/p99/max us':>28s}  verdict"]
+    worse = []
+    for ch, (t, on, tr_ex, tr_on) in sorted(res.items()):
+        e = np.abs(t - tr_ex) / 1e3
+        o = np.abs(on - tr_on) / 1e3
+        q = lambda a: (np.median(a), np.percentile(a, 99), a.max())
+        qe, qo = q(e), q(o)
+        bad = qe[1] > qo[1] * 1.05 + 1.0 or qe[2] > qo[2] * 1.05 + 1.0
+        if bad:
+            worse.append(ch)
+        lines.append(f"{ch:8s} {len(e):6d}  {qe[0]:8.2f} {qe[1]:9.2f} {qe[2]:9.2f}   {qo[0]:8.2f} {qo[1]:9.2f} "
+                     f"{qo[2]:9.2f}  {'WORSE' if bad else 'ok'}")
+    return lines, worse
+
+
+def truth_bench(sim_dir, sim_seconds):
+    from rigsync import export
+    if sim_seconds > 0:
+        subprocess.run(["rigsync", "sim", "--duration", str(sim_seconds), "--out", sim_dir], check=True,
+                       stdout=subprocess.DEVNULL)
+    out = os.path.join(sim_dir, "export")
+    t0 = time.perf_counter()
+    man = export.export(os.path.join(sim_dir, "rig.lcm"), out, list(export.FORMATS))
+    dt = time.perf_counter() - t0
+    lines, worse = truth_table(truth_instants(sim_dir, out))
+    print(f"bench_export --truth: {sim_dir}/rig.lcm exported to {', '.join(export.FORMATS)} in {dt:.1f} s "
+          f"(load average {os.getloadavg()[0]:.1f}); |t - truth| per channel:")
+    print("\n".join(lines))
+    for ch, c in sorted(man["channels"].items()):
+        cr = c["clock_refit"]
+        if cr.get("segment_checks"):
+            kept = cr["segments_online_kept"]
+            print(f"  {ch}: {cr['segments']} segments, {kept} kept online, {cr['outlier_samples']} outliers")
+    return 1 if worse else 0
+
+
 def _child(mode, log, out):
     """One measurement in a fresh process, so that its peak RSS is its own."""
     t0 = time.perf_counter()
@@ -128,9 +220,16 @@ def main():
                     help="skip the naive decode loop on the large log (it takes about a minute per GB)")
     ap.add_argument("--dir", help="work directory (default a temporary one, removed after)")
     ap.add_argument("--json", help="write the figures here")
+    ap.add_argument("--truth", metavar="SIM_DIR", help="instead: export the `rigsync sim` log in SIM_DIR (its rig.lcm "
+                                                       "and truth files) to every format and print, per channel, "
+                                                       "the exported and the online times against the truth")
+    ap.add_argument("--sim-seconds", type=float, default=0,
+                    help="with --truth: first run `rigsync sim --duration N --out SIM_DIR` (default 0: use SIM_DIR)")
     a = ap.parse_args()
     if a.child:
         return _child(*a.child)
+    if a.truth:
+        return truth_bench(a.truth, a.sim_seconds)
     with tempfile.TemporaryDirectory(dir=a.dir) as d:
         big, small = os.path.join(d, "big.lcm"), os.path.join(d, "small.lcm")
         t0 = time.perf_counter()

@@ -43,8 +43,11 @@ def quat_yaw(yaw):
 
 
 def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, image_hz=2.0, pose_noise_m=0.05,
-                 imu=True, gps_wander_ns=30.0):
-    """Writes a log; returns a dict of truth (true GPS instants of the IMU samples, ...)."""
+                 imu=True, gps_wander_ns=30.0, imu_flip=None, ins_steps=None):
+    """Writes a log; returns a dict of truth (true GPS instants of the IMU samples, ...).
+    imu_flip=[(i, bit), ...]: one bit of IMU sample i's t_dev flipped in the log (the online times as the service had
+    them before the flip). ins_steps=[(i, ticks), ...]: the INS validity counter steps by ticks at telegram i;
+    then the INS arrives with jitter and its online times come from the C online fit (which resets on a step)."""
     rng = np.random.default_rng(seed)
     events = []          # (arrival host ns, channel, bytes)
     h_start = 5_000_000_000
@@ -70,9 +73,12 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
         truth["imu_true_ns"] = np.where(sync == 1, host_to_gps(true_host), true_host)
         truth["imu_online_ns"] = t_ns_online
         truth["imu_sync"] = sync
+        t_dev_log = k.copy()
+        for i_flip, bit in imu_flip or ():
+            t_dev_log[i_flip] ^= 1 << bit
         for i in range(n_imu):
             m = rigsync.imu_t()
-            m.header = _header(t_ns_online[i], arrival[i], k[i], i, sync[i], 50_000)
+            m.header = _header(t_ns_online[i], arrival[i], t_dev_log[i], i, sync[i], 50_000)
             t_s = (true_host[i] - h_start) / 1e9
             m.gyro_rad_s = [0.001, -0.002, 0.2]
             m.accel_m_s2 = [0.0, 1.0, 9.80665]
@@ -101,6 +107,22 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
     def gps_at(h):
         return int(host_to_gps(h))
 
+    ins_online = None
+    if ins_steps is not None:
+        r2 = np.random.default_rng(seed + 1000)
+        hs = np.arange(h_start, h_start + int(duration_s * 1e9), 100_000_000, dtype=np.int64)
+        dev = np.round((hs - h_start) * (1 - 25e-6) / 100_000).astype(np.int64)
+        for i0, ticks in ins_steps:
+            dev[i0:] += ticks
+        arr = hs + 3_000_000 + r2.exponential(300_000, len(hs)).astype(np.int64)
+        clk = OnlineClock(100_000)
+        h_on = clk.update(dev, arr) - 3_000_000
+        clk.close()
+        sy = (h_on >= lock_host).astype(np.int64)
+        ins_online = (np.where(sy == 1, host_to_gps(h_on), h_on), arr, dev, sy)
+        truth["ins_true_ns"] = np.where(sy == 1, host_to_gps(hs), hs)
+        truth["ins_online_ns"] = ins_online[0]
+        truth["ins_sync"] = sy
     for i, h in enumerate(range(h_start, h_start + int(duration_s * 1e9), 10_000_000)):
         t_s = (h - h_start) / 1e9
         p, v, yaw = truth_pose(t_s)
@@ -119,6 +141,9 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
         if i % 10 == 0:
             ins = rigsync.ins_t()
             ins.header = _header(gps_at(h), h + 3_000_000, (h - h_start) // 100_000, i // 10, 1)
+            if ins_online is not None:
+                j = i // 10
+                ins.header = _header(ins_online[0][j], ins_online[1][j], ins_online[2][j], j, ins_online[3][j])
             ins.p_local_enu_m = (p + rng.normal(0, 0.01, 3)).tolist()
             ins.has_local = 1
             ins.q_nav_from_body = quat_yaw(yaw)
@@ -127,7 +152,7 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
             ins.navigation = True
             ins.blocks = ["attitude", "position"]
             ins.nblocks = 2
-            events.append((h + 3_000_000, "INS", ins.encode()))
+            events.append((int(ins.header.t_host_ns), "INS", ins.encode()))
         if i % 100 == 0:
             hm = rigsync.health_t()
             hm.header = _header(gps_at(h), h, 0, i // 100, 1)

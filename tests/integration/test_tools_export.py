@@ -186,3 +186,43 @@ def test_export_keeps_online_times_when_the_device_clock_does_not_advance(tmp_pa
     assert man["channels"]["IMU"]["clock_refit"]["refit"] is False
     p = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "IMU.parquet"))
     assert np.array_equal(p["t_ns"].to_numpy(), t - 1000)
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory):
+    """A log with two flipped bits in IMU t_dev (a high one, and the lowest: one tick) and 4 INS counter steps."""
+    d = tmp_path_factory.mktemp("faulty")
+    log = str(d / "faulty.lcm")
+    steps = [(50, 7000), (120, -3000), (260, 15000), (330, 900)]
+    truth = ct.make_rig_log(log, duration_s=40.0, seed=7, image_hz=0, imu_flip=[(3000, 40), (5000, 0)],
+                            ins_steps=steps)
+    out = str(d / "out")
+    man = export.export(log, out, ["parquet"])
+    return out, truth, man
+
+
+def test_export_refit_an_outlier_t_dev_moves_no_other_sample(faulty):
+    out, truth, man = faulty
+    imu = pd.read_parquet(os.path.join(out, "parquet", "IMU.parquet"))
+    bad = np.zeros(len(imu), bool)
+    bad[[3000, 5000]] = True
+    m = truth["imu_sync"] == 1
+    e = (imu["t_ns"].to_numpy() - truth["imu_true_ns"]).astype(float)
+    assert np.abs(e[m & ~bad]).max() < 5_000, np.abs(e[m & ~bad]).max()
+    assert np.sqrt(np.mean(e[m & ~bad] ** 2)) < 1000
+    assert not imu["t_refit"][bad].any() and imu["t_refit"][~bad].all()
+    cr = man["channels"]["IMU"]["clock_refit"]
+    assert cr["outlier_samples"] == 2 and cr["segments_refitted"] == 1, cr
+
+
+def test_export_refit_is_segmented_at_counter_steps_and_checked_per_segment(faulty):
+    out, truth, man = faulty
+    ins = pd.read_parquet(os.path.join(out, "parquet", "INS.parquet"))
+    e = np.abs(ins["t_ns"].to_numpy() - truth["ins_true_ns"])[20:] / 1e3
+    e_on = np.abs(ins["t_ns_online"].to_numpy() - truth["ins_true_ns"])[20:] / 1e3
+    assert np.percentile(e, 99) < 300 and e.max() < 1000, (np.percentile(e, 99), e.max())
+    assert np.percentile(e, 99) <= np.percentile(e_on, 99)
+    cr = man["channels"]["INS"]["clock_refit"]
+    assert cr["segments"] == 5 and len(cr["segment_checks"]) == 5
+    assert abs(cr["tick_ns"] / (100_000 / (1 - 25e-6)) - 1) < 20e-6, cr["tick_ns"]
+    assert all("refit" in c and ("reason" in c or "floor_wander_p95_ns" in c) for c in cr["segment_checks"])

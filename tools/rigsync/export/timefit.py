@@ -66,10 +66,12 @@ class DeviceClockRefit:
         self.recent_ns = recent_ns
         self.offset_window_ns = offset_window_ns
         self.jump_ns = jump_ns
+        self.gap_ns = 2_000_000_000
         self.tick_ns = None
         self._pending = []          # pass-1 batches held until the tick is known
         self._pending_n = 0
         self.segments = []          # (dev0, host0) per segment
+        self.seg_n = np.zeros(0, np.int64)      # samples per segment
         self._last = None           # (dev, host, seg) of the previous sample (segmenting state)
         # per-bin aggregates as numpy arrays (a few tens of bytes per bin, not Python objects), merged by key
         self._min_parts = []        # (key = seg << 40 | bin, y_min, x_at_min) per batch, merged now and then
@@ -80,25 +82,87 @@ class DeviceClockRefit:
         self._seg_state_pass2 = None
         self.delay_ns = None
         self._replicas = {}         # segment -> online rs_clock replica (pass 2, LOCKED without PPS only)
+        self.accepted = set()       # segments whose re-fit passed the check against the online residuals
+        self.outliers_below = 0     # pass 2: samples below their envelope (online times kept)
 
     # -- segmentation (identical in both passes)
+    # A new segment starts where the online service would have reset (rs_clock's rules: a pair more than
+    # STEP_BELOW_NS below the recent floor of the device->host residual, the device clock going back) or where the
+    # pairs stop for a gap; a pair far above the floor (a stalled host, a counter stepping back) starts one too.
+    # A segment of fewer than OUTLIER_MAX samples that the next pair leaves for the segment before it was an
+    # outlier (a flipped bit in one t_dev, a garbled telegram): those samples keep their online times and the
+    # segment before goes on as if they were not there: an outlier is not a new line.
+    STEP_BELOW_NS = 5_000_000           # rs_clock's reset_below_ns default
+    STEP_ABOVE_NS = 1_000_000_000       # rs_clock's reset_above_ns default
+    FLOOR_SAMPLES = 16                  # the floor: lowest residual of the segment's last pairs
+    OUTLIER_MAX = 3
+
     def _segment(self, dev, host, state):
-        """Segment index for every sample; state is [(dev, host, seg)] of the previous sample or None."""
-        seg = np.empty(len(dev), np.int64)
-        if len(dev) == 0:
+        """Segment index for every sample; state carries the segmenting across batches (None at the start)."""
+        n = len(dev)
+        seg = np.empty(n, np.int64)
+        if n == 0:
             return seg, state
-        prev_dev = np.concatenate([[state[0] if state else dev[0]], dev[:-1]])
-        prev_host = np.concatenate([[state[1] if state else host[0]], host[:-1]])
-        ddev = dev - prev_dev
-        dhost = host - prev_host
-        brk = (ddev < 0) | (np.abs(dhost - ddev * self.tick_ns) > self.jump_ns)
         if state is None:
-            brk[0] = True
-        else:
-            brk[0] = brk[0]
-        base = state[2] if state else -1
-        seg[:] = base + np.cumsum(brk)
-        return seg, (int(dev[-1]), int(host[-1]), int(seg[-1]))
+            state = {"ref": (int(dev[0]), int(host[0])), "cur": -1, "next": 0, "info": {}, "prev": None,
+                     "use": 0}
+        st = {"ref": state["ref"], "cur": state["cur"], "next": state["next"], "prev": state["prev"],
+              "use": state["use"],
+              "info": {k: dict(v) for k, v in state["info"].items()}}
+        d0, h0 = st["ref"]
+        y = (host - h0).astype(np.float64) - (dev - d0).astype(np.float64) * self.tick_ns
+        pd_, py, ph = st["prev"] if st["prev"] is not None else (int(dev[0]), float(y[0]), int(host[0]))
+        ddev = dev - np.concatenate([[pd_], dev[:-1]])
+        dy = y - np.concatenate([[py], y[:-1]])
+        dh = host - np.concatenate([[ph], host[:-1]])
+        gap = self.gap_ns
+        cand = (ddev < 0) | (dy < -self.STEP_BELOW_NS) | (dy > self.STEP_ABOVE_NS) | (dh > gap)
+        if st["cur"] < 0:
+            cand[0] = True
+        info = st["info"]
+        K = self.FLOOR_SAMPLES
+
+        def flush(a, b, s):
+            if b <= a:
+                return
+            seg[a:b] = s
+            inf = info[s]
+            inf["tail"] = np.concatenate([inf["tail"], y[a:b]])[-K:]
+            inf["dev"], inf["host"] = int(dev[b - 1]), int(host[b - 1])
+            inf["n"] += b - a
+
+        def fits(inf, i):
+            if inf["n"] == 0 or dev[i] < inf["dev"] or host[i] - inf["host"] > gap:
+                return False
+            floor = float(inf["tail"].min())
+            return floor - self.STEP_BELOW_NS <= y[i] <= floor + self.STEP_ABOVE_NS
+
+        cur, pos = st["cur"], 0
+        for i in np.flatnonzero(cand).tolist():
+            flush(pos, i, cur)
+            pos = i
+            if cur >= 0 and fits(info[cur], i):
+                continue
+            back = None
+            if cur >= 0 and info[cur]["n"] < self.OUTLIER_MAX:
+                for s in sorted(info, key=lambda k: -info[k]["last_use"]):
+                    if s != cur and fits(info[s], i):
+                        back = s
+                        break
+            if back is None:
+                back = st["next"]
+                st["next"] += 1
+                info[back] = {"tail": np.zeros(0), "dev": 0, "host": 0, "n": 0, "last_use": 0}
+            cur = back
+            st["use"] += 1
+            info[cur]["last_use"] = st["use"]
+            if len(info) > 4:                      # the current and the few before it are all a pair returns to
+                for s in sorted(info, key=lambda k: info[k]["last_use"])[:len(info) - 4]:
+                    del info[s]
+        flush(pos, n, cur)
+        st["cur"] = cur
+        st["prev"] = (int(dev[-1]), float(y[-1]), int(host[-1]))
+        return seg, st
 
     def add(self, t_dev: np.ndarray, t_host_ns: np.ndarray, t_ns_online: np.ndarray, sync: np.ndarray) -> None:
         t_dev = np.asarray(t_dev, np.int64)
@@ -111,12 +175,37 @@ class DeviceClockRefit:
             d = np.concatenate([p[0] for p in self._pending])
             h = np.concatenate([p[1] for p in self._pending])
             if self._pending_n >= 20 and h[-1] - h[0] >= 5_000_000_000 and d[-1] > d[0]:
-                # nominal tick from the lower envelope of the first seconds (arrival jitter only lifts points)
-                tick0 = (h[-1] - h[0]) / (d[-1] - d[0])
-                m = np.concatenate([[True], np.diff(d) > 0])
-                x = (d[m] - d[0]) * tick0
-                a, b = clock.envelope_line(x, (h[m] - h[0]) - x)
-                self.tick_ns = float(tick0 * (1 + b))
+                # nominal tick from the usual increment (robust to a step or an outlier in these seconds), then
+                # the lower envelope of the longest segment it gives (arrival jitter only lifts points)
+                dd, dh = np.diff(d), np.diff(h)
+                ok = dd > 0
+                if not ok.any():
+                    self._gave_up = True
+                    self._pending = []
+                    return
+                inc, cnt = np.unique(dd[ok], return_counts=True)
+                usual = inc[np.argmax(cnt)]
+                self.gap_ns = max(2_000_000_000, 20 * int(np.median(dh[ok & (dd == usual)])))
+                self.tick_ns = float(np.median(dh[ok & (dd == usual)])) / float(usual)
+                seg, _ = self._segment(d, h, None)
+                big = np.bincount(seg).argmax()
+                m = np.flatnonzero(seg == big)
+                m = m[np.concatenate([[True], np.diff(d[m]) > 0])]
+                if len(m) >= 10 and d[m[-1]] > d[m[0]]:
+                    tick0 = (h[m[-1]] - h[m[0]]) / (d[m[-1]] - d[m[0]])
+                    x = (d[m] - d[m[0]]) * tick0
+                    y = (h[m] - h[m[0]]) - x
+                    # the lowest pair of each bin, without those far below their neighbours (a t_dev too large)
+                    kb = np.floor(x / self.bin_ns).astype(np.int64)
+                    st = np.flatnonzero(np.concatenate([[True], kb[1:] != kb[:-1]]))
+                    grp = np.repeat(np.arange(len(st)), np.diff(np.append(st, len(kb))))
+                    ymin = np.minimum.reduceat(y, st)
+                    hit = np.flatnonzero(y == ymin[grp])
+                    hit = hit[np.concatenate([[True], grp[hit][1:] != grp[hit][:-1]])]
+                    px, py = x[hit], y[hit]
+                    keep = _not_low_outliers(px, py)
+                    a, b = clock.envelope_line(px[keep], py[keep])
+                    self.tick_ns = float(tick0 * (1 + b))
                 self._learn_delay(d, h, np.concatenate([p[2] for p in self._pending]),
                                   np.concatenate([p[3] for p in self._pending]))
                 pend, self._pending = self._pending, []
@@ -147,6 +236,10 @@ class DeviceClockRefit:
     def _add(self, dev, host, tns, sync):
         self.samples += len(dev)
         seg, self._last = self._segment(dev, host, self._last)
+        bc = np.bincount(seg)
+        if len(bc) > len(self.seg_n):
+            self.seg_n = np.concatenate([self.seg_n, np.zeros(len(bc) - len(self.seg_n), np.int64)])
+        self.seg_n[:len(bc)] += bc
         for s in np.unique(seg):
             s = int(s)
             if s >= len(self.segments):
@@ -181,7 +274,9 @@ class DeviceClockRefit:
         rs = r[o2]
         r0 = rs[st2]                                               # first sample of each key in time order
         sdr = np.add.reduceat((rs - np.repeat(r0, cnt)).astype(np.float64), st2)
-        self._off_parts.append((uk, cnt.astype(np.int64), sx, r0.astype(np.int64), sdr))
+        # the online times' own residual floor per (bin, sync): host arrival minus the online time, lowest
+        qmin = np.minimum.reduceat((y - r)[o2], st2)
+        self._off_parts.append((uk, cnt.astype(np.int64), sx, r0.astype(np.int64), sdr, qmin))
         if len(self._min_parts) >= self.MERGE_EVERY:
             self._merge_parts()
 
@@ -199,14 +294,15 @@ class DeviceClockRefit:
             hit = hit[np.concatenate([[True], grp[hit][1:] != grp[hit][:-1]])]
             self._min_parts = [(k[st], ymin, x[hit])]
         if len(self._off_parts) > 1:
-            k, n, sx, r0, sdr = (np.concatenate(c) for c in zip(*self._off_parts))
+            k, n, sx, r0, sdr, q = (np.concatenate(c) for c in zip(*self._off_parts))
             o = np.argsort(k, kind="stable")
-            k, n, sx, r0, sdr = k[o], n[o], sx[o], r0[o], sdr[o]
+            k, n, sx, r0, sdr, q = k[o], n[o], sx[o], r0[o], sdr[o], q[o]
             st = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
             cnt = np.diff(np.append(st, len(k)))
             r0f = np.repeat(r0[st], cnt)
             self._off_parts = [(k[st], np.add.reduceat(n, st), np.add.reduceat(sx, st), r0[st],
-                                np.add.reduceat(sdr + (r0 - r0f).astype(np.float64) * n, st))]
+                                np.add.reduceat(sdr + (r0 - r0f).astype(np.float64) * n, st),
+                                np.minimum.reduceat(q, st))]
 
     def finish(self, pps: PpsRefit | None = None) -> None:
         """Fits E and o from the pass-1 aggregates; pps is a fitted PpsRefit or None."""
@@ -218,13 +314,20 @@ class DeviceClockRefit:
         self._merge_parts()
         mk, my, mx = self._min_parts[0] if self._min_parts else (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
         mseg = mk >> 40
+        self.sample_tol = {}
+        self.dropped_bins = {}
         for s in range(len(self.segments)):
             m = mseg == s
-            if not m.any():
-                continue
+            if not m.any() or self.seg_n[s] < self.OUTLIER_MAX:
+                continue                                   # an outlier's segment: its samples keep online times
             o = np.lexsort((my[m], mx[m]))                 # by x, then y
             px = mx[m][o]
             py = my[m][o]
+            keep = _not_low_outliers(px, py)
+            self.dropped_bins[s] = (mk[m][o][~keep] & ((1 << 40) - 1))
+            px, py = px[keep], py[keep]
+            if len(px) < 2:
+                continue
             # the bin minima through rs_clock_fit_offline: E at each minimum from the minima within half a window
             # on either side, exactly as the C offline fit maps a whole log (its bins of fit_bin_ns hold the
             # lowest of our bins: the same minima it would find in the raw samples)
@@ -233,6 +336,9 @@ class DeviceClockRefit:
                                       bin_ns=self.fit_bin_ns, recent_ns=self.recent_ns)
             ey = (env - xi).astype(np.float64)
             self.env[s] = (px, ey)
+            # a sample this far below the envelope cannot be (arrivals are never early): its t_dev is wrong
+            r = py - ey
+            self.sample_tol[s] = max(20_000.0, 10 * 1.4826 * float(np.median(np.abs(r - np.median(r)))))
             k = np.searchsorted(px, px + 10e9)          # skew: the envelope's slope over about 10 s
             ok = k < len(px)
             if ok.any():
@@ -240,10 +346,10 @@ class DeviceClockRefit:
         # offsets per (seg, sync): o = h_online - host0 - x - E(x) at each bin, then a centred running median
         self.off = {}
         if self._off_parts:
-            ok2, on, osx, or0, osdr = self._off_parts[0]
+            ok2, on, osx, or0, osdr, oq = self._off_parts[0]
         else:
             ok2 = on = or0 = np.zeros(0, np.int64)
-            osx = osdr = np.zeros(0)
+            osx = osdr = oq = np.zeros(0)
         oseg, obin, osy = ok2 >> 42, (ok2 >> 2) & ((1 << 40) - 1), ok2 & 3
         for s, sy in sorted(set(zip(oseg.tolist(), osy.tolist()))):
             if s not in self.env:
@@ -280,9 +386,18 @@ class DeviceClockRefit:
                     self.off[key] = (xm, np.full(len(xm), o_free), ref, on_host)
         self.pps = pps
         self.ready = True
+        self.seg_check = self._check_segments(mk, my, mx, ok2, on, osx, or0, osdr, oq, pps)
         self._min_parts = []
         self._off_parts = []
+        outl = int(sum(int(n) for n in self.seg_n if n < self.OUTLIER_MAX))
+        kept = [c for c in self.seg_check if not c["refit"]]
         self.stats = {"refit": True, "tick_ns": self.tick_ns, "segments": len(self.segments),
+                      "outlier_samples": outl,
+                      "outliers": "samples whose t_dev leaves their segment and comes back (a flipped bit, a garbled "
+                                  "message) or lies below the envelope: online times kept, t_refit false",
+                      "segments_refitted": len(self.seg_check) - len(kept),
+                      "segments_online_kept": len(kept),
+                      "segment_checks": self.seg_check[:50],
                       "samples": self.samples,
                       "skew_ppm_median": float(np.median(skews) * 1e6) if skews else 0.0,
                       "window_s": self.window_ns / 1e9, "bin_s": self.bin_ns / 1e9,
@@ -290,6 +405,88 @@ class DeviceClockRefit:
                              f"recent {self.recent_ns / 1e9:g} s)",
                       "offset_from": getattr(self, "offset_source", None),
                       "host_to_gps": "pps two-sided re-fit" if pps is not None and pps.ok else "online (no PPS in log)"}
+
+    # the re-fit replaces the online times of a segment only where its residual floor (host arrival minus the
+    # time, lowest per bin) wanders less than the online times' own: a constant wire delay is a flat floor, a
+    # wrong skew or a missed step a sloping or stepping one. The floors of single bins scatter with the arrival
+    # delays (both fits see the same ones): CHECK_MARGIN_NS and CHECK_RATIO are that scatter's allowance.
+    CHECK_MARGIN_NS = 2_000.0
+    CHECK_RATIO = 1.1
+    CHECK_SAMPLES = 12
+    CHECK_GROUPS = 4
+
+    def _check_segments(self, mk, my, mx, ok2, on, osx, or0, osdr, oq, pps):
+        checks = []
+        bseg, bbin = mk >> 40, mk & ((1 << 40) - 1)
+        oseg, obin, osy = ok2 >> 42, (ok2 >> 2) & ((1 << 40) - 1), ok2 & 3
+        for s in range(len(self.segments)):
+            c = {"segment": s, "samples": int(self.seg_n[s]), "t_dev_first": int(self.segments[s][0]),
+                 "host_first_ns": int(self.segments[s][1])}
+            checks.append(c)
+            if s not in self.env:
+                c.update(refit=False, reason=f"fewer than {self.OUTLIER_MAX} samples: outliers, online kept"
+                         if self.seg_n[s] < self.OUTLIER_MAX else "too few bins to fit")
+                continue
+            if any((s, v) in self.off and not self.off[(s, v)][3] for v in (SYNC_LOCKED, SYNC_HOLDOVER)):
+                self.accepted.add(s)
+                c.update(refit=True, reason="not checked: no PPS in the log to take the online GPS times to host")
+                continue
+            mb = np.flatnonzero(bseg == s)
+            mb = mb[~np.isin(bbin[mb], self.dropped_bins.get(s, []))]
+            floor = {int(bbin[j]): float(my[j] - np.interp(mx[j], *self.env[s])) for j in mb.tolist()}
+            f_re, f_on = {}, {}
+            host0 = self.segments[s][1]
+            for j in np.flatnonzero(oseg == s).tolist():
+                b, sy = int(obin[j]), int(osy[j])
+                if b not in floor or (s, sy) not in self.off:
+                    continue
+                xm = osx[j] / on[j]
+                q = float(oq[j])
+                if sy != SYNC_FREE:
+                    tns = host0 + int(round(xm)) + int(or0[j]) + int(round(osdr[j] / on[j]))
+                    q += float(tns - int(pps.to_host(np.array([tns]))[0]))
+                xo, oo = self.off[(s, sy)][:2]
+                f_on[b] = min(f_on.get(b, np.inf), q)
+                f_re[b] = min(f_re.get(b, np.inf), floor[b] - float(np.interp(xm, xo, oo)))
+            # bins grouped into runs of at least CHECK_SAMPLES samples: a floor from fewer pairs scatters with the
+            # arrival delays, and the causal online fit, which follows each bin, would look better than it is
+            nb = {}
+            for j in np.flatnonzero(oseg == s).tolist():
+                nb[int(obin[j])] = nb.get(int(obin[j]), 0) + int(on[j])
+            groups, cur, have = [], [], 0
+            for b in sorted(f_on):
+                cur.append(b)
+                have += nb[b]
+                if have >= self.CHECK_SAMPLES:
+                    groups.append(cur)
+                    cur, have = [], 0
+            if len(groups) < self.CHECK_GROUPS:
+                self.accepted.add(s)
+                c.update(refit=True, reason=f"fewer than {self.CHECK_GROUPS * self.CHECK_SAMPLES} samples to check "
+                                            f"against the online times")
+                continue
+            fr = np.array([min(f_re[b] for b in g) for g in groups])
+            fo = np.array([min(f_on[b] for b in g) for g in groups])
+            # the raw pairs' floor about one straight line (a 2-parameter model that cannot follow the delays):
+            # the scatter a right model shows too; the causal online fit rests on these same floors as it goes,
+            # so its own floor can be flatter than the truth allows
+            yb = {int(bbin[j]): (float(mx[j]), float(my[j])) for j in mb.tolist()}
+            gx = np.array([yb[min(g, key=lambda b: yb[b][1])][0] for g in groups])
+            gy = np.array([min(yb[b][1] for b in g) for g in groups])
+            a1, b1 = _robust_line(gx, gy)
+            fl = gy - (a1 + b1 * gx)
+            sr = float(np.percentile(np.abs(fr - np.median(fr)), 95))
+            so = float(np.percentile(np.abs(fo - np.median(fo)), 95))
+            sl = float(np.percentile(np.abs(fl - np.median(fl)), 95))
+            ok = sr <= max(so, sl) * self.CHECK_RATIO + self.CHECK_MARGIN_NS
+            c.update(refit=bool(ok), floor_wander_p95_ns={"refit": round(sr, 1), "online": round(so, 1),
+                                                          "one_line": round(sl, 1)})
+            if ok:
+                self.accepted.add(s)
+            else:
+                c["reason"] = (f"re-fit residual floor wanders {sr / 1e3:.1f} us (p95) against the online times' "
+                               f"{so / 1e3:.1f} us and one line's {sl / 1e3:.1f} us: online times kept")
+        return checks
 
     def apply(self, t_dev: np.ndarray, t_host_ns: np.ndarray, t_ns_online: np.ndarray,
               sync: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -304,13 +501,14 @@ class DeviceClockRefit:
             return out, done
         seg, self._seg_state_pass2 = self._segment(dev, host, self._seg_state_pass2)
         for s in np.unique(seg).tolist():
-            if s not in self.env or s >= len(self.segments):
+            if s not in self.env or s >= len(self.segments) or s not in self.accepted:
                 continue
             dev0, host0 = self.segments[s]
             m = seg == s
             x = (dev[m] - dev0).astype(np.float64) * self.tick_ns
             xi = np.round(x).astype(np.int64)
             e = np.interp(x, *self.env[s])
+            below = (host[m] - host0 - xi).astype(np.float64) - e < -self.sample_tol[s]
             sy = sync[m]
             res = out[m]
             dn = done[m]
@@ -341,9 +539,39 @@ class DeviceClockRefit:
                     h_env = host0 + xi[mm] + np.round(e[mm]).astype(np.int64)
                     res[mm] = tns[m][mm] + (h_env - e_online[mm])
                     dn[mm] = True
+            res[below] = tns[m][below]
+            dn[below] = False
+            self.outliers_below += int(below.sum())
+            self.stats["outlier_samples"] += int(below.sum())
             out[m] = res
             done[m] = dn
         return out, done
+
+
+def _not_low_outliers(x, y):
+    """Mask of the bin minima to keep: drops those far below both neighbours (a sample whose t_dev is too large
+    lies below the floor, and a lower envelope would follow it). The allowance comes from the scatter of the
+    neighbour differences (the floor's own wander), at least 20 us."""
+    n = len(y)
+    keep = np.ones(n, bool)
+    if n < 3:
+        return keep
+    for _ in range(2):
+        idx = np.flatnonzero(keep)
+        if len(idx) < 3:
+            break
+        xx, yy = x[idx], y[idx]
+        w = (xx[1:-1] - xx[:-2]) / np.maximum(xx[2:] - xx[:-2], 1e-9)
+        mid = yy[:-2] + w * (yy[2:] - yy[:-2])
+        e0 = yy[1] + (yy[1] - yy[2]) * (xx[1] - xx[0]) / max(xx[2] - xx[1], 1e-9)     # the ends: extrapolated
+        e1 = yy[-2] + (yy[-2] - yy[-3]) * (xx[-1] - xx[-2]) / max(xx[-2] - xx[-3], 1e-9)
+        d = np.concatenate([[yy[0] - e0], yy[1:-1] - mid, [yy[-1] - e1]])
+        sig = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+        low = d < -max(8 * sig, 20_000.0)
+        if not low.any():
+            break
+        keep[idx[low]] = False
+    return keep
 
 
 def _running_median(x, y, window):
