@@ -86,7 +86,8 @@ static Rig rig_parse_checked(const std::string &yaml_text, const std::string &na
         top.child("site").fail("missing (the rig file is empty; site.origin is required)");
     if (!root.IsMap())
         top.fail("expected a mapping with site, camera, tags");
-    // other top-level sections are left to other readers of the same file
+    // a misspelled section would be silently ignored: every top-level key must be one of these
+    yaml_check_keys(root, top, {"site", "camera", "tags"});
     const YAML::Node site = root["site"];
     const YamlAt sat = top.child("site");
     if (!yaml_is_map_or_absent(site, sat))

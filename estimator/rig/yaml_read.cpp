@@ -1,8 +1,12 @@
 // Checked YAML readers: conversions with range checks, and errors that name the file, line and key.
 #include "yaml_read.hpp"
 
+#include <sys/stat.h>
+
+#include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 
@@ -33,11 +37,18 @@ YAML::Node yaml_load_text(const std::string &text, const std::string &file)
 
 std::string yaml_read_file(const std::string &path)
 {
+    struct stat st;
+    if (::stat(path.c_str(), &st) != 0)
+        throw RigError(path + ": cannot open the file: " + std::strerror(errno));
+    if (S_ISDIR(st.st_mode))
+        throw RigError(path + ": is a directory, not a YAML file");
     std::ifstream f(path, std::ios::binary);
     if (!f)
-        throw RigError(path + ": cannot open the file");
+        throw RigError(path + ": cannot open the file: " + std::strerror(errno));
     std::ostringstream ss;
     ss << f.rdbuf();
+    if (f.bad())
+        throw RigError(path + ": cannot read the file: " + std::strerror(errno));
     return ss.str();
 }
 

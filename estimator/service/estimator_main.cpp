@@ -2,8 +2,13 @@
 #include <lcm/lcm-cpp.hpp>
 #include <rigsync/health_t.hpp>
 
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <memory>
 #include <string>
 #include <type_traits>
@@ -58,18 +63,50 @@ int parse_args(int argc, char **argv, Options &o)
     return -1;
 }
 
+// Why `path` cannot be a log to replay (empty when it may be one): missing, unreadable, a directory, empty.
+std::string replay_input_problem(const std::string &path)
+{
+    struct stat st;
+    if (::stat(path.c_str(), &st) != 0)
+        return std::string("cannot open the log: ") + std::strerror(errno);
+    if (S_ISDIR(st.st_mode))
+        return "is a directory, not an LCM log";
+    if (::access(path.c_str(), R_OK) != 0)
+        return std::string("cannot read the log: ") + std::strerror(errno);
+    if (S_ISREG(st.st_mode) && st.st_size == 0)
+        return "is empty (0 bytes): not an LCM log";
+    return "";
+}
+
 int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
 {
-    LcmLogReader in(o.replay);
-    if (!in.good()) {
-        fprintf(stderr, "rigsync-estimator: %s: cannot open the log for reading\n", o.replay.c_str());
+    const std::string problem = replay_input_problem(o.replay);
+    if (!problem.empty()) {
+        fprintf(stderr, "rigsync-estimator: %s: %s\n", o.replay.c_str(), problem.c_str());
         return 1;
     }
+    LcmLogReader in(o.replay);
+    if (!in.good()) {
+        fprintf(stderr, "rigsync-estimator: %s: cannot open the log for reading: %s\n", o.replay.c_str(),
+                std::strerror(errno));
+        return 1;
+    }
+    // the output is written under a temporary name and renamed when complete: a failed run leaves nothing
     std::unique_ptr<LcmLogWriter> out;
+    const std::string out_tmp = o.out + ".tmp-" + std::to_string((long)getpid());
+    auto fail_out = [&]() {
+        if (out) {
+            out->close();
+            std::remove(out_tmp.c_str());
+        }
+        return 1;
+    };
     if (!o.out.empty()) {
-        out = std::make_unique<LcmLogWriter>(o.out);
+        out = std::make_unique<LcmLogWriter>(out_tmp);
         if (!out->good()) {
-            fprintf(stderr, "rigsync-estimator: %s: cannot open the output log for writing\n", o.out.c_str());
+            fprintf(stderr, "rigsync-estimator: %s: cannot open the output log for writing: %s\n", o.out.c_str(),
+                    std::strerror(errno));
+            out.reset();
             return 1;
         }
     }
@@ -100,8 +137,21 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         if (runner.feed(ev->channel, ev->data, ev->datalen, sink) && is_imu)
             imu++;
     }
+    if (events == 0) {
+        fprintf(stderr, "rigsync-estimator: %s: no LCM event in it (%lld bytes skipped): not an LCM log\n",
+                o.replay.c_str(), (long long)in.skipped_bytes());
+        return fail_out();
+    }
     if (out && !out->close()) {
-        fprintf(stderr, "rigsync-estimator: %s: writing the output log failed\n", o.out.c_str());
+        fprintf(stderr, "rigsync-estimator: %s: writing the output log failed: %s\n", o.out.c_str(),
+                std::strerror(errno));
+        std::remove(out_tmp.c_str());
+        return 1;
+    }
+    if (out && std::rename(out_tmp.c_str(), o.out.c_str()) != 0) {
+        fprintf(stderr, "rigsync-estimator: %s: cannot rename %s to it: %s\n", o.out.c_str(), out_tmp.c_str(),
+                std::strerror(errno));
+        std::remove(out_tmp.c_str());
         return 1;
     }
     const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -86,32 +86,72 @@ bool LcmLogReader::fill(size_t need)
     return true;
 }
 
+// A record header at p (n bytes readable from p): its whole length, or 0 when the header is not one.
+static size_t record_len(const uint8_t *p, size_t n)
+{
+    if (n < kHead || be32(p) != kLogSync)
+        return 0;
+    const int32_t clen = (int32_t)be32(p + 20), dlen = (int32_t)be32(p + 24);
+    if (clen <= 0 || clen > kMaxChannel || dlen < 0 || dlen > kMaxData)
+        return 0;
+    return kHead + (size_t)clen + (size_t)dlen;
+}
+
+// A record at p whose end is followed by another sync word, or by the end of the readable bytes (then it may
+// run past them: not known to be corrupt).
+static bool record_chained(const uint8_t *p, size_t n)
+{
+    const size_t len = record_len(p, n);
+    return len > 0 && (len + 4 > n || be32(p + len) == kLogSync);
+}
+
 bool LcmLogReader::next(LogRecord &r)
 {
     for (;;) {
-        if (!fill(kHead))
+        if (!fill(kHead)) {
+            skipped_ += (int64_t)(end_ - pos_);  // a tail too short to be a record
+            pos_ = end_;
             return false;
+        }
         const uint8_t *p = base_ + pos_;
         if (be32(p) != kLogSync) {
-            pos_++;  // not at a record: search for the next sync word
-            skipped_++;
+            // not at a record: search for the next sync word's first byte
+            const void *q = std::memchr(p + 1, 0xED, end_ - pos_ - 1);
+            const size_t step = q ? (size_t)((const uint8_t *)q - p) : end_ - pos_;
+            pos_ += step;
+            skipped_ += (int64_t)step;
             continue;
         }
-        const int32_t clen = (int32_t)be32(p + 20), dlen = (int32_t)be32(p + 24);
-        if (clen <= 0 || clen > kMaxChannel || dlen < 0 || dlen > kMaxData) {
+        const size_t len = record_len(p, end_ - pos_);
+        if (len == 0) {
             pos_++;
             skipped_++;
             continue;
         }
-        if (!fill(kHead + (size_t)clen + (size_t)dlen))
-            return false;  // a truncated last record
+        // the record stands when the next begins right after it, or the file ends within a sync word of it
+        const bool room = fill(len + 4);
         p = base_ + pos_;
+        const size_t avail = end_ - pos_;
+        bool ok = room ? be32(p + len) == kLogSync : avail >= len;
+        if (!ok && avail >= len) {
+            // garbage follows: the record is still whole unless a chained record starts inside it (then its
+            // length is corrupt and that record is the true next one)
+            ok = true;
+            for (size_t k = 1; k < len && ok; k++)
+                ok = !(p[k] == 0xED && record_chained(p + k, avail - k));
+        }
+        if (!ok) {
+            pos_++;  // a corrupt length, or a truncated last record: resync on the next sync word
+            skipped_++;
+            continue;
+        }
         r.eventnum = (int64_t)be64(p + 4);
         r.timestamp_us = (int64_t)be64(p + 12);
+        const int32_t clen = (int32_t)be32(p + 20);
         r.channel = std::string_view((const char *)p + kHead, (size_t)clen);
         r.data = p + kHead + clen;
-        r.datalen = dlen;
-        pos_ += kHead + (size_t)clen + (size_t)dlen;
+        r.datalen = (int32_t)(len - kHead - (size_t)clen);
+        pos_ += len;
         return true;
     }
 }

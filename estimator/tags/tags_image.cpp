@@ -22,6 +22,10 @@ bool tags_image_to_gray(const image_t &img, cv::Mat &gray, std::string &why)
     if (img.size < 0 || (size_t)img.size != n) return fail(why, "image: size field disagrees with data length");
     if (img.encoding == image_t::ENCODING_PNG) {
         if (n == 0) return fail(why, "image: empty PNG");
+        // cv::imdecode would take any format it knows (BMP, JPEG 2000, WebP, TIFF...): the camera sends PNG only
+        static const uint8_t kPngMagic[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+        if (n < sizeof kPngMagic || std::memcmp(img.data.data(), kPngMagic, sizeof kPngMagic) != 0)
+            return fail(why, "image: encoding PNG but the data is not PNG (no PNG signature)");
         cv::Mat buf(1, (int)n, CV_8U, const_cast<uint8_t *>(img.data.data()));
         cv::Mat m;
         try {

@@ -3,11 +3,13 @@
 #include "rs_time.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <libserialport.h>
 #include <limits.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 struct rs_serial {
@@ -24,6 +26,27 @@ static void sp_err(char *err, size_t errlen, const char *what, const char *path)
         sp_free_error_message(msg);
 }
 
+/* What is wrong with a path that should be a serial port, or NULL when it is a terminal device (then the
+ * failure is libserialport's to describe). Asked only after a failure: opening a port has side effects. */
+static const char *not_a_port(const char *path)
+{
+    struct stat st;
+    if (stat(path, &st) != 0)
+        return strerror(errno);
+    if (S_ISDIR(st.st_mode))
+        return "a directory, not a serial port";
+    if (S_ISREG(st.st_mode))
+        return "a regular file, not a serial port";
+    if (!S_ISCHR(st.st_mode))
+        return "not a character device, so not a serial port";
+    int fd = open(path, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0)
+        return NULL;
+    const int tty = isatty(fd);
+    close(fd);
+    return tty ? NULL : "a character device that is not a terminal, so not a serial port";
+}
+
 rs_serial_t *rs_serial_open(const char *path, int baud, char *err, size_t errlen)
 {
     char real[PATH_MAX];
@@ -31,13 +54,20 @@ rs_serial_t *rs_serial_open(const char *path, int baud, char *err, size_t errlen
         snprintf(err, errlen, "%s: %s", path, strerror(errno));
         return NULL;
     }
+    const char *why = NULL;
     struct sp_port *port = NULL;
     if (sp_get_port_by_name(real, &port) != SP_OK) {
-        sp_err(err, errlen, "cannot find serial port", real);
+        if ((why = not_a_port(real)) != NULL)
+            snprintf(err, errlen, "%s: %s", path, why);
+        else
+            sp_err(err, errlen, "cannot find serial port", real);
         return NULL;
     }
     if (sp_open(port, SP_MODE_READ_WRITE) != SP_OK) {
-        sp_err(err, errlen, "cannot open", real);
+        if ((why = not_a_port(real)) != NULL)
+            snprintf(err, errlen, "%s: %s", path, why);
+        else
+            sp_err(err, errlen, "cannot open", real);
         sp_free_port(port);
         return NULL;
     }
@@ -52,7 +82,10 @@ rs_serial_t *rs_serial_open(const char *path, int baud, char *err, size_t errlen
     if (cfg)
         sp_free_config(cfg);
     if (!ok) {
-        sp_err(err, errlen, "cannot configure", real);
+        if ((why = not_a_port(real)) != NULL)
+            snprintf(err, errlen, "%s: %s", path, why);
+        else
+            sp_err(err, errlen, "cannot configure", real);
         sp_close(port);
         sp_free_port(port);
         return NULL;

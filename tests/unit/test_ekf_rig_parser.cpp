@@ -94,6 +94,25 @@ static void rig_unreadable_file_is_an_error_naming_it()
     RS_CHECK_MSG(contains(e, "/nonexistent/rig.yaml"), "%s", e.c_str());
 }
 
+// issue 14: a misspelled section was silently ignored, a directory was "the rig file is empty"
+static void rig_misspelled_section_and_directory_are_errors_naming_them()
+{
+    std::string e;
+    try {
+        rig_parse("site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 200.0}}\ncamra:\n  fx: 100.0\n", "typo.yaml");
+    } catch (const RigError &x) {
+        e = x.what();
+    }
+    RS_CHECK_MSG(contains(e, "typo.yaml") && contains(e, "camra") && contains(e, "line 2"), "%s", e.c_str());
+    e.clear();
+    try {
+        rig_load("/tmp");
+    } catch (const RigError &x) {
+        e = x.what();
+    }
+    RS_CHECK_MSG(contains(e, "/tmp") && contains(e, "is a directory") && !contains(e, "empty"), "%s", e.c_str());
+}
+
 static void rig_parser_never_crashes_on_junk()
 {
     rs_rng_seed(7);
@@ -118,6 +137,7 @@ int main()
     RS_RUN(rig_missing_origin_is_an_error_naming_site);
     RS_RUN(rig_bad_values_name_key_and_file);
     RS_RUN(rig_unreadable_file_is_an_error_naming_it);
+    RS_RUN(rig_misspelled_section_and_directory_are_errors_naming_them);
     RS_RUN(rig_parser_never_crashes_on_junk);
     RS_DONE();
 }

@@ -1,7 +1,9 @@
 // Unit tests of the tags fix: exact recovery from projected corners, extrinsics, covariance consistency, decoding.
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <opencv2/imgcodecs.hpp>
 #include <random>
+#include <vector>
 
 #include "rs_test.h"
 #include "tags_image.hpp"
@@ -244,8 +246,30 @@ static void tags_image_decodes_raw_layouts_and_rejects_bad_sizes()
     RS_CHECK(!tags_image_to_gray(lie, g, why));
 }
 
+// issue 14: "PNG" frames went to cv::imdecode whatever they held, reaching its BMP, JPEG 2000, WebP... decoders
+static void tags_image_decodes_png_only()
+{
+    cv::Mat src(6, 7, CV_8U, cv::Scalar(77)), g;
+    std::string why;
+    for (const char *ext : {".png", ".bmp", ".pgm", ".tiff"}) {
+        std::vector<uint8_t> bytes;
+        if (!cv::imencode(ext, src, bytes))
+            continue;  // a codec this OpenCV lacks
+        image_t im = raw_image("Mono8", 7, 6, 7);
+        im.encoding = image_t::ENCODING_PNG;
+        im.data = bytes;
+        im.size = (int32_t)bytes.size();
+        const bool ok = tags_image_to_gray(im, g, why);
+        if (std::string(ext) == ".png")
+            RS_CHECK_MSG(ok && g.cols == 7 && g.at<uint8_t>(2, 3) == 77, "png: %s", why.c_str());
+        else
+            RS_CHECK_MSG(!ok && why.find("not PNG") != std::string::npos, "%s decoded as PNG (%s)", ext, why.c_str());
+    }
+}
+
 int main()
 {
+    RS_RUN(tags_image_decodes_png_only);
     RS_RUN(tags_fix_recovers_exact_pose_and_body_through_extrinsics);
     RS_RUN(tags_fix_single_tag_uses_ippe_and_picks_the_right_solution);
     RS_RUN(tags_fix_ignores_unmapped_and_duplicated_ids);

@@ -6,7 +6,7 @@ import importlib
 import pkgutil
 import sys
 
-from . import commands
+from . import commands, outfiles
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -36,7 +36,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rigsync: interrupted", file=sys.stderr)
         return 130
-    except (FileNotFoundError, ValueError, RuntimeError) as e:
+    except OSError as e:
+        # a file the command could not open, read or write: named, with the reason, never a traceback
+        print(f"rigsync {args.command}: error: {outfiles.describe(e) if e.errno else e}", file=sys.stderr)
+        return 1
+    except (ValueError, RuntimeError) as e:
         print(f"rigsync {args.command}: error: {e}", file=sys.stderr)
         return 1
 

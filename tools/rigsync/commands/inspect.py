@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import os
 import sys
 
 import numpy as np
@@ -27,10 +28,11 @@ SYNC_NAMES = {0: "FREE", 1: "LOCKED", 2: "HOLDOVER"}
 
 def analyse(log: str, progress: bool = False) -> dict:
     """Per-channel statistics of a log, as a dict (also used by the tests)."""
-    from .. import export, logread
+    from .. import export, logread, outfiles
     from ..export import timefit
+    outfiles.check_log(log)
     ctx = export.ExportContext(log, None, {})
-    export._pass_time_models(log, ctx, timefit.REFIT_TYPES, progress)
+    outfiles.check_events(log, export._pass_time_models(log, ctx, timefit.REFIT_TYPES, progress))
     rd = logread.LogReader(log, progress=progress)
     dec = logread.ChannelDecoder(tail=False)
     cols = collections.defaultdict(lambda: collections.defaultdict(list))
@@ -229,21 +231,26 @@ def plot(res: dict, path: str) -> None:
         if a.get_legend_handles_labels()[0]:
             a.legend(fontsize=7, loc="upper right", ncol=4)
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    from ..outfiles import atomic_file
+    with atomic_file(path, "wb") as f:
+        fig.savefig(f, dpi=80, format="png")
     plt.close(fig)
 
 
 def run(args: argparse.Namespace) -> int:
-    res = analyse(args.log, progress=not args.quiet)
+    from ..outfiles import atomic_file, check_log, check_output_folder
     out = args.out or (args.log + ".inspect")
+    check_log(args.log)
+    check_output_folder(os.path.dirname(os.path.abspath(out)))      # before the work, not after it
+    res = analyse(args.log, progress=not args.quiet)
     text = summary_text(res)
     print(text)
     for line in loss_lines(res):
         print(line, file=sys.stderr)
-    with open(out + ".txt", "w") as f:
+    with atomic_file(out + ".txt", "w") as f:
         f.write(text + "\n")
     if args.json:
-        with open(out + ".json", "w") as f:
+        with atomic_file(out + ".json", "w") as f:
             json.dump({k: v for k, v in res.items() if not k.startswith("_")}, f, indent=2)
     if not args.no_plot:
         plot(res, out + ".png")

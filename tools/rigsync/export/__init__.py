@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 
-from .. import logread
+from .. import logread, outfiles
 from . import camfit, timefit
 
 FORMATS = ("parquet", "csv", "euroc", "tum", "mcap", "rosbag2")
@@ -138,24 +138,24 @@ NO_REFIT_REASON = {
 
 def export(log: str, out: str, formats: list[str], refit: bool = True, progress: bool = False,
            options: dict | None = None, channels: list[str] | None = None) -> dict:
-    """Writes the log in every format asked into out/<format>/; returns the manifest dict."""
-    if not os.path.isfile(log):
-        raise FileNotFoundError(f"log {log} not found")
+    """Writes the log in every format asked into out/<format>/; returns the manifest dict. All or nothing: the
+    formats and the manifest are written into a staging folder and moved into place together at the end."""
+    outfiles.check_log(log)
     for f in formats:
         _writer_class(f)          # fail early on a bad name or a missing package
-    os.makedirs(out, exist_ok=True)
     ctx = ExportContext(log, out, dict(options or {}))
     index = logread.LogIndex()          # pass 2 replays where pass 1 found the events (no second parse)
     try:
-        return _export(log, out, formats, refit, progress, channels, ctx, index)
+        with outfiles.StagedOutput(out) as stage:
+            return _export(log, stage, formats, refit, progress, channels, ctx, index)
     finally:
         index.close()
 
 
-def _export(log, out, formats, refit, progress, channels, ctx, index):
+def _export(log, stage, formats, refit, progress, channels, ctx, index):
     if refit:
-        _pass_time_models(log, ctx, timefit.REFIT_TYPES, progress, index)
-    writers = [_writer_class(f)(os.path.join(out, f), ctx) for f in formats]
+        outfiles.check_events(log, _pass_time_models(log, ctx, timefit.REFIT_TYPES, progress, index))
+    writers = [_writer_class(f)(stage.path(f), ctx) for f in formats]
     rd = logread.LogReader(log, progress=progress)
     dec = logread.ChannelDecoder()
     counts = collections.Counter()
@@ -184,6 +184,7 @@ def _export(log, out, formats, refit, progress, channels, ctx, index):
             for w in writers:
                 w.write(ch, name, cols, images)
     ctx.report = rd.report
+    outfiles.check_events(log, rd.report)
     manifest = {
         "log": os.path.abspath(log),
         "exported_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -201,8 +202,9 @@ def _export(log, out, formats, refit, progress, channels, ctx, index):
     }
     for w in writers:
         w.close(manifest)
-    with open(os.path.join(out, "rigsync_export.json"), "w") as f:
+    with open(stage.path("rigsync_export.json"), "w") as f:
         json.dump(manifest, f, indent=2)
+    stage.commit()
     return manifest
 
 

@@ -185,6 +185,12 @@ class CameraFrameRefit:
         else:
             k_gps = np.zeros(0, np.int64)
         k = k_free if len(k_free) >= 5 else k_gps
+        if len(k) == 0 and not gps.any():
+            # a few FREE frames and no PPS: too few to check the online model against, nothing to fit
+            st["reason"] = (f"{int(free.sum())} FREE frame(s) without PPS: too few to re-fit (5 needed); "
+                            f"the online times are kept")
+            self.stats = st
+            return
         if len(k) == 0 and gps.any():
             # LOCKED without PPS in the log: the online GPS map stays; check the model on the GPS base,
             # detrended (the host runs at a few ppm against GPS)
