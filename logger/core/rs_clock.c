@@ -9,6 +9,16 @@
 #define RS_CLOCK_MAX_BINS 512
 /* bins within this of the hull line take part in the least-squares slope, ns */
 #define RS_CLOCK_LS_BAND_NS 50000.0
+/* the envelope's uncertainty before it has RS_CLOCK_SIGMA_MIN_BINS bins, and at least, ns */
+#define RS_CLOCK_SIGMA_START_NS 1e6
+#define RS_CLOCK_SIGMA_MIN_BINS 4
+#define RS_CLOCK_SIGMA_FLOOR_NS 1000.0
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
 
 typedef struct {
     double x;   /* device time relative to the anchor, ns */
@@ -32,6 +42,8 @@ struct rs_clock {
     int64_t resets;
     int64_t above_since_host_ns; /* host time since every pair was far above the line, or -1 */
     double  last_x;
+    double sigma_ns;       /* the envelope's own uncertainty at the newest sample (rs_clock_sigma_ns) */
+    double forming_max_ns; /* the largest residual while the envelope is forming */
 };
 
 rs_clock_config_t rs_clock_config_default(int64_t tick_ns)
@@ -79,6 +91,8 @@ void rs_clock_reset(rs_clock_t *c)
     c->last_residual = 0.0;
     c->above_since_host_ns = -1;
     c->last_x = 0.0;
+    c->sigma_ns = RS_CLOCK_SIGMA_START_NS;
+    c->forming_max_ns = 0.0;
 }
 
 static rs_point_t *bin_at(rs_clock_t *c, int i)
@@ -170,12 +184,34 @@ static void fit_points(const rs_point_t *pts, int n, double x_eval, double near,
 /* refit a, b from the ring of bin minima, for the newest sample */
 static void refit(rs_clock_t *c)
 {
+    if (c->nbins <= 0)
+        return;
     rs_point_t pts[RS_CLOCK_MAX_BINS];
     for (int i = 0; i < c->nbins; i++)
         pts[i] = *bin_at(c, i);
     fit_points(pts, c->nbins, pts[c->nbins - 1].x, (double)c->cfg.recent_ns, c->cfg.max_skew_ppm * 1e-6,
                c->last_b, &c->a, &c->b);
     c->last_b = c->b;
+    /*
+     * How far the line may sit above the delivery floor: the line rests on the lowest recent bin, and each bin's
+     * minimum lies above the floor by about what the bins' minima scatter above the line. The median of that
+     * scatter over the recent bins (a stalled bin, all its samples late, does not move a median); while the
+     * envelope has too few bins to tell, the largest residual so far, RS_CLOCK_SIGMA_START_NS at least.
+     */
+    double r[RS_CLOCK_MAX_BINS];
+    int nr = 0;
+    double x_new = pts[c->nbins - 1].x;
+    for (int i = 0; i < c->nbins; i++)
+        if (x_new - pts[i].x <= (double)c->cfg.recent_ns)
+            r[nr++] = pts[i].d - (c->a + c->b * pts[i].x);
+    if (nr < RS_CLOCK_SIGMA_MIN_BINS) {
+        /* forming: the newest pair may have waited as long as any pair so far (frames buffered at start) */
+        c->sigma_ns = c->forming_max_ns > RS_CLOCK_SIGMA_START_NS ? c->forming_max_ns : RS_CLOCK_SIGMA_START_NS;
+        return;
+    }
+    qsort(r, (size_t)nr, sizeof(r[0]), cmp_double);
+    double med = r[nr / 2];
+    c->sigma_ns = med > RS_CLOCK_SIGMA_FLOOR_NS ? med : RS_CLOCK_SIGMA_FLOOR_NS;
 }
 
 static double rel_x(const rs_clock_t *c, int64_t t_dev_ticks)
@@ -261,6 +297,11 @@ int64_t rs_clock_update(rs_clock_t *c, int64_t t_dev_ticks, int64_t t_host_ns)
     }
     refit(c);
     c->last_residual = d - (c->a + c->b * x);
+    if (c->nbins < RS_CLOCK_SIGMA_MIN_BINS && c->last_residual > c->forming_max_ns) {
+        c->forming_max_ns = c->last_residual;
+        if (c->forming_max_ns > c->sigma_ns)
+            c->sigma_ns = c->forming_max_ns;
+    }
     return rs_clock_map(c, t_dev_ticks);
 }
 
@@ -276,6 +317,11 @@ int64_t rs_clock_map(const rs_clock_t *c, int64_t t_dev_ticks)
 double rs_clock_skew_ppm(const rs_clock_t *c)
 {
     return c->b * 1e6;
+}
+
+double rs_clock_sigma_ns(const rs_clock_t *c)
+{
+    return c->started ? c->sigma_ns : RS_CLOCK_SIGMA_START_NS;
 }
 
 double rs_clock_residual_ns(const rs_clock_t *c)

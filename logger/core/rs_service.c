@@ -152,6 +152,9 @@ static void stamp_fill(rs_service_t *svc, int64_t t_dev, int64_t t_host_ns, int6
     hdr->t_dev = t_dev;
     hdr->seq = rs_service_next_seq(svc);
     fill_time(svc, t_end_host_ns - wire_ns - svc->latency_ns, hdr);
+    /* the stated uncertainty covers the whole path: the time base's, the envelope's and the delivery floor's */
+    double env = rs_clock_sigma_ns(svc->clock), lat = (double)svc->latency_sigma_ns, tb = hdr->t_sigma_ns;
+    hdr->t_sigma_ns = (float)sqrt(tb * tb + env * env + lat * lat);
     if (rate_fault && hdr->t_sigma_ns < RS_RATE_FAULT_SIGMA_NS)
         hdr->t_sigma_ns = RS_RATE_FAULT_SIGMA_NS;   /* on arrival: the host's delivery delay is in it */
 }
@@ -397,6 +400,15 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
             rs_log_warn("%s; stamps carry the CPUs' idle wake-up time", qerr);
     }
 
+    if (!svc->latency_sigma_given) {
+        int64_t q = svc->latency_ns / 4;
+        svc->latency_sigma_ns = !svc->latency_given ? RS_LATENCY_UNCAL_SIGMA_NS
+                                                    : (q > RS_LATENCY_MIN_SIGMA_NS ? q : RS_LATENCY_MIN_SIGMA_NS);
+    }
+    if (driver->tick_ns > 0 && !svc->latency_given)
+        rs_log_info("no --latency-us: the delivery floor is not taken off; t_sigma_ns states it as %.0f us "
+                    "(`rigsync calibrate latency` measures it)",
+                    svc->latency_sigma_ns / 1e3);
     rs_clock_config_t ccfg = rs_clock_config_default(driver->tick_ns);
     svc->clock = rs_clock_new(&ccfg);
     rs_unwrap_init(&svc->unwrap, driver->counter_bits > 0 ? driver->counter_bits : 63, driver->tick_ns);

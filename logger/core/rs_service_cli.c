@@ -66,7 +66,10 @@ static void usage(const rs_driver_t *d, FILE *f)
     help_line(f, "--lcm URL", help);
     snprintf(help, sizeof(help), "data channel (default %s); health goes on HEALTH", d->default_channel);
     help_line(f, "--channel NAME", help);
-    help_line(f, "--latency-us N", "fixed device latency to take off every stamp, us (default 0)");
+    help_line(f, "--latency-us N",
+              "fixed device latency to take off every stamp, us (default 0: not calibrated,\n"
+              "t_sigma_ns then states the floor as 150 us; `rigsync calibrate latency`)");
+    help_line(f, "--latency-sigma-us N", "1-sigma of --latency-us, us (default a quarter of it, 5 us at least)");
     help_line(f, "--cpu-latency-us N", "hold a PM QoS request (/dev/cpu_dma_latency, root) keeping CPU wake-up\n"
                                        "latency <= N us while running: sharper stamps, more power (default: none)");
     help_line(f, "--help", "this text");
@@ -89,7 +92,20 @@ static int parse_number(const rs_driver_t *d, const char *opt, const char *v, do
 int rs_service_parse_args(rs_service_t *svc, int argc, char **argv)
 {
     const rs_driver_t *d = svc->drv;
-    enum { O_PORT = 1000, O_BAUD, O_UDP, O_TCP, O_LCM, O_CHANNEL, O_LATENCY, O_CPU_LATENCY, O_HELP, O_VERSION, O_DRIVER };
+    enum {
+        O_PORT = 1000,
+        O_BAUD,
+        O_UDP,
+        O_TCP,
+        O_LCM,
+        O_CHANNEL,
+        O_LATENCY,
+        O_CPU_LATENCY,
+        O_LATENCY_SIGMA,
+        O_HELP,
+        O_VERSION,
+        O_DRIVER
+    };
     char baud[64];
     baud_name(d, baud, sizeof(baud));
     struct option opts[64];
@@ -106,6 +122,7 @@ int rs_service_parse_args(rs_service_t *svc, int argc, char **argv)
     opts[n++] = (struct option){"channel", required_argument, NULL, O_CHANNEL};
     opts[n++] = (struct option){"latency-us", required_argument, NULL, O_LATENCY};
     opts[n++] = (struct option){"cpu-latency-us", required_argument, NULL, O_CPU_LATENCY};
+    opts[n++] = (struct option){"latency-sigma-us", required_argument, NULL, O_LATENCY_SIGMA};
     opts[n++] = (struct option){"help", no_argument, NULL, O_HELP};
     opts[n++] = (struct option){"version", no_argument, NULL, O_VERSION};
     int first_driver = n;
@@ -141,6 +158,13 @@ int rs_service_parse_args(rs_service_t *svc, int argc, char **argv)
             if (parse_number(d, "latency-us", optarg, 0, 1e6, &v))
                 return 2;
             svc->latency_ns = (int64_t)(v * 1000.0);
+            svc->latency_given = 1;
+            break;
+        case O_LATENCY_SIGMA:
+            if (parse_number(d, "latency-sigma-us", optarg, 0, 1e6, &v))
+                return 2;
+            svc->latency_sigma_ns = (int64_t)(v * 1000.0);
+            svc->latency_sigma_given = 1;
             break;
         case O_CPU_LATENCY:
             if (parse_number(d, "cpu-latency-us", optarg, 0, 1000000, &v) || v != (int32_t)v) {

@@ -61,6 +61,13 @@ void rs_service_publish_health(rs_service_t *svc)
         rs_service_health_extra(svc, "rate_x1000", (int64_t)llround(svc->rate_x * 1000.0));
         rs_service_health_extra(svc, "rate_ahead_us", svc->rate_ahead_ns / 1000);
     }
+    if (d->tick_ns > 0) {
+        /* the delivery floor taken off the stamps, its 1-sigma, and whether it was calibrated (--latency-us) */
+        rs_service_health_extra(svc, "latency_ns", svc->latency_ns);
+        rs_service_health_extra(svc, "latency_sigma_ns", svc->latency_sigma_ns);
+        rs_service_health_extra(svc, "latency_calibrated", svc->latency_given);
+        rs_service_health_extra(svc, "envelope_sigma_ns", (int64_t)llround(rs_clock_sigma_ns(svc->clock)));
+    }
     int64_t rx_dropped = 0;
     for (int i = 0; i < svc->nrx; i++) {
         char name[64];

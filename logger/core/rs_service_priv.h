@@ -58,6 +58,16 @@ typedef struct rs_extra {
 #define RS_RATE_SPAN_NS 2000000000LL    /* the rate shown on HEALTH is measured over this much host time */
 #define RS_RATE_FAULT_SIGMA_NS 10e6f     /* t_sigma_ns of a sample stamped on arrival in a rate fault */
 
+/*
+ * The delivery floor under a stamp of rs_service_stamp: passive sync finds the least delivery delay, not zero, so
+ * the floor (--latency-us takes it off) is a part of the error no fit sees. Uncalibrated, it is stated as
+ * RS_LATENCY_UNCAL_SIGMA_NS (the serial path's floor: 100-200 us on USB adapters and ptys, issue 14); calibrated
+ * (--latency-us, `rigsync calibrate latency`), as --latency-sigma-us, or else a quarter of the latency, 5 us at
+ * least.
+ */
+#define RS_LATENCY_UNCAL_SIGMA_NS 150000LL
+#define RS_LATENCY_MIN_SIGMA_NS 5000LL
+
 struct rs_service {
     const rs_driver_t *drv;
     void *state;
@@ -66,6 +76,8 @@ struct rs_service {
     const char *channel;
     rs_input_spec_t spec;
     int64_t latency_ns;
+    int64_t latency_sigma_ns; /* 1-sigma of latency_ns: --latency-sigma-us, or RS_LATENCY_* below */
+    int latency_given, latency_sigma_given;
     int32_t cpu_latency_us;  /* PM QoS request, us; -1: none */
     lcm_t *lcm;
     rs_counters_t counters;

@@ -52,7 +52,7 @@ rs_timebase_config_t rs_timebase_config_default(void)
     c.max_rate_ppm = 500.0;
     c.slew_ppm = 100.0;
     c.step_above_ns = 1000000;
-    c.wander_ppm_per_s = 0.001;
+    c.wander_ppm_per_s = 0.003;
     c.reacquire_after = 8;
     return c;
 }

@@ -38,7 +38,8 @@ typedef struct rs_timebase_config {
     double  max_rate_ppm;       /* host rate errors beyond this are implausible when locking (default 500) */
     double  slew_ppm;           /* re-lock offsets are slewed away at this rate (default 100 ppm) */
     int64_t step_above_ns;      /* re-lock offsets beyond this step instead (default 1 ms) */
-    double  wander_ppm_per_s;   /* assumed host rate wander, for the holdover uncertainty (default 0.001) */
+    double wander_ppm_per_s;    /* assumed host rate wander, for the holdover uncertainty (default 0.003: 5.4 us after a
+                                   minute, against 4.1-4.4 us measured; 0.001 stated 2.2 us) */
     int     reacquire_after;    /* this many labelled edges in a row off the fit restart the lock (default 8) */
 } rs_timebase_config_t;
 

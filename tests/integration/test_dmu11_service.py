@@ -210,6 +210,34 @@ def test_dmu11_frames_buffered_before_start_get_their_own_instants(tmp_path):
     assert max(abs(e) for e in errs_ms) < 50.0, errs_ms
 
 
+def sigma_coverage(imu, truth):
+    """(error us, stated t_sigma_ns us) of every sample"""
+    by_k = {int(r["k"]): r for r in truth}
+    first = imu[0]
+    k0 = next(int(r["k"]) for r in truth if int(r["counter"]) == first.counter)
+    rows = [(m, by_k[m.header.t_dev - first.header.t_dev + k0]) for m in imu]
+    return [((m.header.t_ns - int(r["t_sample_ns"])) / 1e3, m.header.t_sigma_ns / 1e3, int(r["k"])) for m, r in rows]
+
+
+def test_dmu11_t_sigma_ns_covers_the_real_error_with_the_uncalibrated_delivery_floor(tmp_path):
+    # no --latency-us: the pty's delivery floor stays in every t_ns, and t_sigma_ns must say so (before: 0 on the
+    # host base, 180-238 ns LOCKED, against ~100 us real); the frames of the first reads too
+    imu, health, truth, _ = run_rig(tmp_path, 6.0, service_after_s=0.1)
+    rows = sigma_coverage(imu, truth)
+    z = sorted(abs(e) / s if s > 0 else float("inf") for e, s, _ in rows)
+    worst = z[int(0.99 * (len(z) - 1))]
+    settled = [s for e, s, k in rows if k >= 400]
+    med_sigma = quantiles(settled)[0]
+    med_err, p99_err, _ = quantiles([abs(e) for e, s, k in rows if k >= 400])
+    print(f"error median {med_err:.1f} us, p99 {p99_err:.1f} us; stated sigma median {med_sigma:.1f} us; "
+          f"p99 of |error| / sigma {worst:.2f}")
+    assert worst <= 3.0, f"p99 of |t_ns error| / t_sigma_ns is {worst:.2f}: the stated sigma does not cover it"
+    # and it is still a useful figure once the envelope has formed: the floor's 150 us and the envelope's own
+    assert 150.0 <= med_sigma < 400.0, med_sigma
+    x = dict(zip(health[-1].extra_names, health[-1].extra_values))
+    assert x["latency_calibrated"] == 0 and x["latency_sigma_ns"] == 150_000 and x["latency_ns"] == 0, x
+
+
 def test_dmu11_service_rejects_bad_arguments_with_clear_errors(tmp_path):
     import subprocess
     exe = paths.service("rigsync-dmu11")
