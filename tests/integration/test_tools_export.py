@@ -53,10 +53,12 @@ def test_export_refit_times_beat_the_online_times(exported):
     log, out, truth, man = exported
     imu = pd.read_parquet(os.path.join(out, "parquet", "IMU.parquet"))
     assert imu["t_refit"].all()
-    true_ns = truth["imu_true_ns"]
+    # FREE samples (before lock, host clock online) are exported on GPS time through the log's PPS mapping
+    true_ns = np.where(truth["imu_sync"] == 1, truth["imu_true_ns"], ct.host_to_gps(truth["imu_true_ns"]))
+    assert np.array_equal(imu["t_free_mapped"].to_numpy(), truth["imu_sync"] == 0)
     for sync in (0, 1):
         m = truth["imu_sync"] == sync
-        e_on = imu["t_ns_online"].to_numpy()[m] - true_ns[m]
+        e_on = imu["t_ns_online"].to_numpy()[m] - truth["imu_true_ns"][m]
         e_re = imu["t_ns"].to_numpy()[m] - true_ns[m]
         rms_on, rms_re = np.sqrt(np.mean(e_on ** 2.0)), np.sqrt(np.mean(e_re ** 2.0))
         assert rms_re < 1000.0, (sync, rms_re)           # within 1 us of the true sample instants
@@ -218,7 +220,9 @@ def test_export_refit_an_outlier_t_dev_moves_no_other_sample(faulty):
 def test_export_refit_is_segmented_at_counter_steps_and_checked_per_segment(faulty):
     out, truth, man = faulty
     ins = pd.read_parquet(os.path.join(out, "parquet", "INS.parquet"))
-    e = np.abs(ins["t_ns"].to_numpy() - truth["ins_true_ns"])[20:] / 1e3
+    true_gps = np.where(truth["ins_sync"] == 1, truth["ins_true_ns"], ct.host_to_gps(truth["ins_true_ns"]))
+    assert ins["t_free_mapped"].to_numpy().sum() == (truth["ins_sync"] == 0).sum() > 0
+    e = np.abs(ins["t_ns"].to_numpy() - true_gps)[20:] / 1e3
     e_on = np.abs(ins["t_ns_online"].to_numpy() - truth["ins_true_ns"])[20:] / 1e3
     assert np.percentile(e, 99) < 300 and e.max() < 1000, (np.percentile(e, 99), e.max())
     assert np.percentile(e, 99) <= np.percentile(e_on, 99)

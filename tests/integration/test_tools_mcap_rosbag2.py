@@ -81,3 +81,38 @@ def test_export_rosbag2_reads_back_with_rosbags(exported):
                 assert m.encoding == "mono8" and px[5, 7] == (5 + 7) * 2 + 2
     for ch in ("IMU", "IMAGE", "POSE", "TRUTH", "FIX", "INS"):
         assert counts["/rigsync/" + ch] == truth["counts"][ch], ch
+
+
+def test_export_mcap_and_rosbag2_hold_one_time_base(exported):
+    """Samples before lock (FREE, host clock) are mapped onto GPS through the log's PPS: every file spans the
+    log's 20 s, not 44 years."""
+    log, out, truth, man = exported
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+    with open(os.path.join(out, "mcap", "rigsync.mcap"), "rb") as f:
+        times = np.array([m.log_time for _, _, m in make_reader(f).iter_messages()], np.int64)
+    assert times.min() > ct.GPS0_NS and np.ptp(times) < 22e9, (times.min(), np.ptp(times))
+    with Reader(os.path.join(out, "rosbag2")) as r:
+        times = np.array([t for _, t, _ in r.messages()], np.int64)
+    assert times.min() > ct.GPS0_NS and np.ptp(times) < 22e9
+    tb = man["time_base"]
+    assert tb["base"] == "gps" and tb["free_samples_mapped"] > 600 and tb["free_samples_unmapped"] == 0
+    pps = pd.read_parquet(os.path.join(out, "parquet", "PPS.parquet"))
+    free = pps["sync"] == 0
+    assert free.any() and pps["t_free_mapped"][free].all()
+    # a FREE edge mapped onto GPS lands on its own GPS second
+    assert np.abs(pps["t_ns"][free] - pps["gps_s"][free] * 10**9).max() < 2_000
+
+
+def test_export_leaves_unmappable_free_samples_out_of_one_base_formats_and_counts_them(tmp_path):
+    log = str(tmp_path / "nopps.lcm")
+    truth = ct.make_rig_log(log, duration_s=12.0, seed=3, pps=False, image_hz=0)
+    out = str(tmp_path / "out")
+    man = export.export(log, out, ["mcap", "parquet"])
+    n_free = int((truth["imu_sync"] == 0).sum())
+    assert n_free > 100
+    assert man["channels"]["IMU"]["t_free_unmapped"] == n_free
+    assert man["time_base"]["unmapped_left_out_of"] == ["mcap"]
+    assert man["mcap"]["topics"]["/IMU"] == truth["counts"]["IMU"] - n_free
+    imu = pd.read_parquet(os.path.join(out, "parquet", "IMU.parquet"))
+    assert len(imu) == truth["counts"]["IMU"] and not imu["t_free_mapped"].any()

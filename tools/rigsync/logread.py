@@ -1034,7 +1034,9 @@ class ChannelDecoder:
             want = [f for f in dec.tail_names if f not in skip_tail]
             if want:
                 for f, vals in dec.decode_tail(batch, idx[ok], want).items():
-                    cols[f] = vals
+                    # a field named like a header column (health_t.sync: the service's state) must not hide the
+                    # header's: it gets the prefix msg_
+                    cols["msg_" + f if f in cols else f] = vals
         return cols, cls
 
 

@@ -14,8 +14,12 @@ from . import camfit, timefit
 FORMATS = ("parquet", "csv", "euroc", "tum", "mcap", "rosbag2")
 
 TIME_NOTE = ("t_ns: best time of the sample on the rig time base (re-fitted offline where t_refit is true, "
-             "else the online value); t_ns_online: as the service stamped it (causal online fit); "
+             "else the online value), GPS time for every sample the log's PPS mapping covers: a sample stamped "
+             "before lock (sync FREE, host clock) is mapped onto GPS offline where t_free_mapped is true; "
+             "t_ns_online: as the service stamped it (causal online fit, host clock when sync is FREE); "
              "t_host_ns: host arrival; t_dev: device clock.")
+# formats whose files must hold one time base: a FREE sample that cannot be mapped onto GPS is left out of them
+ONE_TIME_BASE = ("tum", "euroc", "mcap", "rosbag2")
 
 
 def _writer_class(fmt):
@@ -51,9 +55,11 @@ class ExportContext:
         self.refits = {}                # channel -> DeviceClockRefit
         self.pps = None
         self.report = None
+        self.any_gps = False            # a sample of the log is on GPS time (sync LOCKED or HOLDOVER)
+        self.base = "host"              # the time base of the exported files: "gps" or "host"
 
 
-def _pass_time_models(log, ctx, refit_types, progress, index=None):
+def _pass_time_models(log, ctx, refit_types, progress, index=None, refit=True):
     """Pass 1: per-bin aggregates of every re-fittable channel, the camera frames' clock pairs, the camera
     services' HEALTH and all PPS edges (bounded memory); index (a logread.LogIndex) records where the events
     are, for pass 2."""
@@ -70,10 +76,15 @@ def _pass_time_models(log, ctx, refit_types, progress, index=None):
             if cls is None:
                 continue
             name = cls.__name__
+            if not ctx.any_gps:
+                h, _ = dec.decode(batch, ch, idx, only=["header"])
+                ctx.any_gps = h is not None and bool(np.any(h["sync"] != timefit.SYNC_FREE))
             if name == "pps_t":
                 cols, _ = dec.decode(batch, ch, idx, only=["edge_host_ns", "gps_s"])
                 pps.add(cols["edge_host_ns"], cols["gps_s"])
                 have_pps = True
+            elif not refit:
+                continue
             elif name in refit_types:
                 cols, _ = dec.decode(batch, ch, idx, only=["header"])
                 if ch not in ctx.refits:
@@ -153,9 +164,13 @@ def export(log: str, out: str, formats: list[str], refit: bool = True, progress:
 
 
 def _export(log, stage, formats, refit, progress, channels, ctx, index):
-    if refit:
-        outfiles.check_events(log, _pass_time_models(log, ctx, timefit.REFIT_TYPES, progress, index))
+    outfiles.check_events(log, _pass_time_models(log, ctx, timefit.REFIT_TYPES, progress, index, refit))
+    pps_ok = ctx.pps is not None and ctx.pps.ok
+    ctx.base = "gps" if pps_ok or ctx.any_gps else "host"
     writers = [_writer_class(f)(stage.path(f), ctx) for f in formats]
+    one_base = [f in ONE_TIME_BASE for f in formats]
+    mapped = collections.Counter()
+    unmapped = collections.Counter()
     rd = logread.LogReader(log, progress=progress)
     dec = logread.ChannelDecoder()
     counts = collections.Counter()
@@ -174,15 +189,28 @@ def _export(log, stage, formats, refit, progress, channels, ctx, index):
                 continue
             name = cls.__name__
             ctx.channel_types[ch] = name
-            cols = _with_times(cols, ctx.refits.get(ch))
+            cols = _with_times(cols, ctx.refits.get(ch), ctx.pps if pps_ok and ctx.base == "gps" else None)
             counts[ch] += len(cols["t_ns"])
             refitted[ch] += int(np.count_nonzero(cols["t_refit"])) if "t_refit" in cols else 0
+            mapped[ch] += int(np.count_nonzero(cols["t_free_mapped"]))
+            off_base = (cols["sync"] == timefit.SYNC_FREE) & ~cols["t_free_mapped"] if ctx.base == "gps" else None
+            if off_base is not None and off_base.any():
+                unmapped[ch] += int(off_base.sum())
             images = None
             if name == "image_t" and want_images:
                 _, ok = dec.decoders[cls].decode_rows(batch, idx)
                 images = dec.decoders[cls].decode_tail(batch, idx[ok], ["data"])["data"]
-            for w in writers:
-                w.write(ch, name, cols, images)
+            sub = None
+            for w, one in zip(writers, one_base):
+                if one and off_base is not None and off_base.any():
+                    if sub is None:
+                        keep = ~off_base
+                        sub = ({k: _rows(v, keep) for k, v in cols.items()}, None if images is None else
+                               _rows(images, keep))
+                    if len(sub[0]["t_ns"]):
+                        w.write(ch, name, *sub)
+                else:
+                    w.write(ch, name, cols, images)
     ctx.report = rd.report
     outfiles.check_events(log, rd.report)
     manifest = {
@@ -190,8 +218,19 @@ def _export(log, stage, formats, refit, progress, channels, ctx, index):
         "exported_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "formats": list(formats),
         "times": TIME_NOTE,
+        "time_base": {
+            "base": ctx.base,
+            "free_mapped_by": ("the log's PPS edges, two-sided re-fit (host -> GPS), within its holdover of the "
+                               "first and last edge") if pps_ok and ctx.base == "gps" else None,
+            "free_samples_mapped": sum(mapped.values()),
+            "free_samples_unmapped": sum(unmapped.values()),
+            "unmapped_left_out_of": [f for f, one in zip(formats, one_base) if one] if unmapped else [],
+            "why": ("every file of one time base: a FREE (host clock) sample the PPS mapping does not cover "
+                    "is left out of the formats that index by time; parquet and csv keep it (sync 0, "
+                    "t_free_mapped false)") if unmapped else None},
         "channels": {ch: {"type": ctx.channel_types[ch], "messages": counts[ch], "t_ns_refitted": refitted[ch],
                           "t_ns_online_only": counts[ch] - refitted[ch],
+                          "t_free_mapped": mapped[ch], "t_free_unmapped": unmapped[ch],
                           "clock_refit": ctx.refits[ch].stats if ch in ctx.refits else
                           {"refit": False, "reason": NO_REFIT_REASON.get(ctx.channel_types[ch],
                                                                          "no device clock model for this type")}}
@@ -208,17 +247,34 @@ def _export(log, stage, formats, refit, progress, channels, ctx, index):
     return manifest
 
 
-def _with_times(cols, refit):
-    """Columns with t_ns first (best), then t_ns_online and t_refit."""
+def _rows(v, keep):
+    """The rows of a column (numpy array or list) where keep is true."""
+    if isinstance(v, np.ndarray):
+        return v[keep]
+    return [x for x, k in zip(v, keep) if k]
+
+
+def _with_times(cols, refit, pps=None):
+    """Columns with t_ns first (best), then t_ns_online, t_refit and t_free_mapped. pps: a fitted PpsRefit that
+    maps the FREE samples (host clock, online or re-fitted) onto GPS, or None."""
     online = cols["t_ns"]
     if refit is not None and refit.ready:
         best, done = refit.apply(cols["t_dev"], cols["t_host_ns"], online, cols["sync"])
     else:
         best, done = online, np.zeros(len(online), bool)
+    free_mapped = np.zeros(len(online), bool)
+    if pps is not None:
+        free = cols["sync"] == timefit.SYNC_FREE
+        if free.any():
+            g, inside = pps.to_gps(best[free])
+            best = best.copy()
+            best[free] = np.where(inside, g, best[free])
+            free_mapped[free] = inside
     out = collections.OrderedDict()
     out["t_ns"] = best
     out["t_ns_online"] = online
     out["t_refit"] = done
+    out["t_free_mapped"] = free_mapped
     for k, v in cols.items():
         if k != "t_ns":
             out[k] = v
