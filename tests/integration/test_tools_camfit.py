@@ -174,8 +174,11 @@ def test_export_refits_passive_camera_frames_better_than_online(passive):
     assert np.array_equal(cam["t_ns_online"].to_numpy(), truth["online_ns"])
     p = ~truth["triggered"] & ~truth["ptp"]
     assert cam["t_refit"].to_numpy()[p].all()
+    # FREE frames are exported on GPS time through the log's PPS mapping (t_free_mapped), online on the host's
+    assert np.array_equal(cam["t_free_mapped"].to_numpy(), truth["sync"] == 0)
+    true_ex = np.where(truth["sync"] == 0, ct.host_to_gps(truth["truth_ns"]), truth["truth_ns"])
     e_on = np.abs(cam["t_ns_online"].to_numpy() - truth["truth_ns"])[p]
-    e_re = np.abs(cam["t_ns"].to_numpy() - truth["truth_ns"])[p]
+    e_re = np.abs(cam["t_ns"].to_numpy() - true_ex)[p]
     p99_on, p99_re = np.percentile(e_on, 99), np.percentile(e_re, 99)
     print(f"camera frames, error against truth: online p99 {p99_on / 1e3:.1f} us, re-fit p99 {p99_re / 1e3:.1f} us,"
           f" re-fit median {np.median(e_re) / 1e3:.1f} us")
@@ -184,7 +187,7 @@ def test_export_refits_passive_camera_frames_better_than_online(passive):
     for sync in (0, 1):          # FREE (host base) and LOCKED (GPS through the PPS re-fit) frames alike
         m = p & (truth["sync"] == sync)
         assert m.sum() > 20
-        assert np.percentile(np.abs(cam["t_ns"].to_numpy() - truth["truth_ns"])[m], 99) < 50_000, sync
+        assert np.percentile(np.abs(cam["t_ns"].to_numpy() - true_ex)[m], 99) < 50_000, sync
     c = man["channels"]["CAMERA"]
     assert c["clock_refit"]["refit"] is True
     assert c["t_ns_refitted"] == p.sum() and c["t_ns_online_only"] == (~p).sum()
@@ -247,8 +250,11 @@ def test_export_refits_across_a_camera_restart_with_its_counter_reset(tmp_path):
     cam = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "CAMERA.parquet"))
     p = ~truth["triggered"]
     assert cam["t_refit"].to_numpy()[p].all()
+    # FREE frames are exported on GPS time through the log's PPS mapping (t_free_mapped), online on the host's
+    assert np.array_equal(cam["t_free_mapped"].to_numpy(), truth["sync"] == 0)
+    true_ex = np.where(truth["sync"] == 0, ct.host_to_gps(truth["truth_ns"]), truth["truth_ns"])
     e_on = np.abs(cam["t_ns_online"].to_numpy() - truth["truth_ns"])[p]
-    e_re = np.abs(cam["t_ns"].to_numpy() - truth["truth_ns"])[p]
+    e_re = np.abs(cam["t_ns"].to_numpy() - true_ex)[p]
     # each clock segment has half the frames: the envelope's slope, hence its ends, are less certain (the
     # hull line's error at the ends of n frames with exponential jitter of mean J is a few J / n)
     assert np.percentile(e_re, 99) < 150_000 and np.percentile(e_re, 99) < np.percentile(e_on, 99) / 3
@@ -263,7 +269,10 @@ def test_export_keeps_latched_camera_times_and_says_why(tmp_path):
     truth = make_camera_log(log, latched=True)
     man = export.export(log, str(tmp_path / "out"), ["parquet"])
     cam = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "CAMERA.parquet"))
-    assert np.array_equal(cam["t_ns"].to_numpy(), truth["online_ns"])
+    mapped = cam["t_free_mapped"].to_numpy()            # FREE frames: the online times, mapped onto GPS
+    assert np.array_equal(mapped, truth["sync"] == 0)
+    assert np.array_equal(cam["t_ns"].to_numpy()[~mapped], truth["online_ns"][~mapped])
+    assert np.abs(cam["t_ns"].to_numpy()[mapped] - ct.host_to_gps(truth["online_ns"][mapped])).max() < 2_000
     assert not cam["t_refit"].any()
     c = man["channels"]["CAMERA"]
     assert c["t_ns_refitted"] == 0 and c["clock_refit"]["refit"] is False
@@ -279,8 +288,11 @@ def test_export_refits_latched_camera_times_from_the_logged_latch_pairs(tmp_path
     cam = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "CAMERA.parquet"))
     p = ~truth["triggered"]
     assert cam["t_refit"].to_numpy()[p].all() and not cam["t_refit"].to_numpy()[~p].any()
+    # FREE frames are exported on GPS time through the log's PPS mapping (t_free_mapped), online on the host's
+    assert np.array_equal(cam["t_free_mapped"].to_numpy(), truth["sync"] == 0)
+    true_ex = np.where(truth["sync"] == 0, ct.host_to_gps(truth["truth_ns"]), truth["truth_ns"])
     e_on = np.abs(cam["t_ns_online"].to_numpy() - truth["truth_ns"])[p]
-    e_re = np.abs(cam["t_ns"].to_numpy() - truth["truth_ns"])[p]
+    e_re = np.abs(cam["t_ns"].to_numpy() - true_ex)[p]
     p99_on, p99_re = np.percentile(e_on, 99), np.percentile(e_re, 99)
     print(f"latched camera, error against truth: online p99 {p99_on / 1e3:.1f} us (median "
           f"{np.median(e_on) / 1e3:.1f}), re-fit p99 {p99_re / 1e3:.1f} us (median {np.median(e_re) / 1e3:.1f})")

@@ -37,7 +37,7 @@ def test_logread_tail_columns_equal_lcm_gen_decode_for_every_message(rig_log):
         cls = dec.channel_type[ch]
         tail = dec.decoders[cls].tail_names
         for f in tail:
-            col = cols[f]
+            col = cols["msg_" + f] if "msg_" + f in cols else cols[f]     # health_t.sync: not the header's
             assert len(col) == len(msgs[ch]), (ch, f)
             for i, m in enumerate(msgs[ch]):
                 want = getattr(m, f)
