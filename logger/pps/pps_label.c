@@ -129,12 +129,24 @@ void pps_label_time(pps_label_t *l, int64_t gps_s, int64_t t_host_ns)
     int count = 0;
     for (int i = 0; i < l->nvote; i++)
         count += l->vote[i] == v;
-    if (count >= l->cfg.votes_needed && 2 * count > l->nvote && (!l->have_offset || l->offset != v)) {
-        if (l->have_offset) {
-            l->offset_changes++;
-            l->last_jump_s = v - l->offset;
-        }
+    if (count < l->cfg.votes_needed || 2 * count <= l->nvote)
+        return;
+    if (!l->have_offset) {
         l->offset = v;
         l->have_offset = 1;
+    } else if (v != l->offset && v - l->offset != l->disagree_s) {
+        /* the receiver's time jumped against the grid: held, never followed */
+        l->offset_changes++;
+        l->last_jump_s = v - l->offset - l->disagree_s;
+        l->disagree_s = v - l->offset;
+    } else if (v == l->offset) {
+        l->disagree_s = 0;
     }
+}
+
+void pps_label_shift(pps_label_t *l, int64_t delta_s)
+{
+    l->offset += delta_s;
+    for (int i = 0; i < l->nvote; i++)
+        l->vote[i] += delta_s;
 }

@@ -15,7 +15,12 @@ extern "C" {
  * votes for the offset L = S - n; the edge n carries label n + L. L changes
  * only when a new value wins a majority of the recent votes, so a sentence
  * that is late by most of a second, missing, or a stray edge between the
- * pulse and its sentence cannot make a label one second off. Edges that are
+ * pulse and its sentence cannot make a label one second off. Once the offset
+ * is known it is held: a new offset that wins the votes (the receiver's time
+ * jumped against the PPS grid: +1 h, a wrong GPS - UTC) is a disagreement,
+ * counted and kept in disagree_s while it lasts, never a step of the labels;
+ * pps_label_shift moves the offset on purpose (GPS - UTC changed: a leap
+ * second the receiver or the leap-second file announced). Edges that are
  * not on the grid (noise, a second pulse) get no label. When the grid is lost
  * (no grid edge for a while) three edges a whole number of seconds apart
  * start it again; the numbering continues when the gap is short enough for
@@ -46,7 +51,8 @@ typedef struct pps_label {
     int     have_offset;
     int64_t offset;            /* L = GPS second - grid number */
     uint64_t regrids, offset_changes, off_grid;
-    int64_t last_jump_s;       /* the last change of the offset: the labels stepped by this many seconds */
+    int64_t last_jump_s; /* the last jump of the receiver's time against the held offset, s */
+    int64_t disagree_s;  /* the receiver's time minus the labels now (0: they agree) */
 } pps_label_t;
 
 pps_label_config_t pps_label_config_default(void);
@@ -57,6 +63,9 @@ int64_t pps_label_edge(pps_label_t *l, int64_t edge_host_ns);
 
 /* a time sentence: GPS second gps_s (UTC + leap) read at host time t_host_ns */
 void pps_label_time(pps_label_t *l, int64_t gps_s, int64_t t_host_ns);
+
+/* GPS - UTC changed by delta_s: the held offset and the votes move with it (the labels step by delta_s) */
+void pps_label_shift(pps_label_t *l, int64_t delta_s);
 
 #ifdef __cplusplus
 }

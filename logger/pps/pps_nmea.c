@@ -55,7 +55,7 @@ static int split(const char *s, size_t len, const char **f, size_t *fl, int max)
 }
 
 /* hhmmss[.sss...] -> seconds of day and fraction; 0 when malformed */
-static int parse_hms(const char *s, size_t n, int *sod, int32_t *frac_ns)
+static int parse_hms(const char *s, size_t n, int *sod, int32_t *frac_ns, int *leap)
 {
     if (n < 6)
         return 0;
@@ -75,7 +75,40 @@ static int parse_hms(const char *s, size_t n, int *sod, int32_t *frac_ns)
         }
     }
     *sod = hh * 3600 + mm * 60 + ss;
+    if (leap)
+        *leap = ss == 60;
     *frac_ns = frac;
+    return 1;
+}
+
+/* u-blox PUBX,04 fields after "$PUBX,04,": time, ddmmyy, utcTow, utcWk, leapSec[D], clkBias, clkDrift, tpGran */
+static int parse_pubx04(const char *body, size_t len, pps_nmea_time_t *out)
+{
+    const char *f[12];
+    size_t fl[12];
+    int nf = split(body, len, f, fl, 12);
+    pps_nmea_time_t t;
+    memset(&t, 0, sizeof(t));
+    memcpy(t.talker, "PU", 2);
+    memcpy(t.kind, "P04", 3);
+    int sod;
+    if (nf < 5 || !parse_hms(f[0], fl[0], &sod, &t.frac_ns, &t.leap_second) || fl[1] != 6)
+        return -2;
+    int day = digits(f[1], 2), month = digits(f[1] + 2, 2), year = digits(f[1] + 4, 2);
+    if (day < 1 || day > 31 || month < 1 || month > 12 || year < 0)
+        return -2;
+    size_t nl = fl[4];
+    int dflt = nl > 0 && f[4][nl - 1] == 'D';
+    if (dflt)
+        nl--;
+    int leap = nl >= 1 && nl <= 3 ? digits(f[4], nl) : -1;
+    if (leap < 0)
+        return -2;
+    t.gps_utc_s = leap;
+    t.gps_utc_known = !dflt;
+    t.valid = 1;
+    t.utc_s = pps_days_from_civil(2000 + year, month, day) * 86400 + sod;
+    *out = t;
     return 1;
 }
 
@@ -100,6 +133,8 @@ int pps_nmea_parse(const char *s, size_t len, pps_nmea_time_t *out)
         x ^= (uint8_t)s[i];
     if (x != (uint8_t)(h1 * 16 + h2))
         return -1;
+    if (star >= 9 && memcmp(s, "$PUBX,04,", 9) == 0)
+        return parse_pubx04(s + 9, star - 9, out);
     /* address: two-letter talker and a three-letter type ("P..." proprietary ones are other sentences) */
     if (star < 7 || s[6] != ',')
         return s[1] == 'P' ? 0 : -2;
@@ -120,7 +155,8 @@ int pps_nmea_parse(const char *s, size_t len, pps_nmea_time_t *out)
     int sod, year, month, day;
     if (is_zda) {
         /* time, day, month, year, local zone hours, minutes */
-        if (nf < 4 || !parse_hms(f[0], fl[0], &sod, &t.frac_ns) || fl[1] != 2 || fl[2] != 2 || fl[3] != 4)
+        if (nf < 4 || !parse_hms(f[0], fl[0], &sod, &t.frac_ns, &t.leap_second) || fl[1] != 2 || fl[2] != 2 ||
+            fl[3] != 4)
             return -2;
         day = digits(f[1], 2);
         month = digits(f[2], 2);
@@ -128,7 +164,7 @@ int pps_nmea_parse(const char *s, size_t len, pps_nmea_time_t *out)
         t.valid = 1;
     } else {
         /* time, status, lat, N/S, lon, E/W, speed, course, ddmmyy, ... */
-        if (nf < 9 || !parse_hms(f[0], fl[0], &sod, &t.frac_ns) || fl[1] != 1 || fl[8] != 6)
+        if (nf < 9 || !parse_hms(f[0], fl[0], &sod, &t.frac_ns, &t.leap_second) || fl[1] != 1 || fl[8] != 6)
             return -2;
         if (f[1][0] != 'A' && f[1][0] != 'V')
             return -2;

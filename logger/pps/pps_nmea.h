@@ -16,8 +16,11 @@ typedef struct pps_nmea_time {
     int64_t utc_s;     /* whole UTC second of the time field, s since 1970-01-01 (23:59:60 counts as the next 00) */
     int32_t frac_ns;   /* the sentence's fraction of a second, ns */
     char talker[3];    /* "GP", "GN", "GL", "GA", "BD", ... */
-    char kind[4];      /* "ZDA" or "RMC" */
-    int valid;         /* RMC status A, or a ZDA; 0 for RMC status V */
+    char kind[4];      /* "ZDA", "RMC" or "P04" (u-blox $PUBX,04) */
+    int valid;         /* RMC status A, or a ZDA or PUBX,04; 0 for RMC status V */
+    int leap_second;   /* the time field said second 60 (a positive leap second: utc_s is the next 00) */
+    int gps_utc_s;     /* GPS - UTC the receiver says, s (PUBX,04 leapSec), when gps_utc_known */
+    int gps_utc_known; /* 1: from the satellites; 0: not sent, or the firmware's default (PUBX,04 "18D") */
 } pps_nmea_time_t;
 
 typedef struct pps_nmea {
@@ -38,7 +41,8 @@ void pps_nmea_push(pps_nmea_t *p, const uint8_t *buf, size_t len, pps_nmea_cb cb
 
 /*
  * One sentence from '$' up to (not including) the line end. Returns 1 and
- * fills *out for a ZDA/RMC, 0 for another good sentence, -1 for a bad or
+ * fills *out for a ZDA/RMC/PUBX,04 (u-blox: time, date, UTC time of week and week, leapSec: GPS - UTC with a
+ * 'D' when it is the firmware's default, not yet from the satellites), 0 for another good sentence, -1 for a bad or
  * missing checksum, -2 for a malformed ZDA/RMC or address.
  */
 int pps_nmea_parse(const char *s, size_t len, pps_nmea_time_t *out);

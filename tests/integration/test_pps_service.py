@@ -1,5 +1,6 @@
 """Integration: PPS + NMEA simulator -> fifo edge source and pty -> rigsync-pps -> PPS on udpm loopback, and with
 the DMU-11 simulator and rigsync-dmu11: IMU t_ns on GPS time against the true GPS instant of every sample."""
+import json
 import os
 import socket
 import struct
@@ -220,12 +221,13 @@ def test_pps_service_picks_up_an_edge_source_that_appears_later(tmp_path):
     assert last.samples == 3 and "edge source not open" not in last.status and "NMEA port not open" in last.status
 
 
-def test_pps_nmea_time_that_jumps_for_good_raises_a_loud_alarm(tmp_path):
-    """NMEA time +1 h from second 8 on: the label jump is an alarm (log, HEALTH status, extras), never silent."""
-    col = Collector(URL, {"HEALTH": rigsync.health_t})
+def test_pps_nmea_time_that_jumps_for_good_raises_a_loud_alarm_that_persists_and_is_never_followed(tmp_path):
+    """NMEA time +1 h from second 8 on: the label jump is an alarm (log, HEALTH status, extras) that stays while
+    the receiver disagrees, and the labels keep the PPS count: the time base never steps onto the jumped label."""
+    col = Collector(URL, {"HEALTH": rigsync.health_t, "PPS": rigsync.pps_t})
     duration = 20
     start_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_000_000_000
-    sim, svc, _ = start_pps(tmp_path, duration, start_ns, ("--bad-checksum", "0", "--time-step", "8", "3600"))
+    sim, svc, truth_path = start_pps(tmp_path, duration, start_ns, ("--bad-checksum", "0", "--time-step", "8", "3600"))
     try:
         sim.wait(timeout=duration + 20)
         time.sleep(1.3)
@@ -240,7 +242,89 @@ def test_pps_nmea_time_that_jumps_for_good_raises_a_loud_alarm(tmp_path):
     extras = [dict(zip(h.extra_names, h.extra_values)) for h in health]
     before = [e for h, e in zip(health, extras) if h.header.t_host_ns < start_ns + 7_000_000_000]
     assert before and all(e["time_alarm"] == 0 for e in before), before
-    # before: 5 s HOLDOVER, then LOCKED 3600 s off with only "label_changes 1"
     assert "ALARM: the GPS time label jumped by +3600 s" in log, log
     assert extras[-1]["label_changes"] == 1 and extras[-1]["label_jump_s"] == 3600, extras[-1]
-    assert extras[-1]["time_alarm"] == 1 and health[-1].status.startswith("ALARM: GPS time label jumped +3600 s")
+    assert extras[-1]["label_disagree_s"] == 3600 and extras[-1]["time_steps"] == 0, extras[-1]
+    # it persists: every HEALTH from the jump's votes to the end says ALARM (before: 60 s, then silence)
+    after = [(h, e) for h, e in zip(health, extras) if h.header.t_host_ns > start_ns + 12_000_000_000]
+    assert after and all(e["time_alarm"] == 1 and h.status.startswith("ALARM: GPS time label jumped +3600 s")
+                         for h, e in after), [h.status for h, _ in after]
+    # the labels kept the PPS count: every labelled edge carries its true GPS second, LOCKED to the end (before:
+    # 5 s HOLDOVER, then LOCKED at GPS time + 3600 s)
+    with open(truth_path) as f:
+        truth = json.load(f)
+    pps = col.get("PPS")
+    labelled, real, _ = check_labels(pps, truth)
+    assert labelled >= duration - 6, (labelled, real)
+    assert pps[-1].state == LOCKED and pps[-1].gps_s == truth["edges"][-1]["gps_s"]
+    first = next(i for i, m in enumerate(pps) if m.state == LOCKED)
+    assert all(m.state == LOCKED for m in pps[first:]), [(m.gps_s, m.state) for m in pps]
+
+
+def run_pps_pair(tmp_path, duration, runs):
+    """Several PPS simulators and services side by side, each on its own LCM port: {name: (pps msgs, health)}."""
+    out, procs = {}, []
+    start_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_000_000_000
+    cols = {}
+    try:
+        for name, (port, sim_args, svc_args) in runs.items():
+            d = tmp_path / name
+            d.mkdir()
+            url = lcm_url(port)
+            cols[name] = Collector(url, {"HEALTH": rigsync.health_t, "PPS": rigsync.pps_t})
+            fifo, link, truth = str(d / "pps.fifo"), str(d / "gnss"), str(d / "pps_truth.json")
+            sim = start(python_module("rigsync.sim.pps", "--fifo", fifo, "--link", link, "--truth", truth,
+                                      "--duration", str(duration), "--start-ns", str(start_ns), *sim_args),
+                        log=str(d / "pps_sim.log"))
+            procs.append(sim)
+            assert wait_path(link), open(d / "pps_sim.log").read()
+            svc = start([paths.service("rigsync-pps"), "--edge", "fifo:" + fifo, "--nmea", link, "--lcm", url,
+                         *svc_args], log=str(d / "pps_service.log"), preload_shim=True)
+            procs.append(svc)
+            out[name] = (sim, svc, truth, d)
+        for name, (sim, svc, truth, d) in out.items():
+            sim.wait(timeout=duration + 20)
+        time.sleep(1.3)
+        res = {}
+        for name, (sim, svc, truth, d) in out.items():
+            assert svc.poll() is None, open(d / "pps_service.log").read()
+            assert stop(svc) == 0
+            with open(truth) as f:
+                t = json.load(f)
+            res[name] = (cols[name].get("PPS"), [h for h in cols[name].get("HEALTH") if h.service == "rigsync-pps"],
+                         t, open(d / "pps_service.log").read())
+        return res
+    finally:
+        for p in procs:
+            stop(p)
+        for c in cols.values():
+            c.close()
+
+
+def test_pps_gps_minus_utc_comes_from_the_receiver_or_the_leap_second_file_not_only_a_flag(tmp_path):
+    """A receiver whose GPS - UTC is 19 s (a leap second after the built-in 18): told by its PUBX,04, or by the
+    leap-second file, every label is right (before: --leap-s 18 fixed, every label 1 s off)."""
+    leap_list = tmp_path / "leap-seconds.list"
+    # the real list's format; a leap second on 1 Jan 2025 (TAI - UTC 38: GPS - UTC 19) for the test
+    leap_list.write_text("#\tleap seconds (test)\n#@\t4102444800\n2272060800\t10\t# 1 Jan 1972\n"
+                         "3692217600\t37\t# 1 Jan 2017\n3944678400\t38\t# 1 Jan 2025 (not real)\n")
+    duration = 12
+    res = run_pps_pair(tmp_path, duration, {
+        # the receiver says 19 (the file, were it read, 18: the receiver wins)
+        "receiver": (7772, ("--leap-s", "19", "--pubx", "known", "--bad-checksum", "0"), ("--leap-file", "none")),
+        "file": (7773, ("--leap-s", "19", "--bad-checksum", "0"), ("--leap-file", str(leap_list))),
+        # a receiver that only has its firmware default (19D) is not believed: the flag's 18 then, 1 s off
+        "default": (7774, ("--leap-s", "19", "--pubx", "default", "--bad-checksum", "0"), ("--leap-file", "none")),
+    })
+    for name, want_src in (("receiver", 3), ("file", 2)):
+        pps, health, truth, log = res[name]
+        labelled, real, _ = check_labels(pps, truth)
+        assert labelled >= duration - 6, (name, labelled, real, log[-1500:])
+        x = dict(zip(health[-1].extra_names, health[-1].extra_values))
+        assert x["leap_s"] == 19 and x["leap_source"] == want_src, (name, x)
+        assert pps[-1].leap_s == 19 and pps[-1].state == LOCKED
+    pps, health, truth, log = res["default"]
+    x = dict(zip(health[-1].extra_names, health[-1].extra_values))
+    assert x["leap_s"] == 18 and x["leap_source"] == 0, x
+    good = {e["stamp_ns"]: e["gps_s"] for e in truth["edges"]}
+    assert all(m.gps_s == good[m.edge_host_ns] - 1 for m in pps if m.gps_s >= 0 and m.edge_host_ns in good)

@@ -1,4 +1,5 @@
 /* Unit tests of the NMEA time-sentence parser: ZDA/RMC from several talkers, checksums, splits, junk. */
+#include "pps_leap.h"
 #include "pps_nmea.h"
 #include "rs_test.h"
 
@@ -115,8 +116,47 @@ static void nmea_rejects_malformed_fields_and_ignores_other_sentences(void)
     pps_nmea_time_t t;
     with_checksum(s, sizeof(s), "$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,");
     RS_CHECK(pps_nmea_parse(s, strlen(s) - 2, &t) == 0);
-    with_checksum(s, sizeof(s), "$PUBX,04,073731.00,091202,113851.00,1196,15D,1930035,-2660.664,43,");
+    with_checksum(s, sizeof(s),
+                  "$PUBX,00,073731.00,4717.113,N,00833.915,E,546.589,G3,2.1,2.0,0.0,77.52,0.0,,0.9,1.0,0.8,5,0,0");
     RS_CHECK(pps_nmea_parse(s, strlen(s) - 2, &t) == 0);
+}
+
+static void nmea_pubx04_gives_time_and_gps_minus_utc_unless_it_is_the_firmware_default(void)
+{
+    char s[160];
+    pps_nmea_time_t t;
+    with_checksum(s, sizeof(s), "$PUBX,04,073731.00,091202,113851.00,1196,15D,1930035,-2660.664,43,");
+    RS_CHECK(pps_nmea_parse(s, strlen(s) - 2, &t) == 1);
+    RS_CHECK(strcmp(t.kind, "P04") == 0 && t.valid && t.gps_utc_s == 15 && !t.gps_utc_known);
+    RS_CHECK(t.utc_s == pps_days_from_civil(2002, 12, 9) * 86400 + 7 * 3600 + 37 * 60 + 31);
+    with_checksum(s, sizeof(s), "$PUBX,04,235960.00,311216,604799.00,1929,17,1930035,-2660.664,43,");
+    RS_CHECK(pps_nmea_parse(s, strlen(s) - 2, &t) == 1);
+    RS_CHECK(t.gps_utc_s == 17 && t.gps_utc_known && t.leap_second);
+    RS_CHECK(t.utc_s == pps_days_from_civil(2017, 1, 1) * 86400);
+    with_checksum(s, sizeof(s), "$PUBX,04,073731.00,091202,113851.00,1196,1X,1930035,-2660.664,43,");
+    RS_CHECK(pps_nmea_parse(s, strlen(s) - 2, &t) == -2);
+    with_checksum(s, sizeof(s), "$PUBX,04,073731.00,0912,113851.00,1196,18,1930035,-2660.664,43,");
+    RS_CHECK(pps_nmea_parse(s, strlen(s) - 2, &t) == -2);
+}
+
+static void leap_file_gives_gps_minus_utc_at_each_utc_second(void)
+{
+    const char *text = "# a leap-second list\n#$\t3960835200\n#@\t3991593600\n"
+                       "2272060800\t10\t# 1 Jan 1972\n3644697600\t36\t# 1 Jul 2015\n"
+                       "3692217600\t37\t# 1 Jan 2017\n";
+    pps_leap_t l;
+    char err[256];
+    RS_CHECK(pps_leap_parse(&l, text, "list", err, sizeof(err)) == 0);
+    RS_CHECK(l.n == 3 && l.expires_utc_s == 3991593600LL - PPS_NTP_MINUS_UNIX_S);
+    int64_t jan2017 = pps_days_from_civil(2017, 1, 1) * 86400;
+    RS_CHECK(pps_leap_gps_utc(&l, jan2017 - 1) == 17);
+    RS_CHECK(pps_leap_gps_utc(&l, jan2017) == 18);
+    RS_CHECK(pps_leap_gps_utc(&l, 0) == -1);
+    RS_CHECK(pps_leap_parse(&l, "3692217600 x\n", "bad.list", err, sizeof(err)) == -1);
+    RS_CHECK_MSG(strstr(err, "bad.list:1") != NULL, "%s", err);
+    RS_CHECK(pps_leap_parse(&l, "# nothing\n", "empty.list", err, sizeof(err)) == -1);
+    RS_CHECK(pps_leap_parse(&l, "3692217600 37\n3644697600 36\n", "order.list", err, sizeof(err)) == -1);
+    RS_CHECK(pps_leap_load(&l, "/nonexistent/leap.list", err, sizeof(err)) == -1 && strstr(err, "/nonexistent"));
 }
 
 static void nmea_stream_handles_sentences_split_at_every_byte(void)
@@ -179,6 +219,8 @@ static void nmea_stream_recovers_from_junk_truncation_and_overlong_lines(void)
 
 int main(void)
 {
+    RS_RUN(nmea_pubx04_gives_time_and_gps_minus_utc_unless_it_is_the_firmware_default);
+    RS_RUN(leap_file_gives_gps_minus_utc_at_each_utc_second);
     RS_RUN(nmea_days_from_civil_matches_known_dates);
     RS_RUN(nmea_parses_zda_from_several_talkers);
     RS_RUN(nmea_parses_rmc_with_status_and_two_digit_year);

@@ -27,13 +27,22 @@ typedef struct scen {
     int nmea_gap_from, nmea_gap_to;   /* no sentences in [from, to) */
     int pps_gap_from, pps_gap_to;     /* no edges in [from, to) */
     int shift_from;                   /* sentences say one second more from here on (-1 never) */
+    int hold;                         /* the labels must keep the true count across the shift */
 } scen_t;
 
 typedef struct outcome {
     int real, labelled, wrong, spurious, spurious_labelled;
 } outcome_t;
 
+static outcome_t play_with(const scen_t *sc, pps_label_t *lp);
+
 static outcome_t play(const scen_t *sc)
+{
+    pps_label_t l;
+    return play_with(sc, &l);
+}
+
+static outcome_t play_with(const scen_t *sc, pps_label_t *lp)
 {
     ev_t *ev = malloc(sizeof(ev_t) * (size_t)sc->seconds * 4);
     int n = 0;
@@ -65,7 +74,7 @@ static outcome_t play(const scen_t *sc)
             o.real++;
             if (lab >= 0) {
                 o.labelled++;
-                int64_t want = ev[i].sec + (sc->shift_from >= 0 && ev[i].sec - GPS0 >= sc->shift_from);
+                int64_t want = ev[i].sec + (!sc->hold && sc->shift_from >= 0 && ev[i].sec - GPS0 >= sc->shift_from);
                 if (lab != want)
                     o.wrong++;
             }
@@ -75,6 +84,7 @@ static outcome_t play(const scen_t *sc)
         }
     }
     free(ev);
+    *lp = l;
     return o;
 }
 
@@ -130,15 +140,41 @@ static void label_numbering_survives_a_10_minute_pps_outage(void)
     RS_CHECK(o.labelled > o.real * 97 / 100);
 }
 
-static void label_follows_a_receiver_time_change_only_after_a_majority(void)
+static void label_holds_the_grid_count_when_the_receiver_time_jumps(void)
 {
     rs_rng_seed(25);
     scen_t sc = base();
     sc.spurious_per_s = 0;
     sc.shift_from = 500;
-    outcome_t o = play(&sc);
-    /* edges between the change and the majority keep the old label: a handful at most */
-    RS_CHECK_MSG(o.wrong > 0 && o.wrong <= 6, "%d labels from before the change", o.wrong);
+    sc.hold = 1;
+    pps_label_t l;
+    outcome_t o = play_with(&sc, &l);
+    /* the receiver says one second more from 500 s on: the labels keep the PPS count, the jump is kept */
+    RS_CHECK_MSG(o.wrong == 0, "%d labels followed the receiver's jump", o.wrong);
+    RS_CHECK(o.labelled > o.real * 98 / 100);
+    RS_CHECK(l.offset_changes == 1 && l.last_jump_s == 1 && l.disagree_s == 1);
+}
+
+static void label_disagreement_ends_when_the_receiver_agrees_again_and_a_shift_moves_the_labels(void)
+{
+    pps_label_t l;
+    pps_label_init(&l, NULL);
+    int64_t h = 10 * NS;
+    for (int k = 0; k < 20; k++, h += NS) {
+        int64_t said = GPS0 + k + (k >= 8 && k < 14 ? 3600 : 0);
+        int64_t lab = pps_label_edge(&l, h);
+        if (k >= 6)
+            RS_CHECK_MSG(lab == GPS0 + k, "edge %d labelled %lld", k, (long long)(lab - GPS0));
+        pps_label_time(&l, said, h + 300000000LL);
+        if (k == 12)
+            RS_CHECK(l.disagree_s == 3600 && l.last_jump_s == 3600);
+    }
+    RS_CHECK(l.disagree_s == 0 && l.offset_changes == 1);
+    /* a leap second announced: GPS - UTC one more, the labels step by one on purpose */
+    pps_label_shift(&l, 1);
+    RS_CHECK(pps_label_edge(&l, h) == GPS0 + 21);
+    pps_label_time(&l, GPS0 + 21, h + 300000000LL);
+    RS_CHECK(l.disagree_s == 0);
 }
 
 static void label_gives_no_label_before_the_first_votes(void)
@@ -164,6 +200,7 @@ int main(void)
     RS_RUN(label_no_edge_mislabelled_with_nmea_always_about_900_ms_late);
     RS_RUN(label_keeps_labelling_while_nmea_is_missing_for_seconds);
     RS_RUN(label_numbering_survives_a_10_minute_pps_outage);
-    RS_RUN(label_follows_a_receiver_time_change_only_after_a_majority);
+    RS_RUN(label_holds_the_grid_count_when_the_receiver_time_jumps);
+    RS_RUN(label_disagreement_ends_when_the_receiver_agrees_again_and_a_shift_moves_the_labels);
     RS_DONE();
 }

@@ -84,6 +84,17 @@ def time_sentences(gps_s: int, leap_s: int, talker_i: int) -> tuple[str, str, st
     return zda, rmc, gga
 
 
+def pubx04(gps_s: int, leap_s: int, default: bool = False) -> str:
+    """u-blox $PUBX,04 (time of day and clock): UTC time and date, UTC time of week and week, leapSec (GPS - UTC;
+    'D' marks the firmware's default, before the receiver has it from the satellites)."""
+    utc_s = gps_s + GPS_EPOCH_UNIX_S - leap_s
+    utc = time.gmtime(utc_s)
+    tow = (utc_s - GPS_EPOCH_UNIX_S) % (7 * 86400)
+    wk = (utc_s - GPS_EPOCH_UNIX_S) // (7 * 86400)
+    return nmea(f"$PUBX,04,{time.strftime('%H%M%S', utc)}.00,{utc.tm_mday:02d}{utc.tm_mon:02d}{utc.tm_year % 100:02d},"
+                f"{tow}.00,{wk},{leap_s}{'D' if default else ''},1930035,-2660.664,43,")
+
+
 def gps_s_at(host_ns: int, leap_s: int = 18) -> int:
     """The GPS second that the system clock (CLOCK_REALTIME) shows as begun at the host instant host_ns
     (CLOCK_MONOTONIC): an edge there labelled with it leaves the system clock 0..1 s ahead of GPS-labelled UTC,
@@ -98,7 +109,7 @@ class PpsSim:
                  nmea_delay_ms: tuple[float, float] = (50.0, 900.0), bad_checksum: float = 0.05,
                  missing_edges: float = 0.0, spurious_per_s: float = 0.0, lost: Sequence[tuple[float, float]] = (),
                  nmea_gaps: Sequence[tuple[float, float]] = (), leap_s: int = 18, seed: int = 0,
-                 time_steps: Sequence[tuple[float, int]] = ()) -> None:
+                 time_steps: Sequence[tuple[float, int]] = (), pubx: str | None = None) -> None:
         self.fifo = fifo
         self.link = link
         self.truth_path = truth_path
@@ -112,6 +123,7 @@ class PpsSim:
         self.nmea_gaps = list(nmea_gaps)
         self.leap_s = leap_s
         self.time_steps = list(time_steps)   # (from_s, step_s): from that edge on, the NMEA time is off by step_s
+        self.pubx = pubx                     # None, "known" or "default": a u-blox PUBX,04 first in each second
         self.rng = random.Random(seed)
         self.stats = {"edges": 0, "spurious": 0, "sentences": 0, "bad_checksums": 0}
 
@@ -148,7 +160,10 @@ class PpsSim:
                 d = self.rng.uniform(*self.nmea_delay_ms) * 1e6
                 said = g + sum(int(step) for at, step in self.time_steps if k >= at)
                 zda, rmc, gga = time_sentences(said, self.leap_s, k)
-                for i, s in enumerate((zda, gga, rmc)):
+                batch = (zda, gga, rmc)
+                if self.pubx:
+                    batch = (pubx04(said, self.leap_s, self.pubx == "default"),) + batch
+                for i, s in enumerate(batch):
                     if self.rng.random() < self.bad_checksum:
                         s = s[:-4] + ("00" if s[-4:-2] != "00" else "11") + "\r\n"
                         self.stats["bad_checksums"] += 1
@@ -226,13 +241,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--leap-s", type=int, default=18)
     p.add_argument("--time-step", type=float, nargs=2, action="append", default=[], metavar=("FROM", "STEP"),
                    help="a faulty receiver: from this second on its NMEA time is off by STEP s (repeat)")
+    p.add_argument("--pubx", choices=("known", "default"),
+                   help="also send u-blox PUBX,04 first in each second, its leapSec known or the firmware default (D)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first edge (default now + 0.5 s)")
     a = p.parse_args(argv)
     sim = PpsSim(a.fifo, a.link, a.truth, a.rate_ppm, a.wander_ppm, a.wander_period, a.jitter_ns,
                  tuple(a.nmea_delay_ms), a.bad_checksum, a.missing_edges, a.spurious_per_s,
                  [tuple(w) for w in a.lost], [tuple(w) for w in a.nmea_gap], a.leap_s, a.seed,
-                 [(w[0], int(w[1])) for w in a.time_step])
+                 [(w[0], int(w[1])) for w in a.time_step], a.pubx)
     stats = sim.run(a.duration, a.start_ns)
     print("pps-sim: " + ", ".join(f"{k} {v}" for k, v in stats.items()), file=sys.stderr)
     return 0
