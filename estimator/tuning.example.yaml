@@ -1,14 +1,14 @@
 # Example tuning file for rigsync-estimator (--config): every key is optional; these are the defaults.
-imu:                                  # DMU-11-class figures (assumptions, not datasheet values)
+imu:                                  # twice the DMU-11 class's typical figures (assumptions, not datasheet values)
   rate_hz: 200.0
-  arw_deg_sqrt_h: 0.4                 # angle random walk
-  vrw_m_s_sqrt_h: 0.05                # velocity random walk
-  gyro_bias_instability_deg_h: 10.0   # first-order Gauss-Markov sigma ...
+  arw_deg_sqrt_h: 0.8                 # angle random walk
+  vrw_m_s_sqrt_h: 0.1                 # velocity random walk
+  gyro_bias_instability_deg_h: 20.0   # first-order Gauss-Markov sigma ...
   gyro_bias_tau_s: 300.0              # ... and correlation time
-  accel_bias_instability_mg: 0.05
+  accel_bias_instability_mg: 0.1
   accel_bias_tau_s: 300.0
-  gyro_bias_turn_on_deg_h: 200.0      # initial 1-sigma (reduced by the still window at start)
-  accel_bias_turn_on_mg: 3.0
+  gyro_bias_turn_on_deg_h: 400.0      # initial 1-sigma (reduced by the still window at start)
+  accel_bias_turn_on_mg: 6.0
   scale_turn_on_ppm: 500.0            # initial 1-sigma of the scale factors when estimated
   pos_rw_m_sqrt_s: 0.001              # unmodelled second-order terms
 state:
@@ -24,7 +24,9 @@ start:
   init_vel_sigma_m_s: 0.5
   init_tilt_sigma_deg: 2.0
   init_heading_sigma_deg: 3.0
-  init_heading_sigma_unknown_deg: 30.0
+  init_heading_sigma_unknown_deg: 30.0  # one filter (heading_hypotheses: 1)
+  heading_hypotheses: 12              # no usable start heading: a bank of filters over the full circle
+  heading_bank_above_deg: 10.0        # ... when the start's heading 1-sigma exceeds this
 camera:
   enabled: true
   use_attitude: false                 # full pose fixes
@@ -64,5 +66,9 @@ ins:
   sigma_floor_deg: 0.05
   gate_chi2: 16.27
 output:
-  tolerance_m: 0.25
+  tolerance_m: 0.25                   # reliable: reliable_drms x DRMS within it, the heading's 2-sigma within
+  reliable_drms: 3.0                  # heading_tolerance_deg, the mean NIS of the last nis_window fixes inside
+  heading_tolerance_deg: 10.0         # its 99 % bound, fewer than gated_in_a_row fixes rejected in a row
+  nis_window: 10
+  gated_in_a_row: 2
   camera_aiding_hold_s: 1.0

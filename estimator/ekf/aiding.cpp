@@ -49,6 +49,8 @@ InnovationRecord innovation_record(int64_t t_ns, const char *source, const Measu
         rec.variance[i] = r.s_diag.size() > i ? r.s_diag(i) : 0.0;
     }
     rec.test_ratio = r.test_ratio;
+    rec.nis = r.nis;
+    rec.log_det_s = r.log_det_s;
     rec.accepted = r.accepted;
     rec.reason = r.accepted ? "" : (r.numeric_failure ? "numeric" : "gate");
     return rec;

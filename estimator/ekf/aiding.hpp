@@ -52,6 +52,8 @@ struct InnovationRecord {
     double innovation[kMaxMeasDim] = {0};
     double variance[kMaxMeasDim] = {0};
     double test_ratio = 0.0;
+    double nis = 0.0;        // normalised innovation squared (also when gated), for the consistency checks
+    double log_det_s = 0.0;  // log det S
     bool accepted = false;
     std::string reason;   // "" when accepted: gate, median, stale, not_started, numeric, reset (accepted)
 };

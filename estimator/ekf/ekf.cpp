@@ -181,6 +181,7 @@ public:
                 return res;
             }
             s_inv(0, 0) = 1.0 / s(0, 0);
+            res.log_det_s = std::log(s(0, 0));
         } else {
             Eigen::LDLT<MatM> ldlt(s);
             if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) {
@@ -188,6 +189,7 @@ public:
                 return res;
             }
             s_inv = ldlt.solve(MatM::Identity());
+            res.log_det_s = ldlt.vectorD().array().log().sum();
         }
         res.nis = residual.dot(s_inv * residual);
         if (!std::isfinite(res.nis)) {

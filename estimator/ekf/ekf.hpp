@@ -48,6 +48,7 @@ struct UpdateResult {
     bool accepted = false;
     double nis = 0.0;          // residual' S^-1 residual
     double test_ratio = 0.0;   // nis / gate (0 when not gated)
+    double log_det_s = 0.0;    // log det S (with nis: the measurement's likelihood under the filter)
     MeasVec s_diag;            // diagonal of S
     bool numeric_failure = false;
 };

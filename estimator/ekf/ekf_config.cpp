@@ -85,7 +85,7 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
         yaml_check_keys(t, ta,
                         {"still_window_s", "still_accel_std_m_s2", "still_gyro_std_rad_s", "gyro_bias_from_still",
                          "init_vel_sigma_m_s", "init_tilt_sigma_deg", "init_heading_sigma_deg",
-                         "init_heading_sigma_unknown_deg"});
+                         "init_heading_sigma_unknown_deg", "heading_hypotheses", "heading_bank_above_deg"});
         yaml_opt(t, "still_window_s", ta, c.still_window_s, 0.05, 60.0);
         yaml_opt(t, "still_accel_std_m_s2", ta, c.still_accel_std_m_s2, 0.0, 100.0);
         yaml_opt(t, "still_gyro_std_rad_s", ta, c.still_gyro_std_rad_s, 0.0, 100.0);
@@ -94,6 +94,8 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
         yaml_opt(t, "init_tilt_sigma_deg", ta, c.init_tilt_sigma_deg, 1e-4, 90.0);
         yaml_opt(t, "init_heading_sigma_deg", ta, c.init_heading_sigma_deg, 1e-4, 180.0);
         yaml_opt(t, "init_heading_sigma_unknown_deg", ta, c.init_heading_sigma_unknown_deg, 1e-4, 180.0);
+        yaml_opt(t, "heading_hypotheses", ta, c.heading_hypotheses, 1, 72);
+        yaml_opt(t, "heading_bank_above_deg", ta, c.heading_bank_above_deg, 0.0, 180.0);
     }
     const auto &sources = aiding_sources();
     for (size_t k = 0; k < sources.size(); k++) {
@@ -105,9 +107,15 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
     const YamlAt oa = top.child("output");
     const YAML::Node o = root["output"];
     if (yaml_is_map_or_absent(o, oa)) {
-        yaml_check_keys(o, oa, {"tolerance_m", "camera_aiding_hold_s"});
+        yaml_check_keys(o, oa,
+                        {"tolerance_m", "reliable_drms", "camera_aiding_hold_s", "heading_tolerance_deg", "nis_window",
+                         "gated_in_a_row"});
         yaml_opt(o, "tolerance_m", oa, c.tolerance_m, 1e-4, 1e4);
+        yaml_opt(o, "reliable_drms", oa, c.reliable_drms, 0.1, 100.0);
         yaml_opt(o, "camera_aiding_hold_s", oa, c.camera_aiding_hold_s, 0.0, 3600.0);
+        yaml_opt(o, "heading_tolerance_deg", oa, c.heading_tolerance_deg, 0.0, 360.0);
+        yaml_opt(o, "nis_window", oa, c.nis_window, 0, 1000);
+        yaml_opt(o, "gated_in_a_row", oa, c.gated_in_a_row, 0, 100000);
     }
     return c;
 }

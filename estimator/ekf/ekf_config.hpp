@@ -12,16 +12,17 @@
 namespace rigsync {
 
 struct EstimatorConfig {
-    // imu: noise figures of the DMU-11 class (filter assumptions, see README)
+    // imu: noise figures of the DMU-11 class (filter assumptions, see README), twice the class's typical figures:
+    // the covariance stays honest for a unit up to 2x worse than typical (and is a little pessimistic for a good one)
     double imu_rate_hz = 200.0;
-    double arw_deg_sqrt_h = 0.4;
-    double vrw_m_s_sqrt_h = 0.05;
-    double gyro_bias_instability_deg_h = 10.0;
+    double arw_deg_sqrt_h = 0.8;
+    double vrw_m_s_sqrt_h = 0.1;
+    double gyro_bias_instability_deg_h = 20.0;
     double gyro_bias_tau_s = 300.0;
-    double accel_bias_instability_mg = 0.05;
+    double accel_bias_instability_mg = 0.1;
     double accel_bias_tau_s = 300.0;
-    double gyro_bias_turn_on_deg_h = 200.0;   // initial 1-sigma of the gyro bias
-    double accel_bias_turn_on_mg = 3.0;       // initial 1-sigma of the accelerometer bias
+    double gyro_bias_turn_on_deg_h = 400.0;   // initial 1-sigma of the gyro bias
+    double accel_bias_turn_on_mg = 6.0;       // initial 1-sigma of the accelerometer bias
     double scale_turn_on_ppm = 500.0;         // initial 1-sigma of the scale factors (when estimated)
     double pos_rw_m_sqrt_s = 0.001;
 
@@ -40,14 +41,24 @@ struct EstimatorConfig {
     double init_tilt_sigma_deg = 2.0;
     double init_heading_sigma_deg = 3.0;      // heading from the INS, or a fix without attitude covariance
     double init_heading_sigma_unknown_deg = 30.0;
+    // a start whose heading is this uncertain (no attitude on the fix, no INS, an ambiguous attitude) runs a bank
+    // of heading_hypotheses filters over the full circle; the fixes' likelihood keeps the one that fits
+    int heading_hypotheses = 12;
+    double heading_bank_above_deg = 10.0;
 
     // every aiding source's own section (camera, ins, zupt_full, zupt_vertical, nhc: see aiding_sources.def),
     // e.g. aiding.get<NhcConfig>().enabled
     AidingConfigs aiding;
 
     // output
-    double tolerance_m = 0.25;                // reliable when the 2-sigma horizontal error is within it
+    double tolerance_m = 0.25;                // reliable when reliable_drms x the horizontal DRMS is within it
+    double reliable_drms = 3.0;               // 3 DRMS: a consistent filter's error is beyond it 1e-4 of the time
     double camera_aiding_hold_s = 1.0;        // aiding = CAMERA while the last accepted fix is this recent
+    // reliable also needs: the heading known (2-sigma) within this, the mean NIS of the last nis_window camera
+    // fixes inside its 99 % chi-square bound, and fewer than gated_in_a_row fixes rejected in a row
+    double heading_tolerance_deg = 10.0;
+    int nis_window = 10;
+    int gated_in_a_row = 2;
 
     ProcessNoise process_noise() const;
     StateLayout layout() const;

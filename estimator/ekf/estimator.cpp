@@ -119,7 +119,11 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
             still_accel_.pop_front();
             still_gyro_.pop_front();
         }
-        // a fix that came before the IMU reached it starts the filter now
+        // the IMU of the last max_latency_s: the filter starts at its first fix's instant and catches up
+        prestart_.push_back(imu);
+        while (prestart_.size() > 1 && (in.t_ns - prestart_.front().t_ns) * 1e-9 > camera_cfg_.max_latency_s + 0.05)
+            prestart_.pop_front();
+        // a fix that came before the IMU reached it starts the filter now; the fixes after it follow
         if (!pending_.empty()) {
             std::vector<Event> p;
             p.swap(pending_);
@@ -128,6 +132,8 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
                     start(e.fix, innov);
                 else if (!ekf_)
                     pending_.push_back(e);
+                else
+                    queue_event(e, innov);
             }
         }
         if (!ekf_)
@@ -225,6 +231,8 @@ void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
                 e.did_reset = true;
                 n_.resets++;
             }
+            if (innov.size() > before)
+                note_fix(innov[before], used);
         }
     } else {
         for (auto &a : ins_aids_)
@@ -380,11 +388,22 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
         yaw = yaw_of(last_ins_.q_site_from_body());
         yaw_sigma = cfg_.init_heading_sigma_deg * d;
     }
+    // no usable heading: this filter is one hypothesis of a bank over the full circle
+    bank_start_ = hyp_n_ > 1 && yaw_sigma > cfg_.heading_bank_above_deg * d;
+    if (bank_start_) {
+        yaw = wrap_pi(yaw + 2.0 * M_PI * hyp_k_ / hyp_n_);
+        yaw_sigma = M_PI / hyp_n_;
+    }
     f.x.q_site_from_body = quat_from_ypr(yaw, pitch, roll);
     f.x.p_m = fix.p_body_m;
     f.x.v_m_s.setZero();
     const double vs = still ? 0.02 : cfg_.init_vel_sigma_m_s;
-    const double lag_s = std::max(0.0, (t_last_imu_ns_ - fix.t_ns) * 1e-9);
+    // the filter starts at the fix's instant when the IMU kept from before reaches back to it, else at the oldest
+    const int64_t t_from = prestart_.empty()
+                               ? t_last_imu_ns_
+                               : std::max(fix.t_ns,
+                                          prestart_.front().t_ns - (int64_t)std::llround(prestart_.front().dt_s * 1e9));
+    const double lag_s = std::max(0.0, (t_from - fix.t_ns) * 1e-9);
     Mat3 pc = 0.5 * (fix.cov_p_m2 + fix.cov_p_m2.transpose());
     if (pc.trace() <= 0)
         pc = Mat3::Identity() * 0.05 * 0.05;
@@ -417,6 +436,80 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     r.accepted = true;
     r.reason = "start";
     innov.push_back(r);
+    catch_up(t_from, innov);
+}
+
+// Propagates the new filter from t_from over the IMU kept from before its start, as history steps: a fix between
+// the first one and the newest IMU sample finds its interval (the second fix of a run is not stale).
+void Estimator::catch_up(int64_t t_from_ns, std::vector<InnovationRecord> &innov)
+{
+    for (const ImuInterval &iv : prestart_) {
+        if (iv.t_ns <= t_from_ns)
+            continue;
+        Step &s = hist_push();
+        s.imu = iv;
+        s.t0_ns = iv.t_ns - (int64_t)std::llround(iv.dt_s * 1e9);
+        if (s.t0_ns < t_from_ns) {
+            const double a = (double)(iv.t_ns - t_from_ns) / (double)(iv.t_ns - s.t0_ns);
+            s.imu.dt_s *= a;
+            s.imu.dtheta_rad *= a;
+            s.imu.dvel_m_s *= a;
+            s.t0_ns = t_from_ns;
+        }
+        s.index = step_index_++;
+        s.due = 0;
+        ekf_->save(s.before);
+        run_step(s, innov);
+    }
+    prestart_.clear();
+}
+
+constexpr double kNisCap = 50.0;  // one fix's share of the likelihood and of the NIS window (outliers)
+
+void Estimator::note_fix(const InnovationRecord &rec, bool used)
+{
+    if (rec.dim <= 0)
+        return;
+    const double nis = std::min(rec.nis, kNisCap);
+    ll_ -= 0.5 * (nis + rec.log_det_s);
+    if (cfg_.nis_window > 0) {
+        nis_recent_.push_back(nis);
+        while ((int)nis_recent_.size() > cfg_.nis_window)
+            nis_recent_.pop_front();
+    }
+    gated_in_a_row_ = used && rec.reason.empty() ? 0 : gated_in_a_row_ + 1;
+}
+
+// chi-square quantile (Wilson-Hilferty), for the NIS window's bound
+static double chi2_q99(double k)
+{
+    const double z = 2.3263478740408408;
+    const double a = 2.0 / (9.0 * k);
+    const double c = 1.0 - a + z * std::sqrt(a);
+    return k * c * c * c;
+}
+
+// The filter's own consistency checks: the recent fixes agree with the stated covariance
+bool Estimator::consistent() const
+{
+    if (cfg_.gated_in_a_row > 0 && gated_in_a_row_ >= cfg_.gated_in_a_row)
+        return false;
+    const size_t n = nis_recent_.size();
+    if (n >= 3) {
+        double sum = 0.0;
+        for (double v : nis_recent_)
+            sum += v;
+        if (sum > chi2_q99(3.0 * (double)n))
+            return false;
+    }
+    return true;
+}
+
+double Estimator::yaw_sigma_rad() const
+{
+    if (!ekf_)
+        return M_PI;
+    return std::sqrt(std::max(0.0, ekf_->cov(Block::att, Block::att)(2, 2)));
 }
 
 void Estimator::pose_now(int64_t t_ns, PoseRecord &p) const
@@ -427,13 +520,101 @@ void Estimator::pose_now(int64_t t_ns, PoseRecord &p) const
     p.since_fix_s = std::max(0.0, (t_ns - last_fix_accept_ns_) * 1e-9);
     p.horiz_err_2sigma_m = 2.0 * std::sqrt(std::max(0.0, p.cov_p_m2(0, 0) + p.cov_p_m2(1, 1)));
     const bool finite = cov_finite && p.x.p_m.allFinite();
-    p.reliable = finite && p.horiz_err_2sigma_m <= cfg_.tolerance_m;
+    p.reliable = finite && 0.5 * cfg_.reliable_drms * p.horiz_err_2sigma_m <= cfg_.tolerance_m &&
+                 2.0 * yaw_sigma_rad() <= cfg_.heading_tolerance_deg * M_PI / 180.0 && consistent();
     if (p.since_fix_s <= cfg_.camera_aiding_hold_s)
         p.aiding = Aiding::camera;
     else if ((t_ns - last_zupt_full_ns_) * 1e-9 <= 0.5)
         p.aiding = Aiding::zupt;
     else
         p.aiding = Aiding::inertial;
+}
+
+EstimatorBank::EstimatorBank(const EstimatorConfig &cfg, const Rig &rig) : cfg_(cfg)
+{
+    const int n = std::max(1, cfg.heading_hypotheses);
+    for (int k = 0; k < n; k++) {
+        m_.push_back(std::make_unique<Estimator>(cfg, rig));
+        m_.back()->set_heading_hypothesis(k, n);
+    }
+    mp_.resize(m_.size());
+    mi_.resize(m_.size());
+}
+
+template <class F> void EstimatorBank::each(F &&f, std::vector<PoseRecord> *poses, std::vector<InnovationRecord> &innov)
+{
+    for (size_t i = 0; i < m_.size(); i++) {
+        mp_[i].clear();
+        mi_[i].clear();
+        f(*m_[i], mp_[i], mi_[i]);
+    }
+    settle();
+    const bool bank = m_.size() > 1;
+    if (poses)
+        for (const PoseRecord &p : mp_[best_]) {
+            poses->push_back(p);
+            poses->back().reliable = poses->back().reliable && !bank;  // the heading is not settled yet
+        }
+    innov.insert(innov.end(), mi_[best_].begin(), mi_[best_].end());
+}
+
+void EstimatorBank::on_imu(const ImuInput &imu, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov)
+{
+    each([&](Estimator &e, std::vector<PoseRecord> &p, std::vector<InnovationRecord> &i) { e.on_imu(imu, p, i); },
+         &poses, innov);
+}
+
+void EstimatorBank::on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov)
+{
+    each([&](Estimator &e, std::vector<PoseRecord> &, std::vector<InnovationRecord> &i) { e.on_fix(fix, i); }, nullptr,
+         innov);
+}
+
+void EstimatorBank::on_ins(const InsInput &ins, std::vector<InnovationRecord> &innov)
+{
+    each([&](Estimator &e, std::vector<PoseRecord> &, std::vector<InnovationRecord> &i) { e.on_ins(ins, i); }, nullptr,
+         innov);
+}
+
+constexpr double kBankPruneLogLik = 20.0;  // a hypothesis e^20 times less likely than the best is dropped
+constexpr double kBankMergeYawRad = 3.0 * M_PI / 180.0;
+constexpr double kBankMergePosM = 0.1;
+
+void EstimatorBank::settle()
+{
+    auto drop = [&](size_t i) {
+        m_.erase(m_.begin() + (long)i);
+        mp_.erase(mp_.begin() + (long)i);
+        mi_.erase(mi_.begin() + (long)i);
+    };
+    best_ = 0;
+    if (m_.size() == 1 || !m_[0]->started())
+        return;
+    if (!m_[0]->bank_start()) {  // the start had a heading: one filter
+        while (m_.size() > 1)
+            drop(m_.size() - 1);
+        return;
+    }
+    double top = -INFINITY;
+    for (const auto &e : m_)
+        top = std::max(top, e->log_likelihood());
+    for (size_t i = m_.size(); i-- > 0;)
+        if (m_.size() > 1 && m_[i]->log_likelihood() < top - kBankPruneLogLik)
+            drop(i);
+    // two hypotheses that came to the same heading and position: the less likely one goes
+    for (size_t i = 0; i < m_.size(); i++)
+        for (size_t j = m_.size(); j-- > i + 1;) {
+            const NominalState &a = m_[i]->ekf()->x, &b = m_[j]->ekf()->x;
+            if (std::abs(wrap_pi(yaw_of(a.q_site_from_body) - yaw_of(b.q_site_from_body))) < kBankMergeYawRad &&
+                (a.p_m - b.p_m).head<2>().norm() < kBankMergePosM) {
+                if (m_[j]->log_likelihood() > m_[i]->log_likelihood())
+                    std::swap(m_[i], m_[j]), std::swap(mp_[i], mp_[j]), std::swap(mi_[i], mi_[j]);
+                drop(j);
+            }
+        }
+    for (size_t i = 1; i < m_.size(); i++)
+        if (m_[i]->log_likelihood() > m_[best_]->log_likelihood())
+            best_ = i;
 }
 
 }  // namespace rigsync

@@ -50,6 +50,18 @@ public:
     const EstimatorCounters &counters() const { return n_; }
     const Ekf *ekf() const { return ekf_.get(); }
 
+    // Heading hypothesis k of n (EstimatorBank): a start without a usable heading takes the start's yaw plus
+    // k 2 pi / n, with a 1-sigma of half the spacing. n = 1: one filter, the documented fallback sigma.
+    void set_heading_hypothesis(int k, int n)
+    {
+        hyp_k_ = k;
+        hyp_n_ = n;
+    }
+    bool bank_start() const { return bank_start_; }  // started as one hypothesis of a heading bank
+    // the camera fixes' log-likelihood under this filter since its start (each fix's NIS capped)
+    double log_likelihood() const { return ll_; }
+    double yaw_sigma_rad() const;
+
 private:
     struct Event {
         bool is_fix = true;
@@ -71,6 +83,9 @@ private:
     };
 
     void start(const FixInput &fix, std::vector<InnovationRecord> &innov);
+    void catch_up(int64_t t_from_ns, std::vector<InnovationRecord> &innov);
+    void note_fix(const InnovationRecord &rec, bool used);
+    bool consistent() const;
     void run_step(Step &s, std::vector<InnovationRecord> &innov);
     void apply_event(Event &e, std::vector<InnovationRecord> &innov);
     void queue_event(Event e, std::vector<InnovationRecord> &innov);
@@ -113,6 +128,40 @@ private:
     int64_t last_zupt_full_ns_ = INT64_MIN / 2;
     EstimatorCounters n_;
     std::vector<InnovationRecord> scratch_;
+    std::deque<ImuInterval> prestart_;  // the IMU before the start (the filter starts at the fix's own instant)
+    int hyp_k_ = 0, hyp_n_ = 1;
+    bool bank_start_ = false;
+    double ll_ = 0.0;
+    std::deque<double> nis_recent_;  // the last camera fixes' NIS (gated ones too)
+    int gated_in_a_row_ = 0;
+};
+
+// The estimator as the service runs it: one Estimator, or, when the first fix gives no usable heading, a bank of
+// Estimators over the full circle of start headings. Every input goes to every member; the camera fixes'
+// likelihood prunes the members that do not fit; while more than one is left the poses are the most likely
+// member's, never reliable.
+class EstimatorBank
+{
+public:
+    EstimatorBank(const EstimatorConfig &cfg, const Rig &rig);
+    void on_imu(const ImuInput &imu, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov);
+    void on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov);
+    void on_ins(const InsInput &ins, std::vector<InnovationRecord> &innov);
+    bool started() const { return best().started(); }
+    const EstimatorCounters &counters() const { return best().counters(); }
+    const Ekf *ekf() const { return best().ekf(); }
+    const Estimator &best() const { return *m_[best_]; }
+    size_t hypotheses() const { return m_.size(); }
+
+private:
+    void settle();
+    template <class F> void each(F &&f, std::vector<PoseRecord> *poses, std::vector<InnovationRecord> &innov);
+
+    EstimatorConfig cfg_;
+    std::vector<std::unique_ptr<Estimator>> m_;
+    size_t best_ = 0;
+    std::vector<std::vector<PoseRecord>> mp_;
+    std::vector<std::vector<InnovationRecord>> mi_;
 };
 
 }  // namespace rigsync

@@ -71,7 +71,7 @@ public:
         }
         return true;
     }
-    const Estimator &estimator() const { return est_; }
+    const EstimatorBank &estimator() const { return est_; }
     int64_t malformed() const { return malformed_; }
     int64_t poses_out() const { return pose_seq_; }
     int64_t imu_lost() const { return imu_lost_; }
@@ -84,7 +84,7 @@ private:
         return false;
     }
     EstimatorConfig cfg_;
-    Estimator est_;
+    EstimatorBank est_;
     EstimatorChannels ch_;
     bool emit_;
     std::vector<PoseRecord> poses_;
