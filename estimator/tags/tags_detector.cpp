@@ -56,6 +56,14 @@ TagsDetector::~TagsDetector()
     if (family_ && destroy_family_) destroy_family_(family_);
 }
 
+void TagsDetector::set_quad_decimate(float d)
+{
+    if (!(d >= 1.0f && d <= 8.0f))
+        throw TagsDetectorError("tags detector: quad_decimate must be in [1, 8]");
+    opt_.quad_decimate = d;
+    static_cast<apriltag_detector_t *>(detector_)->quad_decimate = d;
+}
+
 std::vector<TagsDetection> TagsDetector::detect(const uint8_t *gray, int width, int height, int stride_bytes)
 {
     std::vector<TagsDetection> out;

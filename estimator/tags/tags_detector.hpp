@@ -49,6 +49,7 @@ public:
     // gray: 8-bit luminance rows of `stride_bytes`. Detections sorted by id, then by centre x.
     std::vector<TagsDetection> detect(const uint8_t *gray, int width, int height, int stride_bytes);
     const TagsDetectorOptions &options() const { return opt_; }
+    void set_quad_decimate(float d);  // in [1, 8]
 
 private:
     TagsDetectorOptions opt_;

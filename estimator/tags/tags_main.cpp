@@ -42,7 +42,11 @@ struct Args {
     std::string pose_channel = "POSE";
     double prior_max_age_s = 0.5;
     std::vector<std::string> images;
+    std::vector<std::string> bench;
     TagsDetectorOptions det;
+    TagsRegionOptions regions;
+    int regions_set = -1;  // --regions as given, -1: the mode's default (live 1, offline 0)
+    bool decimate_set = false;
     TagsFixOptions fix;
     int repeat = 1;
 };
@@ -51,10 +55,12 @@ struct Args {
 int parse_args(int argc, char **argv, Args &a)
 {
     bool family_set = false;
-    service::Cli cli("rigsync-tags",
-                     "usage: rigsync-tags [--rig RIG.yaml] [--lcm URL] [options]\n"
-                     "       rigsync-tags [--rig RIG.yaml] [options] --images FILE... (offline: one JSON line per file)",
-                     "CAMERA frames (image_t) -> AprilTag detections on TAGS and camera fixes on FIX.");
+    service::Cli cli(
+        "rigsync-tags",
+        "usage: rigsync-tags [--rig RIG.yaml] [--lcm URL] [options]\n"
+        "       rigsync-tags [--rig RIG.yaml] [options] --images FILE... (offline: one JSON line per file)\n"
+        "       rigsync-tags [--rig RIG.yaml] [options] --bench FILE... (full frame vs regions)",
+        "CAMERA frames (image_t) -> AprilTag detections on TAGS and camera fixes on FIX.");
     cli.string("rig", "FILE", "camera model, extrinsics and tag map (without it: detections only)", &a.rig_path);
     cli.channel("camera", &a.in_channel, "frames in (image_t)");
     cli.channel("tags", &a.tags_channel, "detections out (tag_detections_t)");
@@ -71,11 +77,25 @@ int parse_args(int argc, char **argv, Args &a)
         family_set = true;
         return true;
     });
-    cli.value("quad-decimate", "X", "quad search decimation (default 1 = full resolution)",
-              cli.number("quad-decimate", 1, 8, [&](double v) { a.det.quad_decimate = (float)v; }));
+    cli.value("regions", "0|1",
+              "detect in the tags' predicted regions at full resolution, the whole frame decimated every "
+              "--search-every frames or when a predicted tag is not found (default 1 live, 0 with --images)",
+              cli.number("regions", 0, 1, [&](double v) { a.regions_set = v != 0; }));
+    cli.value("search-every", "N", "with regions: a whole-frame search every N frames (default 50)",
+              cli.number("search-every", 1, 1e6, [&](double v) { a.regions.search_every = (int)v; }));
+    cli.value("region-margin-px", "X", "with regions: margin around a predicted tag, px (default 24, or half its size)",
+              cli.number("region-margin-px", 4, 1e4, [&](double v) { a.regions.margin_px = v; }));
+    cli.value("quad-decimate", "X",
+              "decimation of a whole-frame detection: without regions every frame's (default 1 = full resolution); "
+              "with regions the search's (default: the smallest whole d with (width/d)(height/d)/threads <= 0.7 Mpx, "
+              "2452x2056 on 2 threads: 2); region crops are always at full resolution",
+              cli.number("quad-decimate", 1, 8, [&](double v) {
+                  a.det.quad_decimate = (float)v;
+                  a.decimate_set = true;
+              }));
     cli.value("quad-sigma", "X", "blur before the quad search, px (default 0)",
               cli.number("quad-sigma", 0, 10, [&](double v) { a.det.quad_sigma = (float)v; }));
-    cli.value("threads", "N", "detector threads (default: all cores)",
+    cli.value("threads", "N", "detector threads (default: the CPUs this process may use, at most 8)",
               cli.number("threads", 1, 64, [&](double v) { a.det.nthreads = (int)v; }));
     cli.value("refine-edges", "0|1", "snap quad edges to gradients (default 1)",
               cli.number("refine-edges", 0, 1, [&](double v) { a.det.refine_edges = v != 0; }));
@@ -94,6 +114,11 @@ int parse_args(int argc, char **argv, Args &a)
     cli.value("repeat", "N", "offline: detect each image N times (timing)",
               cli.number("repeat", 1, 1e6, [&](double v) { a.repeat = (int)v; }));
     cli.list("images", "FILE", "offline: run on these image files, print one JSON line each", &a.images);
+    cli.list("bench", "FILE",
+             "offline: these frames as one camera's sequence, each detected whole at full resolution and by "
+             "regions in the same run (--repeat N: each frame N times in a row); per-frame times and the corner "
+             "and fix differences, then a summary with the load average",
+             &a.bench);
     const service::Cli::Result r = cli.parse(argc, argv);
     if (r == service::Cli::exit_ok)
         return 100;
@@ -134,9 +159,18 @@ std::string result_json(const std::string &file, const TagsFrameResult &r, doubl
 {
     std::string s = "{\"file\": \"" + json_escape(file) + "\", ";
     char b[256];
-    std::snprintf(b, sizeof b, "\"detect_ms\": %.3f, \"detect_ms_min\": %.3f, \"solve_ms\": %.3f, \"detections\": [",
-                  r.detect_ms, detect_ms_min, r.solve_ms);
+    std::snprintf(b, sizeof b, "\"detect_ms\": %.3f, \"detect_ms_min\": %.3f, \"solve_ms\": %.3f, ", r.detect_ms,
+                  detect_ms_min, r.solve_ms);
     s += b;
+    const auto &g = r.regions;
+    std::snprintf(b, sizeof b,
+                  "\"mode\": \"%s\", \"search_reason\": \"%s\", \"nregions\": %d, \"region_px\": %ld, "
+                  "\"from_regions\": %d, \"from_search\": %d, \"missed\": ",
+                  g.mode.c_str(), g.search_reason.c_str(), g.nregions, g.region_px, g.from_regions, g.from_search);
+    s += b;
+    std::vector<double> missed(g.missed.begin(), g.missed.end());
+    json_v(s, missed.data(), (int)missed.size());
+    s += ", \"detections\": [";
     for (size_t i = 0; i < r.detections.size(); i++) {
         const auto &d = r.detections[i];
         std::snprintf(b, sizeof b, "%s{\"id\": %d, \"hamming\": %d, \"margin\": %.3f, \"corners_px\": [", i ? ", " : "",
@@ -214,6 +248,121 @@ int run_offline(TagsPipeline &pipe, const Args &a)
     return bad ? 1 : 0;
 }
 
+double median(std::vector<double> v)
+{
+    if (v.empty())
+        return NAN;
+    std::sort(v.begin(), v.end());
+    const size_t n = v.size();
+    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+double quat_angle_deg(const Eigen::Quaterniond &a, const Eigen::Quaterniond &b)
+{
+    return a.angularDistance(b) * 180.0 / M_PI;
+}
+
+// --bench: the frames as one camera's sequence, each detected whole at full resolution (the baseline) and by
+// regions, in the same run; per-frame lines, then a summary (text and one JSON line starting with {"bench")
+int run_bench(const Args &a, const std::optional<Rig> &rig)
+{
+    TagsDetectorOptions det = a.det;
+    det.quad_decimate = 1.0f;
+    TagsRegionOptions ro = a.regions;
+    ro.enabled = true;
+    if (a.decimate_set)
+        ro.search_decimate = a.det.quad_decimate;
+    TagsPipeline full(det, rig, a.fix), reg(det, rig, a.fix, ro);
+    double load0[3] = {NAN, NAN, NAN}, load1[3] = {NAN, NAN, NAN};
+    getloadavg(load0, 3);
+    std::vector<double> t_full, t_reg, t_reg_only, t_search;
+    double corner_max = 0, dpos_max = 0, datt_max = 0;
+    int frames = 0, missing = 0, extra = 0, fix_mismatch = 0, fixes_compared = 0, bad = 0;
+    long px_sum = 0;
+    std::printf("%5s %-28s %9s %9s %-8s %4s %9s %5s %5s %10s %9s %9s\n", "frame", "file", "full ms", "region ms",
+                "mode", "crop", "crop kpx", "tags", "tags", "corner px", "fix mm", "fix deg");
+    for (const auto &f : a.bench) {
+        cv::Mat m = cv::imread(f, cv::IMREAD_GRAYSCALE);
+        if (m.empty()) {
+            std::fprintf(stderr, "rigsync-tags: %s: cannot read the image\n", f.c_str());
+            bad++;
+            continue;
+        }
+        for (int k = 0; k < a.repeat; k++) {
+            TagsFrameResult rf = full.process(m.data, m.cols, m.rows, (int)m.step);
+            TagsFrameResult rr = reg.process(m.data, m.cols, m.rows, (int)m.step);
+            if (rf.wrong_size) {
+                std::fprintf(stderr, "rigsync-tags: %s: %s\n", f.c_str(), rf.fix.why.c_str());
+                bad++;
+                break;
+            }
+            double cmax = 0;
+            for (const auto &d : rf.detections) {
+                const TagsDetection *best = nullptr;
+                for (const auto &e : rr.detections)
+                    if (e.id == d.id &&
+                        std::hypot(e.center_px[0] - d.center_px[0], e.center_px[1] - d.center_px[1]) < 3)
+                        best = &e;
+                if (!best) {
+                    missing++;
+                    continue;
+                }
+                for (int c = 0; c < 4; c++)
+                    cmax = std::max(cmax, std::hypot(best->corners_px[c][0] - d.corners_px[c][0],
+                                                     best->corners_px[c][1] - d.corners_px[c][1]));
+            }
+            if (rr.detections.size() + missing > rf.detections.size())
+                extra += (int)(rr.detections.size() + missing - rf.detections.size());
+            corner_max = std::max(corner_max, cmax);
+            char fixs[64] = "-", atts[64] = "-";
+            if (rf.fix.ok != rr.fix.ok) {
+                fix_mismatch++;
+                std::snprintf(fixs, sizeof fixs, "%s", rf.fix.ok ? "lost" : "extra");
+            } else if (rf.fix.ok) {
+                const double dp = 1000 * (rf.fix.p_body_in_site_m - rr.fix.p_body_in_site_m).norm();
+                const double da = quat_angle_deg(rf.fix.q_site_from_body, rr.fix.q_site_from_body);
+                dpos_max = std::max(dpos_max, dp), datt_max = std::max(datt_max, da);
+                fixes_compared++;
+                std::snprintf(fixs, sizeof fixs, "%.2g", dp);
+                std::snprintf(atts, sizeof atts, "%.2g", da);
+            }
+            t_full.push_back(rf.detect_ms);
+            t_reg.push_back(rr.detect_ms);
+            (rr.regions.mode == "regions" ? t_reg_only : t_search).push_back(rr.detect_ms);
+            px_sum += rr.regions.region_px;
+            std::string name = f.size() > 28 ? "..." + f.substr(f.size() - 25) : f;
+            std::printf("%5d %-28s %9.1f %9.1f %-8s %4d %9.0f %5zu %5zu %10.2g %9s %9s\n", frames, name.c_str(),
+                        rf.detect_ms, rr.detect_ms, rr.regions.mode.c_str(), rr.regions.nregions,
+                        rr.regions.region_px / 1e3, rf.detections.size(), rr.detections.size(), cmax, fixs, atts);
+            frames++;
+        }
+    }
+    getloadavg(load1, 3);
+    const double mf = median(t_full), mr = median(t_reg);
+    std::printf("\n%d frames, %d threads (%d CPUs usable), search decimate %g every %d frames; load average %.2f at "
+                "the start, %.2f at the end\n",
+                frames, det.nthreads, tags_auto_threads(), reg.regions().search_decimate(), ro.search_every, load0[0],
+                load1[0]);
+    std::printf("full frame (full resolution): median %.1f ms, max %.1f ms\n", mf,
+                t_full.empty() ? NAN : *std::max_element(t_full.begin(), t_full.end()));
+    std::printf("regions: median %.1f ms (%.1fx faster), max %.1f ms; %zu frames by regions only (median %.1f ms), "
+                "%zu with a search (median %.1f ms)\n",
+                mr, mf / mr, t_reg.empty() ? NAN : *std::max_element(t_reg.begin(), t_reg.end()), t_reg_only.size(),
+                median(t_reg_only), t_search.size(), median(t_search));
+    std::printf("same frame, regions vs full: corners max %.3g px, %d tags missing, %d extra; fixes %d compared, "
+                "position max %.3g mm, attitude max %.3g deg, %d with a fix one way only\n",
+                corner_max, missing, extra, fixes_compared, dpos_max, datt_max, fix_mismatch);
+    std::printf("{\"bench\": {\"frames\": %d, \"threads\": %d, \"search_decimate\": %g, \"load_start\": %.2f, "
+                "\"load_end\": %.2f, \"full_ms_median\": %.3f, \"regions_ms_median\": %.3f, "
+                "\"regions_only_ms_median\": %.3f, \"search_frames\": %zu, \"search_ms_median\": %.3f, "
+                "\"corner_max_px\": %.6g, \"missing\": %d, \"extra\": %d, \"fixes_compared\": %d, "
+                "\"pos_max_mm\": %.6g, \"att_max_deg\": %.6g, \"fix_mismatch\": %d, \"crop_px_mean\": %.0f}}\n",
+                frames, det.nthreads, reg.regions().search_decimate(), load0[0], load1[0], mf, mr, median(t_reg_only),
+                t_search.size(), median(t_search), corner_max, missing, extra, fixes_compared, dpos_max, datt_max,
+                fix_mismatch, frames ? (double)px_sum / frames : 0.0);
+    return bad ? 1 : 0;
+}
+
 void copy_header(header_t &dst, const header_t &src, int64_t seq)
 {
     dst = src;
@@ -267,13 +416,20 @@ public:
         if (!(q.q.norm() > 0.5) || !std::isfinite(tr) || tr < 0) return;
         q.q.normalize();
         q.sigma_rad = std::sqrt(tr);
+        const double trp = p.cov_p_m2[0] + p.cov_p_m2[4] + p.cov_p_m2[8];
+        q.p = Eigen::Vector3d(p.p_m[0], p.p_m[1], p.p_m[2]);
+        q.v = Eigen::Vector3d(p.v_m_s[0], p.v_m_s[1], p.v_m_s[2]);
+        q.sigma_p_m = std::isfinite(trp) && trp >= 0 ? std::sqrt(trp) : -1.0;
+        if (!q.p.allFinite() || !q.v.allFinite())
+            q.sigma_p_m = -1.0;  // attitude only
         std::lock_guard<std::mutex> lk(mu_);
         poses_.push_back(q);
         while (poses_.size() > 4096) poses_.pop_front();
     }
 
-    // the fused attitude nearest the frame's instant, when one is within prior_max_age_s
-    bool prior_at(int64_t t_ns, TagsAttitudePrior &out)
+    // the fused attitude nearest the frame's instant, when one is within prior_max_age_s; and its pose for the
+    // regions (position carried to the frame's instant by its velocity), when it has a position
+    bool prior_at(int64_t t_ns, TagsAttitudePrior &out, TagsPosePrediction *pose = nullptr, bool *have_pose = nullptr)
     {
         std::lock_guard<std::mutex> lk(mu_);
         const Pose *best = nullptr;
@@ -282,6 +438,14 @@ public:
         if (!best || std::llabs(best->t_ns - t_ns) > (int64_t)(a_.prior_max_age_s * 1e9)) return false;
         out.q_site_from_body = best->q;
         out.sigma_rad = best->sigma_rad;
+        if (pose && have_pose && best->sigma_p_m >= 0) {
+            const double dt = (double)(t_ns - best->t_ns) * 1e-9;
+            pose->p_body_in_site_m = best->p + best->v * dt;
+            pose->q_site_from_body = best->q;
+            pose->sigma_p_m = best->sigma_p_m;
+            pose->sigma_att_rad = best->sigma_rad;
+            *have_pose = true;
+        }
         return true;
     }
 
@@ -306,9 +470,12 @@ public:
                 continue;
             }
             TagsAttitudePrior prior;
-            const bool have_prior = prior_at(img.header.t_ns, prior);
-            TagsFrameResult r =
-                pipe_.process(gray.data, gray.cols, gray.rows, (int)gray.step, have_prior ? &prior : nullptr);
+            TagsPosePrediction pose;
+            bool have_pose = false;
+            const bool have_prior = prior_at(img.header.t_ns, prior, &pose, &have_pose);
+            TagsFrameResult r = pipe_.process(gray.data, gray.cols, gray.rows, (int)gray.step,
+                                              have_prior ? &prior : nullptr, img.header.t_ns,
+                                              have_pose ? &pose : nullptr);
             if (r.wrong_size) {  // the rig's intrinsics do not hold for it: no detections, no fix
                 std::lock_guard<std::mutex> lk(mu_);
                 errors_++;
@@ -380,6 +547,16 @@ public:
             else if (!r.detections.empty()) no_fix_++;
             detect_ms_sum_ += r.detect_ms;
             detect_ms_max_ = std::max(detect_ms_max_, r.detect_ms);
+            if (r.regions.mode == "regions")
+                frames_regions_++;
+            else if (r.regions.mode == "search")
+                frames_search_++;
+            else
+                frames_full_++;
+            if (r.regions.search_reason.rfind("missed", 0) == 0)
+                searches_missed_++;
+            tags_regions_ += r.regions.from_regions;
+            tags_search_ += r.regions.from_search;
         }
     }
 
@@ -409,13 +586,20 @@ public:
         h.sync = last_sync_;  // no time base of its own: the state of the frames' stamps it passes on
         char st[256];
         std::snprintf(st, sizeof st,
-                      "frames %lld, fixes %lld, skipped %lld, lost %lld, detect mean %.1f ms max %.1f ms%s%s",
-                      (long long)processed_, (long long)fixes_, (long long)skipped_, (long long)dropped_,
+                      "frames %lld (regions %lld, searched %lld, whole %lld), fixes %lld, skipped %lld, lost %lld, "
+                      "detect mean %.1f ms max %.1f ms%s%s",
+                      (long long)processed_, (long long)frames_regions_, (long long)frames_search_,
+                      (long long)frames_full_, (long long)fixes_, (long long)skipped_, (long long)dropped_,
                       processed_ ? detect_ms_sum_ / processed_ : 0.0, detect_ms_max_,
                       last_error_.empty() ? "" : ", last error: ", last_error_.c_str());
         h.status = st;
-        const char *names[] = {"received",       "fixes",         "frames_without_fix", "detect_ms_mean",
-                               "detect_ms_max",  "wrong_size",    "fixes_ambiguous",    "fixes_resolved_by_pose"};
+        // frames_regions: detected in their tags' regions only; frames_searched: with a whole-frame search
+        // (searches_missed of them because a predicted tag was not in its region); frames_whole: regions off;
+        // tags_from_regions / tags_from_search: detections each way
+        const char *names[] = {"received",          "fixes",           "frames_without_fix", "detect_ms_mean",
+                               "detect_ms_max",     "wrong_size",      "fixes_ambiguous",    "fixes_resolved_by_pose",
+                               "frames_regions",    "frames_searched", "searches_missed",    "frames_whole",
+                               "tags_from_regions", "tags_from_search"};
         int64_t vals[] = {received_,
                           fixes_,
                           no_fix_,
@@ -423,8 +607,14 @@ public:
                           (int64_t)detect_ms_max_,
                           wrong_size_,
                           ambiguous_,
-                          resolved_};
-        for (int i = 0; i < 8; i++) {
+                          resolved_,
+                          frames_regions_,
+                          frames_search_,
+                          searches_missed_,
+                          frames_full_,
+                          tags_regions_,
+                          tags_search_};
+        for (size_t i = 0; i < sizeof vals / sizeof vals[0]; i++) {
             h.extra_names.push_back(names[i]);
             h.extra_values.push_back(vals[i]);
         }
@@ -442,10 +632,14 @@ private:
     int64_t received_ = 0, processed_ = 0, skipped_ = 0, errors_ = 0, fixes_ = 0, no_fix_ = 0, dropped_ = 0;
     int64_t last_image_seq_ = -1;
     int64_t wrong_size_ = 0, ambiguous_ = 0, resolved_ = 0;
+    int64_t frames_regions_ = 0, frames_search_ = 0, frames_full_ = 0, searches_missed_ = 0, tags_regions_ = 0,
+            tags_search_ = 0;
     struct Pose {
         int64_t t_ns = 0;
         Eigen::Quaterniond q;
         double sigma_rad = 0;
+        Eigen::Vector3d p = Eigen::Vector3d::Zero(), v = Eigen::Vector3d::Zero();
+        double sigma_p_m = -1.0;  // < 0: no usable position
     };
     std::deque<Pose> poses_;
     int8_t last_sync_ = header_t::SYNC_FREE;
@@ -458,7 +652,7 @@ private:
 int main(int argc, char **argv)
 {
     Args a;
-    a.det.nthreads = std::max(1u, std::thread::hardware_concurrency());
+    a.det.nthreads = tags_auto_threads();
     const int pr = parse_args(argc, argv, a);
     if (pr >= 100) return pr - 100;
     std::optional<Rig> rig;
@@ -471,13 +665,21 @@ int main(int argc, char **argv)
         }
         if (pr == 0) a.det.family = rig->tags.family;
     }
+    const bool offline = !a.images.empty() || !a.bench.empty();
+    a.regions.enabled = a.regions_set < 0 ? !offline : a.regions_set == 1;
+    if (a.regions.enabled && a.decimate_set)
+        a.regions.search_decimate = a.det.quad_decimate;
+    if (a.regions.enabled)
+        a.det.quad_decimate = 1.0f;
     std::optional<TagsPipeline> pipe;
     try {
-        pipe.emplace(a.det, rig, a.fix);
+        pipe.emplace(a.det, rig, a.fix, a.regions);
     } catch (const std::exception &e) {
         std::fprintf(stderr, "rigsync-tags: %s\n", e.what());
         return 2;
     }
+    if (!a.bench.empty())
+        return run_bench(a, rig);
     if (!a.images.empty()) return run_offline(*pipe, a);
 
     service::Service svc("rigsync-tags");
@@ -492,9 +694,18 @@ int main(int argc, char **argv)
     lcm.subscribe(a.in_channel, &TagsService::on_frame, &tags);
     lcm.subscribe(a.pose_channel, &TagsService::on_pose, &tags);
     std::thread worker([&] { tags.worker(); });
-    std::fprintf(stderr, "rigsync-tags: %s -> %s, %s on %s (%s, %d threads, decimate %g)%s\n", a.in_channel.c_str(),
-                 a.tags_channel.c_str(), a.fix_channel.c_str(), a.lcm_url.c_str(), a.det.family.c_str(),
-                 a.det.nthreads, a.det.quad_decimate, rig ? "" : ", no rig: detections only");
+    char mode[160], dec[32] = "auto (frame size)";
+    if (rig || a.decimate_set)
+        std::snprintf(dec, sizeof dec, "%g", pipe->regions().search_decimate());
+    if (a.regions.enabled)
+        std::snprintf(mode, sizeof mode,
+                      "regions at full resolution, a whole-frame search at decimate %s every %d frames", dec,
+                      a.regions.search_every);
+    else
+        std::snprintf(mode, sizeof mode, "whole frames at decimate %g", a.det.quad_decimate);
+    std::fprintf(stderr, "rigsync-tags: %s -> %s, %s on %s (%s, %d threads, %s)%s\n", a.in_channel.c_str(),
+                 a.tags_channel.c_str(), a.fix_channel.c_str(), a.lcm_url.c_str(), a.det.family.c_str(), a.det.nthreads,
+                 mode, rig ? "" : ", no rig: detections only");
     const int rc = svc.run(lcm, [&](health_t &h) { tags.fill_health(h); }, &tags.publish_mutex());
     tags.stop();
     worker.join();

@@ -7,14 +7,17 @@
 
 namespace rigsync {
 
-TagsPipeline::TagsPipeline(const TagsDetectorOptions &det_opt, std::optional<Rig> rig, const TagsFixOptions &fix_opt)
-    : detector_(det_opt), rig_(std::move(rig)), fix_opt_(fix_opt)
+TagsPipeline::TagsPipeline(const TagsDetectorOptions &det_opt, std::optional<Rig> rig, const TagsFixOptions &fix_opt,
+                           const TagsRegionOptions &region_opt)
+    : det_opt_(det_opt), rig_(std::move(rig)), fix_opt_(fix_opt)
 {
     if (rig_) cam_.emplace(rig_->camera);
+    regions_ = std::make_unique<TagsRegionDetector>(det_opt, region_opt, rig_ ? &*rig_ : nullptr,
+                                                    cam_ ? &*cam_ : nullptr);
 }
 
 TagsFrameResult TagsPipeline::process(const uint8_t *gray, int width, int height, int stride_bytes,
-                                      const TagsAttitudePrior *prior)
+                                      const TagsAttitudePrior *prior, int64_t t_ns, const TagsPosePrediction *pose)
 {
     using clk = std::chrono::steady_clock;
     TagsFrameResult r;
@@ -26,7 +29,9 @@ TagsFrameResult TagsPipeline::process(const uint8_t *gray, int width, int height
         return r;
     }
     auto t0 = clk::now();
-    r.detections = detector_.detect(gray, width, height, stride_bytes);
+    r.regions = regions_->detect(gray, width, height, stride_bytes, t_ns, pose);
+    r.detections = std::move(r.regions.detections);
+    r.regions.detections.clear();
     auto t1 = clk::now();
     r.tag_poses.resize(r.detections.size());
     if (rig_) {

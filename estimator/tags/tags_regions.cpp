@@ -1,0 +1,366 @@
+// Detection where the tags are: predicted regions, crops at full resolution, the decimated whole-frame search.
+//
+// Why a crop gives the full frame's corners: libapriltag's threshold works on 4 x 4 px tiles counted from the
+// image origin and looks one tile further each way; the segmentation, quad fit, edge refinement and decoding
+// only look at a tag's own boundary and the pixels near it. A crop whose origin is on the tile grid (kAlign) and
+// that leaves guard_px around the tag sees the same pixels, the same tiles and so the same quads: the corners
+// differ only by the rounding of the shifted coordinates (tests/integration/test_tags_regions.py: <= 0.01 px).
+#include "tags_regions.hpp"
+
+#include <sched.h>
+
+#include <algorithm>
+#include <cmath>
+#include <thread>
+
+#include "tags_pose.hpp"
+
+namespace rigsync
+{
+
+namespace
+{
+constexpr int kAlign = 8;  // crop origins on libapriltag's threshold tile grid (4 px), with room to spare
+
+int floor_to(int v, int a)
+{
+    return v >= 0 ? v / a * a : -((-v + a - 1) / a * a);
+}
+
+TagsRegion box_of(const TagsDetection &d)
+{
+    double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300;
+    for (const auto &c : d.corners_px) {
+        x0 = std::min(x0, c[0]), x1 = std::max(x1, c[0]);
+        y0 = std::min(y0, c[1]), y1 = std::max(y1, c[1]);
+    }
+    return {(int)std::floor(x0), (int)std::floor(y0), (int)std::ceil(x1) + 1, (int)std::ceil(y1) + 1};
+}
+
+// grown by `grow` px each way, origin on the tile grid, clipped to the frame; empty (area 0) when outside
+TagsRegion grow_clip(double x0, double y0, double x1, double y1, double grow, int w, int h)
+{
+    TagsRegion r;
+    r.x0 = std::max(0, floor_to((int)std::floor(x0 - grow), kAlign));
+    r.y0 = std::max(0, floor_to((int)std::floor(y0 - grow), kAlign));
+    r.x1 = std::min(w, (int)std::ceil(x1 + grow));
+    r.y1 = std::min(h, (int)std::ceil(y1 + grow));
+    if (r.x1 <= r.x0 || r.y1 <= r.y0)
+        return {};
+    return r;
+}
+
+bool overlap(const TagsRegion &a, const TagsRegion &b)
+{
+    return a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1;
+}
+
+// overlapping regions become their bounding box (until none overlap): a tag is never split between two crops
+std::vector<TagsRegion> merge(std::vector<TagsRegion> rs)
+{
+    bool changed = true;
+    while (changed) {
+        changed = false;
+        for (size_t i = 0; i < rs.size() && !changed; i++)
+            for (size_t j = i + 1; j < rs.size() && !changed; j++)
+                if (overlap(rs[i], rs[j])) {
+                    rs[i] = {std::min(rs[i].x0, rs[j].x0), std::min(rs[i].y0, rs[j].y0), std::max(rs[i].x1, rs[j].x1),
+                             std::max(rs[i].y1, rs[j].y1)};
+                    rs.erase(rs.begin() + (long)j);
+                    changed = true;
+                }
+    }
+    return rs;
+}
+
+double tag_size_px(const TagsDetection &d)
+{
+    TagsRegion b = box_of(d);
+    return std::max(b.x1 - b.x0, b.y1 - b.y0);
+}
+
+bool same_tag(const TagsDetection &a, const TagsDetection &b)
+{
+    const double dx = a.center_px[0] - b.center_px[0], dy = a.center_px[1] - b.center_px[1];
+    const double tol = std::max(3.0, 0.25 * std::min(tag_size_px(a), tag_size_px(b)));
+    return a.id == b.id && dx * dx + dy * dy <= tol * tol;
+}
+
+void sort_dets(std::vector<TagsDetection> &v)
+{
+    std::sort(v.begin(), v.end(), [](const TagsDetection &a, const TagsDetection &b) {
+        return a.id != b.id ? a.id < b.id : a.center_px[0] < b.center_px[0];
+    });
+}
+
+TagsDetectorOptions full_res(TagsDetectorOptions o)
+{
+    o.quad_decimate = 1.0f;
+    return o;
+}
+}  // namespace
+
+float tags_auto_search_decimate(int width, int height, int threads)
+{
+    threads = std::max(1, threads);
+    for (int d = 1; d < 8; d++)
+        if ((double)width / d * ((double)height / d) / threads <= kTagsSearchPxPerThread)
+            return (float)d;
+    return 8.0f;
+}
+
+int tags_auto_threads()
+{
+    cpu_set_t set;
+    int n = 0;
+    if (sched_getaffinity(0, sizeof set, &set) == 0)
+        n = CPU_COUNT(&set);
+    if (n <= 0)
+        n = (int)std::thread::hardware_concurrency();
+    return std::min(8, std::max(1, n));
+}
+
+TagsRegionDetector::TagsRegionDetector(const TagsDetectorOptions &det_opt, const TagsRegionOptions &opt, const Rig *rig,
+                                       const TagsCamera *cam)
+    : opt_(opt), rig_(rig), cam_(cam), full_(full_res(det_opt)), search_(det_opt),
+      search_decimate_auto_(opt.search_decimate <= 0.0f)
+{
+    if (!search_decimate_auto_)
+        search_.set_quad_decimate(opt.search_decimate);
+    if (opt_.enabled && rig_ && search_decimate_auto_)
+        search_.set_quad_decimate(
+            tags_auto_search_decimate(rig_->camera.width_px, rig_->camera.height_px, det_opt.nthreads));
+}
+
+std::map<int, TagsRegion> TagsRegionDetector::predict(int w, int h, int64_t t_ns, const TagsPosePrediction *pose,
+                                                      std::set<int> *inside) const
+{
+    std::map<int, TagsRegion> out;
+    auto add = [&](int id, const TagsRegion &r) {
+        if (r.area() <= 0)
+            return;
+        auto it = out.find(id);
+        if (it == out.end())
+            out[id] = r;
+        else
+            it->second = {std::min(it->second.x0, r.x0), std::min(it->second.y0, r.y0), std::max(it->second.x1, r.x1),
+                          std::max(it->second.y1, r.y1)};
+    };
+    // the last detections, where they were (a tag seen twice keeps both places)
+    const bool fresh = have_last_ && (t_ns == 0 || last_t_ns_ == 0 ||
+                                      std::llabs(t_ns - last_t_ns_) <= (int64_t)(opt_.max_age_s * 1e9));
+    if (fresh)
+        for (const auto &d : last_) {
+            TagsRegion b = box_of(d);
+            const double m = std::max(opt_.margin_px, opt_.margin_frac * tag_size_px(d));
+            add(d.id, grow_clip(b.x0, b.y0, b.x1, b.y1, m, w, h));
+            if (inside && b.x0 >= 1 && b.y0 >= 1 && b.x1 <= w - 1 && b.y1 <= h - 1)
+                inside->insert(d.id);
+        }
+    // the mapped tags where the fused pose puts them
+    if (pose && rig_ && cam_) {
+        const RigCamera &c = rig_->camera;
+        const Eigen::Matrix3d R_sb = pose->q_site_from_body.normalized().toRotationMatrix();
+        const Eigen::Matrix3d R_sc = R_sb * c.q_body_from_cam.normalized().toRotationMatrix();
+        const Eigen::Vector3d p_c = pose->p_body_in_site_m + R_sb * c.p_cam_in_body_m;
+        for (const RigTag &t : rig_->tags.map) {
+            const Eigen::Matrix3d R_st = t.q_site_from_tag.normalized().toRotationMatrix();
+            if ((p_c - t.p_tag_in_site_m).dot(R_st.col(2)) <= 0)
+                continue;  // its back to the camera
+            double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300, zmin = 1e300;
+            bool ok = true;
+            for (int k = 0; k < 4 && ok; k++) {
+                const Eigen::Vector3d X = R_sc.transpose() *
+                                          (t.p_tag_in_site_m + R_st * tags_corner_in_tag(k, t.size_m) - p_c);
+                if (!(X.z() > 0.05)) {
+                    ok = false;
+                    break;
+                }
+                // far outside the view a lens model folds back into the image: only near-view points are projected
+                const double u = c.fx_px * X.x() / X.z() + c.cx_px, v = c.fy_px * X.y() / X.z() + c.cy_px;
+                if (u < -0.5 * w || u > 1.5 * w || v < -0.5 * h || v > 1.5 * h) {
+                    ok = false;
+                    break;
+                }
+                const Eigen::Vector2d px = cam_->project(X);
+                if (!px.allFinite())
+                    ok = false;
+                x0 = std::min(x0, px.x()), x1 = std::max(x1, px.x()), y0 = std::min(y0, px.y()),
+                y1 = std::max(y1, px.y());
+                zmin = std::min(zmin, X.z());
+            }
+            if (!ok)
+                continue;
+            const double f = std::max(c.fx_px, c.fy_px);
+            const double m_pose = opt_.pose_sigmas * (pose->sigma_att_rad * f + pose->sigma_p_m * f / zmin);
+            if (!(m_pose <= opt_.max_pose_margin_px))
+                continue;
+            const double m = std::max(opt_.margin_px, opt_.margin_frac * std::max(x1 - x0, y1 - y0)) + m_pose;
+            add(t.id, grow_clip(x0, y0, x1, y1, m, w, h));
+            if (inside && x0 >= 1 && y0 >= 1 && x1 <= w - 1 && y1 <= h - 1)
+                inside->insert(t.id);
+        }
+    }
+    return out;
+}
+
+std::vector<TagsDetection> TagsRegionDetector::detect_regions(const uint8_t *gray, int w, int h, int stride,
+                                                              std::vector<TagsRegion> regions, TagsRegionResult &r)
+{
+    std::vector<TagsDetection> out;
+    regions = merge(std::move(regions));
+    for (size_t i = 0; i < regions.size(); i++) {
+        const TagsRegion g = regions[i];
+        r.nregions++;
+        r.region_px += g.area();
+        std::vector<TagsDetection> ds = full_.detect(gray + (size_t)g.y0 * stride + g.x0, g.x1 - g.x0, g.y1 - g.y0,
+                                                     stride);
+        for (auto &d : ds) {
+            for (auto &c : d.corners_px)
+                c[0] += g.x0, c[1] += g.y0;
+            d.center_px[0] += g.x0, d.center_px[1] += g.y0;
+            // too near its crop's edge (where the crop is not the frame's): the threshold and segmentation there
+            // saw less than the full frame does; detect it again in a crop that leaves the guard around it
+            const TagsRegion b = box_of(d);
+            const double gp = opt_.guard_px;
+            const bool near = (g.x0 > 0 && b.x0 - g.x0 < gp) || (g.y0 > 0 && b.y0 - g.y0 < gp) ||
+                              (g.x1 < w && g.x1 - b.x1 < gp) || (g.y1 < h && g.y1 - b.y1 < gp);
+            if (near) {
+                const TagsRegion g2 = grow_clip(b.x0, b.y0, b.x1, b.y1,
+                                                std::max(opt_.margin_px, opt_.margin_frac * tag_size_px(d)) + gp, w, h);
+                r.nregions++;
+                r.region_px += g2.area();
+                std::vector<TagsDetection> ds2 = full_.detect(gray + (size_t)g2.y0 * stride + g2.x0, g2.x1 - g2.x0,
+                                                              g2.y1 - g2.y0, stride);
+                for (auto &d2 : ds2) {
+                    for (auto &c : d2.corners_px)
+                        c[0] += g2.x0, c[1] += g2.y0;
+                    d2.center_px[0] += g2.x0, d2.center_px[1] += g2.y0;
+                    if (same_tag(d, d2)) {
+                        d = d2;
+                        break;
+                    }
+                }
+            }
+            bool dup = false;
+            for (const auto &o : out)
+                dup = dup || same_tag(o, d);
+            if (!dup)
+                out.push_back(d);
+        }
+    }
+    return out;
+}
+
+TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, int stride, int64_t t_ns,
+                                            const TagsPosePrediction *pose)
+{
+    TagsRegionResult r;
+    if (!gray || w <= 0 || h <= 0 || stride < w)
+        return r;
+    if (!opt_.enabled) {
+        r.mode = "full";
+        r.detections = search_.detect(gray, w, h, stride);
+        r.from_search = (int)r.detections.size();
+        return r;
+    }
+    if (search_decimate_auto_ && !rig_)
+        search_.set_quad_decimate(tags_auto_search_decimate(w, h, search_.options().nthreads));
+    // every predicted tag is expected in its region (one cut by the frame's edge too: if the search does not find
+    // it either, it waits for the next periodic search)
+    const std::map<int, TagsRegion> pred = predict(w, h, t_ns, pose);
+    std::set<int> inside;
+    for (const auto &kv : pred)
+        inside.insert(kv.first);
+    std::vector<TagsRegion> regions;
+    long area = 0;
+    for (const auto &kv : pred)
+        regions.push_back(kv.second), area += kv.second.area();
+    std::string reason;
+    if (!have_last_)
+        reason = "first frame";
+    else if (pred.empty())
+        reason = "no prediction";
+    else if (since_search_ + 1 >= opt_.search_every)
+        reason = "periodic";
+    std::vector<TagsDetection> dets;
+    if (reason.empty()) {
+        if (area > opt_.max_area_frac * w * h)
+            regions = {{0, 0, w, h}};  // most of the frame: all of it
+        dets = detect_regions(gray, w, h, stride, regions, r);
+        r.from_regions = (int)dets.size();
+        for (int id : inside) {
+            bool found = false;
+            for (const auto &d : dets)
+                found = found || d.id == id;
+            if (!found)
+                r.missed.push_back(id);
+        }
+        int new_missed = 0;
+        for (int id : r.missed)
+            new_missed += !missed_by_search_.count(id);
+        if (new_missed)
+            reason = "missed " + std::to_string(new_missed);
+        for (const auto &d : dets)
+            missed_by_search_.erase(d.id);
+    }
+    if (!reason.empty()) {
+        r.mode = "search";
+        r.search_reason = reason;
+        std::vector<TagsDetection> s = search_.detect(gray, w, h, stride);
+        r.region_px += (long)w * h;
+        // a decimated search finds the tags; their corners come from full-resolution crops around them, so every
+        // published corner is a full-resolution one
+        std::vector<TagsDetection> fresh;
+        std::vector<TagsRegion> around;
+        for (const auto &d : s) {
+            bool known = false;
+            for (const auto &o : dets)
+                known = known || same_tag(o, d);
+            if (known)
+                continue;
+            fresh.push_back(d);
+            const TagsRegion b = box_of(d);
+            around.push_back(grow_clip(b.x0, b.y0, b.x1, b.y1,
+                                       std::max(opt_.margin_px, opt_.margin_frac * tag_size_px(d)) + opt_.guard_px, w,
+                                       h));
+        }
+        if (search_.options().quad_decimate <= 1.0f) {
+            for (auto &d : fresh)
+                dets.push_back(d), r.from_search++;
+        } else if (!fresh.empty()) {
+            std::vector<TagsDetection> full = detect_regions(gray, w, h, stride, around, r);
+            for (const auto &d : fresh) {
+                const TagsDetection *best = &d;  // kept as the search found it if the crop does not see it
+                for (const auto &f : full)
+                    if (same_tag(f, d))
+                        best = &f;
+                bool dup = false;
+                for (const auto &o : dets)
+                    dup = dup || same_tag(o, *best);
+                if (!dup)
+                    dets.push_back(*best), r.from_search++;
+            }
+        }
+        missed_by_search_.clear();
+        for (int id : inside) {
+            bool found = false;
+            for (const auto &d : dets)
+                found = found || d.id == id;
+            if (!found)
+                missed_by_search_.insert(id);
+        }
+        since_search_ = 0;
+    } else {
+        r.mode = "regions";
+        since_search_++;
+    }
+    sort_dets(dets);
+    last_ = dets;
+    have_last_ = true;
+    last_t_ns_ = t_ns;
+    r.detections = std::move(dets);
+    return r;
+}
+
+}  // namespace rigsync

@@ -1,0 +1,99 @@
+// Detection where the tags are: each tag's image region predicted from the last detections and the fused pose,
+// libapriltag on those crops at full resolution, a whole-frame search (decimated) periodically or when a
+// predicted tag is not where it was expected. Corners from a region are the full-frame corners.
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "rig.hpp"
+#include "tags_camera.hpp"
+#include "tags_detector.hpp"
+
+namespace rigsync
+{
+
+// A rectangle of the frame, [x0, x1) x [y0, y1) px.
+struct TagsRegion {
+    int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+    long area() const { return (long)(x1 - x0) * (y1 - y0); }
+};
+
+// The fused pose predicted for the frame's instant (POSE), for the regions.
+struct TagsPosePrediction {
+    Eigen::Vector3d p_body_in_site_m = Eigen::Vector3d::Zero();
+    Eigen::Quaterniond q_site_from_body = Eigen::Quaterniond::Identity();
+    double sigma_p_m = 0.0;      // root of the trace of the position covariance
+    double sigma_att_rad = 0.0;  // root of the trace of the attitude covariance
+};
+
+struct TagsRegionOptions {
+    bool enabled = true;
+    int search_every = 50;              // frames between periodic whole-frame searches (5 s at 10 fps)
+    float search_decimate = 0.0f;       // the search's quad decimation; 0: tags_auto_search_decimate
+    double margin_px = 24.0;            // around each predicted tag box...
+    double margin_frac = 0.5;           // ...or this fraction of its size, whichever is larger
+    double pose_sigmas = 3.0;           // a pose prediction's box grows by this many of its projected sigmas
+    double max_pose_margin_px = 300.0;  // a pose too uncertain for that: not used for the regions
+    double guard_px = 16.0;             // a detection nearer its crop's edge than this is redone in a grown crop
+    double max_area_frac = 0.6;         // regions covering more of the frame: the whole frame at full resolution
+    double max_age_s = 1.0;             // last detections older than this (frame time) predict nothing
+};
+
+// The search's quad decimation for a frame size and thread count: the smallest whole d with
+// (w/d)(h/d)/threads <= kTagsSearchPxPerThread (2452 x 2056 on 2 threads: 2; on 1: 3; 1226 x 1028 on 2: 1).
+constexpr double kTagsSearchPxPerThread = 700e3;
+float tags_auto_search_decimate(int width, int height, int threads);
+// Detector threads: the CPUs this process may run on (sched_getaffinity), at most 8.
+int tags_auto_threads();
+
+struct TagsRegionResult {
+    std::vector<TagsDetection> detections;  // sorted by id, then centre x
+    std::string mode;                       // "full" (regions off), "regions", "search"
+    std::string search_reason;              // search: "first frame", "periodic", "no prediction", "missed N"
+    int nregions = 0;                       // crops detected (both passes)
+    long region_px = 0;                     // their pixels
+    int from_regions = 0;                   // detections from the region pass
+    int from_search = 0;                    // detections the search added
+    std::vector<int> missed;                // predicted but not found in their region
+};
+
+class TagsRegionDetector
+{
+public:
+    // rig may be null (no map, no camera: regions from the last detections only)
+    TagsRegionDetector(const TagsDetectorOptions &det_opt, const TagsRegionOptions &opt, const Rig *rig,
+                       const TagsCamera *cam);
+    // t_ns: the frame's instant (0 offline: the last frame is the previous one); pose may be null
+    TagsRegionResult detect(const uint8_t *gray, int width, int height, int stride_bytes, int64_t t_ns = 0,
+                            const TagsPosePrediction *pose = nullptr);
+    const TagsRegionOptions &options() const { return opt_; }
+    float search_decimate() const { return search_.options().quad_decimate; }
+    // the predicted regions for this frame, by tag id (before merging); for tests and the bench
+    std::map<int, TagsRegion> predict(int width, int height, int64_t t_ns, const TagsPosePrediction *pose,
+                                      std::set<int> *wholly_inside = nullptr) const;
+    void reset() { last_.clear(), have_last_ = false, since_search_ = 0, missed_by_search_.clear(); }
+
+private:
+    std::vector<TagsDetection> detect_regions(const uint8_t *gray, int width, int height, int stride,
+                                              std::vector<TagsRegion> regions, TagsRegionResult &r);
+    TagsRegionOptions opt_;
+    const Rig *rig_;
+    const TagsCamera *cam_;
+    TagsDetector full_;    // full resolution: the crops (and the whole frame when regions cover most of it)
+    TagsDetector search_;  // the decimated whole-frame search
+    bool search_decimate_auto_;
+    std::vector<TagsDetection> last_;
+    bool have_last_ = false;
+    int64_t last_t_ns_ = 0;
+    int since_search_ = 0;
+    std::set<int> missed_by_search_;  // predicted but not found by the last search either: no new search for them
+};
+
+}  // namespace rigsync
