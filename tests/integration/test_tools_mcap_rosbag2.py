@@ -1,5 +1,4 @@
 """MCAP (Foxglove schemas) and rosbag2 (rosbags) exports read back with their own readers."""
-import base64
 import json
 import os
 
@@ -22,19 +21,42 @@ def exported(tmp_path_factory):
     return log, out, truth, man
 
 
-def test_export_mcap_reads_back_with_foxglove_schemas(exported):
+def test_export_mcap_every_message_is_valid_against_its_schema(exported):
+    """The standard types carry the Foxglove SDK's own schemas (protobuf) and decode with them; every rigsync
+    type's JSON message validates against its embedded JSON schema (jsonschema)."""
     log, out, truth, man = exported
+    import foxglove.messages as fg
+    import jsonschema
     from mcap.reader import make_reader
-    counts, schemas = {}, {}
-    first = {}
+    from mcap_protobuf.decoder import DecoderFactory
+    counts, schemas, first = {}, {}, {}
+    validators = {}
+    checked = {"json": 0, "protobuf": 0}
+    proto = DecoderFactory()
+    decoders = {}
     with open(os.path.join(out, "mcap", "rigsync.mcap"), "rb") as f:
-        r = make_reader(f)
-        for schema, channel, msg in r.iter_messages():
+        for schema, channel, msg in make_reader(f).iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             schemas.setdefault(channel.topic, set()).add(schema.name)
-            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            if channel.message_encoding == "json":
+                assert schema.encoding == "jsonschema"
+                v = validators.get(schema.id)
+                if v is None:
+                    v = validators[schema.id] = jsonschema.Draft202012Validator(json.loads(schema.data))
+                obj = json.loads(msg.data)
+                v.validate(obj)
+            else:
+                assert channel.message_encoding == "protobuf" and schema.encoding == "protobuf"
+                official = getattr(fg, schema.name.split(".")[1]).get_schema()
+                assert schema.data == bytes(official.data), schema.name        # the SDK's schema, unchanged
+                dec = decoders.get(schema.id)
+                if dec is None:
+                    dec = decoders[schema.id] = proto.decoder_for("protobuf", schema)
+                obj = dec(msg.data)
+            checked[channel.message_encoding] += 1
             if channel.topic not in first:
-                first[channel.topic] = (msg.log_time, json.loads(msg.data))
+                first[channel.topic] = (msg.log_time, obj)
+    assert sum(checked.values()) == sum(counts.values()) and min(checked.values()) > 1000, checked
     for ch in ("POSE", "TRUTH", "IMU", "IMAGE", "INS", "HEALTH", "PPS", "TRIGGER", "FIX"):
         assert counts["/" + ch] == truth["counts"][ch], ch
     assert schemas["/POSE"] == {"foxglove.PoseInFrame"} and schemas["/IMAGE"] == {"foxglove.RawImage"}
@@ -43,14 +65,16 @@ def test_export_mcap_reads_back_with_foxglove_schemas(exported):
     pose = pd.read_parquet(os.path.join(out, "parquet", "TRUTH.parquet"))
     t, m = first["/TRUTH"]
     assert t == pose["t_ns"].iloc[0]
-    assert m["timestamp"] == {"sec": int(t) // 10**9, "nsec": int(t) % 10**9}
-    assert m["pose"]["position"]["x"] == pose["p_x_m"].iloc[0]
-    assert m["pose"]["orientation"]["w"] == pose["q_site_from_body_w"].iloc[0]
+    assert (m.timestamp.seconds, m.timestamp.nanos) == (int(t) // 10**9, int(t) % 10**9)
+    assert m.pose.position.x == pose["p_x_m"].iloc[0]
+    assert m.pose.orientation.w == pose["q_site_from_body_w"].iloc[0]
     t, img = first["/IMAGE"]
-    px = np.frombuffer(base64.b64decode(img["data"]), np.uint8).reshape(img["height"], img["step"])
-    assert img["encoding"] == "mono8" and px[10, 20] == (10 + 20) * 2 + 0
+    px = np.frombuffer(img.data, np.uint8).reshape(img.height, img.step)
+    assert img.encoding == "mono8" and px[10, 20] == (10 + 20) * 2 + 0
     t, imu = first["/IMU"]
     assert imu["accel_z_m_s2"] == 9.80665 and imu["t_ns"] == t
+    t, h = first["/HEALTH"]
+    assert h["connected"] is True and h["t_refit"] is False        # booleans as booleans
 
 
 def test_export_rosbag2_reads_back_with_rosbags(exported):
@@ -81,6 +105,34 @@ def test_export_rosbag2_reads_back_with_rosbags(exported):
                 assert m.encoding == "mono8" and px[5, 7] == (5 + 7) * 2 + 2
     for ch in ("IMU", "IMAGE", "POSE", "TRUTH", "FIX", "INS"):
         assert counts["/rigsync/" + ch] == truth["counts"][ch], ch
+
+
+def test_export_rosbag2_has_every_channel_and_every_message_deserialises(exported):
+    """Every channel of the log is in the bag (custom rigsync_msgs types with their definitions in the bag), and
+    every message deserialises with the types the bag itself declares."""
+    log, out, truth, man = exported
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    counts, n = {}, 0
+    with Reader(os.path.join(out, "rosbag2")) as r:
+        for c in r.connections:
+            if c.msgtype.startswith("rigsync_msgs/"):
+                assert c.msgdef.data, c.topic
+                ts.register(get_types_from_msg(c.msgdef.data, c.msgtype))
+        for conn, t, raw in r.messages():
+            m = ts.deserialize_cdr(raw, conn.msgtype)
+            assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            n += 1
+            if conn.topic == "/rigsync/HEALTH" and counts[conn.topic] == 1:
+                assert m.connected is True and m.service == "rigsync-dmu11" and m.t_refit is False
+            if conn.topic == "/rigsync/PPS" and counts[conn.topic] == 1:
+                assert m.gps_s > 1_400_000_000 and m.source == "fifo:test"
+    for ch, k in truth["counts"].items():
+        assert counts.get("/rigsync/" + ch) == k, (ch, counts.get("/rigsync/" + ch), k)
+    assert counts["/rigsync/INS/data"] == truth["counts"]["INS"]
+    assert n == sum(man["rosbag2"]["topics"].values())
 
 
 def test_export_mcap_and_rosbag2_hold_one_time_base(exported):
