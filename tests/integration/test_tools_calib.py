@@ -1,5 +1,6 @@
 """Calibrations on simulated logs with known parameters: IMU multi-position, Allan deviation, camera-IMU."""
 import math
+import os
 import subprocess
 import sys
 
@@ -14,6 +15,7 @@ from rigsync.logwrite import write_events
 import conftest_tools as ct
 
 G = 9.80665
+REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 
 def _fib_sphere(n):
@@ -162,8 +164,9 @@ def test_calibrate_cam_imu_recovers_rotation_time_offset_and_gyro(tmp_path):
     log = str(tmp_path / "camimu.lcm")
     tr = make_cam_imu_log(log)
     out = str(tmp_path / "camimu.yaml")
-    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "cam-imu", log, "-o", out],
-                       capture_output=True, text=True, timeout=120)
+    rig = os.path.join(REPO, "estimator", "rig.example.yaml")
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "cam-imu", log, "-o", out, "--rig", rig,
+                        "--image-channel", "CAMERA"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     res = yaml.safe_load(open(out))
     assert abs(res["t_offset_s"] - tr["t_off"]) < 0.2e-3, res["t_offset_s"]          # within 0.2 ms
@@ -174,3 +177,26 @@ def test_calibrate_cam_imu_recovers_rotation_time_offset_and_gyro(tmp_path):
     kal = yaml.safe_load(open(str(tmp_path / "camimu.kalibr-camchain-imucam.yaml")))
     assert abs(kal["cam0"]["timeshift_cam_imu"] - tr["t_off"]) < 0.2e-3
     assert np.allclose(np.array(kal["cam0"]["T_cam_imu"])[:3, :3], np.array(res["R_cam_from_imu"]))
+    # what Kalibr's camchain reader (kalibr_common.ConfigReader.CameraParameters) requires of cam0
+    c = kal["cam0"]
+    assert c["camera_model"] == "pinhole" and c["intrinsics"] == [2400.0, 2400.0, 1226.0, 1028.0]
+    assert c["distortion_model"] == "radtan" and c["distortion_coeffs"] == [0.0] * 4
+    assert c["resolution"] == [2452, 2056] and c["rostopic"] == "/rigsync/CAMERA"
+    T = np.array(c["T_cam_imu"])
+    assert T.shape == (4, 4) and np.allclose(T[3], [0, 0, 0, 1])
+    assert np.allclose(-T[:3, :3].T @ T[:3, 3], [0.10, 0.0, 0.05])          # the rig's camera centre in the IMU
+    # without intrinsics the camchain is not written, and the reason is given
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "cam-imu", log, "-o",
+                        str(tmp_path / "b.yaml"), "--image-channel", "CAMERA"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and "Kalibr camchain not written" in r.stderr and "--rig" in r.stderr, r.stderr
+    assert not os.path.exists(str(tmp_path / "b.kalibr-camchain-imucam.yaml"))
+
+
+def test_calibrate_cam_imu_says_what_the_log_needs(tmp_path):
+    log = str(tmp_path / "slow.lcm")
+    make_cam_imu_log(log, cam_hz=1.0, dur_s=25.0)
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "cam-imu", log],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0
+    assert "less than 0.2 s apart" in r.stderr and "5 Hz or more" in r.stderr and "rotating" in r.stderr, r.stderr

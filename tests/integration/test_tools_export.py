@@ -131,10 +131,20 @@ def test_export_euroc_layout(exported):
     assert gt.columns[1].strip() == "p_RS_R_x [m]"
     s = _read_cv_yaml(os.path.join(mav, "cam0", "sensor.yaml"))
     assert s["sensor_type"] == "camera" and len(s["T_BS"]["data"]) == 16
-    assert s["intrinsics"] == [2400.0, 2400.0, 1226.0, 1028.0] and s["resolution"] == [2452, 2056]
+    # the intrinsics from --rig; the resolution is the frames' own (the rig file says 2452x2056: noted)
+    assert s["intrinsics"] == [2400.0, 2400.0, 1226.0, 1028.0] and s["resolution"] == [64, 48]
+    assert "2452" in s["comment"]
     T = np.array(s["T_BS"]["data"]).reshape(4, 4)
     assert np.allclose(T[:3, 3], [0.10, 0.0, 0.05]) and np.allclose(T[:3, :3] @ [0, 0, 1], [1, 0, 0])
-    assert _read_cv_yaml(os.path.join(mav, "imu0", "sensor.yaml"))["sensor_type"] == "imu"
+    si = _read_cv_yaml(os.path.join(mav, "imu0", "sensor.yaml"))
+    assert si["sensor_type"] == "imu" and abs(si["rate_hz"] - 200) < 0.5
+
+
+def test_export_euroc_takes_the_resolution_from_the_log_without_rig(exported, tmp_path):
+    log, out, truth, man = exported
+    export.export(log, str(tmp_path / "o"), ["euroc"], channels={"IMU", "IMAGE"})
+    s = _read_cv_yaml(os.path.join(str(tmp_path / "o"), "euroc", "mav0", "cam0", "sensor.yaml"))
+    assert s["resolution"] == [64, 48] and s["intrinsics"] is None and "--camera-yaml" in s["comment"]
 
 
 def test_export_of_corrupt_log_keeps_intact_events_and_names_the_skipped(exported, tmp_path):

@@ -119,7 +119,17 @@ def calibrate(t_cam_ns: np.ndarray, q_cam_from_tag: np.ndarray, t_imu_ns: np.nda
     inside = (ta - max_offset_s > ti[0]) & (tb + max_offset_s < ti[-1])
     ta, tb, dc = ta[inside], tb[inside], dc[inside]
     if len(ta) < 20:
-        raise ValueError(f"only {len(ta)} usable consecutive camera poses overlap the IMU data (need 20+)")
+        dt = np.diff(tc)
+        med = f"{np.median(dt):.3g} s" if len(dt) else "n/a"
+        rot = float(np.degrees(np.linalg.norm(rotvec_from_q(qmul(qct[:1], qconj(qct))), axis=1).max())) \
+            if len(qct) else 0.0
+        raise ValueError(
+            f"only {len(ta)} usable consecutive camera poses overlap the IMU data (need 20+): the fit pairs "
+            f"camera poses less than {max_gap_s:g} s apart (frames at {1 / max_gap_s:g} Hz or more with the tag in "
+            f"view) inside the IMU record; this log has {len(tc)} poses of the tag, {int(ok.sum())} pairs closer "
+            f"than {max_gap_s:g} s (median interval {med}), the camera turning by up to {rot:.1f} deg. Record a few "
+            f"tens of seconds with the camera at 5 Hz or more while rotating the rig about all three axes "
+            f"(tens of degrees) with the tag in view")
     integ = GyroIntegrator(ti, gyro)
     theta_c = rotvec_from_q(dc)
     # initial time offset: rotation speed magnitudes are frame-free, so match them over the search range
@@ -196,15 +206,48 @@ def calibrate_log(log: str, imu_channel: str = "IMU", tags_channel: str = "TAGS"
     return res
 
 
-def kalibr_layout(res: dict) -> dict:
-    """Kalibr's camchain-imucam.yaml layout (rotation only: the translation is not observable here)."""
+KALIBR_DISTORTION = {"radial-tangential": "radtan", "radtan": "radtan", "plumb_bob": "radtan",
+                     "equidistant": "equidistant", "fov": "fov", "none": "none"}
+
+
+def kalibr_layout(res: dict, camera: dict, rostopic: str) -> dict:
+    """Kalibr's camchain-imucam.yaml (the fields its camchain reader requires: camera_model, intrinsics,
+    distortion_model, distortion_coeffs, resolution, rostopic, and T_cam_imu, timeshift_cam_imu). camera: the
+    EuRoC-style entries (intrinsics [fx, fy, cx, cy], distortion_model, distortion_coefficients, resolution);
+    rostopic: the image topic of the bag (rigsync export rosbag2: /rigsync/<image channel>). The translation is
+    not observable from rotations: it is the camera entry's (T_BS) or zero."""
+    intr = camera.get("intrinsics")
+    if not intr or len(intr) != 4:
+        raise ValueError("Kalibr's camchain needs the camera intrinsics [fx, fy, cx, cy]: give --rig (the "
+                         "estimator's rig YAML, camera section) or --camera-yaml")
+    res_wh = camera.get("resolution")
+    if not res_wh or len(res_wh) != 2 or min(res_wh) <= 0:
+        raise ValueError("Kalibr's camchain needs the image resolution [width, height]: the log has no frames of "
+                         "the image channel and the camera entry gives none")
+    model = KALIBR_DISTORTION.get(str(camera.get("distortion_model", "radial-tangential")))
+    if model is None:
+        raise ValueError(f"distortion model {camera.get('distortion_model')!r} has no Kalibr name")
+    coeffs = [float(v) for v in camera.get("distortion_coefficients", [0, 0, 0, 0])]
+    if model in ("radtan", "equidistant"):
+        if len(coeffs) > 4 and any(abs(v) > 0 for v in coeffs[4:]):
+            raise ValueError(f"Kalibr's {model} model takes 4 coefficients; the camera has {coeffs} (k3 not 0)")
+        coeffs = (coeffs + [0.0] * 4)[:4]
     T = np.eye(4)
     T[:3, :3] = np.array(res["R_cam_from_imu"])
+    T_bs = camera.get("T_BS")
+    if T_bs is not None:                  # camera pose in the body (IMU) frame: p_cam_in_imu -> T_cam_imu's t
+        p_cam_in_imu = np.asarray(T_bs, np.float64).reshape(4, 4)[:3, 3]
+        T[:3, 3] = -T[:3, :3] @ p_cam_in_imu
     return {"cam0": {
+        "camera_model": "pinhole",
+        "intrinsics": [float(v) for v in intr],
+        "distortion_model": model,
+        "distortion_coeffs": coeffs,
+        "resolution": [int(v) for v in res_wh],
+        "rostopic": rostopic,
         "T_cam_imu": T.tolist(),
         "timeshift_cam_imu": float(res["t_offset_s"]),
-        "rostopic": "/rigsync/IMAGE",
-        "camera_model": "pinhole",
+        "cam_overlaps": [],
         "note": "rigsync calibrate cam-imu: rotation and time shift fitted (t_imu = t_cam + shift); translation "
-                "not estimated (zero)",
+                "from the camera entry (not estimated)",
     }}

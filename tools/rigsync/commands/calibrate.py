@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 import yaml
 
@@ -37,6 +38,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     pc.add_argument("--tags-channel", default="TAGS")
     pc.add_argument("--tag-id", type=int, help="tag to use (default: the one seen most)")
     pc.add_argument("--max-offset-ms", type=float, default=50.0, help="search range of the time offset, ms")
+    pc.add_argument("--rig", help="the estimator's rig YAML: camera intrinsics, distortion and resolution for "
+                                  "the Kalibr camchain (default: rig.yaml beside the log, if there is one)")
+    pc.add_argument("--camera-yaml", help="camera intrinsics/distortion/resolution YAML (EuRoC keys), instead")
+    pc.add_argument("--image-channel", help="image channel whose bag topic /rigsync/<channel> the camchain names "
+                                            "(default: the log's image channel)")
     pc.set_defaults(func=run_cam_imu)
     p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
     return p
@@ -77,10 +83,52 @@ def run_cam_imu(args: argparse.Namespace) -> int:
                 "into the camera frame\n")
         yaml.safe_dump(res, f, sort_keys=False)
     kal = os.path.splitext(out)[0] + ".kalibr-camchain-imucam.yaml"
-    with open(kal, "w") as f:
-        yaml.safe_dump(camimu.kalibr_layout(res), f, sort_keys=False, default_flow_style=None)
     print(f"R_cam_from_imu (deg, rotation vector): {res['rotvec_cam_from_imu_deg']}")
     print(f"time offset t_imu - t_cam: {res['t_offset_s'] * 1e3:.4f} ms")
     print(f"gyro bias rad/s: {res['gyro_bias_rad_s']}, scale ppm: {res['gyro_scale_ppm']}")
-    print(f"wrote {out} and {kal}")
+    try:
+        camera, channel = _camera_for_kalibr(args)
+        layout = camimu.kalibr_layout(res, camera, "/rigsync/" + channel)
+    except ValueError as e:
+        print(f"wrote {out}; Kalibr camchain not written: {e}", file=sys.stderr)
+        return 0
+    with open(kal, "w") as f:
+        yaml.safe_dump(layout, f, sort_keys=False, default_flow_style=None)
+    print(f"wrote {out} and {kal} (rostopic /rigsync/{channel}, as `rigsync export -f rosbag2` names it)")
     return 0
+
+
+def _camera_for_kalibr(args):
+    """(EuRoC-style camera entries, image channel) from --rig / --camera-yaml / rig.yaml beside the log and the
+    log's image frames (their resolution wins over the file's)."""
+    from .. import logread
+    from ..export.traj import camera_from_rig
+    camera = {}
+    rig = args.rig
+    if rig is None and args.camera_yaml is None:
+        beside = os.path.join(os.path.dirname(os.path.abspath(args.log)), "rig.yaml")
+        rig = beside if os.path.exists(beside) else None
+    if rig:
+        camera.update(camera_from_rig(rig))
+    if args.camera_yaml:
+        with open(args.camera_yaml) as f:
+            camera.update(yaml.safe_load(f) or {})
+    channel, size = args.image_channel, None
+    rd = logread.LogReader(args.log)
+    dec = logread.ChannelDecoder(tail=False)
+    for batch in rd.batches():
+        for ch, idx in batch.channel_groups().items():
+            cls = dec.type_of(batch, ch, idx)
+            if cls is None or cls.__name__ != "image_t" or (channel is not None and ch != channel):
+                continue
+            cols, _ = dec.decode(batch, ch, idx)
+            if cols is not None and len(cols["width"]):
+                channel, size = ch, [int(cols["width"][0]), int(cols["height"][0])]
+                break
+        if size is not None:
+            break
+    if size is not None:
+        camera["resolution"] = size
+    if channel is None:
+        raise ValueError("the log has no image channel to name as the camchain's rostopic: give --image-channel")
+    return camera, channel

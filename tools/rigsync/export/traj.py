@@ -179,6 +179,8 @@ class EurocWriter:
         self.cam_f = None
         self.gt = {}                # channel -> (type, tmp file)
         self.images_failed = 0
+        self.resolution = None      # [width, height] of the camera channel's frames, from the log
+        self.imu_span = [None, None, 0]     # first, last t_ns and count of the IMU samples (their rate)
 
     def write(self, channel: str, type_name: str, cols: dict[str, np.ndarray], images: list[bytes] | None) -> None:
         if type_name == "imu_t":
@@ -204,6 +206,10 @@ class EurocWriter:
                              "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n")
         names = ["gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s", "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2"]
         cells = [cols["t_ns"].astype(str)] + [_fmt(cols[n], "%.12g") for n in names]
+        if len(cols["t_ns"]):
+            sp = self.imu_span
+            sp[0] = int(cols["t_ns"][0]) if sp[0] is None else sp[0]
+            sp[1], sp[2] = int(cols["t_ns"][-1]), sp[2] + len(cols["t_ns"])
         self.imu_f.write("".join(",".join(r) + "\n" for r in zip(*cells)))
 
     def _cam(self, cols, images):
@@ -212,6 +218,8 @@ class EurocWriter:
             os.makedirs(os.path.join(d, "data"), exist_ok=True)
             self.cam_f = open(os.path.join(d, "data.csv"), "w")
             self.cam_f.write("#timestamp [ns],filename\n")
+        if self.resolution is None and len(cols["width"]):
+            self.resolution = [int(cols["width"][0]), int(cols["height"][0])]
         for k, data in enumerate(images):
             if data is None:
                 continue
@@ -281,11 +289,18 @@ class EurocWriter:
             with open(self.ctx.options["camera_yaml"]) as f:
                 cam.update(yaml.safe_load(f) or {})
             cam.pop("note", None)
+        if self.resolution is not None:
+            if cam.get("resolution") and list(cam["resolution"]) != self.resolution:
+                cam["note"] = (cam.get("note", "") + f"; the log's frames are {self.resolution[0]}x"
+                               f"{self.resolution[1]}, the camera entry said {cam['resolution']}").lstrip("; ")
+            cam["resolution"] = self.resolution           # the frames' own size, from the log
+        sp = self.imu_span
+        rate = round((sp[2] - 1) / ((sp[1] - sp[0]) / 1e9), 3) if sp[2] > 1 and sp[1] > sp[0] else None
         if self.imu_f:
             _sensor_yaml(os.path.join(self.mav, "imu0", "sensor.yaml"), {
                 "sensor_type": "imu", "comment": f"rigsync channel {self.imu_channel}",
                 "T_BS": {"cols": 4, "rows": 4, "data": np.eye(4).ravel().tolist()},
-                "rate_hz": 200, "gyroscope_noise_density": self.ctx.options.get("gyro_noise", None),
+                "rate_hz": rate, "gyroscope_noise_density": self.ctx.options.get("gyro_noise", None),
                 "accelerometer_noise_density": self.ctx.options.get("accel_noise", None)})
         if self.cam_f:
             _sensor_yaml(os.path.join(self.mav, "cam0", "sensor.yaml"), {
