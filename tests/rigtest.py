@@ -50,7 +50,8 @@ class Collector:
         self._stop = False
         for ch, typ in channels.items():
             self.msgs[ch] = []
-            self.lc.subscribe(ch, self._handler(ch, typ))
+            # LCM's default queue of 30 a subscription drops a burst (a stalled service's) before the test sees it
+            self.lc.subscribe(ch, self._handler(ch, typ)).set_queue_capacity(10000)
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 

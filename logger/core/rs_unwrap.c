@@ -13,6 +13,7 @@ void rs_unwrap_init(rs_unwrap_t *u, int bits, int64_t tick_ns)
 }
 
 #define RS_UNWRAP_ANCHOR_PERIOD_NS 10000000000LL   /* the earliest arrival is kept over 10 to 20 s of host time */
+#define RS_UNWRAP_NEXT_MAX 8                       /* counts past the previous sample that are still "its next" */
 
 /* counter ticks by which sample (unwrapped, host_ns) is ahead of the host time elapsed since a reference sample */
 static double unwrap_ahead_ticks(const rs_unwrap_t *u, int64_t unwrapped, int64_t host_ns, int64_t ref_unwrapped,
@@ -89,7 +90,14 @@ int rs_unwrap_update(rs_unwrap_t *u, uint64_t raw, int64_t t_host_ns, int64_t *o
                                                : 8.0 + 50e6 / (double)u->tick_ns + 1e-3 * since_anchor;
     double tol_behind = u->tolerance_ticks >= 0 ? (double)u->tolerance_ticks
                                                 : 8.0 + 2e9 / (double)u->tick_ns + 1e-2 * expected;
-    int reset = ahead > tol_ahead || expected - (double)step > tol_behind;
+    /*
+     * Behind by more than that is a reset, unless the counter is (within a few frames) the previous sample's next
+     * one: the host stalled for longer than the allowance and the frames waited for it (a FIFO's backlog arrives
+     * first; what overflowed shows as a gap after it). A device that restarted its counter lands on the next count
+     * by chance once in 2^bits.
+     */
+    int next_one = nwrap == 0 && delta >= 1 && delta <= RS_UNWRAP_NEXT_MAX;
+    int reset = ahead > tol_ahead || (expected - (double)step > tol_behind && !next_one);
     if (reset) {
         /* continue from the host prediction so t_dev stays monotonic */
         step = (int64_t)llround(expected);

@@ -210,6 +210,32 @@ def test_dmu11_frames_buffered_before_start_get_their_own_instants(tmp_path):
     assert max(abs(e) for e in errs_ms) < 50.0, errs_ms
 
 
+def test_dmu11_frames_lost_in_a_stall_are_counted_and_the_burst_keeps_its_instants(tmp_path):
+    # a 2.5 s host stall: the adapter's FIFO keeps the first 32 frames of it (one burst when the host reads again),
+    # the next 468 are lost. Before: "device reset?" (twice), dropped 0, the clock re-learnt from the late burst
+    imu, health, truth, _ = run_rig(tmp_path, 7.0, ("--stall-at", "3", "--stall-for", "2.5", "--fifo-frames", "32",
+                                                    "--drift-ppm", "-17"))
+    log = open(tmp_path / "service.log").read()
+    lost = sum(1 for r in truth if r["status"] == "fifo_lost")
+    assert lost == 468, lost
+    assert "device reset" not in log, log
+    assert health[-1].dropped == lost, (health[-1].dropped, log)
+    assert health[-1].samples == len(truth) - lost
+    by_k = {int(r["k"]): r for r in truth}
+    first = imu[0]
+    k0 = next(int(r["k"]) for r in truth if int(r["counter"]) == first.counter)
+    rows = [(m, by_k[m.header.t_dev - first.header.t_dev + k0]) for m in imu]
+    assert all(m.counter == int(r["counter"]) and r["status"] == "ok" for m, r in rows)
+    burst = [(m.header.t_ns - int(r["t_sample_ns"])) / 1e3 for m, r in rows if 3.0 <= int(r["k"]) / 200 < 5.5]
+    rest = [abs(m.header.t_ns - int(r["t_sample_ns"])) / 1e3 for m, r in rows if int(r["k"]) >= 400]
+    med, p99, mx = quantiles(rest)
+    print(f"burst of {len(burst)} frames: t_ns errors {min(burst):.0f}..{max(burst):.0f} us; all after 2 s: "
+          f"median {med:.1f} us, p99 {p99:.1f} us, max {mx:.0f} us")
+    assert 32 <= len(burst) <= 33, len(burst)   # the FIFO's 32, and the frame just before the stall
+    assert max(abs(e) for e in burst) < T_NS_P99_BOUND_US, burst
+    assert p99 < T_NS_P99_BOUND_US
+
+
 def sigma_coverage(imu, truth):
     """(error us, stated t_sigma_ns us) of every sample"""
     by_k = {int(r["k"]): r for r in truth}

@@ -105,8 +105,14 @@ class Dmu11Sim:
                  drift_ppm: float = 0.0, delay: DelayModel | None = None, motion: StaticMotion | None = None,
                  corrupt_rate: float = 0.0, unplug_at: Sequence[float] = (), unplug_for_s: float = 1.0, seed: int = 0,
                  start_counter: int = 0, reset_at: Sequence[float] = (), rate_x: float = 1.0,
-                 rate_x_at_s: float = 0.0, rate_x_for_s: float = 0.0) -> None:
+                 rate_x_at_s: float = 0.0, rate_x_for_s: float = 0.0, stall_at_s: float | None = None,
+                 stall_for_s: float = 0.5, fifo_frames: int = 32) -> None:
         self.link = link
+        # a host stall: from stall_at_s for stall_for_s nothing is read; the adapter's FIFO keeps the first
+        # fifo_frames frames of it (released in one burst when the host reads again), the rest are lost
+        self.stall_at_s = stall_at_s
+        self.stall_for_s = stall_for_s
+        self.fifo_frames = fifo_frames
         # a faulty device: from rate_x_at_s for rate_x_for_s it sends rate_x times as many frames, one count each
         self.rate_x = rate_x
         self.rate_x_at_s = rate_x_at_s
@@ -124,7 +130,7 @@ class Dmu11Sim:
         self.counter0 = start_counter
         self.master = None
         self.slave = None
-        self.stats = {"sent": 0, "corrupted": 0, "unplugged": 0, "overflow": 0, "unplugs": 0}
+        self.stats = {"sent": 0, "corrupted": 0, "unplugged": 0, "overflow": 0, "unplugs": 0, "fifo_lost": 0}
 
     # --- the pty ---
     def _plug(self):
@@ -187,6 +193,7 @@ class Dmu11Sim:
         resets = list(self.reset_at)
         plugged_again_at = None
         counter = self.counter0
+        stall_kept = 0
         pending = []   # (release_ns, bytes)
         dt = self.period_ns * 1e-9
         try:
@@ -205,6 +212,14 @@ class Dmu11Sim:
                     frame, status = self._corrupt(frame)
                     self.stats["corrupted"] += 1
                 release = max(t_sample + self.wire_ns + self.delay.delay_ns(), last_release)
+                if self.stall_at_s is not None and self.stall_at_s <= t_s < self.stall_at_s + self.stall_for_s:
+                    stall_end = t0 + int((self.stall_at_s + self.stall_for_s) * 1e9)
+                    if stall_kept < self.fifo_frames and status == "ok":
+                        release = max(release, stall_end)
+                        stall_kept += 1
+                    elif status == "ok":
+                        status = "fifo_lost"
+                        self.stats["fifo_lost"] += 1
                 last_release = release
                 # unplug windows
                 if unplug and t_s >= unplug[0]:
@@ -220,7 +235,7 @@ class Dmu11Sim:
                     else:
                         self._plug()
                         plugged_again_at = None
-                if status != "unplugged":
+                if status not in ("unplugged", "fifo_lost"):
                     pending.append((release, frame, status))
                 if truth:
                     truth.write(f"{k},{counter},{t_sample},{release},{status},{r[0]!r},{r[1]!r},{r[2]!r},"
@@ -286,6 +301,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="a faulty device: sends this many times its nominal rate (one count per frame) ...")
     p.add_argument("--rate-x-at", type=float, default=0.0, help="... from this second ...")
     p.add_argument("--rate-x-for", type=float, default=0.0, help="... for this many seconds")
+    p.add_argument("--stall-at", type=float, default=None,
+                   help="a host stall from this second: nothing is read for --stall-for s; the adapter's FIFO keeps "
+                        "the first --fifo-frames frames of it (one burst when the host reads again), the rest are lost")
+    p.add_argument("--stall-for", type=float, default=0.5, help="seconds the stall lasts (default 0.5)")
+    p.add_argument("--fifo-frames", type=int, default=32, help="frames the adapter's FIFO holds (default 32)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first sample (default now + 0.2 s)")
     p.add_argument("--attitude", help="W,X,Y,Z: q_site_from_body of the standing rig (site ENU; default level, z down)")
@@ -310,7 +330,8 @@ def main(argv: list[str] | None = None) -> int:
                    motion=StaticMotion(a.seed, q_site_from_body=q, lat_deg=a.lat),
                    corrupt_rate=a.corrupt_rate, unplug_at=a.unplug_at, unplug_for_s=a.unplug_for,
                    seed=a.seed, start_counter=a.start_counter, reset_at=a.reset_at,
-                   rate_x=a.rate_x, rate_x_at_s=a.rate_x_at, rate_x_for_s=a.rate_x_for)
+                   rate_x=a.rate_x, rate_x_at_s=a.rate_x_at, rate_x_for_s=a.rate_x_for, stall_at_s=a.stall_at,
+                   stall_for_s=a.stall_for, fifo_frames=a.fifo_frames)
     stats = sim.run(a.duration, a.start_ns)
     print("dmu11-sim: " + ", ".join(f"{k} {v}" for k, v in stats.items()), file=sys.stderr)
     return 0
