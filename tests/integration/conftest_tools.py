@@ -43,11 +43,14 @@ def quat_yaw(yaw):
 
 
 def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, image_hz=2.0, pose_noise_m=0.05,
-                 imu=True, gps_wander_ns=30.0, imu_flip=None, ins_steps=None):
+                 imu=True, gps_wander_ns=30.0, imu_flip=None, ins_steps=None, truth_channel=True,
+                 pose_prestart_s=0.0):
     """Writes a log; returns a dict of truth (true GPS instants of the IMU samples, ...).
-    imu_flip=[(i, bit), ...]: one bit of IMU sample i's t_dev flipped in the log (the online times as the service had
-    them before the flip). ins_steps=[(i, ticks), ...]: the INS validity counter steps by ticks at telegram i;
-    then the INS arrives with jitter and its online times come from the C online fit (which resets on a step)."""
+    imu_flip=[(i, bit), ...]: one bit of IMU sample i's t_dev flipped in the log (the online times as the service
+    had them before the flip). truth_channel: write TRUTH (pose_t; "truth_t": as the simulated rig does).
+    pose_prestart_s: POSE before that holds the filter's pre-start state (position 0, covariance 4e18 m^2).
+    ins_steps=[(i, ticks), ...]: the INS validity counter steps by ticks at telegram i; then the INS arrives
+    with jitter and its online times come from the C online fit (which resets on a step)."""
     rng = np.random.default_rng(seed)
     events = []          # (arrival host ns, channel, bytes)
     h_start = 5_000_000_000
@@ -126,16 +129,19 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
     for i, h in enumerate(range(h_start, h_start + int(duration_s * 1e9), 10_000_000)):
         t_s = (h - h_start) / 1e9
         p, v, yaw = truth_pose(t_s)
-        tr = rigsync.pose_t()
+        tr = rigsync.truth_t() if truth_channel == "truth_t" else rigsync.pose_t()
         tr.header = _header(gps_at(h), h, 0, i, 1)
         tr.p_m, tr.v_m_s, tr.q_site_from_body = p.tolist(), v.tolist(), quat_yaw(yaw)
-        events.append((h + 1000, "TRUTH", tr.encode()))
+        if truth_channel:
+            events.append((h + 1000, "TRUTH", tr.encode()))
         po = rigsync.pose_t()
         po.header = _header(gps_at(h), h + 2_000_000, 0, i, 1)
         po.p_m = (p + rng.normal(0, pose_noise_m, 3)).tolist()
         po.v_m_s = v.tolist()
         po.q_site_from_body = quat_yaw(yaw + rng.normal(0, 0.01))
         po.cov_p_m2 = (np.eye(3) * pose_noise_m ** 2).ravel().tolist()
+        if t_s < pose_prestart_s:
+            po.p_m, po.cov_p_m2 = [0.0, 0.0, 0.0], (np.eye(3) * 4e18).ravel().tolist()
         po.reliable = True
         events.append((h + 2_000_000, "POSE", po.encode()))
         if i % 10 == 0:

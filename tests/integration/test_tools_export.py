@@ -89,6 +89,7 @@ def test_export_tum_matches_evo_ape(exported):
     from evo.tools import file_interface
     ape = man["tum"]["ape"]["POSE"]
     assert ape["reference"] == "TRUTH" and ape["pairs"] == truth["counts"]["POSE"]
+    assert man["tum"]["ape_reference"]["channel"] == "TRUTH"
     ref = file_interface.read_tum_trajectory_file(os.path.join(out, "tum", "TRUTH.txt"))
     est = file_interface.read_tum_trajectory_file(os.path.join(out, "tum", "POSE.txt"))
     ref, est = sync.associate_trajectories(ref, est, max_diff=0.005)
@@ -127,7 +128,8 @@ def test_export_euroc_layout(exported):
     want = (np.add.outer(np.arange(48), np.arange(64)) * 2 + 4).astype(np.uint8)
     assert np.array_equal(img, want)
     gt = pd.read_csv(os.path.join(mav, "state_groundtruth_estimate0", "data.csv"))
-    assert len(gt) == truth["counts"]["INS"] and man["euroc"]["reference"] == "INS"
+    # the ground truth is the log's TRUTH, not the INS (another body's trajectory is never taken silently)
+    assert len(gt) == truth["counts"]["TRUTH"] and man["euroc"]["reference"] == "TRUTH"
     assert gt.columns[1].strip() == "p_RS_R_x [m]"
     s = _read_cv_yaml(os.path.join(mav, "cam0", "sensor.yaml"))
     assert s["sensor_type"] == "camera" and len(s["T_BS"]["data"]) == 16
@@ -138,6 +140,16 @@ def test_export_euroc_layout(exported):
     assert np.allclose(T[:3, 3], [0.10, 0.0, 0.05]) and np.allclose(T[:3, :3] @ [0, 0, 1], [1, 0, 0])
     si = _read_cv_yaml(os.path.join(mav, "imu0", "sensor.yaml"))
     assert si["sensor_type"] == "imu" and abs(si["rate_hz"] - 200) < 0.5
+
+
+def test_export_tum_ape_needs_truth_or_a_named_reference(exported, tmp_path):
+    """Without TRUTH no APE is computed against some other trajectory (the INS): the manifest says why; a named
+    reference is used, and said to be the user's choice."""
+    log, out, truth, man = exported
+    m1 = export.export(log, str(tmp_path / "a"), ["tum"], channels={"INS", "POSE"})
+    assert m1["tum"]["ape"] == {} and "no TRUTH" in m1["tum"]["ape_note"]
+    m2 = export.export(log, str(tmp_path / "b"), ["tum"], channels={"INS", "POSE"}, options={"reference": "INS"})
+    assert m2["tum"]["ape"]["POSE"]["reference"] == "INS" and "named" in m2["tum"]["ape_reference"]["chosen"]
 
 
 def test_export_euroc_takes_the_resolution_from_the_log_without_rig(exported, tmp_path):

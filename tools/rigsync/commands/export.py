@@ -19,7 +19,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--camera-yaml", help="camera intrinsics/extrinsics for euroc (keys intrinsics, "
                                          "distortion_coefficients, T_BS, resolution)")
     p.add_argument("--rig", help="rig YAML of the estimator (camera intrinsics and extrinsics for euroc)")
-    p.add_argument("--reference", help="reference trajectory channel for euroc (default INS, else POSE)")
+    p.add_argument("--reference", help="reference trajectory channel (the same body's) for euroc's ground truth "
+                                       "and the TUM APE (default: the log's TRUTH; without it, none)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p

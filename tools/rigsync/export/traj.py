@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 
 def trajectory_columns(type_name: str, cols: dict[str, np.ndarray]) -> tuple | None:
     """(t_ns, p Nx3 m, q Nx4 w,x,y,z, v Nx3 m/s or None) for a trajectory channel, or None for other types."""
-    if type_name == "pose_t":
+    if type_name in ("pose_t", "truth_t"):
         p = np.stack([cols["p_x_m"], cols["p_y_m"], cols["p_z_m"]], 1)
         q = np.stack([cols[f"q_site_from_body_{c}"] for c in "wxyz"], 1)
         v = np.stack([cols["v_x_m_s"], cols["v_y_m_s"], cols["v_z_m_s"]], 1)
@@ -50,6 +50,7 @@ class TumWriter:
 
     def __init__(self, out: str, ctx: ExportContext) -> None:
         self.out = out
+        self.ctx = ctx
         os.makedirs(out, exist_ok=True)
         self.files = {}
 
@@ -70,11 +71,19 @@ class TumWriter:
             f.close()
         tum = manifest.setdefault("tum", {})
         tum["files"] = {ch: _safe(ch) + ".txt" for ch in self.files}
-        # absolute position error of every estimate against the reference, at matched stamps, no alignment
-        ref = next((c for c in ("TRUTH", "INS") if c in self.files), None)
+        # absolute position error of every estimate against the reference, at matched stamps, no alignment:
+        # the reference is the log's TRUTH, or the channel the user names (--reference), never another body's
+        # trajectory taken silently (an INS on a vessel is not the rig)
+        named = self.ctx.options.get("reference") if self.ctx is not None else None
+        ref = named if named in self.files else ("TRUTH" if "TRUTH" in self.files and not named else None)
         tum["ape"] = {}
         if ref is None:
+            tum["ape_note"] = (f"no APE: the reference {named!r} has no trajectory in this export" if named else
+                               "no APE: the log has no TRUTH channel; name a reference of the same body with "
+                               "--reference")
             return
+        tum["ape_reference"] = {"channel": ref, "chosen": "named by --reference (taken to be the same body)"
+                                if named else "the log's TRUTH"}
         r = read_tum(os.path.join(self.out, tum["files"][ref]))
         for ch in self.files:
             if ch == ref:
@@ -92,19 +101,26 @@ def read_tum(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def ape_translation(ref: tuple, est: tuple, max_dt_s: float = 0.005) -> dict | None:
-    """RMSE/mean/max of |p_est - p_ref| over estimate stamps matched to the nearest reference stamp."""
-    tr, pr, _ = ref
-    te, pe, _ = est
-    if len(tr) == 0 or len(te) == 0:
+    """evo's APE (translation part, no alignment) of est against ref over the stamps evo associates within
+    max_dt_s: rmse/mean/max, the same numbers `evo_ape tum REF EST --t_max_diff` prints."""
+    from evo.core import metrics, sync
+    from evo.core.trajectory import PoseTrajectory3D
+    if len(ref[0]) == 0 or len(est[0]) == 0:
         return None
-    j = np.clip(np.searchsorted(tr, te), 1, len(tr) - 1)
-    j = np.where(np.abs(tr[j - 1] - te) <= np.abs(tr[j] - te), j - 1, j)
-    m = np.abs(tr[j] - te) <= max_dt_s
-    if not m.any():
+
+    def traj(t):
+        ts, p, q = t
+        return PoseTrajectory3D(positions_xyz=p, orientations_quat_wxyz=np.roll(q, 1, axis=1), timestamps=ts)
+    try:
+        r, e = sync.associate_trajectories(traj(ref), traj(est), max_diff=max_dt_s)
+    except sync.SyncException:
         return None
-    d = np.linalg.norm(pe[m] - pr[j[m]], axis=1)
-    return {"pairs": int(m.sum()), "rmse_m": float(np.sqrt(np.mean(d ** 2))), "mean_m": float(d.mean()),
-            "max_m": float(d.max())}
+    m = metrics.APE(metrics.PoseRelation.translation_part)
+    m.process_data((r, e))
+    st = metrics.StatisticsType
+    return {"pairs": int(e.num_poses), "rmse_m": float(m.get_statistic(st.rmse)),
+            "mean_m": float(m.get_statistic(st.mean)), "max_m": float(m.get_statistic(st.max)),
+            "by": "evo APE, translation part, no alignment"}
 
 
 _GT_HEADER = ("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
@@ -194,7 +210,8 @@ class EurocWriter:
             if channel == self.cam_channel:
                 self._cam(cols, images)
         tr = trajectory_columns(type_name, cols)
-        if tr is not None and type_name != "camera_fix_t" and len(tr[0]):
+        want = self.ctx.options.get("reference")
+        if tr is not None and type_name != "camera_fix_t" and len(tr[0]) and channel == (want or "TRUTH"):
             self._gt(channel, type_name, cols, tr)
 
     def _imu(self, cols):
@@ -252,19 +269,11 @@ class EurocWriter:
         ent[1].write("".join(",".join(r) + "\n" for r in zip(*cells)))
 
     def _choose_reference(self):
+        """The ground-truth folder's trajectory: the one named (--reference), else the log's TRUTH, else none
+        (another body's trajectory, such as a vessel's INS, is not the rig's ground truth)."""
         want = self.ctx.options.get("reference")
         if want:
             return want if want in self.gt else None
-        by_type = {}
-        for ch, (tn, _) in self.gt.items():
-            by_type.setdefault(tn, []).append(ch)
-        for ch in ("INS", "POSE"):
-            if ch in self.gt:
-                return ch
-        for tn in ("ins_t", "pose_t"):
-            for ch in sorted(by_type.get(tn, [])):
-                if ch != "TRUTH":
-                    return ch
         return "TRUTH" if "TRUTH" in self.gt else None
 
     def close(self, manifest: dict) -> None:
