@@ -76,6 +76,24 @@ def test_calibrate_imu_needs_enough_poses(tmp_path):
         cimu.calibrate(t, g, a)
 
 
+def test_allan_warns_that_a_short_record_gives_no_bias_instability(tmp_path):
+    rng = np.random.default_rng(5)
+    n, dt = 4000, 0.005                                         # 20 s at 200 Hz, as in the demo's log
+    t = 1_000_000_000 + np.arange(n) * 5_000_000
+    gyro = rng.normal(size=(n, 3)) * 1e-3
+    acc = rng.normal(size=(n, 3)) * 1e-3 + np.array([0, 0, G])
+    log = str(tmp_path / "short.lcm")
+    ct.write_fast_log(log, "IMU", rigsync.imu_t, ct.imu_columns(t, gyro, acc, dt_s=dt), t)
+    pre = str(tmp_path / "allan")
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "allan", log, "-o", pre],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "WARNING: the record is 20 s" in r.stderr and "upper bound" in r.stderr, r.stderr
+    det = yaml.safe_load(open(pre + ".yaml"))
+    assert det["axes"]["gyro_x"]["bias_at_curve_end"] is True and det["warnings"]
+    assert "WARNING" in open(pre + ".noise.yaml").read()
+
+
 def test_allan_reads_random_walks_off_simulated_noise(tmp_path):
     rng = np.random.default_rng(4)
     rate_hz, dur_s = 100.0, 1200.0

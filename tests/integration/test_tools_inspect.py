@@ -87,3 +87,38 @@ def test_inspect_compares_what_each_service_published_with_what_the_log_recorded
     assert "WARNING: CAMERA: rigsync-camera published" in r.stdout
     # the untouched log: nothing to warn about
     assert insp.analyse(src)["losses"] == []
+
+
+def test_inspect_counts_gaps_from_seq_drops_per_health_source_and_innovation_rate(tmp_path):
+    """Bunched IMU arrivals are no gaps (one missing sample is one); three services on HEALTH, each with its own
+    seq, drop nothing; INNOVATION, whose t_host_ns is 0, has its rate from the recorder's times."""
+    import numpy as np
+
+    import rigsync
+    log = str(tmp_path / "bunched.lcm")
+    n = 2000
+    seq = np.delete(np.arange(n + 1), 1000)                        # one sample missing
+    t = 1_000_000_000 + seq * 5_000_000
+    arrive = t + np.where(seq % 4 == 0, 15_000_000, 0)             # every 4th late: arrivals come in bunches
+    arrive = np.maximum.accumulate(arrive)
+    cols = ct.imu_columns(arrive, np.zeros((n, 3)), np.zeros((n, 3)), t_ns=t)
+    cols[("header", "seq")] = seq
+    ct.write_fast_log(log, "IMU", rigsync.imu_t, cols, arrive)
+    events = []
+    for k in range(10):
+        for j, svc in enumerate(("rigsync-dmu11", "rigsync-pps", "rigsync-camera")):
+            h = rigsync.health_t()
+            h.header = ct._header(0, 1_000_000_000 + k * 1_000_000_000 + j, 0, k, 0)
+            h.service, h.channel, h.status = svc, "X", "ok"
+            events.append((int(h.header.t_host_ns), "HEALTH", h.encode()))
+    for k in range(100):
+        m = rigsync.innovation_t()
+        m.header = ct._header(1_000_000_000 + k * 100_000_000, 0, 0, k, 1)
+        events.append((1_000_000_000 + k * 100_000_000 + 1000, "INNOVATION", m.encode()))
+    write_events(log, events, append=True)
+    ch = insp.analyse(log)["channels"]
+    assert ch["IMU"]["gaps"] == 1 and ch["IMU"]["seq_drops"] == 1, ch["IMU"]
+    assert ch["IMU"]["arrival_gaps"] > 100                       # what the arrival intervals alone would say
+    assert ch["HEALTH"]["seq_drops"] == 0 and ch["HEALTH"]["gaps"] == 0
+    assert ch["HEALTH"]["seq_drops_by_source"] == {"rigsync-camera": 0, "rigsync-dmu11": 0, "rigsync-pps": 0}
+    assert abs(ch["INNOVATION"]["rate_hz"] - 10.0) < 0.1 and "log_t_us" in ch["INNOVATION"]["arrival_from"]

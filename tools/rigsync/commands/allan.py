@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 import yaml
 
@@ -12,10 +13,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                               description="Allan deviation of a static IMU recording, per axis (PNG), with "
                                           "angle/velocity random walk, bias instability and rate random walk "
                                           "read off the curves; writes the estimator's `imu:` noise block.")
-    p.add_argument("log")
-    p.add_argument("-o", "--out", help="output prefix (default LOG.allan): PREFIX.png, PREFIX.yaml (detail), "
+    p.add_argument("log", help="rigsync LCM log of a static IMU recording (an hour or more)")
+    p.add_argument("-o", "--out", help="output prefix (default: LOG.allan): PREFIX.png, PREFIX.yaml (detail), "
                                        "PREFIX.noise.yaml (estimator tuning block)")
-    p.add_argument("--channel", default="IMU")
+    p.add_argument("--channel", default="IMU", help="IMU channel, imu_t (default: %(default)s)")
     p.set_defaults(func=run)
     return p
 
@@ -37,6 +38,8 @@ def run(args: argparse.Namespace) -> int:
     with open(pre + ".noise.yaml", "w") as f:
         f.write(f"# rigsync allan from {os.path.basename(args.log)} ({res['duration_s']:.0f} s, worst axis): "
                 "pass to rigsync-estimator --config\n")
+        for w in res["warnings"]:
+            f.write(f"# WARNING: {w}\n")
         yaml.safe_dump(noise, f, sort_keys=False)
     for k, v in res["axes"].items():
         if k.startswith("gyro"):
@@ -45,5 +48,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"{k}: VRW {v['vrw_m_s_sqrt_h']:.5f} m/s/sqrt(h), bias instability "
                   f"{v['bias_instability_mg']:.4f} mg at {v['bias_tau_s']:.1f} s")
+    for w in res["warnings"]:
+        print(f"WARNING: {w}", file=sys.stderr)
     print(f"wrote {pre}.png, {pre}.yaml, {pre}.noise.yaml")
     return 0

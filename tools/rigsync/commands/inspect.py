@@ -71,6 +71,11 @@ def analyse(log: str, progress: bool = False) -> dict:
             d = cols[ch]
             for f in ("log_t_us", "t_ns", "t_host_ns", "seq", "sync"):
                 d[f].append(c[f])
+            if cls.__name__ == "health_t":
+                # several services share HEALTH, each with its own seq: drops and gaps are counted per service
+                src = tail["service"]
+                d["source"].append(np.array([str(x) if x is not None else "?" for x in src], object)
+                                   if len(src) == len(c["seq"]) else np.full(len(c["seq"]), "?", object))
             r = ctx.refits.get(ch)
             if r is not None and r.ready:
                 best, done = r.apply(c["t_dev"], c["t_host_ns"], c["t_ns"], c["sync"])
@@ -87,7 +92,13 @@ def analyse(log: str, progress: bool = False) -> dict:
     for ch, a in sorted(chans.items()):
         n = len(a["t_host_ns"])
         st = {"type": types.get(ch), "count": n}
-        th = np.sort(a["t_host_ns"])
+        # arrival times: the host stamp, or the recorder's where a type leaves it 0 (innovation_t)
+        host = a["t_host_ns"]
+        st["arrival_from"] = "t_host_ns"
+        if n and np.count_nonzero(host) < n:
+            host = a["log_t_us"].astype(np.int64) * 1000
+            st["arrival_from"] = "log_t_us (t_host_ns is 0)"
+        th = np.sort(host)
         dt = np.diff(th) / 1e9
         dur = (th[-1] - th[0]) / 1e9 if n > 1 else 0.0
         st["duration_s"] = dur
@@ -95,13 +106,26 @@ def analyse(log: str, progress: bool = False) -> dict:
             med = float(np.median(dt))
             st["rate_hz"] = (n - 1) / dur
             st["median_interval_s"] = med
-            gaps = dt > max(3 * med, 1e-3)
-            st["gaps"] = int(gaps.sum())
+            st["arrival_gaps"] = int(np.sum(dt > max(3 * med, 1e-3)))     # bunched arrivals make these too
             st["largest_gap_s"] = float(dt.max())
-        seq = a["seq"]
-        ds = np.diff(seq)
-        st["seq_drops"] = int(np.sum(ds[ds > 1] - 1))
-        st["seq_resets"] = int(np.sum(ds <= 0))
+        # drops and gaps from the sequence numbers (per source where several services share a channel):
+        # a gap is a run of missing messages, whatever the arrival jitter
+        src = a.get("source")
+        drops, gaps, resets, by_src = 0, 0, 0, {}
+        for name in (np.unique(src) if src is not None else [None]):
+            seq = a["seq"] if name is None else a["seq"][src == name]
+            ds = np.diff(seq)
+            k = int(np.sum(ds[ds > 1] - 1))
+            drops += k
+            gaps += int(np.sum(ds > 1))
+            resets += int(np.sum(ds <= 0))
+            if name is not None:
+                by_src[str(name)] = k
+        st["seq_drops"] = drops
+        st["gaps"] = gaps
+        st["seq_resets"] = resets
+        if by_src:
+            st["seq_drops_by_source"] = by_src
         sy = a["sync"]
         st["sync_fraction"] = {SYNC_NAMES.get(int(v), str(v)): float(np.mean(sy == v)) for v in np.unique(sy)}
         st["sync_transitions"] = int(np.sum(np.diff(sy.astype(np.int64)) != 0))
@@ -206,6 +230,9 @@ def plot(res: dict, path: str) -> None:
     fig, ax = plt.subplots(4, 1, figsize=(11, 14))
     for k, (ch, a) in enumerate(sorted(series.items())):
         t = (a["log_t_us"] - t0) / 1e6
+        a = dict(a)
+        if np.count_nonzero(a["t_host_ns"]) < len(a["t_host_ns"]):
+            a["t_host_ns"] = a["log_t_us"].astype(np.int64) * 1000
         if len(t) > 1:
             edges = np.arange(0, max(t.max(), 1) + 1.0, 1.0)
             h, _ = np.histogram(t, edges)
@@ -216,8 +243,9 @@ def plot(res: dict, path: str) -> None:
             ax[2].plot(t[m], a["resid_ns"][m] / 1e3, ".", ms=1, label=ch)
         if len(t) > 1:
             ax[3].plot(t[1:], np.diff(a["t_host_ns"]) / 1e6, ".", ms=1, label=ch)
+    ax[0].set_yscale("log")            # 200 Hz and 1 Hz channels on one panel
     ax[0].set_ylabel("messages / s")
-    ax[0].set_title("message rate per channel")
+    ax[0].set_title("message rate per channel (log scale)")
     ax[1].set_yticks([0, 1, 2], ["FREE", "LOCKED", "HOLDOVER"])
     ax[1].set_title("sync state over time")
     ax[2].set_ylabel("online - re-fit, us")
