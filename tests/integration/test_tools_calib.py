@@ -218,3 +218,66 @@ def test_calibrate_cam_imu_says_what_the_log_needs(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode != 0
     assert "less than 0.2 s apart" in r.stderr and "5 Hz or more" in r.stderr and "rotating" in r.stderr, r.stderr
+
+
+def test_calibrate_latency_finds_the_imu_delivery_floor_against_the_ins_and_feeds_the_service(tmp_path):
+    """The IMU's t_ns 150 us late (a floor passive sync cannot see) while the rig is rocked: the latency comes out
+    within its stated uncertainty, goes into the service's configuration and shows in its HEALTH and t_sigma_ns;
+    a still rig is refused with the motion it needs."""
+    import shlex
+    import time
+
+    from rigsync import paths
+    from rigsync.sim import logsim
+    from rigtest import Collector, lcm_url, python_module, start, stop, wait_path
+    log = str(tmp_path / "rock.lcm")
+    logsim.simulate(log, scenario="rock", duration_s=30.0, seed=4, ins_rate_hz=100.0, imu_latency_us=150.0,
+                    imu_jitter_us=20.0, truth=False)
+    env = tmp_path / "rigsync.default"
+    env.write_text("# site settings\nRIGSYNC_PPS_EDGE=gpiod:gpiochip0:18\nRIGSYNC_DMU11_LATENCY=\n")
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "latency", log, "--write-config", str(env)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    res = yaml.safe_load(open(log + ".latency.yaml"))
+    print(r.stdout)
+    assert abs(res["latency_us"] - 150.0) <= 3 * res["sigma_us"], res
+    assert 1.0 < res["sigma_us"] < 20.0, res
+    lines = env.read_text().splitlines()
+    assert lines[0] == "# site settings" and "RIGSYNC_PPS_EDGE=gpiod:gpiochip0:18" in lines
+    cfg = [x for x in lines if x.startswith("RIGSYNC_DMU11_LATENCY=")]
+    assert len(cfg) == 1, lines
+    # as systemd reads it: the quotes go, $RIGSYNC_DMU11_LATENCY splits at white space
+    args = shlex.split(cfg[0].split("=", 1)[1])[0].split()
+    assert args[0] == "--latency-us" and abs(float(args[1]) - res["latency_us"]) < 0.1
+    assert args[2] == "--latency-sigma-us"
+    # the service with it: HEALTH says calibrated, t_sigma_ns carries the calibration's sigma (not 150 us)
+    url = lcm_url(7776)
+    col = Collector(url, {"HEALTH": rigsync.health_t, "IMU": rigsync.imu_t})
+    link = str(tmp_path / "dmu11")
+    sim = start(python_module("rigsync.sim.dmu11", "--link", link, "--duration", "4", "--delay", "none"),
+                log=str(tmp_path / "sim.log"))
+    svc = None
+    try:
+        assert wait_path(link)
+        svc = start([paths.service("rigsync-dmu11"), "--port", link, "--lcm", url, *args],
+                    log=str(tmp_path / "svc.log"), preload_shim=True)
+        sim.wait(timeout=30)
+        time.sleep(0.3)
+        assert stop(svc) == 0
+    finally:
+        stop(sim)
+        if svc:
+            stop(svc)
+        col.close()
+    h = [m for m in col.get("HEALTH") if m.service == "rigsync-dmu11"][-1]
+    x = dict(zip(h.extra_names, h.extra_values))
+    assert x["latency_calibrated"] == 1 and x["latency_ns"] == round(float(args[1]) * 1000), x
+    assert x["latency_sigma_ns"] == round(float(args[3]) * 1000), x
+    sig = sorted(m.header.t_sigma_ns for m in col.get("IMU"))[len(col.get("IMU")) // 2]
+    assert float(args[3]) * 1000 <= sig < 100_000, sig
+    # a still rig: refused, saying which motion is needed
+    still = str(tmp_path / "still.lcm")
+    logsim.simulate(still, scenario="static", duration_s=20.0, seed=4, ins_rate_hz=100.0, truth=False)
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "latency", still],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "hardly rotated" in r.stderr and "rock or turn it" in r.stderr, r.stderr

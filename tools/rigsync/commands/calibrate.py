@@ -1,4 +1,5 @@
-"""`rigsync calibrate imu|cam-imu LOG`: IMU multi-position calibration and camera-IMU rotation/time offset."""
+"""`rigsync calibrate imu|cam-imu|latency LOG`: IMU multi-position calibration, camera-IMU rotation/time offset, the
+IMU's delivery latency against the INS."""
 from __future__ import annotations
 
 import argparse
@@ -9,7 +10,8 @@ import yaml
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("calibrate", help="calibrate the IMU (multi-position) or camera-IMU rotation/time",
+    p = subparsers.add_parser("calibrate",
+                              help="calibrate the IMU (multi-position), camera-IMU rotation/time, the IMU's latency",
                               description="Calibrations from a rigsync log.")
     sub = p.add_subparsers(dest="what", metavar="WHAT")
     pi = sub.add_parser("imu", help="accel bias, scale, misalignment and gyro bias from static poses",
@@ -44,6 +46,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     pc.add_argument("--image-channel", help="image channel whose bag topic /rigsync/<channel> the camchain names "
                                             "(default: the log's image channel)")
     pc.set_defaults(func=run_cam_imu)
+    pl = sub.add_parser("latency", help="the IMU's delivery latency against the INS on GPS time",
+                        description="The delivery floor of the IMU's serial path (which passive sync cannot see) "
+                                    "from a log of the rig being rocked or turned: the INS's rotation rates (on GPS "
+                                    "time) against the IMU's, cross-correlated. Prints the latency with its "
+                                    "1-sigma, writes them to OUT (YAML) and, with --write-config, as the "
+                                    "service's --latency-us/--latency-sigma-us (RIGSYNC_DMU11_LATENCY in "
+                                    "/etc/default/rigsync). Needs rotation with angular acceleration on the axes "
+                                    "(rock the rig by hand for 30-60 s; a steady turn or a still rig gives nothing).")
+    pl.add_argument("log")
+    pl.add_argument("-o", "--out", help="result YAML (default LOG.latency.yaml)")
+    pl.add_argument("--imu-channel", default="IMU")
+    pl.add_argument("--ins-channel", default="INS")
+    pl.add_argument("--max-lag-ms", type=float, default=50.0, help="search range of the latency, ms (default 50)")
+    pl.add_argument("--write-config", metavar="ENVFILE",
+                    help="set RIGSYNC_DMU11_LATENCY in this environment file (the appliance's /etc/default/rigsync)")
+    pl.set_defaults(func=run_latency)
     p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
     return p
 
@@ -132,3 +150,24 @@ def _camera_for_kalibr(args):
     if channel is None:
         raise ValueError("the log has no image channel to name as the camchain's rostopic: give --image-channel")
     return camera, channel
+
+
+def run_latency(args: argparse.Namespace) -> int:
+    from ..calib import latency
+    res = latency.calibrate_log(args.log, args.imu_channel, args.ins_channel, args.max_lag_ms / 1e3)
+    out = args.out or _default_out(args.log, ".latency.yaml")
+    with open(out + ".tmp", "w") as f:
+        f.write("# rigsync calibrate latency: the IMU's t_ns are latency_us late against the INS on GPS time; the "
+                "service takes service_latency_us off (--latency-us) and states service_latency_sigma_us\n")
+        yaml.safe_dump(res, f, sort_keys=False)
+    os.replace(out + ".tmp", out)
+    print(f"IMU latency against the INS: {res['latency_us']:+.1f} us +- {res['sigma_us']:.1f} us (1 sigma; formal "
+          f"{res['sigma_formal_us']:.1f}, over {res['segments']} segments {res['sigma_segments_us']:.1f}); "
+          f"rms angular acceleration {res['ang_accel_rms_rad_s2']:.2f} rad/s^2, {res['ins_samples']} INS rates")
+    print(f"the log's service already took off {res['log_latency_us']:.1f} us: run it with --latency-us "
+          f"{res['service_latency_us']:.1f} --latency-sigma-us {res['service_latency_sigma_us']:.1f}")
+    if args.write_config:
+        line = latency.write_config(args.write_config, res)
+        print(f"wrote {line} to {args.write_config} (restart rigsync-dmu11 to use it)")
+    print(f"wrote {out}")
+    return 0

@@ -80,8 +80,13 @@ def simulate(path: str, scenario: str = "walk", duration_s: float = 40.0, seed: 
              fix_sigma_m: tuple[float, float, float] = (0.015, 0.015, 0.02), att_sigma_deg: float = 0.5,
              latency_s: tuple[float, float] = (0.04, 0.09), ins_rate_hz: float = 0.0, ins_sigma_deg: float = 0.01,
              origin: tuple[float, float, float] = (45.0, 5.0, 200.0), imu_errors: dict | None = None,
-             fix_start_s: float = 0.5, truth: bool = True, traj_kw: dict | None = None) -> dict:
-    """Writes the log at `path`; returns a dict of what was simulated (fix instants, outliers, outages)."""
+             fix_start_s: float = 0.5, truth: bool = True, traj_kw: dict | None = None,
+             imu_latency_us: float = 0.0, imu_jitter_us: float = 0.0, ins_rate_noise_rad_s: float = 0.002) -> dict:
+    """Writes the log at `path`; returns a dict of what was simulated (fix instants, outliers, outages).
+    imu_latency_us: the IMU's t_ns are that late (a delivery floor not taken off; `rigsync calibrate latency`
+    measures it against the INS), plus imu_jitter_us of Gaussian noise. The INS carries the rotation rate
+    (inertial, in its vessel frame: x forward, y port, z up, the body axes here) with ins_rate_noise_rad_s of
+    noise."""
     import rigsync as t
     t.require_types()
     lat, lon, alt = origin
@@ -92,10 +97,14 @@ def simulate(path: str, scenario: str = "walk", duration_s: float = 40.0, seed: 
 
     # IMU: 200 Hz, arrives 0.3 ms after the instant
     t_ns = T0_NS + np.round(imu.t_s * 1e9).astype(np.int64)
+    t_imu_ns = t_ns + int(round(imu_latency_us * 1e3))
+    if imu_jitter_us > 0:
+        t_imu_ns = t_imu_ns + np.round(np.random.default_rng([seed, 41]).standard_normal(len(t_ns)) *
+                                       imu_jitter_us * 1e3).astype(np.int64)
     dt = 1.0 / (imu_errors or imu_model.ImuErrors()).rate_hz
     for k in range(len(t_ns)):
         m = t.imu_t()
-        m.header = _header(t, t_ns[k], t_ns[k] + 300_000, k, k)
+        m.header = _header(t, t_imu_ns[k], max(t_ns[k] + 300_000, t_imu_ns[k]), k, k)
         m.dtheta_rad = imu.dtheta_rad[k].tolist()
         m.dvel_m_s = imu.dvel_m_s[k].tolist()
         m.gyro_rad_s = (imu.dtheta_rad[k] / dt).tolist()
@@ -103,7 +112,7 @@ def simulate(path: str, scenario: str = "walk", duration_s: float = 40.0, seed: 
         m.temperature_c = 30.0
         m.aux_voltage_v = 5.0
         m.counter = k & 0xFFFF
-        events.append(((t_ns[k] + 300_000) // 1000, order, "IMU", m.encode()))
+        events.append((max(t_ns[k] + 300_000, t_imu_ns[k]) // 1000, order, "IMU", m.encode()))
         order += 1
 
     # TRUTH at every IMU instant
@@ -177,6 +186,10 @@ def simulate(path: str, scenario: str = "walk", duration_s: float = 40.0, seed: 
         e = rng_ins.standard_normal((len(ji), 3)) * ins_sigma_deg
         heading = np.mod(90.0 - np.degrees(yaw) + e[:, 0], 360.0)
         ti_ns = T0_NS + np.round(traj.t_s[ji] * 1e9).astype(np.int64)
+        # the rotation rate (inertial, like the IMU's) in the vessel frame: x forward, y port, z up (the body's)
+        w_ie = imu_model.earth_rate_site(lat)
+        w_ib = traj.w_body_rad_s[ji] + np.einsum("nji,j->ni", R, w_ie)
+        rate_v = w_ib + rng_ins.standard_normal((len(ji), 3)) * ins_rate_noise_rad_s
         for i in range(len(ji)):
             m = t.ins_t()
             m.header = _header(t, ti_ns[i], ti_ns[i] + 5_000_000, i, i)
@@ -184,6 +197,8 @@ def simulate(path: str, scenario: str = "walk", duration_s: float = 40.0, seed: 
             m.roll_deg = float(np.degrees(roll[i]) + e[i, 1])
             m.pitch_deg = float(np.degrees(pitch[i]) + e[i, 2])
             m.heading_sigma_deg = m.roll_sigma_deg = m.pitch_sigma_deg = float(ins_sigma_deg)
+            m.rate_rad_s = rate_v[i].tolist()
+            m.valid = t.ins_t.VALID_ATTITUDE | t.ins_t.VALID_ATTITUDE_SIGMA | t.ins_t.VALID_RATE
             m.navigation = True
             m.nblocks = 0
             m.blocks = []

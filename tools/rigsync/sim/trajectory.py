@@ -1,4 +1,5 @@
-"""Rig trajectories for the simulator (static, hand-held walk, trolley circle), vectorised and seeded.
+"""Rig trajectories for the simulator (static, hand-held walk, trolley circle, rocked on its stand), vectorised and
+seeded.
 
 A trajectory is sampled on a fine time grid (default 1 kHz) and gives, in the site frame (ENU):
 position p (m), velocity v (m/s), acceleration a (m/s^2), attitude as rotation matrices
@@ -186,7 +187,32 @@ def trolley_circle(duration_s: float = 60.0, seed: int = 0, rate_hz: float = FIN
     return Trajectory("trolley", t, p, v, a, yaw, pitch, roll, dyaw, dpitch, droll, t > still_s)
 
 
-TRAJECTORIES = {"static": static, "walk": walk, "trolley": trolley_circle}
+def rock(duration_s: float = 40.0, seed: int = 0, rate_hz: float = FINE_RATE_HZ, amp_deg: float = 8.0,
+         still_s: float = 2.0) -> Trajectory:
+    """The rig on its stand rocked by hand about all three axes (0.6-1.6 Hz, about amp_deg each), still for still_s
+    first: the motion `rigsync calibrate latency` asks for (angular acceleration on every axis)."""
+    rng = np.random.default_rng(seed)
+    t = _grid(duration_s, rate_hz)
+    n = len(t)
+    ramp_s = 2.0
+    k = _smoothstep((t - still_s) / ramp_s)
+    dk = _dsmoothstep((t - still_s) / ramp_s) / ramp_s
+    f = rng.uniform(0.6, 1.6, 3)
+    ph = rng.uniform(0, 2 * np.pi, 3)
+    amp = np.radians(amp_deg) * rng.uniform(0.7, 1.0, 3)
+    ang, dang = [], []
+    for i in range(3):
+        s_ = np.sin(2 * np.pi * f[i] * t + ph[i])
+        c_ = np.cos(2 * np.pi * f[i] * t + ph[i])
+        ang.append(amp[i] * k * s_)
+        dang.append(amp[i] * (dk * s_ + k * 2 * np.pi * f[i] * c_))
+    yaw = np.radians(30.0) + ang[0]
+    p = np.tile([1.0, 2.0, 1.2], (n, 1))
+    z3 = np.zeros((n, 3))
+    return Trajectory("rock", t, p, z3, z3.copy(), yaw, ang[1], ang[2], dang[0], dang[1], dang[2], t > still_s)
+
+
+TRAJECTORIES = {"static": static, "walk": walk, "trolley": trolley_circle, "rock": rock}
 
 
 def make(name: str, duration_s: float, seed: int = 0, **kw: float) -> Trajectory:
