@@ -18,13 +18,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         description="Accelerometer bias, scale factor and misalignment, and gyro bias, from "
                                     "static poses spread over the sphere (found automatically): the calibrated "
                                     "specific force must have the local gravity's magnitude in every pose.")
-    pi.add_argument("log")
+    pi.add_argument("log", help="rigsync LCM log with the static poses")
     pi.add_argument("-o", "--out", help="result YAML (default LOG.imu_calib.yaml)")
-    pi.add_argument("--channel", default="IMU")
+    pi.add_argument("--channel", default="IMU", help="IMU channel, imu_t")
     pi.add_argument("--gravity", type=float, help="local gravity magnitude, m/s^2 (default: normal gravity at "
                                                   "--lat/--height, else 9.80665)")
     pi.add_argument("--lat", type=float, help="site latitude, deg (normal gravity; vertical Earth rate removed "
-                                              "from the gyro bias)")
+                                              "from the gyro bias; default: none, standard gravity)")
     pi.add_argument("--height", type=float, default=0.0, help="site height, m")
     pi.add_argument("--window-s", type=float, default=1.0, help="static detector window, s")
     pi.add_argument("--min-static-s", type=float, default=3.0, help="shortest static pose kept, s")
@@ -34,15 +34,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                                     "by the camera) with the integrated gyro in a Levenberg-Marquardt fit of "
                                     "the camera-to-IMU rotation, gyro bias and scale, and the time offset "
                                     "(t_imu = t_cam + t_offset). Also writes Kalibr's camchain-imucam YAML.")
-    pc.add_argument("log")
+    pc.add_argument("log", help="rigsync LCM log with IMU and tag detections of a rotating rig")
     pc.add_argument("-o", "--out", help="result YAML (default LOG.cam_imu.yaml; Kalibr layout beside it)")
-    pc.add_argument("--imu-channel", default="IMU")
-    pc.add_argument("--tags-channel", default="TAGS")
+    pc.add_argument("--imu-channel", default="IMU", help="IMU channel, imu_t")
+    pc.add_argument("--tags-channel", default="TAGS", help="tag detections channel, tag_detections_t")
     pc.add_argument("--tag-id", type=int, help="tag to use (default: the one seen most)")
     pc.add_argument("--max-offset-ms", type=float, default=50.0, help="search range of the time offset, ms")
     pc.add_argument("--rig", help="the estimator's rig YAML: camera intrinsics, distortion and resolution for "
                                   "the Kalibr camchain (default: rig.yaml beside the log, if there is one)")
-    pc.add_argument("--camera-yaml", help="camera intrinsics/distortion/resolution YAML (EuRoC keys), instead")
+    pc.add_argument("--camera-yaml", help="camera intrinsics/distortion/resolution YAML (EuRoC keys), instead "
+                                          "of --rig (default: none)")
     pc.add_argument("--image-channel", help="image channel whose bag topic /rigsync/<channel> the camchain names "
                                             "(default: the log's image channel)")
     pc.set_defaults(func=run_cam_imu)

@@ -15,10 +15,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("-f", "--format", action="append", default=None,
                    help="parquet, csv, euroc, tum, mcap, rosbag2 (repeat or comma-separate; default parquet)")
     p.add_argument("--no-refit", action="store_true", help="keep the online times only")
-    p.add_argument("--channel", action="append", help="export only these channels")
+    p.add_argument("--channel", action="append", help="export only this channel (repeat; default: every channel)")
     p.add_argument("--camera-yaml", help="camera intrinsics/extrinsics for euroc (keys intrinsics, "
-                                         "distortion_coefficients, T_BS, resolution)")
-    p.add_argument("--rig", help="rig YAML of the estimator (camera intrinsics and extrinsics for euroc)")
+                                         "distortion_coefficients, T_BS, resolution; default: none, the "
+                                         "resolution from the log's frames)")
+    p.add_argument("--rig", help="rig YAML of the estimator (camera intrinsics and extrinsics for euroc; "
+                                 "default: none)")
     p.add_argument("--reference", help="reference trajectory channel (the same body's) for euroc's ground truth "
                                        "and the TUM APE (default: the log's TRUTH; without it, none)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

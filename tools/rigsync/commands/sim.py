@@ -19,7 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensors", default=",".join(registry.defaults()),
                    help="comma-separated sensors to simulate (default: %(default)s): " +
                         "; ".join(f"{s.name}: {s.what}" for s in registry.SENSORS))
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of every simulator")
     p.set_defaults(func=run)
 
 
