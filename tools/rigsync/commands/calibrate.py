@@ -55,13 +55,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                                     "service's --latency-us/--latency-sigma-us (RIGSYNC_DMU11_LATENCY in "
                                     "/etc/default/rigsync). Needs rotation with angular acceleration on the axes "
                                     "(rock the rig by hand for 30-60 s; a steady turn or a still rig gives nothing).")
-    pl.add_argument("log")
+    pl.add_argument("log", help="rigsync LCM log with IMU and INS of a rig rocked by hand")
     pl.add_argument("-o", "--out", help="result YAML (default LOG.latency.yaml)")
-    pl.add_argument("--imu-channel", default="IMU")
-    pl.add_argument("--ins-channel", default="INS")
+    pl.add_argument("--imu-channel", default="IMU", help="IMU channel, imu_t")
+    pl.add_argument("--ins-channel", default="INS", help="INS channel, ins_t")
     pl.add_argument("--max-lag-ms", type=float, default=50.0, help="search range of the latency, ms (default 50)")
     pl.add_argument("--write-config", metavar="ENVFILE",
-                    help="set RIGSYNC_DMU11_LATENCY in this environment file (the appliance's /etc/default/rigsync)")
+                    help="set RIGSYNC_DMU11_LATENCY in this environment file (the appliance's /etc/default/rigsync; "
+                         "default: none)")
     pl.set_defaults(func=run_latency)
     p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
     return p
