@@ -46,6 +46,7 @@ struct Args {
     TagsDetectorOptions det;
     TagsRegionOptions regions;
     int regions_set = -1;  // --regions as given, -1: the mode's default (live 1, offline 0)
+    int background_set = -1;  // --search-background as given, -1: live 1, offline 0
     bool decimate_set = false;
     TagsFixOptions fix;
     int repeat = 1;
@@ -83,6 +84,10 @@ int parse_args(int argc, char **argv, Args &a)
               cli.number("regions", 0, 1, [&](double v) { a.regions_set = v != 0; }));
     cli.value("search-every", "N", "with regions: a whole-frame search every N frames (default 50)",
               cli.number("search-every", 1, 1e6, [&](double v) { a.regions.search_every = (int)v; }));
+    cli.value("search-background", "0|1",
+              "with regions: the periodic search on a copy of the frame in a background thread (nice 10), its "
+              "finds tracked from the next frame on, so it never holds up a frame (default 1 live, 0 offline)",
+              cli.number("search-background", 0, 1, [&](double v) { a.background_set = v != 0; }));
     cli.value("region-margin-px", "X", "with regions: margin around a predicted tag, px (default 24, or half its size)",
               cli.number("region-margin-px", 4, 1e4, [&](double v) { a.regions.margin_px = v; }));
     cli.value("quad-decimate", "X",
@@ -555,6 +560,8 @@ public:
                 frames_full_++;
             if (r.regions.search_reason.rfind("missed", 0) == 0)
                 searches_missed_++;
+            if (r.regions.search_started)
+                searches_background_++;
             tags_regions_ += r.regions.from_regions;
             tags_search_ += r.regions.from_search;
         }
@@ -596,10 +603,10 @@ public:
         // frames_regions: detected in their tags' regions only; frames_searched: with a whole-frame search
         // (searches_missed of them because a predicted tag was not in its region); frames_whole: regions off;
         // tags_from_regions / tags_from_search: detections each way
-        const char *names[] = {"received",          "fixes",           "frames_without_fix", "detect_ms_mean",
-                               "detect_ms_max",     "wrong_size",      "fixes_ambiguous",    "fixes_resolved_by_pose",
-                               "frames_regions",    "frames_searched", "searches_missed",    "frames_whole",
-                               "tags_from_regions", "tags_from_search"};
+        const char *names[] = {
+            "received",        "fixes",           "frames_without_fix",     "detect_ms_mean",   "detect_ms_max",
+            "wrong_size",      "fixes_ambiguous", "fixes_resolved_by_pose", "frames_regions",   "frames_searched",
+            "searches_missed", "frames_whole",    "tags_from_regions",      "tags_from_search", "searches_background"};
         int64_t vals[] = {received_,
                           fixes_,
                           no_fix_,
@@ -613,7 +620,8 @@ public:
                           searches_missed_,
                           frames_full_,
                           tags_regions_,
-                          tags_search_};
+                          tags_search_,
+                          searches_background_};
         for (size_t i = 0; i < sizeof vals / sizeof vals[0]; i++) {
             h.extra_names.push_back(names[i]);
             h.extra_values.push_back(vals[i]);
@@ -633,7 +641,7 @@ private:
     int64_t last_image_seq_ = -1;
     int64_t wrong_size_ = 0, ambiguous_ = 0, resolved_ = 0;
     int64_t frames_regions_ = 0, frames_search_ = 0, frames_full_ = 0, searches_missed_ = 0, tags_regions_ = 0,
-            tags_search_ = 0;
+            tags_search_ = 0, searches_background_ = 0;
     struct Pose {
         int64_t t_ns = 0;
         Eigen::Quaterniond q;
@@ -667,6 +675,7 @@ int main(int argc, char **argv)
     }
     const bool offline = !a.images.empty() || !a.bench.empty();
     a.regions.enabled = a.regions_set < 0 ? !offline : a.regions_set == 1;
+    a.regions.async_search = a.background_set < 0 ? !offline : a.background_set == 1;
     if (a.regions.enabled && a.decimate_set)
         a.regions.search_decimate = a.det.quad_decimate;
     if (a.regions.enabled)
@@ -699,8 +708,8 @@ int main(int argc, char **argv)
         std::snprintf(dec, sizeof dec, "%g", pipe->regions().search_decimate());
     if (a.regions.enabled)
         std::snprintf(mode, sizeof mode,
-                      "regions at full resolution, a whole-frame search at decimate %s every %d frames", dec,
-                      a.regions.search_every);
+                      "regions at full resolution, a whole-frame search at decimate %s every %d frames%s", dec,
+                      a.regions.search_every, a.regions.async_search ? " in the background" : "");
     else
         std::snprintf(mode, sizeof mode, "whole frames at decimate %g", a.det.quad_decimate);
     std::fprintf(stderr, "rigsync-tags: %s -> %s, %s on %s (%s, %d threads, %s)%s\n", a.in_channel.c_str(),

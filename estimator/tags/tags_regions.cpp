@@ -8,6 +8,9 @@
 #include "tags_regions.hpp"
 
 #include <sched.h>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -93,9 +96,11 @@ void sort_dets(std::vector<TagsDetection> &v)
     });
 }
 
-TagsDetectorOptions full_res(TagsDetectorOptions o)
+TagsDetectorOptions full_res(TagsDetectorOptions o, int threads)
 {
     o.quad_decimate = 1.0f;
+    if (threads > 0)
+        o.nthreads = threads;
     return o;
 }
 }  // namespace
@@ -122,7 +127,7 @@ int tags_auto_threads()
 
 TagsRegionDetector::TagsRegionDetector(const TagsDetectorOptions &det_opt, const TagsRegionOptions &opt, const Rig *rig,
                                        const TagsCamera *cam)
-    : opt_(opt), rig_(rig), cam_(cam), full_(full_res(det_opt)), search_(det_opt),
+    : opt_(opt), rig_(rig), cam_(cam), full_(full_res(det_opt, 1)), full_mt_(full_res(det_opt, 0)), search_(det_opt),
       search_decimate_auto_(opt.search_decimate <= 0.0f)
 {
     if (!search_decimate_auto_)
@@ -130,6 +135,48 @@ TagsRegionDetector::TagsRegionDetector(const TagsDetectorOptions &det_opt, const
     if (opt_.enabled && rig_ && search_decimate_auto_)
         search_.set_quad_decimate(
             tags_auto_search_decimate(rig_->camera.width_px, rig_->camera.height_px, det_opt.nthreads));
+    if (opt_.enabled && opt_.async_search) {
+        TagsDetectorOptions so = det_opt;
+        so.quad_decimate = search_.options().quad_decimate;
+        bg_search_ = std::make_unique<TagsDetector>(so);
+        bg_full_ = std::make_unique<TagsDetector>(full_res(det_opt, 1));
+        bg_full_mt_ = std::make_unique<TagsDetector>(full_res(det_opt, 0));
+        bg_ = std::thread([this] { background(); });
+    }
+}
+
+TagsRegionDetector::~TagsRegionDetector()
+{
+    if (bg_.joinable()) {
+        {
+            std::lock_guard<std::mutex> lk(bg_mu_);
+            bg_stop_ = true;
+        }
+        bg_cv_.notify_all();
+        bg_.join();
+    }
+}
+
+// The background search: nice 10 (its libapriltag threads, made from it, inherit that), so the crops of the
+// frames arriving meanwhile come first.
+void TagsRegionDetector::background()
+{
+    setpriority(PRIO_PROCESS, (id_t)syscall(SYS_gettid), 10);
+    while (true) {
+        std::unique_lock<std::mutex> lk(bg_mu_);
+        bg_cv_.wait(lk, [&] { return bg_work_ || bg_stop_; });
+        if (bg_stop_)
+            return;
+        bg_work_ = false;
+        lk.unlock();
+        TagsRegionResult r;
+        std::vector<TagsDetection> found = search(*bg_search_, *bg_full_, *bg_full_mt_, bg_frame_.data(), bg_w_, bg_h_,
+                                                  bg_w_, {}, r);
+        lk.lock();
+        bg_found_ = std::move(found);
+        bg_ready_ = true;
+        bg_busy_ = false;
+    }
 }
 
 std::map<int, TagsRegion> TagsRegionDetector::predict(int w, int h, int64_t t_ns, const TagsPosePrediction *pose,
@@ -204,17 +251,23 @@ std::map<int, TagsRegion> TagsRegionDetector::predict(int w, int h, int64_t t_ns
     return out;
 }
 
-std::vector<TagsDetection> TagsRegionDetector::detect_regions(const uint8_t *gray, int w, int h, int stride,
+std::vector<TagsDetection> TagsRegionDetector::detect_regions(TagsDetector &one, TagsDetector &many,
+                                                              const uint8_t *gray, int w, int h, int stride,
                                                               std::vector<TagsRegion> regions, TagsRegionResult &r)
 {
     std::vector<TagsDetection> out;
     regions = merge(std::move(regions));
+    long total = 0;
+    for (const auto &g : regions)
+        total += g.area();
+    // small crops on one thread: libapriltag's pool costs more than it gains there (README, Regions)
+    TagsDetector &det = total < opt_.crop_threads_px ? one : many;
     for (size_t i = 0; i < regions.size(); i++) {
         const TagsRegion g = regions[i];
         r.nregions++;
         r.region_px += g.area();
-        std::vector<TagsDetection> ds = full_.detect(gray + (size_t)g.y0 * stride + g.x0, g.x1 - g.x0, g.y1 - g.y0,
-                                                     stride);
+        std::vector<TagsDetection> ds = det.detect(gray + (size_t)g.y0 * stride + g.x0, g.x1 - g.x0, g.y1 - g.y0,
+                                                   stride);
         for (auto &d : ds) {
             for (auto &c : d.corners_px)
                 c[0] += g.x0, c[1] += g.y0;
@@ -230,8 +283,8 @@ std::vector<TagsDetection> TagsRegionDetector::detect_regions(const uint8_t *gra
                                                 std::max(opt_.margin_px, opt_.margin_frac * tag_size_px(d)) + gp, w, h);
                 r.nregions++;
                 r.region_px += g2.area();
-                std::vector<TagsDetection> ds2 = full_.detect(gray + (size_t)g2.y0 * stride + g2.x0, g2.x1 - g2.x0,
-                                                              g2.y1 - g2.y0, stride);
+                std::vector<TagsDetection> ds2 = one.detect(gray + (size_t)g2.y0 * stride + g2.x0, g2.x1 - g2.x0,
+                                                            g2.y1 - g2.y0, stride);
                 for (auto &d2 : ds2) {
                     for (auto &c : d2.corners_px)
                         c[0] += g2.x0, c[1] += g2.y0;
@@ -252,6 +305,46 @@ std::vector<TagsDetection> TagsRegionDetector::detect_regions(const uint8_t *gra
     return out;
 }
 
+std::vector<TagsDetection> TagsRegionDetector::search(TagsDetector &search, TagsDetector &one, TagsDetector &many,
+                                                      const uint8_t *gray, int w, int h, int stride,
+                                                      const std::vector<TagsDetection> &known, TagsRegionResult &r)
+{
+    std::vector<TagsDetection> s = search.detect(gray, w, h, stride);
+    r.region_px += (long)w * h;
+    // a decimated search finds the tags; their corners come from full-resolution crops around them, so every
+    // published corner is a full-resolution one
+    std::vector<TagsDetection> fresh, out;
+    std::vector<TagsRegion> around;
+    for (const auto &d : s) {
+        bool seen = false;
+        for (const auto &o : known)
+            seen = seen || same_tag(o, d);
+        if (seen)
+            continue;
+        fresh.push_back(d);
+        const TagsRegion b = box_of(d);
+        around.push_back(grow_clip(b.x0, b.y0, b.x1, b.y1,
+                                   std::max(opt_.margin_px, opt_.margin_frac * tag_size_px(d)) + opt_.guard_px, w, h));
+    }
+    if (search.options().quad_decimate <= 1.0f)
+        return fresh;
+    if (fresh.empty())
+        return out;
+    std::vector<TagsDetection> full = detect_regions(one, many, gray, w, h, stride, around, r);
+    for (const auto &d : fresh) {
+        const TagsDetection *best = &d;  // kept as the search found it if the crop does not see it
+        for (const auto &f : full)
+            if (same_tag(f, d))
+                best = &f;
+        bool dup = false;
+        for (const auto &o : out)
+            dup = dup || same_tag(o, *best);
+        if (!dup)
+            out.push_back(*best);
+    }
+    return out;
+}
+
 TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, int stride, int64_t t_ns,
                                             const TagsPosePrediction *pose)
 {
@@ -266,6 +359,20 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
     }
     if (search_decimate_auto_ && !rig_)
         search_.set_quad_decimate(tags_auto_search_decimate(w, h, search_.options().nthreads));
+    // a finished background search: the tags it found that are not tracked now are predicted where it saw them
+    if (bg_.joinable()) {
+        std::lock_guard<std::mutex> lk(bg_mu_);
+        if (bg_ready_) {
+            bg_ready_ = false;
+            for (const auto &d : bg_found_) {
+                bool tracked = false;
+                for (const auto &o : last_)
+                    tracked = tracked || o.id == d.id;
+                if (!tracked)
+                    last_.push_back(d), r.from_background++;
+            }
+        }
+    }
     // every predicted tag is expected in its region (one cut by the frame's edge too: if the search does not find
     // it either, it waits for the next periodic search)
     const std::map<int, TagsRegion> pred = predict(w, h, t_ns, pose);
@@ -277,17 +384,22 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
     for (const auto &kv : pred)
         regions.push_back(kv.second), area += kv.second.area();
     std::string reason;
+    bool periodic_async = false;
     if (!have_last_)
         reason = "first frame";
     else if (pred.empty())
         reason = "no prediction";
-    else if (since_search_ + 1 >= opt_.search_every)
-        reason = "periodic";
+    else if (since_search_ + 1 >= opt_.search_every) {
+        if (bg_.joinable())
+            periodic_async = true;
+        else
+            reason = "periodic";
+    }
     std::vector<TagsDetection> dets;
     if (reason.empty()) {
         if (area > opt_.max_area_frac * w * h)
             regions = {{0, 0, w, h}};  // most of the frame: all of it
-        dets = detect_regions(gray, w, h, stride, regions, r);
+        dets = detect_regions(full_, full_mt_, gray, w, h, stride, regions, r);
         r.from_regions = (int)dets.size();
         for (int id : inside) {
             bool found = false;
@@ -307,41 +419,9 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
     if (!reason.empty()) {
         r.mode = "search";
         r.search_reason = reason;
-        std::vector<TagsDetection> s = search_.detect(gray, w, h, stride);
-        r.region_px += (long)w * h;
-        // a decimated search finds the tags; their corners come from full-resolution crops around them, so every
-        // published corner is a full-resolution one
-        std::vector<TagsDetection> fresh;
-        std::vector<TagsRegion> around;
-        for (const auto &d : s) {
-            bool known = false;
-            for (const auto &o : dets)
-                known = known || same_tag(o, d);
-            if (known)
-                continue;
-            fresh.push_back(d);
-            const TagsRegion b = box_of(d);
-            around.push_back(grow_clip(b.x0, b.y0, b.x1, b.y1,
-                                       std::max(opt_.margin_px, opt_.margin_frac * tag_size_px(d)) + opt_.guard_px, w,
-                                       h));
-        }
-        if (search_.options().quad_decimate <= 1.0f) {
-            for (auto &d : fresh)
-                dets.push_back(d), r.from_search++;
-        } else if (!fresh.empty()) {
-            std::vector<TagsDetection> full = detect_regions(gray, w, h, stride, around, r);
-            for (const auto &d : fresh) {
-                const TagsDetection *best = &d;  // kept as the search found it if the crop does not see it
-                for (const auto &f : full)
-                    if (same_tag(f, d))
-                        best = &f;
-                bool dup = false;
-                for (const auto &o : dets)
-                    dup = dup || same_tag(o, *best);
-                if (!dup)
-                    dets.push_back(*best), r.from_search++;
-            }
-        }
+        std::vector<TagsDetection> more = search(search_, full_, full_mt_, gray, w, h, stride, dets, r);
+        for (auto &d : more)
+            dets.push_back(d), r.from_search++;
         missed_by_search_.clear();
         for (int id : inside) {
             bool found = false;
@@ -354,6 +434,21 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
     } else {
         r.mode = "regions";
         since_search_++;
+        if (periodic_async) {
+            std::lock_guard<std::mutex> lk(bg_mu_);
+            if (!bg_busy_) {  // the copy is the frame's only cost here; a search still running is let finish
+                bg_frame_.resize((size_t)w * h);
+                for (int y = 0; y < h; y++)
+                    std::copy(gray + (size_t)y * stride, gray + (size_t)y * stride + w,
+                              bg_frame_.begin() + (long)y * w);
+                bg_w_ = w, bg_h_ = h;
+                bg_search_->set_quad_decimate(search_.options().quad_decimate);  // idle: safe to set
+                bg_work_ = bg_busy_ = true;
+                bg_cv_.notify_all();
+                r.search_started = true;
+                since_search_ = 0;
+            }
+        }
     }
     sort_dets(dets);
     last_ = dets;

@@ -5,11 +5,15 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <condition_variable>
 #include <cstdint>
 #include <map>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "rig.hpp"
@@ -43,7 +47,11 @@ struct TagsRegionOptions {
     double max_pose_margin_px = 300.0;  // a pose too uncertain for that: not used for the regions
     double guard_px = 16.0;             // a detection nearer its crop's edge than this is redone in a grown crop
     double max_area_frac = 0.6;         // regions covering more of the frame: the whole frame at full resolution
-    double max_age_s = 1.0;             // last detections older than this (frame time) predict nothing
+    double max_age_s = 3.0;             // last detections older than this (frame time) predict nothing
+    // the periodic search on a copy of the frame in a background thread (nice 10), its finds predicted from the
+    // next frame on, so it never holds up a frame; false: on the frame itself (offline, deterministic)
+    bool async_search = false;
+    long crop_threads_px = 1000000;  // crops smaller than this in total: one thread (the pool costs more)
 };
 
 // The search's quad decimation for a frame size and thread count: the smallest whole d with
@@ -62,6 +70,8 @@ struct TagsRegionResult {
     int from_regions = 0;                   // detections from the region pass
     int from_search = 0;                    // detections the search added
     std::vector<int> missed;                // predicted but not found in their region
+    bool search_started = false;            // a background search took a copy of this frame
+    int from_background = 0;                // tags a finished background search added to this frame's prediction
 };
 
 class TagsRegionDetector
@@ -70,6 +80,9 @@ public:
     // rig may be null (no map, no camera: regions from the last detections only)
     TagsRegionDetector(const TagsDetectorOptions &det_opt, const TagsRegionOptions &opt, const Rig *rig,
                        const TagsCamera *cam);
+    ~TagsRegionDetector();
+    TagsRegionDetector(const TagsRegionDetector &) = delete;
+    TagsRegionDetector &operator=(const TagsRegionDetector &) = delete;
     // t_ns: the frame's instant (0 offline: the last frame is the previous one); pose may be null
     TagsRegionResult detect(const uint8_t *gray, int width, int height, int stride_bytes, int64_t t_ns = 0,
                             const TagsPosePrediction *pose = nullptr);
@@ -81,12 +94,19 @@ public:
     void reset() { last_.clear(), have_last_ = false, since_search_ = 0, missed_by_search_.clear(); }
 
 private:
-    std::vector<TagsDetection> detect_regions(const uint8_t *gray, int width, int height, int stride,
-                                              std::vector<TagsRegion> regions, TagsRegionResult &r);
+    std::vector<TagsDetection> detect_regions(TagsDetector &one, TagsDetector &many, const uint8_t *gray, int width,
+                                              int height, int stride, std::vector<TagsRegion> regions,
+                                              TagsRegionResult &r);
+    // the whole frame decimated, its finds (not in `known`) detected again in full-resolution crops
+    std::vector<TagsDetection> search(TagsDetector &search, TagsDetector &one, TagsDetector &many, const uint8_t *gray,
+                                      int width, int height, int stride, const std::vector<TagsDetection> &known,
+                                      TagsRegionResult &r);
+    void background();
     TagsRegionOptions opt_;
     const Rig *rig_;
     const TagsCamera *cam_;
-    TagsDetector full_;    // full resolution: the crops (and the whole frame when regions cover most of it)
+    TagsDetector full_;     // full resolution, one thread: the crops
+    TagsDetector full_mt_;  // full resolution, all threads: the whole frame when regions cover most of it
     TagsDetector search_;  // the decimated whole-frame search
     bool search_decimate_auto_;
     std::vector<TagsDetection> last_;
@@ -94,6 +114,15 @@ private:
     int64_t last_t_ns_ = 0;
     int since_search_ = 0;
     std::set<int> missed_by_search_;  // predicted but not found by the last search either: no new search for them
+    // the background search: its own detectors (one detect at a time each), a copy of the frame, its finds
+    std::unique_ptr<TagsDetector> bg_search_, bg_full_, bg_full_mt_;
+    std::thread bg_;
+    std::mutex bg_mu_;
+    std::condition_variable bg_cv_;
+    std::vector<uint8_t> bg_frame_;
+    int bg_w_ = 0, bg_h_ = 0;
+    bool bg_work_ = false, bg_busy_ = false, bg_ready_ = false, bg_stop_ = false;
+    std::vector<TagsDetection> bg_found_;
 };
 
 }  // namespace rigsync

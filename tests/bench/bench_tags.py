@@ -1,5 +1,6 @@
 """`make bench` figures for rigsync-tags: detection time per full-size frame, fix error vs distance and angle, NEES."""
 import argparse
+import glob
 import json
 import os
 import subprocess
@@ -123,19 +124,160 @@ def live(seconds, fps):
             bus.close()
 
 
+def regions_offline(tmp, nframes):
+    """`rigsync-tags --bench`: whole frame at full resolution vs regions, same frames, same run: a camera walking
+    past the wall at 10 fps (Manta-sized frames), then each real photo as a standing camera."""
+    scene = syn.wall(2)
+    rig = os.path.join(tmp, "rig-walk.yaml")
+    with open(rig, "w") as f:
+        f.write(ts.rig_yaml(scene))
+    rng = np.random.default_rng(8)
+    R0, p0 = ts.view_of_wall(scene, 4.0, 15, rng)
+    files = []
+    for i in range(nframes):                     # 0.5 m/s and 3 deg/s: 5 cm and 0.3 deg a frame
+        a = np.radians(0.3 * i)
+        Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        img = ts.render(scene.camera, Rz @ R0, p0 + np.array([0.05 * i, 0.0, 0.0]), scene.tags, rng, **syn.RENDER)
+        files.append(os.path.join(tmp, f"walk{i:02d}.png"))
+        cv2.imwrite(files[-1], img)
+    print(f"\nfull frame vs regions, same frames, one run (rigsync-tags --bench): {nframes} frames "
+          f"{scene.camera.width} x {scene.camera.height}, camera walking 5 cm and 0.3 deg a frame, 4 tags at 4 m")
+    r = subprocess.run([syn.TAGS, "--rig", rig, "--bench", *files], capture_output=True, text=True, check=True)
+    print("\n".join(line for line in r.stdout.splitlines() if not line.startswith("{")))
+    photos = sorted(glob.glob(os.path.join(REPO, "tests", "data", "apriltag-photos", "*.jpg")))
+    for ph in photos:
+        r = subprocess.run([syn.TAGS, "--bench", ph, "--repeat", "6"], capture_output=True, text=True, check=True)
+        s = json.loads([x for x in r.stdout.splitlines() if x.startswith("{")][0])["bench"]
+        img = cv2.imread(ph, cv2.IMREAD_GRAYSCALE)
+        print(f"photo {os.path.basename(ph)} {img.shape[1]} x {img.shape[0]}, 6 frames: full "
+              f"{s['full_ms_median']:.1f} ms, "
+              f"regions {s['regions_only_ms_median']:.1f} ms (median of the region-only frames), corners max "
+              f"{s['corner_max_px']:.3g} px, {s['missing']} missing; load {s['load_end']:.2f}")
+
+
+def _rig_phase(seconds, fps, tags_args, url):
+    """The simulated rig (PPS, DMU-11, Rovins, camera; lcm-logger recording) with rigsync-tags given tags_args;
+    what its log says about the camera, detection, fixes and the fused pose."""
+    import lcm
+
+    import rigsync
+    from rigsync.sim.rig import Rig
+    out = tempfile.mkdtemp(prefix="bench-tags-rig-")
+    rig = Rig(out, url, ("pps", "dmu11", "rovins", "camera"), seed=0, quiet=True, realtime=False)
+    rig.camera_fps = fps
+    rig.tags_args = tags_args
+    load0 = os.getloadavg()[0]
+    try:
+        rig.start(seconds)
+        rig.wait(seconds, progress=False)
+    finally:
+        rig.stop()
+    load1 = os.getloadavg()[0]
+    with open(rig.truth["SCENE"]) as f:
+        p_true = np.array(json.load(f)["p_body_m"])
+    frames, tags, fixes, fix_rx, poses, health = [], [], [], [], 0, None
+    for ev in lcm.EventLog(rig.log_path, "r"):
+        if ev.channel == "CAMERA":
+            frames.append(ev.timestamp)
+        elif ev.channel == "TAGS":
+            tags.append(rigsync.tag_detections_t.decode(ev.data))
+        elif ev.channel == "FIX":
+            fixes.append(rigsync.camera_fix_t.decode(ev.data))
+            fix_rx.append(ev.timestamp)
+        elif ev.channel == "POSE":
+            poses += 1
+        elif ev.channel == "HEALTH":
+            h = rigsync.health_t.decode(ev.data)
+            if h.service == "rigsync-tags":
+                health = h
+    res = dict(out=out, load0=load0, load1=load1, frames=len(frames), tags=len(tags), fixes=len(fixes), poses=poses)
+    # rates over the camera's stream (its first to its last frame, log time): what the filter gets
+    span = (frames[-1] - frames[0]) / 1e6 if len(frames) > 1 else float("nan")
+    res["cam_hz"] = (len(frames) - 1) / span
+    # fixes per second while the camera streams (log receive times: a frame's t_ns may be FREE, then GPS)
+    n_in = sum(1 for t in fix_rx if frames[0] <= t <= frames[-1] + 1e6)
+    res["fix_hz"] = n_in / span if len(frames) > 1 else 0.0
+    res["detect_ms_median"] = float(np.median([t.detect_ms for t in tags])) if tags else float("nan")
+    res["detect_ms_p90"] = float(np.percentile([t.detect_ms for t in tags], 90)) if tags else float("nan")
+    res["skipped"] = tags[-1].skipped_frames if tags else 0
+    P = np.array([f.p_body_m for f in fixes])
+    res["p_med"] = np.median(P, axis=0) if len(P) else None
+    res["err_mm"] = float(1000 * np.linalg.norm(res["p_med"] - p_true)) if len(P) else float("nan")
+    res["corners"] = {}
+    for t in tags[len(tags) // 2:]:
+        for d in t.detections:
+            res["corners"].setdefault(d.id, []).append(np.array(d.corners_px))
+    res["corners"] = {k: np.median(v, axis=0) for k, v in res["corners"].items()}
+    res["health"] = dict(zip(health.extra_names, health.extra_values)) if health else {}
+    return res
+
+
+def rig_live(seconds, fps, port):
+    """Done-means figures of issue 20: the estimator on the simulated rig at fps, full-resolution frames, on this
+    machine (2 cores), recorder and serial services running: first the full-frame baseline (--regions 0, full
+    resolution, the cores' threads), then the regions (the default), one run of this bench."""
+    from rigsync import netns
+    if not netns.inside():
+        why = netns.available()
+        if why:
+            print(f"\nrig: skipped, the camera needs a private network namespace: {why}")
+            return
+        rc = netns.reexec([sys.executable, os.path.abspath(__file__), "--only-rig", "--rig-s", str(seconds),
+                           "--rig-fps", str(fps)])
+        if rc:
+            print(f"rig bench failed ({rc})")
+        return
+    url = f"udpm://239.255.76.67:{port}?ttl=0&recv_buf_size=33554432"
+    print(f"\nthe simulated rig (pps, dmu11, rovins, camera at {fps:g} fps, 2452 x 2056 Mono8; lcm-logger, "
+          f"rigsync-estimator), {seconds:g} s each, {os.cpu_count()} cores")
+    runs = {}
+    for label, args in (("full frame", ["--regions", "0"]), ("regions", [])):
+        runs[label] = r = _rig_phase(seconds, fps, args, url)
+        h = r["health"]
+        print(f"{label:>10}: load {r['load0']:.2f} -> {r['load1']:.2f}; {r['frames']} frames ({r['cam_hz']:.2f} Hz), "
+              f"{r['tags']} detected, {r['skipped']} skipped; fixes {r['fixes']} = {r['fix_hz']:.2f} Hz; detection "
+              f"median {r['detect_ms_median']:.0f} ms, p90 {r['detect_ms_p90']:.0f} ms; median fix "
+              f"{r['err_mm']:.1f} mm from the truth; POSE {r['poses']}; HEALTH frames_regions "
+              f"{h.get('frames_regions')}, frames_searched {h.get('frames_searched')} (missed "
+              f"{h.get('searches_missed')}), searches_background {h.get('searches_background')}, frames_whole "
+              f"{h.get('frames_whole')}")
+    a, b = runs["full frame"], runs["regions"]
+    if a["p_med"] is not None and b["p_med"] is not None:
+        dp = 1000 * float(np.linalg.norm(a["p_med"] - b["p_med"]))
+        dc = max((float(np.abs(a["corners"][k] - b["corners"][k]).max()) for k in a["corners"] if k in b["corners"]),
+                 default=float("nan"))
+        print(f"regions vs full frame (same scene): median fix {dp:.3f} mm apart, median corners {dc:.4f} px apart; "
+              f"fix rate {b['fix_hz'] / max(a['fix_hz'], 1e-9):.1f}x, detection "
+              f"{a['detect_ms_median'] / b['detect_ms_median']:.1f}x faster")
+        print(f"done means (>= 9 Hz fixes, median detection <= 100 ms, <= 1 mm): fixes {b['fix_hz']:.2f} Hz "
+              f"{'ok' if b['fix_hz'] >= 9 else 'NOT MET'}, detection {b['detect_ms_median']:.0f} ms "
+              f"{'ok' if b['detect_ms_median'] <= 100 else 'NOT MET'}, fix {dp:.3f} mm "
+              f"{'ok' if dp <= 1 else 'NOT MET'}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=2, help="frames per (distance, angle) cell")
     ap.add_argument("--repeat", type=int, default=3, help="timing repetitions")
     ap.add_argument("--live-s", type=float, default=4.0, help="seconds of 15 Hz frames in the live figure")
+    ap.add_argument("--walk-frames", type=int, default=12, help="frames of the full-frame vs regions walk")
+    ap.add_argument("--rig-s", type=float, default=30.0, help="seconds of each simulated-rig run (0: none)")
+    ap.add_argument("--rig-fps", type=float, default=10.0, help="the simulated rig's camera rate")
+    ap.add_argument("--only-rig", action="store_true", help="only the simulated-rig figures")
     a = ap.parse_args()
     if not os.path.exists(syn.TAGS):
         sys.exit(f"{syn.TAGS} not built: run `make build`")
+    if a.only_rig:
+        rig_live(a.rig_s, a.rig_fps, 7787)
+        return
     with tempfile.TemporaryDirectory(prefix="bench-tags-") as tmp:
         detect_timing(tmp, a.repeat)
         accuracy(tmp, a.seeds, (1, 2, 4, 7, 10), (0, 20, 40), 2, "4 tags (2 x 2, 0.5 m apart, 0.16 m)")
         accuracy(tmp, a.seeds, (1, 2, 4, 7, 10), (0, 40), 1, "1 tag (0.16 m)")
+        regions_offline(tmp, a.walk_frames)
     live(a.live_s, 15.0)
+    if a.rig_s > 0:
+        rig_live(a.rig_s, a.rig_fps, 7787)
 
 
 if __name__ == "__main__":

@@ -52,6 +52,7 @@ class Rig:
         self.origin = (45.0, 5.0, 200.0)
         self.scene_truth = None
         self.camera_fps = 1.0
+        self.tags_args: list[str] = []    # extra rigsync-tags options (tests/bench/bench_tags.py: the baseline)
         self.calibrate_latency = calibrate_latency
         self.latency_us = 0.0
         # the serial services hold CPU wake-ups at 0 us (PM QoS) as the appliance's units ask; the rig holds the

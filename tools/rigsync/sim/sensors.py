@@ -80,9 +80,10 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
         fake += ["--trigger-times", rig.truth["TRIGGER"], "--skip-trigger", str(TRIGGER_SKIPPED_SEQ)]
     rig.sims.append(rig.start_process("sim-camera", fake))
     time.sleep(0.5)
-    # one detector thread at half resolution: two cores also carry every other service here
+    # the tags' regions at full resolution, threads and the search's decimation chosen by rigsync-tags from the
+    # frame size and the cores (estimator/tags/README.md); rig.tags_args adds to that (the bench's baseline)
     rig.start_process("rigsync-tags", [paths.service("rigsync-tags"), "--rig", rig.rig_yaml, "--lcm", rig.url,
-                                       "--threads", "1", "--quad-decimate", "2"])
+                                       *getattr(rig, "tags_args", [])])
     rig.start_process("rigsync-estimator", [paths.service("rigsync-estimator"), "--rig", rig.rig_yaml,
                                             "--lcm", rig.url])
     rig.start_process("rigsync-camera", [paths.service("rigsync-camera"), "--camera", "Aravis-Fake-DEMO",
