@@ -44,11 +44,12 @@ def quat_yaw(yaw):
 
 def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, image_hz=2.0, pose_noise_m=0.05,
                  imu=True, gps_wander_ns=30.0, imu_flip=None, ins_steps=None, truth_channel=True,
-                 pose_prestart_s=0.0):
+                 pose_prestart_s=0.0, imu_wobble=None):
     """Writes a log; returns a dict of truth (true GPS instants of the IMU samples, ...).
     imu_flip=[(i, bit), ...]: one bit of IMU sample i's t_dev flipped in the log (the online times as the service
     had them before the flip). truth_channel: write TRUTH (pose_t; "truth_t": as the simulated rig does).
-    pose_prestart_s: POSE before that holds the filter's pre-start state (position 0, covariance 4e18 m^2).
+    imu_wobble=(ppm, period_s): the IMU crystal's rate swings by ppm around its mean. pose_prestart_s: POSE before
+    that holds the filter's pre-start state (position 0, covariance 4e18 m^2).
     ins_steps=[(i, ticks), ...]: the INS validity counter steps by ticks at telegram i; then the INS arrives
     with jitter and its online times come from the C online fit (which resets on a step)."""
     rng = np.random.default_rng(seed)
@@ -61,6 +62,11 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
     n_imu = int(duration_s * 200) if imu else 0
     k = np.arange(n_imu, dtype=np.int64)
     true_host = h_start + np.round(k * IMU_TICK_NS * (1 + IMU_SKEW)).astype(np.int64)
+    if imu_wobble is not None:          # (ppm, period s): the crystal's rate swings (temperature), sinusoidally
+        ppm, period = imu_wobble
+        ts = k * IMU_TICK_NS / 1e9
+        true_host += np.round(ppm * 1e-6 * period / (2 * np.pi) * (1 - np.cos(2 * np.pi * ts / period)) * 1e9
+                              ).astype(np.int64)
     delay = rng.exponential(150_000, n_imu).astype(np.int64)
     burst = rng.random(n_imu) < 0.03
     delay[burst] += rng.integers(2_000_000, 8_000_000, burst.sum())

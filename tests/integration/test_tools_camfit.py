@@ -1,5 +1,4 @@
 """Export re-fits camera frame times (passive sync on the frames) and keeps latched and trigger-board times."""
-import json
 import os
 
 import numpy as np
@@ -225,11 +224,12 @@ def test_export_euroc_mcap_rosbag2_stamp_images_with_the_refitted_time(passive):
     assert list(csv["filename"]) == [f"{x}.png" for x in t]
     assert all(os.path.exists(os.path.join(out, "euroc", "mav0", "cam0", "data", f"{x}.png")) for x in t[:20])
     from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
     with open(os.path.join(out, "mcap", "rigsync.mcap"), "rb") as f:
-        got = [(m.log_time, json.loads(m.data)["timestamp"]) for _, c, m in make_reader(f).iter_messages()
-               if c.topic == "/CAMERA"]
+        got = [(m.log_time, d.timestamp) for _, c, m, d in
+               make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/CAMERA"])]
     assert [g[0] for g in got] == t.tolist()
-    assert [g[1]["sec"] * 10**9 + g[1]["nsec"] for g in got] == t.tolist()
+    assert [g[1].seconds * 10**9 + g[1].nanos for g in got] == t.tolist()
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_HUMBLE)

@@ -252,3 +252,18 @@ def test_export_refit_is_segmented_at_counter_steps_and_checked_per_segment(faul
     assert cr["segments"] == 5 and len(cr["segment_checks"]) == 5
     assert abs(cr["tick_ns"] / (100_000 / (1 - 25e-6)) - 1) < 20e-6, cr["tick_ns"]
     assert all("refit" in c and ("reason" in c or "floor_wander_p95_ns" in c) for c in cr["segment_checks"])
+
+
+def test_export_refit_follows_a_crystal_whose_rate_swings(tmp_path):
+    """An IMU crystal whose rate swings by 20 ppm over 40 s: the longest fit window would smooth it away (worse
+    than the online fit); the re-fit takes the shorter window whose residual floor is flat."""
+    log = str(tmp_path / "wobble.lcm")
+    truth = ct.make_rig_log(log, duration_s=60.0, seed=3, image_hz=0, imu_wobble=(20, 40))
+    man = export.export(log, str(tmp_path / "out"), ["parquet"], channels={"IMU", "PPS"})
+    imu = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "IMU.parquet"))
+    true = np.where(truth["imu_sync"] == 1, truth["imu_true_ns"], ct.host_to_gps(truth["imu_true_ns"]))
+    e = np.abs(imu["t_ns"].to_numpy() - true)[1000:]
+    e_on = np.abs(imu["t_ns_online"].to_numpy() - truth["imu_true_ns"])[1000:]
+    assert np.percentile(e, 99) < np.percentile(e_on, 99) / 3, (np.percentile(e, 99), np.percentile(e_on, 99))
+    c = man["channels"]["IMU"]["clock_refit"]["segment_checks"][0]
+    assert c["refit"] and c["fit_window_s"] < 180, c

@@ -316,6 +316,12 @@ class DeviceClockRefit:
         mseg = mk >> 40
         self.sample_tol = {}
         self.dropped_bins = {}
+        self.fit_window = {}
+        self._bin_counts = {}
+        if self._off_parts:
+            k2, n2 = self._off_parts[0][0], self._off_parts[0][1]
+            for key, cnt in zip((k2 >> 2).tolist(), n2.tolist()):
+                self._bin_counts[key] = self._bin_counts.get(key, 0) + cnt
         for s in range(len(self.segments)):
             m = mseg == s
             if not m.any() or self.seg_n[s] < self.OUTLIER_MAX:
@@ -325,16 +331,27 @@ class DeviceClockRefit:
             py = my[m][o]
             keep = _not_low_outliers(px, py)
             self.dropped_bins[s] = (mk[m][o][~keep] & ((1 << 40) - 1))
+            bb = (mk[m][o] & ((1 << 40) - 1))[keep]
             px, py = px[keep], py[keep]
             if len(px) < 2:
                 continue
             # the bin minima through rs_clock_fit_offline: E at each minimum from the minima within half a window
             # on either side, exactly as the C offline fit maps a whole log (its bins of fit_bin_ns hold the
-            # lowest of our bins: the same minima it would find in the raw samples)
+            # lowest of our bins: the same minima it would find in the raw samples). The longest window first;
+            # a shorter one where the device clock's rate swings faster than it follows (its residual floor
+            # wanders less by more than the arrival scatter allows)
             xi = np.round(px).astype(np.int64)
-            env = clock.two_sided_map(xi, xi + np.round(py).astype(np.int64), 1, window_ns=self.window_ns,
-                                      bin_ns=self.fit_bin_ns, recent_ns=self.recent_ns)
-            ey = (env - xi).astype(np.float64)
+            best = None
+            for win, fbin, rec in self._windows():
+                env = clock.two_sided_map(xi, xi + np.round(py).astype(np.int64), 1, window_ns=win, bin_ns=fbin,
+                                          recent_ns=rec)
+                ey = (env - xi).astype(np.float64)
+                w = self._floor_wander(bb, py - ey, s)
+                if best is None or (w is not None and best[1] is not None and
+                                    w < best[1] * self.WINDOW_GAIN - self.CHECK_MARGIN_NS):
+                    best = (ey, w, win)
+            ey = best[0]
+            self.fit_window[s] = best[2]
             self.env[s] = (px, ey)
             # a sample this far below the envelope cannot be (arrivals are never early): its t_dev is wrong
             r = py - ey
@@ -415,6 +432,30 @@ class DeviceClockRefit:
     CHECK_SAMPLES = 12
     CHECK_GROUPS = 4
 
+    # the fit windows tried, longest first: (window, C fit bin, recent) ns; a shorter one is taken where it cuts
+    # the residual floor's wander to below WINDOW_GAIN of the longer one's (minus CHECK_MARGIN_NS)
+    WINDOWS = ((FIT_WINDOW_NS, FIT_BIN_NS, FIT_RECENT_NS), (30_000_000_000, 500_000_000, 10_000_000_000),
+               (10_000_000_000, 500_000_000, 4_000_000_000))
+    WINDOW_GAIN = 0.8
+
+    def _windows(self):
+        return [w for w in self.WINDOWS if w[0] <= self.window_ns] or [self.WINDOWS[0]]
+
+    def _floor_wander(self, bins, floor, s):
+        """p95 of |floor - median| over groups of consecutive bins holding CHECK_SAMPLES samples or more (the
+        group's lowest bin floor); None with fewer than CHECK_GROUPS groups."""
+        groups, cur, have = [], [], 0
+        for b, f in zip(bins.tolist(), floor.tolist()):
+            cur.append(f)
+            have += self._bin_counts.get((s << 40) + b, 1)
+            if have >= self.CHECK_SAMPLES:
+                groups.append(min(cur))
+                cur, have = [], 0
+        if len(groups) < self.CHECK_GROUPS:
+            return None
+        g = np.array(groups)
+        return float(np.percentile(np.abs(g - np.median(g)), 95))
+
     def _check_segments(self, mk, my, mx, ok2, on, osx, or0, osdr, oq, pps):
         checks = []
         bseg, bbin = mk >> 40, mk & ((1 << 40) - 1)
@@ -480,7 +521,8 @@ class DeviceClockRefit:
             sl = float(np.percentile(np.abs(fl - np.median(fl)), 95))
             ok = sr <= max(so, sl) * self.CHECK_RATIO + self.CHECK_MARGIN_NS
             c.update(refit=bool(ok), floor_wander_p95_ns={"refit": round(sr, 1), "online": round(so, 1),
-                                                          "one_line": round(sl, 1)})
+                                                          "one_line": round(sl, 1)},
+                     fit_window_s=self.fit_window.get(s, self.window_ns) / 1e9)
             if ok:
                 self.accepted.add(s)
             else:
