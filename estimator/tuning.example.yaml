@@ -11,6 +11,10 @@ imu:                                  # twice the DMU-11 class's typical figures
   accel_bias_turn_on_mg: 6.0
   scale_turn_on_ppm: 500.0            # initial 1-sigma of the scale factors when estimated
   pos_rw_m_sqrt_s: 0.001              # unmodelled second-order terms
+  max_gap_s: 0.5                      # lost samples up to this are unknown motion; longer: a clean restart
+  gap_accel_m_s2: 1.5                 # what the platform can do in a gap: white acceleration ...
+  gap_rate_deg_s: 30.0                # ... and rate
+  max_jump_s: 60.0                    # a stamp further ahead (or not ahead) is rejected; persistent: restart
 state:
   accel_scale: false                  # the study's full model adds the scale factors
   gyro_scale: false

@@ -56,8 +56,9 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
     if (yaml_is_map_or_absent(i, ia)) {
         yaml_check_keys(i, ia,
                         {"rate_hz", "arw_deg_sqrt_h", "vrw_m_s_sqrt_h", "gyro_bias_instability_deg_h",
-                         "gyro_bias_tau_s", "accel_bias_instability_mg", "accel_bias_tau_s",
-                         "gyro_bias_turn_on_deg_h", "accel_bias_turn_on_mg", "scale_turn_on_ppm", "pos_rw_m_sqrt_s"});
+                         "gyro_bias_tau_s", "accel_bias_instability_mg", "accel_bias_tau_s", "gyro_bias_turn_on_deg_h",
+                         "accel_bias_turn_on_mg", "scale_turn_on_ppm", "pos_rw_m_sqrt_s", "max_gap_s", "gap_accel_m_s2",
+                         "gap_rate_deg_s", "max_jump_s"});
         yaml_opt(i, "rate_hz", ia, c.imu_rate_hz, 1.0, 100000.0);
         yaml_opt(i, "arw_deg_sqrt_h", ia, c.arw_deg_sqrt_h, 0.0, 1000.0);
         yaml_opt(i, "vrw_m_s_sqrt_h", ia, c.vrw_m_s_sqrt_h, 0.0, 1000.0);
@@ -69,6 +70,10 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
         yaml_opt(i, "accel_bias_turn_on_mg", ia, c.accel_bias_turn_on_mg, 0.0, 1e5);
         yaml_opt(i, "scale_turn_on_ppm", ia, c.scale_turn_on_ppm, 0.0, 1e6);
         yaml_opt(i, "pos_rw_m_sqrt_s", ia, c.pos_rw_m_sqrt_s, 0.0, 10.0);
+        yaml_opt(i, "max_gap_s", ia, c.imu_max_gap_s, 0.0, 3600.0);
+        yaml_opt(i, "gap_accel_m_s2", ia, c.imu_gap_accel_m_s2, 0.0, 1000.0);
+        yaml_opt(i, "gap_rate_deg_s", ia, c.imu_gap_rate_deg_s, 0.0, 10000.0);
+        yaml_opt(i, "max_jump_s", ia, c.imu_max_jump_s, 1e-3, 1e6);
     }
     const YamlAt sa = top.child("state");
     const YAML::Node s = root["state"];

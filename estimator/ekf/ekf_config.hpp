@@ -25,6 +25,13 @@ struct EstimatorConfig {
     double accel_bias_turn_on_mg = 6.0;       // initial 1-sigma of the accelerometer bias
     double scale_turn_on_ppm = 500.0;         // initial 1-sigma of the scale factors (when estimated)
     double pos_rw_m_sqrt_s = 0.001;
+    // lost samples (a gap in the stamps): unknown motion up to max_gap_s, the covariance grown by what the
+    // platform can do (a white acceleration, a rate); longer: a clean restart. A stamp not after the previous one
+    // or more than max_jump_s after it is rejected (a restart when the next samples keep to it).
+    double imu_max_gap_s = 0.5;
+    double imu_gap_accel_m_s2 = 1.5;
+    double imu_gap_rate_deg_s = 30.0;
+    double imu_max_jump_s = 60.0;
 
     // state options
     bool estimate_accel_scale = false;

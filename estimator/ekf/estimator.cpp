@@ -70,16 +70,32 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
 {
     const double nominal_dt = 1.0 / cfg_.imu_rate_hz;
     double dt = nominal_dt;
-    if (have_imu_) {
-        if (in.t_ns <= t_last_imu_ns_) {
-            n_.imu_rejected++;  // not after the previous sample: out of order or duplicate
-            return;
-        }
-        dt = (in.t_ns - t_last_imu_ns_) * 1e-9;
-    }
     if (!in.dtheta_rad.allFinite() || !in.dvel_m_s.allFinite()) {
         n_.imu_rejected++;
         return;
+    }
+    if (have_imu_) {
+        // time sanity: a stamp not after the previous one, or beyond max_jump_s after it, is rejected and counted;
+        // when the following samples keep to it (a time base that stepped), the filter restarts there. A forward
+        // step within max_jump_s is samples lost: a gap up to max_gap_s is unknown motion, a longer one a restart.
+        const double d_s = (in.t_ns - t_last_imu_ns_) * 1e-9;
+        if (d_s <= 0.0 || d_s > cfg_.imu_max_jump_s) {
+            n_.imu_rejected++;
+            n_.imu_time_rejected++;
+            const int64_t tol_ns = (int64_t)(1.5e9 * nominal_dt);
+            time_cand_n_ = time_cand_n_ > 0 && in.t_ns > time_cand_t_ns_ && in.t_ns - time_cand_t_ns_ <= tol_ns
+                               ? time_cand_n_ + 1
+                               : 1;
+            time_cand_t_ns_ = in.t_ns;
+            if (time_cand_n_ < kTimeStepPersist)
+                return;
+            restart(in.t_ns, "time_step", d_s, innov);
+        } else if (d_s > cfg_.imu_max_gap_s + nominal_dt) {
+            restart(in.t_ns, "gap_restart", d_s - nominal_dt, innov);
+        } else {
+            dt = d_s;
+        }
+        time_cand_n_ = 0;
     }
     // increments no IMU of this class can produce (a corrupt record that still decoded): 2000 deg/s and 50 g are
     // several times the DMU-11's ranges (datasheet: 490 deg/s, 10 g), so no real motion is cut
@@ -92,11 +108,20 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
     imu.dt_s = dt;
     imu.dtheta_rad = in.dtheta_rad;
     imu.dvel_m_s = in.dvel_m_s;
+    int64_t gap_ns = 0;
     if (dt > 1.5 * nominal_dt) {
-        // samples lost: the increments cover one nominal interval; hold the rates over the gap
+        // samples lost: the increments cover the last nominal interval; before it the motion is unknown
         n_.imu_gaps++;
-        imu.dtheta_rad *= dt / nominal_dt;
-        imu.dvel_m_s *= dt / nominal_dt;
+        gap_ns = in.t_ns - t_last_imu_ns_ - (int64_t)std::llround(nominal_dt * 1e9);
+        imu.dt_s = nominal_dt;
+        InnovationRecord r;
+        r.t_ns = t_last_imu_ns_;
+        r.source = "imu";
+        r.dim = 1;
+        r.innovation[0] = gap_ns * 1e-9;
+        r.accepted = true;
+        r.reason = "gap";
+        innov.push_back(r);
     }
     have_imu_ = true;
     t_last_imu_ns_ = in.t_ns;
@@ -120,7 +145,7 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
             still_gyro_.pop_front();
         }
         // the IMU of the last max_latency_s: the filter starts at its first fix's instant and catches up
-        prestart_.push_back(imu);
+        prestart_.push_back(imu);  // (after a gap: its own nominal interval only)
         while (prestart_.size() > 1 && (in.t_ns - prestart_.front().t_ns) * 1e-9 > camera_cfg_.max_latency_s + 0.05)
             prestart_.pop_front();
         // a fix that came before the IMU reached it starts the filter now; the fixes after it follow
@@ -128,7 +153,7 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
             std::vector<Event> p;
             p.swap(pending_);
             for (auto &e : p) {
-                if (e.is_fix && !ekf_ && e.t_ns <= in.t_ns)
+                if (e.is_fix && !ekf_ && e.t_ns <= in.t_ns && still_accel_.size() >= min_start_samples_)
                     start(e.fix, innov);
                 else if (!ekf_)
                     pending_.push_back(e);
@@ -147,6 +172,7 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
     s.imu = imu;
     s.index = step_index_++;
     s.t0_ns = in.t_ns - (int64_t)std::llround(dt * 1e9);
+    s.gap_ns = gap_ns;
     // which rate-divided aiding falls on this step: step_index % every == 0
     s.due = due;
     std::copy(notes_.begin(), notes_.begin() + nrate, s.notes.begin());
@@ -174,10 +200,16 @@ void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
 {
     const int64_t t1 = s.imu.t_ns;
     int64_t t_cur = s.t0_ns;
-    ImuInterval rest = s.imu;
+    const int64_t t_known = s.t0_ns + s.gap_ns;  // (t0, t_known]: samples lost, unknown motion
+    ImuInterval rest = s.imu;                    // (t_known, t1]
     for (auto &e : s.events) {
+        if (t_cur < t_known && e.t_ns > t_cur) {
+            const int64_t u = std::min(e.t_ns, t_known);
+            propagate_unknown(s.imu, (u - t_cur) * 1e-9);
+            t_cur = u;
+        }
         const int64_t span = t1 - t_cur;
-        if (span > 0 && e.t_ns > t_cur) {
+        if (t_cur >= t_known && span > 0 && e.t_ns > t_cur) {
             const double a = std::min(1.0, (double)(e.t_ns - t_cur) / (double)span);
             ImuInterval part = rest;
             part.dt_s = rest.dt_s * a;
@@ -192,6 +224,8 @@ void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
         apply_event(e, e.published ? scratch_ : innov);
         e.published = true;
     }
+    if (t_cur < t_known)
+        propagate_unknown(s.imu, (t_known - t_cur) * 1e-9);
     ekf_->propagate(rest);
     scratch_.clear();
     const bool replaying = &innov == &scratch_;
@@ -209,6 +243,62 @@ void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
     if (step.zero_velocity_accepted)
         last_zupt_full_ns_ = t1;
     scratch_.clear();
+}
+
+// Over lost IMU samples: the rates of the next sample and the velocity held, the covariance grown by what the
+// platform could have done meanwhile (a white acceleration of imu.gap_accel_m_s2, a rate of imu.gap_rate_deg_s).
+void Estimator::propagate_unknown(const ImuInterval &next, double du)
+{
+    if (!(du > 0.0))
+        return;
+    const NominalState &x = ekf_->x;
+    const Mat3 c = x.q_site_from_body.toRotationMatrix();
+    ImuInterval h;
+    h.dt_s = du;
+    h.dtheta_rad = next.dtheta_rad * (du / next.dt_s);
+    h.dvel_m_s = c.transpose() * (-earth_.g_site_m_s2 + 2.0 * earth_.omega_ie_site_rad_s.cross(x.v_m_s)) * du +
+                 x.accel_bias_m_s2 * du;
+    ekf_->propagate(h);
+    Eigen::MatrixXd p = ekf_->covariance();
+    const int ip = ekf_->layout().at(Block::pos), iv = ekf_->layout().at(Block::vel),
+              ia = ekf_->layout().at(Block::att);
+    const double qa = cfg_.imu_gap_accel_m_s2 * cfg_.imu_gap_accel_m_s2;
+    const double w = cfg_.imu_gap_rate_deg_s * M_PI / 180.0;
+    p.block<3, 3>(ip, ip) += Mat3::Identity() * qa * du * du * du / 3.0;
+    p.block<3, 3>(ip, iv) += Mat3::Identity() * qa * du * du / 2.0;
+    p.block<3, 3>(iv, ip) += Mat3::Identity() * qa * du * du / 2.0;
+    p.block<3, 3>(iv, iv) += Mat3::Identity() * qa * du;
+    p.block<3, 3>(ia, ia) += Mat3::Identity() * w * w * du * du;
+    ekf_->set_covariance(p);
+}
+
+// A clean restart: the filter and its history go, the next fixes start it again (the heading bank too).
+void Estimator::restart(int64_t t_ns, const char *why, double jump_s, std::vector<InnovationRecord> &innov)
+{
+    if (ekf_) {
+        n_.restarts++;
+        InnovationRecord r;
+        r.t_ns = t_ns;
+        r.source = "imu";
+        r.dim = 1;
+        r.innovation[0] = jump_s;
+        r.reason = why;
+        innov.push_back(r);
+    }
+    ekf_.reset();
+    ring_head_ = ring_count_ = 0;
+    pending_.clear();
+    still_accel_.clear();
+    still_gyro_.clear();
+    prestart_.clear();
+    nis_recent_.clear();
+    gated_in_a_row_ = 0;
+    ll_ = 0.0;
+    bank_start_ = false;
+    have_imu_ = false;
+    last_zupt_full_ns_ = INT64_MIN / 2;
+    time_cand_n_ = 0;
+    wait_for_levelling();
 }
 
 void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
@@ -311,7 +401,15 @@ void Estimator::on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov
         return;
     }
     if (!ekf_) {
-        if (!have_imu_ || fix.t_ns > t_last_imu_ns_) {
+        if (min_start_samples_ > 1 && still_accel_.size() < min_start_samples_) {
+            InnovationRecord r;  // after a restart: the fixes wait for a full levelling window
+            r.t_ns = fix.t_ns;
+            r.source = "camera";
+            r.reason = "not_started";
+            innov.push_back(r);
+            return;
+        }
+        if (!have_imu_ || fix.t_ns > t_last_imu_ns_ || still_accel_.size() < min_start_samples_) {
             Event e;
             e.fix = fix;
             e.t_ns = fix.t_ns;
@@ -530,15 +628,41 @@ void Estimator::pose_now(int64_t t_ns, PoseRecord &p) const
         p.aiding = Aiding::inertial;
 }
 
-EstimatorBank::EstimatorBank(const EstimatorConfig &cfg, const Rig &rig) : cfg_(cfg)
+EstimatorBank::EstimatorBank(const EstimatorConfig &cfg, const Rig &rig) : cfg_(cfg), rig_(rig)
 {
     const int n = std::max(1, cfg.heading_hypotheses);
     for (int k = 0; k < n; k++) {
-        m_.push_back(std::make_unique<Estimator>(cfg, rig));
+        m_.push_back(std::make_unique<Estimator>(cfg_, rig_));
         m_.back()->set_heading_hypothesis(k, n);
     }
     mp_.resize(m_.size());
     mi_.resize(m_.size());
+}
+
+// After a restart of a settled bank: every hypothesis again, from the sample the restart began with.
+void EstimatorBank::rebuild(const ImuInput &first)
+{
+    base_ += m_[best_]->counters();
+    m_.clear();
+    const int n = std::max(1, cfg_.heading_hypotheses);
+    std::vector<PoseRecord> p;
+    std::vector<InnovationRecord> r;
+    for (int k = 0; k < n; k++) {
+        m_.push_back(std::make_unique<Estimator>(cfg_, rig_));
+        m_.back()->set_heading_hypothesis(k, n);
+        m_.back()->wait_for_levelling();
+        m_.back()->on_imu(first, p, r);
+    }
+    mp_.assign(m_.size(), {});
+    mi_.assign(m_.size(), {});
+    best_ = 0;
+}
+
+EstimatorCounters EstimatorBank::counters() const
+{
+    EstimatorCounters c = m_[best_]->counters();
+    c += base_;
+    return c;
 }
 
 template <class F> void EstimatorBank::each(F &&f, std::vector<PoseRecord> *poses, std::vector<InnovationRecord> &innov)
@@ -560,8 +684,12 @@ template <class F> void EstimatorBank::each(F &&f, std::vector<PoseRecord> *pose
 
 void EstimatorBank::on_imu(const ImuInput &imu, std::vector<PoseRecord> &poses, std::vector<InnovationRecord> &innov)
 {
+    const bool was = m_[0]->started();
+    const int64_t restarts = m_[0]->counters().restarts;
     each([&](Estimator &e, std::vector<PoseRecord> &p, std::vector<InnovationRecord> &i) { e.on_imu(imu, p, i); },
          &poses, innov);
+    if (was && m_.size() < (size_t)std::max(1, cfg_.heading_hypotheses) && m_[0]->counters().restarts > restarts)
+        rebuild(imu);
 }
 
 void EstimatorBank::on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov)

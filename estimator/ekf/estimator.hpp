@@ -1,7 +1,9 @@
 // The estimator: start-up, IMU-driven propagation, aiding at each measurement's own instant, late-fix history.
 #pragma once
 
+#include <algorithm>
 #include <array>
+#include <cmath>
 #include <deque>
 #include <memory>
 #include <vector>
@@ -36,6 +38,17 @@ struct EstimatorCounters {
     int64_t imu_samples = 0, imu_rejected = 0, imu_gaps = 0;
     int64_t fixes = 0, fixes_accepted = 0, fixes_rejected = 0, fixes_late = 0, fixes_stale = 0;
     int64_t repropagated_steps = 0, resets = 0;
+    int64_t imu_time_rejected = 0;  // IMU stamps not after the previous one or beyond imu.max_jump_s (in imu_rejected)
+    int64_t restarts = 0;           // clean restarts: a gap beyond imu.max_gap_s, a time base that stepped
+    EstimatorCounters &operator+=(const EstimatorCounters &o)
+    {
+        imu_samples += o.imu_samples, imu_rejected += o.imu_rejected, imu_gaps += o.imu_gaps;
+        fixes += o.fixes, fixes_accepted += o.fixes_accepted, fixes_rejected += o.fixes_rejected;
+        fixes_late += o.fixes_late, fixes_stale += o.fixes_stale;
+        repropagated_steps += o.repropagated_steps, resets += o.resets;
+        imu_time_rejected += o.imu_time_rejected, restarts += o.restarts;
+        return *this;
+    }
 };
 
 class Estimator {
@@ -57,6 +70,11 @@ public:
         hyp_k_ = k;
         hyp_n_ = n;
     }
+    // the next start waits for a full levelling window (what a restart does; EstimatorBank's rebuilt members)
+    void wait_for_levelling()
+    {
+        min_start_samples_ = std::max<size_t>(2, (size_t)std::lround(cfg_.still_window_s * cfg_.imu_rate_hz));
+    }
     bool bank_start() const { return bank_start_; }  // started as one hypothesis of a heading bank
     // the camera fixes' log-likelihood under this filter since its start (each fix's NIS capped)
     double log_likelihood() const { return ll_; }
@@ -76,6 +94,7 @@ private:
         ImuInterval imu;
         int64_t index = 0;
         int64_t t0_ns = 0;        // start of the interval (t_ns - dt)
+        int64_t gap_ns = 0;       // (t0, t0 + gap] lost samples: unknown motion; imu covers the rest
         uint32_t due = 0;         // bit k: rate-driven source k (rate_aids_) runs at this step
         std::array<AidNote, kMaxRateAids> notes;  // what each rate-driven source noted of the IMU up to the step
         EkfSnapshot before;       // the filter at the start of the interval
@@ -84,6 +103,10 @@ private:
 
     void start(const FixInput &fix, std::vector<InnovationRecord> &innov);
     void catch_up(int64_t t_from_ns, std::vector<InnovationRecord> &innov);
+    void propagate_unknown(const ImuInterval &next, double du);
+    void restart(int64_t t_ns, const char *why, double jump_s, std::vector<InnovationRecord> &innov);
+    static constexpr int kTimeStepPersist = 5;  // samples on a stepped time base before it is believed
+    size_t min_start_samples_ = 1;  // IMU samples (levelling) before a fix can start the filter (a restart: the window)
     void note_fix(const InnovationRecord &rec, bool used);
     bool consistent() const;
     void run_step(Step &s, std::vector<InnovationRecord> &innov);
@@ -133,6 +156,8 @@ private:
     bool bank_start_ = false;
     double ll_ = 0.0;
     std::deque<double> nis_recent_;  // the last camera fixes' NIS (gated ones too)
+    int time_cand_n_ = 0;            // samples in a row on a stamp the sanity check rejected
+    int64_t time_cand_t_ns_ = 0;
     int gated_in_a_row_ = 0;
 };
 
@@ -148,7 +173,7 @@ public:
     void on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov);
     void on_ins(const InsInput &ins, std::vector<InnovationRecord> &innov);
     bool started() const { return best().started(); }
-    const EstimatorCounters &counters() const { return best().counters(); }
+    EstimatorCounters counters() const;  // over every restart
     const Ekf *ekf() const { return best().ekf(); }
     const Estimator &best() const { return *m_[best_]; }
     size_t hypotheses() const { return m_.size(); }
@@ -157,7 +182,11 @@ private:
     void settle();
     template <class F> void each(F &&f, std::vector<PoseRecord> *poses, std::vector<InnovationRecord> &innov);
 
+    void rebuild(const ImuInput &first);
+
     EstimatorConfig cfg_;
+    Rig rig_;
+    EstimatorCounters base_;  // the counters of the members a restart replaced
     std::vector<std::unique_ptr<Estimator>> m_;
     size_t best_ = 0;
     std::vector<std::vector<PoseRecord>> mp_;

@@ -110,7 +110,7 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
             return 1;
         }
     }
-    EstimatorRunner runner(cfg, rig, o.ch, out != nullptr);
+    EstimatorRunner runner(cfg, rig, o.ch, out != nullptr, !o.quiet);
     int64_t events = 0, imu = 0;
     int64_t t_first_us = -1, t_last_us = 0;
     const auto t0 = std::chrono::steady_clock::now();
@@ -160,13 +160,14 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
     if (!o.quiet)
         fprintf(stderr,
                 "rigsync-estimator: replay %s: %lld events, %lld IMU, %lld poses, fixes %lld (accepted %lld, "
-                "rejected %lld, late %lld, stale %lld), resets %lld, decode errors %lld, skipped bytes %lld; %.3f s for %.1f s of log "
+                "rejected %lld, late %lld, stale %lld), resets %lld, IMU gaps %lld, IMU stamps rejected %lld, restarts "
+                "%lld, decode errors %lld, skipped bytes %lld; %.3f s for %.1f s of log "
                 "(%.0f IMU samples/s, %.0fx real time; covariance kernel %s)\n",
-                o.replay.c_str(), (long long)events, (long long)imu, (long long)runner.poses_out(),
-                (long long)n.fixes, (long long)n.fixes_accepted, (long long)n.fixes_rejected,
-                (long long)n.fixes_late, (long long)n.fixes_stale, (long long)n.resets,
-                (long long)runner.malformed(), (long long)in.skipped_bytes(), wall_s, log_s, imu / std::max(wall_s, 1e-9),
-                log_s / std::max(wall_s, 1e-9), ekf_isa_name(ekf_isa_best()));
+                o.replay.c_str(), (long long)events, (long long)imu, (long long)runner.poses_out(), (long long)n.fixes,
+                (long long)n.fixes_accepted, (long long)n.fixes_rejected, (long long)n.fixes_late,
+                (long long)n.fixes_stale, (long long)n.resets, (long long)n.imu_gaps, (long long)n.imu_time_rejected,
+                (long long)n.restarts, (long long)runner.malformed(), (long long)in.skipped_bytes(), wall_s, log_s,
+                imu / std::max(wall_s, 1e-9), log_s / std::max(wall_s, 1e-9), ekf_isa_name(ekf_isa_best()));
     return 0;
 }
 
@@ -179,7 +180,7 @@ int run_live(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
                 o.lcm_url.c_str());
         return 1;
     }
-    EstimatorRunner runner(cfg, rig, o.ch);
+    EstimatorRunner runner(cfg, rig, o.ch, true, !o.quiet);
     struct Handler {
         EstimatorRunner *runner;
         service::Service *svc;
@@ -207,8 +208,17 @@ int run_live(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         hm.skipped = n.fixes_stale;
         hm.sync = runner.last_sync();  // no time base of its own: the state of the IMU stamps it fuses
         hm.status = runner.estimator().started() ? "running" : "waiting for the first fix";
-        hm.extra_names = {"fixes", "fixes_accepted", "fixes_rejected", "fixes_late", "resets", "imu_gaps"};
-        hm.extra_values = {n.fixes, n.fixes_accepted, n.fixes_rejected, n.fixes_late, n.resets, n.imu_gaps};
+        hm.extra_names = {"fixes",    "fixes_accepted", "fixes_rejected",    "fixes_late", "resets",
+                          "imu_gaps", "restarts",       "imu_time_rejected", "hypotheses"};
+        hm.extra_values = {n.fixes,
+                           n.fixes_accepted,
+                           n.fixes_rejected,
+                           n.fixes_late,
+                           n.resets,
+                           n.imu_gaps,
+                           n.restarts,
+                           n.imu_time_rejected,
+                           (int64_t)runner.estimator().hypotheses()};
     });
     if (!o.quiet)
         fprintf(stderr, "rigsync-estimator: stopping: %lld poses, %lld malformed messages, %lld IMU messages lost\n",

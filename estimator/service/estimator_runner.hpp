@@ -1,6 +1,7 @@
 // The estimator service's message path: guarded decoding of IMU, FIX and INS, the estimator, POSE and INNOVATION out (live and replay).
 #pragma once
 
+#include <cstdio>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -19,8 +20,10 @@ struct EstimatorChannels {
 // exactly one well-formed message of its type is counted as malformed and changes nothing.
 class EstimatorRunner {
 public:
-    EstimatorRunner(const EstimatorConfig &cfg, const Rig &rig, const EstimatorChannels &ch, bool emit = true)
-        : cfg_(cfg), est_(cfg, rig), ch_(ch), emit_(emit)
+    // say: a line on stderr when the filter restarts (a gap, a time step)
+    EstimatorRunner(const EstimatorConfig &cfg, const Rig &rig, const EstimatorChannels &ch, bool emit = true,
+                    bool say = true)
+        : cfg_(cfg), est_(cfg, rig), ch_(ch), emit_(emit), say_(say)
     {
     }
 
@@ -43,6 +46,13 @@ public:
             last_imu_seq_ = m.header.seq;
             have_imu_seq_ = true;
             est_.on_imu(imu_from_lcm(m, cfg_.imu_rate_hz), poses_, innov_);
+            for (const auto &r : innov_)
+                if (r.source == "imu" && r.reason != "gap" && say_)
+                    fprintf(stderr,
+                            "rigsync-estimator: IMU %s: the stamps moved by %.3f s at t_ns %lld; the filter restarted "
+                            "and waits for the next fix\n",
+                            r.reason == "time_step" ? "time base stepped" : "gap beyond imu.max_gap_s", r.innovation[0],
+                            (long long)r.t_ns);
         } else if (channel == ch_.fix) {
             camera_fix_t m;
             if (!codec::decode_guarded(m, data, len))
@@ -87,6 +97,7 @@ private:
     EstimatorBank est_;
     EstimatorChannels ch_;
     bool emit_;
+    bool say_;
     std::vector<PoseRecord> poses_;
     std::vector<InnovationRecord> innov_;
     innovation_t innov_msg_;  // reused: its strings and arrays keep their storage

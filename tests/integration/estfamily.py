@@ -264,6 +264,7 @@ def simulate(case: Case, seed: int, path: str) -> dict:
     for s, length in case.stalls:
         held = (imu_t_s >= s) & (imu_t_s < s + length)
         arrive[held] = T0_NS + int((s + length) * 1e9) + np.arange(held.sum()) * 20_000
+    arrive = np.maximum.accumulate(arrive)   # the bus keeps the IMU's order: a burst ends before the next sample
     step_ns = 3600 * 1_000_000_000
     shift = np.zeros(len(idx), np.int64)
     if case.time_step_s is not None:
@@ -271,17 +272,21 @@ def simulate(case: Case, seed: int, path: str) -> dict:
     spike = np.zeros(len(idx), bool)
     if case.imu_spike_s is not None:
         spike[np.searchsorted(imu_t_s, case.imu_spike_s)] = True
-    events = []
-    for k in np.nonzero(keep)[0]:
-        m = t.imu_t()
-        st = stamp[k] + shift[k] + (step_ns if spike[k] else 0)
-        m.header = _hdr(t, st, arrive[k], k)
-        m.dtheta_rad = dth[k].tolist()
-        m.dvel_m_s = dv[k].tolist()
-        m.gyro_rad_s = (dth[k] * IMU_HZ).tolist()
-        m.accel_m_s2 = (dv[k] * IMU_HZ).tolist()
-        m.counter = int(k & 0xFFFF)
-        events.append((int(arrive[k]), 0, "IMU", m.encode()))
+    # the IMU messages at once (imu_t has a fixed layout)
+    from rigsync.logread import TypeDecoder
+    dec = TypeDecoder(t.imu_t)
+    ks = np.nonzero(keep)[0]
+    rows = np.zeros(len(ks), dec.dtype)
+    rows["_fingerprint"] = int.from_bytes(dec.fingerprint, "big")
+    st = stamp[ks] + shift[ks] + np.where(spike[ks], step_ns, 0)
+    h = rows["header"]
+    h["t_ns"], h["t_host_ns"], h["t_dev"], h["seq"], h["sync"] = st, arrive[ks], ks, ks, 1
+    rows["dtheta_rad"], rows["dvel_m_s"] = dth[ks], dv[ks]
+    rows["gyro_rad_s"], rows["accel_m_s2"] = dth[ks] * IMU_HZ, dv[ks] * IMU_HZ
+    rows["counter"] = ks & 0xFFFF
+    raw = rows.tobytes()
+    sz = dec.dtype.itemsize
+    events = [(int(arrive[k]), 0, "IMU", raw[i * sz:(i + 1) * sz]) for i, k in enumerate(ks)]
     # fixes: frame instants on the fine grid, never on an IMU instant, late by latency_s
     period = 1.0 / case.fix_rate_hz
     tf = np.arange(0.4 + rng.uniform(0, min(period, 1.0)), case.duration_s - 0.2, period)
@@ -327,14 +332,18 @@ def write_rig(path: str, platform: str | None = None) -> None:
 
 
 def read_poses(path: str) -> dict:
-    import lcm
+    """POSE of a replay's output, decoded at once (pose_t has a fixed layout)."""
     import rigsync as t
-    rows = [t.pose_t.decode(ev.data) for ev in lcm.EventLog(path, "r") if ev.channel == "POSE"]
-    n = len(rows)
-    return {"t_ns": np.array([r.header.t_ns for r in rows], np.int64),
-            "p": np.array([r.p_m for r in rows]).reshape(n, 3),
-            "cov_p": np.array([r.cov_p_m2 for r in rows]).reshape(n, 3, 3),
-            "reliable": np.array([bool(r.reliable) for r in rows], bool)}
+    from rigsync.logread import LogReader, TypeDecoder
+    dec = TypeDecoder(t.pose_t)
+    parts = []
+    for batch in LogReader(path).batches():
+        idx = batch.channel_groups().get("POSE")
+        if idx is not None and len(idx):
+            parts.append(dec.decode_rows(batch, idx)[0])
+    a = np.concatenate(parts) if parts else np.zeros(0, dec.dtype)
+    return {"t_ns": a["header"]["t_ns"].astype(np.int64), "p": a["p_m"].reshape(-1, 3).astype(float),
+            "cov_p": a["cov_p_m2"].reshape(-1, 3, 3).astype(float), "reliable": a["reliable"].astype(bool)}
 
 
 def replay(rig: str, log: str, out: str, config: str | None = None) -> str:

@@ -19,6 +19,20 @@ CASES = {
     # a lone tag's ambiguous attitude (tens of degrees, stated) at 1 Hz
     "walk1_ambiguous": {"kind": "walk", "duration_s": 30.0, "fix_rate_hz": 1.0, "fix_attitude": "ambiguous"},
 }
+# the faults (fewer seeds each): IMU samples lost while walking, upstream stalls (late bursts), IMU stamps +1 h
+WALK = {"kind": "walk", "duration_s": 30.0}
+FAULTS = {
+    "gap0.2": {**WALK, "imu_gaps": ((15.0, 0.2),)},
+    "gap0.5": {**WALK, "imu_gaps": ((15.0, 0.5),)},
+    "gap2": {**WALK, "imu_gaps": ((15.0, 2.0),)},
+    "gap10": {**WALK, "imu_gaps": ((12.0, 10.0),)},
+    "trolley_gap10": {"kind": "trolley", "duration_s": 90.0, "fix_rate_hz": 0.3, "imu_gaps": ((30.0, 10.0),)},
+    "stalls": {**WALK, "stalls": tuple((10.0 + 3 * k, 0.4) for k in range(5))},
+    "spike": {**WALK, "imu_spike_s": 15.0},
+    "time_step": {**WALK, "time_step_s": 15.0},
+}
+FAULT_SEEDS = int(os.environ.get("RIGSYNC_FAMILY_FAULT_SEEDS", "4"))
+CASES.update(FAULTS)
 
 
 def _run(job):
@@ -30,7 +44,7 @@ def _run(job):
 def family():
     if not os.path.exists(F.ESTIMATOR):
         pytest.fail(f"{F.ESTIMATOR} not built: run make")
-    jobs = [(n, s) for n in CASES for s in range(SEEDS)]
+    jobs = [(n, s) for n in CASES for s in range(FAULT_SEEDS if n in FAULTS else SEEDS)]
     with ProcessPoolExecutor(max_workers=2) as ex:
         res = list(ex.map(_run, jobs))
     out = {}
@@ -60,7 +74,7 @@ def test_no_pose_is_reliable_while_the_error_exceeds_the_tolerance(family, name)
     print(f"{name}: {sum(misses)} reliable poses beyond {F.TOL_M} m ({over} poses beyond it), reliable "
           f"{100 * rel:.0f} % of the time")
     assert sum(misses) == 0, misses
-    assert rel > 0.3   # and it does say reliable: a filter that never does would pass the line above
+    assert rel > (0.05 if name in FAULTS else 0.3)   # it does say reliable: one that never does passes the line above
 
 
 def test_walk_any_heading_outage_end_error(family):
@@ -91,3 +105,46 @@ def test_the_second_fix_of_a_run_is_not_stale(family):
         for seed, r in runs.items():
             m = re.search(r"stale (\d+)", r["summary"])
             assert m and int(m.group(1)) == 0, (name, seed, r["summary"])
+
+
+def summary_count(r, what):
+    m = re.search(what + r" (\d+)", r["summary"])
+    assert m, r["summary"]
+    return int(m.group(1))
+
+
+@pytest.mark.parametrize("name", ["gap0.2", "gap0.5"])
+def test_a_short_imu_gap_is_unknown_motion_recovered_on_the_next_fixes(family, name):
+    for seed, r in family[name].items():
+        assert summary_count(r, "IMU gaps") == 1 and summary_count(r, "restarts") == 0, r["summary"]
+        after = r["t_s"] > 15.0 + float(name[3:]) + 2.0
+        assert r["h"][after].max() <= 0.05, (seed, r["h"][after].max())   # back on the fixes
+        assert r["h"].max() <= F.TOL_M, (seed, r["h"].max())               # never far off in the gap either
+
+
+@pytest.mark.parametrize("name", ["gap2", "gap10", "trolley_gap10"])
+def test_a_long_imu_gap_restarts_the_filter_cleanly(family, name):
+    for seed, r in family[name].items():
+        assert summary_count(r, "restarts") == 1, r["summary"]
+        assert "gap beyond imu.max_gap_s" in r["summary"]
+        assert r["h"][r["t_s"] >= r["t_s"][-1] - 5.0].max() <= F.TOL_M, seed   # converged again by the end
+
+
+def test_stalls_lose_nothing_and_reset_nothing(family):
+    for seed, r in family["stalls"].items():
+        assert summary_count(r, "resets") == 0 and summary_count(r, "IMU stamps rejected") == 0, r["summary"]
+        assert summary_count(r, "IMU gaps") == 0 and summary_count(r, "restarts") == 0, r["summary"]
+        assert r["h"][r["t_s"] > 8.0].max() <= 0.1, seed
+
+
+def test_one_imu_stamp_an_hour_off_is_rejected_and_counted(family):
+    for seed, r in family["spike"].items():
+        assert summary_count(r, "IMU stamps rejected") == 1 and summary_count(r, "restarts") == 0, r["summary"]
+        assert r["h"][r["t_s"] > 8.0].max() <= 0.1, seed
+
+
+def test_a_persistent_time_step_restarts_with_a_message_and_never_integrates_it(family):
+    for seed, r in family["time_step"].items():
+        assert summary_count(r, "restarts") == 1, r["summary"]
+        assert "time base stepped" in r["summary"], r["summary"]
+        assert r["unmatched"] == 0 and r["h"].max() < 1.0, (seed, r["h"].max())
