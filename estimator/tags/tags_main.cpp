@@ -562,6 +562,9 @@ public:
                 searches_missed_++;
             if (r.regions.search_started)
                 searches_background_++;
+            if (r.regions.pose_predicted > 0)
+                frames_pose_predicted_++;
+            detect_cpu_ms_sum_ += r.detect_cpu_ms;
             tags_regions_ += r.regions.from_regions;
             tags_search_ += r.regions.from_search;
         }
@@ -602,11 +605,26 @@ public:
         h.status = st;
         // frames_regions: detected in their tags' regions only; frames_searched: with a whole-frame search
         // (searches_missed of them because a predicted tag was not in its region); frames_whole: regions off;
-        // tags_from_regions / tags_from_search: detections each way
-        const char *names[] = {
-            "received",        "fixes",           "frames_without_fix",     "detect_ms_mean",   "detect_ms_max",
-            "wrong_size",      "fixes_ambiguous", "fixes_resolved_by_pose", "frames_regions",   "frames_searched",
-            "searches_missed", "frames_whole",    "tags_from_regions",      "tags_from_search", "searches_background"};
+        // tags_from_regions / tags_from_search: detections each way; searches_background: periodic searches
+        // started in the background; frames_pose_predicted: frames whose regions the fused pose predicted too;
+        // detect_cpu_us_mean: the detecting thread's CPU time (the search's pool threads not counted)
+        const char *names[] = {"received",
+                               "fixes",
+                               "frames_without_fix",
+                               "detect_ms_mean",
+                               "detect_ms_max",
+                               "wrong_size",
+                               "fixes_ambiguous",
+                               "fixes_resolved_by_pose",
+                               "frames_regions",
+                               "frames_searched",
+                               "searches_missed",
+                               "frames_whole",
+                               "tags_from_regions",
+                               "tags_from_search",
+                               "searches_background",
+                               "frames_pose_predicted",
+                               "detect_cpu_us_mean"};
         int64_t vals[] = {received_,
                           fixes_,
                           no_fix_,
@@ -621,7 +639,9 @@ public:
                           frames_full_,
                           tags_regions_,
                           tags_search_,
-                          searches_background_};
+                          searches_background_,
+                          frames_pose_predicted_,
+                          (int64_t)(processed_ ? 1000 * detect_cpu_ms_sum_ / processed_ : 0)};
         for (size_t i = 0; i < sizeof vals / sizeof vals[0]; i++) {
             h.extra_names.push_back(names[i]);
             h.extra_values.push_back(vals[i]);
@@ -641,7 +661,8 @@ private:
     int64_t last_image_seq_ = -1;
     int64_t wrong_size_ = 0, ambiguous_ = 0, resolved_ = 0;
     int64_t frames_regions_ = 0, frames_search_ = 0, frames_full_ = 0, searches_missed_ = 0, tags_regions_ = 0,
-            tags_search_ = 0, searches_background_ = 0;
+            tags_search_ = 0, searches_background_ = 0, frames_pose_predicted_ = 0;
+    double detect_cpu_ms_sum_ = 0;
     struct Pose {
         int64_t t_ns = 0;
         Eigen::Quaterniond q;

@@ -180,7 +180,7 @@ void TagsRegionDetector::background()
 }
 
 std::map<int, TagsRegion> TagsRegionDetector::predict(int w, int h, int64_t t_ns, const TagsPosePrediction *pose,
-                                                      std::set<int> *inside) const
+                                                      std::set<int> *inside, int *from_pose) const
 {
     std::map<int, TagsRegion> out;
     auto add = [&](int id, const TagsRegion &r) {
@@ -244,6 +244,8 @@ std::map<int, TagsRegion> TagsRegionDetector::predict(int w, int h, int64_t t_ns
                 continue;
             const double m = std::max(opt_.margin_px, opt_.margin_frac * std::max(x1 - x0, y1 - y0)) + m_pose;
             add(t.id, grow_clip(x0, y0, x1, y1, m, w, h));
+            if (from_pose && grow_clip(x0, y0, x1, y1, m, w, h).area() > 0)
+                (*from_pose)++;
             if (inside && x0 >= 1 && y0 >= 1 && x1 <= w - 1 && y1 <= h - 1)
                 inside->insert(t.id);
         }
@@ -375,7 +377,7 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
     }
     // every predicted tag is expected in its region (one cut by the frame's edge too: if the search does not find
     // it either, it waits for the next periodic search)
-    const std::map<int, TagsRegion> pred = predict(w, h, t_ns, pose);
+    const std::map<int, TagsRegion> pred = predict(w, h, t_ns, pose, nullptr, &r.pose_predicted);
     std::set<int> inside;
     for (const auto &kv : pred)
         inside.insert(kv.first);

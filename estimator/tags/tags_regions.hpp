@@ -72,6 +72,7 @@ struct TagsRegionResult {
     std::vector<int> missed;                // predicted but not found in their region
     bool search_started = false;            // a background search took a copy of this frame
     int from_background = 0;                // tags a finished background search added to this frame's prediction
+    int pose_predicted = 0;                 // tags the pose put in view (their regions from it)
 };
 
 class TagsRegionDetector
@@ -90,7 +91,7 @@ public:
     float search_decimate() const { return search_.options().quad_decimate; }
     // the predicted regions for this frame, by tag id (before merging); for tests and the bench
     std::map<int, TagsRegion> predict(int width, int height, int64_t t_ns, const TagsPosePrediction *pose,
-                                      std::set<int> *wholly_inside = nullptr) const;
+                                      std::set<int> *wholly_inside = nullptr, int *from_pose = nullptr) const;
     void reset() { last_.clear(), have_last_ = false, since_search_ = 0, missed_by_search_.clear(); }
 
 private:

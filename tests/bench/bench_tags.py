@@ -240,7 +240,8 @@ def rig_live(seconds, fps, port):
               f"{r['err_mm']:.1f} mm from the truth; POSE {r['poses']}; HEALTH frames_regions "
               f"{h.get('frames_regions')}, frames_searched {h.get('frames_searched')} (missed "
               f"{h.get('searches_missed')}), searches_background {h.get('searches_background')}, frames_whole "
-              f"{h.get('frames_whole')}")
+              f"{h.get('frames_whole')}, frames_pose_predicted {h.get('frames_pose_predicted')}, detection CPU "
+              f"mean {(h.get('detect_cpu_us_mean') or 0) / 1000:.1f} ms")
     a, b = runs["full frame"], runs["regions"]
     if a["p_med"] is not None and b["p_med"] is not None:
         dp = 1000 * float(np.linalg.norm(a["p_med"] - b["p_med"]))

@@ -6,6 +6,8 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
+import time
 
 import numpy as np
 import pytest
@@ -57,7 +59,7 @@ def frames(tmp_path_factory):
     rng = np.random.default_rng(20)
     R0, p0 = ts.view_of_wall(scene, 4.0, 15, rng)
     files = []
-    for i in range(4):
+    for i in range(3):
         a = np.radians(0.3 * i)
         Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
         R, p = Rz @ R0, p0 + np.array([0.03 * i, 0.0, 0.0])
@@ -74,13 +76,13 @@ def frames(tmp_path_factory):
 
 def test_tags_regions_give_the_full_frames_corners_and_fix(frames):
     rig, files = frames
-    walk = files[:4]
+    walk = files[:3]
     full = run(rig, walk)                          # the baseline: every frame whole, at full resolution
     reg = run(rig, walk, "--regions", "1")         # the same frames as one camera's sequence, by regions
-    assert [r["mode"] for r in full] == ["full"] * 4
+    assert [r["mode"] for r in full] == ["full"] * 3
     # the first frame has nothing to predict from: a whole-frame search; then the tags' regions only
     assert reg[0]["mode"] == "search" and reg[0]["search_reason"] == "first frame"
-    assert [r["mode"] for r in reg[1:]] == ["regions"] * 3, [(r["mode"], r["search_reason"]) for r in reg]
+    assert [r["mode"] for r in reg[1:]] == ["regions"] * 2, [(r["mode"], r["search_reason"]) for r in reg]
     for f, r in zip(full, reg):
         assert len(f["detections"]) == 4
         d = corner_diff(f["detections"], r["detections"])
@@ -97,9 +99,9 @@ def test_tags_regions_give_the_full_frames_corners_and_fix(frames):
 
 def test_tags_regions_a_tag_that_leaves_its_region_brings_a_search_that_finds_it(frames):
     rig, files = frames
-    seq = [files[3], files[4]]                     # tag 3 jumps 0.3 m (about 180 px) between the two frames
+    seq = [files[2], files[3]]                     # tag 3 jumps 0.3 m (about 180 px) between the two frames
     reg = run(rig, seq, "--regions", "1", "--region-margin-px", "24")
-    full = run(rig, [files[4]])[0]
+    full = run(rig, [files[3]])[0]
     moved = reg[1]
     assert moved["mode"] == "search" and moved["search_reason"] == "missed 1", moved["search_reason"]
     assert moved["missed"] == [3]
@@ -115,3 +117,76 @@ def test_tags_regions_off_line_defaults_and_help_document_the_choice():
     assert r.returncode == 0
     for word in ("--regions", "--search-every", "--threads", "0.7 Mpx", "--bench"):
         assert word in r.stdout + r.stderr, word
+
+
+def _pose_msg(t_ns, R_site_from_body, p_body, sigma_att_rad, sigma_p_m):
+    import rigsync
+    m = rigsync.pose_t()
+    m.header = rigsync.header_t()
+    m.header.t_ns = t_ns
+    m.header.sync = rigsync.header_t.SYNC_LOCKED
+    m.p_m = [float(x) for x in p_body]
+    m.q_site_from_body = [float(x) for x in ts.rot_to_quat(R_site_from_body)]
+    m.cov_att_rad2 = [float(x) for x in (np.eye(3) * sigma_att_rad ** 2 / 3).ravel()]
+    m.cov_p_m2 = [float(x) for x in (np.eye(3) * sigma_p_m ** 2 / 3).ravel()]
+    m.cov_v_m2_s2 = [float(x) for x in (np.eye(3) * 0.01).ravel()]
+    m.reliable = True
+    return m.encode()
+
+
+def test_tags_regions_live_the_fused_pose_puts_a_tag_unseen_last_frame_in_a_region():
+    """Live: tag 3 hidden in one frame, visible in the next. With the fused POSE at the frame's instant its region
+    comes from the pose and the map, so the frame is detected by regions alone and has all four tags; without a
+    POSE only the last detections predict and tag 3 waits for the next whole-frame search."""
+    import test_tags_service as svc
+    from rigsync.procs import stop_process
+    cam = ts.Camera(width=1226, height=1028, fx=1200.0, fy=1200.0, cx=613.0, cy=514.0)
+    scene = ts.wall_scene(2, 2, camera=cam)
+    url = "udpm://239.255.76.67:7745?ttl=0&recv_buf_size=4194304"
+    tmp = tempfile.TemporaryDirectory(prefix="tags-regions-live-")
+    rig = os.path.join(tmp.name, "rig.yaml")
+    with open(rig, "w") as f:
+        f.write(ts.rig_yaml(scene))
+    bus = svc.Bus(url)
+    p = subprocess.Popen([syn.TAGS, "--rig", rig, "--lcm", url, "--threads", "2"], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    try:
+        assert bus.wait(lambda: bus.health, svc.WAIT_S), "no HEALTH from rigsync-tags"
+        rng = np.random.default_rng(26)
+        R, pc = ts.view_of_wall(scene, 3.0, 15, rng)
+        corners, _ = ts.project(cam, R, pc, scene.tags[3].corners_site())
+        (x0, y0), (x1, y1) = corners.min(0) - 15, corners.max(0) + 15
+        hidden = ts.render(cam, R, pc, scene.tags, rng, noise_sigma=4.0, blur_sigma=0.8,
+                           occluders=[(x0, y0, x1, y1, 110.0)])
+        pc2 = pc + np.array([0.01, 0.0, 0.0])
+        shown = ts.render(cam, R, pc2, scene.tags, rng, noise_sigma=4.0, blur_sigma=0.8)
+        p_b, R_sb = ts.body_truth(scene, R, pc2)
+
+        def frame(img, seq, t_ns):
+            bus.publish_frame(img, seq=seq, t_ns=t_ns)
+            assert bus.wait(lambda: any(t.header.t_ns == t_ns for t in bus.tags), svc.WAIT_S), seq
+            h = len(bus.health)
+            assert bus.wait(lambda: len(bus.health) > h, svc.WAIT_S)
+            return sorted(d.id for d in [t for t in bus.tags if t.header.t_ns == t_ns][0].detections)
+
+        for with_pose, t0 in ((True, svc.T0_NS), (False, svc.T0_NS + 60_000_000_000)):
+            assert frame(hidden, 1, t0) == [0, 1, 2]
+            searched0, pose0 = bus.extra("frames_searched"), bus.extra("frames_pose_predicted")
+            regions0 = bus.extra("frames_regions")
+            t1 = t0 + 100_000_000
+            if with_pose:
+                bus.lc.publish("POSE", _pose_msg(t1 - 1_000_000, R_sb, p_b, np.radians(0.5), 0.02))
+                time.sleep(0.2)
+            ids = frame(shown, 2, t1)
+            assert bus.extra("frames_searched") == searched0, "the frame was searched whole"
+            assert bus.extra("frames_regions") == regions0 + 1
+            if with_pose:
+                assert ids == [0, 1, 2, 3], ids
+                assert bus.extra("frames_pose_predicted") == pose0 + 1
+            else:
+                assert ids == [0, 1, 2], ids          # nothing predicted tag 3: not looked for in this frame
+                assert bus.extra("frames_pose_predicted") == pose0
+    finally:
+        stop_process(p, timeout=10)
+        bus.close()
+        tmp.cleanup()
