@@ -149,7 +149,90 @@ def truth_bench(sim_dir, sim_seconds):
         if cr.get("segment_checks"):
             kept = cr["segments_online_kept"]
             print(f"  {ch}: {cr['segments']} segments, {kept} kept online, {cr['outlier_samples']} outliers")
-    return 1 if worse else 0
+    bad = file_checks(out, man)
+    return 1 if worse or bad else 0
+
+
+def file_checks(out, man):
+    """Prints the checks the analysis teams make on the files; returns the number that failed."""
+    import json as js
+
+    import jsonschema
+    import numpy as np
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    failed = 0
+    spans = {}
+    # MCAP: every message against its schema
+    proto, dec, val, n, invalid, t = DecoderFactory(), {}, {}, 0, 0, []
+    with open(os.path.join(out, "mcap", "rigsync.mcap"), "rb") as f:
+        for schema, ch, msg in make_reader(f).iter_messages():
+            n += 1
+            t.append(msg.log_time)
+            try:
+                if ch.message_encoding == "json":
+                    if schema.id not in val:
+                        val[schema.id] = jsonschema.Draft202012Validator(js.loads(schema.data))
+                    val[schema.id].validate(js.loads(msg.data))
+                else:
+                    if schema.id not in dec:
+                        dec[schema.id] = proto.decoder_for("protobuf", schema)
+                    dec[schema.id](msg.data)
+            except Exception:          # noqa: BLE001 - counted
+                invalid += 1
+    spans["mcap"] = np.array(t, np.int64)
+    print(f"  mcap: {n} messages, {invalid} invalid against their schema")
+    failed += invalid > 0
+    # rosbag2: every message deserialised with the bag's own definitions, every channel present
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    topics, t, n_bad = {}, [], 0
+    with Reader(os.path.join(out, "rosbag2")) as r:
+        for c in r.connections:
+            if c.msgtype.startswith("rigsync_msgs/"):
+                ts.register(get_types_from_msg(c.msgdef.data, c.msgtype))
+        for conn, tt, raw in r.messages():
+            try:
+                ts.deserialize_cdr(raw, conn.msgtype)
+            except Exception:          # noqa: BLE001 - counted
+                n_bad += 1
+            topics[conn.topic] = topics.get(conn.topic, 0) + 1
+            t.append(tt)
+    spans["rosbag2"] = np.array(t, np.int64)
+    missing = [ch for ch in man["channels"] if "/rigsync/" + ch not in topics]
+    print(f"  rosbag2: {sum(topics.values())} messages, {n_bad} not deserialised, {len(topics)} topics; "
+          f"channels missing: {missing or 'none'}")
+    failed += n_bad > 0 or bool(missing)
+    # one time base per file
+    for name in os.listdir(os.path.join(out, "tum")):
+        a = np.loadtxt(os.path.join(out, "tum", name), comments="#", ndmin=2)
+        spans["tum/" + name] = (a[:, 0] * 1e9).astype(np.int64)
+    for sub in ("imu0", "cam0"):
+        pth = os.path.join(out, "euroc", "mav0", sub, "data.csv")
+        if os.path.exists(pth):
+            spans["euroc/" + sub] = np.loadtxt(pth, delimiter=",", comments="#", usecols=0, dtype=np.int64, ndmin=1)
+    for name, tt in sorted(spans.items()):
+        gps = bool(len(tt)) and bool(tt.min() > 10**18)
+        span = (tt.max() - tt.min()) / 1e9 if len(tt) else 0.0
+        ok = gps and span < 3600
+        failed += not ok
+        print(f"  {name}: {len(tt)} times, span {span:.1f} s, {'GPS' if gps else 'NOT ALL GPS'}")
+    tb = man["time_base"]
+    print(f"  time base {tb['base']}: {tb['free_samples_mapped']} FREE samples mapped onto GPS, "
+          f"{tb['free_samples_unmapped']} unmapped (left out of {tb['unmapped_left_out_of'] or 'nothing'})")
+    ape = man.get("tum", {}).get("ape", {})
+    if ape:
+        ref = man["tum"]["ape_reference"]["channel"]
+        for ch, a in ape.items():
+            r = subprocess.run(["evo_ape", "tum", os.path.join(out, "tum", f"{ref}.txt"),
+                                os.path.join(out, "tum", f"{ch}.txt"), "--t_max_diff", "0.005", "--no_warnings"],
+                               capture_output=True, text=True)
+            line = [x for x in r.stdout.splitlines() if x.strip().startswith("rmse")]
+            print(f"  APE {ch} vs {ref}: rigsync {a['rmse_m']:.6f} m, evo_ape {line[0].split()[1] if line else '?'}")
+    else:
+        print(f"  APE: {man.get('tum', {}).get('ape_note')}")
+    return failed
 
 
 def _child(mode, log, out):

@@ -168,3 +168,20 @@ def test_export_leaves_unmappable_free_samples_out_of_one_base_formats_and_count
     assert man["mcap"]["topics"]["/IMU"] == truth["counts"]["IMU"] - n_free
     imu = pd.read_parquet(os.path.join(out, "parquet", "IMU.parquet"))
     assert len(imu) == truth["counts"]["IMU"] and not imu["t_free_mapped"].any()
+
+
+def test_export_maps_a_host_time_labelled_locked_and_counts_it(tmp_path):
+    """An INNOVATION stamped with a FREE fix's host time but sync LOCKED (seen from the estimator): on GPS in the
+    files like every other sample, counted in the manifest."""
+    import rigsync
+    from rigsync.logwrite import write_events
+    log = str(tmp_path / "mis.lcm")
+    ct.make_rig_log(log, duration_s=8.0, seed=1, image_hz=0, imu=False)
+    m = rigsync.innovation_t()
+    host = 6_000_000_000
+    m.header = ct._header(host, 0, 0, 0, 1)
+    write_events(log, [(host + 5_000_000, "INNOVATION", m.encode())], append=True)
+    man = export.export(log, str(tmp_path / "out"), ["mcap", "parquet"])
+    assert man["channels"]["INNOVATION"]["t_host_time_labelled_gps"] == 1
+    p = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "INNOVATION.parquet"))
+    assert p["t_free_mapped"].all() and abs(int(p["t_ns"].iloc[0]) - int(ct.host_to_gps(host))) < 2_000

@@ -18,6 +18,8 @@ TIME_NOTE = ("t_ns: best time of the sample on the rig time base (re-fitted offl
              "before lock (sync FREE, host clock) is mapped onto GPS offline where t_free_mapped is true; "
              "t_ns_online: as the service stamped it (causal online fit, host clock when sync is FREE); "
              "t_host_ns: host arrival; t_dev: device clock.")
+# a t_ns below this (1983 as GPS time; 3 years of host uptime) is on the host clock, whatever its sync says
+HOST_BASE_BELOW_NS = 10**17
 # formats whose files must hold one time base: a FREE sample that cannot be mapped onto GPS is left out of them
 ONE_TIME_BASE = ("tum", "euroc", "mcap", "rosbag2")
 
@@ -171,6 +173,7 @@ def _export(log, stage, formats, refit, progress, channels, ctx, index):
     one_base = [f in ONE_TIME_BASE for f in formats]
     mapped = collections.Counter()
     unmapped = collections.Counter()
+    mislabelled = collections.Counter()
     rd = logread.LogReader(log, progress=progress)
     dec = logread.ChannelDecoder()
     counts = collections.Counter()
@@ -193,7 +196,10 @@ def _export(log, stage, formats, refit, progress, channels, ctx, index):
             counts[ch] += len(cols["t_ns"])
             refitted[ch] += int(np.count_nonzero(cols["t_refit"])) if "t_refit" in cols else 0
             mapped[ch] += int(np.count_nonzero(cols["t_free_mapped"]))
-            off_base = (cols["sync"] == timefit.SYNC_FREE) & ~cols["t_free_mapped"] if ctx.base == "gps" else None
+            on_host = (cols["sync"] == timefit.SYNC_FREE) | (cols["t_ns"] < HOST_BASE_BELOW_NS)
+            mislabelled[ch] += int(np.count_nonzero((cols["sync"] != timefit.SYNC_FREE) &
+                                                    (cols["t_ns_online"] < HOST_BASE_BELOW_NS)))
+            off_base = on_host & ~cols["t_free_mapped"] if ctx.base == "gps" else None
             if off_base is not None and off_base.any():
                 unmapped[ch] += int(off_base.sum())
             images = None
@@ -231,6 +237,7 @@ def _export(log, stage, formats, refit, progress, channels, ctx, index):
         "channels": {ch: {"type": ctx.channel_types[ch], "messages": counts[ch], "t_ns_refitted": refitted[ch],
                           "t_ns_online_only": counts[ch] - refitted[ch],
                           "t_free_mapped": mapped[ch], "t_free_unmapped": unmapped[ch],
+                          "t_host_time_labelled_gps": mislabelled[ch],
                           "clock_refit": ctx.refits[ch].stats if ch in ctx.refits else
                           {"refit": False, "reason": NO_REFIT_REASON.get(ctx.channel_types[ch],
                                                                          "no device clock model for this type")}}
@@ -264,7 +271,9 @@ def _with_times(cols, refit, pps=None):
         best, done = online, np.zeros(len(online), bool)
     free_mapped = np.zeros(len(online), bool)
     if pps is not None:
-        free = cols["sync"] == timefit.SYNC_FREE
+        # FREE, or stamped LOCKED/HOLDOVER with a time that can only be the host clock's (before 1983 as GPS
+        # time: a service that copied a FREE measurement's time but not its sync)
+        free = (cols["sync"] == timefit.SYNC_FREE) | (best < HOST_BASE_BELOW_NS)
         if free.any():
             g, inside = pps.to_gps(best[free])
             best = best.copy()
