@@ -30,6 +30,8 @@ help:
 	@echo "               $(BUSY) here); they are stopped at the end, pass or fail"
 	@echo "  make demo     deps + build + the whole rig, simulated, for about 20 s; log and truth in DEMO_OUT"
 	@echo "               (default build/demo/DATE, given to the sudo user; socket buffers raised for the run only)"
+	@echo "  make soak     the whole simulated rig at full rates for DURATION s (default 1800): per channel sent vs"
+	@echo "               recorded, RSS/fds flat, CPU per service, IMU error on GPS time, one table (SOAK_OUT)"
 	@echo "  make bench    print the timing, throughput and CPU figures (p99 against targets), with the load average"
 	@echo "  make firmware cross-build the sync board's STM32F4 image (build/firmware-stm32f4/), print its size"
 	@echo "  make fuzz     run the libFuzzer targets for FUZZ_SECONDS (default $(FUZZ_SECONDS)) each"
@@ -62,6 +64,12 @@ test-loaded: deps build
 
 demo: deps build
 	$(PY) -m rigsync.cli sim --duration 20 --out "$(DEMO_OUT)"
+
+# the whole simulated rig at full rates for DURATION s: sent vs recorded, RSS/fds, CPU, IMU error (one table)
+DURATION ?= 1800
+SOAK_OUT ?= $(BUILD)/soak/$(shell date +%Y%m%d-%H%M%S)
+soak: deps build
+	$(PY) tests/bench/soak.py --duration $(DURATION) --out "$(SOAK_OUT)"
 
 bench: deps build
 	$(PY) tests/bench/bench_all.py $(BENCH)
