@@ -8,6 +8,9 @@
 #define TB_MAX_WINDOW 512
 #define TB_RING 16
 #define TB_NS_PER_S 1000000000LL
+/* the rate at the end of the window is off by more than the fit's noise says when the host's rate wanders (a
+   window's polynomial lags it): holdover extrapolates that error linearly, ppm */
+#define TB_RATE_SIGMA_PPM 0.05
 
 /* one installed fit: y(x) = (GPS ns - host ns) relative to the reference edge, x in s of host time */
 typedef struct tb_fit {
@@ -218,10 +221,12 @@ static int64_t tb_fit_raw(const rs_timebase_t *tb, const tb_fit_t *f, int64_t h,
     double y = tb_fit_y(f, x, &var, NULL);
     if (sigma) {
         double dt = x - f->x_last_s;
-        double wander = 0;
-        if (dt > 0)
+        double wander = 0, rate = 0;
+        if (dt > 0) {
             wander = 0.5 * tb->cfg.wander_ppm_per_s * 1e3 * dt * dt;
-        *sigma = sqrt(var + wander * wander);
+            rate = TB_RATE_SIGMA_PPM * 1e3 * dt;
+        }
+        *sigma = sqrt(var + wander * wander + rate * rate);
     }
     return f->g_ref_ns + (h - f->h_ref_ns) + (int64_t)llround(y);
 }

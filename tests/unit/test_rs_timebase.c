@@ -254,6 +254,36 @@ static void timebase_holdover_grows_below_10us_per_minute_after_10_minute_lock(v
     rs_timebase_free(tb);
 }
 
+static void timebase_holdover_sigma_covers_a_host_rate_that_drifts(void)
+{
+    /* host +23 ppm whose rate drifts as holdover starts (a 10-minute thermal cycle of 0.15 ppm): about 4 us after a
+       minute, as measured on a real host, which the stated sigma must cover (before: 2.2 us stated against 4.1-4.4
+       us real) */
+    rs_rng_seed(17);
+    host_model_t m = {.r0_ppm = 23, .wander_ppm = 0.15, .period_s = 600, .h0_ns = 555 * NS};
+    rs_timebase_t *tb = rs_timebase_new();
+    for (int k = 0; k <= 600; k++)
+        rs_timebase_add_edge(tb, host_of_gps(&m, (double)k * NS) + (int64_t)llround(1000 * rs_rng_normal()), G0 + k);
+    double worst = 0, e60 = 0, s60 = 0;
+    for (int s = 5; s <= 90; s++) {
+        int state;
+        double sigma;
+        double e = fabs(map_error_ns(tb, &m, host_of_gps(&m, (600.0 + s) * NS), &state, &sigma));
+        RS_CHECK(state == RS_SYNC_HOLDOVER);
+        if (e / sigma > worst)
+            worst = e / sigma;
+        if (s == 60) {
+            e60 = e;
+            s60 = sigma;
+        }
+    }
+    printf("     after 1 min of holdover: error %.0f ns, stated %.0f ns; worst error/sigma over 90 s %.2f\n", e60, s60,
+           worst);
+    RS_CHECK(e60 > 3000.0); /* the drift is there */
+    RS_CHECK_MSG(worst <= 1.5, "holdover error %.2f stated sigmas", worst);
+    rs_timebase_free(tb);
+}
+
 static void timebase_relocks_after_10_minutes_lost_without_a_step(void)
 {
     rs_rng_seed(16);
@@ -423,6 +453,7 @@ int main(int argc, char **argv)
     RS_RUN(timebase_rejects_edge_200ms_off_and_second_pulses);
     RS_RUN(timebase_spurious_edges_before_lock_do_not_make_a_false_lock);
     RS_RUN(timebase_holdover_grows_below_10us_per_minute_after_10_minute_lock);
+    RS_RUN(timebase_holdover_sigma_covers_a_host_rate_that_drifts);
     RS_RUN(timebase_relocks_after_10_minutes_lost_without_a_step);
     RS_RUN(timebase_relabelled_receiver_reacquires_with_a_step);
     RS_RUN(timebase_config_rejects_bad_values);
