@@ -28,7 +28,7 @@ help:
 	@echo "               then each step's time, the load average and the total"
 	@echo "  make test-loaded  the same suite while BUSY busy processes load the CPUs (default: one a core,"
 	@echo "               $(BUSY) here); they are stopped at the end, pass or fail"
-	@echo "  make demo     deps + build + the whole rig, simulated, for about 20 s; log and truth in DEMO_OUT"
+	@echo "  make demo     deps + build + the trolley run, whole rig simulated (60 s of rig); log, TRUTH, plots in DEMO_OUT"
 	@echo "               (default build/demo/DATE, given to the sudo user; socket buffers raised for the run only)"
 	@echo "  make soak     the whole simulated rig at full rates for DURATION s (default 1800): per channel sent vs"
 	@echo "               recorded, RSS/fds flat, CPU per service, IMU error on GPS time, one table (SOAK_OUT)"
@@ -63,7 +63,7 @@ test-loaded: deps build
 	  --busy $(BUSY)
 
 demo: deps build
-	$(PY) -m rigsync.cli sim --duration 20 --out "$(DEMO_OUT)"
+	$(PY) -m rigsync.cli sim --duration 60 --out "$(DEMO_OUT)"
 
 # the whole simulated rig at full rates for DURATION s: sent vs recorded, RSS/fds, CPU, IMU error (one table)
 DURATION ?= 1800

@@ -31,6 +31,13 @@
  * ended and that no frame took (older ones are missed: triggers without a frame), else it free-runs;
  * --skip-trigger SEQ: the camera misses that trigger.
  *
+ * A moving rig (--scene-list FILE, lines "t_mid_exposure_host_ns path.pgm" that a renderer appends, each view
+ * rendered from the camera's pose at that instant, the size of --scene): each free-running frame takes the listed
+ * view nearest its natural mid-exposure (within 100 ms), exposes around the view's instant and serves its pixels;
+ * without one it shows --scene's pixels (the rig's first view) at its natural time until a view was served, a
+ * blank grey frame afterwards (never a view of another instant). Views passed over, frames without a view and
+ * views that cannot be read (a blank frame too) are counted.
+ *
  * The camera clock (without --ptp): ticks at 1 GHz nominal (the Manta's PTP models), running
  * skew_ppm fast against the host CLOCK_MONOTONIC, from tick_offset at start;
  * the timestamp is latched at the START of exposure like the Manta's, and the
@@ -80,7 +87,80 @@ typedef struct fake_state {
     int64_t trig_host_ns[64];
     int trig_n;
     long long skip_trigger;    /* --skip-trigger: this board seq never exposes a frame (the camera missed it) */
+    /* --scene-list: views of a moving rig, one per frame at its mid-exposure (host ns) */
+    FILE *slist;
+    uint8_t *scene0; /* --scene's pixels, kept: a frame without a view shows them */
+#define RS_VIEWS 16
+    struct {
+        int64_t t_mid;
+        char path[512];
+    } views[RS_VIEWS]; /* listed views not served yet, oldest first */
+    int view_n;
+    uint64_t slist_served, slist_skipped, slist_unreadable, slist_missing;
 } fake_state_t;
+
+/* --scene-list: the listed view nearest this frame's natural mid-exposure (now - exposure / 2, the fill starting
+   when the frame is due), if within 100 ms: waits for its exposure's end (when it lies ahead), reads its pixels and
+   returns 1 with its exposure start (host ns). Else the frame shows --scene's pixels (the rig's first view) at its
+   natural time (counted) and 0 is returned */
+static int fake_next_view(fake_state_t *st, int64_t exposure_ns, int64_t *t_start)
+{
+    char line[600], path[512];
+    long long t_mid;
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+    while (fgets(line, sizeof(line), st->slist)) {
+        if (sscanf(line, "%lld %511s", &t_mid, path) != 2)
+            continue;
+        if (st->view_n == RS_VIEWS) {
+            memmove(st->views, st->views + 1, (RS_VIEWS - 1) * sizeof(st->views[0]));
+            st->view_n--;
+        }
+        st->views[st->view_n].t_mid = t_mid;
+        snprintf(st->views[st->view_n].path, sizeof(st->views[0].path), "%s", path);
+        st->view_n++;
+    }
+    clearerr(st->slist);
+    int64_t natural = now - exposure_ns / 2;
+    int best = -1;
+    for (int i = 0; i < st->view_n; i++)
+        if (best < 0 || llabs(st->views[i].t_mid - natural) < llabs(st->views[best].t_mid - natural))
+            best = i;
+    size_t npx = (size_t)st->scene_w * (size_t)st->scene_h;
+    if (best < 0 || llabs(st->views[best].t_mid - natural) > 100000000LL) {
+        /* before the first view the rig stands still at its first pose (--scene); later no view is a blank frame,
+           never a view of another instant */
+        if (st->slist_served)
+            memset(st->scene, 128, npx);
+        else
+            memcpy(st->scene, st->scene0, npx);
+        st->slist_missing++;
+        return 0;
+    }
+    st->slist_served++;
+    int64_t mid = st->views[best].t_mid;
+    snprintf(path, sizeof(path), "%s", st->views[best].path);
+    st->slist_skipped += (uint64_t)best;
+    memmove(st->views, st->views + best + 1, (size_t)(st->view_n - best - 1) * sizeof(st->views[0]));
+    st->view_n -= best + 1;
+    int64_t t_end = mid + exposure_ns / 2;
+    struct timespec wake = {.tv_sec = t_end / 1000000000LL, .tv_nsec = t_end % 1000000000LL};
+    if (t_end > now)
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &wake, NULL) == EINTR) {
+        }
+    FILE *f = fopen(path, "rb");
+    int w = 0, h = 0, maxval = 0;
+    if (!f || fscanf(f, "P5 %d %d %d", &w, &h, &maxval) != 3 || w != st->scene_w || h != st->scene_h || maxval != 255 ||
+        fgetc(f) == EOF || fread(st->scene, 1, npx, f) != npx) {
+        memset(st->scene, 128, npx);
+        st->slist_unreadable++;
+    }
+    if (f)
+        fclose(f);
+    *t_start = mid - exposure_ns / 2;
+    return 1;
+}
 
 /* the newest trigger whose exposure has ended by t_end (host ns) and that no frame took yet; older ones were
    missed. Returns 1 and its host time; 0 when there is none (the frame is free-running) */
@@ -171,6 +251,8 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
 {
     fake_state_t *st = data;
     (void)gain;
+    int64_t t_view = 0;
+    int have_view = st->slist && st->scene && fake_next_view(st, (int64_t)exposure_time_us * 1000, &t_view);
     uint64_t n = st->counter++;
     size_t size = 0;
     /* the size Aravis reports is what was received so far (0 here): the buffer holds the whole payload */
@@ -213,6 +295,8 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
     int64_t t_start = t_end - (int64_t)exposure_time_us * 1000;
     if (st->trig)
         fake_take_trigger(st, t_end, (int64_t)exposure_time_us * 1000, &t_start);
+    if (have_view)
+        t_start = t_view;
     int64_t ticks = fake_ticks_at(st, t_start);
     arv_buffer_set_timestamp(buffer, (guint64)ticks);
     if (st->truth) {
@@ -634,6 +718,7 @@ static void usage(FILE *f)
                "                      [--skew-ppm P] [--tick-offset T] [--truth FILE] [--scene FILE.pgm] [--latch]\n"
                "                      [--ptp [--ptp-style sfnc|gev|avt] [--ptp-drop-at S --ptp-drop-for S]\n"
                "                      [--ptp-truth FILE]] [--trigger-times FILE [--skip-trigger SEQ]]\n"
+               "                      [--scene FILE.pgm --scene-list FILE]\n"
                "A GigE Vision fake camera (Aravis-Fake-<serial>) serving counter frames with known timestamps.\n");
 }
 
@@ -644,17 +729,25 @@ int main(int argc, char **argv)
     double loss = 0.0;
     int latch = 0;
     fake_state_t st = {.skew_ppm = 40.0, .tick_offset = 1000000000000LL, .skip_trigger = -1};
-    static const struct option opts[] = {
-        {"interface", required_argument, NULL, 'i'}, {"serial", required_argument, NULL, 's'},
-        {"sensor", required_argument, NULL, 'S'},    {"loss-permille", required_argument, NULL, 'r'},
-        {"skew-ppm", required_argument, NULL, 'k'},  {"tick-offset", required_argument, NULL, 'o'},
-        {"truth", required_argument, NULL, 't'},     {"help", no_argument, NULL, 'h'},
-        {"scene", required_argument, NULL, 'P'},     {"latch", no_argument, NULL, 'L'},
-        {"ptp", no_argument, NULL, 'T'},             {"ptp-drop-at", required_argument, NULL, 'D'},
-        {"ptp-drop-for", required_argument, NULL, 'F'}, {"ptp-truth", required_argument, NULL, 'R'},
-        {"ptp-style", required_argument, NULL, 'Y'},
-        {"trigger-times", required_argument, NULL, 'G'}, {"skip-trigger", required_argument, NULL, 'K'},
-        {NULL, 0, NULL, 0}};
+    static const struct option opts[] = {{"interface", required_argument, NULL, 'i'},
+                                         {"serial", required_argument, NULL, 's'},
+                                         {"sensor", required_argument, NULL, 'S'},
+                                         {"loss-permille", required_argument, NULL, 'r'},
+                                         {"skew-ppm", required_argument, NULL, 'k'},
+                                         {"tick-offset", required_argument, NULL, 'o'},
+                                         {"truth", required_argument, NULL, 't'},
+                                         {"help", no_argument, NULL, 'h'},
+                                         {"scene", required_argument, NULL, 'P'},
+                                         {"latch", no_argument, NULL, 'L'},
+                                         {"ptp", no_argument, NULL, 'T'},
+                                         {"ptp-drop-at", required_argument, NULL, 'D'},
+                                         {"ptp-drop-for", required_argument, NULL, 'F'},
+                                         {"ptp-truth", required_argument, NULL, 'R'},
+                                         {"ptp-style", required_argument, NULL, 'Y'},
+                                         {"trigger-times", required_argument, NULL, 'G'},
+                                         {"skip-trigger", required_argument, NULL, 'K'},
+                                         {"scene-list", required_argument, NULL, 'Q'},
+                                         {NULL, 0, NULL, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "i:s:r:h", opts, NULL)) != -1) {
         switch (c) {
@@ -683,6 +776,13 @@ int main(int argc, char **argv)
             }
             break;
         case 'K': st.skip_trigger = atoll(optarg); break;
+        case 'Q':
+            st.slist = fopen(optarg, "r");
+            if (!st.slist) {
+                fprintf(stderr, "rs_fake_camera: --scene-list %s: %s\n", optarg, strerror(errno));
+                return 2;
+            }
+            break;
         case 'Y':
             if (strcmp(optarg, "sfnc") == 0)
                 st.ptp_style = RS_PTP_SFNC;
@@ -718,6 +818,17 @@ int main(int argc, char **argv)
             fprintf(stderr, "rs_fake_camera: cannot write PTP truth file %s: %s\n", ptp_truth_path, strerror(errno));
             return 1;
         }
+    }
+    if (st.slist && (!st.scene || st.trig)) {
+        fprintf(stderr, "rs_fake_camera: --scene-list needs --scene (the views' size) and no --trigger-times\n");
+        return 2;
+    }
+    if (st.slist) {
+        size_t npx = (size_t)st.scene_w * (size_t)st.scene_h;
+        st.scene0 = malloc(npx);
+        if (!st.scene0)
+            return 1;
+        memcpy(st.scene0, st.scene, npx);
     }
     if ((st.drop_at_s < 0 || st.drop_for_s < 0) || (!st.ptp && (st.drop_for_s > 0 || ptp_truth_path))) {
         fprintf(stderr, "rs_fake_camera: --ptp-drop-at/--ptp-drop-for (seconds >= 0) and --ptp-truth need --ptp\n");
@@ -781,6 +892,10 @@ int main(int argc, char **argv)
            "%llu timestamp latches, %llu PTP data set latches\n",
            (unsigned long long)st.counter, (unsigned long long)rs.dropped, (unsigned long long)rs.resend_requests,
            (unsigned long long)rs.resent, (unsigned long long)rs.latches, (unsigned long long)rs.ptp_latches);
+    if (st.slist)
+        printf("rs_fake_camera: scene list: %llu views passed over, %llu frames without a view, %llu unreadable\n",
+               (unsigned long long)st.slist_skipped, (unsigned long long)st.slist_missing,
+               (unsigned long long)st.slist_unreadable);
     g_object_unref(gv);
     if (st.truth)
         fclose(st.truth);

@@ -70,7 +70,7 @@ def test_rig_sim_whole_rig_locks_to_gps_and_fuses_camera_fixes(tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     import pyarrow.parquet as pq
     tags = pq.read_table(exp / "parquet" / "TAGS.parquet").column("detections").to_pylist()
-    assert any(sorted(d["id"] for d in row) == [0, 1, 2, 3] for row in tags)
+    assert any(len({d["id"] for d in row}) >= 4 for row in tags)      # a whole board of four tags in one frame
     assert "detections" in open(exp / "csv" / "TAGS.csv").readline()
 
 

@@ -19,6 +19,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensors", default=",".join(registry.defaults()),
                    help="comma-separated sensors to simulate (default: %(default)s): " +
                         "; ".join(f"{s.name}: {s.what}" for s in registry.SENSORS))
+    p.add_argument("--motion", default="trolley", choices=("trolley", "walk", "static"),
+                   help="the rig's one motion driving every simulator (default trolley: pushed round an 8 m circle "
+                        "among four tag boards, with stops and camera outages; walk: hand-held; static: standing)")
     p.add_argument("--seed", type=int, default=0, help="random seed of every simulator")
     p.set_defaults(func=run)
 
@@ -55,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
                     return netns.reexec(extra=("--out", out))
             print(f"rig: no {', '.join(netns_only)} ({why})")
             sensors = tuple(s for s in sensors if s not in netns_only)
-        out, lines, _ = rig.run(args.duration, out, args.lcm or rig.DEFAULT_URL, sensors, args.seed)
+        out, lines, _ = rig.run(args.duration, out, args.lcm or rig.DEFAULT_URL, sensors, args.seed,
+                                motion=None if args.motion == "static" else args.motion)
         print()
         print("\n".join(lines))
         print(f"\nlog: {os.path.join(out, 'rig.lcm')}  (process logs and truth files beside it)")

@@ -72,6 +72,44 @@ class StaticMotion:
         return r, a
 
 
+class TrajectoryMotion:
+    """The rig's one motion (rigsync.sim.motion): each sample's rate and specific force are the means over its
+    interval of the true inertial rate and specific force in the IMU's axes (so the increments the frame carries,
+    rate x dt, are the motion's), with DMU-11-class errors (imu_model.ImuErrors: turn-on biases, scale factors,
+    angle and velocity random walk)."""
+
+    def __init__(self, name: str, duration_s: float, seed: int = 0, rig_yaml: str | None = None,
+                 lat_deg: float = 45.0, alt_m: float = 200.0) -> None:
+        import numpy as np
+
+        from . import imu_model, motion
+        self.np = np
+        self.m = motion.from_args(name, duration_s, seed, rig_yaml)
+        self.cw, self.cf = self.m.imu_integrals(lat_deg, alt_m)
+        e = imu_model.ImuErrors()
+        rng = np.random.default_rng([seed, 41])
+        d2r = math.pi / 180.0
+        self.bg = rng.standard_normal(3) * e.gyro_turn_on_deg_h * d2r / 3600.0
+        self.ba = rng.standard_normal(3) * e.accel_turn_on_mg * 1e-3 * G
+        self.sg = 1.0 + rng.standard_normal(3) * e.scale_ppm * 1e-6
+        self.sa = 1.0 + rng.standard_normal(3) * e.scale_ppm * 1e-6
+        self.arw = e.arw_deg_sqrt_h * d2r / 60.0
+        self.vrw = e.vrw_m_s_sqrt_h / 60.0
+        self.rng = rng
+
+    def _cum(self, c, t):
+        t = min(max(t, 0.0), self.m.t_s[-1])
+        return self.np.array([self.np.interp(t, self.m.t_s, c[:, i]) for i in range(3)])
+
+    def sample(self, t_s: float, dt_s: float) -> tuple[list[float], list[float]]:
+        np = self.np
+        w = (self._cum(self.cw, t_s) - self._cum(self.cw, t_s - dt_s)) / dt_s
+        f = (self._cum(self.cf, t_s) - self._cum(self.cf, t_s - dt_s)) / dt_s
+        w = self.sg * w + self.bg + self.rng.standard_normal(3) * self.arw / math.sqrt(dt_s)
+        f = self.sa * f + self.ba + self.rng.standard_normal(3) * self.vrw / math.sqrt(dt_s)
+        return [float(x) for x in np.degrees(w)], [float(x) / G for x in f]
+
+
 class DelayModel:
     """Host-side delivery delay after the last byte left the wire: a floor, scheduler jitter,
     USB latency-timer holds (up to 16 ms) and a rare heavy tail (up to 20 ms)."""
@@ -310,6 +348,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first sample (default now + 0.2 s)")
     p.add_argument("--attitude", help="W,X,Y,Z: q_site_from_body of the standing rig (site ENU; default level, z down)")
     p.add_argument("--lat", type=float, default=None, help="site latitude for the Earth rate, deg (with --attitude)")
+    p.add_argument("--motion", help="the rig's motion (rigsync.sim.motion preset: trolley, walk) instead of standing")
+    p.add_argument("--motion-duration", type=float, help="length of the motion, s (default --duration)")
+    p.add_argument("--rig", help="rig file of the run (the IMU is the body frame; read for the site and mounting)")
     p.add_argument("--realtime", action="store_true",
                    help="run under SCHED_FIFO (root) so that a loaded machine does not delay the writes")
     a = p.parse_args(argv)
@@ -326,8 +367,11 @@ def main(argv: list[str] | None = None) -> int:
             q = ()
         if len(q) != 4:
             p.error(f"--attitude: '{a.attitude}' is not W,X,Y,Z")
-    sim = Dmu11Sim(a.link, a.truth, drift_ppm=a.drift_ppm, delay=DelayModel(a.seed, kind=a.delay),
-                   motion=StaticMotion(a.seed, q_site_from_body=q, lat_deg=a.lat),
+    if a.motion:
+        mo = TrajectoryMotion(a.motion, a.motion_duration or a.duration, a.seed, a.rig, lat_deg=a.lat or 45.0)
+    else:
+        mo = StaticMotion(a.seed, q_site_from_body=q, lat_deg=a.lat)
+    sim = Dmu11Sim(a.link, a.truth, drift_ppm=a.drift_ppm, delay=DelayModel(a.seed, kind=a.delay), motion=mo,
                    corrupt_rate=a.corrupt_rate, unplug_at=a.unplug_at, unplug_for_s=a.unplug_for,
                    seed=a.seed, start_counter=a.start_counter, reset_at=a.reset_at,
                    rate_x=a.rate_x, rate_x_at_s=a.rate_x_at, rate_x_for_s=a.rate_x_for, stall_at_s=a.stall_at,

@@ -36,8 +36,12 @@ class Rig:
 
     def __init__(self, out_dir: str, url: str = DEFAULT_URL, sensors: tuple[str, ...] = ("dmu11",), seed: int = 0,
                  drift_ppm: float = 35.0, quiet: bool = False, realtime: bool = False, calibrate_latency: bool = True,
-                 low_latency: bool = True) -> None:
+                 low_latency: bool = True, motion: str | None = None) -> None:
         self.out = out_dir
+        # the rig's one motion (rigsync.sim.motion preset) driving every simulator, None: the rig stands still
+        self.motion = motion
+        self.motion_obj = None
+        self.duration_s = 0.0
         self.url = url
         self.sensors = sensors
         self.seed = seed
@@ -92,12 +96,18 @@ class Rig:
             os.unlink(self.log_path)
         self.start_process("lcm-logger", [paths.lcm_logger(), "--quiet", f"--lcm-url={self.url}", self.log_path])
         chosen = [registry.get(n) for n in registry.ordered(self.sensors)]
+        if self.motion and "trigger" in self.sensors:
+            self.say("rig: the sync board's triggers are not predicted by the view renderer yet: the rig stands still")
+            self.motion = None
         # with PPS the sensors start once the time base has had a few edges to lock on
         self.pps_lead_s = 12.0 if "pps" in self.sensors else 0.0
         t_start = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_500_000_000 + int(self.pps_lead_s * 1e9)
+        self.duration_s = duration_s
         for s in chosen:
             if s.time_base:
                 s.start(self, t_start, duration_s)
+        if self.motion:
+            self._start_motion(t_start, duration_s)
         for s in chosen:
             if s.prepare:
                 s.prepare(self)
@@ -108,6 +118,27 @@ class Rig:
                 s.start(self, t_start, duration_s)
         self.say(f"rig: {', '.join(s.name for s in chosen)} simulated for {duration_s:.0f} s; recording "
                  f"{self.log_path}")
+
+    def motion_args(self) -> list[str]:
+        """What every simulator of the moving rig is given to rebuild the one motion."""
+        return ["--motion", self.motion, "--motion-duration", repr(float(self.duration_s)), "--seed", str(self.seed),
+                "--rig", self.rig_yaml]
+
+    def _start_motion(self, t_start_ns: int, duration_s: float) -> None:
+        """The rig file of the moving rig (its mounting) and the TRUTH publisher, on the rig time base."""
+        import sys
+
+        from . import motion
+        self.motion_obj = motion.RigMotion(self.motion, duration_s, self.seed)
+        self.rig_yaml = os.path.join(self.out, "rig.yaml")
+        with open(self.rig_yaml, "w") as f:
+            f.write(self.motion_obj.rig_yaml(self.origin))
+        self.truth["RIG"] = self.rig_yaml
+        pps = ["--pps-truth", self.truth["PPS"]] if "PPS" in self.truth else []
+        self.sims.append(self.start_process("sim-truth", [sys.executable, "-m", "rigsync.sim.truth", "--lcm", self.url,
+                                                          "--duration", str(duration_s + 1.0),
+                                                          "--start-ns", str(t_start_ns), *pps,
+                                                          *self.motion_args()]))
 
     def _prepare_serial(self) -> None:
         """PM QoS and the pty latency calibration the serial services get (--cpu-latency-us, --latency-us)."""
@@ -125,8 +156,15 @@ class Rig:
                      f"--latency-us (the latency calibration a real adapter gets once)")
 
     def prepare_scene(self) -> None:
-        """A wall of four tags seen from 3 m; the rig stands still, so IMU, camera and truth agree."""
+        """A wall of four tags seen from 3 m; the rig stands still, so IMU, camera and truth agree. A moving rig:
+        the camera's first view (the fake's --scene; the renderer serves the others)."""
         import numpy as np
+        if self.motion_obj is not None:
+            from . import camera as simcam
+            from . import scenecam
+            self.scene_pgm = os.path.join(self.out, "scene.pgm")
+            simcam.write_pgm(self.scene_pgm, scenecam.render_view(self.motion_obj, 0.0, self.seed, 0))
+            return
 
         from . import camera as simcam
         from . import tagscene as ts
@@ -342,11 +380,49 @@ def summarise(log_path: str, truth_files: dict[str, str]) -> tuple[list[str], di
     if "SCENE" in truth_files and os.path.exists(truth_files["SCENE"]):
         lines.append("")
         lines.extend(_visual_summary(log_path, truth_files["SCENE"]))
+    if "TRUTH" in chans:
+        lines.append("")
+        lines.extend(_truth_summary(log_path, truth_files, errs))
     if "INS" in truth_files and "INS" in chans:
         from . import rovins
         lines.append("")
         lines.extend(rovins.summary_lines(log_path, truth_files["INS"]))
     return lines, errs
+
+
+def _truth_summary(log_path, truth_files, errs):
+    """The moving rig against its TRUTH (rigsync.sim.scoring): the camera, the fixes, the fused pose, the INS; the
+    plots in the log's folder."""
+    import numpy as np
+
+    from . import scoring
+    msgs = scoring.read_log(log_path)
+    res = scoring.score(msgs, truth_files.get("RIG"))
+    errs["SCORE"] = res
+    out = []
+    dets = msgs["TAGS"]
+    folder = os.path.dirname(os.path.abspath(log_path))
+    views = _last_line(os.path.join(folder, "sim-views.log"), "scenecam:")
+    served = _last_line(os.path.join(folder, "sim-camera.log"), "rs_fake_camera: scene list:")
+    if dets:
+        out.append(f"camera: {len(dets)} frames detected (median {np.median([d.detect_ms for d in dets]):.0f} ms "
+                   f"each, {dets[-1].skipped_frames} skipped while busy); every frame a view from the camera's pose "
+                   f"at its mid-exposure, full resolution ({views or 'renderer: no report'}; "
+                   f"{served.split(': ', 1)[-1] if served else 'fake: no report'})")
+    out.extend(scoring.summary_lines(res))
+    try:
+        paths = scoring.plots(res, folder)
+        out.append("plots: " + "  ".join(paths))
+    except Exception as e:  # a summary without its plots still says what it found
+        out.append(f"plots: not written ({e})")
+    return out
+
+
+def _last_line(path, prefix):
+    if not os.path.exists(path):
+        return None
+    found = [ln.strip() for ln in open(path, errors="replace") if ln.startswith(prefix)]
+    return found[-1].split(prefix, 1)[1].strip() if found else None
 
 
 def _triggered_frames(msgs, cam_truth, cam_health, model, errs):
@@ -434,13 +510,13 @@ def _visual_summary(log_path, scene_truth_path):
 
 def run(duration_s: float = 20.0, out_dir: str | None = None, url: str = DEFAULT_URL,
         sensors: tuple[str, ...] | None = None, seed: int = 0, quiet: bool = False,
-        realtime: bool = True) -> tuple[str, list[str], dict]:
+        realtime: bool = True, motion: str | None = None) -> tuple[str, list[str], dict]:
     """Runs the rig for duration_s (default sensors: the registry's that need no network namespace); returns
     (output folder, summary lines, errors by channel)."""
     if sensors is None:
         sensors = tuple(s.name for s in registry.SENSORS if s.default and not s.needs_netns)
     out = out_dir or tempfile.mkdtemp(prefix="rigsync-sim-")
-    rig = Rig(out, url, sensors, seed, quiet=quiet, realtime=realtime)
+    rig = Rig(out, url, sensors, seed, quiet=quiet, realtime=realtime, motion=motion)
     try:
         rig.start(duration_s)
         rig.wait(duration_s)

@@ -82,6 +82,36 @@ class StaticMotion:
                 "roll": 0.0, "pitch": 0.0, "rate": (0.0, 0.0, 0.0), "accel": (0.0, 0.0, 9.81)}
 
 
+class TrajectoryMotion:
+    """The rig's one motion (rigsync.sim.motion) seen by the INS at its mounting (the rig file's `ins:` section),
+    with the INS's own small errors (motion.ins_errors: within the sigmas its telegrams state)."""
+
+    def __init__(self, name: str, duration_s: float, seed: int = 0, rig_yaml: str | None = None) -> None:
+        import numpy as np
+
+        from . import motion
+        self.np = np
+        self.motion = motion
+        self.m = motion.from_args(name, duration_s, seed, rig_yaml)
+        self.err_t = np.arange(0.0, self.m.t_s[-1] + 0.1, 0.1)
+        self.err = motion.ins_errors(self.err_t, seed)
+
+    def _e(self, key, t):
+        return [float(self.np.interp(t, self.err_t, self.err[key][:, i])) for i in range(3)]
+
+    def at(self, t: float) -> dict[str, float]:
+        np = self.np
+        s = self.m.ins_point(t)
+        p, v, R, w, a = s["p"][0], s["v"][0], s["R"][0], s["w"][0], s["a"][0]
+        heading, roll, pitch = self.motion.heading_roll_pitch(R)
+        ep, ea, ev = self._e("p", t), self._e("att", t), self._e("v", t)
+        f_ins = R.T @ (a + np.array([0.0, 0.0, 9.80665]))
+        return {"e": p[0] + ep[0], "n": p[1] + ep[1], "u": p[2] + ep[2], "v_e": v[0] + ev[0], "v_n": v[1] + ev[1],
+                "v_u": v[2] + ev[2], "heading": (heading + ea[2]) % 360.0, "roll": roll + ea[0],
+                "pitch": pitch + ea[1], "rate": tuple(float(x) for x in np.degrees(w)),
+                "accel": tuple(float(x) for x in f_ins)}
+
+
 def quat_from_hrp(heading_deg: float, roll_deg: float, pitch_deg: float) -> tuple[float, float, float, float]:
     """A unit quaternion (w, x, y, z) from heading/roll/pitch (Z-Y-X); the service passes it through as sent."""
     h, r, p = (math.radians(x) / 2 for x in (heading_deg, roll_deg, pitch_deg))
@@ -314,14 +344,17 @@ class RovinsSim:
 
 
 def rig_commands(out_dir: str, duration_s: float, t_start_ns: int, service_path: str, url: str, seed: int = 0,
-                 motion: str = "circle") -> tuple[tuple, tuple, str, str]:
+                 motion: str = "circle", motion_duration_s: float | None = None,
+                 rig_yaml: str | None = None) -> tuple[tuple, tuple, str, str]:
     """For the rig orchestrator: (name, argv, wants_pty_shim) of the simulator and the service, and the truth file.
     The simulator must be started first and its pty link waited for (the returned link path)."""
     link = os.path.join(out_dir, "rovins")
     truth = os.path.join(out_dir, "rovins-truth.csv")
     sim = ("sim-rovins", [sys.executable, "-m", "rigsync.sim.rovins", "--link", link, "--truth", truth,
                           "--duration", str(duration_s), "--start-ns", str(t_start_ns), "--seed", str(seed),
-                          "--motion", motion, "--origin", "45.0,5.0,200.0"], False)
+                          "--motion", motion, "--origin", "45.0,5.0,200.0"]
+           + (["--motion-duration", str(motion_duration_s)] if motion_duration_s else [])
+           + (["--rig", rig_yaml] if rig_yaml else []), False)
     svc = ("rigsync-rovins", [service_path, "--port", link, "--lcm", url, "--origin", "45.0,5.0,200.0"], True)
     return sim, svc, link, truth
 
@@ -383,13 +416,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--corrupt-every", type=int, default=0, help="flip a bit in every Nth output")
     p.add_argument("--truth", help="CSV side file: true instant and pose of every output")
     p.add_argument("--start-ns", type=int, help="CLOCK_MONOTONIC ns of the first output (default now + 0.2 s)")
-    p.add_argument("--motion", choices=("circle", "static"), default="circle",
-                   help="trolley round a 4 m circle (default) or standing still and level")
+    p.add_argument("--motion", choices=("circle", "static", "trolley", "walk"), default="circle",
+                   help="trolley round a 4 m circle (default), standing still and level, or the rig's one motion "
+                        "(rigsync.sim.motion: trolley, walk)")
+    p.add_argument("--motion-duration", type=float, help="length of the rig's motion, s (default --duration)")
+    p.add_argument("--rig", help="rig file of the run: the INS's mounting (its `ins:` section)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     origin = tuple(float(x) for x in a.origin.split(","))
+    if a.motion in ("trolley", "walk"):
+        motion = TrajectoryMotion(a.motion, a.motion_duration or a.duration, a.seed, a.rig)
+    else:
+        motion = StaticMotion() if a.motion == "static" else CircleMotion()
     sim = RovinsSim(link=a.link, udp=a.udp, protocol=a.protocol, version=a.version, rate_hz=a.rate, baud=a.baud,
-                    origin=origin, motion=StaticMotion() if a.motion == "static" else CircleMotion(),
+                    origin=origin, motion=motion,
                     drift_ppm=a.drift_ppm, pps_utc=a.pps_utc, corrupt_every=a.corrupt_every,
                     truth_path=a.truth, seed=a.seed)
     stats = sim.run(a.duration, a.start_ns)

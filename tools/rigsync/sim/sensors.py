@@ -48,7 +48,9 @@ def _start_dmu11(rig: Rig, t_start_ns: int, duration_s: float) -> None:
     link = os.path.join(rig.out, "dmu11")
     rig.truth["IMU"] = os.path.join(rig.out, "dmu11-truth.csv")
     attitude = []
-    if rig.scene_truth:
+    if rig.motion_obj is not None:
+        attitude = rig.motion_args() + ["--lat", str(rig.origin[0])]
+    elif rig.scene_truth:
         attitude = ["--attitude", ",".join(repr(float(v)) for v in rig.scene_truth["q_site_from_body"]),
                     "--lat", str(rig.origin[0])]
     rig.sim_and_service(
@@ -61,8 +63,11 @@ def _start_dmu11(rig: Rig, t_start_ns: int, duration_s: float) -> None:
 
 def _start_rovins(rig: Rig, t_start_ns: int, duration_s: float) -> None:
     from . import rovins
+    moving = rig.motion_obj is not None
     sim, svc, link, truth = rovins.rig_commands(rig.out, duration_s, t_start_ns, paths.service("rigsync-rovins"),
-                                                rig.url, seed=rig.seed)
+                                                rig.url, seed=rig.seed, motion=rig.motion if moving else "circle",
+                                                motion_duration_s=duration_s if moving else None,
+                                                rig_yaml=rig.rig_yaml if moving else None)
     rig.truth["INS"] = truth
     rig.sim_and_service(sim, (svc[0], svc[1] + rig.serial_opts, svc[2]), link)
 
@@ -78,17 +83,44 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
     if triggered:
         # exposures start on the sync board's triggers; one trigger is missed
         fake += ["--trigger-times", rig.truth["TRIGGER"], "--skip-trigger", str(TRIGGER_SKIPPED_SEQ)]
+    if rig.motion_obj is not None:
+        # each frame a view from the camera's pose at its mid-exposure, rendered ahead (rigsync.sim.scenecam)
+        views = os.path.join(rig.out, "views.txt")
+        open(views, "w").close()
+        fake += ["--scene-list", views]
+        rig.sims.append(rig.start_process("sim-views", [
+            sys.executable, "-m", "rigsync.sim.scenecam", "--dir", os.path.join(rig.out, "views"), "--list", views,
+            "--start-ns", str(t_start_ns), "--fps", str(rig.camera_fps), "--duration", str(duration_s + 2.0),
+            "--camera-truth", rig.truth["CAMERA"],
+            *rig.motion_args()]))
     rig.sims.append(rig.start_process("sim-camera", fake))
     time.sleep(0.5)
     # the tags' regions at full resolution, threads and the search's decimation chosen by rigsync-tags from the
     # frame size and the cores (estimator/tags/README.md); rig.tags_args adds to that (the bench's baseline)
     rig.start_process("rigsync-tags", [paths.service("rigsync-tags"), "--rig", rig.rig_yaml, "--lcm", rig.url,
                                        *getattr(rig, "tags_args", [])])
+    tuning = ["--config", _moving_rig_tuning(rig)] if rig.motion_obj is not None else []
     rig.start_process("rigsync-estimator", [paths.service("rigsync-estimator"), "--rig", rig.rig_yaml,
-                                            "--lcm", rig.url])
+                                            "--lcm", rig.url, *tuning])
     rig.start_process("rigsync-camera", [paths.service("rigsync-camera"), "--camera", "Aravis-Fake-DEMO",
                                          "--fps", str(rig.camera_fps), "--lcm", rig.url] +
                       (["--exposure-us", str(TRIGGER_EXPOSURE_US)] if triggered else []))
+
+
+def _moving_rig_tuning(rig: Rig) -> str:
+    """The estimator's tuning for the moving rig, in the run's folder: the trolley's (its wheels allow no sideways or
+    vertical velocity, its floor is flat) for the trolley, and fixes accepted up to 2 s late (the detector takes
+    0.3-1 s a full frame on the loaded 2 cores; the estimator's default keeps 0.5 s of history)."""
+    import yaml
+    tuning = {}
+    if rig.motion == "trolley":
+        with open(os.path.join(paths.REPO, "estimator", "tuning.trolley.yaml")) as f:
+            tuning = yaml.safe_load(f) or {}
+    tuning.setdefault("camera", {})["max_latency_s"] = 2.0
+    path = os.path.join(rig.out, "tuning.yaml")
+    with open(path, "w") as f:
+        f.write("# rigsync sim: the estimator's tuning for this run\n" + yaml.safe_dump(tuning, sort_keys=False))
+    return path
 
 
 TRIGGER_EXPOSURE_US = 2000   # the camera's exposure when the sync board triggers it (mid-exposure on the grid)
