@@ -87,7 +87,7 @@ static Rig rig_parse_checked(const std::string &yaml_text, const std::string &na
     if (!root.IsMap())
         top.fail("expected a mapping with site, camera, tags");
     // a misspelled section would be silently ignored: every top-level key must be one of these
-    yaml_check_keys(root, top, {"site", "camera", "tags"});
+    yaml_check_keys(root, top, {"site", "camera", "tags", "ins"});
     const YAML::Node site = root["site"];
     const YamlAt sat = top.child("site");
     if (!yaml_is_map_or_absent(site, sat))
@@ -108,6 +108,15 @@ static Rig rig_parse_checked(const std::string &yaml_text, const std::string &na
     const YAML::Node tags = root["tags"];
     if (yaml_is_map_or_absent(tags, top.child("tags")))
         rig_parse_tags(tags, top.child("tags"), rig.tags);
+    const YAML::Node ins = root["ins"];
+    const YamlAt iat = top.child("ins");
+    if (yaml_is_map_or_absent(ins, iat)) {
+        yaml_check_keys(ins, iat, {"q_body_from_ins", "p_ins_in_body_m"});
+        if (ins["q_body_from_ins"].IsDefined() && !ins["q_body_from_ins"].IsNull())
+            rig.ins.q_body_from_ins = yaml_quat_wxyz(ins["q_body_from_ins"], iat.child("q_body_from_ins"));
+        if (ins["p_ins_in_body_m"].IsDefined() && !ins["p_ins_in_body_m"].IsNull())
+            rig.ins.p_ins_in_body_m = yaml_vec3(ins["p_ins_in_body_m"], iat.child("p_ins_in_body_m"));
+    }
     return rig;
 }
 

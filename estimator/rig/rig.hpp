@@ -51,11 +51,18 @@ struct RigTags {
     const RigTag *find(int id) const;   // nullptr when the id is not mapped
 };
 
+// Where the INS sits on the rig (the simulator drives the INS through it; the INS reports its own point and axes).
+struct RigIns {
+    Eigen::Quaterniond q_body_from_ins = Eigen::Quaterniond::Identity();  // rotation INS (x fwd, y port, z up) -> body
+    Eigen::Vector3d p_ins_in_body_m = Eigen::Vector3d::Zero();            // the INS's reference point, body frame, m
+};
+
 struct Rig {
     std::string path;                   // file it came from
     RigSiteOrigin origin;               // site.origin (required)
     RigCamera camera;
     RigTags tags;
+    RigIns ins;  // ins: the INS's mounting (optional)
 };
 
 // Loads and validates a rig file. Throws RigError("<file>: <key>: <problem>") on any bad value.

@@ -88,7 +88,10 @@ def test_imu_increments_integrated_alone_over_1_s_follow_truths_motion(walk):
                  key=lambda m: m.header.t_ns)
     t = np.array([m.header.t_ns for m in imu], np.int64)
     g = np.array([0.0, 0.0, -imu_model.normal_gravity(45.0, 201.4)])
-    moving = [k for k in range(0, len(imu) - 201, 400) if tr.moving[min(len(tr) - 1, np.searchsorted(tr.t_ns, t[k]))]]
+    seq = np.array([m.header.seq for m in imu], np.int64)
+    # windows in motion with every sample recorded (a message the loaded bus dropped is a lost increment)
+    moving = [k for k in range(0, len(imu) - 201, 400) if tr.moving[min(len(tr) - 1, np.searchsorted(tr.t_ns, t[k]))]
+              and seq[k + 200] - seq[k] == 200]
     assert len(moving) >= 8
     for k in moving:
         win = imu[k:k + 201]

@@ -113,6 +113,22 @@ static void rig_misspelled_section_and_directory_are_errors_naming_them()
     RS_CHECK_MSG(contains(e, "/tmp") && contains(e, "is a directory") && !contains(e, "empty"), "%s", e.c_str());
 }
 
+// issue 21: the INS's mounting is part of the rig file (the simulator drives the INS through it)
+static void rig_ins_mounting_is_read_and_checked()
+{
+    const std::string o = "site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 200.0}}\n";
+    Rig r = rig_parse(o + "ins: {q_body_from_ins: [0.7071067811865476, 0, 0, 0.7071067811865476],"
+                          " p_ins_in_body_m: [-0.2, 0, 0.05]}\n",
+                      "ins.yaml");
+    RS_CHECK(std::abs(r.ins.p_ins_in_body_m.x() + 0.2) < 1e-12 && std::abs(r.ins.p_ins_in_body_m.z() - 0.05) < 1e-12);
+    RS_CHECK(std::abs(r.ins.q_body_from_ins.z() - 0.7071067811865476) < 1e-9);
+    RS_CHECK(rig_parse(o, "none.yaml").ins.p_ins_in_body_m.isZero());
+    std::string e = rig_error_of(o + "ins: {p_ins_in_body: [0, 0, 0]}\n");
+    RS_CHECK_MSG(contains(e, "ins.p_ins_in_body") && contains(e, "unknown"), "%s", e.c_str());
+    e = rig_error_of(o + "ins: {q_body_from_ins: [2, 0, 0, 0]}\n");
+    RS_CHECK_MSG(contains(e, "ins.q_body_from_ins") && contains(e, "unit"), "%s", e.c_str());
+}
+
 static void rig_parser_never_crashes_on_junk()
 {
     rs_rng_seed(7);
@@ -138,6 +154,7 @@ int main()
     RS_RUN(rig_bad_values_name_key_and_file);
     RS_RUN(rig_unreadable_file_is_an_error_naming_it);
     RS_RUN(rig_misspelled_section_and_directory_are_errors_naming_them);
+    RS_RUN(rig_ins_mounting_is_read_and_checked);
     RS_RUN(rig_parser_never_crashes_on_junk);
     RS_DONE();
 }

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import tagscene as ts
 from .trajectory import _cumtrapz, _dsmoothstep, _smoothstep, body_rate_zyx, rot_zyx
 
 FINE_HZ = 1000.0
@@ -89,6 +88,7 @@ class Boards:
 
 
 def boards(half_width_m: float = 0.6, height_m: float = 1.25, size_m: float = 0.16, spacing_m: float = 0.25) -> list:
+    from . import tagscene as ts
     tags = []
     k = 0
     for face in range(4):
@@ -157,11 +157,28 @@ class RigMotion:
         self.euler = np.stack([yaw, pitch, roll], 1)
         self.w_body_rad_s = body_rate_zyx(yaw, pitch, roll, dyaw, dpitch, droll)
         self.moving = k > 1e-6
-        self.tags = boards()
-        self.camera = ts.Camera()
+        self._tags = self._camera = None
         self.outages = tuple((a0, a0 + n0) for a0, n0 in pr.outages)
         self.R_body_from_cam, self.p_cam_in_body_m = R_BODY_FROM_CAM, P_CAM_IN_BODY_M
         self.R_body_from_ins, self.p_ins_in_body_m = R_BODY_FROM_INS, P_INS_IN_BODY_M
+
+    # the tag boards and the camera (tagscene, which brings OpenCV: only the processes that need them load it)
+    @property
+    def tags(self) -> list:
+        if self._tags is None:
+            self._tags = boards()
+        return self._tags
+
+    @property
+    def camera(self):  # noqa: ANN201 (tagscene.Camera, imported lazily)
+        if self._camera is None:
+            from . import tagscene as ts
+            self._camera = ts.Camera()
+        return self._camera
+
+    @camera.setter
+    def camera(self, c) -> None:
+        self._camera = c
 
     # ------------------------------------------------------------ the body
 
@@ -219,11 +236,13 @@ class RigMotion:
 
     # ------------------------------------------------------------ the rig file
 
-    def rig_scene(self) -> ts.RigScene:
+    def rig_scene(self):  # noqa: ANN201 (tagscene.RigScene, imported lazily)
+        from . import tagscene as ts
         return ts.RigScene(self.camera, self.tags, self.R_body_from_cam, self.p_cam_in_body_m)
 
     def rig_yaml(self, origin: tuple[float, float, float]) -> str:
         """The rig file of the run: tagscene's (site, camera, tags) and the INS mounting."""
+        from . import tagscene as ts
         q = ts.rot_to_quat(self.R_body_from_ins)
         return (ts.rig_yaml(self.rig_scene(), origin) +
                 "ins:                          # the INS's mounting (read by the simulator; the estimator ignores it)\n"
@@ -232,21 +251,31 @@ class RigMotion:
 
 
 def load_mounting(rig_yaml_path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(R_body_from_cam, p_cam_in_body_m, R_body_from_ins, p_ins_in_body_m) from a rig file."""
+    """(R_body_from_cam, p_cam_in_body_m, R_body_from_ins, p_ins_in_body_m) from a rig file (without OpenCV)."""
     import yaml
-    sc = ts.load_rig(rig_yaml_path)
+
+    from .scoring import quat_to_rot
     with open(rig_yaml_path) as f:
-        ins = (yaml.safe_load(f) or {}).get("ins") or {}
-    return (sc.R_body_from_cam, sc.p_cam_in_body_m, ts.quat_to_rot(ins.get("q_body_from_ins", [1, 0, 0, 0])),
-            np.asarray(ins.get("p_ins_in_body_m", [0, 0, 0]), float))
+        y = yaml.safe_load(f) or {}
+    c, ins = y.get("camera") or {}, y.get("ins") or {}
+
+    def rot(q):
+        q = np.asarray(q, float)
+        return quat_to_rot(q / np.linalg.norm(q))[0]
+    return (rot(c.get("q_body_from_cam", [1, 0, 0, 0])), np.asarray(c.get("p_cam_in_body_m", [0, 0, 0]), float),
+            rot(ins.get("q_body_from_ins", [1, 0, 0, 0])), np.asarray(ins.get("p_ins_in_body_m", [0, 0, 0]), float))
 
 
-def from_args(name: str, duration_s: float, seed: int, rig_yaml_path: str | None = None) -> RigMotion:
-    """The motion a simulator process rebuilds from its command line, with the rig file's mounting."""
+def from_args(name: str, duration_s: float, seed: int, rig_yaml_path: str | None = None,
+              camera: bool = False) -> RigMotion:
+    """The motion a simulator process rebuilds from its command line, with the rig file's mounting (and its camera,
+    for the processes that render or project)."""
     m = RigMotion(name, duration_s, seed)
     if rig_yaml_path:
         m.R_body_from_cam, m.p_cam_in_body_m, m.R_body_from_ins, m.p_ins_in_body_m = load_mounting(rig_yaml_path)
-        m.camera = ts.load_rig(rig_yaml_path).camera
+        if camera:
+            from . import tagscene as ts
+            m.camera = ts.load_rig(rig_yaml_path).camera
     return m
 
 

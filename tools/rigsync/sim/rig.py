@@ -101,7 +101,9 @@ class Rig:
             self.motion = None
         # with PPS the sensors start once the time base has had a few edges to lock on
         self.pps_lead_s = 12.0 if "pps" in self.sensors else 0.0
-        t_start = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 1_500_000_000 + int(self.pps_lead_s * 1e9)
+        # a moving rig's simulators build the motion first (NumPy): a little more time before the first sample
+        lead_ns = 2_500_000_000 if self.motion else 1_500_000_000
+        t_start = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + lead_ns + int(self.pps_lead_s * 1e9)
         self.duration_s = duration_s
         for s in chosen:
             if s.time_base:

@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--first", help="write the view at the motion's start here and exit (the fake's --scene)")
     a = p.parse_args(argv)
     from . import motion
-    m = motion.from_args(a.motion, a.motion_duration or a.duration, a.seed, a.rig)
+    m = motion.from_args(a.motion, a.motion_duration or a.duration, a.seed, a.rig, camera=True)
     vr = ViewRenderer(m, a.seed)
     if a.first:
         write_pgm_atomic(a.first, vr.view(0.0, 0))

@@ -20,9 +20,10 @@ def messages(m, t_host_ns: np.ndarray, t_start_ns: int, gps_of_host=None) -> lis
     """truth_t messages of the motion m at the host instants t_host_ns (CLOCK_MONOTONIC ns)."""
     import rigsync
 
-    from . import tagscene as ts
+    from .logsim import rot_to_quat_wxyz
     t_s = (t_host_ns - t_start_ns) / 1e9
     st = m.state(t_s)
+    q = rot_to_quat_wxyz(st["R"])
     view = m.tags_in_view(t_s)
     out = []
     for i, th in enumerate(t_host_ns):
@@ -37,7 +38,7 @@ def messages(m, t_host_ns: np.ndarray, t_start_ns: int, gps_of_host=None) -> lis
         h.t_sigma_ns = 0.0
         msg.p_m = [float(x) for x in st["p"][i]]
         msg.v_m_s = [float(x) for x in st["v"][i]]
-        msg.q_site_from_body = [float(x) for x in ts.rot_to_quat(st["R"][i])]
+        msg.q_site_from_body = [float(x) for x in q[i]]
         msg.w_body_rad_s = [float(x) for x in st["w"][i]]
         msg.a_m_s2 = [float(x) for x in st["a"][i]]
         msg.moving = bool(st["moving"][i])
