@@ -24,7 +24,7 @@ namespace {
 struct Options {
     std::string rig, config, replay, out, lcm_url;
     EstimatorChannels ch;
-    bool quiet = false;
+    bool quiet = false, check = false;
 };
 
 // 0: run; otherwise the exit code (0 after --help / --version, 2 for a bad command line)
@@ -52,6 +52,7 @@ int parse_args(int argc, char **argv, Options &o)
     if (r == service::Cli::exit_usage)
         return 2;
     o.lcm_url = cli.lcm_url;
+    o.check = cli.check_config;
     if (o.rig.empty()) {
         fprintf(stderr, "rigsync-estimator: --rig RIG.yaml is required (see --help)\n");
         return 2;
@@ -237,6 +238,8 @@ int main(int argc, char **argv)
     try {
         const Rig rig = rig_load(o.rig);
         const EstimatorConfig cfg = o.config.empty() ? EstimatorConfig() : config_load(o.config);
+        if (o.check)
+            return service::check_config_done("rigsync-estimator", o.lcm_url);
         return o.replay.empty() ? run_live(cfg, rig, o) : run_replay(cfg, rig, o);
     } catch (const RigError &e) {
         fprintf(stderr, "rigsync-estimator: %s\n", e.what());

@@ -32,6 +32,21 @@ int64_t monotonic_ns()
 Cli::Cli(std::string name, std::string synopsis, std::string summary)
     : name_(std::move(name)), synopsis_(std::move(synopsis)), summary_(std::move(summary))
 {
+    flag("check-config",
+         "check the options and files (rig, tuning) and the LCM URL, then exit: 0 and\n"
+         "'configuration ok', or 2 and what is wrong (rigsync config check)",
+         &check_config);
+}
+
+int check_config_done(const std::string &name, const std::string &lcm_url)
+{
+    lcm::LCM probe(lcm_url);
+    if (!probe.good()) {
+        fprintf(stderr, "%s: --lcm: cannot start LCM on '%s'\n", name.c_str(), lcm_url.c_str());
+        return 2;
+    }
+    printf("%s: configuration ok\n", name.c_str());
+    return 0;
 }
 
 void Cli::value(const char *name, const char *arg, const char *help, std::function<bool(const std::string &)> set)

@@ -64,6 +64,8 @@ public:
     const std::string &name() const { return name_; }
 
     std::string lcm_url = kDefaultLcmUrl;
+    // --check-config: the service checks its options and files (rig, tuning) and the LCM URL, then exits
+    bool check_config = false;
 
 private:
     struct Opt {
@@ -78,6 +80,10 @@ private:
     std::string name_, synopsis_, summary_;
     std::vector<Opt> opts_;
 };
+
+// --check-config's end: the LCM URL starts a provider; prints "<name>: configuration ok" and returns 0, else the
+// reason and 2
+int check_config_done(const std::string &name, const std::string &lcm_url);
 
 // sd_notify over NOTIFY_SOCKET; nothing when the variable is unset (not under systemd)
 void notify(const char *state);

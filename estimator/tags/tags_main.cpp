@@ -50,6 +50,7 @@ struct Args {
     bool decimate_set = false;
     TagsFixOptions fix;
     int repeat = 1;
+    bool check = false;
 };
 
 // 0: run, 1: run with --family given; otherwise 100 + the exit code (after --help / --version, or 2 when bad)
@@ -130,6 +131,7 @@ int parse_args(int argc, char **argv, Args &a)
     if (r == service::Cli::exit_usage)
         return 102;
     a.lcm_url = cli.lcm_url;
+    a.check = cli.check_config;
     return family_set ? 1 : 0;
 }
 
@@ -708,6 +710,8 @@ int main(int argc, char **argv)
         std::fprintf(stderr, "rigsync-tags: %s\n", e.what());
         return 2;
     }
+    if (a.check)
+        return service::check_config_done("rigsync-tags", a.lcm_url);
     if (!a.bench.empty())
         return run_bench(a, rig);
     if (!a.images.empty()) return run_offline(*pipe, a);

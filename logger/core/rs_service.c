@@ -392,6 +392,20 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
         teardown(svc, &old_mask);
         return rc == 1 ? 0 : 2;
     }
+    if (svc->check_only) {
+        rc = driver->check ? driver->check(svc, svc->state) : 0;
+        lcm_t *probe = rc == 0 ? lcm_create(svc->lcm_url) : NULL;
+        if (rc == 0 && !probe) {
+            fprintf(stderr, "rigsync-%s: --lcm: cannot start LCM on '%s'\n", driver->name, svc->lcm_url);
+            rc = -1;
+        }
+        if (probe)
+            lcm_destroy(probe);
+        if (rc == 0)
+            printf("rigsync-%s: configuration ok\n", driver->name);
+        teardown(svc, &old_mask);
+        return rc == 0 ? 0 : 2;
+    }
     if (svc->cpu_latency_us >= 0) {
         char qerr[256];
         if (rs_app_cpu_latency(NULL, svc->cpu_latency_us, qerr, sizeof(qerr)) == 0)

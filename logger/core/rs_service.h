@@ -95,6 +95,9 @@ typedef struct rs_driver {
     void (*health)(rs_service_t *svc, void *state, char *status, size_t len);
     /* once, at teardown, after the final HEALTH and close */
     void (*fini)(rs_service_t *svc, void *state);
+    /* --check-config: the settings the options gave are complete and well-formed, checked without opening any
+       device (optional); 0 ok, else the driver printed what is wrong */
+    int (*check)(rs_service_t *svc, void *state);
 } rs_driver_t;
 
 enum { RS_INPUT_SERIAL = 1, RS_INPUT_UDP = 2, RS_INPUT_TCP = 4 };

@@ -74,6 +74,9 @@ static void usage(const rs_driver_t *d, FILE *f)
                                        "latency <= N us while running: sharper stamps, more power (default: none)");
     help_line(f, "--help", "this text");
     help_line(f, "--version", "print the version");
+    help_line(f, "--check-config",
+              "check these options (and the LCM URL) without opening the device, then exit:\n"
+              "0 and 'configuration ok', or 2 and what is wrong (rigsync config check)");
     fprintf(f, "\nSIGINT, SIGTERM and SIGHUP stop the service cleanly (a final HEALTH, exit 0).\n");
 }
 
@@ -104,6 +107,7 @@ int rs_service_parse_args(rs_service_t *svc, int argc, char **argv)
         O_LATENCY_SIGMA,
         O_HELP,
         O_VERSION,
+        O_CHECK,
         O_DRIVER
     };
     char baud[64];
@@ -125,6 +129,7 @@ int rs_service_parse_args(rs_service_t *svc, int argc, char **argv)
     opts[n++] = (struct option){"latency-sigma-us", required_argument, NULL, O_LATENCY_SIGMA};
     opts[n++] = (struct option){"help", no_argument, NULL, O_HELP};
     opts[n++] = (struct option){"version", no_argument, NULL, O_VERSION};
+    opts[n++] = (struct option){"check-config", no_argument, NULL, O_CHECK};
     int first_driver = n;
     for (const rs_option_t *o = d->options; o && o->name && n < 62; o++) {
         int k = n - first_driver;   /* not inside the n++ expression: that order is unspecified */
@@ -177,6 +182,9 @@ int rs_service_parse_args(rs_service_t *svc, int argc, char **argv)
         case 'h':
         case O_HELP: usage(d, stdout); return 1;
         case O_VERSION: printf("rigsync-%s %s\n", d->name, RIGSYNC_VERSION); return 1;
+        case O_CHECK:
+            svc->check_only = 1;
+            break;
         case '?':
         case ':':
             fprintf(stderr, "rigsync-%s: unknown or incomplete option '%s' (see --help)\n", d->name, argv[optind - 1]);

@@ -79,6 +79,7 @@ struct rs_service {
     int64_t latency_sigma_ns; /* 1-sigma of latency_ns: --latency-sigma-us, or RS_LATENCY_* below */
     int latency_given, latency_sigma_given;
     int32_t cpu_latency_us;  /* PM QoS request, us; -1: none */
+    int check_only;          /* --check-config: check the options and the driver's settings, then exit */
     lcm_t *lcm;
     rs_counters_t counters;
     rs_clock_t *clock;

@@ -137,6 +137,33 @@ static int pps_init(rs_service_t *svc, void *state)
     return 0;
 }
 
+/* --check-config: an edge source is given and well-formed (nothing is opened: the chip may not be there yet) */
+static int pps_check(rs_service_t *svc, void *state)
+{
+    pps_state_t *st = state;
+    (void)svc;
+    char err[256] = "", chip[64];
+    unsigned line;
+    int falling;
+    const char *e = st->edge_spec;
+    if (!e) {
+        fprintf(stderr,
+                "rigsync-pps: --edge SOURCE is missing (gpiod:CHIP:LINE[:falling], pps:/dev/ppsN or fifo:PATH)\n");
+        return -1;
+    }
+    if (strncmp(e, "gpiod:", 6) == 0) {
+        if (!pps_gpiod_parse_spec(e + 6, chip, sizeof(chip), &line, &falling, err, sizeof(err))) {
+            fprintf(stderr, "rigsync-pps: --edge %s\n", err);
+            return -1;
+        }
+    } else if ((strncmp(e, "pps:", 4) != 0 || !e[4]) && (strncmp(e, "fifo:", 5) != 0 || !e[5])) {
+        fprintf(stderr,
+                "rigsync-pps: --edge '%s': unknown kind (gpiod:CHIP:LINE[:falling], pps:/dev/ppsN or fifo:PATH)\n", e);
+        return -1;
+    }
+    return 0;
+}
+
 static void on_edge(pps_state_t *st, int64_t edge_ns)
 {
     rs_service_t *svc = st->svc;
@@ -385,4 +412,5 @@ const rs_driver_t pps_driver = {
     .reopened = pps_reopened,
     .health = pps_health,
     .fini = pps_fini,
+    .check = pps_check,
 };
