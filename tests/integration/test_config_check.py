@@ -112,3 +112,13 @@ def test_the_status_page_address_is_checked(fresh):
     edit(default, r"^RIGSYNC_WEB_ADDRESS=.*$", "RIGSYNC_WEB_ADDRESS=the-lan")
     rc, out = check(fresh)
     assert rc == 1 and "FAIL rigsync-web.service" in out and "--bind 'the-lan': not an IPv4 or IPv6" in out, out
+
+
+def test_a_variable_that_adds_words_is_split_and_checked(fresh):
+    default = fresh / "etc/default/rigsync"
+    with open(default, "a") as f:
+        f.write('RIGSYNC_DMU11_LATENCY="--latency-us fast"\n')
+    n = line_of(default, "RIGSYNC_DMU11_LATENCY=")
+    rc, out = check(fresh)
+    assert rc == 1 and "FAIL rigsync-dmu11.service" in out and "--latency-us: 'fast' is not a number" in out, out
+    assert f"(${{RIGSYNC_DMU11_LATENCY}} = '--latency-us fast' from /etc/default/rigsync:{n})" in out, out

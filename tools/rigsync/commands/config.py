@@ -97,17 +97,19 @@ def unit_environment(settings: dict[str, list[str]], root: str, files: dict[str,
     return env, origin
 
 
-def expand_command(line: str, env: dict[str, str]) -> tuple[list[str], set[str]]:
+def expand_command(line: str, env: dict[str, str], used_split: set[str] | None = None) -> tuple[list[str], set[str]]:
     """ExecStart= as systemd expands it: `${VAR}` inside a word, `$VAR` alone splits into words, `%%` is `%`.
-    Returns the argv and the variables used."""
+    Returns the argv and the variables used inside words (`${VAR}`: empty, they leave an empty or cut argument;
+    a lone `$VAR` may be empty, it then adds no word); used_split collects the lone ones."""
     used = set()
+    used_split = set() if used_split is None else used_split
     line = line.lstrip("-@:+!")
     argv = []
     for word in shlex.split(line):
         word = word.replace("%%", "%")
         m = re.fullmatch(r"\$([A-Za-z_][A-Za-z0-9_]*)", word)
         if m:
-            used.add(m.group(1))
+            used_split.add(m.group(1))
             argv.extend(env.get(m.group(1), "").split())
             continue
 
@@ -193,8 +195,9 @@ def check_all(root: str, unitdir: str | None, timeout: float, out=sys.stdout) ->
             fail(f"{unit}: {e}")
             continue
         for line in s.get("ExecStart", []):
-            argv, used = expand_command(line, env)
-            used_vars |= used
+            split: set[str] = set()
+            argv, used = expand_command(line, env, split)
+            used_vars |= used | split
             for v in sorted(used):
                 if not env.get(v):
                     fail(f"{unit}: ${{{v}}} is empty or unset ({origin.get(v, 'set nowhere')}); ExecStart={line}")
@@ -207,7 +210,7 @@ def check_all(root: str, unitdir: str | None, timeout: float, out=sys.stdout) ->
             fail(f"{unit}: {os.path.basename(argv[0])} rejects its configuration:")
             for w in why.splitlines():
                 print(f"         {w}", file=out)
-            for v in sorted(used):
+            for v in sorted(used | split):
                 if v in origin and origin[v] != "the unit's Environment=":
                     print(f"         (${{{v}}} = {env.get(v)!r} from {origin[v]})", file=out)
     # the settings files: every RIGSYNC_ variable is read by some unit (a typo is not silently ignored)
