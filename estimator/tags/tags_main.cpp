@@ -551,7 +551,8 @@ public:
             if (r.fix.ok) fixes_++;
             if (r.fix.ok && r.fix.ambiguous) ambiguous_++;
             if (r.fix.ok && r.fix.resolved_by_prior) resolved_++;
-            else if (!r.detections.empty()) no_fix_++;
+            if (!r.fix.ok && !r.detections.empty())
+                no_fix_++;  // tags seen, no fix (was: every unresolved fix)
             detect_ms_sum_ += r.detect_ms;
             detect_ms_max_ = std::max(detect_ms_max_, r.detect_ms);
             if (r.regions.mode == "regions")

@@ -186,6 +186,7 @@ def test_tags_regions_live_the_fused_pose_puts_a_tag_unseen_last_frame_in_a_regi
             else:
                 assert ids == [0, 1, 2], ids          # nothing predicted tag 3: not looked for in this frame
                 assert bus.extra("frames_pose_predicted") == pose0
+        assert bus.extra("fixes") == 4 and bus.extra("frames_without_fix") == 0
     finally:
         stop_process(p, timeout=10)
         bus.close()
