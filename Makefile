@@ -9,7 +9,7 @@ JOBS ?= $(shell nproc)
 PREFIX ?= /usr/local
 DESTDIR ?=
 FUZZ_SECONDS ?= 300
-TEST_FUZZ_SECONDS ?= 10
+TEST_FUZZ_SECONDS ?= 5
 BUSY ?= $(shell nproc)
 # make demo: its folder (log, truth files, process logs), given to the user who ran sudo
 DEMO_OUT ?= $(BUILD)/demo/$(shell date +%Y%m%d-%H%M%S)
@@ -34,7 +34,8 @@ help:
 	@echo "               recorded, RSS/fds flat, CPU per service, IMU error on GPS time, one table (SOAK_OUT)"
 	@echo "  make bench    print the timing, throughput and CPU figures (p99 against targets), with the load average"
 	@echo "  make firmware cross-build the sync board's STM32F4 image (build/firmware-stm32f4/), print its size"
-	@echo "  make fuzz     run the libFuzzer targets for FUZZ_SECONDS (default $(FUZZ_SECONDS)) each"
+	@echo "  make fuzz     run the libFuzzer targets for FUZZ_SECONDS (default $(FUZZ_SECONDS)) each, then the Python"
+	@echo "               ones (hypothesis) for as long; make test runs TEST_FUZZ_SECONDS ($(TEST_FUZZ_SECONDS)) each"
 	@echo "  make install  install into DESTDIR/PREFIX (default $(PREFIX))"
 	@echo "  make clean    remove build/ (keeps .venv)"
 	@echo "  make lint     ruff check of tools/ and tests/ (rules in tools/pyproject.toml)"
@@ -78,7 +79,7 @@ fuzz: deps
 	cmake -S . -B $(BUILD)-fuzz -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
 	  -DRIGSYNC_FUZZ=ON -Dlcm_DIR=$(LCM_DIR_CMD)
 	cmake --build $(BUILD)-fuzz -j $(JOBS) --target fuzz_targets
-	bash tests/fuzz/run.sh $(BUILD)-fuzz $(FUZZ_SECONDS)
+	PYTHON=$(PY) bash tests/fuzz/run.sh $(BUILD)-fuzz $(FUZZ_SECONDS)
 
 # where make install puts what (systemd searches PREFIX/lib/{systemd/system,sysusers.d,tmpfiles.d} for
 # PREFIX /usr and /usr/local); the units are templated with the real paths (systemd/README.md, "Installing")

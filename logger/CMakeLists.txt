@@ -2,7 +2,7 @@
 add_library(rs_core STATIC
   core/rs_clock.c core/rs_unwrap.c core/rs_time.c core/rs_log.c core/rs_serial.c core/rs_input.c
   core/rs_timebase.c core/rs_service.c core/rs_service_cli.c core/rs_service_health.c
-  core/rs_service_loop.c core/rs_app.c)
+  core/rs_service_loop.c core/rs_app.c core/rs_lcm_guard.c)
 target_include_directories(rs_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/core)
 target_link_libraries(rs_core PUBLIC rigsync_lcmtypes lcm PkgConfig::SERIALPORT m)
 target_compile_definitions(rs_core PRIVATE RIGSYNC_VERSION="${PROJECT_VERSION}")

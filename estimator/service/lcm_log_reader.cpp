@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstring>
 
 namespace rigsync {
@@ -70,14 +71,17 @@ bool LcmLogReader::fill(size_t need)
         return true;
     if (map_)
         return false;
-    // move the unread tail to the front, grow when one record is larger than the buffer
-    std::memmove(buf_.data(), buf_.data() + pos_, end_ - pos_);
-    end_ -= pos_;
-    pos_ = 0;
-    if (buf_.size() < need)
-        buf_.resize(need);
-    base_ = buf_.data();
+    // move the unread tail to the front, grow (doubling, as bytes come) when one record is larger than the
+    // buffer: a corrupt length of 200 MB near the end of a small piped log costs no 200 MB buffer
+    if (pos_ > 0) {
+        std::memmove(buf_.data(), buf_.data() + pos_, end_ - pos_);
+        end_ -= pos_;
+        pos_ = 0;
+    }
     while (end_ < need) {
+        if (end_ == buf_.size())
+            buf_.resize(std::min(need, 2 * buf_.size()));
+        base_ = buf_.data();
         const size_t n = std::fread(buf_.data() + end_, 1, buf_.size() - end_, f_);
         if (n == 0)
             return false;

@@ -32,7 +32,9 @@ int64_t camera_frame_ids_update(camera_frame_ids_t *f, uint64_t frame_id)
         }
         gap = step - 1;
     } else {
-        if (frame_id <= last) {
+        /* a 64-bit id that goes back, or leaps by more than CAMERA_FRAME_IDS_MAX_GAP (years of frames): a restart
+         * or a corrupt id, not billions of frames lost */
+        if (frame_id <= last || frame_id - last - 1 > CAMERA_FRAME_IDS_MAX_GAP) {
             f->duplicates++;
             f->last_id = frame_id;
             return -1;
@@ -138,7 +140,9 @@ size_t camera_unpack_mono12packed(const uint8_t *in, size_t in_len, uint16_t *ou
 
 int64_t camera_ptp_to_gps_ns(int64_t t_ptp_ns, int timescale)
 {
-    return timescale == CAMERA_PTP_GPS ? t_ptp_ns : t_ptp_ns - CAMERA_PTP_TAI_MINUS_GPS_NS;
+    /* in unsigned arithmetic: a corrupt camera timestamp wraps (and is refused later) instead of overflowing */
+    return timescale == CAMERA_PTP_GPS ? t_ptp_ns
+                                       : (int64_t)((uint64_t)t_ptp_ns - (uint64_t)CAMERA_PTP_TAI_MINUS_GPS_NS);
 }
 
 int camera_ptp_status_is_slave(const char *status)
@@ -183,8 +187,21 @@ void camera_matcher_clock_stepped(camera_matcher_t *m)
 
 static int on_gps(int sync) { return sync != 0; }   /* LOCKED or HOLDOVER: GPS time; FREE: host */
 
+/* times and seqs a report or a frame may carry: within +-2^61 (73 years of ns) every difference of two and every
+ * difference of such differences the matcher takes fits in 64 bits; anything beyond is a corrupt message */
+#define CAMERA_MATCH_MAX ((int64_t)1 << 61)
+
+static int plausible(int64_t v, int64_t lo)
+{
+    return v >= lo && v <= CAMERA_MATCH_MAX;
+}
+
 void camera_matcher_add_trigger(camera_matcher_t *m, const camera_trigger_t *trig)
 {
+    if (!plausible(trig->t_ns, 0) || !plausible(trig->trigger_seq, 0)) {
+        m->triggers_rejected++;
+        return;
+    }
     if (m->triggers.n > 0 &&
         on_gps(m->triggers.ring[(m->triggers.n - 1) % CAMERA_TRIGGERS_KEPT].sync) != on_gps(trig->sync))
         m->anchor_stale = 1;
@@ -394,6 +411,10 @@ static int matcher_acquire(camera_matcher_t *m, const camera_match_frame_t *f, i
 
 int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int final, camera_trigger_t *out)
 {
+    if (!plausible(f->t_est_ns, 0) || !plausible(f->t_dev_ns, -CAMERA_MATCH_MAX)) {
+        m->frames_rejected++;
+        return CAMERA_MATCH_NONE;
+    }
     int64_t n = matcher_frame_n(m, f->frame_id);
     if (!m->locked || m->triggers.n == 0)
         return matcher_acquire(m, f, n, final, out);

@@ -20,6 +20,9 @@ typedef struct camera_frame_ids {
     int64_t  duplicates;   /* ids seen twice in a row (or going backwards) */
 } camera_frame_ids_t;
 
+/* a leap of a 64-bit id beyond this many frames (2^32: over a year at 100 fps) is a restart, not a gap */
+#define CAMERA_FRAME_IDS_MAX_GAP ((uint64_t)1 << 32)
+
 void camera_frame_ids_reset(camera_frame_ids_t *f);
 /* returns the number of frames missing right before this id (0 normally, -1 for a duplicate/backwards id) */
 int64_t camera_frame_ids_update(camera_frame_ids_t *f, uint64_t frame_id);
@@ -128,6 +131,8 @@ typedef struct camera_matcher {
     int     n_resid;
     /* counters since start */
     int64_t matched_by_seq, matched_by_time, frames_without_trigger, triggers_without_frame, relocks;
+    /* reports and frames refused for times or seqs beyond +-2^61 (corrupt messages: never matched) */
+    int64_t triggers_rejected, frames_rejected;
 } camera_matcher_t;
 
 void camera_matcher_init(camera_matcher_t *m, int64_t tolerance_ns);

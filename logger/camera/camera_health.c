@@ -28,6 +28,8 @@ static void cam_health_extras(cam_t *c)
     rs_service_health_extra(svc, "trigger_unmatched", c->count.trigger_unmatched);
     rs_service_health_extra(svc, "frames_without_trigger", c->trigger_match.frames_without_trigger);
     rs_service_health_extra(svc, "triggers_without_frame", c->trigger_match.triggers_without_frame);
+    rs_service_health_extra(svc, "triggers_rejected", c->trigger_match.triggers_rejected);
+    rs_service_health_extra(svc, "frames_rejected", c->trigger_match.frames_rejected);
     rs_service_health_extra(svc, "timestamp_latches", l->latches);
     rs_service_health_extra(svc, "timestamp_latch_errors", l->errors);
     rs_service_health_extra(svc, "timestamp_latch_rejected", l->rejected);

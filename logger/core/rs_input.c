@@ -23,7 +23,7 @@ struct rs_input {
     int fd;
 };
 
-static int split_host_port(const char *s, char *host, size_t hostlen, char *port, size_t portlen)
+int rs_input_split_host_port(const char *s, char *host, size_t hostlen, char *port, size_t portlen)
 {
     const char *colon = strrchr(s, ':');
     if (!colon) {
@@ -77,7 +77,7 @@ static int connect_wait(int fd, int timeout_ms)
 static int open_socket(const rs_input_spec_t *spec, char *err, size_t errlen)
 {
     char host[256], port[16];
-    if (split_host_port(spec->path, host, sizeof(host), port, sizeof(port)) != 0) {
+    if (rs_input_split_host_port(spec->path, host, sizeof(host), port, sizeof(port)) != 0) {
         snprintf(err, errlen, "'%s' is not [HOST:]PORT", spec->path);
         return -1;
     }

@@ -23,6 +23,8 @@ void rs_input_close(rs_input_t *in);
 int rs_input_fd(const rs_input_t *in);
 /* bytes read (0: nothing yet), -1 when the source has gone; *t_host_ns = CLOCK_MONOTONIC after the read */
 ssize_t rs_input_read(rs_input_t *in, uint8_t *buf, size_t len, int64_t *t_host_ns);
+/* "[HOST:]PORT" -> host ("" when absent) and port (1..65535): 0, or -1 when it is not that */
+int rs_input_split_host_port(const char *s, char *host, size_t hostlen, char *port, size_t portlen);
 /* "serial /dev/ttyUSB0 at 460800", "udp 0.0.0.0:8110", ... */
 const char *rs_input_describe(const rs_input_spec_t *spec);
 

@@ -1,6 +1,7 @@
 /* rs_service: the service's life (start-up, reconnects with back-off, the loop, shutdown) and stamping. */
 #include "rs_app.h"
 #include "rs_input.h"
+#include "rs_lcm_guard.h"
 #include "rs_log.h"
 #include "rs_service_priv.h"
 #include "rs_time.h"
@@ -231,12 +232,19 @@ void rs_service_rx(rs_service_t *svc, const char *channel, int64_t seq)
     r->last_seq = seq; /* one that goes back: the sender restarted, counting starts again from it */
 }
 
-static void on_pps(const lcm_recv_buf_t *rbuf, const char *channel, const rigsync_pps_t *msg, void *user)
+static void on_pps(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
     rs_service_t *svc = user;
-    (void)rbuf;
-    rs_service_rx(svc, channel, msg->header.seq);
-    rs_timebase_add_edge(svc->timebase, msg->edge_host_ns, msg->gps_s);
+    rigsync_pps_t msg;
+    if (rs_pps_decode_guarded(rbuf->data, (int)rbuf->data_size, &msg) != 0) {
+        if (svc->malformed++ == 0)
+            rs_log_warn("malformed message on %s (%u bytes): not pps_t; counted in HEALTH malformed", channel,
+                        (unsigned)rbuf->data_size);
+        return;
+    }
+    rs_service_rx(svc, channel, msg.header.seq);
+    rs_timebase_add_edge(svc->timebase, msg.edge_host_ns, msg.gps_s);
+    rigsync_pps_t_decode_cleanup(&msg);
 }
 
 static void on_lcm(rs_service_t *svc, int fd, short revents, void *user)
@@ -435,8 +443,7 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
         return 1;
     }
     if (!driver->timebase_source)
-        rigsync_pps_t_subscription_set_queue_capacity(rigsync_pps_t_subscribe(svc->lcm, "PPS", on_pps, svc),
-                                                      RS_LCM_QUEUE);
+        lcm_subscription_set_queue_capacity(lcm_subscribe(svc->lcm, "PPS", on_pps, svc), RS_LCM_QUEUE);
     rs_service_add_fd(svc, lcm_get_fileno(svc->lcm), on_lcm, NULL);
 
     if (driver->init) {

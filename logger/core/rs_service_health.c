@@ -79,6 +79,8 @@ void rs_service_publish_health(rs_service_t *svc)
     }
     if (svc->nrx)
         rs_service_health_extra(svc, "rx_dropped", rx_dropped);
+    if (svc->malformed)
+        rs_service_health_extra(svc, "malformed", svc->malformed);
     int connected = (!d->inputs || svc->input) && (!d->open || svc->dev.open);
     if (!status[0])
         snprintf(status, sizeof(status), "%s", connected ? "ok" : "device not connected");

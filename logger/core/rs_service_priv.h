@@ -116,6 +116,7 @@ struct rs_service {
 
     rs_rx_t rx[RS_RX_MAX];
     int nrx;
+    int64_t malformed; /* messages received that do not decode (rs_lcm_guard): HEALTH malformed */
 
     rs_extra_t extras[RS_MAX_EXTRA];
     int nextra;

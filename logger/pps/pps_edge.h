@@ -40,6 +40,15 @@ pps_edge_t *pps_edge_fifo_open(const char *path, char *err, size_t errlen);
 pps_edge_t *pps_edge_gpiod_open(const char *spec, char *err, size_t errlen);
 pps_edge_t *pps_edge_ppsapi_open(const char *path, char *err, size_t errlen);
 
+/* ---- the fifo source's line parser: one CLOCK_MONOTONIC ns stamp (a positive decimal) per line ---- */
+typedef struct pps_fifo_lines {
+    char line[64];
+    size_t len;
+    int overlong;
+} pps_fifo_lines_t;
+/* the stamps of the lines that n more bytes complete (at most max kept); a partial line waits for its end */
+int pps_fifo_lines_feed(pps_fifo_lines_t *l, const char *buf, size_t n, int64_t *edge_ns, int max);
+
 /* ---- the gpiod backend's seam: its logic runs against these operations (libgpiod 1.6 by default) ---- */
 typedef struct pps_gpiod_event {
     struct timespec ts;   /* the kernel's stamp */

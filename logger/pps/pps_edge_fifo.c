@@ -11,9 +11,7 @@
 
 typedef struct fifo_src {
     int fd;
-    char line[64];
-    size_t len;
-    int overlong;
+    pps_fifo_lines_t lines;
     char path[4096];
 } fifo_src_t;
 
@@ -27,6 +25,30 @@ static void fifo_close(void *impl)
     free(f);
 }
 
+int pps_fifo_lines_feed(pps_fifo_lines_t *l, const char *buf, size_t n, int64_t *edge_ns, int max)
+{
+    int count = 0;
+    for (size_t i = 0; i < n; i++) {
+        char c = buf[i];
+        if (c == '\n') {
+            l->line[l->len] = 0;
+            char *end;
+            errno = 0;
+            long long v = strtoll(l->line, &end, 10);
+            /* a line that is not a positive ns stamp is ignored (and so is a stamp past max) */
+            if (!l->overlong && l->len > 0 && *end == 0 && errno == 0 && v > 0 && count < max)
+                edge_ns[count++] = v;
+            l->len = 0;
+            l->overlong = 0;
+        } else if (l->len < sizeof(l->line) - 1) {
+            l->line[l->len++] = c;
+        } else {
+            l->overlong = 1; /* ignored up to its newline */
+        }
+    }
+    return count;
+}
+
 static int fifo_read(void *impl, int64_t *edge_ns, int max, char *err, size_t errlen)
 {
     fifo_src_t *f = impl;
@@ -38,26 +60,7 @@ static int fifo_read(void *impl, int64_t *edge_ns, int max, char *err, size_t er
         snprintf(err, errlen, "fifo %s: read: %s", f->path, strerror(errno));
         return -1;
     }
-    int count = 0;
-    for (ssize_t i = 0; i < n; i++) {
-        char c = buf[i];
-        if (c == '\n') {
-            f->line[f->len] = 0;
-            char *end;
-            errno = 0;
-            long long v = strtoll(f->line, &end, 10);
-            /* a line that is not a positive ns stamp is ignored */
-            if (!f->overlong && f->len > 0 && *end == 0 && errno == 0 && v > 0 && count < max)
-                edge_ns[count++] = v;
-            f->len = 0;
-            f->overlong = 0;
-        } else if (f->len < sizeof(f->line) - 1) {
-            f->line[f->len++] = c;
-        } else {
-            f->overlong = 1; /* ignored up to its newline */
-        }
-    }
-    return count;
+    return pps_fifo_lines_feed(&f->lines, buf, (size_t)n, edge_ns, max);
 }
 
 static const pps_edge_ops_t fifo_ops = {fifo_fd, fifo_read, fifo_close};

@@ -65,18 +65,13 @@ static int rovins_option(rs_service_t *svc, void *state, const char *name, const
         return 0;
     }
     if (strcmp(name, "origin") == 0) {
-        char *end;
         double v[3];
-        const char *s = value;
-        for (int i = 0; i < 3; i++) {
-            v[i] = strtod(s, &end);
-            if (end == s || (i < 2 && *end != ',') || (i == 2 && *end) || !isfinite(v[i])) {
-                fprintf(stderr, "rigsync-rovins: --origin: '%s' is not LAT,LON,ALT (deg,deg,m)\n", value);
-                return -1;
-            }
-            s = end + 1;
+        const int rc = rovins_parse_origin(value, v);
+        if (rc == -1) {
+            fprintf(stderr, "rigsync-rovins: --origin: '%s' is not LAT,LON,ALT (deg,deg,m)\n", value);
+            return -1;
         }
-        if (fabs(v[0]) > 90.0) {
+        if (rc == -2) {
             fprintf(stderr, "rigsync-rovins: --origin: latitude %g is outside -90..90\n", v[0]);
             return -1;
         }

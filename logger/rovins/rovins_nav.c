@@ -1,6 +1,8 @@
 /* rovins_nav: the status flags a field crew needs, decoded from the iXblue raw status words. */
 #include "rovins_nav.h"
 
+#include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 /* bit positions from the iXblue INS interface description */
@@ -30,4 +32,16 @@ void rovins_nav_flags(const rovins_nav_t *n, rovins_flags_t *f)
         f->degraded = !!(n->sensor_status[1] & SENSOR2_DEGRADED);
         f->failure = !!(n->sensor_status[1] & SENSOR2_FAILURE);
     }
+}
+
+int rovins_parse_origin(const char *s, double v[3])
+{
+    for (int i = 0; i < 3; i++) {
+        char *end;
+        v[i] = strtod(s, &end);
+        if (end == s || (i < 2 && *end != ',') || (i == 2 && *end) || !isfinite(v[i]))
+            return -1;
+        s = end + 1;
+    }
+    return fabs(v[0]) > 90.0 ? -2 : 0;
 }

@@ -177,6 +177,10 @@ typedef struct rovins_flags {
 
 void rovins_nav_flags(const rovins_nav_t *nav, rovins_flags_t *flags);
 
+/* --origin LAT,LON,ALT (deg, deg, m): 0 with v filled; -1 not three finite numbers so separated; -2 latitude
+ * outside -90..90 (v[0] holds it) */
+int rovins_parse_origin(const char *s, double v[3]);
+
 #ifdef __cplusplus
 }
 #endif

@@ -2,6 +2,7 @@
 #include "camera_frames.h"
 #include "rs_test.h"
 
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -491,8 +492,35 @@ static void matcher_keeps_the_sequence_when_the_reports_move_onto_gps_time(void)
     RS_CHECK(m.frames_without_trigger == 0 && m.relocks == 0);
 }
 
+/* issue 14 (found by fuzz_camera_frames, fuzz_c_subscribers): a corrupt 64-bit block id counted 2^63 frames
+ * missing (negative in HEALTH); a TRIGGER report with a time near INT64_MAX overflowed the matcher's arithmetic */
+static void corrupt_ids_and_reports_are_refused_not_counted(void)
+{
+    camera_frame_ids_t f = {0};
+    camera_frame_ids_update(&f, 70000);
+    RS_CHECK(camera_frame_ids_update(&f, 70003) == 2);
+    RS_CHECK(camera_frame_ids_update(&f, 0xF500000000000000ull) == -1);
+    RS_CHECK(f.missing == 2 && f.duplicates == 1);
+    RS_CHECK(camera_frame_ids_update(&f, 0xF500000000000001ull) == 0);
+    camera_matcher_t m;
+    camera_matcher_init(&m, 2000000);
+    camera_trigger_t bad = {.trigger_seq = 5, .t_ns = 6701356245527299048LL, .sync = 1};
+    camera_matcher_add_trigger(&m, &bad);
+    bad.t_ns = 1000000000;
+    bad.trigger_seq = -3242591731706757120LL;
+    camera_matcher_add_trigger(&m, &bad);
+    RS_CHECK(m.triggers.n == 0 && m.triggers_rejected == 2);
+    camera_trigger_t ok = {.trigger_seq = 1, .t_ns = 1000000000, .sync = 1};
+    camera_matcher_add_trigger(&m, &ok);
+    camera_match_frame_t fr = {.frame_id = 1, .t_dev_ns = INT64_MIN + 5, .t_est_ns = 1000001000, .t_est_sync = 1};
+    camera_trigger_t out;
+    RS_CHECK(camera_matcher_frame(&m, &fr, 1, &out) == CAMERA_MATCH_NONE && m.frames_rejected == 1);
+    RS_CHECK(m.triggers.n == 1 && m.frames_without_trigger == 0);
+}
+
 int main(void)
 {
+    RS_RUN(corrupt_ids_and_reports_are_refused_not_counted);
     RS_RUN(matcher_keeps_the_sequence_when_the_reports_move_onto_gps_time);
     RS_RUN(matcher_keeps_the_sequence_across_a_step_of_the_camera_clock);
     RS_RUN(matcher_on_a_loaded_box_gives_every_frame_its_own_trigger);

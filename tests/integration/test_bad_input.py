@@ -103,7 +103,11 @@ def test_serial_port_that_is_not_one_says_so():
     p = subprocess.Popen([os.path.join(BIN, "rigsync-dmu11"), "--port", "/dev/null",
                           "--lcm", "udpm://239.255.76.67:7807?ttl=0"], stderr=subprocess.PIPE, text=True)
     try:
-        line = p.stderr.readline()
+        line = ""
+        for _ in range(20):                      # other start-up notes may come first
+            line = p.stderr.readline()
+            if "/dev/null" in line or not line:
+                break
     finally:
         p.terminate()
         p.wait(timeout=10)

@@ -422,6 +422,7 @@ def _parse_chunk_scan(buf, at_eof, fingerprints=None):
         hsrc = (full, hnum, hts, c, d)
     else:
         hsrc = None
+    short = cand + EVENT_HEADER_BYTES > n          # the header runs past the chunk end (not a negative length)
     sane = (cl >= 1) & (cl <= MAX_CHANNEL_BYTES) & (dl >= 0) & (dl <= MAX_DATA_BYTES)
     nxt = cand + EVENT_HEADER_BYTES + cl + dl
     # fast path: a candidate is good when it is sane and the next candidate begins where it ends
@@ -448,7 +449,7 @@ def _parse_chunk_scan(buf, at_eof, fingerprints=None):
             continue
         # candidate i is not chained to the next one: decide by hand
         c = int(cand[i])
-        if cl[i] < 0:                     # header runs past the chunk end
+        if short[i]:                      # header runs past the chunk end
             if at_eof:
                 return _finish_truncated(buf, accepted, skips, c, n - c, -1, hsrc)
             return _finish(accepted, skips, c, hsrc, EVENT_HEADER_BYTES)
@@ -976,9 +977,9 @@ def flatten_rows(rows: np.ndarray, runs: list[tuple[int, np.dtype, list[str]]]) 
     rows = np.ascontiguousarray(rows)
     for off, bdt, names in runs:
         k = len(names)
-        src = np.ndarray(buffer=rows, offset=off, shape=(k, n), strides=(bdt.itemsize, size), dtype=bdt)
         out = np.empty((k, n), bdt.newbyteorder("="))
-        out[...] = src
+        if n:                                   # no rows (none decoded): empty columns, no view of no buffer
+            out[...] = np.ndarray(buffer=rows, offset=off, shape=(k, n), strides=(bdt.itemsize, size), dtype=bdt)
         for j, name in enumerate(names):
             cols[name] = out[j]
     return cols
@@ -1027,9 +1028,9 @@ class ChannelDecoder:
             runs = dec.only_runs.get(key)
             if runs is None:
                 runs = dec.only_runs[key] = leaf_runs(dec.dtype, set(only))
-            cols.update(flatten_rows(arr.view(np.uint8).reshape(len(arr), -1), runs))
+            cols.update(flatten_rows(arr.view(np.uint8).reshape(len(arr), arr.dtype.itemsize), runs))
             return cols, cls
-        cols.update(flatten_rows(arr.view(np.uint8).reshape(len(arr), -1), dec.runs))
+        cols.update(flatten_rows(arr.view(np.uint8).reshape(len(arr), arr.dtype.itemsize), dec.runs))
         if self.tail and dec.tail_names:
             want = [f for f in dec.tail_names if f not in skip_tail]
             if want:

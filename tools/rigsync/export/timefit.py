@@ -166,8 +166,8 @@ class DeviceClockRefit:
 
     def add(self, t_dev: np.ndarray, t_host_ns: np.ndarray, t_ns_online: np.ndarray, sync: np.ndarray) -> None:
         t_dev = np.asarray(t_dev, np.int64)
-        if getattr(self, "_gave_up", False):
-            return
+        if getattr(self, "_gave_up", False) or len(t_dev) == 0:
+            return                                  # a batch without a decodable sample of the channel
         if self.tick_ns is None:
             self._pending.append((t_dev, np.asarray(t_host_ns, np.int64), np.asarray(t_ns_online, np.int64),
                                   np.asarray(sync, np.int8)))
@@ -629,6 +629,11 @@ def _running_median(x, y, window):
 # host -> GPS from the PPS channel
 
 
+def _slope(x, y):
+    """Least-squares slope of y on x; 0 when x does not spread (the same edge logged again and again)."""
+    return float(np.polyfit(x, y, 1)[0]) if len(x) >= 2 and np.ptp(x) > 0 else 0.0
+
+
 class PpsRefit:
     """Two-sided fit of GPS time against host time from labelled PPS edges (robust local lines)."""
 
@@ -665,14 +670,15 @@ class PpsRefit:
             fit = _window_lines(hx, gy, keep, lo, hi)
             resid = gy - fit
             r = resid[keep]
+            r = r[np.isfinite(r)]
             mad = float(np.median(np.abs(r - np.median(r)))) * 1.4826 if len(r) else 0.0
-            keep = np.abs(resid) <= max(5 * mad, 2000.0)
+            keep = np.abs(resid) <= max(5 * mad, 2000.0)      # NaN (a window of one host instant) is not kept
         self.hx, self.fit = hx[keep], fit[keep]
         self.ok = len(self.hx) >= 3
         if self.ok:
             n = min(len(self.hx), 20)
-            self.slope_lo = np.polyfit(self.hx[:n], self.fit[:n], 1)[0]
-            self.slope_hi = np.polyfit(self.hx[-n:], self.fit[-n:], 1)[0]
+            self.slope_lo = _slope(self.hx[:n], self.fit[:n])
+            self.slope_hi = _slope(self.hx[-n:], self.fit[-n:])
         self.stats = {"ok": self.ok, "edges": int(len(hx)), "rejected": int((~keep).sum()),
                       "residual_rms_ns": float(np.sqrt(np.mean(resid[keep] ** 2))) if keep.any() else None,
                       "window_s": self.window_ns / 1e9, "holdover_s": self.holdover_ns / 1e9}
