@@ -44,14 +44,15 @@ def quat_yaw(yaw):
 
 def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, image_hz=2.0, pose_noise_m=0.05,
                  imu=True, gps_wander_ns=30.0, imu_flip=None, ins_steps=None, truth_channel=True,
-                 pose_prestart_s=0.0, imu_wobble=None):
+                 pose_prestart_s=0.0, imu_wobble=None, imu_stall=None):
     """Writes a log; returns a dict of truth (true GPS instants of the IMU samples, ...).
     imu_flip=[(i, bit), ...]: one bit of IMU sample i's t_dev flipped in the log (the online times as the service
-    had them before the flip). truth_channel: write TRUTH (pose_t; "truth_t": as the simulated rig does).
-    imu_wobble=(ppm, period_s): the IMU crystal's rate swings by ppm around its mean. pose_prestart_s: POSE before
-    that holds the filter's pre-start state (position 0, covariance 4e18 m^2).
-    ins_steps=[(i, ticks), ...]: the INS validity counter steps by ticks at telegram i; then the INS arrives
-    with jitter and its online times come from the C online fit (which resets on a step)."""
+    had them before the flip). imu_stall=(i, ns): the host stalls for ns at IMU sample i. imu_wobble=(ppm,
+    period_s): the IMU crystal's rate swings by ppm around its mean. truth_channel: write TRUTH (pose_t;
+    "truth_t": as the simulated rig does). pose_prestart_s: POSE before that holds the filter's pre-start state
+    (position 0, covariance 4e18 m^2). ins_steps=[(i, ticks), ...]: the INS validity counter steps by ticks at
+    telegram i; then the INS arrives with jitter and its online times come from the C online fit (which resets
+    on a step)."""
     rng = np.random.default_rng(seed)
     events = []          # (arrival host ns, channel, bytes)
     h_start = 5_000_000_000
@@ -70,7 +71,11 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
     delay = rng.exponential(150_000, n_imu).astype(np.int64)
     burst = rng.random(n_imu) < 0.03
     delay[burst] += rng.integers(2_000_000, 8_000_000, burst.sum())
-    arrival = np.maximum.accumulate(true_host + WIRE_NS + delay)   # a late sample delays the next ones
+    arrival = true_host + WIRE_NS + delay
+    if imu_stall is not None:            # (i, ns): the host stalls at sample i; what came meanwhile arrives at once
+        i0, stall = imu_stall
+        arrival[i0] = arrival[i0] + stall
+    arrival = np.maximum.accumulate(arrival)                       # a late sample delays the next ones
     if n_imu:
         clk = OnlineClock(IMU_TICK_NS)
         env = clk.update(k, arrival)

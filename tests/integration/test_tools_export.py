@@ -214,12 +214,13 @@ def test_export_keeps_online_times_when_the_device_clock_does_not_advance(tmp_pa
 
 @pytest.fixture(scope="module")
 def faulty(tmp_path_factory):
-    """A log with two flipped bits in IMU t_dev (a high one, and the lowest: one tick) and 4 INS counter steps."""
+    """A log with two flipped bits in IMU t_dev (a high one, and the lowest: one tick), a 150 ms host stall (30
+    IMU samples arrive at once after it: no step, no outlier) and 4 INS counter steps."""
     d = tmp_path_factory.mktemp("faulty")
     log = str(d / "faulty.lcm")
     steps = [(50, 7000), (120, -3000), (260, 15000), (330, 900)]
     truth = ct.make_rig_log(log, duration_s=40.0, seed=7, image_hz=0, imu_flip=[(3000, 40), (5000, 0)],
-                            ins_steps=steps)
+                            ins_steps=steps, imu_stall=(6000, 150_000_000))
     out = str(d / "out")
     man = export.export(log, out, ["parquet"])
     return out, truth, man

@@ -94,7 +94,8 @@ class DeviceClockRefit:
     # segment before goes on as if they were not there: an outlier is not a new line.
     STEP_BELOW_NS = 5_000_000           # rs_clock's reset_below_ns default
     STEP_ABOVE_NS = 1_000_000_000       # rs_clock's reset_above_ns default
-    FLOOR_SAMPLES = 16                  # the floor: lowest residual of the segment's last pairs
+    FLOOR_SAMPLES = 16                  # the floor: lowest residual of the segment's last pairs (this many at least,
+    FLOOR_WINDOW_NS = 3_000_000_000     # and all of the last 3 s)
     OUTLIER_MAX = 3
 
     def _segment(self, dev, host, state):
@@ -127,7 +128,12 @@ class DeviceClockRefit:
                 return
             seg[a:b] = s
             inf = info[s]
-            inf["tail"] = np.concatenate([inf["tail"], y[a:b]])[-K:]
+            ty = np.concatenate([inf["tail"], y[a:b]])
+            th = np.concatenate([inf["tail_h"], host[a:b]])
+            # the floor's pairs: those of the last FLOOR_WINDOW_NS (a host stall lifts shorter runs of pairs
+            # whole: their floor would be the stall's), at least K and at most 4096
+            keep = max(K, int(np.count_nonzero(th >= th[-1] - self.FLOOR_WINDOW_NS)))
+            inf["tail"], inf["tail_h"] = ty[-min(keep, 4096):], th[-min(keep, 4096):]
             inf["dev"], inf["host"] = int(dev[b - 1]), int(host[b - 1])
             inf["n"] += b - a
 
@@ -152,7 +158,8 @@ class DeviceClockRefit:
             if back is None:
                 back = st["next"]
                 st["next"] += 1
-                info[back] = {"tail": np.zeros(0), "dev": 0, "host": 0, "n": 0, "last_use": 0}
+                info[back] = {"tail": np.zeros(0), "tail_h": np.zeros(0, np.int64), "dev": 0, "host": 0, "n": 0,
+                              "last_use": 0}
             cur = back
             st["use"] += 1
             info[cur]["last_use"] = st["use"]
