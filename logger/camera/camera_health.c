@@ -2,10 +2,48 @@
 #include "camera_service.h"
 
 #include "rs_app.h"
+#include "rs_log.h"
 #include "rs_time.h"
 
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
+
+/*
+ * Full frames over LCM need receive buffers that hold them: a receiver whose socket buffer is smaller than about
+ * two frames loses nearly all of them (the recorder kept 1 of 70 with the stock 208 KB while this HEALTH said
+ * dropped 0). No receiver can get more than net.core.rmem_max: when that is too small for the frames published,
+ * HEALTH says so (rx_buffers_short, the status) and the log warns once. RIGSYNC_PROC_SYS names another /proc/sys
+ * (the tests).
+ */
+static int64_t cam_rmem_max(void)
+{
+    const char *root = getenv("RIGSYNC_PROC_SYS");
+    char path[512];
+    snprintf(path, sizeof(path), "%s/net/core/rmem_max", root && *root ? root : "/proc/sys");
+    FILE *f = fopen(path, "r");
+    long long v = -1;
+    if (f) {
+        if (fscanf(f, "%lld", &v) != 1)
+            v = -1;
+        fclose(f);
+    }
+    return v;
+}
+
+static int cam_rx_buffers_short(cam_t *c, int64_t rmem_max)
+{
+    int64_t need = 2 * c->count.largest_bytes + 65536;
+    int short_now = c->count.largest_bytes > 0 && rmem_max >= 0 && rmem_max < need;
+    if (short_now && !c->rx_short_warned) {
+        c->rx_short_warned = 1;
+        rs_log_warn("camera frames of %lld bytes, but no receiver can hold two of them: net.core.rmem_max is %lld "
+                    "(%lld needed): the recorder and the tag front-end will lose frames; apply "
+                    "systemd/rigsync-lcm.conf (sysctl -p)",
+                    (long long)c->count.largest_bytes, (long long)rmem_max, (long long)need);
+    }
+    return short_now;
+}
 
 /* the camera's own extras (the stream's counters of every connection follow them) */
 static void cam_health_extras(cam_t *c)
@@ -24,6 +62,7 @@ static void cam_health_extras(cam_t *c)
     rs_service_health_extra(svc, "publish_errors", c->count.publish_errors);
     rs_service_health_extra(svc, "reconnects", rs_service_counters(c->svc)->reconnects);
     rs_service_health_extra(svc, "png_cpu_ms", c->count.png_ns_total / 1000000);
+    rs_service_health_extra(svc, "largest_frame_bytes", c->count.largest_bytes);
     rs_service_health_extra(svc, "trigger_matched", c->count.trigger_matched);
     rs_service_health_extra(svc, "trigger_unmatched", c->count.trigger_unmatched);
     rs_service_health_extra(svc, "frames_without_trigger", c->trigger_match.frames_without_trigger);
@@ -83,4 +122,12 @@ void cam_health(rs_service_t *svc, void *state, char *status, size_t len)
                                                       : (c->cfg.camera_id ? c->cfg.camera_id : "(first camera)"));
     cam_health_status(c, status, len);
     cam_health_extras(c);
+    int64_t rmem_max = cam_rmem_max();
+    int rx_short = cam_rx_buffers_short(c, rmem_max);
+    rs_service_health_extra(svc, "net_rmem_max", rmem_max);
+    rs_service_health_extra(svc, "rx_buffers_short", rx_short);
+    if (rx_short) {
+        size_t n = strlen(status);
+        snprintf(status + n, len - n, "; RECEIVERS LOSE FRAMES: rmem_max %lld < 2 frames", (long long)rmem_max);
+    }
 }

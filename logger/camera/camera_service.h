@@ -130,6 +130,7 @@ typedef struct cam_counters {
     int64_t publish_errors;
     int64_t png_ns_total;      /* CPU time spent encoding PNG, ns */
     int64_t bytes_published;
+    int64_t largest_bytes;     /* the largest frame message published, bytes */
     int64_t trigger_matched;   /* frames timed by the sync board's trigger report */
     int64_t trigger_unmatched; /* frames that found none while triggers were coming */
 } cam_counters_t;
@@ -157,6 +158,7 @@ typedef struct cam {
     cam_pending_t pending[CAM_PENDING_MAX];
     int n_pending;
     cam_counters_t count;
+    int rx_short_warned; /* the receivers' buffers were found too small for a frame (warned once) */
 } cam_t;
 
 /* camera_options.c: the option table for the core's command line, each option's value, the final check */

@@ -57,6 +57,8 @@ static void cam_publish_frame(cam_t *c, rigsync_image_t *m, const uint8_t *data,
     }
     c->count.published++;
     c->count.bytes_published += m->size;
+    if (m->size > c->count.largest_bytes)
+        c->count.largest_bytes = m->size;
     n->samples++;
     n->bytes += m->size;
 }

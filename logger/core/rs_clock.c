@@ -43,7 +43,7 @@ struct rs_clock {
     int64_t above_since_host_ns; /* host time since every pair was far above the line, or -1 */
     double  last_x;
     double sigma_ns;       /* the envelope's own uncertainty at the newest sample (rs_clock_sigma_ns) */
-    double forming_max_ns; /* the largest residual while the envelope is forming */
+    double forming_dmax;   /* while the envelope forms: the largest d - b x of its pairs (their delay spread) */
 };
 
 rs_clock_config_t rs_clock_config_default(int64_t tick_ns)
@@ -92,7 +92,7 @@ void rs_clock_reset(rs_clock_t *c)
     c->above_since_host_ns = -1;
     c->last_x = 0.0;
     c->sigma_ns = RS_CLOCK_SIGMA_START_NS;
-    c->forming_max_ns = 0.0;
+    c->forming_dmax = -INFINITY;
 }
 
 static rs_point_t *bin_at(rs_clock_t *c, int i)
@@ -196,7 +196,7 @@ static void refit(rs_clock_t *c)
      * How far the line may sit above the delivery floor: the line rests on the lowest recent bin, and each bin's
      * minimum lies above the floor by about what the bins' minima scatter above the line. The median of that
      * scatter over the recent bins (a stalled bin, all its samples late, does not move a median); while the
-     * envelope has too few bins to tell, the largest residual so far, RS_CLOCK_SIGMA_START_NS at least.
+     * envelope has too few bins to tell, the spread of its pairs' delays, RS_CLOCK_SIGMA_START_NS at least.
      */
     double r[RS_CLOCK_MAX_BINS];
     int nr = 0;
@@ -205,8 +205,10 @@ static void refit(rs_clock_t *c)
         if (x_new - pts[i].x <= (double)c->cfg.recent_ns)
             r[nr++] = pts[i].d - (c->a + c->b * pts[i].x);
     if (nr < RS_CLOCK_SIGMA_MIN_BINS) {
-        /* forming: the newest pair may have waited as long as any pair so far (frames buffered at start) */
-        c->sigma_ns = c->forming_max_ns > RS_CLOCK_SIGMA_START_NS ? c->forming_max_ns : RS_CLOCK_SIGMA_START_NS;
+        /* forming: the lowest pair so far may itself have waited as long as the pairs' delays spread (frames
+           buffered at start, a USB adapter's holds) */
+        double spread = c->forming_dmax - c->a;
+        c->sigma_ns = spread > RS_CLOCK_SIGMA_START_NS ? spread : RS_CLOCK_SIGMA_START_NS;
         return;
     }
     qsort(r, (size_t)nr, sizeof(r[0]), cmp_double);
@@ -295,13 +297,10 @@ int64_t rs_clock_update(rs_clock_t *c, int64_t t_dev_ticks, int64_t t_host_ns)
         c->head = (c->head + 1) % RS_CLOCK_MAX_BINS;
         c->nbins--;
     }
+    if (c->nbins < RS_CLOCK_SIGMA_MIN_BINS + 1 && d - c->b * x > c->forming_dmax)
+        c->forming_dmax = d - c->b * x;
     refit(c);
     c->last_residual = d - (c->a + c->b * x);
-    if (c->nbins < RS_CLOCK_SIGMA_MIN_BINS && c->last_residual > c->forming_max_ns) {
-        c->forming_max_ns = c->last_residual;
-        if (c->forming_max_ns > c->sigma_ns)
-            c->sigma_ns = c->forming_max_ns;
-    }
     return rs_clock_map(c, t_dev_ticks);
 }
 

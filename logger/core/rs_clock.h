@@ -56,8 +56,8 @@ int64_t rs_clock_map(const rs_clock_t *clock, int64_t t_dev_ticks);
 double  rs_clock_skew_ppm(const rs_clock_t *clock);      /* device rate error against host, ppm */
 double  rs_clock_residual_ns(const rs_clock_t *clock);   /* last pair above the envelope, ns */
 /* 1-sigma of the map's error against the delivery floor (not the floor itself: passive sync cannot see it):
-   the median scatter of the recent bins' minima above the line, 1 us at least; while it is forming, the
-   largest residual so far, 1 ms at least */
+   the median scatter of the recent bins' minima above the line, 1 us at least; while it is forming (its
+   first 2 s), the spread of its pairs' delays, 1 ms at least */
 double rs_clock_sigma_ns(const rs_clock_t *clock);
 int64_t rs_clock_resets(const rs_clock_t *clock);        /* jumps detected since creation */
 int     rs_clock_ready(const rs_clock_t *clock);         /* at least one pair seen */

@@ -109,14 +109,36 @@ def test_camera_frames_arrive_in_order_with_exact_pixels_and_true_times(tmp_path
     assert h["dropped"] == 0 and h["extra"]["missing_frames"] == 0
 
 
-def test_camera_png_encoding_is_lossless(tmp_path):
+def test_camera_png_encoding_is_lossless(tmp_path, monkeypatch):
+    # receive buffers that hold the frames (the appliance's 64 MB): HEALTH says nothing about them
+    fake = tmp_path / "sys" / "net" / "core"
+    fake.mkdir(parents=True)
+    (fake / "rmem_max").write_text("67108864\n")
+    monkeypatch.setenv("RIGSYNC_PROC_SYS", str(tmp_path / "sys"))
     s = run(tmp_path, "--fake", "ours", "--fps", 4, "--duration", 2, "--sensor", "640x480",
             service_args=["--encoding", "png"])
+    h = last_health(s)
+    assert h["extra"]["rx_buffers_short"] == 0 and "RECEIVERS" not in h["status"], h
     frames = s["frames"]
     assert len(frames) >= 5
     assert all(f["encoding"] == 1 for f in frames)
     assert all(f["exact"] for f in frames), "PNG round trip changed pixels"
     assert all(f["size"] < 640 * 480 for f in frames)
+
+
+def test_camera_says_loudly_when_no_receiver_can_hold_its_frames(tmp_path, monkeypatch):
+    # the stock net.core.rmem_max (208 KB) against 300 KB frames: the recorder kept 1 frame of 70 while HEALTH said
+    # dropped 0; now HEALTH says the receivers cannot hold them, and the log warns
+    fake = tmp_path / "sys" / "net" / "core"
+    fake.mkdir(parents=True)
+    (fake / "rmem_max").write_text("212992\n")
+    monkeypatch.setenv("RIGSYNC_PROC_SYS", str(tmp_path / "sys"))
+    s = run(tmp_path, "--fake", "ours", "--fps", 4, "--duration", 2, "--sensor", "640x480")
+    h = last_health(s)
+    assert h["extra"]["rx_buffers_short"] == 1 and h["extra"]["net_rmem_max"] == 212992, h
+    assert h["extra"]["largest_frame_bytes"] == 640 * 480
+    assert "RECEIVERS LOSE FRAMES" in h["status"], h["status"]
+    assert "no receiver can hold two of them" in s["service_log"], s["service_log"][-2000:]
 
 
 def test_camera_aravis_fake_frames_exact_and_in_order(tmp_path):

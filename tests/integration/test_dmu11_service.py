@@ -257,7 +257,9 @@ def test_dmu11_t_sigma_ns_covers_the_real_error_with_the_uncalibrated_delivery_f
     med_err, p99_err, _ = quantiles([abs(e) for e, s, k in rows if k >= 400])
     print(f"error median {med_err:.1f} us, p99 {p99_err:.1f} us; stated sigma median {med_sigma:.1f} us; "
           f"p99 of |error| / sigma {worst:.2f}")
-    assert worst <= 3.0, f"p99 of |t_ns error| / t_sigma_ns is {worst:.2f}: the stated sigma does not cover it"
+    bad = sorted(((abs(e) / s if s > 0 else float("inf"), k, e, s) for e, s, k in rows), reverse=True)[:8]
+    assert worst <= 3.0, (f"p99 of |t_ns error| / t_sigma_ns is {worst:.2f}: the stated sigma does not cover it; "
+                          f"worst (ratio, k, error us, sigma us): {bad}")
     # and it is still a useful figure once the envelope has formed: the floor's 150 us and the envelope's own
     assert 150.0 <= med_sigma < 400.0, med_sigma
     x = dict(zip(health[-1].extra_names, health[-1].extra_values))

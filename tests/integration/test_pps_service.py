@@ -308,7 +308,7 @@ def test_pps_gps_minus_utc_comes_from_the_receiver_or_the_leap_second_file_not_o
     # the real list's format; a leap second on 1 Jan 2025 (TAI - UTC 38: GPS - UTC 19) for the test
     leap_list.write_text("#\tleap seconds (test)\n#@\t4102444800\n2272060800\t10\t# 1 Jan 1972\n"
                          "3692217600\t37\t# 1 Jan 2017\n3944678400\t38\t# 1 Jan 2025 (not real)\n")
-    duration = 12
+    duration = 10
     res = run_pps_pair(tmp_path, duration, {
         # the receiver says 19 (the file, were it read, 18: the receiver wins)
         "receiver": (7772, ("--leap-s", "19", "--pubx", "known", "--bad-checksum", "0"), ("--leap-file", "none")),

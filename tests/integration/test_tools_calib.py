@@ -254,7 +254,7 @@ def test_calibrate_latency_finds_the_imu_delivery_floor_against_the_ins_and_feed
     url = lcm_url(7776)
     col = Collector(url, {"HEALTH": rigsync.health_t, "IMU": rigsync.imu_t})
     link = str(tmp_path / "dmu11")
-    sim = start(python_module("rigsync.sim.dmu11", "--link", link, "--duration", "4", "--delay", "none"),
+    sim = start(python_module("rigsync.sim.dmu11", "--link", link, "--duration", "3.5", "--delay", "none"),
                 log=str(tmp_path / "sim.log"))
     svc = None
     try:
@@ -273,7 +273,11 @@ def test_calibrate_latency_finds_the_imu_delivery_floor_against_the_ins_and_feed
     x = dict(zip(h.extra_names, h.extra_values))
     assert x["latency_calibrated"] == 1 and x["latency_ns"] == round(float(args[1]) * 1000), x
     assert x["latency_sigma_ns"] == round(float(args[3]) * 1000), x
-    sig = sorted(m.header.t_sigma_ns for m in col.get("IMU"))[len(col.get("IMU")) // 2]
+    # once the envelope has formed (its first 2 s state the spread of the delays)
+    imu = col.get("IMU")
+    late = sorted(m.header.t_sigma_ns for m in imu if m.header.t_host_ns > imu[0].header.t_host_ns + 2_500_000_000)
+    assert late, len(imu)
+    sig = late[len(late) // 2]
     assert float(args[3]) * 1000 <= sig < 100_000, sig
     # a still rig: refused, saying which motion is needed
     still = str(tmp_path / "still.lcm")
