@@ -151,7 +151,7 @@ def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
     # the same PPS edges through the same fit (rigsync.timebase), causally, at the true sample instants
     tb = timebase.Timebase()
     next_edge = 0
-    total, mapping, device, naive, states = [], [], [], [], {}
+    total, mapping, device, naive, states, ratio = [], [], [], [], {}, []
     for m in imu:
         states[m.header.sync] = states.get(m.header.sync, 0) + 1
         while next_edge < len(pps) and pps[next_edge].edge_host_ns + 1_000_000 < m.header.t_host_ns:
@@ -163,6 +163,7 @@ def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
         t_true_host = int(r["t_sample_ns"])
         true_gps = model.gps_of_host_ns(t_true_host)
         total.append(abs(m.header.t_ns - true_gps) / 1e3)
+        ratio.append(abs(m.header.t_ns - true_gps) / m.header.t_sigma_ns)
         st, t_map, _ = tb.map(t_true_host)
         if st == LOCKED:
             mapping.append(abs(t_map - true_gps) / 1e3)
@@ -186,6 +187,11 @@ def test_imu_t_ns_on_gps_time_with_pps_and_dmu11(tmp_path):
     # program does: a second mislabelled, a FREE stamp, the arrival stamp (ms), a DMU-11 sample miscounted (5 ms),
     # the 1.5 ms of wire time not taken off
     assert p99 < 1000.0, f"p99 {p99:.1f} us"
+    # and the stated t_sigma_ns covers it, the delivery floor's uncertainty in it (before: 180-238 ns LOCKED)
+    sig = quantiles([m.header.t_sigma_ns / 1e3 for m in imu if m.header.sync == LOCKED])
+    zq = quantiles(ratio, (0.5, 0.99))
+    print(f"  stated t_sigma_ns LOCKED: median {sig[0]:.1f} us; |error| / sigma median {zq[0]:.2f}, p99 {zq[1]:.2f}")
+    assert zq[1] <= 3.0, f"p99 of |t_ns error| / t_sigma_ns {zq[1]:.2f}"
 
 
 def test_pps_service_picks_up_an_edge_source_that_appears_later(tmp_path):
