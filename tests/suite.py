@@ -53,13 +53,18 @@ def main(argv=None):
     ap.add_argument("--fuzz-seconds", type=int, default=5, help="seconds of libFuzzer per target (default 5)")
     ap.add_argument("--make", default=os.environ.get("MAKE", "make"), help="the make that runs `make fuzz`")
     ap.add_argument("--busy", type=int, default=0, help="busy processes to run meanwhile (default 0)")
+    ap.add_argument("--workers", type=int, default=int(os.environ.get("PYTEST_WORKERS", os.cpu_count() or 1)),
+                    help="pytest workers (pytest-xdist; modules that share host state are kept apart, see "
+                         "tests/conftest.py); 1 runs pytest in one process (default: PYTEST_WORKERS or the cores)")
     ap.add_argument("--pytest-args", default="", help="extra pytest arguments, space separated")
     a = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, _sigterm)
+    workers = ["-n", str(a.workers), "--dist", "loadgroup"] if a.workers > 1 else []
     steps = [
         ("ctest", ["ctest", "--output-on-failure", "-j", str(a.jobs)], a.build),
         ("fuzz", [a.make, "--no-print-directory", "fuzz", f"FUZZ_SECONDS={a.fuzz_seconds}"], REPO),
-        ("pytest", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *a.pytest_args.split(),
+        ("pytest", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *workers, "--durations=15",
+                    *a.pytest_args.split(),
                     os.path.join(REPO, "tests")], REPO),
     ]
     results = []

@@ -75,6 +75,11 @@ class Rig:
         """Starts one process of the rig (its output in OUT/<name>.log); sensor services under SCHED_FIFO."""
         if self.realtime and name in registry.realtime_services():
             cmd = ["chrt", "-f", "20", *cmd]
+        elif self.realtime and name == "lcm-logger":
+            # the recorder below the sensor services but above the busy box: LCM's receive thread drops what the
+            # logger's queue (30 messages) cannot hold while the logger waits for a CPU (one IMU sample a stall
+            # on a loaded box); systemd/rigsync-recorder.service gives it Nice=-10 for the same reason
+            cmd = ["chrt", "-f", "10", *cmd]
         p = Proc(name, cmd, os.path.join(self.out, name + ".log"), env)
         self.procs.append(p)
         return p
