@@ -15,7 +15,7 @@ import pytest  # noqa: E402
 SHARED_STATE_GROUPS = {
     "host-sysctl-and-default-bus": {
         "test_demo_leftovers", "test_rig_sim", "test_rig_trigger", "test_hardening", "test_lcm_confined",
-        "test_cxx_services", "test_install", "test_appliance", "test_tools_wheel",
+        "test_cxx_services", "test_install", "test_appliance", "test_tools_wheel", "test_demo_truth",
     },
     "lcm-port-7710": {"test_rovins_service", "test_golden_rovins"},
     "lcm-port-7740": {"test_tags_service", "test_tags_camera"},
