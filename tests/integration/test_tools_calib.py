@@ -18,6 +18,19 @@ G = 9.80665
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 
+def _cli(argv):
+    """The rigsync command line in this process (stdout and stderr captured): no interpreter start per run."""
+    import contextlib
+    import io
+    import types
+
+    from rigsync import cli
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main(argv)
+    return types.SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
+
+
 def _fib_sphere(n):
     k = np.arange(n) + 0.5
     phi = np.arccos(1 - 2 * k / n)
@@ -85,8 +98,7 @@ def test_allan_warns_that_a_short_record_gives_no_bias_instability(tmp_path):
     log = str(tmp_path / "short.lcm")
     ct.write_fast_log(log, "IMU", rigsync.imu_t, ct.imu_columns(t, gyro, acc, dt_s=dt), t)
     pre = str(tmp_path / "allan")
-    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "allan", log, "-o", pre],
-                       capture_output=True, text=True, timeout=120)
+    r = _cli(["allan", log, "-o", pre])
     assert r.returncode == 0, r.stderr
     assert "WARNING: the record is 20 s" in r.stderr and "upper bound" in r.stderr, r.stderr
     det = yaml.safe_load(open(pre + ".yaml"))
@@ -204,9 +216,7 @@ def test_calibrate_cam_imu_recovers_rotation_time_offset_and_gyro(tmp_path):
     assert T.shape == (4, 4) and np.allclose(T[3], [0, 0, 0, 1])
     assert np.allclose(-T[:3, :3].T @ T[:3, 3], [0.10, 0.0, 0.05])          # the rig's camera centre in the IMU
     # without intrinsics the camchain is not written, and the reason is given
-    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "cam-imu", log, "-o",
-                        str(tmp_path / "b.yaml"), "--image-channel", "CAMERA"], capture_output=True, text=True,
-                       timeout=120)
+    r = _cli(["calibrate", "cam-imu", log, "-o", str(tmp_path / "b.yaml"), "--image-channel", "CAMERA"])
     assert r.returncode == 0 and "Kalibr camchain not written" in r.stderr and "--rig" in r.stderr, r.stderr
     assert not os.path.exists(str(tmp_path / "b.kalibr-camchain-imucam.yaml"))
 
@@ -214,8 +224,7 @@ def test_calibrate_cam_imu_recovers_rotation_time_offset_and_gyro(tmp_path):
 def test_calibrate_cam_imu_says_what_the_log_needs(tmp_path):
     log = str(tmp_path / "slow.lcm")
     make_cam_imu_log(log, cam_hz=1.0, dur_s=25.0)
-    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "cam-imu", log],
-                       capture_output=True, text=True, timeout=120)
+    r = _cli(["calibrate", "cam-imu", log])
     assert r.returncode != 0
     assert "less than 0.2 s apart" in r.stderr and "5 Hz or more" in r.stderr and "rotating" in r.stderr, r.stderr
 

@@ -24,8 +24,16 @@ def test_plot_draws_trajectory_with_tag_map_and_reports_error(tmp_path):
 
 
 def _plot(log, *extra):
-    return subprocess.run([sys.executable, "-m", "rigsync.cli", "plot", log, "-o", log + ".png", *extra],
-                          capture_output=True, text=True, timeout=120)
+    """rigsync plot in this process (the command line's main, stdout captured): no interpreter start per run."""
+    import contextlib
+    import io
+    import types
+
+    from rigsync import cli
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main(["plot", log, "-o", log + ".png", *extra])
+    return types.SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def test_plot_leaves_out_the_filter_before_start_and_scales_panels_by_the_error(tmp_path):
