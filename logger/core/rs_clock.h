@@ -109,6 +109,8 @@ typedef struct rs_unwrap {
     int64_t next_unwrapped;   /* the earliest of the current period, the anchor once the period ends ... */
     int64_t next_host_ns;     /* ... and its arrival, ns */
     int64_t period_start_ns;  /* host time the current anchor period began, ns */
+    int64_t min_step;         /* the least step between samples seen (the device's own: 1 a frame counter, 1000
+                                 ticks a 10 Hz validity time); 0 before any */
 } rs_unwrap_t;
 
 void rs_unwrap_init(rs_unwrap_t *u, int bits, int64_t tick_ns);

@@ -91,13 +91,16 @@ int rs_unwrap_update(rs_unwrap_t *u, uint64_t raw, int64_t t_host_ns, int64_t *o
     double tol_behind = u->tolerance_ticks >= 0 ? (double)u->tolerance_ticks
                                                 : 8.0 + 2e9 / (double)u->tick_ns + 1e-2 * expected;
     /*
-     * Behind by more than that is a reset, unless the counter is (within a few frames) the previous sample's next
-     * one: the host stalled for longer than the allowance and the frames waited for it (a FIFO's backlog arrives
+     * Behind by more than that is a reset, unless the counter is (within a few of the device's steps) the previous
+     * sample's next one: the host stalled for longer than the allowance and the frames waited for it (a FIFO's backlog arrives
      * first; what overflowed shows as a gap after it). A device that restarted its counter lands on the next count
      * by chance once in 2^bits.
      */
-    int next_one = nwrap == 0 && delta >= 1 && delta <= RS_UNWRAP_NEXT_MAX;
+    int64_t unit = u->min_step > 0 ? u->min_step : 1;
+    int next_one = nwrap == 0 && delta >= 1 && delta <= RS_UNWRAP_NEXT_MAX * unit;
     int reset = ahead > tol_ahead || (expected - (double)step > tol_behind && !next_one);
+    if (!reset && step >= 1 && (u->min_step == 0 || step < u->min_step))
+        u->min_step = step;
     if (reset) {
         /* continue from the host prediction so t_dev stays monotonic */
         step = (int64_t)llround(expected);

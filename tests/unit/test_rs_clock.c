@@ -188,6 +188,34 @@ static void rs_unwrap_takes_late_and_batched_telegrams_for_no_reset(void)
     RS_CHECK_MSG(wrong == 0, "%d telegrams mis-unwrapped", wrong);
 }
 
+static void rs_unwrap_takes_a_stall_longer_than_the_allowance_for_no_reset(void)
+{
+    /* a 10 Hz INS validity time and a 200 Hz frame counter: the host reads nothing for 3 s, then the backlog
+       arrives at once (its first sample the one after the last read, what overflowed a gap after it): no reset */
+    for (int dev = 0; dev < 2; dev++) {
+        int64_t tick = dev ? INS_TICK_NS : TICK_NS, step = dev ? INS_STEP : 1;
+        rs_unwrap_t u;
+        rs_unwrap_init(&u, dev ? 32 : 16, tick);
+        int64_t out, host0 = 2000000000LL, period = step * tick;
+        int resets = 0, wrong = 0;
+        for (int k = 0; k < 200; k++) {
+            int64_t host = host0 + k * period + 1000000;
+            int64_t kk = k;
+            if (k >= 100 && k < 110)
+                host = host0 + 100 * period + 3000000000LL; /* 10 samples kept through a 3 s stall ... */
+            if (k >= 110)
+                kk = k + (3000000000LL / period); /* ... the rest of it lost */
+            resets += rs_unwrap_update(&u, (uint32_t)(1000 + kk * step), host + (kk - k) * period, &out);
+            wrong += out != 1000 + kk * step;
+        }
+        RS_CHECK_MSG(resets == 0 && wrong == 0, "%s: %d resets, %d mis-unwrapped", dev ? "INS" : "IMU", resets, wrong);
+        /* a counter that restarts after such a silence is still a reset */
+        int64_t h = host0 + 500 * period;
+        RS_CHECK_MSG(rs_unwrap_update(&u, (uint32_t)(7 * step), h, &out) == 1, "%s restart not seen",
+                     dev ? "INS" : "IMU");
+    }
+}
+
 static void rs_unwrap_survives_ten_minutes_of_a_loaded_host(void)
 {
     /* arrivals late by 0.1 to 3 ms, a tenth by up to 150 ms, one in a hundred after a stall of up to 1 s */
@@ -296,6 +324,7 @@ int main(void)
     RS_RUN(rs_unwrap_reports_device_reset_and_stays_monotonic);
     RS_RUN(rs_unwrap_takes_a_host_stall_for_no_reset);
     RS_RUN(rs_unwrap_takes_late_and_batched_telegrams_for_no_reset);
+    RS_RUN(rs_unwrap_takes_a_stall_longer_than_the_allowance_for_no_reset);
     RS_RUN(rs_unwrap_survives_ten_minutes_of_a_loaded_host);
     RS_RUN(rs_unwrap_still_sees_an_ins_restart_and_a_jump_ahead);
     RS_RUN(rs_clock_relearns_after_device_reset);
