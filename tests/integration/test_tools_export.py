@@ -268,3 +268,24 @@ def test_export_refit_follows_a_crystal_whose_rate_swings(tmp_path):
     assert np.percentile(e, 99) < np.percentile(e_on, 99) / 3, (np.percentile(e, 99), np.percentile(e_on, 99))
     c = man["channels"]["IMU"]["clock_refit"]["segment_checks"][0]
     assert c["refit"] and c["fit_window_s"] < 180, c
+
+
+def test_export_csv_quotes_what_needs_quoting(tmp_path):
+    """Commas, quotes and newlines in strings and in variable-length fields survive the CSV (pyarrow's writer)."""
+    import rigsync
+    from rigsync.logwrite import write_events
+    events = []
+    texts = ['plain', 'a,b', 'say "hi"', 'two\nlines', '']
+    for k, txt in enumerate(texts):
+        h = rigsync.health_t()
+        h.header = ct._header(1_000_000_000 + k, 1_000_000_000 + k, 0, k, 0)
+        h.service, h.channel, h.status = "rigsync-test", "X", txt
+        h.extra_names, h.extra_values, h.nextra = [txt + ",x", 'q"'], [1, 2], 2
+        events.append((1_000_000_000 + k, "HEALTH", h.encode()))
+    log = str(tmp_path / "quotes.lcm")
+    write_events(log, events)
+    export.export(log, str(tmp_path / "out"), ["csv"])
+    c = pd.read_csv(os.path.join(str(tmp_path / "out"), "csv", "HEALTH.csv"), keep_default_na=False)
+    assert list(c["status"]) == texts
+    assert list(c["extra_names"]) == [f'{t},x;q"' for t in texts]
+    assert list(c["extra_values"]) == ["1;2"] * len(texts)

@@ -180,50 +180,47 @@ class ParquetWriter:
             json.dump({ch: _safe(ch) + ".parquet" for ch in self.writers}, f, indent=2)
 
 
-def _csv_cell(v):
-    if isinstance(v, (list, tuple)) and any(hasattr(x, "_get_packed_fingerprint") for x in v):
-        v = json.dumps(_plain(list(v)), separators=(",", ":"))   # nested structs: one JSON cell
-    elif isinstance(v, (list, tuple)):
-        return '"' + ";".join(str(x) for x in v) + '"'
+def _csv_text(v):
+    """A variable-length or nested cell as text: lists ';'-joined, nested structs as one JSON value."""
     if v is None:
-        return ""
-    s = str(v)
-    if "," in s or '"' in s or "\n" in s:
-        s = '"' + s.replace('"', '""') + '"'
-    return s
+        return None
+    if isinstance(v, (list, tuple)) and any(hasattr(x, "_get_packed_fingerprint") for x in v):
+        return json.dumps(_plain(list(v)), separators=(",", ":"))
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return ";".join(str(x) for x in v)
+    return str(v)
 
 
 class CsvWriter:
-    """out/csv/<channel>.csv with a header row; variable-length fields as ';'-joined quoted cells."""
+    """out/csv/<channel>.csv with a header row, written by pyarrow's CSV writer (its quoting and its shortest
+    round-trip numbers); vector fields and variable-length fields as ';'-joined cells, nested structs as JSON."""
 
     def __init__(self, out: str, ctx: ExportContext) -> None:
         self.out = out
         os.makedirs(out, exist_ok=True)
-        self.files = {}
+        self.files = {}             # channel -> (file, pyarrow CSVWriter, schema)
 
     def write(self, channel: str, type_name: str, cols: dict[str, np.ndarray], images: list[bytes] | None) -> None:
-        f = self.files.get(channel)
-        if f is None:
-            f = open(os.path.join(self.out, _safe(channel) + ".csv"), "w", newline="")
-            f.write(",".join(cols.keys()) + "\n")
-            self.files[channel] = f
-        n = len(cols["t_ns"])
-        strs = []
+        import pyarrow.csv as pcsv
+        arrays = {}
         for k, v in cols.items():
             if isinstance(v, np.ndarray) and v.ndim == 2:
-                strs.append(np.array(['"' + ";".join(map(repr, r)) + '"' for r in v.tolist()], dtype=object))
+                arrays[k] = pa.array([";".join(map(repr, r)) for r in v.tolist()], pa.string())
             elif isinstance(v, np.ndarray):
-                if v.dtype.kind == "f":
-                    strs.append(np.char.mod("%.17g", v) if n else np.zeros(0, str))
-                elif v.dtype.kind == "b":
-                    strs.append(v.astype(np.int8).astype(str))
-                else:
-                    strs.append(v.astype(str))
+                # float32 as the float64 it widens to: read back as float64, it is the same number
+                arrays[k] = pa.array(v.astype(np.int8) if v.dtype.kind == "b" else
+                                     v.astype(np.float64) if v.dtype == np.float32 else v)
             else:
-                strs.append(np.array([_csv_cell(x) for x in v], dtype=object))
-        rows = np.stack([s.astype(object) for s in strs], axis=1) if n else []
-        f.write("".join(",".join(r) + "\n" for r in rows))
+                arrays[k] = pa.array([_csv_text(x) for x in v], pa.string())
+        table = pa.table(arrays)
+        ent = self.files.get(channel)
+        if ent is None:
+            f = open(os.path.join(self.out, _safe(channel) + ".csv"), "wb")
+            w = pcsv.CSVWriter(f, table.schema, write_options=pcsv.WriteOptions(quoting_style="needed"))
+            ent = self.files[channel] = (f, w, table.schema)
+        ent[1].write_table(table.cast(ent[2]))
 
     def close(self, manifest: dict) -> None:
-        for f in self.files.values():
+        for f, w, _ in self.files.values():
+            w.close()
             f.close()
