@@ -229,13 +229,21 @@ std::string result_json(const std::string &file, const TagsFrameResult &r, doubl
     return s;
 }
 
+// an image file as 8-bit gray; empty (the error printed) when it cannot be read
+cv::Mat read_gray(const std::string &f)
+{
+    cv::Mat m = cv::imread(f, cv::IMREAD_GRAYSCALE);
+    if (m.empty())
+        std::fprintf(stderr, "rigsync-tags: %s: cannot read the image\n", f.c_str());
+    return m;
+}
+
 int run_offline(TagsPipeline &pipe, const Args &a)
 {
     int bad = 0;
     for (const auto &f : a.images) {
-        cv::Mat m = cv::imread(f, cv::IMREAD_GRAYSCALE);
+        cv::Mat m = read_gray(f);
         if (m.empty()) {
-            std::fprintf(stderr, "rigsync-tags: %s: cannot read the image\n", f.c_str());
             bad++;
             continue;
         }
@@ -289,9 +297,8 @@ int run_bench(const Args &a, const std::optional<Rig> &rig)
     std::printf("%5s %-28s %9s %9s %-8s %4s %9s %5s %5s %10s %9s %9s\n", "frame", "file", "full ms", "region ms",
                 "mode", "crop", "crop kpx", "tags", "tags", "corner px", "fix mm", "fix deg");
     for (const auto &f : a.bench) {
-        cv::Mat m = cv::imread(f, cv::IMREAD_GRAYSCALE);
+        cv::Mat m = read_gray(f);
         if (m.empty()) {
-            std::fprintf(stderr, "rigsync-tags: %s: cannot read the image\n", f.c_str());
             bad++;
             continue;
         }

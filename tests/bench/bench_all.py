@@ -27,7 +27,7 @@ names = [os.path.basename(s)[len("bench_"):-3] for s in sorted(glob.glob(os.path
 for name in names:
     if name == "all" or (only and name not in only):
         continue
-    if name in ("camera", "tags"):
+    if name == "camera":
         # full frames over LCM need the appliance's socket buffers (not per network namespace: the host's)
         from rigsync import netns
         print(netns.raise_socket_buffers(os.path.join(repo, "systemd", "rigsync-lcm.conf")), flush=True)

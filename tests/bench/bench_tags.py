@@ -212,7 +212,7 @@ def _rig_phase(seconds, fps, tags_args, url):
     return res
 
 
-def rig_live(seconds, fps, port):
+def rig_live(seconds, fps, port, nice=0):
     """Done-means figures of issue 20: the estimator on the simulated rig at fps, full-resolution frames, on this
     machine (2 cores), recorder and serial services running: first the full-frame baseline (--regions 0, full
     resolution, the cores' threads), then the regions (the default), one run of this bench."""
@@ -222,14 +222,22 @@ def rig_live(seconds, fps, port):
         if why:
             print(f"\nrig: skipped, the camera needs a private network namespace: {why}")
             return
-        rc = netns.reexec([sys.executable, os.path.abspath(__file__), "--only-rig", "--rig-s", str(seconds),
-                           "--rig-fps", str(fps)])
+        # 5 MB frames over LCM need the appliance's socket buffers (the host's keys): raised for this run only
+        with netns.socket_buffers(os.path.join(REPO, "systemd", "rigsync-lcm.conf")) as note:
+            print(f"\nrig: {note}", flush=True)
+            rc = netns.reexec([sys.executable, os.path.abspath(__file__), "--only-rig", "--rig-s", str(seconds),
+                               "--rig-fps", str(fps), "--rig-nice", str(nice)])
         if rc:
             print(f"rig bench failed ({rc})")
         return
+    if nice:
+        # the rig's own box runs the rig alone: every process of the rig (the services, simulators, lcm-logger,
+        # the estimator) at this nice value approximates that on a machine others load too (root only)
+        os.nice(nice)
     url = f"udpm://239.255.76.67:{port}?ttl=0&recv_buf_size=33554432"
     print(f"\nthe simulated rig (pps, dmu11, rovins, camera at {fps:g} fps, 2452 x 2056 Mono8; lcm-logger, "
-          f"rigsync-estimator), {seconds:g} s each, {os.cpu_count()} cores")
+          f"rigsync-estimator), {seconds:g} s each, {os.cpu_count()} cores"
+          + (f", the whole rig at nice {os.nice(0)} (the machine's other load at its own)" if nice else ""))
     runs = {}
     for label, args in (("full frame", ["--regions", "0"]), ("regions", [])):
         runs[label] = r = _rig_phase(seconds, fps, args, url)
@@ -265,11 +273,20 @@ def main():
     ap.add_argument("--rig-s", type=float, default=30.0, help="seconds of each simulated-rig run (0: none)")
     ap.add_argument("--rig-fps", type=float, default=10.0, help="the simulated rig's camera rate")
     ap.add_argument("--only-rig", action="store_true", help="only the simulated-rig figures")
+    ap.add_argument("--rig-nice", type=int, default=0,
+                    help="run the simulated rig at this nice value (root: e.g. -10, the rig's box to itself)")
+    ap.add_argument("--only-regions", action="store_true", help="only full frame vs regions (walk, photos, rig)")
     a = ap.parse_args()
     if not os.path.exists(syn.TAGS):
         sys.exit(f"{syn.TAGS} not built: run `make build`")
     if a.only_rig:
-        rig_live(a.rig_s, a.rig_fps, 7787)
+        rig_live(a.rig_s, a.rig_fps, 7787, a.rig_nice)
+        return
+    if a.only_regions:
+        with tempfile.TemporaryDirectory(prefix="bench-tags-") as tmp:
+            regions_offline(tmp, a.walk_frames)
+        if a.rig_s > 0:
+            rig_live(a.rig_s, a.rig_fps, 7787, a.rig_nice)
         return
     with tempfile.TemporaryDirectory(prefix="bench-tags-") as tmp:
         detect_timing(tmp, a.repeat)
@@ -278,7 +295,7 @@ def main():
         regions_offline(tmp, a.walk_frames)
     live(a.live_s, 15.0)
     if a.rig_s > 0:
-        rig_live(a.rig_s, a.rig_fps, 7787)
+        rig_live(a.rig_s, a.rig_fps, 7787, a.rig_nice)
 
 
 if __name__ == "__main__":
