@@ -75,8 +75,12 @@ static void on_trigger(const lcm_recv_buf_t *rbuf, const char *channel, const ri
     cam_t *c = user;
     (void)rbuf;
     rs_service_rx(c->svc, channel, msg->header.seq);
-    camera_trigger_t t = {.trigger_seq = msg->trigger_seq, .t_ns = msg->header.t_ns, .sync = msg->header.sync,
-                          .t_sigma_ns = msg->header.t_sigma_ns};
+    camera_trigger_t t = {.trigger_seq = msg->trigger_seq,
+                          .t_ns = msg->header.t_ns,
+                          .sync = msg->header.sync,
+                          .t_sigma_ns = msg->header.t_sigma_ns,
+                          .t_dev = msg->header.t_dev,
+                          .rate_hz = msg->rate_hz};
     camera_matcher_add_trigger(&c->trigger_match, &t);
     c->last_trigger_rx_ns = rs_time_monotonic_ns();
     cam_frames_on_trigger(c);

@@ -1,6 +1,7 @@
 /* camera_frames: frame-id gap counting, trigger matching, PTP time and Mono12Packed unpacking for rigsync-camera. */
 #include "camera_frames.h"
 
+#include <math.h>
 #include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
@@ -46,8 +47,35 @@ int64_t camera_frame_ids_update(camera_frame_ids_t *f, uint64_t frame_id)
     return gap;
 }
 
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
 void camera_triggers_add(camera_triggers_t *t, const camera_trigger_t *trig)
 {
+    if (t->n > 0) {
+        const camera_trigger_t *p = &t->ring[(t->n - 1) % CAMERA_TRIGGERS_KEPT];
+        int64_t dticks = trig->t_dev - p->t_dev;
+        if (trig->trigger_seq == p->trigger_seq + 1 && p->t_dev != 0 && dticks > 0 && trig->rate_hz > 0 &&
+            trig->rate_hz == p->rate_hz) {
+            if (t->n_tick_ns == CAMERA_TICK_RATES) {
+                memmove(t->tick_ns, t->tick_ns + 1, sizeof(t->tick_ns[0]) * (CAMERA_TICK_RATES - 1));
+                t->n_tick_ns--;
+            }
+            t->tick_ns[t->n_tick_ns++] = 1e9 / (double)trig->rate_hz / (double)dticks;
+            double s[CAMERA_TICK_RATES];
+            memcpy(s, t->tick_ns, sizeof(s[0]) * (size_t)t->n_tick_ns);
+            qsort(s, (size_t)t->n_tick_ns, sizeof(s[0]), cmp_double);
+            double med = s[t->n_tick_ns / 2];
+            int agree = 0;
+            for (int i = 0; i < t->n_tick_ns; i++)
+                agree += fabs(s[i] / med - 1.0) < 1e-4;
+            /* two pairs that agree (a re-phase of the board's grid, at its first PPS lock, is one pair off) */
+            t->ns_per_tick = agree >= 2 ? med : 0.0;
+        }
+    }
     t->ring[t->n % CAMERA_TRIGGERS_KEPT] = *trig;
     t->n++;
 }
@@ -176,6 +204,8 @@ void camera_matcher_unlock(camera_matcher_t *m)
     m->n_resid = 0;
     m->have_frame = 0;   /* the block ids may have started over too */
     m->clock_stepped = 0;
+    m->n_held = 0;
+    m->n_resolved = 0;
 }
 
 void camera_matcher_clock_stepped(camera_matcher_t *m)
@@ -183,6 +213,7 @@ void camera_matcher_clock_stepped(camera_matcher_t *m)
     m->clock_stepped = 1;
     m->have_prev = 0;   /* an unmatched frame's camera time is on the old clock too */
     m->n_resid = 0;
+    m->n_held = 0;
 }
 
 static int on_gps(int sync) { return sync != 0; }   /* LOCKED or HOLDOVER: GPS time; FREE: host */
@@ -275,6 +306,29 @@ static int64_t interval_tolerance_ns(int64_t dt_ns)
     return 100000 + dt_ns / 5000;
 }
 
+/*
+ * Whether the camera's interval ddev fits the board's from trigger a to trigger b: from their times where both are
+ * on GPS; where one is on the host base (FREE, its time carrying the host's scheduling) from the board's timer
+ * when its rate is known (both within tol), else from their times within tol_free. *err: the misfit, ns.
+ */
+static int tie_fits(const camera_triggers_t *t, const camera_trigger_t *a, const camera_trigger_t *b, int64_t ddev,
+                    int64_t tol, int64_t tol_free, int64_t *err)
+{
+    int64_t e;
+    int64_t lim = tol;
+    if (a->sync && b->sync)
+        e = llabs((b->t_ns - a->t_ns) - ddev);
+    else if (t->ns_per_tick > 0 && a->t_dev != 0 && b->t_dev != 0)
+        e = llabs((int64_t)llround((double)(b->t_dev - a->t_dev) * t->ns_per_tick) - ddev);
+    else {
+        e = llabs((b->t_ns - a->t_ns) - ddev);
+        lim = tol_free;
+    }
+    if (err)
+        *err = e;
+    return e <= lim;
+}
+
 #define MATCH_MAX_INTERVAL_NS 10000000000LL   /* beyond this the camera clock is not trusted to tell seqs apart */
 
 /*
@@ -291,9 +345,8 @@ static const camera_trigger_t *trigger_tie(const camera_triggers_t *t, const cam
     if (!clock_ok)
         return by_count;
     int64_t tol = interval_tolerance_ns(ddev);
-    /* reports on the host base (FREE) carry the host's scheduling in their times: the looser tolerance */
     int64_t tol_free = tol > free_tol_ns ? tol : free_tol_ns;
-    if (by_count && llabs((by_count->t_ns - known->t_ns) - ddev) <= (known->sync && by_count->sync ? tol : tol_free))
+    if (by_count && tie_fits(t, known, by_count, ddev, tol, tol_free, NULL))
         return by_count;
     const camera_trigger_t *best = NULL;
     int64_t best_err = 0;
@@ -302,8 +355,8 @@ static const camera_trigger_t *trigger_tie(const camera_triggers_t *t, const cam
         const camera_trigger_t *c = &t->ring[k % CAMERA_TRIGGERS_KEPT];
         if ((dn > 0 && c->trigger_seq <= known->trigger_seq) || (dn < 0 && c->trigger_seq >= known->trigger_seq))
             continue;
-        int64_t err = llabs((c->t_ns - known->t_ns) - ddev);
-        if (err <= (known->sync && c->sync ? tol : tol_free) && (!best || err < best_err)) {
+        int64_t err = 0;
+        if (tie_fits(t, known, c, ddev, tol, tol_free, &err) && (!best || err < best_err)) {
             best = c;
             best_err = err;
         }
@@ -341,7 +394,9 @@ static void matcher_anchor(camera_matcher_t *m, const camera_match_frame_t *f, i
     m->a_seq = tr->trigger_seq;
     m->a_t_ns = tr->t_ns;
     m->a_sync = tr->sync;
+    m->a_board_t_dev = tr->t_dev;
     m->unmatched_since_anchor = 0;
+    m->unknown_since_anchor = 0;
     m->seq_floor = tr->trigger_seq;
     m->last_claimed_seq = tr->trigger_seq;
     m->misses = 0;
@@ -349,6 +404,85 @@ static void matcher_anchor(camera_matcher_t *m, const camera_match_frame_t *f, i
     m->clock_stepped = 0;
     m->anchor_stale = 0;
     matcher_commit_frame(m, f, n);
+}
+
+/*
+ * The triggers passed over between seq lo and seq hi, claimed by two frames with `unknown` frames between them
+ * that may have been one of those triggers' (left unmatched when the report their count gave had not come): a
+ * frame whose report was there and did not fit its camera clock is no trigger's, so the trigger its count gave
+ * had no frame (the camera missed it and took a frame of its own, or that frame was lost).
+ */
+static int64_t triggers_passed_over(int64_t lo, int64_t hi, int64_t unknown)
+{
+    int64_t n = hi - lo - 1 - unknown;
+    return n > 0 ? n : 0;
+}
+
+static void matcher_hold(camera_matcher_t *m, const camera_match_frame_t *f, int64_t n)
+{
+    if (m->n_held == CAMERA_MATCH_HELD) {
+        memmove(m->held, m->held + 1, sizeof(m->held[0]) * (CAMERA_MATCH_HELD - 1));
+        memmove(m->held_n, m->held_n + 1, sizeof(m->held_n[0]) * (CAMERA_MATCH_HELD - 1));
+        m->n_held--;
+    }
+    m->held[m->n_held] = *f;
+    m->held_n[m->n_held] = n;
+    m->n_held++;
+}
+
+/*
+ * Frame f (count n) has just acquired the lock on trigger best: the held frames, newest first, tied back from it
+ * by count and camera clock, each to a lower seq than the frame after it, their estimates checked as at
+ * acquisition. The triggers passed over along that chain are counted.
+ */
+static void matcher_resolve_held(camera_matcher_t *m, const camera_match_frame_t *f, int64_t n,
+                                 const camera_trigger_t *best)
+{
+    const camera_triggers_t *t = &m->triggers;
+    int64_t tol = m->tolerance_ns, spacing = triggers_median_spacing_ns(t);
+    camera_match_resolved_t found[CAMERA_MATCH_HELD];
+    int nf = 0;
+    int64_t upper = best->trigger_seq, unmatched = 0;
+    for (int i = m->n_held - 1; i >= 0; i--) {
+        const camera_match_frame_t *h = &m->held[i];
+        const camera_trigger_t *p = trigger_tie(t, best, f->t_dev_ns, n, h->t_dev_ns, m->held_n[i], tol);
+        int ok = p && p->trigger_seq < upper && p->trigger_seq > m->seq_floor;
+        if (ok && on_gps(p->sync) == on_gps(h->t_est_sync)) {
+            int64_t r = h->t_est_ns - p->t_ns;
+            ok = r >= -tol && (spacing <= 0 || (double)r < 0.9 * (double)spacing);
+        }
+        if (!ok) {
+            unmatched++;
+            continue;
+        }
+        m->triggers_without_frame += triggers_passed_over(p->trigger_seq, upper, unmatched);
+        unmatched = 0;
+        upper = p->trigger_seq;
+        found[nf].frame_id = h->frame_id;
+        found[nf].trigger = *p;
+        nf++;
+        m->matched_back++;
+    }
+    m->n_resolved = 0;
+    for (int i = nf - 1; i >= 0; i--)
+        m->resolved[m->n_resolved++] = found[i];
+    m->n_held = 0;
+}
+
+int camera_matcher_holds(const camera_matcher_t *m, uint64_t frame_id)
+{
+    for (int i = 0; i < m->n_held; i++)
+        if (m->held[i].frame_id == frame_id)
+            return 1;
+    return 0;
+}
+
+int camera_matcher_take_resolved(camera_matcher_t *m, camera_match_resolved_t *out, int max)
+{
+    int n = m->n_resolved < max ? m->n_resolved : max;
+    memcpy(out, m->resolved, sizeof(out[0]) * (size_t)n);
+    m->n_resolved = 0;
+    return n;
 }
 
 static void matcher_push_residual(camera_matcher_t *m, int64_t r_ns)
@@ -392,6 +526,7 @@ static int matcher_acquire(camera_matcher_t *m, const camera_match_frame_t *f, i
             m->locked = 1;
             m->n_resid = 0;
             matcher_push_residual(m, f->t_est_ns - best->t_ns);
+            matcher_resolve_held(m, f, n, best);
             matcher_anchor(m, f, n, best);
             m->matched_by_time++;
             return CAMERA_MATCH_TIME;
@@ -405,6 +540,7 @@ static int matcher_acquire(camera_matcher_t *m, const camera_match_frame_t *f, i
     m->prev = *f;
     m->prev_n = n;
     m->have_prev = 1;
+    matcher_hold(m, f, n);
     matcher_commit_frame(m, f, n);
     return CAMERA_MATCH_NONE;
 }
@@ -419,7 +555,8 @@ int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int
     if (!m->locked || m->triggers.n == 0)
         return matcher_acquire(m, f, n, final, out);
     const camera_triggers_t *t = &m->triggers;
-    camera_trigger_t anchor = {.trigger_seq = m->a_seq, .t_ns = m->a_t_ns, .sync = m->a_sync};
+    camera_trigger_t anchor = {
+        .trigger_seq = m->a_seq, .t_ns = m->a_t_ns, .sync = m->a_sync, .t_dev = m->a_board_t_dev};
     /* after a step of the camera clock the count alone ties the frame (an anchor time equal to the frame's: none) */
     int count_only = m->clock_stepped || m->anchor_stale;
     const camera_trigger_t *tr = trigger_tie(t, &anchor, count_only ? f->t_dev_ns : m->a_t_dev_ns, m->a_n,
@@ -436,6 +573,8 @@ int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int
             return CAMERA_MATCH_WAIT;
         m->frames_without_trigger++;
         m->unmatched_since_anchor++;
+        if (!trigger_by_seq(t, due_seq))
+            m->unknown_since_anchor++; /* its report had not come: it may have been that trigger's frame */
         matcher_commit_frame(m, f, n);
         if (++m->misses >= 3) {
             m->locked = 0;
@@ -466,9 +605,7 @@ int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int
             m->seq_floor = -1;
         return matcher_acquire(m, f, n, final, out);
     }
-    int64_t skipped = tr->trigger_seq - m->a_seq - 1 - m->unmatched_since_anchor;
-    if (skipped > 0)
-        m->triggers_without_frame += skipped;
+    m->triggers_without_frame += triggers_passed_over(m->a_seq, tr->trigger_seq, m->unknown_since_anchor);
     *out = *tr;
     if (comparable)
         matcher_push_residual(m, r);

@@ -33,13 +33,24 @@ typedef struct camera_trigger {
     int64_t t_ns;          /* trigger instant on the rig time base */
     int8_t  sync;
     float   t_sigma_ns;
+    int64_t t_dev; /* the board's timer at the edge, ticks (trigger_t header.t_dev; 0: unknown) */
+    float rate_hz; /* the board's trigger rate (0: unknown) */
 } camera_trigger_t;
 
 #define CAMERA_TRIGGERS_KEPT 256
+#define CAMERA_TICK_RATES 9
 
+/*
+ * The board's timer rate is learnt from the reports: consecutive triggers are 1 / rate_hz apart on the board's
+ * clock, so each pair of consecutive seqs gives ns per tick; the median of the last CAMERA_TICK_RATES (a restart
+ * or a rate change between two reports is one pair off) is ns_per_tick, 0 until two pairs agree within 100 ppm.
+ */
 typedef struct camera_triggers {
     camera_trigger_t ring[CAMERA_TRIGGERS_KEPT];
     int64_t n;             /* triggers added since start */
+    double tick_ns[CAMERA_TICK_RATES];
+    int n_tick_ns;
+    double ns_per_tick; /* the board's timer, ns per tick (0: not known yet) */
 } camera_triggers_t;
 
 void camera_triggers_add(camera_triggers_t *t, const camera_trigger_t *trig);
@@ -79,8 +90,10 @@ void camera_trigger_lock_miss(camera_trigger_lock_t *lk);
  * the nearest report can be another trigger's. Sequence is not: once one frame is tied to its trigger, the next
  * frame's trigger is the previous one's seq + the frames counted between them (GigE block ids, unwrapped), checked
  * by the camera's own clock: the interval between the two frames' camera timestamps (t_dev) must equal the
- * interval between the two triggers' board times within 100 us + 200 ppm (neither clock sees the host's load;
- * reports on the host base, FREE, carry the host's scheduling: within the matching tolerance for them).
+ * interval between the two triggers' board times within 100 us + 200 ppm (neither clock sees the host's load).
+ * Reports on the host base (FREE) carry the host's scheduling in their t_ns (ms under load, while the service's
+ * envelope forms): where one is FREE the board's interval is taken from its timer (the reports' t_dev, at the
+ * learnt ns_per_tick), within the same 100 us + 200 ppm; only without that, within the matching tolerance.
  * If it does not, the trigger whose interval fits is taken (the camera missed a trigger, or a report was lost).
  *
  * Acquiring (and re-acquiring) is by time, on two frames: the newest frame and the one before it, tied to two
@@ -95,12 +108,28 @@ void camera_trigger_lock_miss(camera_trigger_lock_t *lk);
  * host base (FREE) neither acquire nor check the lock; when the reports change base the next frame is tied by
  * its count alone.
  *
- * Flags: a frame that ends without a trigger while reports come (frames_without_trigger), and every trigger
- * passed over between two matched frames (triggers_without_frame: the camera missed it or its frame was lost).
+ * Flags: a frame that ends without a trigger while reports come and the matcher is locked (frames_without_trigger),
+ * and every trigger passed over between two matched frames (triggers_without_frame: the camera missed it or its
+ * frame was lost), but for one per unmatched frame between them whose report had not come when it was decided
+ * (that frame may have been the trigger's: its report came late or was lost); an unmatched frame whose report was
+ * there but did not fit the camera clock is no trigger's (the camera took it on its own).
+ *
+ * Acquiring costs the frames it is acquired on nothing: the matcher keeps the last CAMERA_MATCH_HELD frames
+ * that stayed unmatched while acquiring, and when a frame acquires the lock, each of them is tied back from it
+ * by count and camera clock (trigger_tie, towards lower seqs; its estimate checked as at acquisition: not before
+ * its trigger by more than the tolerance, less than 0.9 spacing after it). The caller that held those frames
+ * back (camera_matcher_holds) takes their triggers with camera_matcher_take_resolved.
  */
 enum { CAMERA_MATCH_NONE = 0, CAMERA_MATCH_SEQ = 1, CAMERA_MATCH_TIME = 2, CAMERA_MATCH_WAIT = 3 };
 
 #define CAMERA_MATCH_RESIDUALS 8
+#define CAMERA_MATCH_HELD 4
+
+/* an earlier frame's trigger found when a later frame acquired the lock */
+typedef struct camera_match_resolved {
+    uint64_t frame_id;
+    camera_trigger_t trigger;
+} camera_match_resolved_t;
 
 typedef struct camera_match_frame {
     uint64_t frame_id;     /* GVSP block id as sent (16-bit ids wrap 65535 -> 1) */
@@ -123,14 +152,21 @@ typedef struct camera_matcher {
     camera_match_frame_t prev;
     int64_t prev_n;
     int64_t a_n, a_t_dev_ns, a_seq, a_t_ns;   /* anchor: the last matched frame and its trigger */
+    int64_t a_board_t_dev;                    /* the anchor trigger's board timer ticks */
     int8_t  a_sync;                  /* the anchor trigger's sync */
     int64_t unmatched_since_anchor;  /* frames that arrived unmatched after the anchor */
+    int64_t unknown_since_anchor;    /* ... of which the report their count gave had not come */
     int64_t seq_floor;               /* a frame takes a seq above this (-1: any) */
     int64_t last_claimed_seq;        /* for counting triggers without a frame (-1: none yet) */
     int64_t resid_ns[CAMERA_MATCH_RESIDUALS]; /* estimate - trigger time of the last matched frames */
     int     n_resid;
+    camera_match_frame_t held[CAMERA_MATCH_HELD]; /* frames left unmatched while acquiring, oldest first */
+    int64_t held_n[CAMERA_MATCH_HELD];
+    int n_held;
+    camera_match_resolved_t resolved[CAMERA_MATCH_HELD]; /* held frames tied back at the last acquisition */
+    int n_resolved;
     /* counters since start */
-    int64_t matched_by_seq, matched_by_time, frames_without_trigger, triggers_without_frame, relocks;
+    int64_t matched_by_seq, matched_by_time, matched_back, frames_without_trigger, triggers_without_frame, relocks;
     /* reports and frames refused for times or seqs beyond +-2^61 (corrupt messages: never matched) */
     int64_t triggers_rejected, frames_rejected;
 } camera_matcher_t;
@@ -148,6 +184,10 @@ void camera_matcher_add_trigger(camera_matcher_t *m, const camera_trigger_t *tri
  * frames_without_trigger when there are reports). Call it for every frame, in order.
  */
 int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int final, camera_trigger_t *out);
+/* whether an unmatched frame may still be tied back by a later acquisition (it is among the held ones) */
+int camera_matcher_holds(const camera_matcher_t *m, uint64_t frame_id);
+/* the held frames tied back at the last acquisition (up to max of them, oldest first); forgets them */
+int camera_matcher_take_resolved(camera_matcher_t *m, camera_match_resolved_t *out, int max);
 
 /*
  * PTP (IEEE 1588). A PTP slave camera stamps its frames on its master's

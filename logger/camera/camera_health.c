@@ -65,6 +65,9 @@ static void cam_health_extras(cam_t *c)
     rs_service_health_extra(svc, "largest_frame_bytes", c->count.largest_bytes);
     rs_service_health_extra(svc, "trigger_matched", c->count.trigger_matched);
     rs_service_health_extra(svc, "trigger_unmatched", c->count.trigger_unmatched);
+    rs_service_health_extra(svc, "trigger_unmatched_acquiring", c->count.trigger_unmatched_acquiring);
+    rs_service_health_extra(svc, "trigger_tied_back", c->count.trigger_tied_back);
+    rs_service_health_extra(svc, "triggered_before_reports", c->count.triggered_before_reports);
     rs_service_health_extra(svc, "frames_without_trigger", c->trigger_match.frames_without_trigger);
     rs_service_health_extra(svc, "triggers_without_frame", c->trigger_match.triggers_without_frame);
     rs_service_health_extra(svc, "triggers_rejected", c->trigger_match.triggers_rejected);

@@ -8,10 +8,19 @@
 
 void cam_config_defaults(cam_config_t *cfg)
 {
-    *cfg = (cam_config_t){.exposure_us = -1, .gain_db = NAN, .encoding = RIGSYNC_IMAGE_T_ENCODING_RAW,
-                          .png_level = 1, .bandwidth_bytes_s = 115000000, .n_buffers = 16,
-                          .trigger_tolerance_ns = 5000000, .trigger_wait_ns = 50000000, .ptp_mode = CAM_PTP_AUTO,
-                          .ptp_timescale = CAMERA_PTP_TAI, .ptp_poll_ns = 100000000, .ptp_guard_ns = 100000000};
+    *cfg = (cam_config_t){.exposure_us = -1,
+                          .gain_db = NAN,
+                          .encoding = RIGSYNC_IMAGE_T_ENCODING_RAW,
+                          .png_level = 1,
+                          .bandwidth_bytes_s = 115000000,
+                          .n_buffers = 16,
+                          .trigger_tolerance_ns = 5000000,
+                          .trigger_wait_ns = 50000000,
+                          .trigger_hold_ns = 4000000000LL,
+                          .ptp_mode = CAM_PTP_AUTO,
+                          .ptp_timescale = CAMERA_PTP_TAI,
+                          .ptp_poll_ns = 100000000,
+                          .ptp_guard_ns = 100000000};
 }
 
 /* the camera's options, after the core's (--lcm, --channel, ...) in --help */
@@ -23,23 +32,30 @@ const rs_option_t cam_options[] = {
     {"gain", "DB", "analog gain, dB"},
     {"fps", "F", "free-running frame rate, Hz"},
     {"trigger", "LINE", "hardware trigger on LINE (FrameStart, rising edge), e.g. Line1"},
-    {"encoding", "raw|png", "raw (default, lossless) or PNG (lossless; a full Manta frame of a tag scene\n"
-                            "costs ~70 ms of one core at level 1 and keeps ~53 % of the bytes)"},
+    {"encoding", "raw|png",
+     "raw (default, lossless) or PNG (lossless; a full Manta frame of a tag scene\n"
+     "costs ~70 ms of one core at level 1 and keeps ~53 % of the bytes)"},
     {"png-level", "N", "zlib level for PNG, 0..9 (default 1)"},
     {"packet-size", "N", "GVSP packet size, bytes (default: negotiated with the camera)"},
     {"bandwidth", "B", "StreamBytesPerSecond where the camera has it (default 115000000)"},
     {"buffers", "N", "frame buffers in the pool (default 16)"},
     {"trigger-tolerance-us", "N", "max distance frame <-> TRIGGER report for matching (default 5000)"},
     {"trigger-wait-ms", "N", "how long a frame waits for its TRIGGER report while reports come (default 50)"},
+    {"trigger-hold-ms", "N",
+     "while the trigger match is acquiring, how long a frame without its trigger is held\n"
+     "for a later frame to tie it back (default 4000; 0: never held)"},
     {"packet-socket", NULL, "use Aravis' packet-socket receiver (root; less CPU, system timestamps ms late)"},
-    {"ptp", "off|auto|require", "IEEE 1588: auto (default) turns PTP on where the camera has it (slave) and\n"
-                                "times frames by the camera's PTP clock while it is a slave; require: exit when\n"
-                                "the camera has no PTP; off: never. Needs a master on the rig time base\n"
-                                "(ptp4l + phc2sys on the PPS-disciplined host clock: logger/camera/README.md)"},
-    {"ptp-timescale", "tai|gps", "the master's timescale: tai (default, PTP's own: GPS = TAI - 19 s, from the\n"
-                                 "GPS epoch) or gps (an ARB timescale set to GPS time)"},
-    {"ptp-poll-ms", "N", "PTP status poll period (default 100); a frame waits for the poll after it (taken\n"
-                         "right away, polls 20 ms apart at least) before it takes its PTP time"},
+    {"ptp", "off|auto|require",
+     "IEEE 1588: auto (default) turns PTP on where the camera has it (slave) and\n"
+     "times frames by the camera's PTP clock while it is a slave; require: exit when\n"
+     "the camera has no PTP; off: never. Needs a master on the rig time base\n"
+     "(ptp4l + phc2sys on the PPS-disciplined host clock: logger/camera/README.md)"},
+    {"ptp-timescale", "tai|gps",
+     "the master's timescale: tai (default, PTP's own: GPS = TAI - 19 s, from the\n"
+     "GPS epoch) or gps (an ARB timescale set to GPS time)"},
+    {"ptp-poll-ms", "N",
+     "PTP status poll period (default 100); a frame waits for the poll after it (taken\n"
+     "right away, polls 20 ms apart at least) before it takes its PTP time"},
     {NULL, NULL, NULL}};
 
 static int parse_double(const char *opt, const char *s, double lo, double hi, double *out)
@@ -119,6 +135,10 @@ int cam_config_option(cam_config_t *cfg, const char *name, const char *value)
         if (parse_double("--trigger-wait-ms", value, 0, 1000, &v))
             return -1;
         cfg->trigger_wait_ns = (int64_t)(v * 1e6);
+    } else if (strcmp(name, "trigger-hold-ms") == 0) {
+        if (parse_double("--trigger-hold-ms", value, 0, 10000, &v))
+            return -1;
+        cfg->trigger_hold_ns = (int64_t)(v * 1e6);
     } else if (strcmp(name, "packet-socket") == 0) {
         cfg->packet_socket = 1;
     } else if (strcmp(name, "ptp") == 0) {

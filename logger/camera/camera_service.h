@@ -19,6 +19,8 @@
 
 #define CAM_MAX_EXTRA 32
 #define CAM_PENDING_MAX 8
+#define CAM_BURST_FRAMES 2              /* frames final together leave this many at a time ... */
+#define CAM_BURST_GAP_NS 100000000LL    /* ... this far apart (camera_stream.c) */
 #define CAM_PTP_MIN_POLL_NS 20000000LL  /* a waiting frame gets a poll right away, but polls are 20 ms apart at least */
 #define CAM_LATCH_PERIOD_NS 250000000LL /* the timestamp counter is latched four times a second */
 #define CAM_SILENT_NS 3000000000LL       /* free-running and no frame this long: is the camera still there? */
@@ -43,6 +45,7 @@ typedef struct cam_config {
     int n_buffers;
     int64_t trigger_tolerance_ns;
     int64_t trigger_wait_ns;   /* how long a frame waits for its trigger report */
+    int64_t trigger_hold_ns;   /* while acquiring: how long a frame without trigger waits to be tied back */
     int packet_socket;         /* use Aravis' packet-socket receiver (less CPU, later system timestamps) */
     int ptp_mode;              /* CAM_PTP_OFF, _AUTO, _REQUIRE */
     int ptp_timescale;         /* CAMERA_PTP_TAI (PTP's own) or CAMERA_PTP_GPS (a master on an ARB GPS timescale) */
@@ -119,6 +122,9 @@ typedef struct cam_pending {
     char pfname[32];
     int64_t trigger_deadline_ns; /* waits for its report until then (host monotonic); 0: does not wait */
     int trigger_decided;       /* the matcher has decided its trigger (or that it has none) */
+    int acquiring;             /* decided without a trigger while the matcher was acquiring */
+    int held;                  /* ... and held until hold_until_ns for a later acquisition to tie it back */
+    int64_t hold_until_ns;
     int polled;                /* poll holds the first PTP status poll after its arrival */
     camera_ptp_poll_state_t poll;
 } cam_pending_t;
@@ -133,6 +139,9 @@ typedef struct cam_counters {
     int64_t largest_bytes;     /* the largest frame message published, bytes */
     int64_t trigger_matched;   /* frames timed by the sync board's trigger report */
     int64_t trigger_unmatched; /* frames that found none while triggers were coming */
+    int64_t trigger_unmatched_acquiring; /* ... of which while the matcher was acquiring (start, relock) */
+    int64_t trigger_tied_back;           /* frames held while acquiring and tied to their trigger by a later frame */
+    int64_t triggered_before_reports;    /* --trigger: frames published before any TRIGGER report came */
 } cam_counters_t;
 
 /* the driver's state: the core allocates it zeroed */
@@ -157,6 +166,7 @@ typedef struct cam {
     int64_t last_trigger_rx_ns;
     cam_pending_t pending[CAM_PENDING_MAX];
     int n_pending;
+    int64_t release_resume_ns; /* a burst of final frames goes on from then (host monotonic) */
     cam_counters_t count;
     int rx_short_warned; /* the receivers' buffers were found too small for a frame (warned once) */
 } cam_t;

@@ -77,15 +77,50 @@ static void cam_set_time(rigsync_image_t *m, const camera_frame_time_t *ft, cons
     m->trigger_seq = t.trigger_seq;
 }
 
-/* whether the frame's time is final: its trigger is decided, and it had its PTP poll if it needs one */
-static int cam_pending_ready(const cam_pending_t *p)
+/*
+ * whether the frame's time is final: its trigger is decided (a frame held while acquiring: the lock is taken, or
+ * the matcher no longer holds it, or its hold is over), and it had its PTP poll if it needs one
+ */
+static int cam_pending_ready(cam_t *c, cam_pending_t *p, int64_t now_ns)
 {
-    return p->trigger_decided && (!camera_time_needs_ptp_poll(&p->time) || p->polled);
+    if (!p->trigger_decided)
+        return 0;
+    if (p->held && !p->time.trigger_matched && !c->trigger_match.locked &&
+        camera_matcher_holds(&c->trigger_match, (uint64_t)p->m.frame_id) && now_ns < p->hold_until_ns)
+        return 0;
+    p->held = 0;
+    return !camera_time_needs_ptp_poll(&p->time) || p->polled;
+}
+
+/* a frame acquired the lock: the held frames it tied back take their triggers */
+static void cam_frames_tie_back(cam_t *c)
+{
+    camera_match_resolved_t r[CAMERA_MATCH_HELD];
+    int n = camera_matcher_take_resolved(&c->trigger_match, r, CAMERA_MATCH_HELD);
+    for (int k = 0; k < n; k++)
+        for (int i = 0; i < c->n_pending; i++) {
+            cam_pending_t *p = &c->pending[i];
+            if (p->held && !p->time.trigger_matched && (uint64_t)p->m.frame_id == r[k].frame_id) {
+                p->time.trigger = r[k].trigger;
+                p->time.trigger_matched = 1;
+                p->held = 0;
+                c->count.trigger_tied_back++;
+            }
+        }
 }
 
 /* the frame's time is final: publishes it (the buffer stays the caller's) */
 static void cam_pending_publish(cam_t *c, cam_pending_t *p)
 {
+    if (p->time.trigger_matched) {
+        c->count.trigger_matched++;
+    } else if (c->trigger_match.triggers.n > 0) {
+        c->count.trigger_unmatched++;
+        if (p->acquiring)
+            c->count.trigger_unmatched_acquiring++;
+    } else if (c->cfg.trigger) {
+        c->count.triggered_before_reports++; /* hardware-triggered, and no TRIGGER report has come yet */
+    }
     cam_set_time(&p->m, &p->time, p->polled ? &p->poll : NULL);
     p->m.pixel_format = p->pfname;
     size_t size = 0;
@@ -104,14 +139,21 @@ static void cam_frames_match(cam_t *c, int64_t now_ns, int force)
         if (p->trigger_decided)
             continue;
         int final = force || p->trigger_deadline_ns == 0 || now_ns >= p->trigger_deadline_ns;
-        if (camera_time_match_trigger_by_seq(&p->time, &c->trigger_match, (uint64_t)p->m.frame_id, final) ==
-            CAMERA_MATCH_WAIT)
+        int r = camera_time_match_trigger_by_seq(&p->time, &c->trigger_match, (uint64_t)p->m.frame_id, final);
+        if (r == CAMERA_MATCH_WAIT)
             return;
         p->trigger_decided = 1;
-        if (p->time.trigger_matched)
-            c->count.trigger_matched++;
-        else if (c->trigger_match.triggers.n > 0)
-            c->count.trigger_unmatched++;
+        if (r == CAMERA_MATCH_TIME)
+            cam_frames_tie_back(c);
+        /* left unmatched while acquiring (the matcher holds it): a later frame that acquires may tie it back;
+         * while the board is reporting the frame waits for that here */
+        if (!p->time.trigger_matched && camera_matcher_holds(&c->trigger_match, (uint64_t)p->m.frame_id)) {
+            p->acquiring = 1;
+            if (p->trigger_deadline_ns && c->cfg.trigger_hold_ns > 0) {
+                p->held = 1;
+                p->hold_until_ns = p->trigger_deadline_ns - c->cfg.trigger_wait_ns + c->cfg.trigger_hold_ns;
+            }
+        }
     }
 }
 
@@ -124,13 +166,31 @@ static void cam_pending_give_back(cam_t *c, cam_pending_t *p)
     p->buf = NULL;
 }
 
+/*
+ * Frames held back while acquiring that become final together (the frames a lock was acquired on, and the frames
+ * after them) leave CAM_BURST_FRAMES at a time, CAM_BURST_GAP_NS apart: a burst of full frames overflows the receivers' socket buffers (16 MB,
+ * systemd/rigsync-lcm.conf: three 5 MB frames) and LCM loses the last ones.
+ */
 void cam_frames_release(cam_t *c, int64_t now_ns, int force)
 {
     cam_frames_match(c, now_ns, force);
-    int k = 0;
-    while (k < c->n_pending && (force || cam_pending_ready(&c->pending[k]))) {
-        cam_pending_publish(c, &c->pending[k]);
-        cam_pending_give_back(c, &c->pending[k]);
+    /* what is over is over (the next deadline is then a future one) */
+    if (now_ns >= c->release_resume_ns)
+        c->release_resume_ns = 0;
+    for (int i = 0; i < c->n_pending; i++)
+        if (c->pending[i].held && now_ns >= c->pending[i].hold_until_ns)
+            c->pending[i].held = 0;
+    int k = 0, burst = 0;
+    while (k < c->n_pending &&
+           (force || (now_ns >= c->release_resume_ns && cam_pending_ready(c, &c->pending[k], now_ns)))) {
+        cam_pending_t *p = &c->pending[k];
+        if (!force && k >= CAM_BURST_FRAMES && (burst || p->acquiring)) {
+            c->release_resume_ns = now_ns + CAM_BURST_GAP_NS;
+            break;
+        }
+        burst |= p->acquiring;
+        cam_pending_publish(c, p);
+        cam_pending_give_back(c, p);
         k++;
     }
     if (k == 0)
@@ -164,7 +224,11 @@ int64_t cam_frames_next_deadline(const cam_t *c)
         const cam_pending_t *p = &c->pending[i];
         if (!p->trigger_decided && p->trigger_deadline_ns && p->trigger_deadline_ns < t)
             t = p->trigger_deadline_ns;
+        if (p->held && p->hold_until_ns < t)
+            t = p->hold_until_ns;
     }
+    if (c->n_pending && c->release_resume_ns > 0 && c->release_resume_ns < t)
+        t = c->release_resume_ns;
     return t;
 }
 
@@ -263,7 +327,7 @@ static int cam_frame_handle(cam_t *c, ArvBuffer *buf)
     /* most frames are final at once and leave right here, their buffers given back by the caller */
     cam_frames_match(c, now, 0);
     cam_pending_t *last = &c->pending[c->n_pending - 1];
-    if (c->n_pending == 1 && cam_pending_ready(last)) {
+    if (c->n_pending == 1 && now >= c->release_resume_ns && cam_pending_ready(c, last, now)) {
         cam_pending_publish(c, last);
         last->buf = NULL;
         c->n_pending = 0;

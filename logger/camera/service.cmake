@@ -1,6 +1,7 @@
 # logger/camera: rigsync-camera, the GigE Vision (Aravis 0.8) camera service: a driver on the core (rs_service).
 add_library(camera_frames STATIC ${CMAKE_CURRENT_LIST_DIR}/camera_frames.c)
 target_include_directories(camera_frames PUBLIC ${CMAKE_CURRENT_LIST_DIR})
+target_link_libraries(camera_frames PUBLIC m)
 # the choice of a frame's time: pure, no Aravis (tests/camera/test_camera_time.c)
 add_library(camera_time STATIC ${CMAKE_CURRENT_LIST_DIR}/camera_time.c)
 target_link_libraries(camera_time PUBLIC camera_frames rs_core m)

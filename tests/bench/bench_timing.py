@@ -96,12 +96,36 @@ def camera():
         print(f"  max {max(errs):.0f} us   {verdict(max(errs), 2000)}")
 
 
+def rig_trigger():
+    """The whole simulated rig with the sync board (tests/integration/test_rig_trigger.py's run): frames that took
+    their trigger's time, and the camera's mid-exposure error on GPS time against the simulator's truth."""
+    import re
+    import subprocess
+    out = tmpdir("rig-trigger")
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "sim", "--duration", "30", "--out", str(out / "rig"),
+                        "--sensors", "pps,trigger,camera", "--lcm", "udpm://239.255.76.67:7744?ttl=0"],
+                       capture_output=True, text=True, timeout=300, check=False)
+    print(f"== whole rig with the sync board (30 s, camera 1 Hz on the board's triggers), {load()}")
+    m = re.search(r"frames against the camera's exposures: (\d+) exposed on a board trigger, (\d+) of them", r.stdout)
+    mid = re.search(r"mid-exposure t_ns - true GPS time: median ([\d.]+) us, p99 ([\d.]+) us, max ([\d.]+) us "
+                    r"\((\d+) LOCKED", r.stdout)
+    if r.returncode != 0 or not m or not mid:
+        print(f"  the rig did not run (exit {r.returncode}): {(r.stdout + r.stderr)[-800:]}")
+        return
+    print(f"  frames with their own trigger's time: {m.group(2)} of {m.group(1)} exposed on a trigger   target: "
+          f"every one: {'met' if m.group(1) == m.group(2) else 'NOT met'}")
+    p99 = float(mid.group(2))
+    print(f"  mid-exposure t_ns - true GPS time ({mid.group(4)} LOCKED frames): median {mid.group(1)} us  p99 "
+          f"{p99:.3f} us  max {mid.group(3)} us   p99 {verdict(p99, 1.0)}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--only", default="dmu11,rovins,rovins-pps,camera",
-                    help="which parts (default dmu11,rovins,rovins-pps,camera)")
+    ap.add_argument("--only", default="dmu11,rovins,rovins-pps,camera,rig-trigger",
+                    help="which parts (default dmu11,rovins,rovins-pps,camera,rig-trigger)")
     a = ap.parse_args()
-    parts = {"dmu11": dmu11_reset, "rovins": rovins_stalls, "rovins-pps": rovins_pps_base, "camera": camera}
+    parts = {"dmu11": dmu11_reset, "rovins": rovins_stalls, "rovins-pps": rovins_pps_base, "camera": camera,
+             "rig-trigger": rig_trigger}
     for name in a.only.split(","):
         parts[name]()
     return 0

@@ -27,9 +27,16 @@
  * afterwards, as SFNC says. --ptp-truth FILE: counter t_exposure_start_gps_ns slave(1/0) per frame.
  *
  * Triggered by the sync board (--trigger-times FILE, the truth the board simulator sb_sim_pty writes: seq,
- * GPS ns, host ns of each trigger edge): a frame's exposure starts on the newest trigger whose exposure has
- * ended and that no frame took (older ones are missed: triggers without a frame), else it free-runs;
- * --skip-trigger SEQ: the camera misses that trigger.
+ * GPS ns, host ns of each trigger edge). With the camera in hardware trigger mode on Line0 (FrameStart,
+ * TriggerMode On, TriggerSource Line0: `rigsync-camera --trigger Line0`), Line0 is wired to the board: each
+ * trigger edge exposes one frame starting on it, and the camera takes no frame of its own (a thread watches the
+ * file and fires the fake's FrameStart through its software trigger, then puts the source back to Line0);
+ * --spurious-after SEQ: a glitch on the line 300 ms after trigger SEQ exposes a frame that no trigger reported.
+ * Free-running instead: a frame's exposure starts on the newest trigger whose exposure has ended and that no
+ * frame took (older ones are missed: triggers without a frame), else it runs on its own.
+ * --skip-trigger SEQ: the camera misses that trigger (no frame on it).
+ * --drop-frame N: frame N (its counter) is exposed and stamped as usual (its truth line written) but lost in
+ * transport: every GVSP packet of its block is dropped, resends too (the host never sees that block id).
  *
  * A moving rig (--scene-list FILE, lines "t_mid_exposure_host_ns path.pgm" that a renderer appends, each view
  * rendered from the camera's pose at that instant, the size of --scene): each free-running frame takes the listed
@@ -97,7 +104,16 @@ typedef struct fake_state {
     } views[RS_VIEWS]; /* listed views not served yet, oldest first */
     int view_n;
     uint64_t slist_served, slist_skipped, slist_unreadable, slist_missing;
+    long long drop_frame;      /* --drop-frame: this counter's block is lost in transport (-1: none) */
+    pthread_mutex_t trig_lock; /* the trigger file and ring: the line thread and the fill */
+    int line_armed;            /* Line0: an edge fired FrameStart, its frame not filled yet */
+    int64_t line_t_start;      /* ... its exposure start (host ns) */
+    long long spurious_after;  /* --spurious-after: a glitch 300 ms after this seq (-1: none) */
+    int64_t spurious_at_ns;
 } fake_state_t;
+
+static void fake_drop_block(uint16_t block_id);
+static ArvFakeCamera *rs_camera(void);
 
 /* --scene-list: the listed view nearest this frame's natural mid-exposure (now - exposure / 2, the fill starting
    when the frame is due), if within 100 ms: waits for its exposure's end (when it lies ahead), reads its pixels and
@@ -164,13 +180,16 @@ static int fake_next_view(fake_state_t *st, int64_t exposure_ns, int64_t *t_star
 
 /* the newest trigger whose exposure has ended by t_end (host ns) and that no frame took yet; older ones were
    missed. Returns 1 and its host time; 0 when there is none (the frame is free-running) */
-static int fake_take_trigger(fake_state_t *st, int64_t t_end, int64_t exposure_ns, int64_t *t_start)
+/* the trigger file's new lines into the ring (st->trig_lock held) */
+static void fake_read_triggers(fake_state_t *st)
 {
     char line[128];
     long long seq, gps, host;
     while (fgets(line, sizeof(line), st->trig)) {
         if (sscanf(line, "%lld %lld %lld", &seq, &gps, &host) != 3 || seq == st->skip_trigger)
             continue;
+        if (seq == st->spurious_after)
+            st->spurious_at_ns = host + 300000000LL;
         if (st->trig_n == 64) {
             memmove(st->trig_host_ns, st->trig_host_ns + 1, 63 * sizeof(int64_t));
             st->trig_n--;
@@ -178,6 +197,11 @@ static int fake_take_trigger(fake_state_t *st, int64_t t_end, int64_t exposure_n
         st->trig_host_ns[st->trig_n++] = host;
     }
     clearerr(st->trig);
+}
+
+static int fake_take_trigger(fake_state_t *st, int64_t t_end, int64_t exposure_ns, int64_t *t_start)
+{
+    fake_read_triggers(st);
     int best = -1;
     for (int i = 0; i < st->trig_n; i++)
         if (st->trig_host_ns[i] + exposure_ns <= t_end)
@@ -293,12 +317,24 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
         __atomic_store_n(&st->drop_start_ns, d0, __ATOMIC_RELEASE);
     }
     int64_t t_start = t_end - (int64_t)exposure_time_us * 1000;
-    if (st->trig)
-        fake_take_trigger(st, t_end, (int64_t)exposure_time_us * 1000, &t_start);
+    if (st->trig) {
+        pthread_mutex_lock(&st->trig_lock);
+        if (st->line_armed) {
+            /* fired by an edge on Line0: the exposure started on it; the source is Line0 again */
+            t_start = st->line_t_start;
+            st->line_armed = 0;
+            arv_fake_camera_write_register(rs_camera(), ARV_FAKE_CAMERA_REGISTER_TRIGGER_SOURCE, 0);
+        } else {
+            fake_take_trigger(st, t_end, (int64_t)exposure_time_us * 1000, &t_start);
+        }
+        pthread_mutex_unlock(&st->trig_lock);
+    }
     if (have_view)
         t_start = t_view;
     int64_t ticks = fake_ticks_at(st, t_start);
     arv_buffer_set_timestamp(buffer, (guint64)ticks);
+    if ((long long)n == st->drop_frame)
+        fake_drop_block((uint16_t)arv_buffer_get_frame_id(buffer));
     if (st->truth) {
         fprintf(st->truth, "%llu %llu %lld %lld %u %d %d\n", (unsigned long long)n,
                 (unsigned long long)arv_buffer_get_frame_id(buffer), (long long)ticks, (long long)t_start,
@@ -346,7 +382,67 @@ static struct {
     int next;
     uint64_t dropped, resent, resend_requests;
     uint64_t ptp_latches;
-} rs = {.lock = PTHREAD_MUTEX_INITIALIZER, .rng = 0x9E3779B97F4A7C15ULL};
+    int drop_block; /* --drop-frame: the 16-bit block id whose packets are all lost (-1: none) */
+    uint64_t frames_dropped;
+} rs = {.lock = PTHREAD_MUTEX_INITIALIZER, .rng = 0x9E3779B97F4A7C15ULL, .drop_block = -1};
+
+static ArvFakeCamera *rs_camera(void)
+{
+    return rs.camera;
+}
+
+/*
+ * Line0 wired to the board (see the top of the file): while the camera is in hardware trigger mode on Line0, each
+ * trigger edge that has happened (its truth line, its host time past) fires FrameStart once, through the fake's
+ * software trigger (its source Software until the fill puts Line0 back); a glitch (--spurious-after) likewise.
+ */
+static void *fake_line_thread(void *arg)
+{
+    fake_state_t *st = arg;
+    while (!fake_stop) {
+        usleep(1000);
+        ArvFakeCamera *cam = rs_camera();
+        if (!cam)
+            continue;
+        guint32 mode = 0, source = 0;
+        arv_fake_camera_read_register(cam, ARV_FAKE_CAMERA_REGISTER_TRIGGER_MODE, &mode);
+        arv_fake_camera_read_register(cam, ARV_FAKE_CAMERA_REGISTER_TRIGGER_SOURCE, &source);
+        pthread_mutex_lock(&st->trig_lock);
+        if (mode == 1 && source == 0 && !st->line_armed) {
+            fake_read_triggers(st);
+            int64_t now = mono_ns(), t = -1;
+            if (st->trig_n > 0 && st->trig_host_ns[0] <= now) {
+                t = st->trig_host_ns[0];
+                memmove(st->trig_host_ns, st->trig_host_ns + 1, (size_t)(st->trig_n - 1) * sizeof(int64_t));
+                st->trig_n--;
+            } else if (st->spurious_at_ns > 0 && st->spurious_at_ns <= now) {
+                t = st->spurious_at_ns;
+                st->spurious_at_ns = 0;
+            }
+            if (t >= 0) {
+                st->line_armed = 1;
+                st->line_t_start = t;
+                arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_TRIGGER_SOURCE, 1);
+                arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_TRIGGER_SOFTWARE, 1);
+            }
+        }
+        pthread_mutex_unlock(&st->trig_lock);
+    }
+    return NULL;
+}
+
+static void fake_drop_block(uint16_t block_id)
+{
+    pthread_mutex_lock(&rs.lock);
+    rs.drop_block = block_id;
+    rs.frames_dropped++;
+    pthread_mutex_unlock(&rs.lock);
+}
+
+static int gvsp_block_dropped(const uint8_t *pkt)
+{
+    return rs.drop_block >= 0 && ((pkt[2] << 8) | pkt[3]) == rs.drop_block;
+}
 
 typedef gssize (*send_to_fn)(GSocket *, GSocketAddress *, const gchar *, gsize, GCancellable *, GError **);
 typedef gssize (*recv_msg_fn)(GSocket *, GSocketAddress **, GInputVector *, gint, GSocketControlMessage ***, gint *,
@@ -439,7 +535,7 @@ gssize g_socket_send_to(GSocket *socket, GSocketAddress *address, const gchar *b
             rs.stream_address = g_object_ref(address);
         }
         resend_keep((const uint8_t *)buffer, size);
-        int drop = rs.loss > 0 && rs_uniform() < rs.loss;
+        int drop = gvsp_block_dropped((const uint8_t *)buffer) || (rs.loss > 0 && rs_uniform() < rs.loss);
         if (drop)
             rs.dropped++;
         pthread_mutex_unlock(&rs.lock);
@@ -459,7 +555,7 @@ static void handle_resend(const uint8_t *p, gssize n)
     uint32_t last = ((uint32_t)p[17] << 16) | ((uint32_t)p[18] << 8) | p[19];
     pthread_mutex_lock(&rs.lock);
     rs.resend_requests++;
-    resend_frame_t *f = resend_frame_for(block_id, 0);
+    resend_frame_t *f = rs.drop_block == (int)block_id ? NULL : resend_frame_for(block_id, 0);
     GSocket *sock = rs.gvsp_socket;
     GSocketAddress *addr = rs.stream_address;
     for (uint32_t id = first; f && sock && addr && id <= last && id < RESEND_MAX_PACKETS; id++) {
@@ -719,6 +815,7 @@ static void usage(FILE *f)
                "                      [--ptp [--ptp-style sfnc|gev|avt] [--ptp-drop-at S --ptp-drop-for S]\n"
                "                      [--ptp-truth FILE]] [--trigger-times FILE [--skip-trigger SEQ]]\n"
                "                      [--scene FILE.pgm --scene-list FILE]\n"
+               "                      [--spurious-after SEQ] [--drop-frame N]\n"
                "A GigE Vision fake camera (Aravis-Fake-<serial>) serving counter frames with known timestamps.\n");
 }
 
@@ -728,7 +825,12 @@ int main(int argc, char **argv)
     int sensor_w = 2452, sensor_h = 2056;
     double loss = 0.0;
     int latch = 0;
-    fake_state_t st = {.skew_ppm = 40.0, .tick_offset = 1000000000000LL, .skip_trigger = -1};
+    fake_state_t st = {.skew_ppm = 40.0,
+                       .tick_offset = 1000000000000LL,
+                       .skip_trigger = -1,
+                       .drop_frame = -1,
+                       .trig_lock = PTHREAD_MUTEX_INITIALIZER,
+                       .spurious_after = -1};
     static const struct option opts[] = {{"interface", required_argument, NULL, 'i'},
                                          {"serial", required_argument, NULL, 's'},
                                          {"sensor", required_argument, NULL, 'S'},
@@ -747,6 +849,8 @@ int main(int argc, char **argv)
                                          {"trigger-times", required_argument, NULL, 'G'},
                                          {"skip-trigger", required_argument, NULL, 'K'},
                                          {"scene-list", required_argument, NULL, 'Q'},
+                                         {"drop-frame", required_argument, NULL, 'X'},
+                                         {"spurious-after", required_argument, NULL, 'U'},
                                          {NULL, 0, NULL, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "i:s:r:h", opts, NULL)) != -1) {
@@ -782,6 +886,12 @@ int main(int argc, char **argv)
                 fprintf(stderr, "rs_fake_camera: --scene-list %s: %s\n", optarg, strerror(errno));
                 return 2;
             }
+            break;
+        case 'X':
+            st.drop_frame = atoll(optarg);
+            break;
+        case 'U':
+            st.spurious_after = atoll(optarg);
             break;
         case 'Y':
             if (strcmp(optarg, "sfnc") == 0)
@@ -868,6 +978,13 @@ int main(int argc, char **argv)
     arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_WIDTH, (guint32)sensor_w);
     arv_fake_camera_write_register(cam, ARV_FAKE_CAMERA_REGISTER_HEIGHT, (guint32)sensor_h);
     arv_fake_camera_set_fill_pattern(cam, fake_fill, &st);
+    pthread_t line_thread;
+    int line_started = 0;
+    if (st.trig) {
+        /* a FrameStart on Line0 is looked for every 2 ms (the fake's trigger period) */
+        arv_fake_camera_set_trigger_frequency(cam, 500.0);
+        line_started = pthread_create(&line_thread, NULL, fake_line_thread, &st) == 0;
+    }
     if (st.ptp) {  /* sfnc: PTP on from power-up, a slave of a master that is there; gev, avt: PTP off */
         if (st.ptp_style == RS_PTP_SFNC) {
             arv_fake_camera_write_register(cam, RS_PTP_REG_ENABLE, 1);
@@ -888,14 +1005,17 @@ int main(int argc, char **argv)
     fflush(stdout);
     while (!fake_stop)
         usleep(50000);
-    printf("rs_fake_camera: %llu frames, %llu packets dropped, %llu resend requests, %llu packets resent, "
-           "%llu timestamp latches, %llu PTP data set latches\n",
-           (unsigned long long)st.counter, (unsigned long long)rs.dropped, (unsigned long long)rs.resend_requests,
-           (unsigned long long)rs.resent, (unsigned long long)rs.latches, (unsigned long long)rs.ptp_latches);
+    printf("rs_fake_camera: %llu frames (%llu lost in transport on purpose), %llu packets dropped, %llu resend "
+           "requests, %llu packets resent, %llu timestamp latches, %llu PTP data set latches\n",
+           (unsigned long long)st.counter, (unsigned long long)rs.frames_dropped, (unsigned long long)rs.dropped,
+           (unsigned long long)rs.resend_requests, (unsigned long long)rs.resent, (unsigned long long)rs.latches,
+           (unsigned long long)rs.ptp_latches);
     if (st.slist)
         printf("rs_fake_camera: scene list: %llu views passed over, %llu frames without a view, %llu unreadable\n",
                (unsigned long long)st.slist_skipped, (unsigned long long)st.slist_missing,
                (unsigned long long)st.slist_unreadable);
+    if (line_started)
+        pthread_join(line_thread, NULL);
     g_object_unref(gv);
     if (st.truth)
         fclose(st.truth);

@@ -148,7 +148,9 @@ def main():
                     t.header = rigsync.header_t()
                     t.header.t_ns = int(p[3])
                     t.header.t_host_ns = time.monotonic_ns()
-                    t.header.t_dev = int(p[0])
+                    # the board's timer at the edge (a 1 GHz one here): what rigsync-trigger puts in t_dev. Not
+                    # a trigger count: these triggers follow the fake's frames, not a timer's grid
+                    t.header.t_dev = int(p[3])
                     t.header.seq = int(p[0])
                     t.trigger_seq = 1000 + int(p[0])
                     t.rate_hz = a.fps

@@ -413,6 +413,110 @@ static void matcher_waits_for_a_report_still_on_its_way(void)
     RS_CHECK(m.triggers_without_frame == 0);
 }
 
+/* the frames it acquired on lose nothing: the first frame, and one before a frame the camera took on its own */
+static void matcher_ties_back_the_frames_it_acquired_on(void)
+{
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    camera_match_resolved_t r[CAMERA_MATCH_HELD];
+    int64_t T;
+    uint64_t id = 1;
+    /* trigger 500: its frame; then the camera's own frame 40 ms later; then triggers 501, 502 */
+    feed_regular(&m, 0, &T);
+    camera_match_frame_t f0 = {.frame_id = id++, .t_dev_ns = dev_of(T), .t_est_sync = 1, .t_est_ns = T + 3000000LL};
+    RS_CHECK(camera_matcher_frame(&m, &f0, 1, &out) == CAMERA_MATCH_NONE && camera_matcher_holds(&m, f0.frame_id));
+    camera_match_frame_t x = {
+        .frame_id = id++, .t_dev_ns = dev_of(T + 40000000LL), .t_est_sync = 1, .t_est_ns = T + 43000000LL};
+    RS_CHECK(camera_matcher_frame(&m, &x, 1, &out) == CAMERA_MATCH_NONE);
+    for (int i = 1; i <= 2; i++) {
+        feed_regular(&m, i, &T);
+        camera_match_frame_t f = {.frame_id = id++, .t_dev_ns = dev_of(T), .t_est_sync = 1, .t_est_ns = T + 3000000LL};
+        int res = camera_matcher_frame(&m, &f, 1, &out);
+        if (i == 1)
+            RS_CHECK(res == CAMERA_MATCH_NONE); /* the pair (x, f) does not fit */
+        else
+            RS_CHECK(res == CAMERA_MATCH_TIME && out.trigger_seq == 502);
+    }
+    int n = camera_matcher_take_resolved(&m, r, CAMERA_MATCH_HELD);
+    RS_CHECK_MSG(n == 2, "%d frames tied back", n);
+    RS_CHECK(r[0].frame_id == 1 && r[0].trigger.trigger_seq == 500);
+    RS_CHECK(r[1].frame_id == 3 && r[1].trigger.trigger_seq == 501);
+    RS_CHECK(camera_matcher_take_resolved(&m, r, CAMERA_MATCH_HELD) == 0 && !camera_matcher_holds(&m, x.frame_id));
+    RS_CHECK(m.matched_back == 2 && m.triggers_without_frame == 0);
+}
+
+/* the camera misses trigger 510 and takes a frame of its own 60 ms later: a frame without trigger, and (its
+ * report was there, the frame's clock did not fit it) a trigger without frame; the next frame takes 511 */
+static void matcher_counts_a_missed_trigger_and_the_cameras_own_frame(void)
+{
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    int64_t T;
+    uint64_t id = 1;
+    for (int i = 0; i < 20; i++) {
+        feed_regular(&m, i, &T);
+        int64_t t = i == 10 ? T + 60000000LL : T;
+        camera_match_frame_t f = {.frame_id = id++, .t_dev_ns = dev_of(t), .t_est_sync = 1, .t_est_ns = t + 3000000LL};
+        int res = camera_matcher_frame(&m, &f, 1, &out);
+        if (i == 10)
+            RS_CHECK(res == CAMERA_MATCH_NONE);
+        else if (i >= 1)
+            RS_CHECK_MSG(res != CAMERA_MATCH_NONE && out.trigger_seq == 500 + i, "frame %d: %d seq %lld", i, res,
+                         (long long)out.trigger_seq);
+    }
+    RS_CHECK_MSG(m.frames_without_trigger == 1 && m.triggers_without_frame == 1,
+                 "%lld frames without, %lld triggers "
+                 "without",
+                 (long long)m.frames_without_trigger, (long long)m.triggers_without_frame);
+}
+
+/* reports on the host base (FREE) whose times jitter by up to +-8 ms (a loaded host stamping the board's telegrams
+ * while its envelope forms): the board's timer ticks (84 MHz, 20 ppm fast) tie every frame to its own trigger;
+ * without them (t_dev 0) the interval check in the matching tolerance loses frames */
+static int free_reports_run(int with_ticks, int *wrong)
+{
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    camera_match_resolved_t r[CAMERA_MATCH_HELD];
+    static const int64_t jitter_ms[] = {0, 7, -6, 8, -8, 3, -7, 6, -2, 8, -5, 1};
+    int matched = 0;
+    *wrong = 0;
+    for (int i = 0; i < 60; i++) {
+        int64_t T = 5000000000LL + i * 100000000LL;
+        camera_trigger_t tr = {.trigger_seq = 500 + i,
+                               .t_ns = T + jitter_ms[i % 12] * 1000000LL,
+                               .sync = 0,
+                               .t_dev = with_ticks ? 1000 + (int64_t)((double)i * 8400000.0 * (1.0 + 20e-6)) : 0,
+                               .rate_hz = 10.0f};
+        camera_matcher_add_trigger(&m, &tr);
+        camera_match_frame_t f = {
+            .frame_id = (uint64_t)i + 1, .t_dev_ns = dev_of(T), .t_est_sync = 0, .t_est_ns = T + 3000000LL};
+        int res = camera_matcher_frame(&m, &f, 1, &out);
+        if (res == CAMERA_MATCH_SEQ || res == CAMERA_MATCH_TIME) {
+            matched++;
+            *wrong += out.trigger_seq != 500 + i;
+        }
+        int n = camera_matcher_take_resolved(&m, r, CAMERA_MATCH_HELD);
+        for (int k = 0; k < n; k++) {
+            matched++;
+            *wrong += r[k].trigger.trigger_seq != 500 + (int64_t)r[k].frame_id - 1;
+        }
+    }
+    return matched;
+}
+
+static void matcher_ties_frames_to_free_reports_by_the_boards_timer(void)
+{
+    int wrong = 0, wrong_old = 0;
+    int with = free_reports_run(1, &wrong), without = free_reports_run(0, &wrong_old);
+    printf("  FREE reports +-8 ms: %d/60 frames tied with the board's ticks, %d without\n", with, without);
+    RS_CHECK_MSG(with == 60 && wrong == 0, "%d of 60 tied, %d wrong", with, wrong);
+    RS_CHECK_MSG(without < 60, "the jitter does not trouble the time-only check: the test is too kind");
+}
+
 static void matcher_late_lock_corrects_itself(void)
 {
     /* the first two frames come so late (205 ms at 5 Hz, the next report already in) that acquiring takes the
@@ -528,6 +632,9 @@ int main(void)
     RS_RUN(matcher_finds_the_trigger_the_camera_missed_by_its_clock);
     RS_RUN(matcher_flags_a_frame_without_trigger_and_keeps_the_sequence);
     RS_RUN(matcher_waits_for_a_report_still_on_its_way);
+    RS_RUN(matcher_ties_back_the_frames_it_acquired_on);
+    RS_RUN(matcher_counts_a_missed_trigger_and_the_cameras_own_frame);
+    RS_RUN(matcher_ties_frames_to_free_reports_by_the_boards_timer);
     RS_RUN(matcher_late_lock_corrects_itself);
     RS_RUN(frame_ids_count_no_gap_in_sequence);
     RS_RUN(tracked_match_learns_the_frames_transport_delay);

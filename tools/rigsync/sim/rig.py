@@ -454,7 +454,64 @@ def _triggered_frames(msgs, cam_truth, cam_health, model, errs):
         out.append(f"  mid-exposure t_ns - true GPS time: median {med:.3f} us, p99 {p99:.3f} us, max {mx:.3f} us "
                    f"({len(e_mid)} LOCKED frames)")
     errs["CAMERA_TRIGGERED"] = e_mid
+    out.extend(_frames_against_exposures(msgs["CAMERA"], trig, cam_truth, x))
     return out
+
+
+def _frames_against_exposures(frames, trig, cam_truth, health):
+    """Every recorded frame against the fake's truth: the frames it exposed on a board trigger must carry that
+    trigger's seq and time (t_ns = trigger t_ns + exposure / 2); those it exposed on none (its own frames) must
+    carry none, counted in HEALTH (trigger_unmatched; while the match acquires, trigger_unmatched_acquiring)."""
+    from . import camera as simcam
+    rows = {r["frame_id"]: r for r in simcam.read_truth(cam_truth)}
+    board = os.path.join(os.path.dirname(cam_truth), "trigger-truth.txt")
+    seq_of_host = {}
+    if os.path.exists(board):
+        with open(board) as f:
+            for w in (line.split() for line in f):
+                if len(w) >= 3:
+                    seq_of_host[int(w[2])] = int(w[0])
+    on_trigger = own = right = 0
+    wrong, own_late, own_taken = [], [], []
+    for i, m in enumerate(frames):
+        r = rows.get(m.frame_id)
+        if r is None:
+            continue
+        seq = seq_of_host.get(r["t_start_ns"])
+        if seq is None:
+            own += 1
+            if m.trigger_seq != -1:
+                own_taken.append(m.frame_id)
+            elif i >= 5:
+                own_late.append(m.frame_id)
+            continue
+        on_trigger += 1
+        t = trig.get(m.trigger_seq)
+        if (m.trigger_seq == seq and t is not None and m.header.t_ns == t.header.t_ns +
+                int(round(m.exposure_us * 1000)) // 2):
+            right += 1
+        else:
+            wrong.append((m.frame_id, seq, m.trigger_seq))
+    lost = sorted(set(r["frame_id"] for r in rows.values()) - set(m.frame_id for m in frames))
+    lost = [f for f in lost if f < max((m.frame_id for m in frames), default=0)]
+    # the board's triggers between the first and the last frame the service tied to one that the camera exposed
+    # no frame on, or only the frame it lost in transport on purpose: what triggers_without_frame must count
+    taken = [m.trigger_seq for m in frames if m.trigger_seq >= 0]
+    dropped = registry.TRIGGER_DROPPED_FRAME
+    exposed = {seq_of_host.get(r["t_start_ns"]) for r in rows.values() if r["counter"] != dropped}
+    no_frame = [s for s in range(min(taken), max(taken)) if s not in exposed] if taken else []
+    g = lambda k: health.get(k, 0)
+    return [f"  frames against the camera's exposures: {on_trigger} exposed on a board trigger, {right} of them "
+            f"with its seq and t_ns = trigger t_ns + exposure / 2; {len(wrong)} wrong {wrong[:5]}",
+            f"  {own} exposed on no trigger (the camera's own), {len(own_taken)} of them with a trigger "
+            f"{own_taken[:5]}, {len(own_late)} after the first 5 frames; {len(lost)} lost in transport "
+            f"{lost[:5]}; {len(no_frame)} board triggers without a frame {no_frame[:5]}",
+            f"  camera HEALTH: trigger_matched {g('trigger_matched')}, trigger_unmatched {g('trigger_unmatched')} "
+            f"(acquiring {g('trigger_unmatched_acquiring')}), triggered_before_reports "
+            f"{g('triggered_before_reports')}, tied back {g('trigger_tied_back')}, "
+            f"frames_without_trigger {g('frames_without_trigger')}, triggers_without_frame "
+            f"{g('triggers_without_frame')}, missing_frames {g('missing_frames')}, incomplete_dropped "
+            f"{g('incomplete_dropped')}"]
 
 
 def _image_head(rigsync, data):

@@ -81,8 +81,10 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
     triggered = "TRIGGER" in rig.truth
     fake = simcam.fake_camera_cmd(serial="DEMO", scene=rig.scene_pgm, truth=rig.truth["CAMERA"], latch=True)
     if triggered:
-        # exposures start on the sync board's triggers; one trigger is missed
-        fake += ["--trigger-times", rig.truth["TRIGGER"], "--skip-trigger", str(TRIGGER_SKIPPED_SEQ)]
+        # the camera's Line0 on the sync board's trigger output: one exposure per trigger; one trigger is missed,
+        # a glitch on the line exposes a frame no trigger reported, one frame is lost in transport
+        fake += ["--trigger-times", rig.truth["TRIGGER"], "--skip-trigger", str(TRIGGER_SKIPPED_SEQ),
+                 "--spurious-after", str(TRIGGER_SPURIOUS_AFTER), "--drop-frame", str(TRIGGER_DROPPED_FRAME)]
     if rig.motion_obj is not None:
         # each frame a view from the camera's pose at its mid-exposure, rendered ahead (rigsync.sim.scenecam)
         views = os.path.join(rig.out, "views.txt")
@@ -103,8 +105,9 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
     rig.start_process("rigsync-estimator", [paths.service("rigsync-estimator"), "--rig", rig.rig_yaml,
                                             "--lcm", rig.url, *tuning])
     rig.start_process("rigsync-camera", [paths.service("rigsync-camera"), "--camera", "Aravis-Fake-DEMO",
-                                         "--fps", str(rig.camera_fps), "--lcm", rig.url] +
-                      (["--exposure-us", str(TRIGGER_EXPOSURE_US)] if triggered else []))
+                                         "--lcm", rig.url] +
+                      (["--trigger", "Line0", "--exposure-us", str(TRIGGER_EXPOSURE_US)] if triggered
+                       else ["--fps", str(rig.camera_fps)]))
 
 
 def _moving_rig_tuning(rig: Rig) -> str:
@@ -124,7 +127,9 @@ def _moving_rig_tuning(rig: Rig) -> str:
 
 
 TRIGGER_EXPOSURE_US = 2000   # the camera's exposure when the sync board triggers it (mid-exposure on the grid)
-TRIGGER_SKIPPED_SEQ = 20     # the board's trigger the simulated camera misses (a frame without its trigger)
+TRIGGER_SKIPPED_SEQ = 20     # the board's trigger the simulated camera misses (a trigger without frame)
+TRIGGER_SPURIOUS_AFTER = 25  # 300 ms after this trigger a glitch on the camera's line (a frame without trigger)
+TRIGGER_DROPPED_FRAME = 30   # the simulated camera's frame (counter) lost in transport (a trigger without frame)
 
 
 def _start_trigger(rig: Rig, t_start_ns: int, duration_s: float) -> None:
