@@ -250,6 +250,7 @@ def test_calibrate_latency_finds_the_imu_delivery_floor_against_the_ins_and_feed
     res = yaml.safe_load(open(log + ".latency.yaml"))
     print(r.stdout)
     assert abs(res["latency_us"] - 150.0) <= 3 * res["sigma_us"], res
+    assert res["absolute"] and "warning" not in r.stderr, r.stderr
     assert 1.0 < res["sigma_us"] < 20.0, res
     lines = env.read_text().splitlines()
     assert lines[0] == "# site settings" and "RIGSYNC_PPS_EDGE=gpiod:gpiochip0:18" in lines

@@ -32,7 +32,7 @@ def read_log(path: str, imu_channel: str = "IMU", ins_channel: str = "INS") -> d
 
     import rigsync
     rigsync.require_types()
-    it, ith, isy, jt, jw, jsy = [], [], [], [], [], []
+    it, ith, isy, jt, jw, jsy, jown = [], [], [], [], [], [], []
     extras = {}
     for ev in lcm.EventLog(path, "r"):
         try:
@@ -48,6 +48,7 @@ def read_log(path: str, imu_channel: str = "IMU", ins_channel: str = "INS") -> d
                 jt.append(m.header.t_ns)
                 jw.append(m.rate_rad_s)
                 jsy.append(m.header.sync)
+                jown.append(bool(m.ins_time))
             elif ev.channel == "HEALTH":
                 h = rigsync.health_t.decode(ev.data)
                 if h.channel == imu_channel:
@@ -60,7 +61,7 @@ def read_log(path: str, imu_channel: str = "IMU", ins_channel: str = "INS") -> d
         raise LatencyError(f"{path}: {len(jt)} {ins_channel} messages with rotation rates: too few for a latency")
     return {"imu_t_ns": np.array(it, np.int64), "imu_dtheta": np.array(ith, float), "imu_sync": np.array(isy),
             "ins_t_ns": np.array(jt, np.int64), "ins_rate": np.array(jw, float), "ins_sync": np.array(jsy),
-            "health": extras}
+            "ins_own_time": float(np.mean(jown)), "health": extras}
 
 
 # the IMU's rates are smoothed over this many samples (centred: no delay) before they are compared and
@@ -198,6 +199,10 @@ def calibrate_log(path: str, imu_channel: str = "IMU", ins_channel: str = "INS",
     res = estimate(data, max_lag_s)
     already_us = data["health"].get("latency_ns", 0) / 1e3
     res["log_latency_us"] = already_us
+    # the reference: the INS's own GPS time (PPS and UTC on the INS) makes the latency absolute; INS outputs stamped
+    # by rigsync's passive sync carry their own serial floor, and the latency is then the difference of the two
+    res["ins_own_time_fraction"] = data["ins_own_time"]
+    res["absolute"] = data["ins_own_time"] >= 0.5
     res["service_latency_us"] = already_us + res["latency_us"]
     # a calibrated floor is stated to the service as 3 sigma of the calibration, 5 us at least
     res["service_latency_sigma_us"] = max(5.0, 3.0 * res["sigma_us"])

@@ -166,6 +166,11 @@ def run_latency(args: argparse.Namespace) -> int:
     print(f"IMU latency against the INS: {res['latency_us']:+.1f} us +- {res['sigma_us']:.1f} us (1 sigma; formal "
           f"{res['sigma_formal_us']:.1f}, over {res['segments']} segments {res['sigma_segments_us']:.1f}); "
           f"rms angular acceleration {res['ang_accel_rms_rad_s2']:.2f} rad/s^2, {res['ins_samples']} INS rates")
+    if not res["absolute"]:
+        print(f"warning: only {100 * res['ins_own_time_fraction']:.0f} % of the INS outputs carry the INS's own GPS "
+              f"time (PPS and UTC on the INS): the others were stamped by rigsync on arrival, so their own serial "
+              f"floor is in the reference and the latency is the IMU's minus the INS's; connect the INS's PPS and "
+              f"UTC for an absolute one", file=sys.stderr)
     print(f"the log's service already took off {res['log_latency_us']:.1f} us: run it with --latency-us "
           f"{res['service_latency_us']:.1f} --latency-sigma-us {res['service_latency_sigma_us']:.1f}")
     if args.write_config:

@@ -199,6 +199,7 @@ def simulate(path: str, scenario: str = "walk", duration_s: float = 40.0, seed: 
             m.heading_sigma_deg = m.roll_sigma_deg = m.pitch_sigma_deg = float(ins_sigma_deg)
             m.rate_rad_s = rate_v[i].tolist()
             m.valid = t.ins_t.VALID_ATTITUDE | t.ins_t.VALID_ATTITUDE_SIGMA | t.ins_t.VALID_RATE
+            m.ins_time = True           # on its own GPS time (PPS and UTC on the INS): t_ns is the true instant
             m.navigation = True
             m.nblocks = 0
             m.blocks = []

@@ -291,6 +291,8 @@ def summarise(log_path: str, truth_files: dict[str, str]) -> tuple[list[str], di
     hf = {svc: {"samples": m.samples, "log_t_us": t} for svc, (m, t) in first_health.items()}
     losses = loss_lines({"losses": published_vs_recorded(
         {ch: {"log_t_us": np.array(v)} for ch, v in stamps.items()}, hf, hl)})
+    losses += [f"WARNING: {name}: {c['seq_gaps']} sequence gaps: messages lost between the service and the log"
+               for name, c in sorted(chans.items()) if c["seq_gaps"]]
     if losses:
         lines.extend([""] + losses)
     last_health = {svc: m for svc, (m, _) in last_health.items()}
