@@ -158,6 +158,8 @@ def regions_offline(tmp, nframes):
 def _rig_phase(seconds, fps, tags_args, url):
     """The simulated rig (PPS, DMU-11, Rovins, camera; lcm-logger recording) with rigsync-tags given tags_args;
     what its log says about the camera, detection, fixes and the fused pose."""
+    import time
+
     import lcm
 
     import rigsync
@@ -167,9 +169,20 @@ def _rig_phase(seconds, fps, tags_args, url):
     rig.camera_fps = fps
     rig.tags_args = tags_args
     load0 = os.getloadavg()[0]
+    cpu = {}
     try:
         rig.start(seconds)
+        t0 = time.monotonic()
         rig.wait(seconds, progress=False)
+        wall = time.monotonic() - t0
+        tick = os.sysconf("SC_CLK_TCK")
+        for pr in rig.procs:            # CPU seconds each process used (user + system), before they stop
+            try:
+                with open(f"/proc/{pr.p.pid}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                cpu[pr.name] = (int(fields[11]) + int(fields[12])) / tick
+            except OSError:
+                pass
     finally:
         rig.stop()
     load1 = os.getloadavg()[0]
@@ -190,7 +203,8 @@ def _rig_phase(seconds, fps, tags_args, url):
             h = rigsync.health_t.decode(ev.data)
             if h.service == "rigsync-tags":
                 health = h
-    res = dict(out=out, load0=load0, load1=load1, frames=len(frames), tags=len(tags), fixes=len(fixes), poses=poses)
+    res = dict(out=out, load0=load0, load1=load1, frames=len(frames), tags=len(tags), fixes=len(fixes), poses=poses,
+               cpu=cpu, wall=wall)
     # rates over the camera's stream (its first to its last frame, log time): what the filter gets
     span = (frames[-1] - frames[0]) / 1e6 if len(frames) > 1 else float("nan")
     res["cam_hz"] = (len(frames) - 1) / span
@@ -250,6 +264,14 @@ def rig_live(seconds, fps, port, nice=0):
               f"{h.get('searches_missed')}), searches_background {h.get('searches_background')}, frames_whole "
               f"{h.get('frames_whole')}, frames_pose_predicted {h.get('frames_pose_predicted')}, detection CPU "
               f"mean {(h.get('detect_cpu_us_mean') or 0) / 1000:.1f} ms")
+    for label, r in runs.items():
+        c = r["cpu"]
+        tags_ms = 1000 * c.get("rigsync-tags", float("nan")) / max(r["tags"], 1)
+        print(f"{label:>10}: CPU of the rig {sum(c.values()) / r['wall']:.2f} cores over its {r['wall']:.0f} s "
+              f"(rigsync-tags {c.get('rigsync-tags', 0) / r['wall']:.2f}, camera + fake camera "
+              f"{(c.get('rigsync-camera', 0) + c.get('sim-camera', 0)) / r['wall']:.2f}, lcm-logger "
+              f"{c.get('lcm-logger', 0) / r['wall']:.2f}, estimator {c.get('rigsync-estimator', 0) / r['wall']:.2f}); "
+              f"rigsync-tags {tags_ms:.0f} ms CPU per frame it processed")
     a, b = runs["full frame"], runs["regions"]
     if a["p_med"] is not None and b["p_med"] is not None:
         dp = 1000 * float(np.linalg.norm(a["p_med"] - b["p_med"]))
