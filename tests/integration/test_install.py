@@ -133,7 +133,8 @@ def test_config_cli_and_recorder_paths_are_installed(installed):
     assert (etc / "rigsync" / "rig.yaml").read_text().strip()
     assert (etc / "rigsync" / "tuning.yaml").read_text().strip()
     rec = read_unit(installed / "usr" / "lib" / "systemd" / "system" / "rigsync-recorder.service")
-    assert rec[("Service", "ExecStart")][0].startswith("/usr/lib/rigsync/lcm-logger ")
+    assert rec[("Service", "ExecStart")][0].startswith("/usr/bin/rigsync record ")
+    assert "--lcm-logger /usr/lib/rigsync/lcm-logger " in rec[("Service", "ExecStart")][0]
     h = subprocess.run([str(installed / "usr" / "lib" / "rigsync" / "lcm-logger"), "--help"], capture_output=True,
                        text=True)
     assert "lcm-logger" in (h.stdout + h.stderr)

@@ -216,6 +216,12 @@ def test_status_page_is_read_only_and_survives_garbage(tmp_path):
     h.connected, h.status = False, "device not connected"
     st.on_message("HEALTH", h.encode(), now=201.0)
     assert st.snapshot(now=201.2)["services"][0]["state"] == "DISCONNECTED"
+    # the recorder's own word (the disk guard) wins over a folder whose newest log looks fresh
+    (tmp_path / "rig-20261223-000000.lcm.00").write_bytes(b"x")
+    h.service, h.status, h.connected = "rigsync-recorder", "disk guard: recording stopped, 9 MB free < 10 MB", False
+    st.on_message("HEALTH", h.encode(), now=202.0)
+    rec = st.snapshot(now=202.1)["recording"]
+    assert rec["state"] == "STOPPED" and not rec["ok"] and "disk guard" in rec["why"], rec
     # the thumbnail encoder writes a PNG that names its size
     png = png_gray(3, 2, [b"\x00\x80\xff", b"\xff\x80\x00"])
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and png[16:24] == (3).to_bytes(4, "big") + (2).to_bytes(4, "big")

@@ -136,8 +136,6 @@ def check_command(unit: str, argv: list[str], env: dict[str, str], timeout: floa
     prog = os.path.basename(argv[0]) if argv else ""
     if prog == "rigsync-lcm-local":
         cmd = [argv[0], "check"]
-    elif prog == "lcm-logger":
-        return True, "lcm-logger has no check of its own: its folder and URL are checked with the others"
     else:
         cmd = argv + ["--check-config"]
     full = dict(os.environ)

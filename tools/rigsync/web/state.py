@@ -285,7 +285,11 @@ class RigState:
             channels = {n: {"rate_hz": round(c.rate_hz, 2), "count": c.count,
                             "age_s": round(now - c.last, 2)} for n, c in sorted(self.channels.items())}
             malformed = self.malformed
+            rec_health = self.health.get("rigsync-recorder")
         rec = self._recording(now)
+        if rec_health and now - rec_health[0] <= self.health_timeout_s and not rec_health[1].connected:
+            # the recorder says it is not recording (the disk guard, lcm-logger restarting): that wins over the files
+            rec.update(state="STOPPED", ok=False, why=rec_health[1].status)
         ok = bool(services) and all(s["ok"] for s in services) and rec["ok"]
         return {"ok": ok, "uptime_s": round(now - self.started, 1), "services": services, "pps": pps, "pose": pose,
                 "camera": camera, "recording": rec, "channels": channels, "malformed": malformed,
