@@ -8,6 +8,7 @@
 #include "rs_test.h"
 #include "tags_image.hpp"
 #include "tags_pose.hpp"
+#include "tags_regions.hpp"
 
 using namespace rigsync;
 
@@ -267,6 +268,52 @@ static void tags_image_decodes_png_only()
     }
 }
 
+// The regions a fused pose predicts hold each mapped tag's projected corners with their margin, start on the
+// threshold tile grid, and a pose too uncertain predicts nothing; the search decimation follows README's rule.
+static void tags_regions_pose_prediction_and_search_decimation()
+{
+    RS_CHECK(tags_auto_search_decimate(2452, 2056, 2) == 2.0f);
+    RS_CHECK(tags_auto_search_decimate(2452, 2056, 1) == 3.0f);
+    RS_CHECK(tags_auto_search_decimate(1226, 1028, 2) == 1.0f);
+    RS_CHECK(tags_auto_search_decimate(2452, 2056, 8) == 1.0f);
+    RS_CHECK(tags_auto_threads() >= 1 && tags_auto_threads() <= 8);
+    Rig rig;
+    rig.camera = manta();
+    rig.tags = wall_tags(4);
+    TagsCamera cam(rig.camera);
+    const Eigen::Matrix3d R_sc = cam_attitude(0.05, -0.02);
+    const Eigen::Vector3d p_c(0.3, 2.0, 1.5);
+    const Eigen::Matrix3d R_sb = R_sc * rig.camera.q_body_from_cam.toRotationMatrix().transpose();
+    TagsPosePrediction pose;
+    pose.q_site_from_body = Eigen::Quaterniond(R_sb);
+    pose.p_body_in_site_m = p_c - R_sb * rig.camera.p_cam_in_body_m;
+    pose.sigma_p_m = 0.02;
+    pose.sigma_att_rad = 0.005;
+    TagsRegionOptions opt;
+    TagsDetectorOptions dopt;
+    dopt.nthreads = 1;
+    TagsRegionDetector det(dopt, opt, &rig, &cam);
+    const auto pred = det.predict(2452, 2056, 0, &pose);
+    const auto truth = project_tags(cam, rig.tags, R_sc, p_c, nullptr, 0);
+    RS_CHECK(pred.size() == 4);
+    for (const auto &d : truth) {
+        auto it = pred.find(d.id);
+        RS_CHECK(it != pred.end());
+        if (it == pred.end())
+            continue;
+        const TagsRegion &g = it->second;
+        RS_CHECK(g.x0 % 8 == 0 && g.y0 % 8 == 0);
+        for (const auto &c : d.corners_px)  // inside, with at least the fixed margin to spare
+            RS_CHECK(c[0] >= g.x0 + opt.margin_px && c[0] <= g.x1 - opt.margin_px && c[1] >= g.y0 + opt.margin_px &&
+                     c[1] <= g.y1 - opt.margin_px);
+    }
+    pose.sigma_att_rad = 0.2;  // 11 deg: 3 sigma is ~1400 px, no use for a region
+    RS_CHECK(det.predict(2452, 2056, 0, &pose).empty());
+    pose.sigma_att_rad = 0.005;
+    pose.q_site_from_body = Eigen::Quaterniond(Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ()) * R_sb);
+    RS_CHECK(det.predict(2452, 2056, 0, &pose).empty());  // looking away from the wall: nothing in view
+}
+
 int main()
 {
     RS_RUN(tags_image_decodes_png_only);
@@ -278,5 +325,6 @@ int main()
     RS_RUN(tags_fix_pinhole_distortion_round_trips);
     RS_RUN(tags_fix_rejects_inconsistent_corners);
     RS_RUN(tags_image_decodes_raw_layouts_and_rejects_bad_sizes);
+    RS_RUN(tags_regions_pose_prediction_and_search_decimation);
     RS_DONE();
 }
