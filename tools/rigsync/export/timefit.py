@@ -481,21 +481,28 @@ class DeviceClockRefit:
                 continue
             mb = np.flatnonzero(bseg == s)
             mb = mb[~np.isin(bbin[mb], self.dropped_bins.get(s, []))]
-            floor = {int(bbin[j]): float(my[j] - np.interp(mx[j], *self.env[s])) for j in mb.tolist()}
+            floor = dict(zip(bbin[mb].tolist(), (my[mb] - np.interp(mx[mb], *self.env[s])).tolist()))
             f_re, f_on = {}, {}
             host0 = self.segments[s][1]
-            for j in np.flatnonzero(oseg == s).tolist():
-                b, sy = int(obin[j]), int(osy[j])
-                if b not in floor or (s, sy) not in self.off:
+            js = np.flatnonzero(oseg == s)
+            xms = osx[js] / on[js]
+            # the online GPS time of each (bin, sync)'s mean back on host time through the PPS map, all at once
+            tns = host0 + np.round(xms).astype(np.int64) + or0[js] + np.round(osdr[js] / on[js]).astype(np.int64)
+            locked = osy[js] != SYNC_FREE
+            corr = np.zeros(len(js))
+            if locked.any():
+                corr[locked] = (tns[locked] - pps.to_host(tns[locked])).astype(np.float64)
+            offs = np.full(len(js), np.nan)
+            for sy in np.unique(osy[js]).tolist():
+                if (s, sy) in self.off:
+                    m = osy[js] == sy
+                    offs[m] = np.interp(xms[m], *self.off[(s, sy)][:2])
+            qon = oq[js] + corr
+            for b, q, off in zip(obin[js].tolist(), qon.tolist(), offs.tolist()):
+                if b not in floor or off != off:            # no floor for the bin, or no offset for its sync
                     continue
-                xm = osx[j] / on[j]
-                q = float(oq[j])
-                if sy != SYNC_FREE:
-                    tns = host0 + int(round(xm)) + int(or0[j]) + int(round(osdr[j] / on[j]))
-                    q += float(tns - int(pps.to_host(np.array([tns]))[0]))
-                xo, oo = self.off[(s, sy)][:2]
                 f_on[b] = min(f_on.get(b, np.inf), q)
-                f_re[b] = min(f_re.get(b, np.inf), floor[b] - float(np.interp(xm, xo, oo)))
+                f_re[b] = min(f_re.get(b, np.inf), floor[b] - off)
             # bins grouped into runs of at least CHECK_SAMPLES samples: a floor from fewer pairs scatters with the
             # arrival delays, and the causal online fit, which follows each bin, would look better than it is
             nb = {}
