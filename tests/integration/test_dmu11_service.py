@@ -211,13 +211,14 @@ def test_dmu11_frames_buffered_before_start_get_their_own_instants(tmp_path):
 
 
 def test_dmu11_frames_lost_in_a_stall_are_counted_and_the_burst_keeps_its_instants(tmp_path):
-    # a 2.5 s host stall: the adapter's FIFO keeps the first 32 frames of it (one burst when the host reads again),
-    # the next 468 are lost. Before: "device reset?" (twice), dropped 0, the clock re-learnt from the late burst
-    imu, health, truth, _ = run_rig(tmp_path, 7.0, ("--stall-at", "3", "--stall-for", "2.5", "--fifo-frames", "32",
+    # a 2.3 s host stall (beyond the 2 s allowance): the adapter's FIFO keeps the first 32 frames of it (one burst
+    # when the host reads again), the next 428 are lost. Before: "device reset?" (twice), dropped 0, the clock
+    # re-learnt from the late burst
+    imu, health, truth, _ = run_rig(tmp_path, 5.5, ("--stall-at", "2.5", "--stall-for", "2.3", "--fifo-frames", "32",
                                                     "--drift-ppm", "-17"))
     log = open(tmp_path / "service.log").read()
     lost = sum(1 for r in truth if r["status"] == "fifo_lost")
-    assert lost == 468, lost
+    assert lost == 428, lost
     assert "device reset" not in log, log
     assert health[-1].dropped == lost, (health[-1].dropped, log)
     assert health[-1].samples == len(truth) - lost
@@ -226,7 +227,7 @@ def test_dmu11_frames_lost_in_a_stall_are_counted_and_the_burst_keeps_its_instan
     k0 = next(int(r["k"]) for r in truth if int(r["counter"]) == first.counter)
     rows = [(m, by_k[m.header.t_dev - first.header.t_dev + k0]) for m in imu]
     assert all(m.counter == int(r["counter"]) and r["status"] == "ok" for m, r in rows)
-    burst = [(m.header.t_ns - int(r["t_sample_ns"])) / 1e3 for m, r in rows if 3.0 <= int(r["k"]) / 200 < 5.5]
+    burst = [(m.header.t_ns - int(r["t_sample_ns"])) / 1e3 for m, r in rows if 2.5 <= int(r["k"]) / 200 < 4.8]
     rest = [abs(m.header.t_ns - int(r["t_sample_ns"])) / 1e3 for m, r in rows if int(r["k"]) >= 400]
     med, p99, mx = quantiles(rest)
     print(f"burst of {len(burst)} frames: t_ns errors {min(burst):.0f}..{max(burst):.0f} us; all after 2 s: "
@@ -248,7 +249,7 @@ def sigma_coverage(imu, truth):
 def test_dmu11_t_sigma_ns_covers_the_real_error_with_the_uncalibrated_delivery_floor(tmp_path):
     # no --latency-us: the pty's delivery floor stays in every t_ns, and t_sigma_ns must say so (before: 0 on the
     # host base, 180-238 ns LOCKED, against ~100 us real); the frames of the first reads too
-    imu, health, truth, _ = run_rig(tmp_path, 6.0, service_after_s=0.1)
+    imu, health, truth, _ = run_rig(tmp_path, 5.0, service_after_s=0.1)
     rows = sigma_coverage(imu, truth)
     z = sorted(abs(e) / s if s > 0 else float("inf") for e, s, _ in rows)
     worst = z[int(0.99 * (len(z) - 1))]

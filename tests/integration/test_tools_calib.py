@@ -291,7 +291,7 @@ def test_calibrate_latency_finds_the_imu_delivery_floor_against_the_ins_and_feed
     assert float(args[3]) * 1000 <= sig < 100_000, sig
     # a still rig: refused, saying which motion is needed
     still = str(tmp_path / "still.lcm")
-    logsim.simulate(still, scenario="static", duration_s=20.0, seed=4, ins_rate_hz=100.0, truth=False)
+    logsim.simulate(still, scenario="static", duration_s=10.0, seed=4, ins_rate_hz=100.0, truth=False)
     r = subprocess.run([sys.executable, "-m", "rigsync.cli", "calibrate", "latency", still],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "hardly rotated" in r.stderr and "rock or turn it" in r.stderr, r.stderr
