@@ -289,3 +289,27 @@ def test_export_csv_quotes_what_needs_quoting(tmp_path):
     assert list(c["status"]) == texts
     assert list(c["extra_names"]) == [f'{t},x;q"' for t in texts]
     assert list(c["extra_values"]) == ["1;2"] * len(texts)
+
+
+def test_export_keeps_the_online_times_where_the_refit_is_worse_and_says_why(tmp_path, monkeypatch):
+    """A broken offline envelope (the C fit's map tilted by 500 ppm, as a fit across an unseen step would be):
+    its residual floor wanders far more than the online times', so every segment keeps its online times and
+    the manifest gives the reason."""
+    from rigsync import clock as rclock
+    from rigsync.export import timefit
+    good = rclock.two_sided_map
+
+    def tilted(d, h, tick, **kw):
+        out = good(d, h, tick, **kw)
+        return out + np.round((np.asarray(d) - d[0]) * tick * 500e-6).astype(np.int64)
+    monkeypatch.setattr(timefit.clock, "two_sided_map", tilted)
+    log = str(tmp_path / "tilt.lcm")
+    truth = ct.make_rig_log(log, duration_s=30.0, seed=2, image_hz=0)
+    man = export.export(log, str(tmp_path / "out"), ["parquet"], channels={"IMU", "PPS"})
+    imu = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", "IMU.parquet"))
+    assert not imu["t_refit"].any()
+    locked = truth["imu_sync"] == 1
+    assert np.array_equal(imu["t_ns"].to_numpy()[locked], truth["imu_online_ns"][locked])
+    cr = man["channels"]["IMU"]["clock_refit"]
+    assert cr["segments_online_kept"] == len(cr["segment_checks"]) >= 1
+    assert all("online times kept" in c["reason"] for c in cr["segment_checks"]), cr["segment_checks"]
