@@ -42,8 +42,13 @@ def version() -> str:
     return f"rigsync {v}"
 
 
+class RawEpilogHelpFormatter(DefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """DefaultsHelpFormatter that keeps the description and epilog as written (examples)."""
+
+
 def _formatters(parser: argparse.ArgumentParser) -> None:
-    parser.formatter_class = DefaultsHelpFormatter
+    if not issubclass(parser.formatter_class, DefaultsHelpFormatter):
+        parser.formatter_class = DefaultsHelpFormatter
     for a in parser._actions:
         if isinstance(a, argparse._SubParsersAction):
             for p in a.choices.values():

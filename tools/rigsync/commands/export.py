@@ -11,7 +11,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                                           "whole log first (two-sided); t_ns holds the re-fitted time where "
                                           "t_refit is true, t_ns_online the time the service stamped.")
     p.add_argument("log", help="LCM log file")
-    p.add_argument("-o", "--out", required=True, help="output directory (one sub-directory per format)")
+    p.add_argument("-o", "--out", help="output directory (one sub-directory per format; required unless --dataset)")
+    p.add_argument("--dataset", metavar="DIR",
+                   help="append the log to the campaign dataset DIR instead: parquet partitioned "
+                        "campaign=/run=/channel= (hive), one schema per channel; query it with `rigsync query DIR`")
+    p.add_argument("--campaign", default="default", help="the campaign partition of --dataset")
+    p.add_argument("--run", help="the run partition of --dataset (default: the log's file name without extension)")
+    p.add_argument("--overwrite", action="store_true", help="--dataset: replace a run of that name")
     p.add_argument("-f", "--format", action="append", default=None,
                    help="parquet, csv, euroc, tum, mcap, rosbag2 (repeat or comma-separate; default parquet)")
     p.add_argument("--no-refit", action="store_true", help="keep the online times only")
@@ -29,6 +35,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.dataset:
+        return run_dataset(args)
+    if not args.out:
+        raise ValueError("give -o OUT (or --dataset DIR)")
     from .. import export as ex
     fmts = []
     for f in args.format or ["parquet"]:
@@ -46,4 +56,17 @@ def run(args: argparse.Namespace) -> int:
         off, have, want = rep["truncated"]
         print(f"truncated last event at byte {off} ({have} of {want} bytes) not exported", file=sys.stderr)
     print(f"wrote {', '.join(fmts)} to {args.out}")
+    return 0
+
+
+def run_dataset(args: argparse.Namespace) -> int:
+    from .. import dataset
+    if args.format:
+        raise ValueError("--dataset writes parquet only: leave out --format")
+    r = dataset.append(args.log, args.dataset, args.campaign, args.run, overwrite=args.overwrite,
+                       refit=not args.no_refit, progress=not args.quiet,
+                       channels=set(args.channel) if args.channel else None)
+    for ch, n in sorted(r["channels"].items()):
+        print(f"{ch:12s} {n:9d} rows")
+    print(f"appended {args.log} to {args.dataset} as campaign={r['campaign']} run={r['run']}")
     return 0
