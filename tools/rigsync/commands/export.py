@@ -11,10 +11,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                                           "whole log first (two-sided); t_ns holds the re-fitted time where "
                                           "t_refit is true, t_ns_online the time the service stamped.")
     p.add_argument("log", help="LCM log file")
-    p.add_argument("-o", "--out", help="output directory (one sub-directory per format; required unless --dataset)")
+    p.add_argument("-o", "--out",
+                   help="output directory (one sub-directory per format; default: none, required unless --dataset)")
     p.add_argument("--dataset", metavar="DIR",
                    help="append the log to the campaign dataset DIR instead: parquet partitioned "
-                        "campaign=/run=/channel= (hive), one schema per channel; query it with `rigsync query DIR`")
+                        "campaign=/run=/channel= (hive), one schema per channel; query it with `rigsync query DIR` "
+                        "(default: none, export to -o)")
     p.add_argument("--campaign", default="default", help="the campaign partition of --dataset")
     p.add_argument("--run", help="the run partition of --dataset (default: the log's file name without extension)")
     p.add_argument("--overwrite", action="store_true", help="--dataset: replace a run of that name")

@@ -29,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        formatter_class=RawEpilogHelpFormatter)
     p.add_argument("dataset", help="the dataset folder (rigsync export LOG --dataset DIR)")
     p.add_argument("sql", nargs="?", help="the SQL statement")
-    p.add_argument("-o", "--out", help="write the result to this .csv or .parquet file instead of printing it")
+    p.add_argument("-o", "--out", help="write the result to this .csv or .parquet file (default: none, print it)")
     p.add_argument("--tables", action="store_true", help="list the channels' views and their columns")
     p.add_argument("--max-rows", type=int, default=50, help="rows printed at most")
     p.set_defaults(func=run)
