@@ -191,6 +191,12 @@ def _csv_text(v):
     return str(v)
 
 
+def _csv_strings(vals):
+    """Text cells as an Arrow string array (without pa.array: its first call imports pandas)."""
+    a = _strings_to_arrow(vals, False)
+    return a if a is not None else pa.array(vals, pa.large_string())
+
+
 class CsvWriter:
     """out/csv/<channel>.csv with a header row, written by pyarrow's CSV writer (its quoting and its shortest
     round-trip numbers); vector fields and variable-length fields as ';'-joined cells, nested structs as JSON."""
@@ -205,13 +211,13 @@ class CsvWriter:
         arrays = {}
         for k, v in cols.items():
             if isinstance(v, np.ndarray) and v.ndim == 2:
-                arrays[k] = pa.array([";".join(map(repr, r)) for r in v.tolist()], pa.string())
+                arrays[k] = _csv_strings([";".join(map(repr, r)) for r in v.tolist()])
             elif isinstance(v, np.ndarray):
                 # float32 as the float64 it widens to: read back as float64, it is the same number
-                arrays[k] = pa.array(v.astype(np.int8) if v.dtype.kind == "b" else
-                                     v.astype(np.float64) if v.dtype == np.float32 else v)
+                arrays[k] = _np_to_arrow(v.astype(np.int8) if v.dtype.kind == "b" else
+                                         v.astype(np.float64) if v.dtype == np.float32 else v)
             else:
-                arrays[k] = pa.array([_csv_text(x) for x in v], pa.string())
+                arrays[k] = _csv_strings([_csv_text(x) for x in v])
         table = pa.table(arrays)
         ent = self.files.get(channel)
         if ent is None:
