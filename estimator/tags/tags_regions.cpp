@@ -196,11 +196,13 @@ std::map<int, TagsRegion> TagsRegionDetector::predict(int w, int h, int64_t t_ns
     // the last detections, where they were (a tag seen twice keeps both places)
     const bool fresh = have_last_ && (t_ns == 0 || last_t_ns_ == 0 ||
                                       std::llabs(t_ns - last_t_ns_) <= (int64_t)(opt_.max_age_s * 1e9));
+    std::map<int, double> last_margin;  // the margin each tag seen last got
     if (fresh)
         for (const auto &d : last_) {
             TagsRegion b = box_of(d);
             const double m = std::max(opt_.margin_px, opt_.margin_frac * tag_size_px(d));
             add(d.id, grow_clip(b.x0, b.y0, b.x1, b.y1, m, w, h));
+            last_margin[d.id] = std::max(last_margin[d.id], m);
             if (inside && b.x0 >= 1 && b.y0 >= 1 && b.x1 <= w - 1 && b.y1 <= h - 1)
                 inside->insert(d.id);
         }
@@ -241,6 +243,11 @@ std::map<int, TagsRegion> TagsRegionDetector::predict(int w, int h, int64_t t_ns
             const double f = std::max(c.fx_px, c.fy_px);
             const double m_pose = opt_.pose_sigmas * (pose->sigma_att_rad * f + pose->sigma_p_m * f / zmin);
             if (!(m_pose <= opt_.max_pose_margin_px))
+                continue;
+            // a tag seen last frame keeps that region unless the pose is the sharper prediction (its 3 sigmas in
+            // the image under that region's margin): a wide pose box would only make the crop larger
+            auto lm = last_margin.find(t.id);
+            if (lm != last_margin.end() && m_pose >= lm->second)
                 continue;
             const double m = std::max(opt_.margin_px, opt_.margin_frac * std::max(x1 - x0, y1 - y0)) + m_pose;
             add(t.id, grow_clip(x0, y0, x1, y1, m, w, h));
