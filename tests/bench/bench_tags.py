@@ -223,6 +223,8 @@ def _rig_phase(seconds, fps, tags_args, url):
             res["corners"].setdefault(d.id, []).append(np.array(d.corners_px))
     res["corners"] = {k: np.median(v, axis=0) for k, v in res["corners"].items()}
     res["health"] = dict(zip(health.extra_names, health.extra_values)) if health else {}
+    import shutil
+    shutil.rmtree(out, ignore_errors=True)      # the recording holds every frame: about 1 GB a run
     return res
 
 
