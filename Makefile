@@ -108,7 +108,7 @@ install: build
 	  while read -r f; do install -D -m 644 "$$f" "$(DESTDIR)$(PKGLIBDIR)/python/$$f" || exit 1; done
 	$(SUBST) systemd/rigsync-cli.in > $(DESTDIR)$(PREFIX)/bin/rigsync && chmod 755 $(DESTDIR)$(PREFIX)/bin/rigsync
 	install -m 644 systemd/rigsync.default $(DESTDIR)$(PREFIX)/share/doc/rigsync/examples/default-rigsync
-	install -m 644 estimator/rig.example.yaml estimator/tuning.example.yaml estimator/tuning.trolley.yaml \
+	install -m 644 estimator/rig.example.yaml estimator/tuning.example.yaml \
 	  $(DESTDIR)$(PREFIX)/share/doc/rigsync/examples/
 	$(call INSTALL_CONF,systemd/rigsync.default,$(DESTDIR)/etc/default/rigsync)
 	$(call INSTALL_CONF,estimator/rig.example.yaml,$(DESTDIR)/etc/rigsync/rig.yaml)

@@ -27,9 +27,32 @@ StateLayout EstimatorConfig::layout() const
     return StateLayout::make(estimate_accel_scale, estimate_gyro_scale, estimate_cam_misalign);
 }
 
-static EstimatorConfig config_parse_checked(const std::string &text, const std::string &name)
+EstimatorConfig config_preset(const std::string &platform)
 {
     EstimatorConfig c;
+    if (platform == "handheld")
+        return c;
+    if (platform != "trolley")
+        throw RigError("platform: '" + platform + "': expected handheld or trolley");
+    // wheels: no sideways or vertical body velocity; a flat floor: no vertical velocity. Both hold only roughly
+    // (an IMU off the rear axle moves sideways in a turn, the chassis sways) and their errors are slow, not white:
+    // loose and at 1 Hz (0.03 m/s at 20 Hz made the filter confidently wrong on the independent family)
+    NhcConfig &nhc = c.aiding.get<NhcConfig>();
+    nhc.enabled = true;
+    nhc.sigma_m_s = 0.05;
+    nhc.rate_hz = 1.0;
+    ZuptVerticalConfig &zv = c.aiding.get<ZuptVerticalConfig>();
+    zv.sigma_m_s = 0.1;
+    zv.rate_hz = 1.0;
+    c.imu_gap_accel_m_s2 = 0.3;  // smooth motion (imu.max_gap_s stays 0.5 s: 1.5 s diverged at 0.3 Hz fixes)
+    c.imu_gap_rate_deg_s = 10.0;
+    return c;
+}
+
+static EstimatorConfig config_parse_checked(const std::string &text, const std::string &name,
+                                            const EstimatorConfig &base)
+{
+    EstimatorConfig c = base;
     const YamlAt top{name, ""};
     const YAML::Node root = yaml_load_text(text, name);
     if (!root.IsDefined() || root.IsNull())
@@ -127,13 +150,23 @@ static EstimatorConfig config_parse_checked(const std::string &text, const std::
 
 EstimatorConfig config_parse(const std::string &yaml_text, const std::string &name)
 {
+    return config_parse(yaml_text, name, EstimatorConfig());
+}
+
+EstimatorConfig config_parse(const std::string &yaml_text, const std::string &name, const EstimatorConfig &base)
+{
     try {
-        return config_parse_checked(yaml_text, name);
+        return config_parse_checked(yaml_text, name, base);
     } catch (const YAML::Exception &e) {
         throw RigError(name + ": unexpected YAML structure: " + e.msg);
     }
 }
 
 EstimatorConfig config_load(const std::string &path) { return config_parse(yaml_read_file(path), path); }
+
+EstimatorConfig config_load(const std::string &path, const EstimatorConfig &base)
+{
+    return config_parse(yaml_read_file(path), path, base);
+}
 
 }  // namespace rigsync

@@ -71,8 +71,15 @@ struct EstimatorConfig {
     StateLayout layout() const;
 };
 
-// Loads a tuning file over the defaults; throws RigError naming the file and the key.
+// The defaults for a platform (the rig file's `platform`): handheld is the built-in set; trolley adds the
+// non-holonomic constraint (0.05 m/s) and a vertical ZUPT (flat floor, 0.1 m/s) at 1 Hz, and a pushed trolley's
+// gap dynamics (0.3 m/s^2, 10 deg/s).
+// Throws RigError for another name.
+EstimatorConfig config_preset(const std::string &platform);
+// Loads a tuning file over the defaults (or over base); throws RigError naming the file and the key.
 EstimatorConfig config_load(const std::string &path);
+EstimatorConfig config_load(const std::string &path, const EstimatorConfig &base);
 EstimatorConfig config_parse(const std::string &yaml_text, const std::string &name);
+EstimatorConfig config_parse(const std::string &yaml_text, const std::string &name, const EstimatorConfig &base);
 
 }  // namespace rigsync

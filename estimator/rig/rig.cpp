@@ -87,7 +87,14 @@ static Rig rig_parse_checked(const std::string &yaml_text, const std::string &na
     if (!root.IsMap())
         top.fail("expected a mapping with site, camera, tags");
     // a misspelled section would be silently ignored: every top-level key must be one of these
-    yaml_check_keys(root, top, {"site", "camera", "tags", "ins"});
+    yaml_check_keys(root, top, {"site", "camera", "tags", "ins", "platform"});
+    if (root["platform"]) {
+        const YamlAt pat = top.child("platform");
+        const YAML::Node pn = root["platform"];
+        if (!pn.IsScalar() || (pn.Scalar() != "handheld" && pn.Scalar() != "trolley"))
+            pat.fail("expected handheld or trolley");
+        rig.platform = pn.Scalar();
+    }
     const YAML::Node site = root["site"];
     const YamlAt sat = top.child("site");
     if (!yaml_is_map_or_absent(site, sat))

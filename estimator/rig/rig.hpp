@@ -63,6 +63,7 @@ struct Rig {
     RigCamera camera;
     RigTags tags;
     RigIns ins;  // ins: the INS's mounting (optional)
+    std::string platform = "handheld";  // handheld | trolley: the estimator's tuning preset (ekf_config.hpp)
 };
 
 // Loads and validates a rig file. Throws RigError("<file>: <key>: <problem>") on any bad value.

@@ -237,7 +237,8 @@ int main(int argc, char **argv)
         return pr;
     try {
         const Rig rig = rig_load(o.rig);
-        const EstimatorConfig cfg = o.config.empty() ? EstimatorConfig() : config_load(o.config);
+        const EstimatorConfig preset = config_preset(rig.platform);  // the rig's platform, under the tuning file
+        const EstimatorConfig cfg = o.config.empty() ? preset : config_load(o.config, preset);
         if (o.check)
             return service::check_config_done("rigsync-estimator", o.lcm_url);
         return o.replay.empty() ? run_live(cfg, rig, o) : run_replay(cfg, rig, o);

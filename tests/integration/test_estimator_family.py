@@ -15,7 +15,7 @@ CASES = {
     # hand-held walk, position-only fixes at 15 Hz, a 5 s outage, start heading over the full circle
     "walk15": {"kind": "walk", "duration_s": 30.0, "outages": ((20.0, 25.0),)},
     # trolley on an 8 m circle, position-only fixes at 0.3 Hz
-    "trolley03": {"kind": "trolley", "duration_s": 60.0, "fix_rate_hz": 0.3},
+    "trolley03": {"kind": "trolley", "duration_s": 60.0, "fix_rate_hz": 0.3, "platform": "trolley"},
     # a lone tag's ambiguous attitude (tens of degrees, stated) at 1 Hz
     "walk1_ambiguous": {"kind": "walk", "duration_s": 30.0, "fix_rate_hz": 1.0, "fix_attitude": "ambiguous"},
 }
@@ -26,7 +26,10 @@ FAULTS = {
     "gap0.5": {**WALK, "imu_gaps": ((15.0, 0.5),)},
     "gap2": {**WALK, "imu_gaps": ((15.0, 2.0),)},
     "gap10": {**WALK, "imu_gaps": ((12.0, 10.0),)},
-    "trolley_gap10": {"kind": "trolley", "duration_s": 90.0, "fix_rate_hz": 0.3, "imu_gaps": ((30.0, 10.0),)},
+    "trolley_gap10": {"kind": "trolley", "duration_s": 90.0, "fix_rate_hz": 0.3, "imu_gaps": ((30.0, 10.0),),
+                      "platform": "trolley"},
+    "trolley_gap0.4": {"kind": "trolley", "duration_s": 60.0, "fix_rate_hz": 0.3, "imu_gaps": ((30.0, 0.4),),
+                       "platform": "trolley"},
     "stalls": {**WALK, "stalls": tuple((10.0 + 3 * k, 0.4) for k in range(5))},
     "spike": {**WALK, "imu_spike_s": 15.0},
     "time_step": {**WALK, "time_step_s": 15.0},
@@ -148,3 +151,10 @@ def test_a_persistent_time_step_restarts_with_a_message_and_never_integrates_it(
         assert summary_count(r, "restarts") == 1, r["summary"]
         assert "time base stepped" in r["summary"], r["summary"]
         assert r["unmatched"] == 0 and r["h"].max() < 1.0, (seed, r["h"].max())
+
+
+def test_a_trolley_gap_within_its_platform_limit_is_unknown_motion(family):
+    for seed, r in family["trolley_gap0.4"].items():
+        assert summary_count(r, "IMU gaps") == 1 and summary_count(r, "restarts") == 0, r["summary"]
+        back = (r["t_s"] >= 20.0) & ((r["t_s"] < 30.0) | (r["t_s"] >= 40.0))   # recovered three fixes after it
+        assert r["h"][back].max() <= F.TOL_M, (seed, r["h"][back].max())

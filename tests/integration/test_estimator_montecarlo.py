@@ -14,7 +14,6 @@ SEEDS = list(range(int(os.environ.get("RIGSYNC_MC_SEEDS", "20"))))
 TOL_M = 0.25
 WALK = dict(scenario="walk", duration_s=36.0, fix_rate_hz=15.0, outages=[(25.0, 30.0)])
 TROLLEY = dict(scenario="trolley", duration_s=60.0, fix_rate_hz=0.3)
-TROLLEY_TUNING = os.path.join(REPO, "estimator", "tuning.trolley.yaml")   # NHC on, tight vertical ZUPT
 # a long outage, so that the true error does exceed the tolerance and the reliable flag is put to the test
 WALK_LONG = dict(scenario="walk", duration_s=28.0, fix_rate_hz=15.0, outages=[(8.0, 26.0)])
 
@@ -46,9 +45,9 @@ def run_case(args):
     from rigsync.sim import logsim
     log = os.path.join(workdir, f"{name}_{seed}.lcm")
     out = os.path.join(workdir, f"{name}_{seed}_out.lcm")
-    rig = os.path.join(workdir, "rig.yaml")
+    rig = os.path.join(workdir, "rig_trolley.yaml" if kw["scenario"] == "trolley" else "rig.yaml")
     meta = logsim.simulate(log, seed=seed, **kw)
-    replay(rig, log, out, TROLLEY_TUNING if kw["scenario"] == "trolley" else None)
+    replay(rig, log, out)
     est = logsim.read_poses(out, "POSE")
     truth = logsim.read_poses(log, "TRUTH")
     c = logsim.compare(est, truth)
@@ -65,6 +64,8 @@ def mc():
     workdir = tempfile.mkdtemp(prefix="rs_est_mc_")
     from rigsync.sim import logsim
     logsim.write_rig(os.path.join(workdir, "rig.yaml"))
+    with open(os.path.join(workdir, "rig_trolley.yaml"), "w") as f:   # NHC on, tight vertical ZUPT: the preset
+        f.write(open(os.path.join(workdir, "rig.yaml")).read() + "platform: trolley\n")
     jobs = []
     for s in SEEDS:
         jobs.append(("walk", s, WALK, workdir))
@@ -104,12 +105,16 @@ def test_walk_back_within_5_cm_within_2_s_after_fixes_return(mc):
     assert (worst <= 0.05).all(), worst
 
 
-def test_trolley_with_fixes_at_0_3_hz_stays_within_tolerance_throughout(mc):
-    worst = []
+def test_trolley_with_fixes_at_0_3_hz_stays_within_tolerance_after_convergence(mc):
+    # issue 15's goal: within the tolerance after convergence (at 0.3 Hz, the first six fixes: 20 s), with the
+    # trolley preset's constraints loose enough to hold on a trolley this simulator did not make
+    worst, start = [], []
     for seed, (meta, c, _) in sorted(mc["trolley"].items()):
-        worst.append(horiz(c).max())
+        worst.append(horiz(c)[c["t_s"] >= 20.0].max())
+        start.append(horiz(c).max())
     worst = np.array(worst)
-    print(f"trolley 0.3 Hz: worst horizontal error per seed: median {np.median(worst):.3f} m, max {worst.max():.3f} m")
+    print(f"trolley 0.3 Hz: worst horizontal error per seed after 20 s: median {np.median(worst):.3f} m, max "
+          f"{worst.max():.3f} m (from the start: max {max(start):.3f} m)")
     assert (worst <= TOL_M).all(), worst
 
 

@@ -1,5 +1,8 @@
 // Unit tests of the EKF core and the estimator: Earth model, propagation, Joseph update, split and late fixes.
 #include <cstring>
+#include <fstream>
+#include <regex>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -304,6 +307,44 @@ static void tuning_file_errors_name_the_key()
     RS_CHECK(c.aiding.get<ZuptVerticalConfig>().enabled);
 }
 
+// The rig's platform picks the defaults; the tuning file sits over them; the example's commented-out values are
+// the handheld defaults and leave a preset alone.
+static void platform_presets_sit_under_the_tuning_file()
+{
+    const EstimatorConfig h = config_preset("handheld"), t = config_preset("trolley");
+    RS_CHECK(!h.aiding.get<NhcConfig>().enabled && t.aiding.get<NhcConfig>().enabled);
+    RS_CHECK(t.aiding.get<ZuptVerticalConfig>().sigma_m_s < h.aiding.get<ZuptVerticalConfig>().sigma_m_s);
+    RS_CHECK(t.imu_gap_accel_m_s2 < h.imu_gap_accel_m_s2);
+    EstimatorConfig c = config_parse("nhc: {sigma_m_s: 0.05}\n", "t.yaml", t);
+    RS_CHECK(c.aiding.get<NhcConfig>().enabled && c.aiding.get<NhcConfig>().sigma_m_s == 0.05);
+    c = config_parse("nhc: {enabled: false}\n", "t.yaml", t);
+    RS_CHECK(!c.aiding.get<NhcConfig>().enabled);
+    c = config_load(TUNING_EXAMPLE_PATH, t);
+    RS_CHECK(c.aiding.get<NhcConfig>().enabled && c.imu_gap_accel_m_s2 == t.imu_gap_accel_m_s2);
+    bool threw = false;
+    try {
+        config_preset("bicycle");
+    } catch (const RigError &e) {
+        threw = std::string(e.what()).find("handheld or trolley") != std::string::npos;
+    }
+    RS_CHECK(threw);
+    // uncommented, the example's keys are exactly the defaults
+    std::ifstream f(TUNING_EXAMPLE_PATH);
+    std::string line, text;
+    const std::regex key(R"(^#( *[a-z_0-9]+:.*)$)");
+    std::smatch m;
+    while (std::getline(f, line))
+        if (std::regex_match(line, m, key))
+            text += m[1].str() + "\n";
+    const EstimatorConfig u = config_parse(text, "uncommented example"), d;
+    RS_CHECK(u.arw_deg_sqrt_h == d.arw_deg_sqrt_h && u.vrw_m_s_sqrt_h == d.vrw_m_s_sqrt_h);
+    RS_CHECK(u.gyro_bias_turn_on_deg_h == d.gyro_bias_turn_on_deg_h && u.imu_max_gap_s == d.imu_max_gap_s);
+    RS_CHECK(u.heading_hypotheses == d.heading_hypotheses && u.reliable_drms == d.reliable_drms);
+    RS_CHECK(u.aiding.get<CameraAidConfig>().gate_chi2 == d.aiding.get<CameraAidConfig>().gate_chi2);
+    RS_CHECK(u.aiding.get<ZuptVerticalConfig>().sigma_m_s == d.aiding.get<ZuptVerticalConfig>().sigma_m_s);
+    RS_CHECK_MSG(text.size() > 1000, "%zu bytes of keys in the example", text.size());
+}
+
 // The block-wise propagation against a dense reference F P F' + Q written from the model, for every layout
 // (15 to 24 states), from a fully correlated covariance.
 static void blockwise_propagation_matches_dense_reference()
@@ -458,5 +499,6 @@ int main()
     RS_RUN(fix_inside_an_imu_interval_is_applied_at_its_instant);
     RS_RUN(implausible_imu_increments_are_rejected_and_the_state_stays_sane);
     RS_RUN(tuning_file_errors_name_the_key);
+    RS_RUN(platform_presets_sit_under_the_tuning_file);
     RS_DONE();
 }

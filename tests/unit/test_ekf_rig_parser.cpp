@@ -55,6 +55,16 @@ static void rig_missing_origin_is_an_error_naming_site()
     RS_CHECK_MSG(contains(e, "site.origin.alt_m") && contains(e, "missing"), "%s", e.c_str());
 }
 
+static void rig_platform_is_handheld_or_trolley()
+{
+    const std::string o = "site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 200.0}}\n";
+    RS_CHECK(rig_parse(o, "a.yaml").platform == "handheld");
+    RS_CHECK(rig_parse(o + "platform: trolley\n", "a.yaml").platform == "trolley");
+    const std::string e = rig_error_of(o + "platform: bicycle\n");
+    RS_CHECK_MSG(contains(e, "bad.yaml") && contains(e, "platform") && contains(e, "handheld or trolley"), "%s",
+                 e.c_str());
+}
+
 static void rig_bad_values_name_key_and_file()
 {
     const std::string o = "site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 200.0}}\n";
@@ -152,6 +162,7 @@ int main()
     RS_RUN(rig_example_file_loads);
     RS_RUN(rig_missing_origin_is_an_error_naming_site);
     RS_RUN(rig_bad_values_name_key_and_file);
+    RS_RUN(rig_platform_is_handheld_or_trolley);
     RS_RUN(rig_unreadable_file_is_an_error_naming_it);
     RS_RUN(rig_misspelled_section_and_directory_are_errors_naming_them);
     RS_RUN(rig_ins_mounting_is_read_and_checked);
