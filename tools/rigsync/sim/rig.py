@@ -140,6 +140,8 @@ class Rig:
         self.rig_yaml = os.path.join(self.out, "rig.yaml")
         with open(self.rig_yaml, "w") as f:
             f.write(self.motion_obj.rig_yaml(self.origin))
+            if self.motion == "trolley":   # the estimator's trolley preset (NHC, flat floor)
+                f.write("platform: trolley\n")
         self.truth["RIG"] = self.rig_yaml
         pps = ["--pps-truth", self.truth["PPS"]] if "PPS" in self.truth else []
         self.sims.append(self.start_process("sim-truth", [sys.executable, "-m", "rigsync.sim.truth", "--lcm", self.url,

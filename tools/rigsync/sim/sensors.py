@@ -111,15 +111,11 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
 
 
 def _moving_rig_tuning(rig: Rig) -> str:
-    """The estimator's tuning for the moving rig, in the run's folder: the trolley's (its wheels allow no sideways or
-    vertical velocity, its floor is flat) for the trolley, and fixes accepted up to 2 s late (the detector takes
-    0.3-1 s a full frame on the loaded 2 cores; the estimator's default keeps 0.5 s of history)."""
+    """The estimator's tuning for the moving rig, in the run's folder: fixes accepted up to 2 s late (the detector
+    takes 0.3-1 s a full frame on the loaded 2 cores; the estimator's default keeps 0.5 s of history). The trolley's
+    constraints come with the rig file's platform: trolley."""
     import yaml
-    tuning = {}
-    if rig.motion == "trolley":
-        with open(os.path.join(paths.REPO, "estimator", "tuning.trolley.yaml")) as f:
-            tuning = yaml.safe_load(f) or {}
-    tuning.setdefault("camera", {})["max_latency_s"] = 2.0
+    tuning = {"camera": {"max_latency_s": 2.0}}
     path = os.path.join(rig.out, "tuning.yaml")
     with open(path, "w") as f:
         f.write("# rigsync sim: the estimator's tuning for this run\n" + yaml.safe_dump(tuning, sort_keys=False))
