@@ -194,3 +194,13 @@ def test_logread_recovers_every_untouched_event_after_random_damage(rig_log, tmp
             got.update((bt.file_offset + bt.offsets).tolist())
         missing = [o for o in kept if o not in got]
         assert not missing, (trial, missing[:5], rd.report.skipped[:5])
+
+
+def test_concat_columns_joins_a_variable_length_field_that_one_batch_gave_as_2d():
+    """HEALTH extra_values: a 2-D array from a batch whose rows have one length, a list of rows from another."""
+    import numpy as np
+    parts = [{"a": np.arange(2), "v": np.array([[1, 2], [3, 4]])}, {"a": np.arange(2, 4), "v": [[5], [6, 7, 8]]},
+             {"a": np.arange(4, 5), "v": np.array([[9, 10, 11]])}]
+    out = logread.concat_columns(parts)
+    assert out["a"].tolist() == [0, 1, 2, 3, 4]
+    assert out["v"] == [[1, 2], [3, 4], [5], [6, 7, 8], [9, 10, 11]]

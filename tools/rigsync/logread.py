@@ -1063,10 +1063,12 @@ def concat_columns(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     out = collections.OrderedDict()
     for k in parts[0]:
         vals = [p[k] for p in parts]
-        if isinstance(vals[0], np.ndarray):
+        if all(isinstance(v, np.ndarray) for v in vals) and len({v.shape[1:] for v in vals}) == 1:
             out[k] = np.concatenate(vals)
         else:
-            out[k] = [v for p in vals for v in p]
+            # a variable-length field comes as a 2-D array from a batch whose rows all have one length, as a
+            # list of rows from another: rows (lists) then
+            out[k] = [x for v in vals for x in (v.tolist() if isinstance(v, np.ndarray) else v)]
     return out
 
 
