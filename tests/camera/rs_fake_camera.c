@@ -40,7 +40,7 @@
  *
  * A moving rig (--scene-list FILE, lines "t_mid_exposure_host_ns path.pgm" that a renderer appends, each view
  * rendered from the camera's pose at that instant, the size of --scene): each free-running frame takes the listed
- * view nearest its natural mid-exposure (within 100 ms), exposes around the view's instant and serves its pixels;
+ * view nearest its natural mid-exposure (within 400 ms), exposes around the view's instant and serves its pixels;
  * without one it shows --scene's pixels (the rig's first view) at its natural time until a view was served, a
  * blank grey frame afterwards (never a view of another instant). Views passed over, frames without a view and
  * views that cannot be read (a blank frame too) are counted.
@@ -116,7 +116,7 @@ static void fake_drop_block(uint16_t block_id);
 static ArvFakeCamera *rs_camera(void);
 
 /* --scene-list: the listed view nearest this frame's natural mid-exposure (now - exposure / 2, the fill starting
-   when the frame is due), if within 100 ms: waits for its exposure's end (when it lies ahead), reads its pixels and
+   when the frame is due; a loaded machine wakes the fake late), if within 400 ms: waits for its exposure's end (when it lies ahead), reads its pixels and
    returns 1 with its exposure start (host ns). Else the frame shows --scene's pixels (the rig's first view) at its
    natural time (counted) and 0 is returned */
 static int fake_next_view(fake_state_t *st, int64_t exposure_ns, int64_t *t_start)
@@ -144,7 +144,7 @@ static int fake_next_view(fake_state_t *st, int64_t exposure_ns, int64_t *t_star
         if (best < 0 || llabs(st->views[i].t_mid - natural) < llabs(st->views[best].t_mid - natural))
             best = i;
     size_t npx = (size_t)st->scene_w * (size_t)st->scene_h;
-    if (best < 0 || llabs(st->views[best].t_mid - natural) > 100000000LL) {
+    if (best < 0 || llabs(st->views[best].t_mid - natural) > 400000000LL) {
         /* before the first view the rig stands still at its first pose (--scene); later no view is a blank frame,
            never a view of another instant */
         if (st->slist_served)

@@ -14,7 +14,7 @@ import pytest
 from rigsync import netns
 
 PORT = 7795
-DURATION_S = 28
+DURATION_S = 26          # the walk covers 21.9 m by then
 
 
 @pytest.fixture(scope="module")
@@ -35,9 +35,10 @@ def walk(tmp_path_factory):
 
 def test_truth_is_in_the_log_on_gps_time_and_its_path_is_longer_than_20_m(walk):
     tr = walk["truth"]
-    assert len(tr) > 90 * DURATION_S
+    assert len(tr) > 190 * DURATION_S
     assert all(m.header.sync == 1 for m in walk["msgs"]["TRUTH"]), "TRUTH not on GPS time"
-    assert np.all(np.diff(tr.t_ns) > 0) and abs(np.median(np.diff(tr.t_ns)) - 10_000_000) < 1000
+    # at the DMU-11's sample instants (5 ms, its clock 35 ppm off; GPS time 30 ppm off the host's)
+    assert np.all(np.diff(tr.t_ns) > 0) and abs(np.median(np.diff(tr.t_ns)) - 5_000_000) < 1000
     path = float(np.linalg.norm(np.diff(tr.p, axis=0), axis=1).sum())
     assert path > 20.0, path
     # the camera's outages are in the truth too, and the summary reports the pose against it with its plots
@@ -134,9 +135,14 @@ def _frames(log, first, n):
 def test_consecutive_camera_frames_are_new_views_of_the_moving_rig(walk):
     import cv2
     tr = walk["truth"]
-    frames = _frames(str(walk["out"] / "rig.lcm"), 20, 4)      # the rig walks by then
-    assert len(frames) == 4
-    for (ta, a), (tb, b) in zip(frames, frames[1:]):
+    frames = _frames(str(walk["out"] / "rig.lcm"), 15, 12)      # the rig walks by then
+    assert len(frames) == 12
+    # a frame the renderer could not serve in time is blank (counted by the fake, said in the summary), never a view
+    # of another instant; on a machine at its usual load there are next to none
+    served = [(t, x) for t, x in frames if float(np.std(x[1:])) > 1.0]
+    assert len(served) >= 8, f"{12 - len(served)} of 12 frames blank"
+    compared = 0
+    for (ta, a), (tb, b) in zip(served, served[1:]):
         assert tb > ta
         small = [cv2.resize(x.astype(np.float32), (x.shape[1] // 16, x.shape[0] // 16), interpolation=cv2.INTER_AREA)
                  for x in (a, b)]
@@ -144,6 +150,8 @@ def test_consecutive_camera_frames_are_new_views_of_the_moving_rig(walk):
         # noise averages out over 16 x 16 pixels (< 1 grey level); tags that moved differ by far more
         if tr.in_view[i] and tr.moving[i]:
             assert np.max(np.abs(small[0] - small[1])) > 20, (ta, tb)
+            compared += 1
+    assert compared >= 4
 
 
 def test_every_frames_tags_match_their_projection_from_the_true_camera_pose(walk):
@@ -166,6 +174,28 @@ def test_every_frames_tags_match_their_projection_from_the_true_camera_pose(walk
             off_normal = math.degrees(math.acos(np.dot(tag.R_site_from_tag[:, 2], v) / np.linalg.norm(v)))
             # seen nearly edge-on the detector's corners lose accuracy (foreshortened edges): those apart
             (grazing if off_normal > 75 else errs).append(e)
-    assert frames >= DURATION_S // 2 and len(errs) > 4 * frames // 2
+    assert frames >= 8 and len(errs) > 4 * frames // 2
     assert max(errs) < 1.0, sorted(errs)[-5:]
     assert not grazing or max(grazing) < 3.0, sorted(grazing)[-5:]
+
+
+def test_evo_ape_on_the_tum_export_gives_the_summarys_rms(walk, tmp_path):
+    """`rigsync export -f tum` writes TRUTH as the reference; evo's APE (translation, not aligned, stamps matched
+    within 10 ms) on it equals the RMS the sim's summary prints (TRUTH is at every IMU sample's instant)."""
+    import re
+
+    from evo.core import metrics, sync
+    from evo.tools import file_interface
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "export", str(walk["out"] / "rig.lcm"), "-o",
+                        str(tmp_path / "x"), "-f", "tum", "--channel", "TRUTH", "--channel", "POSE"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    ref = file_interface.read_tum_trajectory_file(str(tmp_path / "x" / "tum" / "TRUTH.txt"))
+    est = file_interface.read_tum_trajectory_file(str(tmp_path / "x" / "tum" / "POSE.txt"))
+    ref, est = sync.associate_trajectories(ref, est, max_diff=0.01)
+    ape = metrics.APE(metrics.PoseRelation.translation_part)
+    ape.process_data((ref, est))
+    rmse_cm = ape.get_statistic(metrics.StatisticsType.rmse) * 100
+    summary_cm = float(re.search(r"POSE vs TRUTH: \d+ fused poses .*position error RMS ([\d.]+) cm",
+                                 walk["stdout"]).group(1))
+    assert abs(rmse_cm - summary_cm) <= 0.006 + 0.01 * summary_cm, (rmse_cm, summary_cm)

@@ -62,8 +62,8 @@ def preset(name: str, duration_s: float) -> Preset:
     if name == "trolley":
         # two stops of 3 s; two outages while moving (the boards hidden behind the crates): 5 s, which the trolley
         # rides out within the tolerance, and 12 s, after which its predicted error has grown past it
-        return Preset(4.0, 0.6, 1.0, still, ((at(0.30), 3.0), (at(0.60), 3.0)),
-                      ((at(0.42), 5.0), (at(0.70), 12.0)) if duration_s >= 45 else ((at(0.5), 3.0),))
+        return Preset(4.0, 0.6, 1.0, still, ((at(0.30), 3.0), (at(0.85), 3.0)),
+                      ((at(0.42), 5.0), (at(0.58), 12.0)) if duration_s >= 45 else ((at(0.5), 3.0),))
     return Preset(3.5, 1.3, 1.4, still, ((at(0.55), 2.0),),
                   ((at(0.35), 4.0), (at(0.8), 3.0)) if duration_s >= 30 else ((at(0.5), 3.0),), hand_held=True,
                   ramp_s=1.5)

@@ -144,9 +144,12 @@ class Rig:
                 f.write("platform: trolley\n")
         self.truth["RIG"] = self.rig_yaml
         pps = ["--pps-truth", self.truth["PPS"]] if "PPS" in self.truth else []
+        # the DMU-11 simulator's sample spacing (its clock drift included): TRUTH at every IMU sample's instant
+        period_ns = 1e9 / 200.0 * (1.0 + self.drift_ppm * 1e-6) if "dmu11" in self.sensors else 1e7
         self.sims.append(self.start_process("sim-truth", [sys.executable, "-m", "rigsync.sim.truth", "--lcm", self.url,
                                                           "--duration", str(duration_s + 1.0),
                                                           "--start-ns", str(t_start_ns), *pps,
+                                                          "--period-ns", repr(period_ns),
                                                           *self.motion_args()]))
 
     def _prepare_serial(self) -> None:

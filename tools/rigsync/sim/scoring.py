@@ -129,11 +129,12 @@ def score(msgs: dict, rig_yaml: str | None = None) -> dict:
             i = int(np.searchsorted(t, b)) - 1
             if 0 <= i < len(t) and t[i] >= a:
                 inside = (t >= a) & (t <= b)
-                rel_after = rel[(t > b) & (t < b + 10e9)]
+                after = np.nonzero((t > b) & rel)[0]
                 ends.append({"start_ns": a, "end_ns": b, "err_m": float(e3[i]), "err_h_m": float(eh[i]),
                              "two_sigma_m": float(s2[i]), "reliable_at_end": bool(rel[i]),
                              "reliable_dropped": bool((~rel[inside]).any()),
-                             "recovered": bool(rel_after.any())})
+                             "recovered_after_s": float((t[after[0]] - b) / 1e9) if len(after) else None,
+                             "left_s": float((t[-1] - b) / 1e9)})
         res["pose"] = {"t_ns": t, "e": e, "e_h": eh, "e3": e3, "two_sigma": s2, "reliable": rel, "p": p,
                        "att_deg": small_angles_deg(Rt, R), "n": len(t), "rms_m": float(np.sqrt(np.mean(e3 ** 2))),
                        "max_m": float(e3.max()), "rms_h_m": float(np.sqrt(np.mean(eh ** 2))),
@@ -185,7 +186,7 @@ def summary_lines(res: dict, camera_note: str = "") -> list[str]:
     p = res.get("pose")
     if p:
         lines.append(f"POSE vs TRUTH: {p['n']} fused poses over {p['span_s']:.0f} s: position error RMS "
-                     f"{p['rms_m'] * 100:.1f} cm (horizontal {p['rms_h_m'] * 100:.1f} cm), "
+                     f"{p['rms_m'] * 100:.2f} cm (horizontal {p['rms_h_m'] * 100:.2f} cm), "
                      f"max {p['max_m'] * 100:.1f} cm; "
                      f"attitude RMS {p['att_rms_deg']:.2f} deg")
         lines.append(f"  reliable {p['reliable_s']:.1f} s of {p['span_s']:.1f} s "
@@ -197,7 +198,10 @@ def summary_lines(res: dict, camera_note: str = "") -> list[str]:
             lines.append(f"  outage {k} ({(o['end_ns'] - o['start_ns']) / 1e9:.1f} s): error at its end "
                          f"{o['err_m'] * 100:.1f} cm (horizontal {o['err_h_m'] * 100:.1f} cm, stated 2-sigma "
                          f"{o['two_sigma_m'] * 100:.1f} cm); reliable {'dropped' if o['reliable_dropped'] else 'held'}"
-                         f"{', recovered after' if o['recovered'] else ', not recovered within 10 s'}")
+                         + (f", reliable again {o['recovered_after_s']:.1f} s after its end"
+                            if o["recovered_after_s"] is not None and o["reliable_dropped"] else
+                            "" if o["recovered_after_s"] is not None else
+                            f", not reliable again in the {o['left_s']:.1f} s left of the run"))
         if p["n"]:
             last = p["e3"][-1]
             lines.append(f"POSE: {p['n']} fused poses; last {last * 100:.1f} cm from the true position")
@@ -255,6 +259,8 @@ def plots(res: dict, out_dir: str) -> list[str]:
         ax.set_xlabel("s since TRUTH's start")
         ax.set_ylabel("cm")
         ax.set_yscale("symlog", linthresh=1.0)
+        # a filter that has not converged states metres: the axis shows the errors, not the start-up's sigma
+        ax.set_ylim(0, max(100.0, 3 * float(p["e_h"].max()) * 100, 4 * p["tolerance_m"] * 100))
         ax.set_title("fused pose against truth (orange: camera outages)")
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)

@@ -1,4 +1,5 @@
-"""The simulated rig's ground truth on LCM: TRUTH (truth_t) at 100 Hz from the rig's one motion, on the rig time base.
+"""The simulated rig's ground truth on LCM: TRUTH (truth_t) from the rig's one motion, on the rig time base, at the
+DMU-11's true sample instants (200 Hz) when the rig has one (so every POSE has its true state at its own instant).
 
 t_ns is the true GPS time of each instant (the PPS simulator's host clock model, sync LOCKED) when the rig has PPS,
 else the host CLOCK_MONOTONIC instant (sync FREE); the messages go out as their instants pass (in small batches).
@@ -7,6 +8,7 @@ Usage: python -m rigsync.sim.truth --lcm URL --motion trolley --duration S --sta
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -69,7 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rig", help="rig file of the run (mounting)")
     p.add_argument("--start-ns", type=int, required=True, help="CLOCK_MONOTONIC ns of the motion's start")
     p.add_argument("--pps-truth", help="the PPS simulator's truth file: t_ns on true GPS time")
-    p.add_argument("--rate", type=float, default=100.0, help="messages per second (default 100)")
+    p.add_argument("--period-ns", type=float, default=1e7,
+                   help="spacing of the true states, ns of CLOCK_MONOTONIC (default 1e7: 100 Hz); the rig gives the "
+                        "DMU-11's sample period, so every IMU sample (and the POSE at it) has its true state")
     a = p.parse_args(argv)
     import lcm
 
@@ -80,21 +84,24 @@ def main(argv: list[str] | None = None) -> int:
     m = motion.from_args(a.motion, a.motion_duration or a.duration, a.seed, a.rig)
     gps = _pps_model(a.pps_truth) if a.pps_truth else None
     lc = lcm.LCM(a.lcm)
-    period_ns = int(NS / a.rate)
-    n = int(a.duration * a.rate) + 1
+    period = float(a.period_ns)
+    n = int(a.duration * NS / period) + 1
     sent, batch_ns = 0, 50_000_000
-    # from now on: before the motion starts the rig stands still at its first pose
-    k = (time.clock_gettime_ns(time.CLOCK_MONOTONIC) - a.start_ns) // period_ns + 1
+    # instant k: start + int(k * period), as the DMU-11 simulator spaces its samples; from now on (before the motion
+    # starts the rig stands still at its first pose)
+    k = int(math.floor((time.clock_gettime_ns(time.CLOCK_MONOTONIC) - a.start_ns) / period)) + 1
     while k < n:
         now = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
-        due = min(n, (now - a.start_ns) // period_ns + 1)
+        due = min(n, int(math.floor((now - a.start_ns) / period)) + 1)
         if due > k:
-            for msg in messages(m, a.start_ns + np.arange(k, due, dtype=np.int64) * period_ns, a.start_ns, gps):
+            ks = np.arange(k, due)
+            instants = a.start_ns + np.array([int(j * period) for j in ks], np.int64)
+            for msg in messages(m, instants, a.start_ns, gps):
                 msg.header.seq = sent
                 lc.publish("TRUTH", msg.encode())
                 sent += 1
             k = due
-        nxt = a.start_ns + k * period_ns + batch_ns
+        nxt = a.start_ns + int(k * period) + batch_ns
         time.sleep(max(0.0, min(0.5, (nxt - time.clock_gettime_ns(time.CLOCK_MONOTONIC)) / 1e9)))
     print(f"truth-sim: {sent} TRUTH messages", file=sys.stderr)
     return 0
