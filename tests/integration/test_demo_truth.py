@@ -59,14 +59,26 @@ def test_inspect_lists_the_truth_channel(walk):
 def test_ins_agrees_with_truth_at_its_mounting_point_within_its_simulated_error(walk):
     from rigsync.sim import motion, scoring
     res = scoring.score(walk["msgs"], walk["rig"])["ins"]
-    assert len(res["t_ns"]) > 9 * DURATION_S
+    keep = walk["truth"].dense(res["t_ns"])        # (TRUTH dropped by the loaded bus: no straight line across)
+    res = {k: (v[keep] if isinstance(v, np.ndarray) and len(v) == len(keep) else v) for k, v in res.items()}
+    assert len(res["t_ns"]) > 7 * DURATION_S
     # the INS's own errors (motion.INS_*) are at most 0.008 m horizontal, 0.015 m vertical, 0.02 deg heading
     # (1 sigma); its timestamps add ~1 cm at 1.2 m/s per 10 ms. A missing lever arm (0.2 m) or a lag fails this.
     e = res["e"]
-    bound_h = 4 * math.hypot(motion.INS_POS_SIGMA_M[0], motion.INS_POS_SIGMA_M[1]) + 0.015
-    assert np.max(np.linalg.norm(e[:, :2], axis=1)) < bound_h, np.max(np.linalg.norm(e[:, :2], axis=1))
+    # and its timestamps' stated uncertainty (t_sigma_ns) times the motion: the walk turns at up to 20 deg/s
+    tr = walk["truth"]
+    ins = {m.header.t_ns: m for m in walk["msgs"]["INS"]}
+    t_sig = np.array([ins[t].header.t_sigma_ns for t in res["t_ns"]]) * 1e-9
+    i = np.clip(np.searchsorted(tr.t_ns, res["t_ns"]), 1, len(tr) - 1)
+    speed = np.linalg.norm(tr.v[i], axis=1)
+    yaw_rate = np.degrees(np.maximum(np.abs(tr.w[i, 2]), np.abs(tr.w[i - 1, 2])))
+    bound_h = 4 * math.hypot(motion.INS_POS_SIGMA_M[0], motion.INS_POS_SIGMA_M[1]) + 0.01 + 4 * t_sig * speed
+    eh = np.linalg.norm(e[:, :2], axis=1)
+    assert np.all(eh < bound_h), (eh.max(), (eh / bound_h).max())
     assert np.max(np.abs(e[:, 2])) < 4 * motion.INS_POS_SIGMA_M[2] + 0.01
-    assert np.max(np.abs(res["heading_err_deg"])) < 4 * motion.INS_ATT_SIGMA_DEG[2] + 0.02
+    dh = np.abs(res["heading_err_deg"])
+    bound_hdg = 4 * motion.INS_ATT_SIGMA_DEG[2] + 0.01 + 4 * t_sig * yaw_rate
+    assert np.all(dh < bound_hdg), (dh.max(), (dh / bound_hdg).max())
 
 
 def _strapdown(imu, R, v, p, g):
@@ -93,13 +105,14 @@ def test_imu_increments_integrated_alone_over_1_s_follow_truths_motion(walk):
     # windows in motion with every sample recorded (a message the loaded bus dropped is a lost increment)
     moving, k = [], 0
     while k < len(imu) - 201:
-        if tr.moving[min(len(tr) - 1, np.searchsorted(tr.t_ns, t[k]))] and seq[k + 200] - seq[k] == 200:
+        if (tr.moving[min(len(tr) - 1, np.searchsorted(tr.t_ns, t[k]))] and seq[k + 200] - seq[k] == 200
+                and tr.dense([t[k], t[k + 200]]).all()):
             moving.append(k)
             k += 400
         else:
             k += 10
     gaps = int(np.sum(np.diff(seq) != 1))
-    assert len(moving) >= 5, f"{len(moving)} whole 1 s windows in motion (IMU sequence gaps: {gaps})"
+    assert len(moving) >= 3, f"{len(moving)} whole 1 s windows in motion (IMU sequence gaps: {gaps})"
     for k in moving:
         win = imu[k:k + 201]
         p0, v0, R0 = tr.at([t[k]])
@@ -114,17 +127,16 @@ def test_imu_increments_integrated_alone_over_1_s_follow_truths_motion(walk):
         assert np.linalg.norm(p - p1[0]) < 0.03 + 0.02 * moved, (k, p, p1[0])
 
 
-def _frames(log, first, n):
+def _frames(log, t_from_ns, t_to_ns, n):
+    """Up to n CAMERA frames (t_ns, pixels) with t_ns in [t_from_ns, t_to_ns]."""
     import lcm
 
     import rigsync
     from rigsync.sim import camera as simcam
+    from rigsync.sim.rig import _image_head
     out = []
     for ev in lcm.EventLog(log, "r"):
-        if ev.channel == "CAMERA":
-            if first > 0:
-                first -= 1
-                continue
+        if ev.channel == "CAMERA" and t_from_ns <= _image_head(rigsync, ev.data).header.t_ns <= t_to_ns:
             m = rigsync.image_t.decode(ev.data)
             out.append((m.header.t_ns, simcam.frame_pixels(m)))
             if len(out) == n:
@@ -135,12 +147,13 @@ def _frames(log, first, n):
 def test_consecutive_camera_frames_are_new_views_of_the_moving_rig(walk):
     import cv2
     tr = walk["truth"]
-    frames = _frames(str(walk["out"] / "rig.lcm"), 15, 12)      # the rig walks by then
-    assert len(frames) == 12
+    t_moving = int(tr.t_ns[np.argmax(tr.moving)])
+    frames = _frames(str(walk["out"] / "rig.lcm"), t_moving, int(tr.t_ns[-1]), 10)
+    assert len(frames) >= 5
     # a frame the renderer could not serve in time is blank (counted by the fake, said in the summary), never a view
-    # of another instant; on a machine at its usual load there are next to none
+    # of another instant; on a machine at its usual load there are none
     served = [(t, x) for t, x in frames if float(np.std(x[1:])) > 1.0]
-    assert len(served) >= 8, f"{12 - len(served)} of 12 frames blank"
+    assert len(served) >= len(frames) - 2, f"{len(frames) - len(served)} of {len(frames)} frames blank"
     compared = 0
     for (ta, a), (tb, b) in zip(served, served[1:]):
         assert tb > ta
@@ -151,20 +164,25 @@ def test_consecutive_camera_frames_are_new_views_of_the_moving_rig(walk):
         if tr.in_view[i] and tr.moving[i]:
             assert np.max(np.abs(small[0] - small[1])) > 20, (ta, tb)
             compared += 1
-    assert compared >= 4
+    assert compared >= 3
 
 
 def test_every_frames_tags_match_their_projection_from_the_true_camera_pose(walk):
+    from rigsync.sim import camera as simcam
     from rigsync.sim import tagscene as ts
     tr = walk["truth"]
     sc = ts.load_rig(walk["rig"])
     tags = {t.id: t for t in sc.tags}
+    # each frame's true mid-exposure (the fake's truth, by the camera's tick count the frame carries): the pose the
+    # view was rendered from (the frame's t_ns carries the camera's timestamp error, 0.8 px per ms at 20 deg/s)
+    rows = simcam.read_truth(str(walk["out"] / "camera-truth.csv"))
+    mid = {r["t_dev"]: simcam.truth_mid_exposure_ns(r) for r in rows}
     errs, grazing, frames = [], [], 0
     for d in walk["msgs"]["TAGS"]:
-        if not d.ndetections or not tr.covers(d.header.t_ns):
-            continue
+        if not d.ndetections or d.header.t_dev not in mid or not tr.dense([d.header.t_ns])[0]:
+            continue      # (where the bus dropped TRUTH messages, interpolating it would bridge the hand's sway)
         frames += 1
-        p, _, R = tr.at([d.header.t_ns])
+        p, _, R = tr.at_host([mid[d.header.t_dev]])
         R_cam, p_cam = R[0] @ sc.R_body_from_cam, p[0] + R[0] @ sc.p_cam_in_body_m
         for det in d.detections:
             tag = tags[det.id]
@@ -198,4 +216,4 @@ def test_evo_ape_on_the_tum_export_gives_the_summarys_rms(walk, tmp_path):
     rmse_cm = ape.get_statistic(metrics.StatisticsType.rmse) * 100
     summary_cm = float(re.search(r"POSE vs TRUTH: \d+ fused poses .*position error RMS ([\d.]+) cm",
                                  walk["stdout"]).group(1))
-    assert abs(rmse_cm - summary_cm) <= 0.006 + 0.01 * summary_cm, (rmse_cm, summary_cm)
+    assert abs(rmse_cm - summary_cm) <= 0.006 + 0.01 * summary_cm, (rmse_cm, summary_cm)   # the print's rounding

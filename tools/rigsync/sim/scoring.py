@@ -21,6 +21,7 @@ class Truth:
         self.t_host_ns = np.array([m.header.t_host_ns for m in msgs], np.int64)
         self.p = np.array([m.p_m for m in msgs], float).reshape(-1, 3)
         self.v = np.array([m.v_m_s for m in msgs], float).reshape(-1, 3)
+        self.w = np.array([m.w_body_rad_s for m in msgs], float).reshape(-1, 3)
         q = np.array([m.q_site_from_body for m in msgs], float).reshape(-1, 4)
         # one hemisphere, so that neighbours interpolate
         for i in range(1, len(q)):
@@ -48,6 +49,34 @@ class Truth:
         q = self._i(self.q, t_ns)
         q /= np.linalg.norm(q, axis=1, keepdims=True)
         return self._i(self.p, t_ns), self._i(self.v, t_ns), quat_to_rot(q)
+
+    def nearest(self, t_ns, within_ns: int) -> np.ndarray:
+        """Index of TRUTH's state nearest each instant (ties: the earlier), -1 when none lies within within_ns."""
+        t = np.asarray(t_ns, np.int64)
+        if not len(self) or not len(t):
+            return np.full(t.shape, -1, np.int64)
+        i = np.clip(np.searchsorted(self.t_ns, t, side="right"), 1, len(self) - 1)
+        up, lo = self.t_ns[i] - t, t - self.t_ns[i - 1]
+        best = np.where((up < lo) | (lo < 0), i, i - 1)
+        d = np.abs(self.t_ns[best] - t)
+        return np.where(d <= within_ns, best, -1)
+
+    def dense(self, t_ns, factor: float = 1.5) -> np.ndarray:
+        """Whether TRUTH's samples around each instant are no further apart than `factor` times their usual spacing
+        (a message the loaded bus dropped leaves a gap that interpolation would bridge with a straight line)."""
+        t = np.asarray(t_ns, np.int64)
+        if len(self) < 2:
+            return np.zeros(t.shape, bool)
+        i = np.clip(np.searchsorted(self.t_ns, t), 1, len(self) - 1)
+        step = np.median(np.diff(self.t_ns))
+        return self.covers(t) & ((self.t_ns[i] - self.t_ns[i - 1]) <= factor * step)
+
+    def at_host(self, t_host_ns) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As at(), for instants on the host clock (CLOCK_MONOTONIC ns: the simulators' truth files)."""
+        t = np.asarray(t_host_ns, np.int64)
+        i = np.clip(np.searchsorted(self.t_host_ns, t), 1, len(self) - 1)
+        f = (t - self.t_host_ns[i - 1]) / np.maximum(self.t_host_ns[i] - self.t_host_ns[i - 1], 1)
+        return self.at(self.t_ns[i - 1] + np.round(f * (self.t_ns[i] - self.t_ns[i - 1])).astype(np.int64))
 
     def intervals_out_of_view(self) -> list[tuple[int, int]]:
         """(t_ns start, t_ns end) of each camera outage (tags_in_view false)."""
@@ -111,12 +140,18 @@ def score(msgs: dict, rig_yaml: str | None = None) -> dict:
     """Every figure of the demo's summary (see summary_lines), and the aligned series for the plots."""
     tr = Truth(msgs["TRUTH"])
     res = {"truth": tr, "truth_path_m": float(np.linalg.norm(np.diff(tr.p, axis=0), axis=1).sum()) if len(tr) else 0}
-    poses = [m for m in msgs.get("POSE", []) if tr.covers(m.header.t_ns)]
+    # each fused pose against TRUTH's nearest state within 10 ms, as evo matches stamps (TRUTH is at the IMU's
+    # samples, POSE too: the nearest is the same instant unless the bus dropped it), so evo's APE on the TUM export
+    # gives the same RMS
+    poses = sorted(msgs.get("POSE", []), key=lambda m: m.header.t_ns)
+    j = tr.nearest([m.header.t_ns for m in poses], 10_000_000)
+    poses = [m for m, k in zip(poses, j) if k >= 0]
+    j = j[j >= 0]
     if poses:
         t = np.array([m.header.t_ns for m in poses], np.int64)
         p = np.array([m.p_m for m in poses], float)
         R = quat_to_rot(np.array([m.q_site_from_body for m in poses], float))
-        pt, _, Rt = tr.at(t)
+        pt, Rt = tr.p[j], quat_to_rot(tr.q[j] / np.linalg.norm(tr.q[j], axis=1, keepdims=True))
         e = p - pt
         eh = np.linalg.norm(e[:, :2], axis=1)
         e3 = np.linalg.norm(e, axis=1)

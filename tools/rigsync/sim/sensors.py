@@ -91,8 +91,8 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
         open(views, "w").close()
         fake += ["--scene-list", views]
         rig.sims.append(rig.start_process("sim-views", [
-            sys.executable, "-m", "rigsync.sim.scenecam", "--dir", os.path.join(rig.out, "views"), "--list", views,
-            "--start-ns", str(t_start_ns), "--fps", str(rig.camera_fps), "--duration", str(duration_s + 2.0),
+            sys.executable, "-m", "rigsync.sim.scenecam", "--dir", _views_dir(rig), "--list", views,
+            "--start-ns", str(t_start_ns), "--fps", str(rig.camera_fps), "--duration", str(duration_s + 5.0),
             "--camera-truth", rig.truth["CAMERA"],
             *rig.motion_args()]))
     rig.sims.append(rig.start_process("sim-camera", fake))
@@ -108,6 +108,15 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
                                          "--lcm", rig.url] +
                       (["--trigger", "Line0", "--exposure-us", str(TRIGGER_EXPOSURE_US)] if triggered
                        else ["--fps", str(rig.camera_fps)]))
+
+
+def _views_dir(rig: Rig) -> str:
+    """Where the renderer writes the camera's views (5 MB each, deleted once served): memory (/dev/shm) when there
+    is one, so that they add nothing to the disk the logger writes to; else the run's folder."""
+    shm = "/dev/shm"
+    if os.path.isdir(shm) and os.access(shm, os.W_OK):
+        return os.path.join(shm, f"rigsync-views-{os.getpid()}-{os.path.basename(rig.out)}")
+    return os.path.join(rig.out, "views")
 
 
 def _moving_rig_tuning(rig: Rig) -> str:
