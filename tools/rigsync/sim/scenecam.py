@@ -112,12 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ahead", type=float, default=2.0, help="render this many seconds ahead (default 2)")
     p.add_argument("--first", help="write the view at the motion's start here and exit (the fake's --scene)")
     a = p.parse_args(argv)
-    # the simulated camera's views must be there when the fake serves its frames, whatever else loads the host (a
-    # real camera takes none of the host's CPU): a larger share of it where we may
-    try:
-        os.nice(-10)
-    except OSError:
-        pass
+    # (no larger CPU share than the other processes: the logger must not be starved; on a host too loaded to render
+    # a view a second the fake serves blank frames, counted and said in the summary)
     from . import motion
     m = motion.from_args(a.motion, a.motion_duration or a.duration, a.seed, a.rig, camera=True)
     vr = ViewRenderer(m, a.seed)
