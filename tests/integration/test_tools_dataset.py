@@ -74,22 +74,23 @@ def test_dataset_refuses_a_second_run_of_one_name_and_a_changed_schema(campaign,
     assert dataset.query(root, "SELECT count(*) AS n FROM IMU")["n"][0] == before
 
 
-def test_cli_export_dataset_and_query(campaign, tmp_path):
+def test_cli_export_dataset_and_query(campaign, tmp_path, capsys):
+    from rigsync import cli
     root, runs = campaign
-    env = dict(os.environ)
-    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "query", root,
-                        "SELECT run, count(*) AS n FROM FIX GROUP BY run ORDER BY run", "-o",
-                        str(tmp_path / "q.csv")],
-                       check=False, capture_output=True, text=True, env=env, timeout=60)
-    assert r.returncode == 0, r.stderr
+    assert cli.main(["query", root, "SELECT run, count(*) AS n FROM FIX GROUP BY run ORDER BY run", "-o",
+                     str(tmp_path / "q.csv")]) == 0
     q = pd.read_csv(tmp_path / "q.csv")
     assert q["run"].tolist() == sorted(runs)
-    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "query", str(tmp_path / "none"), "SELECT 1"],
-                       check=False, capture_output=True, text=True, env=env, timeout=60)
-    assert r.returncode == 1 and "no such folder" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "query", root, "SELECT nope FROM IMU"],
-                       check=False, capture_output=True, text=True, env=env, timeout=60)
-    assert r.returncode == 1 and "nope" in r.stderr and "Traceback" not in r.stderr
+    capsys.readouterr()
+    assert cli.main(["query", str(tmp_path / "none"), "SELECT 1"]) == 1
+    assert "no such folder" in capsys.readouterr().err
+    assert cli.main(["query", root, "SELECT nope FROM IMU"]) == 1
+    err = capsys.readouterr().err
+    assert "nope" in err and "Traceback" not in err
+    # the export command appends through --dataset too, and refuses a run it has
+    camp, _, log = runs["run1"]
+    assert cli.main(["export", log, "--dataset", root, "--campaign", camp, "--quiet"]) == 1
+    assert "already has run run1" in capsys.readouterr().err
     r = subprocess.run([sys.executable, "-m", "rigsync.cli", "query", "--help"], check=False, capture_output=True,
                        text=True)
     assert "SELECT campaign, run" in r.stdout and "(default: 50)" in r.stdout

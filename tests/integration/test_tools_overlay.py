@@ -4,8 +4,6 @@ poses draw unreliable labels, and a log without POSE is refused clearly."""
 import csv
 import math
 import os
-import subprocess
-import sys
 
 import cv2
 import numpy as np
@@ -151,11 +149,12 @@ def test_unreliable_pose_draws_unreliable_labels_and_video_sheet_written(drawn):
     assert sheet is not None and sheet.shape[1] == 4 * 480
 
 
-def test_log_without_pose_is_refused(tmp_path, drawn):
+def test_log_without_pose_is_refused(tmp_path, drawn, capsys):
+    from rigsync import cli
     d, *_ = drawn
     log = str(tmp_path / "nopose.lcm")
     write_log(log, pose=False, n_frames=2)
-    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "overlay", log, "--assets", str(d / "assets.yaml"),
-                        "--rig", str(d / "rig.yaml"), "-o", str(tmp_path / "o")], check=False, capture_output=True,
-                       text=True, timeout=60)
-    assert r.returncode == 1 and "no fused pose channel POSE" in r.stderr and "Traceback" not in r.stderr
+    assert cli.main(["overlay", log, "--assets", str(d / "assets.yaml"), "--rig", str(d / "rig.yaml"), "-o",
+                     str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    assert "no fused pose channel POSE" in err and "Traceback" not in err
