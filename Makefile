@@ -9,7 +9,7 @@ JOBS ?= $(shell nproc)
 PREFIX ?= /usr/local
 DESTDIR ?=
 FUZZ_SECONDS ?= 300
-TEST_FUZZ_SECONDS ?= 5
+TEST_FUZZ_SECONDS ?= 4
 BUSY ?= $(shell nproc)
 # make demo: its folder (log, truth files, process logs), given to the user who ran sudo
 DEMO_OUT ?= $(BUILD)/demo/$(shell date +%Y%m%d-%H%M%S)

@@ -14,12 +14,14 @@ if(RIGSYNC_FUZZ)
   rs_add_fuzz(fuzz_log_reader fuzz/fuzz_log_reader.cpp ${CMAKE_SOURCE_DIR}/estimator/service/lcm_log_reader.cpp)
   target_include_directories(fuzz_log_reader PRIVATE ${CMAKE_SOURCE_DIR}/estimator/service)
   if(TARGET rigsync_rig)
-    # the tuning reader lives in rigsync_ekf, whose SIMD kernels are GCC-only: its sources less those
-    file(GLOB _ekf_src ${CMAKE_SOURCE_DIR}/estimator/ekf/*.cpp)
-    list(FILTER _ekf_src EXCLUDE REGEX "cov_kernels\\.cpp$")
+    # the tuning reader is in rigsync_ekf (GCC-only SIMD kernels, a heavy build): its own sources suffice, the
+    # layout, the registry and the sources' sections (ekf_layout.cpp, aiding.cpp, aid_*.cpp), not the filter
+    file(GLOB _aid_src ${CMAKE_SOURCE_DIR}/estimator/ekf/aid_*.cpp)
     find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-    rs_add_fuzz(fuzz_yaml_readers fuzz/fuzz_yaml_readers.cpp fuzz/cov_kernels_none.cpp ${_ekf_src})
+    rs_add_fuzz(fuzz_yaml_readers fuzz/fuzz_yaml_readers.cpp ${CMAKE_SOURCE_DIR}/estimator/ekf/ekf_config.cpp
+                ${CMAKE_SOURCE_DIR}/estimator/ekf/ekf_layout.cpp ${CMAKE_SOURCE_DIR}/estimator/ekf/aiding.cpp
+                ${_aid_src})
     target_include_directories(fuzz_yaml_readers PRIVATE ${CMAKE_SOURCE_DIR}/estimator/ekf ${GEOGRAPHICLIB_INCLUDE_DIR})
-    target_link_libraries(fuzz_yaml_readers PRIVATE rigsync_rig Eigen3::Eigen ${RIGSYNC_GEOGRAPHICLIB_LIB})
+    target_link_libraries(fuzz_yaml_readers PRIVATE rigsync_rig Eigen3::Eigen)
   endif()
 endif()

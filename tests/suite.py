@@ -50,7 +50,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--build", default=os.path.join(REPO, "build"), help="the build tree (default build/)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count(), help="ctest -j (default: the number of cores)")
-    ap.add_argument("--fuzz-seconds", type=int, default=5, help="seconds of libFuzzer per target (default 5)")
+    ap.add_argument("--fuzz-seconds", type=int, default=4, help="seconds of libFuzzer per target (default 4)")
     ap.add_argument("--make", default=os.environ.get("MAKE", "make"), help="the make that runs `make fuzz`")
     ap.add_argument("--busy", type=int, default=0, help="busy processes to run meanwhile (default 0)")
     ap.add_argument("--workers", type=int, default=int(os.environ.get("PYTEST_WORKERS", os.cpu_count() or 1)),

@@ -5,7 +5,7 @@ find_path(GEOGRAPHICLIB_INCLUDE_DIR GeographicLib/NormalGravity.hpp REQUIRED)
 # every aid_*.cpp is an aiding source (registered in aiding_sources.def)
 file(GLOB RIGSYNC_AID_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/aid_*.cpp)
 add_library(rigsync_ekf STATIC
-  ekf.cpp ekf_model.cpp cov_kernels.cpp earth.cpp ekf_config.cpp aiding.cpp ${RIGSYNC_AID_SOURCES}
+  ekf.cpp ekf_layout.cpp ekf_model.cpp cov_kernels.cpp earth.cpp ekf_config.cpp aiding.cpp ${RIGSYNC_AID_SOURCES}
   estimator.cpp)
 target_include_directories(rigsync_ekf PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${GEOGRAPHICLIB_INCLUDE_DIR})
 target_link_libraries(rigsync_ekf PUBLIC rigsync_rig Eigen3::Eigen ${RIGSYNC_GEOGRAPHICLIB_LIB})
