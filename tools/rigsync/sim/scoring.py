@@ -251,6 +251,16 @@ def summary_lines(res: dict, camera_note: str = "") -> list[str]:
     return lines
 
 
+def _save(fig, ax, title: str, path: str, paths: list, legend: dict | None = None) -> None:
+    import matplotlib.pyplot as plt
+    ax.set_title(title)
+    ax.legend(**(legend or {"fontsize": 8}))
+    ax.grid(alpha=0.3)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    paths.append(path)
+
+
 def plots(res: dict, out_dir: str) -> list[str]:
     """Top view (truth, INS, POSE, fixes), horizontal error with its stated 2-sigma, attitude error: PNG paths."""
     import matplotlib
@@ -274,12 +284,8 @@ def plots(res: dict, out_dir: str) -> list[str]:
     ax.set_aspect("equal")
     ax.set_xlabel("east, m")
     ax.set_ylabel("north, m")
-    ax.set_title(f"{tr.motion} run: top view (site ENU)")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(alpha=0.3)
-    paths.append(os.path.join(out_dir, "demo-top.png"))
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    _save(fig, ax, f"{tr.motion} run: top view (site ENU)", os.path.join(out_dir, "demo-top.png"), paths,
+          {"loc": "upper right", "fontsize": 8})
     if "pose" in res:
         p = res["pose"]
         ts = (p["t_ns"] - t0) / 1e9
@@ -296,12 +302,8 @@ def plots(res: dict, out_dir: str) -> list[str]:
         ax.set_yscale("symlog", linthresh=1.0)
         # a filter that has not converged states metres: the axis shows the errors, not the start-up's sigma
         ax.set_ylim(0, max(100.0, 3 * float(p["e_h"].max()) * 100, 4 * p["tolerance_m"] * 100))
-        ax.set_title("fused pose against truth (orange: camera outages)")
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
-        paths.append(os.path.join(out_dir, "demo-error.png"))
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
+        _save(fig, ax, "fused pose against truth (orange: camera outages)", os.path.join(out_dir, "demo-error.png"),
+              paths)
         fig, ax = plt.subplots(figsize=(10, 4))
         for k, (name, c) in enumerate((("about east", "r"), ("about north", "g"), ("about up (yaw)", "b"))):
             ax.plot(ts, p["att_deg"][:, k], c, label=f"POSE {name}")
@@ -312,10 +314,6 @@ def plots(res: dict, out_dir: str) -> list[str]:
             ax.axvspan((a - t0) / 1e9, (b - t0) / 1e9, color="orange", alpha=0.2)
         ax.set_xlabel("s since TRUTH's start")
         ax.set_ylabel("attitude error, deg")
-        ax.set_title("attitude against truth (site-frame small angles)")
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
-        paths.append(os.path.join(out_dir, "demo-attitude.png"))
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
+        _save(fig, ax, "attitude against truth (site-frame small angles)", os.path.join(out_dir, "demo-attitude.png"),
+              paths)
     return paths
