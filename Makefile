@@ -16,7 +16,7 @@ DEMO_OUT ?= $(BUILD)/demo/$(shell date +%Y%m%d-%H%M%S)
 
 export PATH := $(VENV)/bin:$(PATH)
 
-.PHONY: firmware all build deps test test-loaded test-unit test-py demo bench fuzz install clean help soak lint format format-check
+.PHONY: firmware all build deps test test-loaded test-unit test-py demo bench fuzz install deb deb-install-test clean help soak lint format format-check
 
 all: build
 
@@ -37,6 +37,8 @@ help:
 	@echo "  make fuzz     run the libFuzzer targets for FUZZ_SECONDS (default $(FUZZ_SECONDS)) each, then the Python"
 	@echo "               ones (hypothesis) for as long; make test runs TEST_FUZZ_SECONDS ($(TEST_FUZZ_SECONDS)) each"
 	@echo "  make install  install into DESTDIR/PREFIX (default $(PREFIX))"
+	@echo "  make deb      a Debian package of the install (build/deb/*.deb), lintian-checked"
+	@echo "  make deb-install-test  that package installed on a clean Debian 12 root (mmdebstrap) and checked there"
 	@echo "  make clean    remove build/ (keeps .venv)"
 	@echo "  make lint     ruff check of tools/ and tests/ (rules in tools/pyproject.toml)"
 	@echo "  make format   clang-format the C/C++ lines changed against FORMAT_BASE (default HEAD), not whole files"
@@ -107,12 +109,29 @@ install: build
 	cd tools && find rigsync -name __pycache__ -prune -o -name _lcmtypes_gen -prune -o -type f \( -name '*.py' -o -name '*.html' \) -print | \
 	  while read -r f; do install -D -m 644 "$$f" "$(DESTDIR)$(PKGLIBDIR)/python/$$f" || exit 1; done
 	$(SUBST) systemd/rigsync-cli.in > $(DESTDIR)$(PREFIX)/bin/rigsync && chmod 755 $(DESTDIR)$(PREFIX)/bin/rigsync
+	# the lcm Python module (its C extension is statically linked) and lcm-spy's jars travel with the package
+	site=$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])'); \
+	  rm -rf $(DESTDIR)$(PKGLIBDIR)/python/lcm && install -d $(DESTDIR)$(PKGLIBDIR)/python/lcm && \
+	  install -m 644 $$site/lcm/*.py $$site/lcm/_lcm*.so $(DESTDIR)$(PKGLIBDIR)/python/lcm/ && \
+	  install -d $(DESTDIR)$(PREFIX)/share/rigsync/java && \
+	  install -m 644 $$site/share/java/lcm.jar $$site/share/java/jchart2d-*.jar $$site/share/java/jide-oss-*.jar \
+	    $$site/share/java/xmlgraphics-commons-*.jar $(DESTDIR)$(PREFIX)/share/rigsync/java/
+	$(SUBST) systemd/rigsync-lcm-spy.in > $(DESTDIR)$(PREFIX)/bin/rigsync-lcm-spy && \
+	  chmod 755 $(DESTDIR)$(PREFIX)/bin/rigsync-lcm-spy
 	install -m 644 systemd/rigsync.default $(DESTDIR)$(PREFIX)/share/doc/rigsync/examples/default-rigsync
 	install -m 644 estimator/rig.example.yaml estimator/tuning.example.yaml \
 	  $(DESTDIR)$(PREFIX)/share/doc/rigsync/examples/
 	$(call INSTALL_CONF,systemd/rigsync.default,$(DESTDIR)/etc/default/rigsync)
 	$(call INSTALL_CONF,estimator/rig.example.yaml,$(DESTDIR)/etc/rigsync/rig.yaml)
 	$(call INSTALL_CONF,estimator/tuning.example.yaml,$(DESTDIR)/etc/rigsync/tuning.yaml)
+
+# a Debian package of the same install (PREFIX=/usr): build/deb/rigsync_VERSION_ARCH.deb, checked by lintian
+deb: build
+	bash systemd/deb/build-deb.sh $(BUILD)/deb "$(MAKE)"
+
+# the package installed on a clean Debian 12 root (mmdebstrap, the Debian mirror) and checked there
+deb-install-test: deb
+	bash systemd/deb/install-test.sh $$(ls -t $(BUILD)/deb/rigsync_*.deb | head -1) $(BUILD)/deb-test
 
 FORMAT_BASE ?= HEAD
 FORMAT_DIRS := logger estimator firmware tests

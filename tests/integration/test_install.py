@@ -152,3 +152,25 @@ def test_config_cli_and_recorder_paths_are_installed(installed):
     r = subprocess.run([str(probe)], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert str(installed / "usr/lib/rigsync/python/rigsync/__init__.py") in r.stdout and "imu_t" in r.stdout
+
+
+@pytest.mark.skipif(shutil.which("javac") is None, reason="no javac on this machine")
+def test_the_installed_lcm_spy_finds_every_rigsync_type(installed, tmp_path):
+    """rigsync-lcm-spy's class path, as the installed wrapper builds it from the installed jars only: lcm-spy's
+    own type scan (lcm.spy.LCMTypeDatabase) finds every rigsync type."""
+    import glob
+    share = installed / "usr" / "share"
+    wrapper = (installed / "usr" / "bin" / "rigsync-lcm-spy").read_text()
+    assert "lcm.spy.Spy" in wrapper and "/usr/share/java/rigsync_lcmtypes.jar" in wrapper
+    jars = [str(share / "java" / "rigsync_lcmtypes.jar")] + sorted(glob.glob(str(share / "rigsync" / "java" / "*.jar")))
+    assert any(j.endswith("/lcm.jar") for j in jars), jars
+    from rigsync import paths
+    subprocess.run(["javac", "-nowarn", "-cp", os.pathsep.join(jars), "-d", str(tmp_path),
+                    os.path.join(paths.REPO, "tests", "java", "TypeScan.java")], check=True)
+    names = sorted(f[:-4] for f in os.listdir(os.path.join(paths.REPO, "lcmtypes")) if f.endswith(".lcm"))
+    r = subprocess.run(["java", "-cp", os.pathsep.join(jars + [str(tmp_path)]), "TypeScan", *names],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.count(" found") == len(names), r.stdout + r.stderr
+    # and the lcm Python module travels with the CLI (Debian has no python3-lcm)
+    assert (installed / "usr/lib/rigsync/python/lcm/__init__.py").exists()
+    assert glob.glob(str(installed / "usr/lib/rigsync/python/lcm/_lcm*.so"))
