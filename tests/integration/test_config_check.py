@@ -61,10 +61,17 @@ def test_the_installed_configuration_checks_clean(root):
     assert out.rstrip().endswith("configuration ok")
 
 
-def test_a_bad_service_option_names_the_service_the_variable_and_its_line(fresh):
+def test_each_bad_setting_is_reported_by_its_service_with_the_file_and_line(fresh):
+    """One run, many mistakes: each unit judges its own; the others stay ok."""
     default = fresh / "etc/default/rigsync"
     edit(default, r"^RIGSYNC_PPS_EDGE=.*$", "RIGSYNC_PPS_EDGE=gpiod:gpiochip0:eighteen")
     edit(default, r"^RIGSYNC_SITE_ORIGIN=.*$", "RIGSYNC_SITE_ORIGIN=45.0,5.0")
+    edit(default, r"^RIGSYNC_WEB_ADDRESS=.*$", "RIGSYNC_WEB_ADDRESS=the-lan")
+    with open(default, "a") as f:
+        f.write("RIGSYNC_WEB_PROT=8080\n")
+        f.write('RIGSYNC_DMU11_LATENCY="--latency-us fast"\n')
+    tuning = fresh / "etc/rigsync/tuning.yaml"
+    edit(tuning, r"^(  rate_hz:.*)$", r"\1\n  rate_hz_typo: 3")
     rc, out = check(fresh)
     assert rc == 1, out
     n = line_of(default, "RIGSYNC_PPS_EDGE=")
@@ -72,24 +79,31 @@ def test_a_bad_service_option_names_the_service_the_variable_and_its_line(fresh)
     assert f"(${{RIGSYNC_PPS_EDGE}} = 'gpiod:gpiochip0:eighteen' from /etc/default/rigsync:{n})" in out, out
     n = line_of(default, "RIGSYNC_SITE_ORIGIN=")
     assert "FAIL rigsync-rovins.service" in out and "'45.0,5.0' is not LAT,LON,ALT" in out, out
-    assert f"from /etc/default/rigsync:{n})" in out
-    assert "ok   rigsync-dmu11.service" in out and "2 problem(s)" in out
+    assert f"(${{RIGSYNC_SITE_ORIGIN}} = '45.0,5.0' from /etc/default/rigsync:{n})" in out
+    assert "FAIL rigsync-web.service" in out and "--bind 'the-lan': not an IPv4 or IPv6" in out, out
+    n = line_of(default, "RIGSYNC_WEB_PROT=")
+    assert f"/etc/default/rigsync:{n}: RIGSYNC_WEB_PROT is read by no unit" in out, out
+    # a lone $VAR adds its words: split, then judged by the service
+    n = line_of(default, "RIGSYNC_DMU11_LATENCY=")
+    assert "FAIL rigsync-dmu11.service" in out and "--latency-us: 'fast' is not a number" in out, out
+    assert f"(${{RIGSYNC_DMU11_LATENCY}} = '--latency-us fast' from /etc/default/rigsync:{n})" in out, out
+    n = line_of(tuning, "  rate_hz_typo:")
+    assert "FAIL rigsync-estimator.service" in out and f"tuning.yaml: imu.rate_hz_typo: unknown key (line {n})" in out
+    for ok in ("camera", "tags", "trigger", "recorder", "lcm-local"):
+        assert f"ok   rigsync-{ok}.service" in out, (ok, out)
+    assert "6 problem(s)" in out, out
 
 
-def test_a_misspelt_variable_and_a_broken_line_are_errors_with_their_line(fresh):
+def test_a_broken_line_of_the_settings_is_an_error_with_its_line(fresh):
     default = fresh / "etc/default/rigsync"
     with open(default, "a") as f:
-        f.write("RIGSYNC_WEB_PROT=8080\n")
-    n = line_of(default, "RIGSYNC_WEB_PROT=")
-    rc, out = check(fresh)
-    assert rc == 1 and f"/etc/default/rigsync:{n}: RIGSYNC_WEB_PROT is read by no unit" in out, out
-    with open(default, "a") as f:
         f.write("this is not a setting\n")
+    n = line_of(default, "this is not")
     rc, out = check(fresh)
-    assert rc == 1 and f"/etc/default/rigsync:{n + 1}: not a KEY=VALUE line" in out, out
+    assert rc == 1 and f"/etc/default/rigsync:{n}: not a KEY=VALUE line" in out, out
 
 
-def test_the_rig_and_tuning_files_are_checked_by_the_estimator_and_tags_parsers(fresh):
+def test_the_rig_file_is_checked_by_the_estimator_and_tags_parsers(fresh):
     rig = fresh / "etc/rigsync/rig.yaml"
     edit(rig, r"^(  fx:) .*$", r"\1 abc")
     n = line_of(rig, "  fx:")
@@ -98,27 +112,3 @@ def test_the_rig_and_tuning_files_are_checked_by_the_estimator_and_tags_parsers(
     for s in ("estimator", "tags"):
         assert f"FAIL rigsync-{s}.service" in out, out
     assert out.count(f"/etc/rigsync/rig.yaml: camera.fx: expected a finite number, got 'abc' (line {n})") == 2, out
-    shutil.copy(fresh / "usr/share/doc/rigsync/examples/rig.example.yaml", rig)
-    tuning = fresh / "etc/rigsync/tuning.yaml"
-    edit(tuning, r"^(  rate_hz:.*)$", r"\1\n  rate_hz_typo: 3")
-    n = line_of(tuning, "  rate_hz_typo:")
-    rc, out = check(fresh)
-    assert rc == 1 and "FAIL rigsync-estimator.service" in out and "ok   rigsync-tags.service" in out, out
-    assert f"tuning.yaml: imu.rate_hz_typo: unknown key (line {n})" in out, out
-
-
-def test_the_status_page_address_is_checked(fresh):
-    default = fresh / "etc/default/rigsync"
-    edit(default, r"^RIGSYNC_WEB_ADDRESS=.*$", "RIGSYNC_WEB_ADDRESS=the-lan")
-    rc, out = check(fresh)
-    assert rc == 1 and "FAIL rigsync-web.service" in out and "--bind 'the-lan': not an IPv4 or IPv6" in out, out
-
-
-def test_a_variable_that_adds_words_is_split_and_checked(fresh):
-    default = fresh / "etc/default/rigsync"
-    with open(default, "a") as f:
-        f.write('RIGSYNC_DMU11_LATENCY="--latency-us fast"\n')
-    n = line_of(default, "RIGSYNC_DMU11_LATENCY=")
-    rc, out = check(fresh)
-    assert rc == 1 and "FAIL rigsync-dmu11.service" in out and "--latency-us: 'fast' is not a number" in out, out
-    assert f"(${{RIGSYNC_DMU11_LATENCY}} = '--latency-us fast' from /etc/default/rigsync:{n})" in out, out
