@@ -71,7 +71,8 @@ def test_each_bad_setting_is_reported_by_its_service_with_the_file_and_line(fres
         f.write("RIGSYNC_WEB_PROT=8080\n")
         f.write('RIGSYNC_DMU11_LATENCY="--latency-us fast"\n')
     tuning = fresh / "etc/rigsync/tuning.yaml"
-    edit(tuning, r"^(  rate_hz:.*)$", r"\1\n  rate_hz_typo: 3")
+    with open(tuning, "a") as f:  # the example has every key commented out: a section of our own
+        f.write("imu:\n  rate_hz: 200.0\n  rate_hz_typo: 3\n")
     rc, out = check(fresh)
     assert rc == 1, out
     n = line_of(default, "RIGSYNC_PPS_EDGE=")
