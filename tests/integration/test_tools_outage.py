@@ -25,10 +25,12 @@ def studied(tmp_path_factory):
         pytest.skip(str(e))
     d = tmp_path_factory.mktemp("outage")
     truth_log, plain_log, rig = str(d / "walk.lcm"), str(d / "plain.lcm"), str(d / "rig.yaml")
-    meta = logsim.simulate(truth_log, "walk", duration_s=25.0, seed=5)
-    logsim.simulate(plain_log, "walk", duration_s=25.0, seed=6, truth=False)
+    other = str(d / "other.lcm")           # a second log with TRUTH: each log's cases scored on its own truth
+    logsim.simulate(other, "walk", duration_s=22.0, seed=7)
+    meta = logsim.simulate(truth_log, "walk", duration_s=22.0, seed=5)
+    logsim.simulate(plain_log, "walk", duration_s=22.0, seed=6, truth=False)
     logsim.write_rig(rig)
-    s2 = outage.study([truth_log, plain_log], rig, str(d / "two"), workers=2, progress=False, **STUDY)
+    s2 = outage.study([other, truth_log, plain_log], rig, str(d / "two"), workers=2, progress=False, **STUDY)
     return d, truth_log, plain_log, rig, meta, s2
 
 
@@ -43,6 +45,7 @@ def test_windows_remove_their_fixes_and_error_grows_with_the_outage(studied):
         assert r["fixes_removed"] + r["fixes_kept"] == len(fix_t)
     med = g.groupby("gap_s")["err_end_m"].median()
     assert med[8.0] > 3 * med[1.0], med
+    assert (df[df["kind"] == "gap"].groupby("gap_s")["err_end_m"].max() < 2.0).all()     # no log scored on another's
     rate = df[(df["kind"] == "rate") & (df["log"] == truth_log)].iloc[0]
     assert abs(rate["fixes_kept"] - 0.3 * len(fix_t)) <= 1
     assert set(df[df["log"] == plain_log]["reference"]) == {"full-aiding"}
@@ -72,8 +75,8 @@ def test_error_at_gap_end_is_the_one_computed_directly_from_truth(studied, tmp_p
 
 
 def test_one_worker_gives_the_same_table(studied):
-    d, truth_log, plain_log, rig, _meta, s2 = studied
-    s1 = outage.study([truth_log, plain_log], rig, str(d / "one"), workers=1, progress=False, plots=False, **STUDY)
+    d, _, _, rig, _, s2 = studied
+    s1 = outage.study(s2["logs"], rig, str(d / "one"), workers=1, progress=False, plots=False, **STUDY)
     a, b = s1["table"].drop(columns=["growth"]), s2["table"].drop(columns=["growth"])
     pd.testing.assert_frame_equal(a, b)
     assert s1["workers"] == 1 and s2["workers"] == 2

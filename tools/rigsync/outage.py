@@ -74,7 +74,24 @@ def read_pose(log: str, channel: str) -> dict:
     for k in ("reliable", "since_fix_s", "horiz_err_2sigma_m"):
         if k in c:
             out[k] = np.asarray(c[k])[o]
+    if "cov_p_m2_00" in c:
+        out["cov_h"] = np.stack([c["cov_p_m2_00"], c["cov_p_m2_01"], c["cov_p_m2_11"]], 1)[o]
     return out
+
+
+def nees_h(est: dict, ref: dict, t_ns: int) -> float:
+    """The horizontal NEES (2 dof: 2 on average when the covariance is right) of est at the record nearest t_ns."""
+    if "cov_h" not in est or not len(est["t_ns"]):
+        return np.nan
+    k = int(np.clip(np.searchsorted(est["t_ns"], t_ns), 0, len(est["t_ns"]) - 1))
+    rt = ref["t_ns"].astype(np.float64)
+    d = np.array([est["p"][k, i] - np.interp(float(est["t_ns"][k]), rt, ref["p"][:, i]) for i in range(2)])
+    a, b, c = est["cov_h"][k]
+    P = np.array([[a, b], [b, c]])
+    try:
+        return float(d @ np.linalg.solve(P, d))
+    except np.linalg.LinAlgError:
+        return np.nan
 
 
 def replay(est: str, rig: str, config: str | None, log: str, out: str, pose_channel: str = "POSE") -> dict:
@@ -134,7 +151,8 @@ def window_metrics(est: dict, ref: dict, a_ns: int, b_ns: int, tol: float, t_end
             good = ~bad & (t_next_bad >= tp + hold) & (tp + hold <= tp[-1])
             if good.any():
                 t_reconv = float((tp[np.argmax(good)] - b_ns) / 1e9)
-    return {"err_end_m": err_end, "err_max_m": float(np.nanmax(growth)) if len(growth) else np.nan,
+    return {"err_end_m": err_end, "nees_end": nees_h(est, ref, b_ns),
+            "err_max_m": float(np.nanmax(growth)) if len(growth) else np.nan,
             "t_exceed_s": t_exceed, "t_reliable_drop_s": t_drop, "reliable_miss": miss,
             "t_reconverge_s": t_reconv, "growth": growth.tolist()}
 
@@ -270,7 +288,8 @@ def study(logs: list[str], rig: str, out: str, gaps=(1, 2, 5, 10, 20), starts: i
         ref_f = {}
         for log in logs:
             kind, poses = refs[log]
-            ref_f[log] = client.scatter(poses) if poses is not None else base[log]
+            # a list of one: a dict scattered alone is scattered per key ("t_ns", "p": the same keys for every log)
+            ref_f[log] = client.scatter([poses], hash=False)[0] if poses is not None else base[log]
         futs = [client.submit(task_case, c, ref_f[c["log"]], est, rig, config, tmp, fix_channel, tol, pure=False)
                 for c in all_cases]
         rows = []
