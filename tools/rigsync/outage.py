@@ -368,6 +368,8 @@ def plot(df, curve, tol, out):
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
     ax[0].fill_between(c["gap_s"], c["err_end_p2_5_m"], c["err_end_p97_5_m"], alpha=0.3, label="95 % band")
     ax[0].plot(c["gap_s"], c["err_end_median_m"], "o-", label="median")
+    ax[0].errorbar(c["gap_s"], c["err_end_median_m"], fmt="none", capsize=4, ecolor="C0",
+                   yerr=[c["err_end_median_m"] - c["err_end_p2_5_m"], c["err_end_p97_5_m"] - c["err_end_median_m"]])
     ax[0].axhline(tol, color="r", ls="--", label=f"AR tolerance {tol} m")
     ax[0].set(xlabel="outage length, s", ylabel="horizontal error at the end of the outage, m",
               title="error against outage length")
