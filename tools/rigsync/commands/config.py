@@ -35,6 +35,33 @@ class Problem(Exception):
     pass
 
 
+# ---- the --check-config of the Python services (rigsync web, rigsync record)
+def add_check_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--check-config", action="store_true",
+                   help=f"check {what} and exit: 0 and 'configuration ok', or 2 and what is wrong "
+                        "(rigsync config check)")
+
+
+def lcm_problems(url: str) -> list[str]:
+    """[] when an LCM provider starts on url, else why not."""
+    import lcm
+    try:
+        lcm.LCM(url)
+    except Exception as e:
+        return [f"--lcm '{url}': cannot start LCM ({e})"]
+    return []
+
+
+def report_check(service: str, bad: list[str], folder: str | None = None) -> int:
+    """Prints the problems (stderr) or 'configuration ok' (a folder not made yet is noted); the exit code."""
+    for b in bad:
+        print(f"{service}: {b}", file=sys.stderr)
+    if not bad:
+        there = "" if folder is None or os.path.isdir(folder) else f" ({folder} not there yet: made at start)"
+        print(f"{service}: configuration ok{there}")
+    return 2 if bad else 0
+
+
 def read_env_file(path: str) -> dict[str, tuple[str, int]]:
     """KEY=VALUE lines as systemd's EnvironmentFile= reads them: name -> (value, line number); Problem names a line."""
     out = {}

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import sys
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from .config import add_check_option
     p = subparsers.add_parser("record", help="record the bus unattended: chunks, disk guard, retention, HEALTH",
                               description="Runs the real lcm-logger into DIR/PREFIX-YYYYmmdd-HHMMSS.lcm.NN, in chunks "
                                           "of --chunk-mb and/or --chunk-minutes; stops it cleanly when DIR has less "
@@ -30,15 +30,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--keep-gb", type=float, default=0, help="delete the oldest logs beyond this total (0: no limit)")
     p.add_argument("--check-s", type=float, default=0.5, help="seconds between two disk checks (default 0.5)")
     p.add_argument("--flush-ms", type=int, default=100, help="lcm-logger's --flush-interval (default 100)")
-    p.add_argument("--check-config", action="store_true",
-                   help="check these options, the folder and the LCM URL, then exit: 0 and 'configuration ok', or 2 "
-                        "and what is wrong (rigsync config check)")
+    add_check_option(p, "these options, lcm-logger and the LCM URL")
     p.set_defaults(func=run)
     return p
 
 
 def problems(a: argparse.Namespace) -> list[str]:
-    import lcm
+    from .config import lcm_problems
     bad = []
     for name in ("chunk_mb", "chunk_minutes", "min_free_mb", "resume_mb", "keep_days", "keep_gb"):
         if not getattr(a, name) >= 0:
@@ -53,11 +51,7 @@ def problems(a: argparse.Namespace) -> list[str]:
         bad.append(f"--prefix '{a.prefix}': a plain name is needed")
     if not (os.path.isfile(a.lcm_logger) and os.access(a.lcm_logger, os.X_OK)):
         bad.append(f"--lcm-logger {a.lcm_logger}: not an executable file")
-    try:
-        lcm.LCM(a.lcm)
-    except Exception as e:
-        bad.append(f"--lcm '{a.lcm}': cannot start LCM ({e})")
-    return bad
+    return bad + lcm_problems(a.lcm)
 
 
 def default_logger() -> str:
@@ -75,12 +69,8 @@ def run(a: argparse.Namespace) -> int:
         a.lcm_logger = default_logger()
     bad = problems(a)
     if a.check_config or bad:
-        for b in bad:
-            print(f"rigsync-recorder: {b}", file=sys.stderr)
-        if not bad:
-            there = "" if os.path.isdir(a.dir) else f" ({a.dir} not there yet: made at start)"
-            print(f"rigsync-recorder: configuration ok{there}")
-        return 2 if bad else 0
+        from .config import report_check
+        return report_check("rigsync-recorder", bad, a.dir)
     import lcm
 
     import rigsync

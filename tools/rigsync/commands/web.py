@@ -7,6 +7,7 @@ import signal
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from .config import add_check_option
     from ..web.server import DEFAULT_BIND, DEFAULT_PORT
     p = subparsers.add_parser("web", help="serve the rig's status page (read-only, live from LCM)",
                               description="The status page a field crew opens in a browser: per sensor state, "
@@ -26,9 +27,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--period", type=float, default=0.25, help="seconds between two pushed states (default 0.25)")
     p.add_argument("--health-timeout", type=float, default=2.5,
                    help="a service whose HEALTH (1 Hz) is older than this many seconds is STOPPED (default 2.5)")
-    p.add_argument("--check-config", action="store_true",
-                   help="check these options (address, port, LCM URL) and exit: 0 and 'configuration ok', "
-                        "or 2 and what is wrong (rigsync config check)")
+    add_check_option(p, "these options (address, port, LCM URL)")
     p.set_defaults(func=run)
     return p
 
@@ -37,7 +36,7 @@ def check(args: argparse.Namespace) -> list[str]:
     """What is wrong with the options (empty: nothing)."""
     import ipaddress
 
-    import lcm
+    from .config import lcm_problems
     bad = []
     try:
         ipaddress.ip_address(args.bind)
@@ -45,27 +44,17 @@ def check(args: argparse.Namespace) -> list[str]:
         bad.append(f"--bind '{args.bind}': not an IPv4 or IPv6 address (127.0.0.1, 0.0.0.0, ::, or one interface's)")
     if not 0 <= args.port <= 65535:
         bad.append(f"--port {args.port}: not a TCP port (0..65535)")
-    try:
-        lcm.LCM(args.lcm)
-    except Exception as e:
-        bad.append(f"--lcm '{args.lcm}': cannot start LCM ({e})")
-    return bad
+    return bad + lcm_problems(args.lcm)
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
     import threading
 
     from ..web.server import serve
     if args.check_config:
-        bad = check(args)
-        for b in bad:
-            print(f"rigsync-web: {b}", file=sys.stderr)
-        if not bad:
-            # the recorder's folder comes with systemd-tmpfiles: the page says "no log" until it is there
-            there = "" if os.path.isdir(args.log_dir) else f" ({args.log_dir} not there yet: made at boot)"
-            print(f"rigsync-web: configuration ok{there}")
-        return 2 if bad else 0
+        from .config import report_check
+        # the recorder's folder comes with systemd-tmpfiles: the page says "no log" until it is there
+        return report_check("rigsync-web", check(args), args.log_dir)
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port {args.port}: not a TCP port")
     stop = threading.Event()
