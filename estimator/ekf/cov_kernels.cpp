@@ -103,7 +103,8 @@ struct VMat3 {
 template <class V>
 struct VTransition {
     V dt_s, accel_bias, gyro_bias;
-    VMat3<V> vel_vel, vel_att, vel_accel_bias, vel_accel_scale, att_att, att_gyro_bias, att_gyro_scale;
+    VMat3<V> vel_vel, vel_att, vel_accel_bias, vel_accel_scale, vel_gyro_bias, vel_gyro_scale, att_att, att_gyro_bias,
+        att_gyro_scale;
     RS_INLINE VTransition(const Transition &F, bool scales)
     {
         auto put = [](VMat3<V> &d, const Mat3 &m) {
@@ -117,10 +118,12 @@ struct VTransition {
         put(vel_vel, F.vel_vel);
         put(vel_att, F.vel_att);
         put(vel_accel_bias, F.vel_accel_bias);
+        put(vel_gyro_bias, F.vel_gyro_bias);
         put(att_att, F.att_att);
         put(att_gyro_bias, F.att_gyro_bias);
         if (scales) {
             put(vel_accel_scale, F.vel_accel_scale);
+            put(vel_gyro_scale, F.vel_gyro_scale);
             put(att_gyro_scale, F.att_gyro_scale);
         }
     }
@@ -165,11 +168,17 @@ RS_INLINE void prop_rows(double *__restrict dst, const double *__restrict src, i
             V t = (vel[c] + (vel[c1] * F.vel_vel(c, c1) + vel[c2] * F.vel_vel(c, c2))) +
                   (att[c1] * F.vel_att(c, c1) + att[c2] * F.vel_att(c, c2));
             t += row_dot(accel_bias, F.vel_accel_bias, c);
-            if constexpr (N > kCore)
+            t += row_dot(gyro_bias, F.vel_gyro_bias, c);
+            if constexpr (N > kCore) {
                 if (accel_scale_at >= 0) {
                     const V s[3] = {S(accel_scale_at), S(accel_scale_at + 1), S(accel_scale_at + 2)};
                     t += row_dot(s, F.vel_accel_scale, c);
                 }
+                if (gyro_scale_at >= 0) {
+                    const V s[3] = {S(gyro_scale_at), S(gyro_scale_at + 1), S(gyro_scale_at + 2)};
+                    t += row_dot(s, F.vel_gyro_scale, c);
+                }
+            }
             put(kVel + c, t);
         }
         if (want(kAtt)) {

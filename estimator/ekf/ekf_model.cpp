@@ -34,8 +34,8 @@ Transition strapdown(NominalState &x, const ImuInterval &imu, const EarthModel &
 
     // corrected increments: measured = (1 + s) * true + bias * dt
     const Vec3 dth = (imu.dtheta_rad - x.gyro_bias_rad_s * dt).cwiseQuotient(Vec3::Ones() + x.gyro_scale);
-    Vec3 dv = (imu.dvel_m_s - x.accel_bias_m_s2 * dt).cwiseQuotient(Vec3::Ones() + x.accel_scale);
-    dv += 0.5 * dth.cross(dv);
+    const Vec3 dv0 = (imu.dvel_m_s - x.accel_bias_m_s2 * dt).cwiseQuotient(Vec3::Ones() + x.accel_scale);
+    const Vec3 dv = dv0 + 0.5 * dth.cross(dv0);
     const Vec3 c_dv = C * dv;
     const Vec3 dv_site = c_dv - 0.5 * dt * w.cross(c_dv);
 
@@ -50,6 +50,9 @@ Transition strapdown(NominalState &x, const ImuInterval &imu, const EarthModel &
     F.vel_att = -skew(dv_site);
     F.vel_accel_bias = -dt * C;
     F.vel_accel_scale = -C * dv.asDiagonal();
+    const Mat3 c_dv0x = C * skew(dv0);  // the gyro errors' share in dth x dv / 2
+    F.vel_gyro_bias = (0.5 * dt) * c_dv0x;
+    F.vel_gyro_scale = 0.5 * c_dv0x * dth.asDiagonal();
     F.att_att = terms.F_att_att;
     F.att_gyro_bias = -dt * C;
     F.att_gyro_scale = -C * dth.asDiagonal();
@@ -66,14 +69,17 @@ void transition_matrix(const StateLayout &L, const Transition &F, Eigen::Ref<Eig
     blk(Block::vel, Block::vel) = F.vel_vel;
     blk(Block::vel, Block::att) = F.vel_att;
     blk(Block::vel, Block::accel_bias) = F.vel_accel_bias;
+    blk(Block::vel, Block::gyro_bias) = F.vel_gyro_bias;
     blk(Block::att, Block::att) = F.att_att;
     blk(Block::att, Block::gyro_bias) = F.att_gyro_bias;
     blk(Block::accel_bias, Block::accel_bias) = Mat3::Identity() * F.accel_bias;
     blk(Block::gyro_bias, Block::gyro_bias) = Mat3::Identity() * F.gyro_bias;
     if (L.has(Block::accel_scale))
         blk(Block::vel, Block::accel_scale) = F.vel_accel_scale;
-    if (L.has(Block::gyro_scale))
+    if (L.has(Block::gyro_scale)) {
         blk(Block::att, Block::gyro_scale) = F.att_gyro_scale;
+        blk(Block::vel, Block::gyro_scale) = F.vel_gyro_scale;
+    }
 }
 
 void process_noise_diagonal(const StateLayout &L, const IntervalTerms &t, double *q_diag)

@@ -26,12 +26,14 @@ namespace rigsync {
 //   F[vel, att]         = -[dv_site]x
 //   F[vel, accel_bias]  = -C dt                   F[att, gyro_bias]  = -C dt
 //   F[vel, accel_scale] = -C diag(dv)             F[att, gyro_scale] = -C diag(dth)
+//   F[vel, gyro_bias]   = C [dv0]x dt / 2         F[vel, gyro_scale] = C [dv0]x diag(dth) / 2
 //   F[accel_bias, accel_bias] = exp(-dt / tau_a) I,   F[gyro_bias, gyro_bias] = exp(-dt / tau_g) I
 //
-// Left out on purpose, as products of two small increments: the position's half interval of velocity change
-// (F[pos, att], F[pos, accel_bias], ...: ProcessNoise::pos_rw_m_sqrt_s stands for them) and the gyro errors' share
-// in dth x dv / 2 (F[vel, gyro_bias], F[vel, gyro_scale]); test_ekf_model checks F against differences of the
-// strapdown within exactly these omissions.
+// (dv0: the corrected velocity increment before the rotation term; the last two are the gyro errors' share in
+// dth x dv / 2.) Left out on purpose, as products of two small increments: the position's half interval of velocity
+// change (F[pos, att], F[pos, accel_bias], ...: ProcessNoise::pos_rw_m_sqrt_s stands for them) and the rotation
+// within the interval in the accelerometer blocks; test_ekf_model checks F against differences of the strapdown
+// within exactly these omissions.
 //
 // Q is block-diagonal, a variance times I per block: the random walks grow with dt (pos, vel, att, scales,
 // misalignment), the first-order Gauss-Markov biases by sigma^2 (1 - f^2), f their decay over dt.
@@ -70,7 +72,7 @@ IntervalTerms interval_terms(const EarthModel &earth, const ProcessNoise &noise,
 // F of one interval: its blocks other than the identity, named F[row block, column block] -> row_column.
 struct Transition {
     double dt_s = 0.0;  // F[pos, vel] = I dt
-    Mat3 vel_vel, vel_att, vel_accel_bias, vel_accel_scale;
+    Mat3 vel_vel, vel_att, vel_accel_bias, vel_accel_scale, vel_gyro_bias, vel_gyro_scale;
     Mat3 att_att, att_gyro_bias, att_gyro_scale;
     double accel_bias = 1.0;  // F[accel_bias, accel_bias] = accel_bias I
     double gyro_bias = 1.0;   // F[gyro_bias, gyro_bias] = gyro_bias I

@@ -385,8 +385,8 @@ static void blockwise_propagation_matches_dense_reference()
         const Mat3 c = sx.q_site_from_body.toRotationMatrix();
         const Vec3 &w = e.omega_ie_site_rad_s;
         const Vec3 dth = (imu.dtheta_rad - sx.gyro_bias_rad_s * kDt).cwiseQuotient(Vec3::Ones() + sx.gyro_scale);
-        Vec3 dv = (imu.dvel_m_s - sx.accel_bias_m_s2 * kDt).cwiseQuotient(Vec3::Ones() + sx.accel_scale);
-        dv += 0.5 * dth.cross(dv);
+        const Vec3 dv0 = (imu.dvel_m_s - sx.accel_bias_m_s2 * kDt).cwiseQuotient(Vec3::Ones() + sx.accel_scale);
+        const Vec3 dv = dv0 + 0.5 * dth.cross(dv0);
         const Vec3 dv_site = c * dv - 0.5 * kDt * w.cross(c * dv);
         Eigen::MatrixXd F = Eigen::MatrixXd::Identity(n, n), Q = Eigen::MatrixXd::Zero(n, n);
         auto blk = [&](Eigen::MatrixXd &m, Block r, Block col) { return m.block<3, 3>(L.at(r), L.at(col)); };
@@ -395,14 +395,17 @@ static void blockwise_propagation_matches_dense_reference()
         blk(F, Block::vel, Block::vel) = Mat3::Identity() - 2.0 * kDt * skew(w);
         blk(F, Block::vel, Block::att) = -skew(dv_site);
         blk(F, Block::vel, Block::accel_bias) = -c * kDt;
+        blk(F, Block::vel, Block::gyro_bias) = 0.5 * kDt * c * skew(dv0);  // the gyro bias's share in dth x dv / 2
         blk(F, Block::att, Block::att) = Mat3::Identity() - kDt * skew(w);
         blk(F, Block::att, Block::gyro_bias) = -c * kDt;
         blk(F, Block::accel_bias, Block::accel_bias) = Mat3::Identity() * fa;
         blk(F, Block::gyro_bias, Block::gyro_bias) = Mat3::Identity() * fg;
         if (L.has(Block::accel_scale))
             blk(F, Block::vel, Block::accel_scale) = -c * dv.asDiagonal();
-        if (L.has(Block::gyro_scale))
+        if (L.has(Block::gyro_scale)) {
             blk(F, Block::att, Block::gyro_scale) = -c * dth.asDiagonal();
+            blk(F, Block::vel, Block::gyro_scale) = 0.5 * c * skew(dv0) * dth.asDiagonal();
+        }
         blk(Q, Block::pos, Block::pos) = Mat3::Identity() * q.pos_rw_m_sqrt_s * q.pos_rw_m_sqrt_s * kDt;
         blk(Q, Block::vel, Block::vel) = Mat3::Identity() * q.vrw_m_s_sqrt_s * q.vrw_m_s_sqrt_s * kDt;
         blk(Q, Block::att, Block::att) = Mat3::Identity() * q.arw_rad_sqrt_s * q.arw_rad_sqrt_s * kDt;

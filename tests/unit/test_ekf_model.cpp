@@ -89,9 +89,9 @@ static VectorXd nav_error(const NominalState &t, const NominalState &n)
 
 // F's position, velocity and attitude rows against central differences of the strapdown itself, block by block.
 // Equal to first order except for what the model leaves out on purpose (ekf_model.hpp): the rotation within the
-// interval (relative |dth| / 2 in the bias and scale blocks), the gyro errors' share in dth x dv / 2 (no
-// F[vel, gyro_bias], F[vel, gyro_scale]: within |dv| / 2 of the attitude's sensitivity) and the position's half
-// interval of velocity change (no F[pos, att], F[pos, bias]: within dt / 2 of the velocity's sensitivity). A wrong
+// interval (relative |dth| / 2 in the bias and scale blocks) and the position's half interval of velocity change
+// (no F[pos, att], F[pos, bias]: within dt / 2 of the velocity's sensitivity). F[vel, gyro_bias] and
+// F[vel, gyro_scale] (the gyro errors' share in dth x dv / 2) are in: they are held to the plain tolerance. A wrong
 // sign, factor or block fails.
 static void transition_is_the_strapdown_linearised()
 {
@@ -128,8 +128,6 @@ static void transition_is_the_strapdown_linearised()
                 double tol = rel * scale + 1e-9;
                 if (r == Block::pos)  // the half interval of velocity change the model leaves out
                     tol += 0.5 * imu.dt_s * jac.block<3, 3>(3, cf).cwiseAbs().maxCoeff() * 1.05;
-                if (r == Block::vel && (c == (int)Block::gyro_bias || c == (int)Block::gyro_scale))
-                    tol += 0.5 * imu.dvel_m_s.norm() * jac.block<3, 3>(6, cf).cwiseAbs().maxCoeff() * 1.05;  // dth x dv / 2
                 const double err = (num - model).cwiseAbs().maxCoeff();
                 RS_CHECK_MSG(err <= tol, "layout %d: F[%s, %s] off by %.3g (entries up to %.3g, tolerance %.3g)", n,
                              block_name(r), block_name((Block)c), err, scale, tol);
