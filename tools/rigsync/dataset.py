@@ -128,7 +128,7 @@ def channels(root: str) -> dict[str, str]:
     return out
 
 
-def connect(root: str):
+def connect(root: str) -> "duckdb.DuckDBPyConnection":  # noqa: F821
     """A DuckDB connection with one view per channel (named as the channel, e.g. IMU, POSE) over every run of
     the dataset, the hive columns campaign, run (and channel) included."""
     try:
@@ -143,7 +143,7 @@ def connect(root: str):
     return con
 
 
-def query(root: str, sql: str):
+def query(root: str, sql: str) -> "pandas.DataFrame":  # noqa: F821
     """Runs sql over the dataset; returns a pandas DataFrame."""
     con = connect(root)
     try:

@@ -331,7 +331,7 @@ def study(logs: list[str], rig: str, out: str, gaps=(1, 2, 5, 10, 20), starts: i
     return summary
 
 
-def summarise(df):
+def summarise(df: "pandas.DataFrame") -> "pandas.DataFrame":  # noqa: F821
     """Per gap length: cases, median and 95 % band (2.5, 97.5 percentiles) of the error at the gap's end, median
     time to exceed the tolerance and to reconverge, reliable misses; per fix rate: the medians of its metrics."""
     import pandas as pd
@@ -358,7 +358,7 @@ def summarise(df):
     return pd.DataFrame(out)
 
 
-def plot(df, curve, tol, out):
+def plot(df: "pandas.DataFrame", curve: "pandas.DataFrame", tol: float, out: str) -> None:  # noqa: F821
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
