@@ -7,9 +7,11 @@ the fix noise (camera.pos_sigma_floor_m: the estimator takes each fix's own cova
 scale of its own) and the gate (camera.gate_chi2). The objective over the outage cases of a set (each a replay
 with the fixes removed in one window, against the log's reference):
 
-    J = mean(err_end / tolerance) + NEES_WEIGHT * mean|ln(NEES_end / 2)| + MISS_WEIGHT * (reliable misses / cases)
+    J = mean(err_end / tolerance) + NEES_WEIGHT * |ln(mean(NEES_end) / 2)| + MISS_WEIGHT * (reliable misses / cases)
 
-(the error at the gap's end, its horizontal NEES against 2, and late `reliable` drops). The windows of each log
+(the error at the gap's end, the mean of its horizontal NEES against 2, the mean of a chi-square with 2 degrees of
+freedom: a per-case log ratio would aim each NEES at 2, above the distribution's median 1.39, and tune the filter
+over-confident; and late `reliable` drops). The windows of each log
 are split by start time: those in the first half tune, those in the second half are held apart and only scored,
 before and after (never scored on what it tuned on). The replays run on Dask like the outage study's.
 """
@@ -50,7 +52,7 @@ def objective(rows: list[dict], tol: float) -> float:
     n = np.array([r["nees_end"] for r in rows], float)
     m = np.array([r["reliable_miss"] for r in rows], bool)
     n = n[np.isfinite(n) & (n > 0)]
-    nees = float(np.mean(np.abs(np.log(n / 2.0)))) if len(n) else 10.0
+    nees = float(abs(np.log(np.mean(n) / 2.0))) if len(n) else 10.0
     return float(np.nanmean(e / tol) + NEES_WEIGHT * nees + MISS_WEIGHT * m.mean())
 
 
@@ -162,10 +164,10 @@ def tune(logs: list[str], rig: str, out: str, base_config: str | None = None, ga
         e = np.array([r["err_end_m"] for r in rows])
         n = np.array([r["nees_end"] for r in rows])
         return {"J": objective(rows, tol), "err_end_median_m": float(np.median(e)),
-                "nees_end_median": float(np.nanmedian(n)),
+                "nees_end_median": float(np.nanmedian(n)), "nees_end_mean": float(np.nanmean(n)),
                 "reliable_misses": int(sum(r["reliable_miss"] for r in rows)),
                 "cases": len(rows)}
-    report = {"logs": list(logs), "objective": "mean(err_end/tol) + 0.5 mean|ln(NEES_end/2)| + 2 miss_rate",
+    report = {"logs": list(logs), "objective": "mean(err_end/tol) + 0.5 |ln(mean(NEES_end)/2)| + 2 miss_rate",
               "tolerance_m": tol, "gaps_s": list(gaps), "evaluations": len(history),
               "optimiser": f"scipy.optimize.minimize Nelder-Mead ({res.message})",
               "tuned_on": {"cases": len(tune_cases), "J_before": before_tune, "J_after": after_tune},
@@ -183,11 +185,12 @@ def tune(logs: list[str], rig: str, out: str, base_config: str | None = None, ga
         hb, ha = report["held_apart"]["before"], report["held_apart"]["after"]
         f.write(f"# rigsync tune\n\nObjective: {report['objective']} (tolerance {tol} m), outages {list(gaps)} s.\n"
                 f"{len(tune_cases)} windows tuned on (first half of each log), {len(held_cases)} held apart "
-                f"(second half).\n\n| held apart | J | median error at gap end, m | median NEES | misses |\n"
+                f"(second half).\n\n| held apart | J | median error at gap end, m | mean NEES (2: consistent) "
+                f"| misses |\n"
                 f"|---|---|---|---|---|\n"
-                f"| before | {hb['J']:.3f} | {hb['err_end_median_m']:.3f} | {hb['nees_end_median']:.2f} | "
+                f"| before | {hb['J']:.3f} | {hb['err_end_median_m']:.3f} | {hb['nees_end_mean']:.2f} | "
                 f"{hb['reliable_misses']} |\n| after | {ha['J']:.3f} | {ha['err_end_median_m']:.3f} | "
-                f"{ha['nees_end_median']:.2f} | {ha['reliable_misses']} |\n\n| parameter | before | after |\n"
+                f"{ha['nees_end_mean']:.2f} | {ha['reliable_misses']} |\n\n| parameter | before | after |\n"
                 "|---|---|---|\n" + "".join(f"| {k} | {v['before']:.4g} | {v['after']:.4g} |\n"
                                             for k, v in report["parameters"].items()))
     return report

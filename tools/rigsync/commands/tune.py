@@ -12,7 +12,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune", help="tune the estimator's noise parameters on logs with a reference (scipy, Dask)",
                        description="Chooses " + ", ".join(f"{s}.{k}" for s, k in PARAMS) + " by minimising, "
                                    "with scipy's Nelder-Mead, J = mean(error at the gap's end / tolerance) + 0.5 "
-                                   "mean|ln(NEES/2)| + 2 x reliable-miss rate over outage replays of the first half "
+                                   "|ln(mean NEES/2)| + 2 x reliable-miss rate over outage replays of the first half "
                                    "of each log's windows, starting from --config (e.g. the Allan figures of "
                                    "`rigsync allan`); scores the start and the result on the windows of the second "
                                    "half (held apart). Writes OUT/tuning.yaml, OUT/report.md and OUT/report.json.")
@@ -47,8 +47,8 @@ def run(args: argparse.Namespace) -> int:
                   progress=not args.quiet)
     hb, ha = r["held_apart"]["before"], r["held_apart"]["after"]
     print(f"held apart ({hb['cases']} windows): J {hb['J']:.3f} -> {ha['J']:.3f}, median error at gap end "
-          f"{hb['err_end_median_m']:.3f} -> {ha['err_end_median_m']:.3f} m, median NEES {hb['nees_end_median']:.2f} "
-          f"-> {ha['nees_end_median']:.2f}, misses {hb['reliable_misses']} -> {ha['reliable_misses']}")
+          f"{hb['err_end_median_m']:.3f} -> {ha['err_end_median_m']:.3f} m, mean NEES {hb['nees_end_mean']:.2f} "
+          f"-> {ha['nees_end_mean']:.2f} (2: consistent), misses {hb['reliable_misses']} -> {ha['reliable_misses']}")
     print(f"tuned on: J {r['tuned_on']['J_before']:.3f} -> {r['tuned_on']['J_after']:.3f} in {r['evaluations']} "
           f"evaluations; wrote {args.out}/tuning.yaml, report.md, report.json")
     return 0
