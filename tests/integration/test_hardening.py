@@ -145,6 +145,10 @@ def test_the_system_call_filter_allows_what_the_services_really_call(unitdir, tm
         calls = traced_calls([paths.service("rigsync-dmu11"), "--port", link, "--cpu-latency-us", "0", "--lcm", url],
                              4.0, dmu, env={"NOTIFY_SOCKET": str(sock), "WATCHDOG_USEC": "2000000",
                                             "LD_PRELOAD": paths.pty_shim()})
+        # SIGINT to lcm-logger itself (strace's child): a SIGINT to strace detaches it and left lcm-logger running
+        kids = open(f"/proc/{logger.pid}/task/{logger.pid}/children").read().split()
+        for k in kids:
+            os.kill(int(k), 2)
         stop(logger, sig=2, timeout=5)
         ns.close()
     finally:
