@@ -168,7 +168,8 @@ class Dmu11Sim:
         self.counter0 = start_counter
         self.master = None
         self.slave = None
-        self.stats = {"sent": 0, "corrupted": 0, "unplugged": 0, "overflow": 0, "unplugs": 0, "fifo_lost": 0}
+        self.stats = {"sent": 0, "corrupted": 0, "unplugged": 0, "overflow": 0, "unplugs": 0, "fifo_lost": 0,
+                      "not_started": 0}
 
     # --- the pty ---
     def _plug(self):
@@ -234,6 +235,10 @@ class Dmu11Sim:
         stall_kept = 0
         pending = []   # (release_ns, bytes)
         dt = self.period_ns * 1e-9
+        # a simulator that starts late (its imports and the motion took longer than the rig's lead on a busy box)
+        # must not catch up in one burst: a device never writes the past. The samples whose release would already
+        # be over are "not_started" (the device was not yet plugged in), in the truth file but never sent.
+        sending_from = time.clock_gettime_ns(time.CLOCK_MONOTONIC) + 20_000_000
         try:
             for k in range(n):
                 t_sample = t0 + self._sample_offset_ns(k)
@@ -259,6 +264,9 @@ class Dmu11Sim:
                         status = "fifo_lost"
                         self.stats["fifo_lost"] += 1
                 last_release = release
+                if release < sending_from:
+                    status = "not_started"
+                    self.stats["not_started"] += 1
                 # unplug windows
                 if unplug and t_s >= unplug[0]:
                     self._flush(pending)
@@ -273,7 +281,7 @@ class Dmu11Sim:
                     else:
                         self._plug()
                         plugged_again_at = None
-                if status not in ("unplugged", "fifo_lost"):
+                if status not in ("unplugged", "fifo_lost", "not_started"):
                     pending.append((release, frame, status))
                 if truth:
                     truth.write(f"{k},{counter},{t_sample},{release},{status},{r[0]!r},{r[1]!r},{r[2]!r},"

@@ -31,6 +31,10 @@ class Proc:
         return stop_process(self.p, signal.SIGINT, timeout)
 
 
+#: how long a simulator may take to create its pty link (its Python start-up on a busy box, under strace)
+LINK_WAIT_S = 30.0
+
+
 class Rig:
     """Starts simulators and services for the sensors asked for; records everything with lcm-logger."""
 
@@ -88,7 +92,7 @@ class Rig:
         """Starts a simulator, waits for its pty link (when it has one), then the service."""
         name, argv, _ = sim
         self.sims.append(self.start_process(name, argv))
-        if link and not wait_path(link):
+        if link and not wait_path(link, timeout=LINK_WAIT_S):
             raise RuntimeError(f"{name} did not create {link}; see {os.path.join(self.out, name + '.log')}")
         sname, sargv, wants_shim = svc
         # simulators serve ptys; libserialport needs the test shim to open them
