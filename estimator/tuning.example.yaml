@@ -44,7 +44,7 @@
 #   att_gate_chi2: 16.27
 #   median_window: 0                    # the study's median window (fixes); 0 = off
 #   median_max_dev_m: 0.5
-#   reset_after_rejections: 8
+#   reset_after_rejections: 3
 #   reset_min_s: 1.5
 #   max_latency_s: 0.5
 # zupt_vertical:

@@ -19,7 +19,7 @@ struct CameraAidConfig : AidingConfigOf<CameraAidConfig> {
     double att_gate_chi2 = 16.27;
     int median_window = 0;             // the study's median filter on fix positions (0: off)
     double median_max_dev_m = 0.5;
-    int reset_after_rejections = 8;    // consecutive rejected fixes that force a reset to the fix
+    int reset_after_rejections = 3;    // consecutive rejected fixes that force a reset to the fix (and reset_min_s)
     double reset_min_s = 1.5;          // ... spanning at least this long
     double max_latency_s = 0.5;        // history kept for late fixes
 };
