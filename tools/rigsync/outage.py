@@ -12,6 +12,7 @@ the tolerance was exceeded, or none, is a miss). The replays run as Dask tasks (
 from __future__ import annotations
 
 import functools
+import logging
 import os
 import shutil
 import subprocess
@@ -280,7 +281,7 @@ def study(logs: list[str], rig: str, out: str, gaps=(1, 2, 5, 10, 20), starts: i
         else:
             n = workers or os.cpu_count() or 1
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=40)
+                                   silence_logs=logging.CRITICAL)
             client = Client(cluster)
         n_workers = len(client.scheduler_info().get("workers", {}))
         base = {log: client.submit(task_baseline, log, est, rig, config, tmp, fix_channel, pure=False)

@@ -18,6 +18,7 @@ before and after (never scored on what it tuned on). The replays run on Dask lik
 from __future__ import annotations
 
 import copy
+import logging
 import os
 import shutil
 import tempfile
@@ -121,7 +122,7 @@ def tune(logs: list[str], rig: str, out: str, base_config: str | None = None, ga
             client = Client(scheduler)
         else:
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=40)
+                                   dashboard_address=None, silence_logs=logging.CRITICAL)
             client = Client(cluster)
         src = dict(zip([c["case"] for c in cases],
                        client.gather([client.submit(task_prepare, c, tmp, fix_channel, pure=False) for c in cases])))
