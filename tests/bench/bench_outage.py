@@ -41,7 +41,8 @@ def main():
         same_growth = all(np.array_equal(np.asarray(x, float), np.asarray(y, float), equal_nan=True)
                           for x, y in zip(res[1]["table"]["growth"], res[2]["table"]["growth"]))
         print(f"outage study: {res[1]['cases']} replays of {a.logs} x {a.duration:.0f} s logs; load "
-              f"{os.getloadavg()[0]:.1f}; 1 worker {t1:.2f} s (runs {[round(x, 2) for x in walls[1]]}), 2 workers {t2:.2f} s (runs {[round(x, 2) for x in walls[2]]}): speed-up {t1 / t2:.2f}x; "
+              f"{os.getloadavg()[0]:.1f}; 1 worker {t1:.2f} s (runs {[round(x, 2) for x in walls[1]]}), "
+              f"2 workers {t2:.2f} s (runs {[round(x, 2) for x in walls[2]]}): speed-up {t1 / t2:.2f}x; "
               f"tables identical: {same and same_growth}")
         print(pd.DataFrame(res[2]["curve"]).to_string())
     return 0 if same and same_growth else 1

@@ -38,21 +38,32 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tail", type=float, default=5.0, help="s of log kept after each outage (reconvergence)")
     p.add_argument("--reference", help="reference channel (pose_t/truth_t; default: TRUTH when the log has it, "
                                        "else the full-aiding replay)")
+    add_replay_options(p)
+    p.add_argument("--no-plots", action="store_true", help="no PNG")
+    p.set_defaults(func=run)
+
+
+def add_replay_options(p: argparse.ArgumentParser) -> None:
+    """The options every command that replays logs on Dask shares (outage-study, tune)."""
     p.add_argument("--fix-channel", default="FIX", help="camera fix channel")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="local Dask worker processes (default: every core, %(default)s here)")
-    p.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://HOST:8786) instead of a "
-                                       "local cluster (default: none)")
-    p.add_argument("--no-plots", action="store_true", help="no PNG")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://HOST:8786; its workers must "
+                                       "see the same files) instead of a local cluster (default: none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+
+
+def rig_of(args: argparse.Namespace) -> str:
+    """--rig, or rig.yaml beside the first log; a ValueError when there is none."""
+    rig = args.rig or os.path.join(os.path.dirname(os.path.abspath(args.logs[0])), "rig.yaml")
+    if not os.path.exists(rig):
+        raise ValueError(f"no rig file {rig}: give --rig")
+    return rig
 
 
 def run(args: argparse.Namespace) -> int:
     from .. import outage
-    rig = args.rig or os.path.join(os.path.dirname(os.path.abspath(args.logs[0])), "rig.yaml")
-    if not os.path.exists(rig):
-        raise ValueError(f"no rig file {rig}: give --rig")
+    rig = rig_of(args)
     if args.starts < 1 or args.workers < 1:
         raise ValueError("--starts and --workers must be >= 1")
     s = outage.study(args.logs, rig, args.out, args.gaps, args.starts, args.fix_rate, args.config, args.tolerance,

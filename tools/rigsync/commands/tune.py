@@ -2,9 +2,8 @@
 from __future__ import annotations
 
 import argparse
-import os
 
-from .outage_study import _floats
+from .outage_study import _floats, add_replay_options, rig_of
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -27,19 +26,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tail", type=float, default=3.0, help="s of log kept after each outage")
     p.add_argument("--max-evals", type=int, default=40, help="objective evaluations of the optimiser")
     p.add_argument("--reference", help="reference channel (default: TRUTH)")
-    p.add_argument("--fix-channel", default="FIX", help="camera fix channel")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local Dask worker processes")
-    p.add_argument("--scheduler", help="existing Dask scheduler address (workers must see the same files; "
-                                       "default: none, a local cluster)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_replay_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from .. import tune
-    rig = args.rig or os.path.join(os.path.dirname(os.path.abspath(args.logs[0])), "rig.yaml")
-    if not os.path.exists(rig):
-        raise ValueError(f"no rig file {rig}: give --rig")
+    rig = rig_of(args)
     if args.max_evals < 2 or args.starts < 2:
         raise ValueError("--max-evals and --starts must be >= 2")
     r = tune.tune(args.logs, rig, args.out, args.config, args.gaps, args.starts, args.tolerance, args.warmup,
