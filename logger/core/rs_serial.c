@@ -47,6 +47,15 @@ static const char *not_a_port(const char *path)
     return tty ? NULL : "a character device that is not a terminal, so not a serial port";
 }
 
+int rs_serial_not_a_port(const char *path)
+{
+    struct stat st;
+    char real[PATH_MAX];
+    if (!realpath(path, real) || stat(real, &st) != 0)
+        return 0; /* missing: a device that may yet be plugged in */
+    return not_a_port(real) != NULL;
+}
+
 rs_serial_t *rs_serial_open(const char *path, int baud, char *err, size_t errlen)
 {
     char real[PATH_MAX];

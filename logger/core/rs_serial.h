@@ -14,6 +14,9 @@ typedef struct rs_serial rs_serial_t;
 
 /* Opens PATH (a udev symlink is resolved first: libserialport wants the /dev node) at baud, 8N1, no flow control. */
 rs_serial_t *rs_serial_open(const char *path, int baud, char *err, size_t errlen);
+/* 1 when path exists and is not a serial port (a directory, a regular file, a character device that is not a
+ * terminal): a configuration error, not an unplugged device; 0 when it is missing or is a terminal */
+int rs_serial_not_a_port(const char *path);
 void rs_serial_close(rs_serial_t *s);
 int  rs_serial_fd(const rs_serial_t *s);       /* for poll() */
 const char *rs_serial_device(const rs_serial_t *s); /* the resolved /dev node */

@@ -3,6 +3,7 @@
 #include "rs_input.h"
 #include "rs_lcm_guard.h"
 #include "rs_log.h"
+#include "rs_serial.h"
 #include "rs_service_priv.h"
 #include "rs_time.h"
 
@@ -293,13 +294,19 @@ static void reopen_ok(rs_service_t *svc, rs_reopen_t *r, const char *what)
     r->backoff_ns = RS_RETRY_FIRST_NS;
 }
 
-static void input_try_open(rs_service_t *svc)
+/* returns RS_OPEN_FATAL at start-up when the input's path exists and is no serial port (a configuration error,
+ * never fixed by waiting: the service exits 1 with the reason), else RS_OPEN_OK or RS_OPEN_RETRY */
+static int input_try_open(rs_service_t *svc, int at_start)
 {
     char err[512] = "";
     svc->input = rs_input_open(&svc->spec, err, sizeof(err));
     if (!svc->input) {
+        if (at_start && svc->spec.kind == RS_INPUT_SERIAL && rs_serial_not_a_port(svc->spec.path)) {
+            rs_log_error("%s", err);
+            return RS_OPEN_FATAL;
+        }
         reopen_failed(&svc->in, err);
-        return;
+        return RS_OPEN_RETRY;
     }
     int again = svc->in.ever_opened;
     reopen_ok(svc, &svc->in, rs_input_describe(&svc->spec));
@@ -307,6 +314,7 @@ static void input_try_open(rs_service_t *svc)
         svc->drv->reopened(svc, svc->state);
     if (!again)
         rs_log_info("reading %s", rs_input_describe(&svc->spec));
+    return RS_OPEN_OK;
 }
 
 static const char *device_name(const rs_service_t *svc)
@@ -462,8 +470,12 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
         teardown(svc, &old_mask);
         return 1;
     }
-    if (driver->inputs)
-        input_try_open(svc);
+    if (driver->inputs && input_try_open(svc, 1) == RS_OPEN_FATAL) {
+        if (driver->fini)
+            driver->fini(svc, svc->state);
+        teardown(svc, &old_mask);
+        return 1;
+    }
 
     rs_service_add_timer(svc, 1000000000LL, on_health_tick, NULL);
     int64_t watchdog_ns = rs_app_watchdog_ns();
@@ -485,7 +497,7 @@ int rs_service_main(const rs_driver_t *driver, int argc, char **argv)
         if (driver->open && !svc->dev.open && now >= svc->dev.retry_ns)
             device_try_open(svc, 0);
         if (driver->inputs && !svc->input && now >= svc->in.retry_ns)
-            input_try_open(svc);
+            input_try_open(svc, 0);
     }
     rs_app_notify("STOPPING=1");
     rs_log_info("stopping: %lld samples, %lld checksum errors, %lld dropped, %lld reconnects",

@@ -298,8 +298,8 @@ static int trigger_open(rs_service_t *svc, void *state, char *err, size_t errlen
 {
     trigger_state_t *st = state;
     st->port = rs_serial_open(st->port_path, st->baud, err, errlen);
-    if (!st->port)
-        return RS_OPEN_RETRY;
+    if (!st->port) /* a path that is no serial port is an error at start-up (the core exits 1), not a retry */
+        return rs_serial_not_a_port(st->port_path) ? RS_OPEN_FATAL : RS_OPEN_RETRY;
     if (rs_service_add_fd(svc, rs_serial_fd(st->port), on_port, st) != 0) {
         snprintf(err, errlen, "cannot watch %s", st->port_path);
         rs_serial_close(st->port);

@@ -98,21 +98,17 @@ def test_rig_file_with_a_misspelled_section_or_a_directory_is_an_error(rig, tmp_
     assert "empty" not in r.stderr
 
 
-def test_serial_port_that_is_not_one_says_so():
-    """--port /dev/null used to say 'No such file or directory'."""
-    p = subprocess.Popen([os.path.join(BIN, "rigsync-dmu11"), "--port", "/dev/null",
-                          "--lcm", "udpm://239.255.76.67:7807?ttl=0"], stderr=subprocess.PIPE, text=True)
-    try:
-        line = ""
-        for _ in range(20):                      # other start-up notes may come first
-            line = p.stderr.readline()
-            if "/dev/null" in line or not line:
-                break
-    finally:
-        p.terminate()
-        p.wait(timeout=10)
-    assert "/dev/null" in line and "not a serial port" in line, line
-    assert "No such file" not in line
+def test_serial_port_that_is_not_one_says_so(tmp_path):
+    """--port /dev/null used to say 'No such file or directory', and then retried for ever with exit 0 at the end:
+    a path that exists and is no serial port is a configuration error, at once, exit 1 (a missing one may yet be
+    plugged in: that one is retried)."""
+    for port in ("/dev/null", str(tmp_path)):
+        for svc in ("rigsync-dmu11", "rigsync-trigger"):
+            r = subprocess.run([os.path.join(BIN, svc), "--port", port, "--lcm", "udpm://239.255.76.67:7807?ttl=0"],
+                               capture_output=True, text=True, timeout=30)
+            assert r.returncode == 1, (svc, port, r.returncode, r.stderr)
+            assert port in r.stderr and "not a serial port" in r.stderr, (svc, r.stderr)
+            assert "No such file" not in r.stderr
 
 
 def test_inspect_and_export_of_a_directory_empty_or_non_lcm_file_are_errors(tmp_path):
