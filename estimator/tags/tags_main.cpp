@@ -28,6 +28,7 @@
 #include "rs_cxx_service.hpp"
 #include "tags_image.hpp"
 #include "tags_pipeline.hpp"
+#include "tags_pose_msg.hpp"
 
 using namespace rigsync;
 
@@ -416,26 +417,12 @@ public:
     // POSE: the newest fused attitudes, for the frame's instant
     void on_pose(const lcm::ReceiveBuffer *rbuf, const std::string &)
     {
-        pose_t p;  // no variable-length field: exactly its size, then the generated decoder is safe
-        if (!rbuf->data || (int)rbuf->data_size != p.getEncodedSize() ||
-            p.decode(rbuf->data, 0, (int)rbuf->data_size) != (int)rbuf->data_size) {
-            svc_.count_malformed();
-            return;
-        }
         Pose q;
-        q.t_ns = p.header.t_ns;
-        q.q = Eigen::Quaterniond(p.q_site_from_body[0], p.q_site_from_body[1], p.q_site_from_body[2],
-                                 p.q_site_from_body[3]);
-        const double tr = p.cov_att_rad2[0] + p.cov_att_rad2[4] + p.cov_att_rad2[8];
-        if (!(q.q.norm() > 0.5) || !std::isfinite(tr) || tr < 0) return;
-        q.q.normalize();
-        q.sigma_rad = std::sqrt(tr);
-        const double trp = p.cov_p_m2[0] + p.cov_p_m2[4] + p.cov_p_m2[8];
-        q.p = Eigen::Vector3d(p.p_m[0], p.p_m[1], p.p_m[2]);
-        q.v = Eigen::Vector3d(p.v_m_s[0], p.v_m_s[1], p.v_m_s[2]);
-        q.sigma_p_m = std::isfinite(trp) && trp >= 0 ? std::sqrt(trp) : -1.0;
-        if (!q.p.allFinite() || !q.v.allFinite())
-            q.sigma_p_m = -1.0;  // attitude only
+        const int r = tags_fused_pose_from_lcm(rbuf->data, (int)rbuf->data_size, q);
+        if (r == TAGS_POSE_MALFORMED)
+            svc_.count_malformed();
+        if (r != TAGS_POSE_OK)
+            return;
         std::lock_guard<std::mutex> lk(mu_);
         poses_.push_back(q);
         while (poses_.size() > 4096) poses_.pop_front();
@@ -673,13 +660,7 @@ private:
     int64_t frames_regions_ = 0, frames_search_ = 0, frames_full_ = 0, searches_missed_ = 0, tags_regions_ = 0,
             tags_search_ = 0, searches_background_ = 0, frames_pose_predicted_ = 0;
     double detect_cpu_ms_sum_ = 0;
-    struct Pose {
-        int64_t t_ns = 0;
-        Eigen::Quaterniond q;
-        double sigma_rad = 0;
-        Eigen::Vector3d p = Eigen::Vector3d::Zero(), v = Eigen::Vector3d::Zero();
-        double sigma_p_m = -1.0;  // < 0: no usable position
-    };
+    using Pose = TagsFusedPose;
     std::deque<Pose> poses_;
     int8_t last_sync_ = header_t::SYNC_FREE;
     double detect_ms_sum_ = 0, detect_ms_max_ = 0;
