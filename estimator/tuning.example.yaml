@@ -38,6 +38,7 @@
 #   enabled: true
 #   use_attitude: false                 # full pose fixes
 #   lever_arm: true
+#   pos_sigma_scale: 1.0                # each fix's stated position sigma times this
 #   pos_sigma_floor_m: 0.003
 #   att_sigma_deg: 1.0
 #   gate_chi2: 16.27                    # 3 dof, 99.9 %

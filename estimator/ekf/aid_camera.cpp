@@ -12,11 +12,14 @@ CameraAid::CameraAid(const CameraAidConfig &c, double reset_vel_sigma_m_s, const
 {
 }
 
-static Mat3 fix_cov(const Mat3 &c_in, double floor_m)
+// the fix's covariance scaled by sigma_scale^2 (the fix noise scale: a tag front-end that under- or overstates its
+// errors), then floored per axis
+static Mat3 fix_cov(const Mat3 &c_in, double sigma_scale, double floor_m)
 {
     Mat3 c = 0.5 * (c_in + c_in.transpose());
     if (!c.allFinite() || c.trace() <= 0.0)
         c = Mat3::Identity() * 0.05 * 0.05;  // a fix without covariance: 5 cm per axis
+    c *= sigma_scale * sigma_scale;
     for (int i = 0; i < 3; i++)
         c(i, i) = std::max(c(i, i), floor_m * floor_m);
     return c;
@@ -47,7 +50,7 @@ bool CameraAid::apply(Ekf &ekf, const FixInput &fix, std::vector<InnovationRecor
     const Mat3 c = ekf.x.q_site_from_body.toRotationMatrix();
     Measurement m;
     m.init(3);
-    m.r = fix_cov(fix.cov_p_m2, cfg_.pos_sigma_floor_m);
+    m.r = fix_cov(fix.cov_p_m2, cfg_.pos_sigma_scale, cfg_.pos_sigma_floor_m);
     m.gate_chi2 = cfg_.gate_chi2;
     const bool lever = cfg_.lever_arm && fix.has_attitude && lever_m_.squaredNorm() > 0.0;
     if (lever) {
@@ -111,12 +114,14 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
 {
     auto &c = static_cast<CameraAidConfig &>(base);
     yaml_check_keys(n, at,
-                    {"enabled", "use_attitude", "lever_arm", "pos_sigma_floor_m", "att_sigma_deg", "gate_chi2",
+                    {"enabled", "use_attitude", "lever_arm", "pos_sigma_scale", "pos_sigma_floor_m", "att_sigma_deg",
+                     "gate_chi2",
                      "att_gate_chi2", "median_window", "median_max_dev_m", "reset_after_rejections", "reset_min_s",
                      "max_latency_s"});
     yaml_opt(n, "enabled", at, c.enabled);
     yaml_opt(n, "use_attitude", at, c.use_attitude);
     yaml_opt(n, "lever_arm", at, c.lever_arm);
+    yaml_opt(n, "pos_sigma_scale", at, c.pos_sigma_scale, 0.01, 100.0);
     yaml_opt(n, "pos_sigma_floor_m", at, c.pos_sigma_floor_m, 0.0, 100.0);
     yaml_opt(n, "att_sigma_deg", at, c.att_sigma_deg, 1e-4, 180.0);
     yaml_opt(n, "gate_chi2", at, c.gate_chi2, 0.0, 1e6);

@@ -13,6 +13,7 @@ struct CameraAidConfig : AidingConfigOf<CameraAidConfig> {
     bool enabled = true;
     bool use_attitude = false;         // full pose when the fix has one
     bool lever_arm = true;             // model the camera position with the rig's lever arm
+    double pos_sigma_scale = 1.0;      // each fix's stated position sigma times this (rigsync tune sets it)
     double pos_sigma_floor_m = 0.003;
     double att_sigma_deg = 1.0;        // when the fix carries no attitude covariance
     double gate_chi2 = 16.27;          // 3 dof, 99.9 %

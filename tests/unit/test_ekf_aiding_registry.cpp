@@ -1,4 +1,5 @@
 // Unit tests of the aiding-source registry: each source parses its own tuning section, configs copy deeply, a rate-driven source runs at its own rate.
+#include <cmath>
 #include <set>
 #include <string>
 #include <vector>
@@ -116,6 +117,50 @@ static void a_rate_driven_source_runs_at_its_own_rate()
     }
 }
 
+// camera.pos_sigma_scale multiplies each fix's stated sigma: the same fix with scale 2 has its innovation variance
+// grown by 4 R (R = the fix's covariance, above the floor), and the key is parsed from the tuning file.
+static void the_fix_noise_scale_multiplies_each_fixs_sigma()
+{
+    RS_CHECK(config_parse("camera: {pos_sigma_scale: 2.5}\n", "tune.yaml").aiding.get<CameraAidConfig>()
+                 .pos_sigma_scale == 2.5);
+    double var[2][3] = {};
+    for (int k = 0; k < 2; k++) {
+        EstimatorConfig cfg;
+        cfg.aiding.get<CameraAidConfig>().pos_sigma_scale = k == 0 ? 1.0 : 2.0;
+        const Rig rig = rig_parse("site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 200.0}}\n", "t.yaml");
+        Estimator est(cfg, rig);
+        std::vector<PoseRecord> poses;
+        std::vector<InnovationRecord> innov;
+        const int64_t t0 = 1000000000000LL, dt = 5000000;
+        int fixes = 0;
+        for (int i = 0; i < 300; i++) {
+            ImuInput in;
+            in.t_ns = t0 + i * dt;
+            in.dvel_m_s = Vec3(0, 0, 9.80665 * 0.005);
+            innov.clear();
+            est.on_imu(in, poses, innov);
+            if (i == 10 || i == 250) {
+                FixInput f;
+                f.t_ns = in.t_ns;
+                f.cov_p_m2 = Mat3::Identity() * 1e-4;  // 1 cm, above the 3 mm floor
+                est.on_fix(f, innov);
+            }
+            for (const auto &r : innov)
+                if (r.source == "camera" && i == 250) {
+                    for (int a = 0; a < 3; a++)
+                        var[k][a] = r.variance[a];
+                    fixes++;
+                }
+        }
+        RS_CHECK_MSG(fixes == 1, "scale %d: %d camera records at the second fix", k + 1, fixes);
+    }
+    // both filters start at the first fix with its (scaled) covariance, so P differs too: S(2) - S(1) is at least
+    // the 3 R the scale adds to R, and both are finite
+    for (int a = 0; a < 3; a++)
+        RS_CHECK_MSG(std::isfinite(var[0][a]) && var[1][a] - var[0][a] >= 3e-4 * 0.999, "axis %d: %g vs %g", a,
+                     var[1][a], var[0][a]);
+}
+
 int main()
 {
     RS_RUN(every_source_is_registered_once_with_its_section);
@@ -123,5 +168,6 @@ int main()
     RS_RUN(unknown_sections_and_keys_name_what_is_known);
     RS_RUN(configs_copy_deeply);
     RS_RUN(a_rate_driven_source_runs_at_its_own_rate);
+    RS_RUN(the_fix_noise_scale_multiplies_each_fixs_sigma);
     RS_DONE();
 }

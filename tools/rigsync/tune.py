@@ -3,8 +3,8 @@
 The parameters (log-scale factors on the starting tuning's values, the Allan figures when the start comes from
 `rigsync allan`): process noise per state block (imu.arw_deg_sqrt_h: attitude, imu.vrw_m_s_sqrt_h: velocity,
 imu.pos_rw_m_sqrt_s: position, imu.gyro_bias_instability_deg_h and imu.accel_bias_instability_mg: the biases),
-the fix noise (camera.pos_sigma_floor_m: the estimator takes each fix's own covariance with this floor, it has no
-scale of its own) and the gate (camera.gate_chi2). The objective over the outage cases of a set (each a replay
+the fix noise (camera.pos_sigma_scale, the factor on each fix's own sigma, and camera.pos_sigma_floor_m, its floor)
+and the gate (camera.gate_chi2). The objective over the outage cases of a set (each a replay
 with the fixes removed in one window, against the log's reference):
 
     J = mean(err_end / tolerance) + NEES_WEIGHT * |ln(mean(NEES_end) / 2)| + MISS_WEIGHT * (reliable misses / cases)
@@ -27,10 +27,11 @@ import numpy as np
 
 PARAMS = (("imu", "arw_deg_sqrt_h"), ("imu", "vrw_m_s_sqrt_h"), ("imu", "pos_rw_m_sqrt_s"),
           ("imu", "gyro_bias_instability_deg_h"), ("imu", "accel_bias_instability_mg"),
-          ("camera", "pos_sigma_floor_m"), ("camera", "gate_chi2"))
+          ("camera", "pos_sigma_scale"), ("camera", "pos_sigma_floor_m"), ("camera", "gate_chi2"))
 DEFAULTS = {("imu", "arw_deg_sqrt_h"): 0.8, ("imu", "vrw_m_s_sqrt_h"): 0.1, ("imu", "pos_rw_m_sqrt_s"): 0.001,
             ("imu", "gyro_bias_instability_deg_h"): 20.0, ("imu", "accel_bias_instability_mg"): 0.1,
-            ("camera", "pos_sigma_floor_m"): 0.003, ("camera", "gate_chi2"): 16.27}
+            ("camera", "pos_sigma_scale"): 1.0, ("camera", "pos_sigma_floor_m"): 0.003,
+            ("camera", "gate_chi2"): 16.27}
 BOUND = np.log(10.0)           # each factor within 1/10 .. 10 of its start
 NEES_WEIGHT = 0.5
 MISS_WEIGHT = 2.0
