@@ -115,9 +115,8 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
     auto &c = static_cast<CameraAidConfig &>(base);
     yaml_check_keys(n, at,
                     {"enabled", "use_attitude", "lever_arm", "pos_sigma_scale", "pos_sigma_floor_m", "att_sigma_deg",
-                     "gate_chi2",
-                     "att_gate_chi2", "median_window", "median_max_dev_m", "reset_after_rejections", "reset_min_s",
-                     "max_latency_s"});
+                     "gate_chi2", "att_gate_chi2", "median_window", "median_max_dev_m", "reset_after_rejections",
+                     "reset_min_s", "max_latency_s"});
     yaml_opt(n, "enabled", at, c.enabled);
     yaml_opt(n, "use_attitude", at, c.use_attitude);
     yaml_opt(n, "lever_arm", at, c.lever_arm);

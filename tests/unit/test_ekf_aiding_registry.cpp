@@ -121,8 +121,9 @@ static void a_rate_driven_source_runs_at_its_own_rate()
 // grown by 4 R (R = the fix's covariance, above the floor), and the key is parsed from the tuning file.
 static void the_fix_noise_scale_multiplies_each_fixs_sigma()
 {
-    RS_CHECK(config_parse("camera: {pos_sigma_scale: 2.5}\n", "tune.yaml").aiding.get<CameraAidConfig>()
-                 .pos_sigma_scale == 2.5);
+    RS_CHECK(
+        config_parse("camera: {pos_sigma_scale: 2.5}\n", "tune.yaml").aiding.get<CameraAidConfig>().pos_sigma_scale ==
+        2.5);
     double var[2][3] = {};
     for (int k = 0; k < 2; k++) {
         EstimatorConfig cfg;
