@@ -1,6 +1,7 @@
 """Golden tests of the Rovins parsers: the real iXblue captures in tests/data decoded by build/tests/rovins_dump
 and diffed against the checked text in tests/golden/rovins/. RIGSYNC_GOLDEN_REBUILD=1 rewrites the expectations
 (commit a changed one with the reason)."""
+import math
 import os
 import subprocess
 
@@ -133,8 +134,15 @@ def ins_text(m):
     """Every ins_t field that does not depend on when the test ran (host-based times are left out)."""
     h = m.header
     t = f"t_ns {h.t_ns}" if m.ins_time else "t_ns host-based"
+    # a host-based time's sigma depends on the run too (the envelope's scatter of the arrival delays): only that it
+    # is stated, positive and at least the uncalibrated delivery floor's 150 us
+    if m.ins_time:
+        sigma = f"sigma_ns {h.t_sigma_ns:.0f}"
+    else:
+        sigma = "sigma_ns host-based" if math.isfinite(h.t_sigma_ns) and h.t_sigma_ns >= 150e3 else \
+            f"sigma_ns {h.t_sigma_ns} (not a stated host-based sigma)"
     # header.t_dev is left out too: replayed faster than real time, the core re-bases it on host time
-    out = [f"ins seq {h.seq} sync {h.sync} {t} sigma_ns {h.t_sigma_ns:.0f}"]
+    out = [f"ins seq {h.seq} sync {h.sync} {t} {sigma}"]
     for name in m.__slots__:
         if name == "header":
             continue
