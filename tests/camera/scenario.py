@@ -69,6 +69,13 @@ def main():
     ap.add_argument("--stall-fake-share", type=float, default=0.5, help="share of the stalls that stop the fake")
     ap.add_argument("service_args", nargs="*", help="extra rigsync-camera arguments (after --)")
     a = ap.parse_args()
+    # the collector stands for the recorder, which the appliance runs ahead of the busy box: as root it reads under
+    # SCHED_FIFO (its LCM thread inherits it), else a 5 MB frame overflows its socket buffer (rmem_max caps the 8 MB
+    # asked) while a busy loop holds the CPU, and the test counts a frame the service did publish as missing
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+    except (PermissionError, OSError):
+        pass
     os.makedirs(a.out, exist_ok=True)
 
     serial = "RS01" if a.fake == "ours" else "GV01"
