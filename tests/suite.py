@@ -63,7 +63,7 @@ def main(argv=None):
     steps = [
         ("ctest", ["ctest", "--output-on-failure", "-j", str(a.jobs)], a.build),
         ("fuzz", [a.make, "--no-print-directory", "fuzz", f"FUZZ_SECONDS={a.fuzz_seconds}"], REPO),
-        ("pytest", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *workers, "--durations=15",
+        ("pytest", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *workers, "--durations=15", "-rs",
                     *a.pytest_args.split(),
                     os.path.join(REPO, "tests")], REPO),
     ]
