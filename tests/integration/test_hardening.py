@@ -105,6 +105,16 @@ def traced_calls(cmd, seconds, tmp_path, env=None):
     p = start(["strace", "-f", "-qq", "-o", str(out), *cmd], env=env, log=str(tmp_path / "traced.log"))
     import time
     time.sleep(seconds)
+    # SIGTERM to the traced process itself (strace's child): a signal to strace detaches it and left it running
+    try:
+        kids = open(f"/proc/{p.pid}/task/{p.pid}/children").read().split()
+    except OSError:
+        kids = []
+    for k in kids:
+        try:
+            os.kill(int(k), 15)
+        except ProcessLookupError:
+            pass
     stop(p, timeout=5)
     names = set()
     for line in out.read_text().splitlines():
