@@ -81,6 +81,35 @@ static void configs_copy_deeply()
     RS_CHECK(a.aiding.get<NhcConfig>().enabled);
 }
 
+// A standing rig at 200 Hz for `samples` IMU samples, a 1 cm fix at each sample index in fix_at; every
+// innovation record goes to on_record(sample index, record).
+template <class OnRecord>
+static void run_standing(const EstimatorConfig &cfg, int samples, std::initializer_list<int> fix_at, OnRecord on_record)
+{
+    const Rig rig = rig_parse("site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 200.0}}\n", "t.yaml");
+    Estimator est(cfg, rig);
+    std::vector<PoseRecord> poses;
+    std::vector<InnovationRecord> innov;
+    const int64_t t0 = 1000000000000LL, dt = 5000000;
+    for (int i = 0; i < samples; i++) {
+        ImuInput in;
+        in.t_ns = t0 + i * dt;
+        in.dvel_m_s = Vec3(0, 0, 9.80665 * 0.005);
+        poses.clear();
+        innov.clear();
+        est.on_imu(in, poses, innov);
+        for (int k : fix_at)
+            if (i == k) {
+                FixInput f;
+                f.t_ns = in.t_ns;
+                f.cov_p_m2 = Mat3::Identity() * 1e-4;  // 1 cm, above the 3 mm floor
+                est.on_fix(f, innov);
+            }
+        for (const auto &r : innov)
+            on_record(i, r);
+    }
+}
+
 // One vertical ZUPT every round(imu_rate / rate_hz) samples once the filter runs: its rate is its own.
 static void a_rate_driven_source_runs_at_its_own_rate()
 {
@@ -88,28 +117,8 @@ static void a_rate_driven_source_runs_at_its_own_rate()
         EstimatorConfig cfg;
         cfg.aiding.get<ZuptFullConfig>().enabled = false;
         cfg.aiding.get<ZuptVerticalConfig>().rate_hz = rate_hz;
-        const Rig rig = rig_parse("site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 200.0}}\n", "t.yaml");
-        Estimator est(cfg, rig);
-        std::vector<PoseRecord> poses;
-        std::vector<InnovationRecord> innov;
-        const int64_t t0 = 1000000000000LL, dt = 5000000;
         int zupts = 0;
-        for (int i = 0; i < 400; i++) {
-            ImuInput in;
-            in.t_ns = t0 + i * dt;
-            in.dvel_m_s = Vec3(0, 0, 9.80665 * 0.005);
-            poses.clear();
-            innov.clear();
-            est.on_imu(in, poses, innov);
-            if (i == 10) {
-                FixInput f;
-                f.t_ns = in.t_ns;
-                f.cov_p_m2 = Mat3::Identity() * 1e-4;
-                est.on_fix(f, innov);
-            }
-            for (const auto &r : innov)
-                zupts += r.source == "zupt_vertical";
-        }
+        run_standing(cfg, 400, {10}, [&](int, const InnovationRecord &r) { zupts += r.source == "zupt_vertical"; });
         const int steps = 400 - 11;
         const int every = (int)(200.0 / rate_hz + 0.5);
         RS_CHECK_MSG(std::abs(zupts - steps / every) <= 1, "%g Hz: %d vertical ZUPTs in %d steps", rate_hz, zupts,
@@ -128,31 +137,14 @@ static void the_fix_noise_scale_multiplies_each_fixs_sigma()
     for (int k = 0; k < 2; k++) {
         EstimatorConfig cfg;
         cfg.aiding.get<CameraAidConfig>().pos_sigma_scale = k == 0 ? 1.0 : 2.0;
-        const Rig rig = rig_parse("site: {origin: {lat_deg: 45.0, lon_deg: 5.0, alt_m: 200.0}}\n", "t.yaml");
-        Estimator est(cfg, rig);
-        std::vector<PoseRecord> poses;
-        std::vector<InnovationRecord> innov;
-        const int64_t t0 = 1000000000000LL, dt = 5000000;
         int fixes = 0;
-        for (int i = 0; i < 300; i++) {
-            ImuInput in;
-            in.t_ns = t0 + i * dt;
-            in.dvel_m_s = Vec3(0, 0, 9.80665 * 0.005);
-            innov.clear();
-            est.on_imu(in, poses, innov);
-            if (i == 10 || i == 250) {
-                FixInput f;
-                f.t_ns = in.t_ns;
-                f.cov_p_m2 = Mat3::Identity() * 1e-4;  // 1 cm, above the 3 mm floor
-                est.on_fix(f, innov);
+        run_standing(cfg, 300, {10, 250}, [&](int i, const InnovationRecord &r) {
+            if (r.source == "camera" && i == 250) {
+                for (int a = 0; a < 3; a++)
+                    var[k][a] = r.variance[a];
+                fixes++;
             }
-            for (const auto &r : innov)
-                if (r.source == "camera" && i == 250) {
-                    for (int a = 0; a < 3; a++)
-                        var[k][a] = r.variance[a];
-                    fixes++;
-                }
-        }
+        });
         RS_CHECK_MSG(fixes == 1, "scale %d: %d camera records at the second fix", k + 1, fixes);
     }
     // both filters start at the first fix with its (scaled) covariance, so P differs too: S(2) - S(1) is at least
