@@ -2,6 +2,7 @@
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 
@@ -98,24 +99,30 @@ def expand(group, seen=None):
     return calls
 
 
-def traced_calls(cmd, seconds, tmp_path, env=None):
-    """The system calls a real process makes (strace -f) while it runs for `seconds`."""
-    out = tmp_path / "strace.txt"
-    from rigtest import start, stop
-    p = start(["strace", "-f", "-qq", "-o", str(out), *cmd], env=env, log=str(tmp_path / "traced.log"))
-    import time
-    time.sleep(seconds)
-    # SIGTERM to the traced process itself (strace's child): a signal to strace detaches it and left it running
+def stop_traced(p, sig):
+    """Stops a process run under `strace -f` (p is strace): the signal goes to the traced process itself, strace's
+    child, since a signal to strace detaches it and leaves it running; then strace is stopped."""
+    from rigtest import stop
     try:
         kids = open(f"/proc/{p.pid}/task/{p.pid}/children").read().split()
     except OSError:
         kids = []
     for k in kids:
         try:
-            os.kill(int(k), 15)
+            os.kill(int(k), sig)
         except ProcessLookupError:
             pass
-    stop(p, timeout=5)
+    stop(p, sig=sig, timeout=5)
+
+
+def traced_calls(cmd, seconds, tmp_path, env=None):
+    """The system calls a real process makes (strace -f) while it runs for `seconds`."""
+    out = tmp_path / "strace.txt"
+    from rigtest import start
+    p = start(["strace", "-f", "-qq", "-o", str(out), *cmd], env=env, log=str(tmp_path / "traced.log"))
+    import time
+    time.sleep(seconds)
+    stop_traced(p, signal.SIGTERM)
     names = set()
     for line in out.read_text().splitlines():
         m = re.match(r"^\d+\s+(?:<\.\.\. )?([a-z0-9_]+)[( ]", line)
@@ -155,11 +162,7 @@ def test_the_system_call_filter_allows_what_the_services_really_call(unitdir, tm
         calls = traced_calls([paths.service("rigsync-dmu11"), "--port", link, "--cpu-latency-us", "0", "--lcm", url],
                              4.0, dmu, env={"NOTIFY_SOCKET": str(sock), "WATCHDOG_USEC": "2000000",
                                             "LD_PRELOAD": paths.pty_shim()})
-        # SIGINT to lcm-logger itself (strace's child): a SIGINT to strace detaches it and left lcm-logger running
-        kids = open(f"/proc/{logger.pid}/task/{logger.pid}/children").read().split()
-        for k in kids:
-            os.kill(int(k), 2)
-        stop(logger, sig=2, timeout=5)
+        stop_traced(logger, signal.SIGINT)   # lcm-logger stops on SIGINT
         ns.close()
     finally:
         stop(sim, timeout=3)
