@@ -174,6 +174,7 @@ def main():
     if args.before and not os.access(args.before, os.X_OK):
         print(f"--before {args.before}: not an executable")
         return 1
+    from rigsync.procs import stop_process
     from rigsync.sim import logsim
     import test_estimator_live as live
     import test_estimator_montecarlo as mc
@@ -230,9 +231,9 @@ def main():
     logsim.simulate(llog, scenario="walk", duration_s=10.0, seed=3, truth=False)
     p = live.start_service(rig)
     try:
-        sent, got, _ = live.replay_live(llog, live.URL, speed=1.0)
+        sent, got, _, _ = live.replay_live(llog, live.URL, speed=1.0)
     finally:
-        live.stop(p)
+        stop_process(p)
     lat = np.array([(got[t][0] - sent[t]) * 1e-6 for t in sent if t in got])
     print(f"live latency IMU -> POSE over udpm loopback ({len(lat)} samples): p50 {np.percentile(lat, 50):.3f} ms, "
           f"p99 {np.percentile(lat, 99):.3f} ms, max {lat.max():.3f} ms")

@@ -111,27 +111,32 @@ def log_events(path, channels=("IMU", "FIX")):
 
 def test_estimator_live_survives_camera_fix_with_impossible_ntags_and_junk(sim):
     log, rig, d = sim
+    import rigsync as t
     events = log_events(log)
     good_fix = next(data for _, ch, data in events if ch == "FIX")
     rng = np.random.default_rng(3)
     junk = [("FIX", b) for b in bad_fixes(good_fix)]
     junk += [(ch, rng.integers(0, 256, int(rng.integers(0, 300)), dtype=np.uint8).tobytes())
              for ch in ("IMU", "FIX", "INS") * 3]
+    imu_t = [t.imu_t.decode(data).header.t_ns for _, ch, data in events if ch == "IMU"]
+    half = len(events) // 2
+    t_junk = max(t.imu_t.decode(data).header.t_ns for _, ch, data in events[:half] if ch == "IMU")
     p = subprocess.Popen([ESTIMATOR, "--rig", rig, "--lcm", URL], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          text=True)
     try:
         bus = Bus(service="rigsync-estimator")
         assert bus.wait(lambda: bus.health, 10), "no HEALTH from rigsync-estimator"
-        half = len(events) // 2
-        t0_us, wall0, n_at_junk = events[0][0], time.monotonic(), 0
+        t0_us, wall0 = events[0][0], time.monotonic()
         for k, (ts, ch, data) in enumerate(events):
             if k == half:       # in the middle of the run, after the filter started
-                n_at_junk = len(bus.poses)
                 for jch, jdata in junk:
                     bus.lc.publish(jch, jdata)
             while time.monotonic() < wall0 + (ts - t0_us) * 1e-6 / 4.0:   # 4x real time
                 bus.drain(0.001)
             bus.lc.publish(ch, data)
+        # poses come in order: once the last sample's is in, all are (under load the backlog in the service and in
+        # this process takes a while; counting at once called 70 of 397 poses missing that were only late)
+        bus.wait(lambda: bus.poses and bus.poses[-1].header.t_ns == imu_t[-1], 30)
         bus.wait(lambda: bus.health and extra(bus.health[-1][1], "malformed") == len(junk), 5)
         assert p.poll() is None, "rigsync-estimator died: " + p.stdout.read()
         h = bus.health[-1][1]
@@ -142,9 +147,16 @@ def test_estimator_live_survives_camera_fix_with_impossible_ntags_and_junk(sim):
     out = p.stdout.read()
     assert rc == 0, out
     assert f"{len(junk)} malformed" in out
-    # it kept going: a pose for (nearly) every IMU sample after the junk
-    imu_after = sum(1 for _, ch, _ in events[half:] if ch == "IMU")
-    assert n_at_junk > 0 and len(bus.poses) - n_at_junk >= 0.9 * imu_after, (n_at_junk, len(bus.poses), imu_after)
+    # it kept going: exactly one pose per IMU sample from the start on, the junk's neighbours included, in order
+    got = [m.header.t_ns for m in bus.poses]
+    assert got and got[0] < t_junk, "the filter had not started before the junk"
+    want = imu_t[imu_t.index(got[0]):]
+    missing = sorted(set(want) - set(got))
+    assert not missing, (f"{len(missing)} of {len(want)} poses missing, {sum(x > t_junk for x in missing)} "
+                         f"after the junk")
+    assert got == want, "poses out of order or repeated"
+    assert [m.header.seq for m in bus.poses] == list(range(len(got))), "POSE header.seq has gaps"
+    assert f"stopping: {len(got)} poses, {len(junk)} malformed messages, 0 IMU messages lost" in out, out
 
 
 def test_estimator_replay_with_impossible_fixes_gives_the_clean_runs_output(sim, tmp_path):

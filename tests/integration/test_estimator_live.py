@@ -28,17 +28,26 @@ def drain(lc, seconds):
             lc.handle()
 
 
-def replay_live(log_path, url, speed=4.0, latency_out=None):
-    """Publishes IMU and FIX of a log over LCM at `speed` times real time; returns what POSE brought back."""
+def replay_live(log_path, url, speed=4.0, settle_s=30.0):
+    """Publishes IMU and FIX of a log over LCM at `speed` times real time; returns what POSE brought back:
+    sent {IMU t_ns: publish time}, got {pose t_ns: (arrival time, pose)}, the HEALTH messages, and every pose's
+    (t_ns, seq) in the order they came.
+
+    The service answers in order, so once the pose of the last IMU sample is in, every pose before it is too: it
+    waits for that pose (up to settle_s, only a service that lost it waits so long). A loaded machine leaves a
+    backlog in the service and in this process when the last sample goes out; counting after a fixed wait called
+    poses still in it missing (issue 13: 28 of 1078, 327 of 397 in test_cxx_services, none of them lost)."""
     import lcm
     import rigsync as t
     lc = lcm.LCM(url)
     got = {}
+    order = []
     health = []
 
     def on_pose(ch, data):
         m = t.pose_t.decode(data)
         got[m.header.t_ns] = (time.monotonic_ns(), m)
+        order.append((m.header.t_ns, m.header.seq))
 
     # the test's own queue too: LCM keeps 30 messages per subscription unless told otherwise
     lc.subscribe("POSE", on_pose).set_queue_capacity(100000)
@@ -64,8 +73,12 @@ def replay_live(log_path, url, speed=4.0, latency_out=None):
         if ch == "IMU":
             sent[t.imu_t.decode(data).header.t_ns] = time.monotonic_ns()
         lc.publish(ch, data)
-    drain(lc, 0.5)
-    return sent, got, health
+    last = max(sent)
+    end = time.monotonic() + settle_s
+    while last not in got and time.monotonic() < end:
+        drain(lc, 0.05)
+    drain(lc, 0.2)  # a pose after the last sample's would be a fault: give it the chance to show
+    return sent, got, health, order
 
 
 @pytest.fixture(scope="module")
@@ -84,20 +97,28 @@ def test_live_service_publishes_one_pose_per_imu_sample_after_the_first_fix(sim)
     log, rig, d = sim
     p = start_service(rig)
     try:
-        sent, got, health = replay_live(log, URL, speed=3.0)
+        sent, got, health, order = replay_live(log, URL, speed=3.0)
     finally:
         rc = stop_process(p)
     out = p.stdout.read()
     assert rc == 0, out
     assert len(sent) >= 1000
-    # fixes start at 0.5 s and arrive 40-90 ms later: poses from about 0.6 s on, one per IMU sample
+    # fixes start at 0.5 s and arrive 40-90 ms later: poses from about 0.6 s on, exactly one per IMU sample, in
+    # the samples' order, numbered without a gap, however late they come (a loaded machine delays, never drops)
     imu_t = np.array(sorted(sent))
     after_start = imu_t[imu_t >= min(got)]
     missing = [t for t in after_start if t not in got]
-    assert len(missing) <= 0.01 * len(after_start), f"{len(missing)} of {len(after_start)} poses missing"
-    lat_ms = np.array([(got[t][0] - sent[t]) * 1e-6 for t in after_start if t in got])
-    print(f"live latency IMU -> POSE: p50 {np.percentile(lat_ms, 50):.2f} ms, p99 {np.percentile(lat_ms, 99):.2f} ms")
-    assert np.percentile(lat_ms, 50) < 20.0
+    assert not missing, f"{len(missing)} of {len(after_start)} poses missing (first at t_ns {missing[0]})"
+    assert [t for t, _ in order] == list(after_start), "poses out of order or repeated"
+    assert [s for _, s in order] == list(range(len(order))), "POSE header.seq has gaps"
+    # and the service says the same: every pose it made went out, no IMU message was lost on the way in
+    assert f"stopping: {len(order)} poses, 0 malformed messages, 0 IMU messages lost" in out, out
+    lat_ms = np.array([(got[t][0] - sent[t]) * 1e-6 for t in after_start])
+    print(f"live latency IMU -> POSE (load {os.getloadavg()[0]:.1f}): p50 {np.percentile(lat_ms, 50):.2f} ms, "
+          f"p99 {np.percentile(lat_ms, 99):.2f} ms (figures: make bench)")
+    # each pose goes out as its sample is handled, not held back (a service that published on its 1 Hz loop tick
+    # would be at ~500 ms); the figures belong to bench_estimator, this bound to a correct program at load 20
+    assert np.percentile(lat_ms, 50) < 250.0
     last = got[max(got)][1]
     assert last.reliable and last.aiding == 1
     assert health[-1].service == "rigsync-estimator"
