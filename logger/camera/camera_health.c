@@ -114,11 +114,9 @@ void cam_health(rs_service_t *svc, void *state, char *status, size_t len)
     cam_t *c = state;
     (void)svc;
     if (rs_app_stopping()) {
-        /* the final HEALTH: the frames still waiting get their PTP poll now rather than passive times, and go
-         * out before it, so that it counts them */
-        if (cam_frames_wait_for_poll(c) && c->dev.camera && !g_atomic_int_get(&c->dev.control_lost))
-            cam_ptp_poll(c);
-        cam_frames_release(c, rs_time_monotonic_ns(), 1);
+        /* the final HEALTH: the frames still waiting get their reports (those on their way, within their wait)
+         * and their PTP poll now, and go out before it, so that it counts them */
+        cam_frames_finish(c);
     }
     cam_totals_read(c);
     rs_service_set_device(c->svc, c->dev.device_id[0] ? c->dev.device_id

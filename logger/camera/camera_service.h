@@ -210,6 +210,9 @@ void cam_frames_on_poll(cam_t *c, const camera_ptp_poll_state_t *poll);
 void cam_frames_on_trigger(cam_t *c);
 /* publishes the frames whose time is final (force: all of them, the waits given up) */
 void cam_frames_release(cam_t *c, int64_t now_ns, int force);
+/* the service stops: the waiting frames get the reports that come within their wait and their PTP poll, then
+ * all go out */
+void cam_frames_finish(cam_t *c);
 /* the earliest trigger deadline in the queue, INT64_MAX when none */
 int64_t cam_frames_next_deadline(const cam_t *c);
 /* whether a frame in the queue waits for a PTP poll */

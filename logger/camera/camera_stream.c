@@ -199,6 +199,48 @@ void cam_frames_release(cam_t *c, int64_t now_ns, int force)
     c->n_pending -= k;
 }
 
+/* the trigger deadline of the first frame still undecided (its report may still come), INT64_MAX when none */
+static int64_t cam_frames_report_due(const cam_t *c)
+{
+    for (int i = 0; i < c->n_pending; i++) {
+        const cam_pending_t *p = &c->pending[i];
+        if (!p->trigger_decided)
+            return p->trigger_deadline_ns ? p->trigger_deadline_ns : INT64_MAX;
+    }
+    return INT64_MAX;
+}
+
+/*
+ * The service stops: a frame in the queue that waits for its TRIGGER report keeps waiting for it until its own
+ * deadline (trigger_wait at most), the reports read as they come (and those already received but not yet read
+ * first), so that a frame whose report exists takes the trigger's time and not its PTP or passive one. Then the
+ * frames that wait for a PTP poll get it now, and every frame goes out (one whose report did not come is
+ * decided without it and counted).
+ */
+void cam_frames_finish(cam_t *c)
+{
+    int64_t now = rs_time_monotonic_ns();
+    int64_t end = now + c->cfg.trigger_wait_ns;
+    while (c->n_pending > 0) {
+        int r;
+        do
+            r = lcm_handle_timeout(c->lcm, 0);
+        while (r > 0 && rs_time_monotonic_ns() < end);
+        now = rs_time_monotonic_ns();
+        cam_frames_match(c, now, 0);
+        int64_t due = cam_frames_report_due(c);
+        if (r < 0 || due == INT64_MAX || now >= end)
+            break;
+        if (due > end)
+            due = end;
+        if (lcm_handle_timeout(c->lcm, (int)((due - now + 999999) / 1000000)) < 0)
+            break;
+    }
+    if (cam_frames_wait_for_poll(c) && c->dev.camera && !g_atomic_int_get(&c->dev.control_lost))
+        cam_ptp_poll(c);
+    cam_frames_release(c, rs_time_monotonic_ns(), 1);
+}
+
 void cam_frames_on_poll(cam_t *c, const camera_ptp_poll_state_t *poll)
 {
     for (int i = 0; i < c->n_pending; i++) {

@@ -61,6 +61,11 @@ def main():
     ap.add_argument("--ptp-drop-for", type=float, default=0.0, help="and stays away this long, s")
     ap.add_argument("--triggers", action="store_true",
                     help="play the sync board: publish a TRIGGER (seq 1000 + counter, t_ns = exposure start) per frame")
+    ap.add_argument("--stop-at-report", type=int, default=-1,
+                    help="the board holds back the report of the frame with this counter, the service is stopped "
+                         "(SIGINT) 100 ms after that frame was sent, and the report follows the stop by "
+                         "--report-after-stop-ms (negative: never)")
+    ap.add_argument("--report-after-stop-ms", type=float, default=30.0)
     ap.add_argument("--stall-ms", type=float, default=0.0,
                     help="a loaded box: stop the fake camera or the service (SIGSTOP) for up to this long, every "
                          "0.2-0.8 s, the board's reports late by as much (seeded)")
@@ -151,6 +156,14 @@ def main():
                     if a.stall_ms > 0 and board_rng.random() < 0.2:
                         time.sleep(board_rng.uniform(0.0, a.stall_ms / 1e3))  # the board's thread was not run
                     p = line.split()
+                    if int(p[0]) == a.stop_at_report:
+                        # the frame was sent as its truth line was written: it has reached the service by now
+                        time.sleep(0.1)
+                        svc_holder[0].send_signal(signal.SIGINT)
+                        if a.report_after_stop_ms < 0:
+                            stop_board.set()
+                            break
+                        time.sleep(a.report_after_stop_ms / 1e3)
                     t = rigsync.trigger_t()
                     t.header = rigsync.header_t()
                     t.header.t_ns = int(p[3])
@@ -164,6 +177,7 @@ def main():
                     blc.publish("TRIGGER", t.encode())
             time.sleep(0.002)
 
+    svc_holder = [None]
     if a.triggers:
         board_thread = threading.Thread(target=board, daemon=True)
         board_thread.start()
@@ -173,6 +187,7 @@ def main():
     svc_cmd = [paths.service("rigsync-camera"), "--camera", f"Aravis-Fake-{serial}", "--lcm", a.url] + \
         ([] if a.no_fps else ["--fps", str(a.fps)]) + a.service_args
     svc = start(svc_cmd, os.path.join(a.out, "service.log"))
+    svc_holder[0] = svc
 
     def staller():
         """The scheduler of a loaded box, exaggerated: processes stopped for a while, one at a time."""
@@ -215,9 +230,11 @@ def main():
     t_drain = time.monotonic() + 1.5
     while time.monotonic() < t_drain:
         lc.handle_timeout(50)
-    stop_board.set()
     service_alive = svc.poll() is None
+    # the board reports until the service is gone (a rig's board does not stop with the logger): a frame the
+    # service still holds at its stop waits for a report that comes
     stop(svc)
+    stop_board.set()
     t_drain = time.monotonic() + 0.5
     while time.monotonic() < t_drain:
         lc.handle_timeout(50)

@@ -147,6 +147,34 @@ def test_camera_ptp_trigger_board_time_still_comes_first(tmp_path):
     assert last_health(s)["extra"]["ptp_slave"] == 1
 
 
+@pytest.mark.parametrize("report_after_stop_ms", [30, -1])
+def test_camera_ptp_a_frame_waiting_for_its_report_at_the_stop_still_takes_it(tmp_path, report_after_stop_ms):
+    # issue 18: the service stopped while the last frame waited for its report, and that frame went out with its
+    # PTP time. Here the board holds frame 5's report back, the service is stopped 100 ms after that frame was
+    # sent, and the report comes 30 ms after the stop (or never): the frame still takes its trigger (or, without
+    # a report, goes out on PTP and is counted)
+    s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 4, *SMALL, "--ptp", "--triggers",
+            "--stop-at-report", 5, "--report-after-stop-ms", report_after_stop_ms,
+            service_args=["--exposure-us", "20000", "--trigger-wait-ms", "500"])
+    frames = s["frames"]
+    assert s["service_rc"] == 0, s["service_log"]
+    truth = {r["counter"]: r for r in s["truth"][0]}
+    by_counter = {f["counter"]: f for f in frames}
+    assert 5 in by_counter and len(frames) >= 5, [f["counter"] for f in frames]
+    for f in frames[1:]:
+        if f["counter"] < 5:
+            assert f["time_source"] == TIME_TRIGGER and f["trigger_seq"] == 1000 + f["counter"], f
+    last, h = by_counter[5], last_health(s)
+    if report_after_stop_ms >= 0:
+        assert last["time_source"] == TIME_TRIGGER and last["trigger_seq"] == 1005, last
+        assert last["t_ns"] == truth[5]["t_start_ns"] + 10_000_000
+        assert h["extra"]["frames_without_trigger"] == 0, h
+    else:
+        assert last["time_source"] == TIME_PTP and last["trigger_seq"] == -1, last
+        assert h["extra"]["frames_without_trigger"] == 1 and h["extra"]["trigger_unmatched"] >= 1, h
+    assert h["samples"] == len(frames), "the final HEALTH does not count the frames that went out at the stop"
+
+
 def test_camera_ptp_require_exits_when_the_camera_has_no_ptp(tmp_path):
     s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 0.5, *SMALL, service_args=["--ptp", "require"])
     assert not s["service_alive"] and s["service_rc"] == 1, s["service_log"]
