@@ -289,14 +289,19 @@ static void fake_fill(ArvBuffer *buffer, void *data, guint32 exposure_time_us, g
     size = stride * (size_t)height;
     if (st->scene && ARV_PIXEL_FORMAT_BIT_PER_PIXEL(pixel_format) == 8) {
         /* the scene, cropped to the region of interest */
+        /* a row at a time (a per-pixel loop took 2-3 ms of CPU a 5 MB frame): the scene's part, zeros
+           past its edge */
         gint x0 = arv_buffer_get_image_x(buffer), y0 = arv_buffer_get_image_y(buffer);
+        size_t inside = x0 < st->scene_w ? (size_t)(st->scene_w - x0) : 0;
+        if (inside > stride)
+            inside = stride;
         for (gint y = 0; y < height; y++) {
             uint8_t *row = p + (size_t)y * stride;
             gint sy = y0 + y;
-            for (size_t x = 0; x < stride; x++) {
-                gint sx = x0 + (gint)x;
-                row[x] = (sx < st->scene_w && sy < st->scene_h) ? st->scene[(size_t)sy * st->scene_w + sx] : 0;
-            }
+            size_t n_in = sy < st->scene_h ? inside : 0;
+            if (n_in)
+                memcpy(row, st->scene + (size_t)sy * st->scene_w + x0, n_in);
+            memset(row + n_in, 0, stride - n_in);
         }
     } else {
         for (gint y = 0; y < height; y++) {

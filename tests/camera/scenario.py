@@ -54,6 +54,8 @@ def main():
     ap.add_argument("--no-fps", action="store_true", help="do not pass --fps to the service (trigger tests)")
     ap.add_argument("--latch", action="store_true", help="our fake offers GevTimestampControlLatch")
     ap.add_argument("--scene", default=None, help="PGM our fake serves (a rendered tag scene)")
+    ap.add_argument("--scene-offset", default="0,0",
+                    help="X,Y of the region the service asks (its --roi): the scene's pixels expected from there")
     ap.add_argument("--ptp", action="store_true", help="our fake is a PTP slave (its clock on TAI)")
     ap.add_argument("--ptp-style", default="sfnc", choices=["sfnc", "gev", "avt"], help="its PTP feature names")
     ap.add_argument("--ptp-drop-at", type=float, default=0.0,
@@ -119,7 +121,9 @@ def main():
         if a.fake == "ours" and scene is not None:
             px = simcam.frame_pixels(m)
             rec["counter"] = int.from_bytes(px.reshape(-1)[:8].tobytes(), "little")
-            rec["exact"] = bool(np.array_equal(px, simcam.scene_frame(scene, rec["counter"], m.height, m.stride)))
+            x0, y0 = (int(v) for v in a.scene_offset.split(","))
+            rec["exact"] = bool(np.array_equal(px, simcam.scene_frame(scene, rec["counter"], m.height, m.stride,
+                                                                      x0, y0)))
         elif a.fake == "ours":
             rec["counter"], rec["exact"] = simcam.check_our_frame(m)
         else:

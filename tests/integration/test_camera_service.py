@@ -311,6 +311,19 @@ def test_camera_serves_a_rendered_tag_scene_pixel_exact(tmp_path):
     assert all(f["width"] == 2452 and f["height"] == 2056 for f in frames)
 
 
+def test_camera_serves_the_scene_cropped_to_its_region_of_interest_pixel_exact(tmp_path):
+    pytest.importorskip("cv2")
+    from rigsync.sim import camera as simcam
+    pgm = str(tmp_path / "scene.pgm")
+    simcam.render_tag_scene(pgm, seed=4)
+    s = run(tmp_path, "--fake", "ours", "--fps", 4, "--duration", 2, "--scene", pgm, "--scene-offset", "320,96",
+            service_args=("--roi", "320,96,1600,1200"))
+    frames = s["frames"]
+    assert len(frames) >= 5
+    assert all(f["width"] == 1600 and f["height"] == 1200 for f in frames)
+    assert all(f["exact"] for f in frames), "the scene's region did not arrive pixel-exact"
+
+
 def test_camera_times_from_the_latched_counter_have_no_transport_delay(tmp_path):
     # our fake offers GevTimestampControlLatch/GevTimestampValue like the Manta: the service latches the counter
     s = run(tmp_path, "--fake", "ours", "--fps", 5, "--duration", 4, "--latch")

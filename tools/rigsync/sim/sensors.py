@@ -105,7 +105,7 @@ def _start_camera(rig: Rig, t_start_ns: int, duration_s: float) -> None:
     rig.start_process("rigsync-estimator", [paths.service("rigsync-estimator"), "--rig", rig.rig_yaml,
                                             "--lcm", rig.url, *tuning])
     rig.start_process("rigsync-camera", [paths.service("rigsync-camera"), "--camera", "Aravis-Fake-DEMO",
-                                         "--lcm", rig.url] +
+                                         "--lcm", rig.url, "--packet-size", str(CAMERA_PACKET_SIZE)] +
                       (["--trigger", "Line0", "--exposure-us", str(TRIGGER_EXPOSURE_US)] if triggered
                        else ["--fps", str(rig.camera_fps)]))
 
@@ -131,6 +131,11 @@ def _moving_rig_tuning(rig: Rig) -> str:
     return path
 
 
+#: GVSP packet size of the simulated rig's camera, bytes: a jumbo packet, what rigsync-camera negotiates with a GigE
+#: camera on a jumbo-frame link (MTU 9000). Our fake cannot fire GigE Vision test packets, so the negotiation would
+#: leave it at the fake's 1400 B default: 6 times the packets, which cost the fake (sending) and rigsync-camera
+#: (receiving) 3 and 2.5 times the CPU a 5 MB frame (measured: 15 vs 5 ms, 9 vs 3.6 ms)
+CAMERA_PACKET_SIZE = 8192
 TRIGGER_EXPOSURE_US = 2000   # the camera's exposure when the sync board triggers it (mid-exposure on the grid)
 TRIGGER_SKIPPED_SEQ = 20     # the board's trigger the simulated camera misses (a trigger without frame)
 TRIGGER_SPURIOUS_AFTER = 25  # 300 ms after this trigger a glitch on the camera's line (a frame without trigger)
