@@ -155,9 +155,32 @@ def regions_offline(tmp, nframes):
               f"{s['corner_max_px']:.3g} px, {s['missing']} missing; load {s['load_end']:.2f}")
 
 
+def _threads_cpu(pid):
+    """CPU seconds (user + system) of each thread of a process, by thread name (same names summed); {} when gone."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out = {}
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                head, tail = f.read().rsplit(")", 1)
+        except OSError:
+            continue
+        name = head.split("(", 1)[1]
+        fields = tail.split()
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
+        # minor page faults: a 5 MB buffer allocated afresh for every frame faults in 1230 zeroed pages
+        out[" minflt"] = out.get(" minflt", 0) + int(fields[7])
+    return out
+
+
 def _rig_phase(seconds, fps, tags_args, url):
     """The simulated rig (PPS, DMU-11, Rovins, camera; lcm-logger recording) with rigsync-tags given tags_args;
     what its log says about the camera, detection, fixes and the fused pose."""
+    import threading
     import time
 
     import lcm
@@ -169,26 +192,36 @@ def _rig_phase(seconds, fps, tags_args, url):
     rig.camera_fps = fps
     rig.tags_args = tags_args
     load0 = os.getloadavg()[0]
-    cpu = {}
+    cpu, threads, faults = {}, {}, {}
     try:
         rig.start(seconds)
         t0 = time.monotonic()
-        rig.wait(seconds, progress=False)
+        done = threading.Event()
+
+        def sample():                   # CPU seconds each process and each of its threads used, the last reading
+            while True:                 # before it ends (the serial simulators end before the camera)
+                for pr in rig.procs:
+                    t = _threads_cpu(pr.p.pid)
+                    if t and pr.p.poll() is None:
+                        faults[pr.name] = t.pop(" minflt")
+                        cpu[pr.name] = sum(t.values())
+                        threads[pr.name] = t
+                if done.wait(0.5):
+                    return
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        try:
+            rig.wait(seconds, progress=False)
+        finally:
+            done.set()
+            sampler.join()
         wall = time.monotonic() - t0
-        tick = os.sysconf("SC_CLK_TCK")
-        for pr in rig.procs:            # CPU seconds each process used (user + system), before they stop
-            try:
-                with open(f"/proc/{pr.p.pid}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-                cpu[pr.name] = (int(fields[11]) + int(fields[12])) / tick
-            except OSError:
-                pass
     finally:
         rig.stop()
     load1 = os.getloadavg()[0]
     with open(rig.truth["SCENE"]) as f:
         p_true = np.array(json.load(f)["p_body_m"])
-    frames, tags, fixes, fix_rx, poses, health = [], [], [], [], 0, None
+    frames, tags, fixes, fix_rx, poses, health, cam_health = [], [], [], [], 0, None, None
     for ev in lcm.EventLog(rig.log_path, "r"):
         if ev.channel == "CAMERA":
             frames.append(ev.timestamp)
@@ -203,8 +236,10 @@ def _rig_phase(seconds, fps, tags_args, url):
             h = rigsync.health_t.decode(ev.data)
             if h.service == "rigsync-tags":
                 health = h
+            elif h.service == "rigsync-camera":
+                cam_health = h
     res = dict(out=out, load0=load0, load1=load1, frames=len(frames), tags=len(tags), fixes=len(fixes), poses=poses,
-               cpu=cpu, wall=wall)
+               cpu=cpu, threads=threads, faults=faults, wall=wall)
     # rates over the camera's stream (its first to its last frame, log time): what the filter gets
     span = (frames[-1] - frames[0]) / 1e6 if len(frames) > 1 else float("nan")
     res["cam_hz"] = (len(frames) - 1) / span
@@ -223,9 +258,38 @@ def _rig_phase(seconds, fps, tags_args, url):
             res["corners"].setdefault(d.id, []).append(np.array(d.corners_px))
     res["corners"] = {k: np.median(v, axis=0) for k, v in res["corners"].items()}
     res["health"] = dict(zip(health.extra_names, health.extra_values)) if health else {}
+    res["cam_health"] = dict(zip(cam_health.extra_names, cam_health.extra_values)) if cam_health else {}
+    with open(rig.truth["CAMERA"]) as f:        # the frames the fake camera filled (its truth file, a line each)
+        res["fake_frames"] = sum(1 for _ in f)
     import shutil
     shutil.rmtree(out, ignore_errors=True)      # the recording holds every frame: about 1 GB a run
     return res
+
+
+#: the simulators of the rig: what they cost is the measurement's, not the product's
+SIMULATORS = ("sim-camera", "sim-views", "sim-pps", "sim-dmu11", "sim-rovins", "sim-truth")
+#: the processes whose threads the table shows (where a frame's CPU goes on its way)
+FRAME_PATH = ("sim-camera", "rigsync-camera", "lcm-logger", "rigsync-tags")
+
+
+def _cpu_table(label, r):
+    """CPU ms per camera frame delivered, each process of the rig (and the threads of the frame's path), with the
+    simulators' share apart: a simulator that eats the box makes the product's figures meaningless."""
+    c, n = r["cpu"], max(r["frames"], 1)
+    total = sum(c.values())
+    sims = sum(v for k, v in c.items() if k in SIMULATORS)
+    print(f"{label:>10}: CPU per camera frame ({r['frames']} frames, {r['wall']:.0f} s): the rig "
+          f"{1000 * total / n:.1f} ms, of it the simulators {1000 * sims / n:.1f} ms "
+          f"({100 * sims / max(total, 1e-9):.0f} %), the product {1000 * (total - sims) / n:.1f} ms")
+    for name, v in sorted(c.items(), key=lambda kv: -kv[1]):
+        th = r["threads"].get(name, {})
+        detail = ""
+        if name in FRAME_PATH and len(th) > 1:
+            detail = " (" + ", ".join(f"{t} {1000 * x / n:.1f}" for t, x in sorted(th.items(), key=lambda kv: -kv[1])
+                                      if x > 0) + ")"
+        print(f"{'':>12}{name:<18} {1000 * v / n:7.1f} ms/frame {v / r['wall']:5.2f} cores "
+              f"{r['faults'].get(name, 0) / n:6.0f} page faults/frame{' [simulator]' if name in SIMULATORS else ''}"
+              f"{detail}")
 
 
 def rig_live(seconds, fps, port, nice=0):
@@ -266,6 +330,10 @@ def rig_live(seconds, fps, port, nice=0):
               f"{h.get('searches_missed')}), searches_background {h.get('searches_background')}, frames_whole "
               f"{h.get('frames_whole')}, frames_pose_predicted {h.get('frames_pose_predicted')}, detection CPU "
               f"mean {(h.get('detect_cpu_us_mean') or 0) / 1000:.1f} ms")
+        ch = r["cam_health"]
+        print(f"{'':>12}the fake camera filled {r['fake_frames']} frames; rigsync-camera HEALTH completed "
+              f"{ch.get('completed')}, underruns {ch.get('underruns')}, missing_packets {ch.get('missing_packets')}, "
+              f"missing_frames {ch.get('missing_frames')}, incomplete_dropped {ch.get('incomplete_dropped')}")
     for label, r in runs.items():
         c = r["cpu"]
         tags_ms = 1000 * c.get("rigsync-tags", float("nan")) / max(r["tags"], 1)
@@ -274,6 +342,7 @@ def rig_live(seconds, fps, port, nice=0):
               f"{(c.get('rigsync-camera', 0) + c.get('sim-camera', 0)) / r['wall']:.2f}, lcm-logger "
               f"{c.get('lcm-logger', 0) / r['wall']:.2f}, estimator {c.get('rigsync-estimator', 0) / r['wall']:.2f}); "
               f"rigsync-tags {tags_ms:.0f} ms CPU per frame it processed")
+        _cpu_table(label, r)
     a, b = runs["full frame"], runs["regions"]
     if a["p_med"] is not None and b["p_med"] is not None:
         dp = 1000 * float(np.linalg.norm(a["p_med"] - b["p_med"]))
