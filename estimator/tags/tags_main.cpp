@@ -3,6 +3,8 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <pthread.h>
+
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -716,7 +718,10 @@ int main(int argc, char **argv)
     // frames are large and the mailbox keeps only the newest: LCM's default queue (30 frames) is kept
     lcm.subscribe(a.in_channel, &TagsService::on_frame, &tags);
     lcm.subscribe(a.pose_channel, &TagsService::on_pose, &tags);
-    std::thread worker([&] { tags.worker(); });
+    std::thread worker([&] {
+        pthread_setname_np(pthread_self(), "tags-detect");  // detection's CPU apart from LCM's (its pool inherits it)
+        tags.worker();
+    });
     char mode[160], dec[32] = "auto (frame size)";
     if (rig || a.decimate_set)
         std::snprintf(dec, sizeof dec, "%g", pipe->regions().search_decimate());

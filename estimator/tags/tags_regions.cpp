@@ -7,6 +7,7 @@
 // differ only by the rounding of the shifted coordinates (tests/integration/test_tags_regions.py: <= 0.01 px).
 #include "tags_regions.hpp"
 
+#include <pthread.h>
 #include <sched.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
@@ -162,6 +163,7 @@ TagsRegionDetector::~TagsRegionDetector()
 void TagsRegionDetector::background()
 {
     setpriority(PRIO_PROCESS, (id_t)syscall(SYS_gettid), 10);
+    pthread_setname_np(pthread_self(), "tags-search");  // its CPU apart in top and /proc (and its pool's, inherited)
     while (true) {
         std::unique_lock<std::mutex> lk(bg_mu_);
         bg_cv_.wait(lk, [&] { return bg_work_ || bg_stop_; });
