@@ -223,12 +223,25 @@ def test_live_service_loses_no_imu_sample_of_the_burst_a_stall_releases(sim):
                     lc.publish(ch, data)
         finally:
             p.send_signal(signal.SIGCONT)
-        drain(lc, 2.0)
-        h = health[-1]
+        # poses come in order. Until the burst's last one is in or none came for 1 s, then the sample after the
+        # burst: once its pose is in every earlier sample was handled (a loaded machine takes its time over the
+        # burst), and one lost before it is a gap in header.seq the service must count (a loss at the very end of
+        # a stream leaves no gap)
+        quiet, n = time.monotonic(), len(got)
+        while burst[-1] not in got and time.monotonic() < quiet + 1.0:
+            drain(lc, 0.05)
+            if len(got) > n:
+                quiet, n = time.monotonic(), len(got)
+        after = next(data for _, ch, data in events[k:] if ch == "IMU")
+        lc.publish("IMU", after)
+        end = time.monotonic() + 10   # (no pose at all when the gap restarted the filter)
+        while t.imu_t.decode(after).header.t_ns not in got and time.monotonic() < end:
+            drain(lc, 0.05)
         missing = [x for x in burst if x not in got]
     finally:
         rc = stop_process(p)
     out = p.stdout.read()
     assert rc == 0, out
-    assert not missing, f"{len(missing)} of {len(burst)} poses of the burst missing (HEALTH dropped {h.dropped})"
-    assert h.dropped == 0
+    lost = out.rsplit("poses, ", 1)[-1].strip()
+    assert not missing, f"{len(missing)} of {len(burst)} poses of the burst missing (the service: {lost})"
+    assert " poses, 0 malformed messages, 0 IMU messages lost" in out, out
