@@ -30,3 +30,13 @@ def xdist_group_of(module_name):
 def pytest_collection_modifyitems(config, items):
     for item in items:
         item.add_marker(pytest.mark.xdist_group(xdist_group_of(item.module.__name__)))
+
+
+@pytest.fixture
+def private_lcm_net():
+    """The test on a network of its own (rigsync.netns.private_thread): its services and LCM handles see only each
+    other, whatever else on the machine uses the same group and port (a bench's orphaned rigsync-estimator on 7750
+    doubled every pose of test_estimator_live). Where no namespace can be made, the host's network."""
+    from rigsync import netns
+    with netns.private_thread() as private:
+        yield private

@@ -19,6 +19,8 @@ TAGS = os.path.join(BIN, "rigsync-tags")
 URL = "udpm://239.255.76.67:7761?ttl=0"
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"   # the C services' default (logger/core/rs_service.c)
 FIX_NTAGS_OFFSET = 8 + 37 + 3 * 8 + 9 * 8 + 1 + 4 * 8 + 9 * 8 + 8   # hash, header, fields before ntags
+# every test on a network of its own: nothing else on this group and port reaches it (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("private_lcm_net")
 
 
 def bad_fixes(good):

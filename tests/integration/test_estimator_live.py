@@ -13,6 +13,8 @@ from rigsync.procs import stop_process
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ESTIMATOR = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin", "rigsync-estimator")
 URL = "udpm://239.255.76.67:7750?ttl=0"
+# every test on a network of its own: nothing else on this group and port reaches it (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("private_lcm_net")
 
 
 def start_service(rig, extra=()):

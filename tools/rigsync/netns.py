@@ -30,6 +30,36 @@ def available() -> str | None:
     return None
 
 
+_CLONE_NEWNET = 0x40000000
+_MULTICAST_ON_LO = (["ip", "link", "set", "lo", "up"], ["ip", "link", "set", "lo", "multicast", "on"],
+                    ["ip", "route", "add", "224.0.0.0/4", "dev", "lo"])
+
+
+@contextlib.contextmanager
+def private_thread() -> Iterator[bool]:
+    """For the block, the calling thread (and every socket it opens and process it starts meanwhile) is in a fresh
+    private network namespace with multicast on loopback; it goes back to its own namespace afterwards, while what
+    was opened or started inside stays there. Live LCM tests use it so that nothing else on the machine on the same
+    group and port (another run of the same test, a service left over from a bench) reaches or hears them. Yields
+    False, changing nothing, where no namespace can be made (not root): the block runs on the host's network."""
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+    home = os.open("/proc/thread-self/ns/net", os.O_RDONLY)
+    try:
+        if libc.unshare(_CLONE_NEWNET) != 0:
+            yield False
+            return
+        try:
+            for cmd in _MULTICAST_ON_LO:
+                subprocess.run(cmd, check=True, capture_output=True)
+            yield True
+        finally:
+            if libc.setns(home, _CLONE_NEWNET) != 0:
+                raise OSError(ctypes.get_errno(), "setns back to the thread's own network namespace failed")
+    finally:
+        os.close(home)
+
+
 def command(argv: list[str]) -> list[str]:
     """argv wrapped so that it runs in a fresh private network namespace set up for LCM multicast."""
     return ["unshare", "--net", "--", "env", f"{INSIDE_ENV}=1", "sh", "-c", _SETUP, "sh", *argv]
