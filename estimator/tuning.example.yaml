@@ -60,7 +60,7 @@
 #   accel_sigma_m_s2: 0.01
 #   gyro_sigma_rad_s: 0.002
 #   vel_sigma_m_s: 0.01
-#   rate_sigma_rad_s: 0.0005
+#   rate_sigma_rad_s: 0.0               # 0: 1.5 x imu.arw_deg_sqrt_h over the window
 #   rate_hz: 10.0
 #   gate_chi2: 22.46
 # nhc:                                  # trolley: no sideways or vertical body velocity

@@ -30,7 +30,10 @@ struct ZuptFullConfig : AidingConfigOf<ZuptFullConfig> {
     double accel_sigma_m_s2 = 0.01;       // detector noise figures
     double gyro_sigma_rad_s = 0.002;
     double vel_sigma_m_s = 0.01;
-    double rate_sigma_rad_s = 0.0005;     // ~ ARW over the 0.1 s window, with margin
+    // the rate measurement's 1-sigma; 0: 1.5 x the tuning's ARW over the window (imu.arw_deg_sqrt_h: 0.8 and 20
+    // samples at 200 Hz give 1.1e-3 rad/s; the former fixed 5e-4 was below the noise of a unit at the tuned ARW
+    // and left the horizontal gyro bias overconfident after a still start)
+    double rate_sigma_rad_s = 0.0;
     double rate_hz = 10.0;
     double gate_chi2 = 22.46;             // 6 dof, 99.9 %
 };
@@ -71,7 +74,10 @@ void zupt_vertical_apply(Ekf &ekf, const ZuptVerticalConfig &cfg, int64_t t_ns, 
 // z = 0 on the body-frame lateral and vertical velocity (wheeled trolley; aid_nhc.cpp).
 void nhc_apply(Ekf &ekf, const NhcConfig &cfg, int64_t t_ns, std::vector<InnovationRecord> &out);
 // z = 0 on the velocity and the Earth-relative angular rate (gyro bias observed); true when accepted.
+// rate_sigma_rad_s: the rate measurement's 1-sigma (zupt_full_rate_sigma)
 bool zupt_full_apply(Ekf &ekf, const ZuptFullConfig &cfg, const EarthModel &earth, int64_t t_ns,
-                     const Vec3 &mean_gyro_rad_s, std::vector<InnovationRecord> &out);
+                     const Vec3 &mean_gyro_rad_s, double rate_sigma_rad_s, std::vector<InnovationRecord> &out);
+// cfg.rate_sigma_rad_s, or when 0 1.5 x the ARW of arw_rad_sqrt_s averaged over the window at imu_rate_hz
+double zupt_full_rate_sigma(const ZuptFullConfig &cfg, double arw_rad_sqrt_s, double imu_rate_hz);
 
 }  // namespace rigsync

@@ -1,4 +1,7 @@
 // Full ZUPT: GLRT stationary detector on the IMU window, then zero velocity and zero Earth-relative rate.
+#include <algorithm>
+#include <cmath>
+
 #include "aid_zupt.hpp"
 #include "ekf_config.hpp"
 #include "yaml_read.hpp"
@@ -46,7 +49,7 @@ bool GlrtDetector::stationary()
 }
 
 bool zupt_full_apply(Ekf &ekf, const ZuptFullConfig &cfg, const EarthModel &earth, int64_t t_ns,
-                     const Vec3 &mean_gyro_rad_s, std::vector<InnovationRecord> &out)
+                     const Vec3 &mean_gyro_rad_s, double rate_sigma_rad_s, std::vector<InnovationRecord> &out)
 {
     Measurement m;
     m.init(6);
@@ -59,7 +62,7 @@ bool zupt_full_apply(Ekf &ekf, const ZuptFullConfig &cfg, const EarthModel &eart
     const Vec3 w_corr = mean_gyro_rad_s.cwiseQuotient(Vec3::Ones() + ekf.x.gyro_scale);
     m.residual.tail<3>() = w_corr - w_ie_body - ekf.x.gyro_bias_rad_s;
     m.jac(Block::gyro_bias).bottomRows<3>() = Mat3::Identity();
-    const double sv = cfg.vel_sigma_m_s, sw = cfg.rate_sigma_rad_s;
+    const double sv = cfg.vel_sigma_m_s, sw = rate_sigma_rad_s;
     for (int i = 0; i < 3; i++) {
         m.r(i, i) = sv * sv;
         m.r(i + 3, i + 3) = sw * sw;
@@ -70,13 +73,22 @@ bool zupt_full_apply(Ekf &ekf, const ZuptFullConfig &cfg, const EarthModel &eart
     return r.accepted;
 }
 
+double zupt_full_rate_sigma(const ZuptFullConfig &cfg, double arw_rad_sqrt_s, double imu_rate_hz)
+{
+    if (cfg.rate_sigma_rad_s > 0.0)
+        return cfg.rate_sigma_rad_s;
+    const double window_s = std::max(1, cfg.window) / imu_rate_hz;
+    return std::max(1e-7, 1.5 * arw_rad_sqrt_s / std::sqrt(window_s));
+}
+
 namespace {
 
 // The detector sees every IMU sample; it is evaluated only where the ZUPT is due (its statistic costs O(window)).
 class ZuptFull : public RateAid {
 public:
-    ZuptFull(const ZuptFullConfig &c, const EarthModel &earth)
-        : c_(c), earth_(earth), glrt_(c.window, c.accel_sigma_m_s2, c.gyro_sigma_rad_s, c.threshold)
+    ZuptFull(const ZuptFullConfig &c, const EarthModel &earth, double rate_sigma_rad_s)
+        : c_(c), earth_(earth), glrt_(c.window, c.accel_sigma_m_s2, c.gyro_sigma_rad_s, c.threshold),
+          rate_sigma_(rate_sigma_rad_s)
     {
     }
     bool enabled() const override { return c_.enabled; }
@@ -92,7 +104,7 @@ public:
         if (!step.note.stationary)
             return;
         step.velocity_held = true;
-        if (zupt_full_apply(ekf, c_, earth_, step.t_ns, step.note.mean_gyro_rad_s, out))
+        if (zupt_full_apply(ekf, c_, earth_, step.t_ns, step.note.mean_gyro_rad_s, rate_sigma_, out))
             step.zero_velocity_accepted = true;
     }
 
@@ -100,6 +112,7 @@ private:
     const ZuptFullConfig &c_;
     const EarthModel &earth_;
     GlrtDetector glrt_;
+    double rate_sigma_;
 };
 
 void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
@@ -114,7 +127,7 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
     yaml_opt(n, "accel_sigma_m_s2", at, c.accel_sigma_m_s2, 1e-6, 100.0);
     yaml_opt(n, "gyro_sigma_rad_s", at, c.gyro_sigma_rad_s, 1e-7, 100.0);
     yaml_opt(n, "vel_sigma_m_s", at, c.vel_sigma_m_s, 1e-5, 100.0);
-    yaml_opt(n, "rate_sigma_rad_s", at, c.rate_sigma_rad_s, 1e-7, 100.0);
+    yaml_opt(n, "rate_sigma_rad_s", at, c.rate_sigma_rad_s, 0.0, 100.0);
     yaml_opt(n, "rate_hz", at, c.rate_hz, 0.01, 100000.0);
     yaml_opt(n, "gate_chi2", at, c.gate_chi2, 0.0, 1e6);
 }
@@ -124,7 +137,9 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
 extern const AidingSourceInfo aid_zupt_full = {
     "zupt_full", AidingKind::imu_rate, [] { return std::unique_ptr<AidingConfig>(new ZuptFullConfig); }, parse,
     [](const EstimatorConfig &cfg, const EarthModel &earth) -> std::unique_ptr<AidSource> {
-        return std::make_unique<ZuptFull>(cfg.aiding.get<ZuptFullConfig>(), earth);
+        const ZuptFullConfig &z = cfg.aiding.get<ZuptFullConfig>();
+        return std::make_unique<ZuptFull>(z, earth,
+                                          zupt_full_rate_sigma(z, cfg.process_noise().arw_rad_sqrt_s, cfg.imu_rate_hz));
     }};
 
 }  // namespace rigsync
