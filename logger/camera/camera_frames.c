@@ -329,6 +329,34 @@ static int tie_fits(const camera_triggers_t *t, const camera_trigger_t *a, const
     return e <= lim;
 }
 
+#define MATCH_LATE_SEQS 8             /* FREE reports this near in seq tell how late a report's host stamp is */
+#define MATCH_LATE_MAX_NS 100000000LL /* ... by less than this (more: another run of the board's timer) */
+
+/*
+ * The instant of report c for comparing with a frame's estimate. A report on GPS time (LOCKED, HOLDOVER) is the
+ * board's own; one on the host base (FREE) was stamped by the host when rigsync-trigger read the telegram, late by
+ * the host's scheduling (ms under load, never early). Where the board's timer rate is known its ticks tell by how
+ * much: against each kept FREE report k within MATCH_LATE_SEQS seqs, c is late by (t_c - t_k) - (ticks_c -
+ * ticks_k) * ns_per_tick; the most of these (0 at least, below MATCH_LATE_MAX_NS) comes off. The frame's time
+ * is still the report's t_ns: this only keeps a late stamp from refusing a frame its trigger.
+ */
+static int64_t trigger_instant_ns(const camera_triggers_t *t, const camera_trigger_t *c)
+{
+    if (c->sync || t->ns_per_tick <= 0 || c->t_dev == 0)
+        return c->t_ns;
+    int64_t late = 0, kept = kept_triggers(t);
+    for (int64_t k = t->n - kept; k < t->n; k++) {
+        const camera_trigger_t *o = &t->ring[k % CAMERA_TRIGGERS_KEPT];
+        if (o->sync || o->t_dev == 0 || llabs(o->trigger_seq - c->trigger_seq) > MATCH_LATE_SEQS)
+            continue;
+        /* in double: the ticks are the board's, anything a corrupt report says */
+        double d = (double)(c->t_ns - o->t_ns) - ((double)c->t_dev - (double)o->t_dev) * t->ns_per_tick;
+        if (d > (double)late && d < (double)MATCH_LATE_MAX_NS)
+            late = (int64_t)d;
+    }
+    return c->t_ns - late;
+}
+
 #define MATCH_MAX_INTERVAL_NS 10000000000LL   /* beyond this the camera clock is not trusted to tell seqs apart */
 
 /*
@@ -448,7 +476,7 @@ static void matcher_resolve_held(camera_matcher_t *m, const camera_match_frame_t
         const camera_trigger_t *p = trigger_tie(t, best, f->t_dev_ns, n, h->t_dev_ns, m->held_n[i], tol);
         int ok = p && p->trigger_seq < upper && p->trigger_seq > m->seq_floor;
         if (ok && on_gps(p->sync) == on_gps(h->t_est_sync)) {
-            int64_t r = h->t_est_ns - p->t_ns;
+            int64_t r = h->t_est_ns - trigger_instant_ns(t, p);
             ok = r >= -tol && (spacing <= 0 || (double)r < 0.9 * (double)spacing);
         }
         if (!ok) {
@@ -508,14 +536,14 @@ static int matcher_acquire(camera_matcher_t *m, const camera_match_frame_t *f, i
         int64_t kept = kept_triggers(t);
         for (int64_t k = t->n - kept; k < t->n; k++) {
             const camera_trigger_t *c = &t->ring[k % CAMERA_TRIGGERS_KEPT];
-            int64_t r_f = f->t_est_ns - c->t_ns;
+            int64_t r_f = f->t_est_ns - trigger_instant_ns(t, c);
             if (c->trigger_seq <= m->seq_floor || r_f < -tol || (best && c->trigger_seq <= best->trigger_seq) ||
                 on_gps(c->sync) != on_gps(f->t_est_sync))
                 continue;
             const camera_trigger_t *p = trigger_tie(t, c, f->t_dev_ns, n, m->prev.t_dev_ns, m->prev_n, tol);
             if (!p || p->trigger_seq <= m->seq_floor || p->trigger_seq >= c->trigger_seq)
                 continue;
-            int64_t r_p = m->prev.t_est_ns - p->t_ns;
+            int64_t r_p = m->prev.t_est_ns - trigger_instant_ns(t, p);
             int64_t r_min = r_p < r_f ? r_p : r_f;
             if (r_p < -tol || (double)r_min >= 0.9 * (double)spacing)
                 continue;
@@ -525,7 +553,7 @@ static int matcher_acquire(camera_matcher_t *m, const camera_match_frame_t *f, i
             *out = *best;
             m->locked = 1;
             m->n_resid = 0;
-            matcher_push_residual(m, f->t_est_ns - best->t_ns);
+            matcher_push_residual(m, f->t_est_ns - trigger_instant_ns(t, best));
             matcher_resolve_held(m, f, n, best);
             matcher_anchor(m, f, n, best);
             m->matched_by_time++;
@@ -583,7 +611,7 @@ int camera_matcher_frame(camera_matcher_t *m, const camera_match_frame_t *f, int
         }
         return CAMERA_MATCH_NONE;
     }
-    int64_t r = f->t_est_ns - tr->t_ns;
+    int64_t r = f->t_est_ns - trigger_instant_ns(t, tr);
     int comparable = on_gps(tr->sync) == on_gps(f->t_est_sync);
     int late = comparable && r < -m->tolerance_ns;
     int early = 0;

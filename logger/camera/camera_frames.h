@@ -94,6 +94,8 @@ void camera_trigger_lock_miss(camera_trigger_lock_t *lk);
  * Reports on the host base (FREE) carry the host's scheduling in their t_ns (ms under load, while the service's
  * envelope forms): where one is FREE the board's interval is taken from its timer (the reports' t_dev, at the
  * learnt ns_per_tick), within the same 100 us + 200 ppm; only without that, within the matching tolerance.
+ * Likewise where a frame's estimate is checked against a FREE report (acquiring, tying back, the lock's checks)
+ * the report's host stamp is first taken back by how late the board's ticks show it against the reports near it.
  * If it does not, the trigger whose interval fits is taken (the camera missed a trigger, or a report was lost).
  *
  * Acquiring (and re-acquiring) is by time, on two frames: the newest frame and the one before it, tied to two

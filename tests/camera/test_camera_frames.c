@@ -517,6 +517,41 @@ static void matcher_ties_frames_to_free_reports_by_the_boards_timer(void)
     RS_CHECK_MSG(without < 60, "the jitter does not trouble the time-only check: the test is too kind");
 }
 
+/*
+ * issue 18 (the whole-rig run): the board's first report, on the host base (FREE), was stamped 10 ms late (the host
+ * busy as rigsync-trigger read it; the others 0.3 ms). The first frame, held while the match acquired, was refused
+ * its trigger at the tie-back: its estimate (2.4 ms after the true edge) lay 7.6 ms before that late stamp, beyond
+ * the 5 ms tolerance. The board's ticks (84 MHz, 1 Hz) show the stamp late: every frame takes its own trigger.
+ */
+static void matcher_ties_back_a_frame_whose_free_report_was_stamped_late(void)
+{
+    static camera_matcher_t m;
+    camera_matcher_init(&m, 5000000LL);
+    camera_trigger_t out;
+    camera_match_resolved_t r[CAMERA_MATCH_HELD];
+    int64_t got[6] = {-1, -1, -1, -1, -1, -1};
+    for (int i = 0; i < 6; i++) {
+        int64_t T = 5000000000LL + i * 1000000000LL;
+        camera_trigger_t tr = {.trigger_seq = i,
+                               .t_ns = T + (i == 0 ? 10000000LL : 300000LL),
+                               .sync = 0,
+                               .t_dev = 364799628LL + i * 84000000LL,
+                               .rate_hz = 1.0f};
+        camera_matcher_add_trigger(&m, &tr);
+        camera_match_frame_t f = {
+            .frame_id = 65401u + (uint64_t)i, .t_dev_ns = dev_of(T), .t_est_sync = 0, .t_est_ns = T + 2400000LL};
+        int res = camera_matcher_frame(&m, &f, 1, &out);
+        if (res == CAMERA_MATCH_SEQ || res == CAMERA_MATCH_TIME)
+            got[i] = out.trigger_seq;
+        int n = camera_matcher_take_resolved(&m, r, CAMERA_MATCH_HELD);
+        for (int k = 0; k < n; k++)
+            got[r[k].frame_id - 65401u] = r[k].trigger.trigger_seq;
+    }
+    for (int i = 0; i < 6; i++)
+        RS_CHECK_MSG(got[i] == i, "frame %d took trigger %lld", i, (long long)got[i]);
+    RS_CHECK(m.matched_back == 2 && m.frames_without_trigger == 0 && m.triggers_without_frame == 0);
+}
+
 static void matcher_late_lock_corrects_itself(void)
 {
     /* the first two frames come so late (205 ms at 5 Hz, the next report already in) that acquiring takes the
@@ -635,6 +670,7 @@ int main(void)
     RS_RUN(matcher_ties_back_the_frames_it_acquired_on);
     RS_RUN(matcher_counts_a_missed_trigger_and_the_cameras_own_frame);
     RS_RUN(matcher_ties_frames_to_free_reports_by_the_boards_timer);
+    RS_RUN(matcher_ties_back_a_frame_whose_free_report_was_stamped_late);
     RS_RUN(matcher_late_lock_corrects_itself);
     RS_RUN(frame_ids_count_no_gap_in_sequence);
     RS_RUN(tracked_match_learns_the_frames_transport_delay);
