@@ -123,7 +123,7 @@ def truth_table(res):
         o = np.abs(on - tr_on) / 1e3
         q = lambda a: (np.median(a), np.percentile(a, 99), a.max())
         qe, qo = q(e), q(o)
-        bad = qe[1] > qo[1] * 1.05 + 1.0 or qe[2] > qo[2] * 1.05 + 1.0
+        bad = any(a > b + 0.05 for a, b in zip(qe, qo))          # no worse on median, p99 and max (0.05 us: print)
         if bad:
             worse.append(ch)
         lines.append(f"{ch:8s} {len(e):6d}  {qe[0]:8.2f} {qe[1]:9.2f} {qe[2]:9.2f}   {qo[0]:8.2f} {qo[1]:9.2f} "

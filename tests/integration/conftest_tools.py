@@ -44,7 +44,7 @@ def quat_yaw(yaw):
 
 def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, image_hz=2.0, pose_noise_m=0.05,
                  imu=True, gps_wander_ns=30.0, imu_flip=None, ins_steps=None, truth_channel=True,
-                 pose_prestart_s=0.0, imu_wobble=None, imu_stall=None):
+                 pose_prestart_s=0.0, imu_wobble=None, imu_stall=None, busy=()):
     """Writes a log; returns a dict of truth (true GPS instants of the IMU samples, ...).
     imu_flip=[(i, bit), ...]: one bit of IMU sample i's t_dev flipped in the log (the online times as the service
     had them before the flip). imu_stall=(i, ns): the host stalls for ns at IMU sample i. imu_wobble=(ppm,
@@ -52,8 +52,16 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
     "truth_t": as the simulated rig does). pose_prestart_s: POSE before that holds the filter's pre-start state
     (position 0, covariance 4e18 m^2). ins_steps=[(i, ticks), ...]: the INS validity counter steps by ticks at
     telegram i; then the INS arrives with jitter and its online times come from the C online fit (which resets
-    on a step)."""
+    on a step). busy=[(t0_s, t1_s, ns), ...]: spells of host load that lift the IMU's and the INS's delivery floor,
+    smoothly up to ns and back (the simulated rig's floors rise by tens of us for seconds at a time)."""
     rng = np.random.default_rng(seed)
+
+    def lift(t_host):
+        out = np.zeros(len(t_host), np.int64)
+        for t0, t1, ns in busy:
+            u = (t_host - h_start - t0 * 1e9) / ((t1 - t0) * 1e9)
+            out += np.round(np.where((u > 0) & (u < 1), np.sin(np.pi * np.clip(u, 0, 1)) * ns, 0)).astype(np.int64)
+        return out
     events = []          # (arrival host ns, channel, bytes)
     h_start = 5_000_000_000
     lock_host = h_start + int(lock_after_s * 1e9)
@@ -71,7 +79,7 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
     delay = rng.exponential(150_000, n_imu).astype(np.int64)
     burst = rng.random(n_imu) < 0.03
     delay[burst] += rng.integers(2_000_000, 8_000_000, burst.sum())
-    arrival = true_host + WIRE_NS + delay
+    arrival = true_host + WIRE_NS + delay + lift(true_host)
     if imu_stall is not None:            # (i, ns): the host stalls at sample i; what came meanwhile arrives at once
         i0, stall = imu_stall
         arrival[i0] = arrival[i0] + stall
@@ -80,7 +88,8 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
         clk = OnlineClock(IMU_TICK_NS)
         env = clk.update(k, arrival)
         clk.close()
-        sample_host = env - WIRE_NS
+        # rs_service_stamp_read: a frame is never stamped after its read's arrival (the model's map, at most that)
+        sample_host = np.minimum(env, arrival) - WIRE_NS
         online_gps_err = np.cumsum(rng.normal(0, gps_wander_ns, n_imu)).astype(np.int64)   # online host->GPS wander, ns
         t_ns_online = np.where(sample_host >= lock_host, host_to_gps(sample_host) + online_gps_err, sample_host)
         sync = np.where(sample_host >= lock_host, 1, 0)
@@ -128,7 +137,7 @@ def make_rig_log(path, duration_s=30.0, seed=1, lock_after_s=3.0, pps=True, imag
         dev = np.round((hs - h_start) * (1 - 25e-6) / 100_000).astype(np.int64)
         for i0, ticks in ins_steps:
             dev[i0:] += ticks
-        arr = hs + 3_000_000 + r2.exponential(300_000, len(hs)).astype(np.int64)
+        arr = hs + 3_000_000 + r2.exponential(300_000, len(hs)).astype(np.int64) + lift(hs)
         clk = OnlineClock(100_000)
         h_on = clk.update(dev, arr) - 3_000_000
         clk.close()

@@ -292,9 +292,9 @@ def test_export_csv_quotes_what_needs_quoting(tmp_path):
 
 
 def test_export_keeps_the_online_times_where_the_refit_is_worse_and_says_why(tmp_path, monkeypatch):
-    """A broken offline envelope (the C fit's map tilted by 500 ppm, as a fit across an unseen step would be):
-    its residual floor wanders far more than the online times', so every segment keeps its online times and
-    the manifest gives the reason."""
+    """A broken offline envelope (the C fit's map and the one-line envelope tilted by 500 ppm, as a fit across an
+    unseen step would be): its residual floor wanders far more than the online times', so every segment keeps
+    its online times and the manifest gives the reason."""
     from rigsync import clock as rclock
     from rigsync.export import timefit
     good = rclock.two_sided_map
@@ -303,6 +303,16 @@ def test_export_keeps_the_online_times_where_the_refit_is_worse_and_says_why(tmp
         out = good(d, h, tick, **kw)
         return out + np.round((np.asarray(d) - d[0]) * tick * 500e-6).astype(np.int64)
     monkeypatch.setattr(timefit.clock, "two_sided_map", tilted)
+    hull = timefit._hull_line
+    calls = []
+
+    def tilted_line(x, y):                  # the one-line envelope of a segment the longest window holds
+        a, b = hull(x, y)
+        if not calls:                       # the envelope (the check's own reference line stays right)
+            calls.append(1)
+            return a, b + 500e-6
+        return a, b
+    monkeypatch.setattr(timefit, "_hull_line", tilted_line)
     log = str(tmp_path / "tilt.lcm")
     truth = ct.make_rig_log(log, duration_s=30.0, seed=2, image_hz=0)
     man = export.export(log, str(tmp_path / "out"), ["parquet"], channels={"IMU", "PPS"})
@@ -313,3 +323,28 @@ def test_export_keeps_the_online_times_where_the_refit_is_worse_and_says_why(tmp
     cr = man["channels"]["IMU"]["clock_refit"]
     assert cr["segments_online_kept"] == len(cr["segment_checks"]) >= 1
     assert all("online times kept" in c["reason"] for c in cr["segment_checks"]), cr["segment_checks"]
+
+
+def test_export_refit_is_never_worse_than_online_where_the_delivery_floor_rises(tmp_path):
+    """Two spells of host load lift the IMU's and the INS's delivery floor by 40 and 30 us for about 20 s each,
+    and no FREE start gives the service's delay (locked from the first sample; the online host->GPS map within
+    0.2 us, as the simulated rig's services have it). The re-fit must not follow the lifted floor (a shorter fit
+    window, or rs_clock's least-squares slope over the bins near the hull, did: IMU 13/38/38.5 us against the
+    online 1.9/35.6/36.4), nor take the online fit's wander as its offset: against the truth it is no worse than
+    the online times on median, p99 and max, for each channel."""
+    log = str(tmp_path / "busy.lcm")
+    truth = ct.make_rig_log(log, duration_s=60.0, seed=5, lock_after_s=0.0, image_hz=0, gps_wander_ns=2.0,
+                            ins_steps=[], busy=[(8, 26, 40_000), (34, 56, 30_000)])
+    man = export.export(log, str(tmp_path / "out"), ["parquet"], channels={"IMU", "INS", "PPS"})
+    for ch, key, skip in (("IMU", "imu", 400), ("INS", "ins", 20)):
+        df = pd.read_parquet(os.path.join(str(tmp_path / "out"), "parquet", ch + ".parquet"))
+        assert (truth[key + "_sync"] == 1).all()
+        e = np.abs(df["t_ns"].to_numpy() - truth[key + "_true_ns"])[skip:] / 1e3
+        e_on = np.abs(df["t_ns_online"].to_numpy() - truth[key + "_true_ns"])[skip:] / 1e3
+        q, q_on = (np.array([np.median(a), np.percentile(a, 99), a.max()]) for a in (e, e_on))
+        cr = man["channels"][ch]["clock_refit"]
+        assert df["t_refit"].to_numpy()[skip:].mean() > 0.99, (ch, cr["segment_checks"])
+        assert (q <= q_on).all(), (ch, q, q_on, cr["segment_checks"])
+        assert "least arrival - online time" in cr["offset_from"], ch
+        if ch == "IMU":               # 200 Hz: the idle floor is well sampled, the lifts are all the online error
+            assert q[1] < 10.0, q

@@ -197,7 +197,8 @@ class DeviceClockRefit:
                 seg, _ = self._segment(d, h, None)
                 big = np.bincount(seg).argmax()
                 m = np.flatnonzero(seg == big)
-                m = m[np.concatenate([[True], np.diff(d[m]) > 0])]
+                dm = d[m]                           # pairs whose t_dev passes every one before (ascending x)
+                m = m[np.concatenate([[True], dm[1:] > np.maximum.accumulate(dm)[:-1]])]
                 if len(m) >= 10 and d[m[-1]] > d[m[0]]:
                     tick0 = (h[m[-1]] - h[m[0]]) / (d[m[-1]] - d[m[0]])
                     x = (d[m] - d[m[0]]) * tick0
@@ -282,8 +283,8 @@ class DeviceClockRefit:
         r0 = rs[st2]                                               # first sample of each key in time order
         sdr = np.add.reduceat((rs - np.repeat(r0, cnt)).astype(np.float64), st2)
         # the online times' own residual floor per (bin, sync): host arrival minus the online time, lowest
-        qmin = np.minimum.reduceat((y - r)[o2], st2)
-        self._off_parts.append((uk, cnt.astype(np.int64), sx, r0.astype(np.int64), sdr, qmin))
+        qmin, tq = _min_with(st2, (y - r)[o2], tns[o2])
+        self._off_parts.append((uk, cnt.astype(np.int64), sx, r0.astype(np.int64), sdr, qmin, tq))
         if len(self._min_parts) >= self.MERGE_EVERY:
             self._merge_parts()
 
@@ -301,15 +302,15 @@ class DeviceClockRefit:
             hit = hit[np.concatenate([[True], grp[hit][1:] != grp[hit][:-1]])]
             self._min_parts = [(k[st], ymin, x[hit])]
         if len(self._off_parts) > 1:
-            k, n, sx, r0, sdr, q = (np.concatenate(c) for c in zip(*self._off_parts))
+            k, n, sx, r0, sdr, q, tq = (np.concatenate(c) for c in zip(*self._off_parts))
             o = np.argsort(k, kind="stable")
-            k, n, sx, r0, sdr, q = k[o], n[o], sx[o], r0[o], sdr[o], q[o]
+            k, n, sx, r0, sdr, q, tq = k[o], n[o], sx[o], r0[o], sdr[o], q[o], tq[o]
             st = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
             cnt = np.diff(np.append(st, len(k)))
             r0f = np.repeat(r0[st], cnt)
             self._off_parts = [(k[st], np.add.reduceat(n, st), np.add.reduceat(sx, st), r0[st],
                                 np.add.reduceat(sdr + (r0 - r0f).astype(np.float64) * n, st),
-                                np.minimum.reduceat(q, st))]
+                                *_min_with(st, q, tq))]
 
     def finish(self, pps: PpsRefit | None = None) -> None:
         """Fits E and o from the pass-1 aggregates; pps is a fitted PpsRefit or None."""
@@ -354,9 +355,16 @@ class DeviceClockRefit:
                                           recent_ns=rec)
                 ey = (env - xi).astype(np.float64)
                 w = self._floor_wander(bb, py - ey, s)
-                if best is None or (w is not None and best[1] is not None and
+                if best is None or (w is not None and best[1] is not None and best[1] > self.FOLLOW_MIN_NS and
                                     w < best[1] * self.WINDOW_GAIN - self.CHECK_MARGIN_NS):
                     best = (ey, w, win)
+            if best[2] == self._windows()[0][0] and px[-1] - px[0] <= best[2] / 2:
+                # the longest window holds the whole segment on either side of every instant: one line, the lower
+                # hull's edge under the centroid, under every bin (rs_clock's least-squares refinement over the
+                # bins within 50 us of it tilts the line where the delivery floor rises with the load: 0.3 ppm,
+                # 13 us across the simulated rig's minute, and lifts it off the lowest arrivals)
+                a, b = _hull_line(px, py)
+                best = (a + b * px, best[1], best[2])
             ey = best[0]
             self.fit_window[s] = best[2]
             self.env[s] = (px, ey)
@@ -370,10 +378,11 @@ class DeviceClockRefit:
         # offsets per (seg, sync): o = h_online - host0 - x - E(x) at each bin, then a centred running median
         self.off = {}
         if self._off_parts:
-            ok2, on, osx, or0, osdr, oq = self._off_parts[0]
+            ok2, on, osx, or0, osdr, oq, otq = self._off_parts[0]
         else:
             ok2 = on = or0 = np.zeros(0, np.int64)
             osx = osdr = oq = np.zeros(0)
+            otq = np.zeros(0, np.int64)
         oseg, obin, osy = ok2 >> 42, (ok2 >> 2) & ((1 << 40) - 1), ok2 & 3
         for s, sy in sorted(set(zip(oseg.tolist(), osy.tolist()))):
             if s not in self.env:
@@ -398,19 +407,34 @@ class DeviceClockRefit:
             else:
                 o = r0.astype(np.float64) + dr - np.interp(xm, *self.env[s])
                 self.off[(s, sy)] = (xm, np.full(len(xm), np.median(o)), 0, True)
-        # the offset is the channel's constant delay (wire time, latency): where FREE samples exist their
-        # offset is clean (no host->GPS map in it), so it serves the LOCKED ones of every segment too
+        # the offset is the channel's constant delay D (wire time + the --latency-us the service takes off): the
+        # service stamps a sample at min(its envelope's map, the read's arrival) - D, so arrival - online time is
+        # D exactly wherever the sample arrived on or below the online envelope (a new low) and more elsewhere:
+        # D is the least arrival - online time of the channel (LOCKED ones through the PPS re-fit back to host).
+        # The re-fit time is then the two-sided envelope minus D: it rests on the lowest arrivals of both sides,
+        # where the online envelope, causal, rides above them by its wander (a median of the online times
+        # against the envelope as offset carried that wander, and its median error, into the re-fit)
+        # Where the log holds the service's FREE start, replaying rs_clock over it gives D exactly (no host->GPS
+        # map in it); otherwise the touches of LOCKED samples, taken back to host through the PPS re-fit
         self.offset_source = "online LOCKED samples through the PPS re-fit"
+        o_free = None
         if getattr(self, "delay_ns", None) is not None:
             o_free = -float(self.delay_ns)
             self.offset_source = "FREE start replayed through rs_clock (delay %d ns, spread %d ns)" % (
                 self.delay_ns, self.delay_spread_ns)
+        else:
+            d_min = self._least_delay(ok2, osy, oq, otq, pps)
+            if d_min is not None:
+                o_free = -float(d_min)
+                self.offset_source = (f"the service's constant delay: the least arrival - online time that "
+                                      f"{self.TOUCH_BINS} bins share, {d_min} ns")
+        if o_free is not None:
             for key, (xm, om, ref, on_host) in list(self.off.items()):
                 if on_host:
                     self.off[key] = (xm, np.full(len(xm), o_free), ref, on_host)
         self.pps = pps
         self.ready = True
-        self.seg_check = self._check_segments(mk, my, mx, ok2, on, osx, or0, osdr, oq, pps)
+        self.seg_check = self._check_segments(mk, my, mx, ok2, on, osx, or0, osdr, oq, otq, pps)
         self._min_parts = []
         self._off_parts = []
         outl = int(sum(int(n) for n in self.seg_n if n < self.OUTLIER_MAX))
@@ -430,6 +454,32 @@ class DeviceClockRefit:
                       "offset_from": getattr(self, "offset_source", None),
                       "host_to_gps": "pps two-sided re-fit" if pps is not None and pps.ok else "online (no PPS in log)"}
 
+    TOUCH_BINS = 3
+    TOUCH_TOL_NS = 2_000.0
+
+    def _least_delay(self, ok2, osy, oq, otq, pps):
+        """The least arrival - online host time over the channel's fitted segments (None without such samples):
+        FREE samples as they are, LOCKED/HOLDOVER ones taken back to host through the PPS re-fit."""
+        oseg = ok2 >> 42
+        m = np.isin(oseg, np.array(sorted(self.env), np.int64))
+        free = m & (osy == SYNC_FREE)
+        vals = [oq[free]]
+        if pps is not None and pps.ok:
+            lk = m & (osy != SYNC_FREE)
+            if lk.any():
+                vals.append(oq[lk] + (otq[lk] - pps.to_host(otq[lk])).astype(np.float64))
+        v = np.sort(np.concatenate(vals))
+        # the lowest value that TOUCH_BINS bins share within TOUCH_TOL_NS: a lone lower one is a sample the online
+        # envelope mapped above its arrival (while it formed, or after a step), not a touch
+        k = self.TOUCH_BINS
+        if len(v) < k:
+            return None
+        close = np.flatnonzero(v[k - 1:] - v[:len(v) - k + 1] <= self.TOUCH_TOL_NS)
+        if not len(close):
+            return None
+        lo = v[close[0]]
+        return int(round(float(np.median(v[(v >= lo) & (v <= lo + self.TOUCH_TOL_NS)]))))
+
     # the re-fit replaces the online times of a segment only where its residual floor (host arrival minus the
     # time, lowest per bin) wanders less than the online times' own: a constant wire delay is a flat floor, a
     # wrong skew or a missed step a sloping or stepping one. The floors of single bins scatter with the arrival
@@ -438,32 +488,50 @@ class DeviceClockRefit:
     CHECK_RATIO = 1.1
     CHECK_SAMPLES = 12
     CHECK_GROUPS = 4
+    CHECK_SPAN_NS = 4_000_000_000
 
     # the fit windows tried, longest first: (window, C fit bin, recent) ns; a shorter one is taken where it cuts
     # the residual floor's wander to below WINDOW_GAIN of the longer one's (minus CHECK_MARGIN_NS)
     WINDOWS = ((FIT_WINDOW_NS, FIT_BIN_NS, FIT_RECENT_NS), (30_000_000_000, 500_000_000, 10_000_000_000),
                (10_000_000_000, 500_000_000, 4_000_000_000))
     WINDOW_GAIN = 0.8
+    # ... and only where the longest one's floor wanders by more than this: a delivery floor that the host's load
+    # lifts (by up to ~40 us within a minute on the simulated rig) bends the residual floor like a crystal whose
+    # rate moves, and a shorter window follows it (the truth does not move with the load: a 40 us rise over the
+    # second half of a minute, followed by the 30 s window: p99 38.6 us against the online 30.9 us and the
+    # longest window's 2 us); a crystal's swing of a few ppm over tens of seconds bends it by far more
+    FOLLOW_MIN_NS = 60_000.0
 
     def _windows(self):
         return [w for w in self.WINDOWS if w[0] <= self.window_ns] or [self.WINDOWS[0]]
 
+    def _groups(self, bins, count, span_ns=None):
+        """Runs of consecutive bins (sorted bin indices) that hold CHECK_SAMPLES samples and span CHECK_SPAN_NS
+        each: the floor of a run is its lowest bin's. Over shorter runs the floor is the arrival delays' (a
+        0.5 s bin of a USB-held IMU is lifted by hundreds of us as often as not: the p95 of such floors was the
+        same ~420 us for every model, right or wrong), over longer ones the delivery floor shows."""
+        groups, cur, have = [], [], 0
+        for b in bins:
+            cur.append(b)
+            have += count(b)
+            if have >= self.CHECK_SAMPLES and (cur[-1] - cur[0] + 1) * self.bin_ns >= span_ns:
+                groups.append(cur)
+                cur, have = [], 0
+        return groups
+
     def _floor_wander(self, bins, floor, s):
         """p95 of |floor - median| over groups of consecutive bins holding CHECK_SAMPLES samples or more (the
         group's lowest bin floor); None with fewer than CHECK_GROUPS groups."""
-        groups, cur, have = [], [], 0
-        for b, f in zip(bins.tolist(), floor.tolist()):
-            cur.append(f)
-            have += self._bin_counts.get((s << 40) + b, 1)
-            if have >= self.CHECK_SAMPLES:
-                groups.append(min(cur))
-                cur, have = [], 0
+        fb = dict(zip(bins.tolist(), floor.tolist()))
+        # bins of CHECK_SAMPLES (not CHECK_SPAN_NS: a short window passes through every long run's floor and
+        # would always look flattest)
+        groups = self._groups(sorted(fb), lambda b: self._bin_counts.get((s << 40) + b, 1), 0)
         if len(groups) < self.CHECK_GROUPS:
             return None
-        g = np.array(groups)
+        g = np.array([min(fb[b] for b in grp) for grp in groups])
         return float(np.percentile(np.abs(g - np.median(g)), 95))
 
-    def _check_segments(self, mk, my, mx, ok2, on, osx, or0, osdr, oq, pps):
+    def _check_segments(self, mk, my, mx, ok2, on, osx, or0, osdr, oq, otq, pps):
         checks = []
         bseg, bbin = mk >> 40, mk & ((1 << 40) - 1)
         oseg, obin, osy = ok2 >> 42, (ok2 >> 2) & ((1 << 40) - 1), ok2 & 3
@@ -483,20 +551,20 @@ class DeviceClockRefit:
             mb = mb[~np.isin(bbin[mb], self.dropped_bins.get(s, []))]
             floor = dict(zip(bbin[mb].tolist(), (my[mb] - np.interp(mx[mb], *self.env[s])).tolist()))
             f_re, f_on = {}, {}
-            host0 = self.segments[s][1]
             js = np.flatnonzero(oseg == s)
             xms = osx[js] / on[js]
-            # the online GPS time of each (bin, sync)'s mean back on host time through the PPS map, all at once
-            tns = host0 + np.round(xms).astype(np.int64) + or0[js] + np.round(osdr[js] / on[js]).astype(np.int64)
             locked = osy[js] != SYNC_FREE
-            corr = np.zeros(len(js))
-            if locked.any():
-                corr[locked] = (tns[locked] - pps.to_host(tns[locked])).astype(np.float64)
             offs = np.full(len(js), np.nan)
             for sy in np.unique(osy[js]).tolist():
                 if (s, sy) in self.off:
                     m = osy[js] == sy
                     offs[m] = np.interp(xms[m], *self.off[(s, sy)][:2])
+            # the online floor's own sample back on host time (the GPS-host offset moves 15 us across a 0.5 s
+            # bin at 30 ppm: taken at the bin's mean it tilted every LOCKED bin's online floor)
+            corr = np.zeros(len(js))
+            if locked.any():
+                tq = otq[js][locked]
+                corr[locked] = (tq - pps.to_host(tq)).astype(np.float64)
             qon = oq[js] + corr
             for b, q, off in zip(obin[js].tolist(), qon.tolist(), offs.tolist()):
                 if b not in floor or off != off:            # no floor for the bin, or no offset for its sync
@@ -508,13 +576,7 @@ class DeviceClockRefit:
             nb = {}
             for j in np.flatnonzero(oseg == s).tolist():
                 nb[int(obin[j])] = nb.get(int(obin[j]), 0) + int(on[j])
-            groups, cur, have = [], [], 0
-            for b in sorted(f_on):
-                cur.append(b)
-                have += nb[b]
-                if have >= self.CHECK_SAMPLES:
-                    groups.append(cur)
-                    cur, have = [], 0
+            groups = self._groups(sorted(f_on), nb.__getitem__, self.CHECK_SPAN_NS)
             if len(groups) < self.CHECK_GROUPS:
                 self.accepted.add(s)
                 c.update(refit=True, reason=f"fewer than {self.CHECK_GROUPS * self.CHECK_SAMPLES} samples to check "
@@ -528,11 +590,17 @@ class DeviceClockRefit:
             yb = {int(bbin[j]): (float(mx[j]), float(my[j])) for j in mb.tolist()}
             gx = np.array([yb[min(g, key=lambda b: yb[b][1])][0] for g in groups])
             gy = np.array([min(yb[b][1] for b in g) for g in groups])
-            a1, b1 = _robust_line(gx, gy)
-            fl = gy - (a1 + b1 * gx)
+            # Two such lines: the least-squares one (robust), and the line under every floor that most of them rest
+            # on (the idle delivery floor): where the host's load lifts the floor for a while, the right times'
+            # floor rises with it, as this line's does, while the online fit and a least-squares line follow some
+            # of the rise and look flatter than the truth
+            o = np.argsort(gx, kind="stable")
+            sl = 0.0
+            for a1, b1 in (_robust_line(gx, gy), _hull_line(gx[o], gy[o])):
+                fl = gy - (a1 + b1 * gx)
+                sl = max(sl, float(np.percentile(np.abs(fl - np.median(fl)), 95)))
             sr = float(np.percentile(np.abs(fr - np.median(fr)), 95))
             so = float(np.percentile(np.abs(fo - np.median(fo)), 95))
-            sl = float(np.percentile(np.abs(fl - np.median(fl)), 95))
             ok = sr <= max(so, sl) * self.CHECK_RATIO + self.CHECK_MARGIN_NS
             c.update(refit=bool(ok), floor_wander_p95_ns={"refit": round(sr, 1), "online": round(so, 1),
                                                           "one_line": round(sl, 1)},
@@ -604,10 +672,62 @@ class DeviceClockRefit:
         return out, done
 
 
-def _not_low_outliers(x, y):
-    """Mask of the bin minima to keep: drops those far below both neighbours (a sample whose t_dev is too large
-    lies below the floor, and a lower envelope would follow it). The allowance comes from the scatter of the
-    neighbour differences (the floor's own wander), at least 20 us."""
+def _hull_line(x, y):
+    """(a, b) of the line under every point (x ascending) that most of them rest on: of the lower convex hull's
+    edges, the one with the most points within a typical height above it (the median height above the edge
+    under the mean x, the line that minimises the sum of heights). The delivery floor is flat while the host is
+    idle and rises with its load, never falls below: the idle floor is the line most bins touch; the edge under
+    the mean x alone turns up the rise where the load grows after the middle of the log."""
+    if len(x) < 2 or x[-1] == x[0]:
+        return float(np.min(y)), 0.0
+    hull = []
+    for p in zip(x.tolist(), y.tolist()):
+        while len(hull) >= 2 and ((hull[-1][0] - hull[-2][0]) * (p[1] - hull[-2][1]) -
+                                  (hull[-1][1] - hull[-2][1]) * (p[0] - hull[-2][0])) <= 0:
+            hull.pop()
+        hull.append(p)
+    if len(hull) < 2:
+        return float(np.min(y)), 0.0
+    xbar = float(np.mean(x))
+    k = 0
+    while k < len(hull) - 2 and hull[k + 1][0] < xbar:
+        k += 1
+
+    def line(j):
+        (x0, y0), (x1, y1) = hull[j], hull[j + 1]
+        b = (y1 - y0) / (x1 - x0) if x1 > x0 else 0.0
+        return float(np.min(y - b * x)), b
+    a, b = line(k)
+    band = float(np.median(y - (a + b * x)))
+    best = (int(np.count_nonzero(y - (a + b * x) <= band)), a, b)
+    for j in range(len(hull) - 1):
+        aj, bj = line(j)
+        n = int(np.count_nonzero(y - (aj + bj * x) <= band))
+        if n > best[0]:
+            best = (n, aj, bj)
+    return best[1], best[2]
+
+
+def _min_with(starts, q, t):
+    """Per group (groups begin at starts): the lowest q and the t of the sample that holds it."""
+    qmin = np.minimum.reduceat(q, starts)
+    grp = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, len(q))))
+    hit = np.flatnonzero(q == qmin[grp])
+    hit = hit[np.concatenate([[True], grp[hit][1:] != grp[hit][:-1]])]
+    return qmin, t[hit]
+
+
+LOW_WINDOW_NS = 5_000_000_000
+
+
+def _not_low_outliers(x, y, window_ns=LOW_WINDOW_NS):
+    """Mask of the bin minima to keep: drops those far below the lowest bins within window_ns on either side (a
+    sample whose t_dev is too large lies below the floor, and a lower envelope would follow it). The reference
+    is the line between the lowest bin on each side, not the adjacent bins: where the delivery delays are
+    heavy-tailed (a USB-held INS, 5 telegrams a bin) the adjacent minima sit milliseconds above the floor as
+    often as not, and a bin on the floor looked like an outlier (3 of the simulated rig's INS bins dropped, the
+    envelope off its floor: a 0.8 ppm ramp). The allowance comes from the scatter of the local minima about
+    that line (the floor's own wander), at least 20 us."""
     n = len(y)
     keep = np.ones(n, bool)
     if n < 3:
@@ -617,12 +737,21 @@ def _not_low_outliers(x, y):
         if len(idx) < 3:
             break
         xx, yy = x[idx], y[idx]
-        w = (xx[1:-1] - xx[:-2]) / np.maximum(xx[2:] - xx[:-2], 1e-9)
-        mid = yy[:-2] + w * (yy[2:] - yy[:-2])
-        e0 = yy[1] + (yy[1] - yy[2]) * (xx[1] - xx[0]) / max(xx[2] - xx[1], 1e-9)     # the ends: extrapolated
-        e1 = yy[-2] + (yy[-2] - yy[-3]) * (xx[-1] - xx[-2]) / max(xx[-2] - xx[-3], 1e-9)
-        d = np.concatenate([[yy[0] - e0], yy[1:-1] - mid, [yy[-1] - e1]])
-        sig = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+        lo = np.searchsorted(xx, xx - window_ns, "left")
+        hi = np.searchsorted(xx, xx + window_ns, "right")
+        d = np.empty(len(xx))
+        for i in range(len(xx)):
+            left = lo[i] + int(np.argmin(yy[lo[i]:i])) if i > lo[i] else -1
+            right = i + 1 + int(np.argmin(yy[i + 1:hi[i]])) if hi[i] > i + 1 else -1
+            if left < 0 and right < 0:
+                d[i] = 0.0
+            elif left < 0 or right < 0:
+                d[i] = yy[i] - yy[max(left, right)]
+            else:
+                w = (xx[i] - xx[left]) / max(xx[right] - xx[left], 1e-9)
+                d[i] = yy[i] - (yy[left] + w * (yy[right] - yy[left]))
+        m = d[d <= 0]                   # the local minima: their depth below the other side's is the floor's wander
+        sig = 1.4826 * float(np.median(np.abs(m - np.median(m)))) if len(m) else 0.0
         low = d < -max(8 * sig, 20_000.0)
         if not low.any():
             break
