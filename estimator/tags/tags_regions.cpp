@@ -15,6 +15,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <exception>
 #include <thread>
 
 #include "tags_pose.hpp"
@@ -131,6 +132,8 @@ TagsRegionDetector::TagsRegionDetector(const TagsDetectorOptions &det_opt, const
     : opt_(opt), rig_(rig), cam_(cam), full_(full_res(det_opt, 1)), full_mt_(full_res(det_opt, 0)), search_(det_opt),
       search_decimate_auto_(opt.search_decimate <= 0.0f)
 {
+    if (opt_.enabled && det_opt.nthreads >= 2)
+        second_ = std::make_unique<TagsDetector>(full_res(det_opt, 1));
     if (!search_decimate_auto_)
         search_.set_quad_decimate(opt.search_decimate);
     if (opt_.enabled && rig_ && search_decimate_auto_)
@@ -264,19 +267,18 @@ std::map<int, TagsRegion> TagsRegionDetector::predict(int w, int h, int64_t t_ns
 
 std::vector<TagsDetection> TagsRegionDetector::detect_regions(TagsDetector &one, TagsDetector &many,
                                                               const uint8_t *gray, int w, int h, int stride,
-                                                              std::vector<TagsRegion> regions, TagsRegionResult &r)
+                                                              std::vector<TagsRegion> regions, TagsRegionResult &r,
+                                                              TagsDetector *second)
 {
-    std::vector<TagsDetection> out;
     regions = merge(std::move(regions));
     long total = 0;
     for (const auto &g : regions)
         total += g.area();
-    // small crops on one thread: libapriltag's pool costs more than it gains there (README, Regions)
-    TagsDetector &det = total < opt_.crop_threads_px ? one : many;
-    for (size_t i = 0; i < regions.size(); i++) {
-        const TagsRegion g = regions[i];
-        r.nregions++;
-        r.region_px += g.area();
+    // one crop's detections (frame coordinates), with `det` and its own redo of those near the crop's edge
+    auto crop = [&](TagsDetector &det, TagsDetector &redo, const TagsRegion &g, std::vector<TagsDetection> &found,
+                    int &ncrops, long &px) {
+        ncrops++;
+        px += g.area();
         std::vector<TagsDetection> ds = det.detect(gray + (size_t)g.y0 * stride + g.x0, g.x1 - g.x0, g.y1 - g.y0,
                                                    stride);
         for (auto &d : ds) {
@@ -292,10 +294,10 @@ std::vector<TagsDetection> TagsRegionDetector::detect_regions(TagsDetector &one,
             if (near) {
                 const TagsRegion g2 = grow_clip(b.x0, b.y0, b.x1, b.y1,
                                                 std::max(opt_.margin_px, opt_.margin_frac * tag_size_px(d)) + gp, w, h);
-                r.nregions++;
-                r.region_px += g2.area();
-                std::vector<TagsDetection> ds2 = one.detect(gray + (size_t)g2.y0 * stride + g2.x0, g2.x1 - g2.x0,
-                                                            g2.y1 - g2.y0, stride);
+                ncrops++;
+                px += g2.area();
+                std::vector<TagsDetection> ds2 = redo.detect(gray + (size_t)g2.y0 * stride + g2.x0, g2.x1 - g2.x0,
+                                                             g2.y1 - g2.y0, stride);
                 for (auto &d2 : ds2) {
                     for (auto &c : d2.corners_px)
                         c[0] += g2.x0, c[1] += g2.y0;
@@ -306,13 +308,63 @@ std::vector<TagsDetection> TagsRegionDetector::detect_regions(TagsDetector &one,
                     }
                 }
             }
+        }
+        found = std::move(ds);
+    };
+    std::vector<std::vector<TagsDetection>> per(regions.size());
+    int ncrops[2] = {0, 0};
+    long px[2] = {0, 0};
+    if (total >= opt_.crop_threads_px || !second || regions.size() < 2) {
+        // small crops on one thread: libapriltag's pool costs more than it gains there (README, Regions)
+        TagsDetector &det = total < opt_.crop_threads_px ? one : many;
+        for (size_t i = 0; i < regions.size(); i++)
+            crop(det, one, regions[i], per[i], ncrops[0], px[0]);
+    } else {
+        // two crops at a time, each on one thread with its own detector (the larger crops first, each to the less
+        // loaded side): the same crops with the same settings, so the same corners as one after the other
+        std::vector<size_t> order(regions.size());
+        for (size_t i = 0; i < order.size(); i++)
+            order[i] = i;
+        std::stable_sort(order.begin(), order.end(),
+                         [&](size_t a, size_t b) { return regions[a].area() > regions[b].area(); });
+        std::vector<size_t> side[2];
+        long load[2] = {0, 0};
+        for (size_t i : order) {
+            const int k = load[1] < load[0];
+            side[k].push_back(i);
+            load[k] += regions[i].area();
+        }
+        std::exception_ptr failed;
+        std::thread t([&] {
+            try {
+                for (size_t i : side[1])
+                    crop(*second, *second, regions[i], per[i], ncrops[1], px[1]);
+            } catch (...) {
+                failed = std::current_exception();
+            }
+        });
+        try {
+            for (size_t i : side[0])
+                crop(one, one, regions[i], per[i], ncrops[0], px[0]);
+        } catch (...) {
+            t.join();
+            throw;
+        }
+        t.join();
+        if (failed)
+            std::rethrow_exception(failed);
+    }
+    r.nregions += ncrops[0] + ncrops[1];
+    r.region_px += px[0] + px[1];
+    std::vector<TagsDetection> out;  // in the crops' order, a tag two crops saw once
+    for (const auto &ds : per)
+        for (const auto &d : ds) {
             bool dup = false;
             for (const auto &o : out)
                 dup = dup || same_tag(o, d);
             if (!dup)
                 out.push_back(d);
         }
-    }
     return out;
 }
 
@@ -410,7 +462,7 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
     if (reason.empty()) {
         if (area > opt_.max_area_frac * w * h)
             regions = {{0, 0, w, h}};  // most of the frame: all of it
-        dets = detect_regions(full_, full_mt_, gray, w, h, stride, regions, r);
+        dets = detect_regions(full_, full_mt_, gray, w, h, stride, regions, r, second_.get());
         r.from_regions = (int)dets.size();
         for (int id : inside) {
             bool found = false;

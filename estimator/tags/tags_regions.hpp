@@ -95,9 +95,10 @@ public:
     void reset() { last_.clear(), have_last_ = false, since_search_ = 0, missed_by_search_.clear(); }
 
 private:
+    // second: a second one-thread detector, so that two small crops are detected at a time (null: one at a time)
     std::vector<TagsDetection> detect_regions(TagsDetector &one, TagsDetector &many, const uint8_t *gray, int width,
                                               int height, int stride, std::vector<TagsRegion> regions,
-                                              TagsRegionResult &r);
+                                              TagsRegionResult &r, TagsDetector *second = nullptr);
     // the whole frame decimated, its finds (not in `known`) detected again in full-resolution crops
     std::vector<TagsDetection> search(TagsDetector &search, TagsDetector &one, TagsDetector &many, const uint8_t *gray,
                                       int width, int height, int stride, const std::vector<TagsDetection> &known,
@@ -108,6 +109,7 @@ private:
     const TagsCamera *cam_;
     TagsDetector full_;     // full resolution, one thread: the crops
     TagsDetector full_mt_;  // full resolution, all threads: the whole frame when regions cover most of it
+    std::unique_ptr<TagsDetector> second_;  // with 2 threads or more: full resolution, one thread, the other crops
     TagsDetector search_;  // the decimated whole-frame search
     bool search_decimate_auto_;
     std::vector<TagsDetection> last_;

@@ -97,6 +97,20 @@ def test_tags_regions_give_the_full_frames_corners_and_fix(frames):
         assert r["from_regions"] == 4 and r["from_search"] == 0
 
 
+def test_tags_regions_two_crops_at_a_time_give_the_corners_of_one_at_a_time(frames):
+    # with 2 threads the crops are shared between two detectors (two at a time); with 1, one after the other (the
+    # first frame's search is decimated by the thread count: its crops differ, their corners do not)
+    rig, files = frames
+    two = run(rig, files[:3], "--regions", "1")
+    one = run(rig, files[:3], "--regions", "1", "--threads", "1")
+    for a, b in zip(one, two):
+        assert [d["id"] for d in a["detections"]] == [d["id"] for d in b["detections"]], a["file"]
+        assert [d["corners_px"] for d in a["detections"]] == [d["corners_px"] for d in b["detections"]], a["file"]
+    for a, b in zip(one[1:], two[1:]):
+        assert a["mode"] == b["mode"] == "regions"
+        assert a["nregions"] == b["nregions"] >= 4 and a["region_px"] == b["region_px"]
+
+
 def test_tags_regions_a_tag_that_leaves_its_region_brings_a_search_that_finds_it(frames):
     rig, files = frames
     seq = [files[2], files[3]]                     # tag 3 jumps 0.3 m (about 180 px) between the two frames
