@@ -186,10 +186,23 @@ int run_live(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         EstimatorRunner *runner;
         service::Service *svc;
         lcm::LCM *lcm;
+        // outputs LCM failed to send (no route, no buffer): counted, and a line when sending starts failing
+        int64_t unsent_poses = 0, unsent_innovations = 0;
+        bool failing = false;
         void on(const lcm::ReceiveBuffer *rbuf, const std::string &channel)
         {
-            if (!runner->feed(channel, rbuf->data, (int)rbuf->data_size,
-                              [&](const std::string &ch, const auto &m) { lcm->publish(ch, &m); }))
+            if (!runner->feed(channel, rbuf->data, (int)rbuf->data_size, [&](const std::string &ch, const auto &m) {
+                    errno = 0;
+                    const bool sent = lcm->publish(ch, &m) == 0;
+                    if (!sent)
+                        (std::is_same_v<std::decay_t<decltype(m)>, pose_t> ? unsent_poses : unsent_innovations)++;
+                    if (!sent && !failing)
+                        fprintf(stderr,
+                                "rigsync-estimator: sending %s failed (%s): what is not sent is counted in HEALTH "
+                                "(poses_unsent, innovations_unsent)\n",
+                                ch.c_str(), errno ? std::strerror(errno) : "LCM error");
+                    failing = !sent;
+                }))
                 svc->count_malformed();
         }
     } h{&runner, &svc, &lcm};
@@ -203,14 +216,15 @@ int run_live(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         hm.channel = o.ch.pose;
         hm.device = o.ch.imu + "+" + o.ch.fix;
         hm.connected = n.imu_samples > 0;
-        hm.samples = runner.poses_out();
-        hm.dropped = runner.imu_lost();       // IMU messages that never reached the filter (seq gaps)
-        hm.errors = n.imu_rejected;           // the helper adds the malformed messages
+        hm.samples = runner.poses_out() - h.unsent_poses;  // poses that went out
+        hm.dropped = runner.imu_lost();                    // IMU messages that never reached the filter (seq gaps)
+        hm.errors = n.imu_rejected + h.unsent_poses + h.unsent_innovations;  // the helper adds the malformed ones
         hm.skipped = n.fixes_stale;
         hm.sync = runner.last_sync();  // no time base of its own: the state of the IMU stamps it fuses
         hm.status = runner.estimator().started() ? "running" : "waiting for the first fix";
-        hm.extra_names = {"fixes",    "fixes_accepted", "fixes_rejected",    "fixes_late", "resets",
-                          "imu_gaps", "restarts",       "imu_time_rejected", "hypotheses"};
+        hm.extra_names = {"fixes",      "fixes_accepted", "fixes_rejected",    "fixes_late",
+                          "resets",     "imu_gaps",       "restarts",          "imu_time_rejected",
+                          "hypotheses", "poses_unsent",   "innovations_unsent"};
         hm.extra_values = {n.fixes,
                            n.fixes_accepted,
                            n.fixes_rejected,
@@ -219,11 +233,16 @@ int run_live(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
                            n.imu_gaps,
                            n.restarts,
                            n.imu_time_rejected,
-                           (int64_t)runner.estimator().hypotheses()};
+                           (int64_t)runner.estimator().hypotheses(),
+                           h.unsent_poses,
+                           h.unsent_innovations};
     });
     if (!o.quiet)
-        fprintf(stderr, "rigsync-estimator: stopping: %lld poses, %lld malformed messages, %lld IMU messages lost\n",
-                (long long)runner.poses_out(), (long long)svc.malformed(), (long long)runner.imu_lost());
+        fprintf(stderr,
+                "rigsync-estimator: stopping: %lld poses, %lld malformed messages, %lld IMU messages lost, %lld poses "
+                "and %lld innovation records not sent\n",
+                (long long)(runner.poses_out() - h.unsent_poses), (long long)svc.malformed(),
+                (long long)runner.imu_lost(), (long long)h.unsent_poses, (long long)h.unsent_innovations);
     return rc;
 }
 

@@ -247,3 +247,72 @@ def test_live_service_loses_no_imu_sample_of_the_burst_a_stall_releases(sim):
     lost = out.rsplit("poses, ", 1)[-1].strip()
     assert not missing, f"{len(missing)} of {len(burst)} poses of the burst missing (the service: {lost})"
     assert " poses, 0 malformed messages, 0 IMU messages lost" in out, out
+
+
+def test_live_service_counts_the_outputs_it_could_not_send(sim, private_lcm_net):
+    """A pose the service made and LCM failed to send is lost: it is counted (HEALTH poses_unsent, in errors; the
+    stop line) and said once on stderr, and HEALTH's samples are the poses that went out. The multicast route of the
+    test's private network goes away while a stalled service has a burst to handle, and comes back after."""
+    import signal
+    import lcm
+    import rigsync as t
+    if not private_lcm_net:
+        pytest.skip("needs a private network namespace (root) to take its multicast route away")
+    log, rig, _ = sim
+    route = ["ip", "route", "{}", "224.0.0.0/4", "dev", "lo"]
+    p = start_service(rig)
+    lc = lcm.LCM(URL)
+    got, health = [], []
+    lc.subscribe("POSE", lambda ch, data: got.append(t.pose_t.decode(data).header.t_ns)).set_queue_capacity(100000)
+    lc.subscribe("HEALTH", lambda ch, data: health.append(t.health_t.decode(data)))
+    events = [(e.channel, e.data) for e in lcm.EventLog(log, "r") if e.channel in ("IMU", "FIX")]
+    imu_t = [t.imu_t.decode(data).header.t_ns if ch == "IMU" else None for ch, data in events]
+    said = b""
+    try:
+        end = time.monotonic() + 10
+        while not health and time.monotonic() < end:
+            drain(lc, 0.1)
+        assert health, "no HEALTH from rigsync-estimator"
+        k = 0
+        while not got and k < len(events):     # up to the first pose
+            lc.publish(*events[k])
+            k += 1
+            drain(lc, 0.002)
+        assert got, "the filter did not start"
+        p.send_signal(signal.SIGSTOP)
+        try:
+            for _ in range(100):
+                lc.publish(*events[k])
+                k += 1
+            subprocess.run([a.format("del") for a in route], check=True)
+        finally:
+            p.send_signal(signal.SIGCONT)
+        end = time.monotonic() + 10
+        while b"sending POSE failed" not in said and time.monotonic() < end:
+            if select.select([p.stdout], [], [], 0.1)[0]:
+                said += os.read(p.stdout.fileno(), 65536)
+        subprocess.run([a.format("add") for a in route], check=True)
+        # the next sample's pose: every sample before it was handled (poses come in order)
+        k_next = next(j for j in range(k, len(events)) if imu_t[j] is not None)
+        for j in range(k, k_next + 1):
+            lc.publish(*events[j])
+        end = time.monotonic() + 10
+        while imu_t[k_next] not in got and time.monotonic() < end:
+            drain(lc, 0.05)
+        n_health = len(health)
+        end = time.monotonic() + 5
+        while len(health) == n_health and time.monotonic() < end:
+            drain(lc, 0.05)
+    finally:
+        rc = stop_process(p)
+    out = (said + p.stdout.read().encode()).decode()
+    assert rc == 0, out
+    assert "sending POSE failed (Network is unreachable)" in out, out
+    want = [x for x in imu_t[:k_next + 1] if x is not None and x >= got[0]]
+    unsent = len(want) - len(got)
+    assert unsent > 0 and set(got) <= set(want), (len(want), len(got))
+    assert f"stopping: {len(got)} poses, 0 malformed messages, 0 IMU messages lost, {unsent} poses and " in out, out
+    h = health[-1]
+    extra = dict(zip(h.extra_names, h.extra_values))
+    assert h.samples == len(got) and extra["poses_unsent"] == unsent, (h.samples, extra)
+    assert h.errors >= unsent + extra["innovations_unsent"]
