@@ -153,10 +153,36 @@ def test_export_tum_ape_needs_truth_or_a_named_reference(exported, tmp_path):
 
 
 def test_export_euroc_takes_the_resolution_from_the_log_without_rig(exported, tmp_path):
+    """Without --rig the resolution is the frames' own; the log carries no intrinsics (no message type holds
+    them), so the sensor file, the manifest and the command's output say that --rig is needed for them."""
     log, out, truth, man = exported
-    export.export(log, str(tmp_path / "o"), ["euroc"], channels={"IMU", "IMAGE"})
+    m = export.export(log, str(tmp_path / "o"), ["euroc"], channels={"IMU", "IMAGE"})
     s = _read_cv_yaml(os.path.join(str(tmp_path / "o"), "euroc", "mav0", "cam0", "sensor.yaml"))
     assert s["resolution"] == [64, 48] and s["intrinsics"] is None and "--camera-yaml" in s["comment"]
+    e = m["euroc"]
+    assert e["resolution"] == [64, 48] and e["resolution_from"] == "the log's frames"
+    assert e["intrinsics_from"] is None and "no camera intrinsics" in e["intrinsics_note"]
+    assert "--rig" in e["intrinsics_note"]
+    r = subprocess.run([sys.executable, "-m", "rigsync.cli", "export", log, "-o", str(tmp_path / "cli"), "-f",
+                        "euroc", "--quiet"], capture_output=True, text=True, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr
+    assert "euroc: the log carries no camera intrinsics" in r.stderr and "--rig" in r.stderr
+
+
+def test_export_euroc_takes_the_intrinsics_from_the_rig_file_beside_the_log(exported, tmp_path):
+    """A rig.yaml beside the log (as `rigsync sim` and the recorder leave it) gives the intrinsics without --rig;
+    the resolution stays the frames' own (the rig file's 2452x2056 is noted as differing)."""
+    log, out, truth, man = exported
+    d = tmp_path / "run"
+    d.mkdir()
+    os.symlink(log, d / "rig.lcm")
+    with open(os.path.join(REPO, "estimator", "rig.example.yaml")) as f:
+        (d / "rig.yaml").write_text(f.read())
+    m = export.export(str(d / "rig.lcm"), str(tmp_path / "o"), ["euroc"], channels={"IMU", "IMAGE"})
+    s = _read_cv_yaml(os.path.join(str(tmp_path / "o"), "euroc", "mav0", "cam0", "sensor.yaml"))
+    assert s["intrinsics"] == [2400.0, 2400.0, 1226.0, 1028.0] and s["resolution"] == [64, 48]
+    assert "2452" in s["comment"]
+    assert "beside the log" in m["euroc"]["intrinsics_from"] and m["euroc"]["intrinsics_note"] is None
 
 
 def test_export_of_corrupt_log_keeps_intact_events_and_names_the_skipped(exported, tmp_path):

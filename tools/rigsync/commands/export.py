@@ -57,6 +57,9 @@ def run(args: argparse.Namespace) -> int:
     if rep["truncated"]:
         off, have, want = rep["truncated"]
         print(f"truncated last event at byte {off} ({have} of {want} bytes) not exported", file=sys.stderr)
+    note = (man.get("euroc") or {}).get("intrinsics_note")
+    if note:
+        print(f"euroc: {note}", file=sys.stderr)
     print(f"wrote {', '.join(fmts)} to {args.out}")
     return 0
 

@@ -291,13 +291,34 @@ class EurocWriter:
             else:
                 os.remove(f.name)
         cam = _default_camera()
-        if self.ctx.options.get("rig"):
-            cam.update(camera_from_rig(self.ctx.options["rig"]))
+        # the log's messages carry no camera intrinsics (image_t: width and height only, HEALTH: counters):
+        # they come from --rig / --camera-yaml, else from the rig file recorded beside the log (rigsync sim and
+        # the appliance's recorder put rig.yaml there), else the sensor file says they are missing and why
+        rig, source = self.ctx.options.get("rig"), None
+        if rig:
+            source = f"--rig {rig}"
+        elif not self.ctx.options.get("camera_yaml") and self.ctx.log:
+            beside = os.path.join(os.path.dirname(os.path.abspath(self.ctx.log)), "rig.yaml")
+            if os.path.isfile(beside):
+                try:
+                    camera_from_rig(beside)
+                    rig, source = beside, f"the rig file beside the log ({beside})"
+                except (ValueError, OSError, yaml.YAMLError):
+                    pass
+        if rig:
+            cam.update(camera_from_rig(rig))
             cam.pop("note", None)
         if self.ctx.options.get("camera_yaml"):
             with open(self.ctx.options["camera_yaml"]) as f:
                 cam.update(yaml.safe_load(f) or {})
             cam.pop("note", None)
+            source = f"--camera-yaml {self.ctx.options['camera_yaml']}"
+        intrinsics_note = None
+        if cam.get("intrinsics") is None:
+            intrinsics_note = ("the log carries no camera intrinsics (its frames give the resolution only) and no "
+                               "rig.yaml lies beside it: cam0/sensor.yaml has intrinsics null; give --rig RIG.yaml "
+                               "(its camera section: fx, fy, cx, cy, distortion) or --camera-yaml")
+            cam["note"] = intrinsics_note
         if self.resolution is not None:
             if cam.get("resolution") and list(cam["resolution"]) != self.resolution:
                 cam["note"] = (cam.get("note", "") + f"; the log's frames are {self.resolution[0]}x"
@@ -323,6 +344,11 @@ class EurocWriter:
         manifest["euroc"] = {"imu": self.imu_channel if self.imu_f else None,
                              "camera": self.cam_channel if self.cam_f else None,
                              "reference": ref, "images_not_converted": self.images_failed}
+        if self.cam_f:
+            manifest["euroc"].update(resolution=cam.get("resolution"), resolution_from="the log's frames"
+                                     if self.resolution is not None else source,
+                                     intrinsics_from=source if cam.get("intrinsics") is not None else None,
+                                     intrinsics_note=intrinsics_note)
 
 
 def _sensor_yaml(path, d):
