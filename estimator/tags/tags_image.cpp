@@ -1,4 +1,4 @@
-// Frame decoding for the tags service: checked raw layouts and PNG, always to an 8-bit cv::Mat.
+// Frame decoding for the tags service: checked raw layouts and PNG, always to an 8-bit cv::Mat (Mono8: a view).
 #include "tags_image.hpp"
 
 #include <opencv2/imgcodecs.hpp>
@@ -54,9 +54,8 @@ bool tags_image_to_gray(const image_t &img, cv::Mat &gray, std::string &why)
     if (stride < min_stride) return fail(why, "image: stride " + std::to_string(stride) + " below row size for " + pf);
     if ((size_t)stride * (size_t)(h - 1) + (size_t)min_stride > n) return fail(why, "image: data shorter than height x stride");
     const uint8_t *d = img.data.data();
-    if (pf == "Mono8") {
-        gray = cv::Mat(h, w, CV_8U);
-        for (int y = 0; y < h; y++) std::memcpy(gray.ptr<uint8_t>(y), d + (size_t)y * stride, w);
+    if (pf == "Mono8") {  // the frame's own pixels, rows `stride` apart: no copy of 5 MB a frame
+        gray = cv::Mat(h, w, CV_8U, const_cast<uint8_t *>(d), (size_t)stride);
         return true;
     }
     gray = cv::Mat(h, w, CV_8U);

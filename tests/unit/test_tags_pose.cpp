@@ -223,6 +223,8 @@ static void tags_image_decodes_raw_layouts_and_rejects_bad_sizes()
     image_t a = raw_image("Mono8", 5, 3, 8);
     a.data[8 + 4] = 200;
     RS_CHECK(tags_image_to_gray(a, g, why) && g.cols == 5 && g.rows == 3 && g.at<uint8_t>(1, 4) == 200);
+    // Mono8 is the frame's own pixels (no 5 MB copy a frame): a view with the frame's stride
+    RS_CHECK(g.data == a.data.data() && g.step == 8);
     image_t p = raw_image("Mono12Packed", 4, 1, 6);
     p.data = {0xAB, 0x21, 0xCD, 0x12, 0x00, 0x34};  // pixels 0xAB1, 0xCD2, 0x120, 0x340
     p.size = 6;
