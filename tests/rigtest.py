@@ -116,3 +116,17 @@ def quantiles(values, qs=(0.5, 0.99, 1.0)):
     if not v:
         return [float("nan")] * len(qs)
     return [v[min(len(v) - 1, int(q * (len(v) - 1) + 0.5))] for q in qs]
+
+
+def replayed_poses(estimator, rig, log, out_dir, channels=("IMU", "FIX")):
+    """The POSE messages (bytes, in order) that `estimator --replay` makes of the log's messages on `channels` (what
+    a live test published): a live service on the same messages must give these, byte for byte."""
+    from rigsync import logwrite
+    name = os.path.splitext(os.path.basename(log))[0]
+    published, replayed = os.path.join(out_dir, name + ".published.lcm"), os.path.join(out_dir, name + ".replayed.lcm")
+    logwrite.write_events(published, [(e.timestamp * 1000, e.channel, e.data) for e in lcm.EventLog(log, "r")
+                                      if e.channel in channels], epoch_us=0, sort=False)
+    r = subprocess.run([estimator, "--rig", rig, "--replay", published, "--out", replayed, "--quiet"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return [e.data for e in lcm.EventLog(replayed, "r") if e.channel == "POSE"]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from rigsync.procs import stop_process
+from rigtest import replayed_poses
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 BIN = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin")
@@ -159,6 +160,10 @@ def test_estimator_live_survives_camera_fix_with_impossible_ntags_and_junk(sim):
     assert got == want, "poses out of order or repeated"
     assert [m.header.seq for m in bus.poses] == list(range(len(got))), "POSE header.seq has gaps"
     assert f"stopping: {len(got)} poses, {len(junk)} malformed messages, 0 IMU messages lost" in out, out
+    # and they are the clean replay's, byte for byte: the junk changed nothing, nor did the load
+    ref = replayed_poses(ESTIMATOR, rig, log, str(d))
+    differ = sum(m.encode() != b for m, b in zip(bus.poses, ref))
+    assert len(ref) == len(got) and differ == 0, f"{differ} of {len(ref)} live poses differ from the clean replay's"
 
 
 def test_estimator_replay_with_impossible_fixes_gives_the_clean_runs_output(sim, tmp_path):

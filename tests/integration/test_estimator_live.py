@@ -9,6 +9,7 @@ import pytest
 
 from rigsync import logwrite
 from rigsync.procs import stop_process
+from rigtest import replayed_poses
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ESTIMATOR = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin", "rigsync-estimator")
@@ -115,6 +116,10 @@ def test_live_service_publishes_one_pose_per_imu_sample_after_the_first_fix(sim)
     assert [s for _, s in order] == list(range(len(order))), "POSE header.seq has gaps"
     # and the service says the same: every pose it made went out, no IMU message was lost on the way in
     assert f"stopping: {len(order)} poses, 0 malformed messages, 0 IMU messages lost" in out, out
+    # they are the replay's of the same messages, byte for byte: load changes when the poses come, never what they are
+    ref = replayed_poses(ESTIMATOR, rig, log, str(d))
+    differ = sum(got[x][1].encode() != b for x, b in zip(after_start, ref))
+    assert len(ref) == len(after_start) and differ == 0, f"{differ} of {len(ref)} live poses differ from the replay's"
     lat_ms = np.array([(got[t][0] - sent[t]) * 1e-6 for t in after_start])
     print(f"live latency IMU -> POSE (load {os.getloadavg()[0]:.1f}): p50 {np.percentile(lat_ms, 50):.2f} ms, "
           f"p99 {np.percentile(lat_ms, 99):.2f} ms (figures: make bench)")
