@@ -141,16 +141,30 @@ def test_allan_reads_random_walks_off_simulated_noise(tmp_path):
         assert f.read(4) == b"\x89PNG"
 
 
-def make_cam_imu_log(path, seed=6, dur_s=60.0, t_off_s=0.0073, cam_hz=20.0, cam_noise_deg=0.03):
+def make_cam_imu_log(path, seed=6, dur_s=60.0, t_off_s=0.0073, cam_hz=20.0, cam_noise_deg=0.03,
+                     lever=(0.12, -0.05, 0.08), rate_scale=1.0, cam_noise_m=0.001):
+    """A rig turning (rates rate_scale x about 1 rad/s on every axis) and swaying (5-10 cm) in front of a tag:
+    the IMU's gyro and specific force (bias, scale, noise, gravity along an arbitrary tag-frame direction) and the
+    camera's tag poses (rotation and position noise), the camera lever_arm m from the IMU in the IMU frame."""
     from rigsync.calib import camimu as cc
     rng = np.random.default_rng(seed)
     q_cb = cc.q_from_rotvec(np.array([1.2, -0.5, 0.3]))
     bias = np.array([0.010, -0.020, 0.005])
     scale = np.array([1000e-6, -2000e-6, 500e-6])
-    amp, freq, ph = np.array([1.0, 0.8, 1.2]), np.array([0.31, 0.53, 0.77]), rng.uniform(0, 6, 3)
+    amp, freq, ph = np.array([1.0, 0.8, 1.2]) * rate_scale, np.array([0.31, 0.53, 0.77]), rng.uniform(0, 6, 3)
+    lever = np.asarray(lever, np.float64)
+    g_w = 9.80665 * np.array([0.3, -0.9, 0.3]) / np.linalg.norm([0.3, -0.9, 0.3])     # gravity in the tag frame
+    ba = np.array([0.04, -0.03, 0.02])
+    tamp, tfreq = np.array([0.08, 0.05, 0.10]), np.array([0.23, 0.41, 0.17])
 
     def omega(t):
-        return amp * np.sin(2 * math.pi * freq * t[:, None] + ph) + 0.3 * np.sin(2 * math.pi * 1.3 * t[:, None])
+        return amp * np.sin(2 * math.pi * freq * t[:, None] + ph) + \
+            0.3 * rate_scale * np.sin(2 * math.pi * 1.3 * t[:, None])
+
+    def pos(t):                              # the IMU's position in the tag frame, and its acceleration
+        w = 2 * math.pi * tfreq
+        return (np.array([0.1, -0.2, -2.0]) + tamp * np.sin(w * t[:, None]),
+                -tamp * w ** 2 * np.sin(w * t[:, None]))
 
     # the true attitude, integrated finely (IMU time base, seconds from the start)
     fine_dt = 1e-4
@@ -164,8 +178,11 @@ def make_cam_imu_log(path, seed=6, dur_s=60.0, t_off_s=0.0073, cam_hz=20.0, cam_
     t0 = 3_000_000_000
     ti = np.arange(0.2, dur_s, 0.005)
     gyro = (1 + scale) * omega(ti) + bias + rng.normal(0, 0.002, (len(ti), 3))
+    qi = q[np.round(ti / fine_dt).astype(np.int64)]
+    qi /= np.linalg.norm(qi, axis=1)[:, None]
+    f = cc.rotate(cc.qconj(qi), pos(ti)[1] - g_w) + ba + rng.normal(0, 0.02, (len(ti), 3))     # specific force
     t_imu = t0 + np.round(ti * 1e9).astype(np.int64)
-    ct.write_fast_log(path, "IMU", rigsync.imu_t, ct.imu_columns(t_imu, gyro, np.zeros_like(gyro)), t_imu)
+    ct.write_fast_log(path, "IMU", rigsync.imu_t, ct.imu_columns(t_imu, gyro, f), t_imu)
     # camera frames stamped on the camera's clock: the physical instant is t_cam + t_off on the IMU's
     events = []
     tcam = np.arange(1.0, dur_s - 1.0, 1 / cam_hz)
@@ -173,6 +190,8 @@ def make_cam_imu_log(path, seed=6, dur_s=60.0, t_off_s=0.0073, cam_hz=20.0, cam_
         i = int(round((tc + t_off_s) / fine_dt))
         q_wb = q[i] / np.linalg.norm(q[i])
         q_ct = cc.qmul(q_cb, cc.qconj(q_wb))
+        p_cam = pos(np.array([tc + t_off_s]))[0][0] + cc.rotate(q_wb, lever)      # camera centre, tag frame
+        p_tag_in_cam = -cc.rotate(q_ct, p_cam) + rng.normal(0, cam_noise_m, 3)
         q_ct = cc.qmul(q_ct, cc.q_from_rotvec(np.radians(rng.normal(0, cam_noise_deg, 3))))
         m = rigsync.tag_detections_t()
         m.header.t_ns = int(t0 + round(tc * 1e9))
@@ -181,12 +200,12 @@ def make_cam_imu_log(path, seed=6, dur_s=60.0, t_off_s=0.0073, cam_hz=20.0, cam_
         d = rigsync.tag_detection_t()
         d.id, d.has_pose = 4, True
         d.q_cam_from_tag = q_ct.tolist()
-        d.p_tag_in_cam_m = [0.0, 0.0, 2.0]
+        d.p_tag_in_cam_m = p_tag_in_cam.tolist()
         m.detections = [d]
         m.ndetections = 1
         events.append((int(tc * 1e6) * 1000, "TAGS", m.encode()))
     write_events(path, events, sort=False, append=True)
-    return {"q_cb": q_cb, "bias": bias, "scale": scale, "t_off": t_off_s}
+    return {"q_cb": q_cb, "bias": bias, "scale": scale, "t_off": t_off_s, "lever": lever, "accel_bias": ba}
 
 
 def test_calibrate_cam_imu_recovers_rotation_time_offset_and_gyro(tmp_path):
@@ -214,11 +233,39 @@ def test_calibrate_cam_imu_recovers_rotation_time_offset_and_gyro(tmp_path):
     assert c["resolution"] == [2452, 2056] and c["rostopic"] == "/rigsync/CAMERA"
     T = np.array(c["T_cam_imu"])
     assert T.shape == (4, 4) and np.allclose(T[3], [0, 0, 0, 1])
-    assert np.allclose(-T[:3, :3].T @ T[:3, 3], [0.10, 0.0, 0.05])          # the rig's camera centre in the IMU
+    # the lever arm (camera centre in the IMU frame) is solved from the camera's trajectory and the IMU's
+    # specific force: within 5 mm of the simulated 12/-5/8 cm and within 3 of its stated sigmas, in T_cam_imu
+    lev = res["lever_arm"]
+    err = np.array(lev["p_cam_in_imu_m"]) - tr["lever"]
+    assert lev["solved"] and np.abs(err).max() < 0.005, (err, lev)
+    assert np.all(np.abs(err) < 3 * np.array(lev["sigma_m"])), (err, lev["sigma_m"])
+    assert np.allclose(-T[:3, :3].T @ T[:3, 3], lev["p_cam_in_imu_m"]) and "translation fitted" in c["note"]
+    assert "lever arm p_cam_in_imu" in r.stdout
     # without intrinsics the camchain is not written, and the reason is given
     r = _cli(["calibrate", "cam-imu", log, "-o", str(tmp_path / "b.yaml"), "--image-channel", "CAMERA"])
     assert r.returncode == 0 and "Kalibr camchain not written" in r.stderr and "--rig" in r.stderr, r.stderr
     assert not os.path.exists(str(tmp_path / "b.kalibr-camchain-imucam.yaml"))
+
+
+def test_calibrate_cam_imu_says_when_the_motion_does_not_excite_the_lever_arm(tmp_path):
+    """Rates of 0.05 rad/s: rotation and time offset still fit, the lever arm does not (its sigma over 1 cm, and
+    it covers the error): the user is told what motion it needs, and the camchain keeps the rig's translation,
+    saying so."""
+    log = str(tmp_path / "slowturn.lcm")
+    tr = make_cam_imu_log(log, dur_s=40.0, rate_scale=0.05)
+    out = str(tmp_path / "s.yaml")
+    r = _cli(["calibrate", "cam-imu", log, "-o", out, "--rig", os.path.join(REPO, "estimator", "rig.example.yaml"),
+              "--image-channel", "CAMERA"])
+    assert r.returncode == 0, r.stderr
+    assert "lever arm not solved: the motion does not excite the lever arm" in r.stderr, r.stderr
+    assert "rotating the rig" in r.stderr
+    lev = yaml.safe_load(open(out))["lever_arm"]
+    assert not lev["solved"] and max(lev["sigma_m"]) > 0.01
+    assert np.all(np.abs(np.array(lev["p_cam_in_imu_m"]) - tr["lever"]) < 3 * np.array(lev["sigma_m"]))
+    c = yaml.safe_load(open(str(tmp_path / "s.kalibr-camchain-imucam.yaml")))["cam0"]
+    T = np.array(c["T_cam_imu"])
+    assert np.allclose(-T[:3, :3].T @ T[:3, 3], [0.10, 0.0, 0.05])          # the rig's camera centre in the IMU
+    assert "translation from the camera entry, not fitted (the motion does not excite" in c["note"]
 
 
 def test_calibrate_cam_imu_says_what_the_log_needs(tmp_path):

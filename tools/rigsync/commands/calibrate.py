@@ -106,6 +106,13 @@ def run_cam_imu(args: argparse.Namespace) -> int:
     print(f"R_cam_from_imu (deg, rotation vector): {res['rotvec_cam_from_imu_deg']}")
     print(f"time offset t_imu - t_cam: {res['t_offset_s'] * 1e3:.4f} ms")
     print(f"gyro bias rad/s: {res['gyro_bias_rad_s']}, scale ppm: {res['gyro_scale_ppm']}")
+    import numpy as np
+    lev = res.get("lever_arm") or {}
+    if lev.get("solved"):
+        print(f"lever arm p_cam_in_imu (m): {np.round(lev['p_cam_in_imu_m'], 4).tolist()} +- "
+              f"{np.round(lev['sigma_m'], 4).tolist()} (1 sigma; gravity {lev['gravity_m_s2']:.3f} m/s^2)")
+    else:
+        print(f"warning: lever arm not solved: {lev.get('note')}", file=sys.stderr)
     try:
         camera, channel = _camera_for_kalibr(args)
         layout = camimu.kalibr_layout(res, camera, "/rigsync/" + channel)
