@@ -16,6 +16,7 @@
 #include <algorithm>
 #include <cmath>
 #include <exception>
+#include <functional>
 #include <thread>
 
 #include "tags_pose.hpp"
@@ -127,13 +128,83 @@ int tags_auto_threads()
     return std::min(8, std::max(1, n));
 }
 
+// The second crop thread, kept for the detector's life and woken for each frame: a thread made per frame starts
+// behind every runnable task on a busy box (the scheduler places a new thread a slice late), a woken one does not.
+class TagsCropThread
+{
+public:
+    TagsCropThread() : t_([this] { loop(); }) {}
+    ~TagsCropThread()
+    {
+        {
+            std::lock_guard<std::mutex> lk(mu_);
+            stop_ = true;
+        }
+        cv_.notify_all();
+        t_.join();
+    }
+    TagsCropThread(const TagsCropThread &) = delete;
+    TagsCropThread &operator=(const TagsCropThread &) = delete;
+    void start(std::function<void()> job)
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        job_ = std::move(job);
+        done_ = false;
+        cv_.notify_all();
+    }
+    // waits for the job started; what it threw is thrown here
+    void wait()
+    {
+        std::unique_lock<std::mutex> lk(mu_);
+        done_cv_.wait(lk, [&] { return done_; });
+        if (failed_) {
+            std::exception_ptr e = failed_;
+            failed_ = nullptr;
+            std::rethrow_exception(e);
+        }
+    }
+
+private:
+    void loop()
+    {
+        pthread_setname_np(pthread_self(), "tags-crops");
+        std::unique_lock<std::mutex> lk(mu_);
+        while (true) {
+            cv_.wait(lk, [&] { return job_ || stop_; });
+            if (stop_)
+                return;
+            std::function<void()> job = std::move(job_);
+            job_ = nullptr;
+            lk.unlock();
+            std::exception_ptr e;
+            try {
+                job();
+            } catch (...) {
+                e = std::current_exception();
+            }
+            lk.lock();
+            failed_ = e;
+            done_ = true;
+            done_cv_.notify_all();
+        }
+    }
+    std::mutex mu_;
+    std::condition_variable cv_, done_cv_;
+    std::function<void()> job_;
+    bool done_ = true, stop_ = false;
+    std::exception_ptr failed_;
+    std::thread t_;  // last: it starts once the members above are made
+};
+
 TagsRegionDetector::TagsRegionDetector(const TagsDetectorOptions &det_opt, const TagsRegionOptions &opt, const Rig *rig,
                                        const TagsCamera *cam)
     : opt_(opt), rig_(rig), cam_(cam), full_(full_res(det_opt, 1)), full_mt_(full_res(det_opt, 0)), search_(det_opt),
       search_decimate_auto_(opt.search_decimate <= 0.0f)
 {
-    if (opt_.enabled && det_opt.nthreads >= 2)
+    if (opt_.enabled && det_opt.nthreads >= 2) {
         second_ = std::make_unique<TagsDetector>(full_res(det_opt, 1));
+        crop_thread_ = std::make_unique<TagsCropThread>();
+    }
     if (!search_decimate_auto_)
         search_.set_quad_decimate(opt.search_decimate);
     if (opt_.enabled && rig_ && search_decimate_auto_)
@@ -314,7 +385,7 @@ std::vector<TagsDetection> TagsRegionDetector::detect_regions(TagsDetector &one,
     std::vector<std::vector<TagsDetection>> per(regions.size());
     int ncrops[2] = {0, 0};
     long px[2] = {0, 0};
-    if (total >= opt_.crop_threads_px || !second || regions.size() < 2) {
+    if (total >= opt_.crop_threads_px || !second || !crop_thread_ || regions.size() < 2) {
         // small crops on one thread: libapriltag's pool costs more than it gains there (README, Regions)
         TagsDetector &det = total < opt_.crop_threads_px ? one : many;
         for (size_t i = 0; i < regions.size(); i++)
@@ -334,25 +405,21 @@ std::vector<TagsDetection> TagsRegionDetector::detect_regions(TagsDetector &one,
             side[k].push_back(i);
             load[k] += regions[i].area();
         }
-        std::exception_ptr failed;
-        std::thread t([&] {
-            try {
-                for (size_t i : side[1])
-                    crop(*second, *second, regions[i], per[i], ncrops[1], px[1]);
-            } catch (...) {
-                failed = std::current_exception();
-            }
+        crop_thread_->start([&] {
+            for (size_t i : side[1])
+                crop(*second, *second, regions[i], per[i], ncrops[1], px[1]);
         });
         try {
             for (size_t i : side[0])
                 crop(one, one, regions[i], per[i], ncrops[0], px[0]);
         } catch (...) {
-            t.join();
+            try {
+                crop_thread_->wait();
+            } catch (...) {
+            }
             throw;
         }
-        t.join();
-        if (failed)
-            std::rethrow_exception(failed);
+        crop_thread_->wait();
     }
     r.nregions += ncrops[0] + ncrops[1];
     r.region_px += px[0] + px[1];

@@ -75,6 +75,8 @@ struct TagsRegionResult {
     int pose_predicted = 0;                 // tags the pose put in view (their regions from it)
 };
 
+class TagsCropThread;
+
 class TagsRegionDetector
 {
 public:
@@ -110,6 +112,7 @@ private:
     TagsDetector full_;     // full resolution, one thread: the crops
     TagsDetector full_mt_;  // full resolution, all threads: the whole frame when regions cover most of it
     std::unique_ptr<TagsDetector> second_;  // with 2 threads or more: full resolution, one thread, the other crops
+    std::unique_ptr<TagsCropThread> crop_thread_;  // ...on this thread
     TagsDetector search_;  // the decimated whole-frame search
     bool search_decimate_auto_;
     std::vector<TagsDetection> last_;
