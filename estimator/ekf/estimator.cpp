@@ -276,6 +276,12 @@ void Estimator::propagate_unknown(const ImuInterval &next, double du)
 void Estimator::restart(int64_t t_ns, const char *why, double jump_s, std::vector<InnovationRecord> &innov)
 {
     if (ekf_) {
+        carry_.valid = true;
+        carry_.t_ns = t_last_imu_ns_;
+        carry_.gyro_bias_rad_s = ekf_->x.gyro_bias_rad_s;
+        carry_.accel_bias_m_s2 = ekf_->x.accel_bias_m_s2;
+        carry_.cov_gyro_bias = ekf_->cov(Block::gyro_bias, Block::gyro_bias);
+        carry_.cov_accel_bias = ekf_->cov(Block::accel_bias, Block::accel_bias);
         n_.restarts++;
         InnovationRecord r;
         r.t_ns = t_ns;
@@ -286,6 +292,7 @@ void Estimator::restart(int64_t t_ns, const char *why, double jump_s, std::vecto
         innov.push_back(r);
     }
     ekf_.reset();
+    have_first_fix_ = false;
     ring_head_ = ring_count_ = 0;
     pending_.clear();
     still_accel_.clear();
@@ -347,6 +354,16 @@ void Estimator::queue_event(Event e, std::vector<InnovationRecord> &innov)
         }
     }
     const double age_s = (t_last_imu_ns_ - e.t_ns) * 1e-9;
+    if (k == ring_count_ && e.t_ns <= t_start_ns_) {
+        if (e.is_fix) {  // it predates the filter's start (it arrived after a later fix that started it)
+            InnovationRecord r;
+            r.t_ns = e.t_ns;
+            r.source = "camera";
+            r.reason = "not_started";
+            innov.push_back(r);
+        }
+        return;
+    }
     if (k == ring_count_ || age_s > camera_cfg_.max_latency_s) {
         if (e.is_fix) {
             n_.fixes_stale++;
@@ -441,9 +458,66 @@ void Estimator::on_ins(const InsInput &ins, std::vector<InnovationRecord> &innov
     queue_event(e, innov);
 }
 
+// a fix's position variance per axis (the mean of its covariance's diagonal; 5 cm when it states none)
+static double fix_cov_trace_per_axis(const FixInput &f)
+{
+    const double t = f.cov_p_m2.trace();
+    return std::isfinite(t) && t > 0.0 ? t / 3.0 : 0.05 * 0.05;
+}
+
+bool Estimator::still_window() const
+{
+    const size_t n = still_accel_.size();
+    if (n < 2)
+        return false;
+    Vec3 ma = Vec3::Zero(), mg = Vec3::Zero();
+    for (size_t i = 0; i < n; i++) {
+        ma += still_accel_[i];
+        mg += still_gyro_[i];
+    }
+    ma /= (double)n;
+    mg /= (double)n;
+    double va = 0, vg = 0;
+    for (size_t i = 0; i < n; i++) {
+        va += (still_accel_[i] - ma).squaredNorm();
+        vg += (still_gyro_[i] - mg).squaredNorm();
+    }
+    return std::sqrt(va / (double)n / 3) < cfg_.still_accel_std_m_s2 &&
+           std::sqrt(vg / (double)n / 3) < cfg_.still_gyro_std_rad_s;
+}
+
+constexpr double kMovingStartMinS = 0.3;   // the shortest baseline of the two fixes of a moving restart
+constexpr double kMovingStartMaxS = 10.0;  // ... and the longest (a platform turns: the mean velocity goes stale)
+
 void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
 {
     const double d = M_PI / 180.0;
+    // A restart while moving (a long gap, a time step) starts with no idea of the velocity; a zero velocity with a
+    // wide sigma is a poor linearisation point (with the trolley's NHC no heading hypothesis fits the fixes that
+    // follow, and it diverged for good). The restart waits for a second fix and starts from the mean velocity
+    // between the two, its sigma the fixes' noise over the baseline and the platform's acceleration over half of it.
+    Vec3 v0 = Vec3::Zero();
+    double v0_sigma = -1.0;
+    if (carry_.valid && !still_window()) {
+        const double dt = (fix.t_ns - first_fix_.t_ns) * 1e-9;
+        if (!have_first_fix_ || dt > kMovingStartMaxS || dt <= 0.0 || dt < kMovingStartMinS) {
+            if (!have_first_fix_ || dt > kMovingStartMaxS || dt <= 0.0) {
+                first_fix_ = fix;
+                have_first_fix_ = true;
+            }
+            InnovationRecord r;
+            r.t_ns = fix.t_ns;
+            r.source = "camera";
+            r.reason = "not_started";
+            innov.push_back(r);
+            return;
+        }
+        v0 = (fix.p_body_m - first_fix_.p_body_m) / dt;
+        const double sp2 = fix_cov_trace_per_axis(fix) + fix_cov_trace_per_axis(first_fix_);
+        const double a = cfg_.imu_gap_accel_m_s2 * dt / 2.0;
+        v0_sigma = std::sqrt(sp2 / (dt * dt) + a * a);
+        have_first_fix_ = false;
+    }
     ekf_ = ekf_create(cfg_.layout(), earth_, cfg_.process_noise());
     Ekf &f = *ekf_;
     // the still window: mean and spread of specific force and rate
@@ -494,13 +568,14 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     }
     f.x.q_site_from_body = quat_from_ypr(yaw, pitch, roll);
     f.x.p_m = fix.p_body_m;
-    f.x.v_m_s.setZero();
-    const double vs = still ? 0.02 : cfg_.init_vel_sigma_m_s;
+    f.x.v_m_s = v0;
+    const double vs = v0_sigma > 0.0 ? v0_sigma : still ? 0.02 : cfg_.init_vel_sigma_m_s;
     // the filter starts at the fix's instant when the IMU kept from before reaches back to it, else at the oldest
     const int64_t t_from = prestart_.empty()
                                ? t_last_imu_ns_
                                : std::max(fix.t_ns,
                                           prestart_.front().t_ns - (int64_t)std::llround(prestart_.front().dt_s * 1e9));
+    t_start_ns_ = t_from;
     const double lag_s = std::max(0.0, (t_from - fix.t_ns) * 1e-9);
     Mat3 pc = 0.5 * (fix.cov_p_m2 + fix.cov_p_m2.transpose());
     if (pc.trace() <= 0)
@@ -519,7 +594,21 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
         const double arw = cfg_.process_noise().arw_rad_sqrt_s;
         bg = std::min(bg, 2.0 * arw / std::sqrt(window_s) + cfg_.process_noise().gyro_bias_sigma_rad_s);
     }
-    f.reset_block(Block::gyro_bias, Mat3::Identity() * bg * bg);
+    Mat3 cov_bg = Mat3::Identity() * bg * bg;
+    if (carry_.valid) {
+        // after a restart: the biases the last filter had, grown by their Gauss-Markov model over the time between
+        // (a stepped time base: its own length is no guide, so at most the model's full variance is added)
+        const ProcessNoise pn = cfg_.process_noise();
+        const double dt = std::max(0.0, (fix.t_ns - carry_.t_ns) * 1e-9);
+        auto grow = [dt](double sigma, double tau) { return sigma * sigma * (1.0 - std::exp(-2.0 * dt / tau)); };
+        f.x.gyro_bias_rad_s = carry_.gyro_bias_rad_s;
+        f.x.accel_bias_m_s2 = carry_.accel_bias_m_s2;
+        cov_bg = carry_.cov_gyro_bias + Mat3::Identity() * grow(pn.gyro_bias_sigma_rad_s, pn.gyro_bias_tau_s);
+        const Mat3 cov_ba = carry_.cov_accel_bias +
+                            Mat3::Identity() * grow(pn.accel_bias_sigma_m_s2, pn.accel_bias_tau_s);
+        f.reset_block(Block::accel_bias, 0.5 * (cov_ba + cov_ba.transpose()));
+    }
+    f.reset_block(Block::gyro_bias, 0.5 * (cov_bg + cov_bg.transpose()));
     const double sc = cfg_.scale_turn_on_ppm * 1e-6;
     f.reset_block(Block::accel_scale, Mat3::Identity() * sc * sc);
     f.reset_block(Block::gyro_scale, Mat3::Identity() * sc * sc);
@@ -643,6 +732,7 @@ EstimatorBank::EstimatorBank(const EstimatorConfig &cfg, const Rig &rig) : cfg_(
 void EstimatorBank::rebuild(const ImuInput &first)
 {
     base_ += m_[best_]->counters();
+    const Estimator::SensorPrior prior = m_[best_]->sensor_prior();
     m_.clear();
     const int n = std::max(1, cfg_.heading_hypotheses);
     std::vector<PoseRecord> p;
@@ -651,6 +741,7 @@ void EstimatorBank::rebuild(const ImuInput &first)
         m_.push_back(std::make_unique<Estimator>(cfg_, rig_));
         m_.back()->set_heading_hypothesis(k, n);
         m_.back()->wait_for_levelling();
+        m_.back()->set_sensor_prior(prior);
         m_.back()->on_imu(first, p, r);
     }
     mp_.assign(m_.size(), {});
@@ -674,11 +765,47 @@ template <class F> void EstimatorBank::each(F &&f, std::vector<PoseRecord> *pose
     }
     settle();
     const bool bank = m_.size() > 1;
-    if (poses)
-        for (const PoseRecord &p : mp_[best_]) {
-            poses->push_back(p);
-            poses->back().reliable = poses->back().reliable && !bank;  // the heading is not settled yet
+    if (poses) {
+        // while the bank is open the pose is the most likely member's, its covariance the mixture's about it: each
+        // member's weight (its likelihood) times its offset from the pose, added to the member's own covariance
+        // (the best member's covariance alone was up to 20x too small while the hypotheses disagreed)
+        std::vector<double> w(m_.size(), 0.0);
+        if (bank) {
+            double sum = 0.0;
+            const double top = m_[best_]->log_likelihood();
+            for (size_t i = 0; i < m_.size(); i++)
+                sum += w[i] = std::exp(std::max(-700.0, m_[i]->log_likelihood() - top));
+            for (double &wi : w)
+                wi /= sum;
         }
+        for (size_t j = 0; j < mp_[best_].size(); j++) {
+            PoseRecord p = mp_[best_][j];
+            p.reliable = p.reliable && !bank;  // the heading is not settled yet
+            if (bank) {
+                Mat3 sp = Mat3::Zero(), sv = Mat3::Zero();
+                double sy = 0.0, wp = 0.0;
+                const double yb = yaw_of(p.x.q_site_from_body);
+                for (size_t i = 0; i < m_.size(); i++) {
+                    if (mp_[i].size() <= j || mp_[i][j].t_ns != p.t_ns)
+                        continue;
+                    const PoseRecord &q = mp_[i][j];
+                    const Vec3 dp = q.x.p_m - p.x.p_m, dv = q.x.v_m_s - p.x.v_m_s;
+                    const double dy = wrap_pi(yaw_of(q.x.q_site_from_body) - yb);
+                    sp += w[i] * (q.cov_p_m2 + dp * dp.transpose());
+                    sv += w[i] * (q.cov_v_m2_s2 + dv * dv.transpose());
+                    sy += w[i] * (q.cov_att_rad2(2, 2) + dy * dy);
+                    wp += w[i];
+                }
+                if (wp > 0.0) {
+                    p.cov_p_m2 = sp / wp;
+                    p.cov_v_m2_s2 = sv / wp;
+                    p.cov_att_rad2(2, 2) = sy / wp;
+                    p.horiz_err_2sigma_m = 2.0 * std::sqrt(std::max(0.0, p.cov_p_m2(0, 0) + p.cov_p_m2(1, 1)));
+                }
+            }
+            poses->push_back(p);
+        }
+    }
     innov.insert(innov.end(), mi_[best_].begin(), mi_[best_].end());
 }
 

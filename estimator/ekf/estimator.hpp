@@ -76,6 +76,17 @@ public:
         min_start_samples_ = std::max<size_t>(2, (size_t)std::lround(cfg_.still_window_s * cfg_.imu_rate_hz));
     }
     bool bank_start() const { return bank_start_; }  // started as one hypothesis of a heading bank
+    // The IMU's biases as the filter knew them when it last restarted: a restart (a long gap, a time step) loses
+    // the motion, not the sensor, so the next start begins from them (the variance grown by the bias model over
+    // the time between) instead of the turn-on priors. EstimatorBank hands them to the members it rebuilds.
+    struct SensorPrior {
+        bool valid = false;
+        int64_t t_ns = 0;
+        Vec3 gyro_bias_rad_s = Vec3::Zero(), accel_bias_m_s2 = Vec3::Zero();
+        Mat3 cov_gyro_bias = Mat3::Zero(), cov_accel_bias = Mat3::Zero();
+    };
+    const SensorPrior &sensor_prior() const { return carry_; }
+    void set_sensor_prior(const SensorPrior &p) { carry_ = p; }
     // the camera fixes' log-likelihood under this filter since its start (each fix's NIS capped)
     double log_likelihood() const { return ll_; }
     double yaw_sigma_rad() const;
@@ -159,6 +170,12 @@ private:
     int time_cand_n_ = 0;            // samples in a row on a stamp the sanity check rejected
     int64_t time_cand_t_ns_ = 0;
     int gated_in_a_row_ = 0;
+    SensorPrior carry_;
+    // a restart while moving: the first fix waits for a second one, whose displacement gives the start velocity
+    int64_t t_start_ns_ = INT64_MIN;  // the filter's first instant (a fix before it arriving later: not_started)
+    bool have_first_fix_ = false;
+    FixInput first_fix_;
+    bool still_window() const;
 };
 
 // The estimator as the service runs it: one Estimator, or, when the first fix gives no usable heading, a bank of

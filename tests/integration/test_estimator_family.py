@@ -36,6 +36,9 @@ FAULTS = {
 }
 FAULT_SEEDS = int(os.environ.get("RIGSYNC_FAMILY_FAULT_SEEDS", "4"))
 CASES.update(FAULTS)
+# the first seed of a case (0 unless said): of the family's first 30 trolley runs with a 10 s gap, seeds 8, 9, 10, 14
+# and 15 diverged for good after the restart (up to 37 m) while 0-7 recovered; the suite runs 8 on
+FIRST_SEED = {"trolley_gap10": 8}
 
 
 def _run(job):
@@ -47,7 +50,7 @@ def _run(job):
 def family():
     if not os.path.exists(F.ESTIMATOR):
         pytest.fail(f"{F.ESTIMATOR} not built: run make")
-    jobs = [(n, s) for n in CASES for s in range(FAULT_SEEDS if n in FAULTS else SEEDS)]
+    jobs = [(n, FIRST_SEED.get(n, 0) + s) for n in CASES for s in range(FAULT_SEEDS if n in FAULTS else SEEDS)]
     with ProcessPoolExecutor(max_workers=2) as ex:
         res = list(ex.map(_run, jobs))
     out = {}
@@ -158,3 +161,29 @@ def test_a_trolley_gap_within_its_platform_limit_is_unknown_motion(family):
         assert summary_count(r, "IMU gaps") == 1 and summary_count(r, "restarts") == 0, r["summary"]
         back = (r["t_s"] >= 20.0) & ((r["t_s"] < 30.0) | (r["t_s"] >= 40.0))   # recovered three fixes after it
         assert r["h"][back].max() <= F.TOL_M, (seed, r["h"][back].max())
+
+
+def test_a_trolley_restarted_while_moving_reconverges(family):
+    """After a 10 s gap the trolley is moving on its circle with the heading lost: the restart keeps the IMU's
+    biases and starts from the velocity between two fixes; the position converges again without a reset (from a zero
+    velocity it diverged for good: the NHC left no heading hypothesis that fitted). Whether it drives forwards or
+    backwards can stay open for a long while at 0.3 Hz (two hypotheses 180 deg apart): `reliable` waits for it."""
+    for seed, r in family["trolley_gap10"].items():
+        after = r["t_s"] >= 40.0
+        late = r["t_s"] >= 65.0
+        print(f"trolley_gap10 seed {seed}: worst error after the restart {r['h'][after].max():.3f} m, from 65 s "
+              f"{r['h'][late].max():.3f} m, reliable {100 * r['reliable'][after].mean():.0f} % of it")
+        assert summary_count(r, "resets") == 0, r["summary"]
+        assert r["h"][late].max() <= F.TOL_M, seed
+
+
+def test_the_heading_bank_states_the_spread_of_its_hypotheses(family):
+    """While the bank is open its pose covariance is the mixture's (the members' offsets weighted by their
+    likelihood): the start transient's NEES stays inside the upper 95 % bound (the best member's own covariance gave
+    an ANEES of ~2 over the first seconds of the walk and up to 18 after a trolley restart)."""
+    for name, t0, t1 in (("walk15", 0.0, 8.0), ("trolley_gap10", 44.0, 55.0)):
+        runs = list(family[name].values())
+        avg = np.array([F.nees(r, t0)[r["t_s"][r["t_s"] >= t0] < t1].mean() for r in runs])
+        hi = F.chi2_quantile(0.975, 2 * len(runs)) / len(runs)
+        print(f"{name}: ANEES (2 dof) over {t0:.0f}-{t1:.0f} s: {avg.mean():.2f}, upper bound {hi:.2f}")
+        assert avg.mean() <= hi, avg
