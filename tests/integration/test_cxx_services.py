@@ -130,16 +130,21 @@ def test_estimator_live_survives_camera_fix_with_impossible_ntags_and_junk(sim):
         bus = Bus(service="rigsync-estimator")
         assert bus.wait(lambda: bus.health, 10), "no HEALTH from rigsync-estimator"
         t0_us, wall0 = events[0][0], time.monotonic()
-        for k, (ts, ch, data) in enumerate(events):
-            if k == half:       # in the middle of the run, after the filter started
-                for jch, jdata in junk:
-                    bus.lc.publish(jch, jdata)
-            while time.monotonic() < wall0 + (ts - t0_us) * 1e-6 / 4.0:   # 4x real time
-                bus.drain(0.001)
-            bus.lc.publish(ch, data)
+        try:
+            for k, (ts, ch, data) in enumerate(events):
+                if k == half:       # in the middle of the run, after the filter started
+                    for jch, jdata in junk:
+                        bus.lc.publish(jch, jdata)
+                if k == len(events) * 9 // 10:     # what load does, made certain: the last tenth comes late, in
+                    p.send_signal(signal.SIGSTOP)   # a burst (85 messages: the stock socket buffer holds them)
+                while time.monotonic() < wall0 + (ts - t0_us) * 1e-6 / 4.0:   # 4x real time
+                    bus.drain(0.001)
+                bus.lc.publish(ch, data)
+        finally:
+            p.send_signal(signal.SIGCONT)
         # poses come in order: once the last sample's is in, all are (under load the backlog in the service and in
         # this process takes a while; counting at once called 70 of 397 poses missing that were only late)
-        bus.wait(lambda: bus.poses and bus.poses[-1].header.t_ns == imu_t[-1], 30)
+        bus.wait(lambda: bus.poses and bus.poses[-1].header.t_ns == imu_t[-1], 15)
         bus.wait(lambda: bus.health and extra(bus.health[-1][1], "malformed") == len(junk), 5)
         assert p.poll() is None, "rigsync-estimator died: " + p.stdout.read()
         h = bus.health[-1][1]
