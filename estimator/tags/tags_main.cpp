@@ -606,7 +606,8 @@ public:
         // (searches_missed of them because a predicted tag was not in its region); frames_whole: regions off;
         // tags_from_regions / tags_from_search: detections each way; searches_background: periodic searches
         // started in the background; frames_pose_predicted: frames whose regions the fused pose predicted too;
-        // detect_cpu_us_mean: the detecting thread's CPU time (the search's pool threads not counted)
+        // detect_cpu_us_mean: the detecting threads' CPU time (the worker's and the second crop thread's; the
+        // search's pool threads not counted)
         const char *names[] = {"received",
                                "fixes",
                                "frames_without_fix",

@@ -40,7 +40,7 @@ TagsFrameResult TagsPipeline::process(const uint8_t *gray, int width, int height
     r.detections = std::move(r.regions.detections);
     r.regions.detections.clear();
     auto t1 = clk::now();
-    r.detect_cpu_ms = cpu() - c0;
+    r.detect_cpu_ms = cpu() - c0 + r.regions.crop_thread_cpu_ms;
     r.tag_poses.resize(r.detections.size());
     if (rig_) {
         r.fix = tags_solve_fix(*cam_, rig_->tags, rig_->camera.q_body_from_cam, rig_->camera.p_cam_in_body_m,

@@ -21,7 +21,8 @@ struct TagsFrameResult {
     TagsFix fix;                         // ok=false when no rig, or no mapped tag seen, or rejected (why)
     bool wrong_size = false;             // the frame is not the rig camera's size: not detected (fix.why says)
     double detect_ms = 0.0;              // detection wall time
-    double detect_cpu_ms = 0.0;          // detection CPU time of the calling thread (not libapriltag's pool)
+    double detect_cpu_ms = 0.0;          // detection CPU time of the calling thread and the second crop thread
+                                         // (not libapriltag's pool)
     TagsRegionResult regions;            // how it was detected (mode, search reason, crops); its detections moved out
     double solve_ms = 0.0;               // pose and fix wall time
 };

@@ -15,6 +15,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <ctime>
 #include <exception>
 #include <functional>
 #include <thread>
@@ -97,6 +98,13 @@ void sort_dets(std::vector<TagsDetection> &v)
     std::sort(v.begin(), v.end(), [](const TagsDetection &a, const TagsDetection &b) {
         return a.id != b.id ? a.id < b.id : a.center_px[0] < b.center_px[0];
     });
+}
+
+double thread_cpu_ms()
+{
+    timespec ts{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
 }
 
 TagsDetectorOptions full_res(TagsDetectorOptions o, int threads)
@@ -405,9 +413,12 @@ std::vector<TagsDetection> TagsRegionDetector::detect_regions(TagsDetector &one,
             side[k].push_back(i);
             load[k] += regions[i].area();
         }
+        double cpu_ms = 0.0;
         crop_thread_->start([&] {
+            const double c0 = thread_cpu_ms();
             for (size_t i : side[1])
                 crop(*second, *second, regions[i], per[i], ncrops[1], px[1]);
+            cpu_ms = thread_cpu_ms() - c0;
         });
         try {
             for (size_t i : side[0])
@@ -420,6 +431,7 @@ std::vector<TagsDetection> TagsRegionDetector::detect_regions(TagsDetector &one,
             throw;
         }
         crop_thread_->wait();
+        r.crop_thread_cpu_ms += cpu_ms;
     }
     r.nregions += ncrops[0] + ncrops[1];
     r.region_px += px[0] + px[1];

@@ -73,6 +73,7 @@ struct TagsRegionResult {
     bool search_started = false;            // a background search took a copy of this frame
     int from_background = 0;                // tags a finished background search added to this frame's prediction
     int pose_predicted = 0;                 // tags the pose put in view (their regions from it)
+    double crop_thread_cpu_ms = 0.0;        // CPU time of the second crop thread (tags-crops) for this frame
 };
 
 class TagsCropThread;
