@@ -16,7 +16,7 @@ DEMO_OUT ?= $(BUILD)/demo/$(shell date +%Y%m%d-%H%M%S)
 
 export PATH := $(VENV)/bin:$(PATH)
 
-.PHONY: firmware all build deps test test-loaded test-unit test-py demo bench fuzz install deb deb-install-test clean help soak lint format format-check
+.PHONY: firmware all build deps test test-loaded test-unit test-py demo bench fuzz install deb deb-install-test appliance-test clean help soak lint format format-check
 
 all: build
 
@@ -39,6 +39,8 @@ help:
 	@echo "  make install  install into DESTDIR/PREFIX (default $(PREFIX))"
 	@echo "  make deb      a Debian package of the install (build/deb/*.deb), lintian-checked"
 	@echo "  make deb-install-test  that package installed on a clean Debian 12 root (mmdebstrap) and checked there"
+	@echo "  make appliance-test  that package booted as the appliance under qemu (KVM, else TCG), simulated sensors: target, services"
+	@echo "               ready, log growing, kill -9 restarted, status page, lcm-spy types (image cached in build/appliance)"
 	@echo "  make clean    remove build/ (keeps .venv)"
 	@echo "  make lint     ruff check of tools/ and tests/ (rules in tools/pyproject.toml)"
 	@echo "  make format   clang-format the C/C++ lines changed against FORMAT_BASE (default HEAD), not whole files"
@@ -127,11 +129,18 @@ install: build
 
 # a Debian package of the same install (PREFIX=/usr): build/deb/rigsync_VERSION_ARCH.deb, checked by lintian
 deb: build
+	@bash tools/setup/deps-appliance.sh
 	bash systemd/deb/build-deb.sh $(BUILD)/deb "$(MAKE)"
 
 # the package installed on a clean Debian 12 root (mmdebstrap, the Debian mirror) and checked there
 deb-install-test: deb
 	bash systemd/deb/install-test.sh $$(ls -t $(BUILD)/deb/rigsync_*.deb | head -1) $(BUILD)/deb-test
+
+# the package's appliance booted: a Debian 12 disk (the package and a kernel; cached in build/appliance, keyed on
+# the package and the test's files) under qemu-system-x86_64 with KVM, simulated sensors on ptys, checks printed
+appliance-test: deb
+	bash tests/appliance/boot-test.sh $$(ls -t $(BUILD)/deb/rigsync_*.deb | head -1) $(BUILD)/appliance \
+	  $(BUILD)/tests/librs_pty_shim.so
 
 FORMAT_BASE ?= HEAD
 FORMAT_DIRS := logger estimator firmware tests
