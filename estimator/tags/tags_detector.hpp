@@ -18,6 +18,9 @@ struct TagsDetectorOptions {
     double decode_sharpening = 0.25;
     int max_hamming = 2;            // bits corrected while decoding (<= 3)
     float min_decision_margin = 0.0f;  // drop weaker detections
+    // after libapriltag, every detection's corners from its four edges fitted to the full-resolution frame
+    // (tags_refine.hpp): the same corners from a region crop as from the whole frame
+    bool corner_refine = true;
 };
 
 // Where libapriltag puts the centre of pixel (0, 0): its corners are shifted by this to OpenCV's convention.

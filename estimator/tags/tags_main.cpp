@@ -108,6 +108,10 @@ int parse_args(int argc, char **argv, Args &a)
               cli.number("threads", 1, 64, [&](double v) { a.det.nthreads = (int)v; }));
     cli.value("refine-edges", "0|1", "snap quad edges to gradients (default 1)",
               cli.number("refine-edges", 0, 1, [&](double v) { a.det.refine_edges = v != 0; }));
+    cli.value("corner-refine", "0|1",
+              "after libapriltag, each tag's corners from its four edges fitted to the full-resolution frame's "
+              "gradients, so a region crop gives the whole frame's corners (default 1; 0: libapriltag's)",
+              cli.number("corner-refine", 0, 1, [&](double v) { a.det.corner_refine = v != 0; }));
     cli.value("decode-sharpening", "X", "(default 0.25)",
               cli.number("decode-sharpening", 0, 10, [&](double v) { a.det.decode_sharpening = v; }));
     cli.value("max-hamming", "N", "bits corrected (default 2)",
@@ -175,8 +179,9 @@ std::string result_json(const std::string &file, const TagsFrameResult &r, doubl
     const auto &g = r.regions;
     std::snprintf(b, sizeof b,
                   "\"mode\": \"%s\", \"search_reason\": \"%s\", \"nregions\": %d, \"region_px\": %ld, "
-                  "\"from_regions\": %d, \"from_search\": %d, \"missed\": ",
-                  g.mode.c_str(), g.search_reason.c_str(), g.nregions, g.region_px, g.from_regions, g.from_search);
+                  "\"from_regions\": %d, \"from_search\": %d, \"refined\": %d, \"refine_kept\": %d, \"missed\": ",
+                  g.mode.c_str(), g.search_reason.c_str(), g.nregions, g.region_px, g.from_regions, g.from_search,
+                  g.refined, g.refine_kept);
     s += b;
     std::vector<double> missed(g.missed.begin(), g.missed.end());
     json_v(s, missed.data(), (int)missed.size());

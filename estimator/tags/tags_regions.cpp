@@ -3,8 +3,10 @@
 // Why a crop gives the full frame's corners: libapriltag's threshold works on 4 x 4 px tiles counted from the
 // image origin and looks one tile further each way; the segmentation, quad fit, edge refinement and decoding
 // only look at a tag's own boundary and the pixels near it. A crop whose origin is on the tile grid (kAlign) and
-// that leaves guard_px around the tag sees the same pixels, the same tiles and so the same quads: the corners
-// differ only by the rounding of the shifted coordinates (tests/integration/test_tags_regions.py: <= 0.01 px).
+// that leaves guard_px around the tag sees the same pixels, the same tiles and so the same quads, but libapriltag's
+// quad fit still moves its corners by up to 0.05 px with the crop (float rounding of the shifted coordinates); the
+// final corner refinement (tags_refine.cpp) on the whole frame's pixels makes them equal
+// (tests/integration/test_tags_regions.py: <= 0.01 px).
 #include "tags_regions.hpp"
 
 #include <pthread.h>
@@ -207,7 +209,7 @@ private:
 TagsRegionDetector::TagsRegionDetector(const TagsDetectorOptions &det_opt, const TagsRegionOptions &opt, const Rig *rig,
                                        const TagsCamera *cam)
     : opt_(opt), rig_(rig), cam_(cam), full_(full_res(det_opt, 1)), full_mt_(full_res(det_opt, 0)), search_(det_opt),
-      search_decimate_auto_(opt.search_decimate <= 0.0f)
+      search_decimate_auto_(opt.search_decimate <= 0.0f), corner_refine_(det_opt.corner_refine)
 {
     if (opt_.enabled && det_opt.nthreads >= 2) {
         second_ = std::make_unique<TagsDetector>(full_res(det_opt, 1));
@@ -497,6 +499,7 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
         r.mode = "full";
         r.detections = search_.detect(gray, w, h, stride);
         r.from_search = (int)r.detections.size();
+        refine(gray, w, h, stride, r);
         return r;
     }
     if (search_decimate_auto_ && !rig_)
@@ -592,12 +595,25 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
             }
         }
     }
-    sort_dets(dets);
-    last_ = dets;
+    r.detections = std::move(dets);
+    refine(gray, w, h, stride, r);
+    last_ = r.detections;
     have_last_ = true;
     last_t_ns_ = t_ns;
-    r.detections = std::move(dets);
     return r;
+}
+
+// every detection, in every mode, by the same refinement on the whole frame's pixels: its corners depend on the
+// image near the tag's edges only, not on the crop or decimation libapriltag saw
+void TagsRegionDetector::refine(const uint8_t *gray, int w, int h, int stride, TagsRegionResult &r)
+{
+    if (corner_refine_)
+        for (auto &d : r.detections) {
+            const TagsRefineStats st = tags_refine_corners(gray, w, h, stride, d);
+            r.refined += st.refined;
+            r.refine_kept += !st.refined;
+        }
+    sort_dets(r.detections);
 }
 
 }  // namespace rigsync

@@ -19,6 +19,7 @@
 #include "rig.hpp"
 #include "tags_camera.hpp"
 #include "tags_detector.hpp"
+#include "tags_refine.hpp"
 
 namespace rigsync
 {
@@ -74,6 +75,8 @@ struct TagsRegionResult {
     int from_background = 0;                // tags a finished background search added to this frame's prediction
     int pose_predicted = 0;                 // tags the pose put in view (their regions from it)
     double crop_thread_cpu_ms = 0.0;        // CPU time of the second crop thread (tags-crops) for this frame
+    int refined = 0;                        // detections whose corners tags_refine_corners gave
+    int refine_kept = 0;                    // ...and those it left at libapriltag's (not converged, moved too far)
 };
 
 class TagsCropThread;
@@ -107,6 +110,7 @@ private:
                                       int width, int height, int stride, const std::vector<TagsDetection> &known,
                                       TagsRegionResult &r);
     void background();
+    void refine(const uint8_t *gray, int width, int height, int stride, TagsRegionResult &r);
     TagsRegionOptions opt_;
     const Rig *rig_;
     const TagsCamera *cam_;
@@ -116,6 +120,7 @@ private:
     std::unique_ptr<TagsCropThread> crop_thread_;  // ...on this thread
     TagsDetector search_;  // the decimated whole-frame search
     bool search_decimate_auto_;
+    bool corner_refine_;
     std::vector<TagsDetection> last_;
     bool have_last_ = false;
     int64_t last_t_ns_ = 0;

@@ -1,6 +1,5 @@
 """`make bench` figures for rigsync-tags: detection time per full-size frame, fix error vs distance and angle, NEES."""
 import argparse
-import glob
 import json
 import os
 import subprocess
@@ -14,6 +13,7 @@ sys.path.insert(0, os.path.join(REPO, "tests", "integration"))
 sys.path.insert(0, os.path.join(REPO, "tools"))
 import cv2  # noqa: E402
 
+import test_tags_regions  # noqa: E402
 import test_tags_synthetic as syn  # noqa: E402
 from rigsync.procs import stop_process  # noqa: E402
 from rigsync.sim import tagscene as ts  # noqa: E402
@@ -127,25 +127,13 @@ def live(seconds, fps):
 def regions_offline(tmp, nframes):
     """`rigsync-tags --bench`: whole frame at full resolution vs regions, same frames, same run: a camera walking
     past the wall at 10 fps (Manta-sized frames), then each real photo as a standing camera."""
+    rig, files = test_tags_regions.walk_frames(tmp, nframes)
     scene = syn.wall(2)
-    rig = os.path.join(tmp, "rig-walk.yaml")
-    with open(rig, "w") as f:
-        f.write(ts.rig_yaml(scene))
-    rng = np.random.default_rng(8)
-    R0, p0 = ts.view_of_wall(scene, 4.0, 15, rng)
-    files = []
-    for i in range(nframes):                     # 0.5 m/s and 3 deg/s: 5 cm and 0.3 deg a frame
-        a = np.radians(0.3 * i)
-        Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-        img = ts.render(scene.camera, Rz @ R0, p0 + np.array([0.05 * i, 0.0, 0.0]), scene.tags, rng, **syn.RENDER)
-        files.append(os.path.join(tmp, f"walk{i:02d}.png"))
-        cv2.imwrite(files[-1], img)
     print(f"\nfull frame vs regions, same frames, one run (rigsync-tags --bench): {nframes} frames "
           f"{scene.camera.width} x {scene.camera.height}, camera walking 5 cm and 0.3 deg a frame, 4 tags at 4 m")
     r = subprocess.run([syn.TAGS, "--rig", rig, "--bench", *files], capture_output=True, text=True, check=True)
     print("\n".join(line for line in r.stdout.splitlines() if not line.startswith("{")))
-    photos = sorted(glob.glob(os.path.join(REPO, "tests", "data", "apriltag-photos", "*.jpg")))
-    for ph in photos:
+    for ph in test_tags_regions.PHOTOS:
         r = subprocess.run([syn.TAGS, "--bench", ph, "--repeat", "6"], capture_output=True, text=True, check=True)
         s = json.loads([x for x in r.stdout.splitlines() if x.startswith("{")][0])["bench"]
         img = cv2.imread(ph, cv2.IMREAD_GRAYSCALE)

@@ -13,6 +13,9 @@ STEMS = ["33369213973_9d9bb4cc96_c", "34085369442_304b6bafd9_c", "34139872896_de
 # The listed corners come from tag36h11 with quad_decimate 1 and no edge refinement (refine_edges moves
 # corners of small, blurred tags by up to 2 px on these photos and loses one tag), in libapriltag's own pixel
 # convention (pixel centres at +0.5); rigsync-tags reports OpenCV's (centres at integers), so add it back.
+# Our own final corner refinement (--corner-refine, estimator/tags/tags_refine.cpp) is an edge refinement too: off
+# for the listed corners to 1 px; on (the default) every listed tag is still found, its corners within 1.5 px
+# (measured: median 0.46, worst 1.19 px; libapriltag's refine_edges: median 0.49, and it loses one tag).
 DETECT_ARGS = ["--family", "tag36h11", "--quad-decimate", "1", "--quad-sigma", "0", "--refine-edges", "0"]
 APRILTAG_PIXEL_CENTRE = 0.5
 LINE = re.compile(r"^\s*(\d+)\s*,\s*" + r"\s*,\s*".join([r"\(\s*([-\d.]+)\s+([-\d.]+)\s*\)"] * 4) + r"\s*$")
@@ -47,10 +50,11 @@ def corner_error_px(want, got):
     return max(max(abs(a[0] - b[0]), abs(a[1] - b[1])) for a, b in zip(want, got))
 
 
+@pytest.mark.parametrize("refine,tol_px", [("0", 1.0), ("1", 1.5)])
 @pytest.mark.parametrize("stem", STEMS)
-def test_golden_tags_every_listed_tag_found_within_one_pixel(stem):
+def test_golden_tags_every_listed_tag_found_where_listed(stem, refine, tol_px):
     want = expected(stem)
-    got = detect(stem, "--threads", "1")
+    got = detect(stem, "--threads", "1", "--corner-refine", refine)
     assert want, f"{stem}: no expectations"
     unused = list(got)
     worst = 0.0
@@ -59,7 +63,7 @@ def test_golden_tags_every_listed_tag_found_within_one_pixel(stem):
         assert cands, f"{stem}: tag {tag_id} at {corners[0]} not found"
         best = min(cands, key=lambda d: corner_error_px(corners, d["corners_px"]))
         err = corner_error_px(corners, best["corners_px"])
-        assert err <= 1.0, f"{stem}: tag {tag_id} at {corners[0]}: corner off by {err:.3f} px"
+        assert err <= tol_px, f"{stem}: tag {tag_id} at {corners[0]}: corner off by {err:.3f} px"
         worst = max(worst, err)
         unused.remove(best)
     assert not unused, f"{stem}: {len(unused)} detections not listed: {[d['corners_px'][0] for d in unused]}"

@@ -2,6 +2,7 @@
 predicted regions are the whole frame's, and a tag that leaves its region brings a whole-frame search that finds
 it. (Speed is a benchmark, tests/bench/bench_tags.py, never asserted here.)"""
 import dataclasses
+import glob
 import json
 import os
 import subprocess
@@ -31,6 +32,37 @@ def run(rig, files, *extra):
                        check=False, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     return [json.loads(line) for line in r.stdout.splitlines()]
+
+
+def walk_frames(tmp, nframes):
+    """The bench's walk (tests/bench/bench_tags.py): a camera passing the wall of four tags 4 m away at 0.5 m/s and
+    3 deg/s, 5 cm and 0.3 deg a 10 fps frame; Manta-sized frames. Returns the rig file and the frames."""
+    scene = syn.wall(2)
+    rig = os.path.join(tmp, "rig-walk.yaml")
+    with open(rig, "w") as f:
+        f.write(ts.rig_yaml(scene))
+    rng = np.random.default_rng(8)
+    R0, p0 = ts.view_of_wall(scene, 4.0, 15, rng)
+    files = []
+    for i in range(nframes):
+        a = np.radians(0.3 * i)
+        Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        img = ts.render(scene.camera, Rz @ R0, p0 + np.array([0.05 * i, 0.0, 0.0]), scene.tags, rng, **syn.RENDER)
+        files.append(os.path.join(tmp, f"walk{i:02d}.png"))
+        cv2.imwrite(files[-1], img)
+    return rig, files
+
+
+PHOTOS = sorted(glob.glob(os.path.join(REPO, "tests", "data", "apriltag-photos", "*.jpg")))
+
+
+def bench(files, *extra):
+    """`rigsync-tags --bench`: the files as one camera's sequence, each frame detected whole and by regions; its
+    summary (corner_max_px, pos_max_mm, missing, ...)."""
+    r = subprocess.run([syn.TAGS, "--threads", "2", *extra, "--bench", *files], check=False, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return json.loads([x for x in r.stdout.splitlines() if x.startswith('{"bench"')][0])["bench"]
 
 
 def corner_diff(a, b):
@@ -91,6 +123,9 @@ def test_tags_regions_give_the_full_frames_corners_and_fix(frames):
         dp = np.linalg.norm(np.array(f["fix"]["p_body_m"]) - np.array(r["fix"]["p_body_m"]))
         assert dp <= POSITION_TOL_M, (f["file"], dp)
         assert r["fix"]["tag_ids"] == f["fix"]["tag_ids"]
+        # every corner is the final refinement's (libapriltag's alone differ by up to 0.03 px here)
+        for x in (f, r):
+            assert x["refined"] == len(x["detections"]) and x["refine_kept"] == 0, x["file"]
     # the regions are crops: far fewer pixels than the frame's 5 Mpx
     for r in reg[1:]:
         assert r["nregions"] >= 1 and r["region_px"] < 0.2 * 2452 * 2056, r["region_px"]
@@ -126,10 +161,28 @@ def test_tags_regions_a_tag_that_leaves_its_region_brings_a_search_that_finds_it
     assert d is not None and d <= CORNER_TOL_PX, d
 
 
+def test_tags_regions_equal_the_full_frame_on_the_benchs_walk_and_the_photos(tmp_path):
+    """The issue's bound on the frames the bench compares: the first 6 of its walk (libapriltag's own corners
+    differed by 0.026 px on the 6th, 0.008 on the 3rd: its quad fit moves with the crop; the bench has 12, a minute
+    on a loaded box) and each real photo as a standing camera (0.05 px on the small tags of one): with the final
+    corner refinement 0.01 px and 1 mm."""
+    rig, files = walk_frames(str(tmp_path), 6)
+    s = bench(files, "--rig", rig)
+    assert s["frames"] == 6 and s["search_frames"] == 1, s           # the first frame searched, then regions
+    assert s["missing"] == 0 and s["extra"] == 0 and s["fix_mismatch"] == 0 and s["fixes_compared"] == 6, s
+    assert s["corner_max_px"] <= CORNER_TOL_PX, s
+    assert s["pos_max_mm"] <= 1000 * POSITION_TOL_M, s
+    assert len(PHOTOS) == 3
+    for ph in PHOTOS:
+        s = bench([ph], "--repeat", "3")
+        assert s["frames"] == 3 and s["search_frames"] == 1 and s["missing"] == 0 and s["extra"] == 0, (ph, s)
+        assert s["corner_max_px"] <= CORNER_TOL_PX, (ph, s)
+
+
 def test_tags_regions_off_line_defaults_and_help_document_the_choice():
     r = subprocess.run([syn.TAGS, "--help"], check=False, capture_output=True, text=True, timeout=30)
     assert r.returncode == 0
-    for word in ("--regions", "--search-every", "--threads", "0.7 Mpx", "--bench"):
+    for word in ("--regions", "--search-every", "--threads", "0.7 Mpx", "--bench", "--corner-refine"):
         assert word in r.stdout + r.stderr, word
 
 

@@ -18,12 +18,13 @@ from rigsync.sim import tagscene as ts  # noqa: E402
 TAGS = os.path.join(os.environ.get("RIGSYNC_BUILD", os.path.join(REPO, "build")), "bin", "rigsync-tags")
 
 # Rendering: sensor noise 10 grey levels, optics blur 1.2 px, a dull print (black 60, white 180).  At that
-# image quality libapriltag's refined corners scatter by about 0.1 px RMS per coordinate, but the errors of one
-# tag's corners are correlated (they come from four fitted edges), so the effective corner noise that makes
-# the fix covariance consistent is larger: 0.13 px (the rig's camera.pixel_noise_px), the value that puts
-# two independent seed sets (this test's and the bench's) inside the 95 % NEES band.
+# image quality the refined corners (estimator/tags/tags_refine.cpp) are off the truth by 0.11 px median, but the
+# errors of one tag's corners are correlated (they come from four fitted edges), so the effective corner noise that
+# makes the fix covariance consistent is 0.10 px (the rig's camera.pixel_noise_px), the value that puts two
+# independent seed sets (11 and 33: mean NEES 3.1 and 2.9) inside the 95 % NEES band; with libapriltag's corners it
+# was 0.13 (at 0.13 the refined corners' NEES were 1.85 and 1.72, under the band).
 RENDER = dict(noise_sigma=10.0, blur_sigma=1.2, black=60.0, white=180.0)
-PIXEL_NOISE_PX = float(os.environ.get("RIGSYNC_TAGS_PIXEL_NOISE_PX", "0.13"))
+PIXEL_NOISE_PX = float(os.environ.get("RIGSYNC_TAGS_PIXEL_NOISE_PX", "0.10"))
 SEED = int(os.environ.get("RIGSYNC_TAGS_SEED", "11"))
 CHI2_3_999 = 16.27   # chi-square, 3 dof, 99.9 %
 
