@@ -268,7 +268,9 @@ def _cpu_table(label, r):
     sims = sum(v for k, v in c.items() if k in SIMULATORS)
     print(f"{label:>10}: CPU per camera frame ({r['frames']} frames, {r['wall']:.0f} s): the rig "
           f"{1000 * total / n:.1f} ms, of it the simulators {1000 * sims / n:.1f} ms "
-          f"({100 * sims / max(total, 1e-9):.0f} %), the product {1000 * (total - sims) / n:.1f} ms")
+          f"({100 * sims / max(total, 1e-9):.0f} %), the product {1000 * (total - sims) / n:.1f} ms; at the camera's "
+          f"{r['cam_hz']:.1f} Hz the product needs {(total - sims) / n * r['cam_hz']:.2f} of the {os.cpu_count()} "
+          f"cores, the simulators {sims / n * r['cam_hz']:.2f} (CPU time, whatever the machine's load)")
     for name, v in sorted(c.items(), key=lambda kv: -kv[1]):
         th = r["threads"].get(name, {})
         detail = ""
