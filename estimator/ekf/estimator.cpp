@@ -499,9 +499,9 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     Vec3 v0 = Vec3::Zero();
     double v0_sigma = -1.0;
     if (carry_.valid && !still_window()) {
-        const double dt = (fix.t_ns - first_fix_.t_ns) * 1e-9;
-        if (!have_first_fix_ || dt > kMovingStartMaxS || dt <= 0.0 || dt < kMovingStartMinS) {
-            if (!have_first_fix_ || dt > kMovingStartMaxS || dt <= 0.0) {
+        const double dt = have_first_fix_ ? (fix.t_ns - first_fix_.t_ns) * 1e-9 : -1.0;
+        if (dt <= 0.0 || dt < kMovingStartMinS) {
+            if (dt <= 0.0) {
                 first_fix_ = fix;
                 have_first_fix_ = true;
             }
@@ -512,10 +512,12 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
             innov.push_back(r);
             return;
         }
-        v0 = (fix.p_body_m - first_fix_.p_body_m) / dt;
-        const double sp2 = fix_cov_trace_per_axis(fix) + fix_cov_trace_per_axis(first_fix_);
-        const double a = cfg_.imu_gap_accel_m_s2 * dt / 2.0;
-        v0_sigma = std::sqrt(sp2 / (dt * dt) + a * a);
+        if (dt <= kMovingStartMaxS) {
+            v0 = (fix.p_body_m - first_fix_.p_body_m) / dt;
+            const double sp2 = fix_cov_trace_per_axis(fix) + fix_cov_trace_per_axis(first_fix_);
+            const double a = cfg_.imu_gap_accel_m_s2 * dt / 2.0;
+            v0_sigma = std::sqrt(sp2 / (dt * dt) + a * a);
+        }  // fixes further apart say nothing of the velocity now: the zero-velocity start (never waiting for ever)
         have_first_fix_ = false;
     }
     ekf_ = ekf_create(cfg_.layout(), earth_, cfg_.process_noise());

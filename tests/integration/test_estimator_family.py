@@ -187,3 +187,14 @@ def test_the_heading_bank_states_the_spread_of_its_hypotheses(family):
         hi = F.chi2_quantile(0.975, 2 * len(runs)) / len(runs)
         print(f"{name}: ANEES (2 dof) over {t0:.0f}-{t1:.0f} s: {avg.mean():.2f}, upper bound {hi:.2f}")
         assert avg.mean() <= hi, avg
+
+
+def test_a_moving_restart_with_fixes_far_apart_still_starts():
+    """Fixes 12.5 s apart (beyond the 10 s a mean velocity is good for) after a restart while moving: the filter
+    starts from a zero velocity with its wide sigma instead of waiting for two fixes close enough (for ever)."""
+    case = F.Case(kind="trolley", duration_s=70.0, fix_rate_hz=0.08, imu_gaps=((20.0, 10.0),), platform="trolley")
+    r = F.run(case, 1)
+    assert summary_count(r, "restarts") == 1, r["summary"]
+    after = r["t_s"] >= 55.0
+    assert after.sum() > 1000, r["summary"]   # poses again
+    assert F.misses(r) == 0
