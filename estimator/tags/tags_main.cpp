@@ -179,9 +179,10 @@ std::string result_json(const std::string &file, const TagsFrameResult &r, doubl
     const auto &g = r.regions;
     std::snprintf(b, sizeof b,
                   "\"mode\": \"%s\", \"search_reason\": \"%s\", \"nregions\": %d, \"region_px\": %ld, "
-                  "\"from_regions\": %d, \"from_search\": %d, \"refined\": %d, \"refine_kept\": %d, \"missed\": ",
+                  "\"from_regions\": %d, \"from_search\": %d, \"refined\": %d, \"refine_kept\": %d, "
+                  "\"refine_iterations_max\": %d, \"refine_cpu_ms\": %.3f, \"missed\": ",
                   g.mode.c_str(), g.search_reason.c_str(), g.nregions, g.region_px, g.from_regions, g.from_search,
-                  g.refined, g.refine_kept);
+                  g.refined, g.refine_kept, g.refine_iterations_max, g.refine_cpu_ms);
     s += b;
     std::vector<double> missed(g.missed.begin(), g.missed.end());
     json_v(s, missed.data(), (int)missed.size());

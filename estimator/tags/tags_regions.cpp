@@ -607,12 +607,18 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
 // image near the tag's edges only, not on the crop or decimation libapriltag saw
 void TagsRegionDetector::refine(const uint8_t *gray, int w, int h, int stride, TagsRegionResult &r)
 {
-    if (corner_refine_)
+    if (corner_refine_) {
+        timespec t0{}, t1{};
+        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0);
         for (auto &d : r.detections) {
             const TagsRefineStats st = tags_refine_corners(gray, w, h, stride, d);
             r.refined += st.refined;
             r.refine_kept += !st.refined;
+            r.refine_iterations_max = std::max(r.refine_iterations_max, st.iterations);
         }
+        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1);
+        r.refine_cpu_ms = (t1.tv_sec - t0.tv_sec) * 1e3 + (t1.tv_nsec - t0.tv_nsec) * 1e-6;
+    }
     sort_dets(r.detections);
 }
 

@@ -77,6 +77,8 @@ struct TagsRegionResult {
     double crop_thread_cpu_ms = 0.0;        // CPU time of the second crop thread (tags-crops) for this frame
     int refined = 0;                        // detections whose corners tags_refine_corners gave
     int refine_kept = 0;                    // ...and those it left at libapriltag's (not converged, moved too far)
+    int refine_iterations_max = 0;          // the most iterations one detection's refinement took
+    double refine_cpu_ms = 0.0;             // the refinement's CPU time (the calling thread's) for this frame
 };
 
 class TagsCropThread;

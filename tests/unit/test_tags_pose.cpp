@@ -2,12 +2,14 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <random>
 #include <vector>
 
 #include "rs_test.h"
 #include "tags_image.hpp"
 #include "tags_pose.hpp"
+#include "tags_refine.hpp"
 #include "tags_regions.hpp"
 
 using namespace rigsync;
@@ -316,6 +318,98 @@ static void tags_regions_pose_prediction_and_search_decimation()
     RS_CHECK(det.predict(2452, 2056, 0, &pose).empty());  // looking away from the wall: nothing in view
 }
 
+// A dark quad (a tag's black border, its inside light) on a light ground, each pixel the area it covers (8 x 8
+// samples, OpenCV's convention: pixel (i, j) spans i - 0.5 to i + 0.5), blurred by 1 px: the true corners are known.
+static cv::Mat render_quad(int w, int h, const std::array<std::array<double, 2>, 4> &q, bool light_inside)
+{
+    auto inside = [](const std::array<std::array<double, 2>, 4> &p, double x, double y) {
+        int sgn = 0;
+        for (int k = 0; k < 4; k++) {
+            const auto &a = p[k], &b = p[(k + 1) % 4];
+            const double c = (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0]);
+            const int s = c > 0 ? 1 : -1;
+            if (sgn && s != sgn)
+                return false;
+            sgn = s;
+        }
+        return true;
+    };
+    std::array<std::array<double, 2>, 4> in;  // the border's inner edge, 1/8 of the way to the centre
+    const double mx = (q[0][0] + q[1][0] + q[2][0] + q[3][0]) / 4, my = (q[0][1] + q[1][1] + q[2][1] + q[3][1]) / 4;
+    for (int k = 0; k < 4; k++)
+        in[k] = {q[k][0] + (mx - q[k][0]) / 4, q[k][1] + (my - q[k][1]) / 4};
+    cv::Mat f(h, w, CV_32F);
+    const double dark = light_inside ? 200 : 40, light = light_inside ? 40 : 200;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            double v = 0;
+            for (int j = 0; j < 8; j++)
+                for (int i = 0; i < 8; i++) {
+                    const double sx = x - 0.5 + (i + 0.5) / 8, sy = y - 0.5 + (j + 0.5) / 8;
+                    v += inside(q, sx, sy) && !inside(in, sx, sy) ? dark : light;
+                }
+            f.at<float>(y, x) = (float)(v / 64);
+        }
+    cv::GaussianBlur(f, f, cv::Size(0, 0), 1.0);
+    cv::Mat g;
+    f.convertTo(g, CV_8U);
+    return g;
+}
+
+static void tags_refine_corners_reach_the_edges_whatever_the_start_and_the_crop()
+{
+    const std::array<std::array<double, 2>, 4> truth{{{60.3, 150.7}, {151.2, 139.4}, {143.9, 52.1}, {55.6, 61.8}}};
+    const cv::Mat img = render_quad(208, 200, truth, false);
+    // libapriltag's quad fit moves with the crop by up to 0.1 px: two starts 0.3 px apart
+    const double off[2][4][2] = {{{0.3, -0.2}, {-0.25, 0.1}, {0.1, 0.3}, {-0.3, -0.3}},
+                                 {{-0.2, 0.25}, {0.3, -0.3}, {-0.3, -0.1}, {0.2, 0.3}}};
+    TagsDetection d[2];
+    for (int s = 0; s < 2; s++) {
+        for (int k = 0; k < 4; k++)
+            d[s].corners_px[k] = {truth[k][0] + off[s][k][0], truth[k][1] + off[s][k][1]};
+        const TagsRefineStats st = tags_refine_corners(img.data, img.cols, img.rows, (int)img.step, d[s]);
+        RS_CHECK_MSG(st.refined, "%s", st.why);
+        RS_CHECK(st.iterations < 100);
+    }
+    double worst_truth = 0, worst_pair = 0;
+    for (int k = 0; k < 4; k++) {
+        worst_truth = std::max(worst_truth,
+                               std::hypot(d[0].corners_px[k][0] - truth[k][0], d[0].corners_px[k][1] - truth[k][1]));
+        worst_pair = std::max(worst_pair, std::hypot(d[0].corners_px[k][0] - d[1].corners_px[k][0],
+                                                     d[0].corners_px[k][1] - d[1].corners_px[k][1]));
+    }
+    RS_CHECK_MSG(worst_truth < 0.03, "%.4f px from the true corners", worst_truth);
+    RS_CHECK_MSG(worst_pair < 1e-3, "two starts end %.2e px apart", worst_pair);
+    // a crop of the frame (origin 40, 24): the same corners, shifted
+    TagsDetection c;
+    for (int k = 0; k < 4; k++)
+        c.corners_px[k] = {truth[k][0] + off[1][k][0] - 40, truth[k][1] + off[1][k][1] - 24};
+    const cv::Mat crop = img(cv::Rect(40, 24, 150, 150));
+    RS_CHECK(tags_refine_corners(crop.data, crop.cols, crop.rows, (int)crop.step, c).refined);
+    for (int k = 0; k < 4; k++) {
+        RS_CHECK_NEAR(c.corners_px[k][0] + 40, d[1].corners_px[k][0], 1e-6);
+        RS_CHECK_NEAR(c.corners_px[k][1] + 24, d[1].corners_px[k][1], 1e-6);
+    }
+    // light inside a dark border: the polarity comes from the image
+    const cv::Mat inv = render_quad(208, 200, truth, true);
+    TagsDetection e;
+    for (int k = 0; k < 4; k++)
+        e.corners_px[k] = {truth[k][0] + off[0][k][0], truth[k][1] + off[0][k][1]};
+    RS_CHECK(tags_refine_corners(inv.data, inv.cols, inv.rows, (int)inv.step, e).refined);
+    for (int k = 0; k < 4; k++)
+        RS_CHECK(std::hypot(e.corners_px[k][0] - truth[k][0], e.corners_px[k][1] - truth[k][1]) < 0.03);
+    // nothing to fit: libapriltag's corners kept, said why
+    const cv::Mat flat(200, 208, CV_8U, cv::Scalar(128));
+    TagsDetection g = e;
+    const TagsRefineStats st = tags_refine_corners(flat.data, flat.cols, flat.rows, (int)flat.step, g);
+    RS_CHECK(!st.refined && std::string(st.why).size() > 0);
+    for (int k = 0; k < 4; k++)
+        RS_CHECK(g.corners_px[k] == e.corners_px[k]);
+    TagsRefineOptions off_opt;
+    off_opt.enabled = false;
+    RS_CHECK(!tags_refine_corners(img.data, img.cols, img.rows, (int)img.step, g, off_opt).refined);
+}
+
 int main()
 {
     RS_RUN(tags_image_decodes_png_only);
@@ -328,5 +422,6 @@ int main()
     RS_RUN(tags_fix_rejects_inconsistent_corners);
     RS_RUN(tags_image_decodes_raw_layouts_and_rejects_bad_sizes);
     RS_RUN(tags_regions_pose_prediction_and_search_decimation);
+    RS_RUN(tags_refine_corners_reach_the_edges_whatever_the_start_and_the_crop);
     RS_DONE();
 }
