@@ -10,23 +10,13 @@ apt_pkgs=(build-essential cmake pkg-config libserialport-dev libaravis-dev libus
           libsystemd-dev clang clang-format libclang-rt-14-dev gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
           default-jdk-headless xvfb socat iproute2 util-linux procps)
 
-missing=()
-for p in "${apt_pkgs[@]}"; do
-  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
-    missing+=("$p")
-  fi
-done
 # a JDK counts as present when javac is already on the machine
 if command -v javac >/dev/null 2>&1; then
-  keep=(); for p in "${missing[@]}"; do [ "$p" = default-jdk-headless ] || keep+=("$p"); done
-  missing=("${keep[@]}")
+  keep=(); for p in "${apt_pkgs[@]}"; do [ "$p" = default-jdk-headless ] || keep+=("$p"); done
+  apt_pkgs=("${keep[@]}")
 fi
-if [ ${#missing[@]} -gt 0 ]; then
-  echo "deps: installing Debian packages: ${missing[*]}"
-  sudo_cmd=(); [ "$(id -u)" -eq 0 ] || sudo_cmd=(sudo)
-  "${sudo_cmd[@]}" apt-get update -q
-  DEBIAN_FRONTEND=noninteractive "${sudo_cmd[@]}" apt-get install -y -q --no-install-recommends "${missing[@]}"
-fi
+. "$here/apt-missing.sh"
+apt_install_missing deps "${apt_pkgs[@]}"
 
 req="$top/tools/requirements.txt"
 stamp="$venv/.rigsync-deps-$(sha1sum "$req" "$top/tools/constraints.txt" "$top/tools/pyproject.toml" | sha1sum | cut -c1-12)"
