@@ -37,6 +37,18 @@ Estimator::Estimator(const EstimatorConfig &cfg, const Rig &rig)
     ring_.resize(history_max_);
 }
 
+// A camera fix's record that carries no measurement: its instant, why (reason), how many dimensions it had.
+static InnovationRecord camera_record(int64_t t_ns, const char *reason, int dim = 0, bool accepted = false)
+{
+    InnovationRecord r;
+    r.t_ns = t_ns;
+    r.source = "camera";
+    r.dim = dim;
+    r.accepted = accepted;
+    r.reason = reason;
+    return r;
+}
+
 // Events of one interval by instant, equal instants in arrival order (a stable insertion sort: a step holds a few
 // events, and std::stable_sort would allocate its buffer every time)
 void Estimator::sort_events(std::vector<Event> &ev)
@@ -356,22 +368,14 @@ void Estimator::queue_event(Event e, std::vector<InnovationRecord> &innov)
     const double age_s = (t_last_imu_ns_ - e.t_ns) * 1e-9;
     if (k == ring_count_ && e.t_ns <= t_start_ns_) {
         if (e.is_fix) {  // it predates the filter's start (it arrived after a later fix that started it)
-            InnovationRecord r;
-            r.t_ns = e.t_ns;
-            r.source = "camera";
-            r.reason = "not_started";
-            innov.push_back(r);
+            innov.push_back(camera_record(e.t_ns, "not_started"));
         }
         return;
     }
     if (k == ring_count_ || age_s > camera_cfg_.max_latency_s) {
         if (e.is_fix) {
             n_.fixes_stale++;
-            InnovationRecord r;
-            r.t_ns = e.t_ns;
-            r.source = "camera";
-            r.reason = "stale";
-            innov.push_back(r);
+            innov.push_back(camera_record(e.t_ns, "stale"));
         }
         return;
     }
@@ -397,33 +401,21 @@ void Estimator::on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov
 {
     n_.fixes++;
     if (!fix.p_body_m.allFinite() || !fix.cov_p_m2.allFinite()) {
-        InnovationRecord r;
-        r.t_ns = fix.t_ns;
-        r.source = "camera";
-        r.reason = "invalid";
-        innov.push_back(r);
+        innov.push_back(camera_record(fix.t_ns, "invalid"));
         n_.fixes_rejected++;
         return;
     }
     if (!camera_cfg_.enabled)
         return;
     if (!camera_.median_ok(fix)) {
-        InnovationRecord r;
-        r.t_ns = fix.t_ns;
-        r.source = "camera";
-        r.dim = 3;
-        r.reason = "median";
-        innov.push_back(r);
+        innov.push_back(camera_record(fix.t_ns, "median", 3));
         n_.fixes_rejected++;
         return;
     }
     if (!ekf_) {
         if (min_start_samples_ > 1 && still_accel_.size() < min_start_samples_) {
-            InnovationRecord r;  // after a restart: the fixes wait for a full levelling window
-            r.t_ns = fix.t_ns;
-            r.source = "camera";
-            r.reason = "not_started";
-            innov.push_back(r);
+            // after a restart: the fixes wait for a full levelling window
+            innov.push_back(camera_record(fix.t_ns, "not_started"));
             return;
         }
         if (!have_imu_ || fix.t_ns > t_last_imu_ns_ || still_accel_.size() < min_start_samples_) {
@@ -505,11 +497,7 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
                 first_fix_ = fix;
                 have_first_fix_ = true;
             }
-            InnovationRecord r;
-            r.t_ns = fix.t_ns;
-            r.source = "camera";
-            r.reason = "not_started";
-            innov.push_back(r);
+            innov.push_back(camera_record(fix.t_ns, "not_started"));
             return;
         }
         if (dt <= kMovingStartMaxS) {
@@ -618,13 +606,7 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     f.reset_block(Block::cam_misalign, Mat3::Identity() * mis * mis);
     last_fix_accept_ns_ = fix.t_ns;
     n_.fixes_accepted++;
-    InnovationRecord r;
-    r.t_ns = fix.t_ns;
-    r.source = "camera";
-    r.dim = 3;
-    r.accepted = true;
-    r.reason = "start";
-    innov.push_back(r);
+    innov.push_back(camera_record(fix.t_ns, "start", 3, true));
     catch_up(t_from, innov);
 }
 
