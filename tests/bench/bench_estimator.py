@@ -16,6 +16,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "integration"))
+sys.path.insert(0, os.path.join(REPO, "tests"))  # rigtest, which the live tests import (conftest puts it there)
 ESTIMATOR = os.path.join(REPO, "build", "bin", "rigsync-estimator")
 SEEDS = int(os.environ.get("RIGSYNC_BENCH_SEEDS", "20"))
 
@@ -241,7 +242,7 @@ def main():
     # accuracy table (Monte Carlo, same scenarios as the tests)
     mc.SEEDS = list(range(SEEDS))
     jobs = []
-    logsim.write_rig(os.path.join(d, "rig.yaml"))
+    mc.write_rigs(d)
     for s in mc.SEEDS:
         jobs += [("walk", s, mc.WALK, d), ("walk_outliers", s, dict(mc.WALK, outlier_fraction=0.05), d),
                  ("trolley", s, mc.TROLLEY, d), ("walk_long", s, mc.WALK_LONG, d)]

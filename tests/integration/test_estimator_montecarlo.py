@@ -57,15 +57,21 @@ def run_case(args):
     return name, seed, meta, c, innov
 
 
+def write_rigs(workdir):
+    """The rig files run_case replays with: rig.yaml, and rig_trolley.yaml (its trolley preset: NHC on, tight
+    vertical ZUPT)."""
+    from rigsync.sim import logsim
+    logsim.write_rig(os.path.join(workdir, "rig.yaml"))
+    with open(os.path.join(workdir, "rig_trolley.yaml"), "w") as f:
+        f.write(open(os.path.join(workdir, "rig.yaml")).read() + "platform: trolley\n")
+
+
 @pytest.fixture(scope="module")
 def mc():
     if not os.path.exists(ESTIMATOR):
         pytest.fail(f"{ESTIMATOR} not built: run make")
     workdir = tempfile.mkdtemp(prefix="rs_est_mc_")
-    from rigsync.sim import logsim
-    logsim.write_rig(os.path.join(workdir, "rig.yaml"))
-    with open(os.path.join(workdir, "rig_trolley.yaml"), "w") as f:   # NHC on, tight vertical ZUPT: the preset
-        f.write(open(os.path.join(workdir, "rig.yaml")).read() + "platform: trolley\n")
+    write_rigs(workdir)
     jobs = []
     for s in SEEDS:
         jobs.append(("walk", s, WALK, workdir))
