@@ -196,7 +196,8 @@ class CameraFrameRefit:
             # detrended (the host runs at a few ppm against GPS)
             kk = (tns - mid_online_model)[gps].astype(np.float64)
             xx = (host[gps] - host[gps][0]).astype(np.float64)
-            kk = kk - np.polyval(np.polyfit(xx, kk, 1), xx) if len(kk) > 2 else kk - kk.mean()
+            # a trend only where the host times spread (equal host times give polyfit a singular system)
+            kk = kk - np.polyval(np.polyfit(xx, kk, 1), xx) if len(kk) > 2 and np.ptp(xx) > 0 else kk - kk.mean()
             spread = float(1.4826 * np.median(np.abs(kk - np.median(kk))))
             c = 0
         else:

@@ -199,7 +199,8 @@ class DeviceClockRefit:
                 m = np.flatnonzero(seg == big)
                 dm = d[m]                           # pairs whose t_dev passes every one before (ascending x)
                 m = m[np.concatenate([[True], dm[1:] > np.maximum.accumulate(dm)[:-1]])]
-                if len(m) >= 10 and d[m[-1]] > d[m[0]]:
+                # (host times that run backwards over the segment, wild values, give no tick)
+                if len(m) >= 10 and d[m[-1]] > d[m[0]] and h[m[-1]] > h[m[0]]:
                     tick0 = (h[m[-1]] - h[m[0]]) / (d[m[-1]] - d[m[0]])
                     x = (d[m] - d[m[0]]) * tick0
                     y = (h[m] - h[m[0]]) - x
