@@ -457,25 +457,25 @@ static double fix_cov_trace_per_axis(const FixInput &f)
     return std::isfinite(t) && t > 0.0 ? t / 3.0 : 0.05 * 0.05;
 }
 
-bool Estimator::still_window() const
+Estimator::StillWindow Estimator::still_window() const
 {
+    StillWindow w;
     const size_t n = still_accel_.size();
-    if (n < 2)
-        return false;
-    Vec3 ma = Vec3::Zero(), mg = Vec3::Zero();
     for (size_t i = 0; i < n; i++) {
-        ma += still_accel_[i];
-        mg += still_gyro_[i];
+        w.mean_accel += still_accel_[i];
+        w.mean_gyro += still_gyro_[i];
     }
-    ma /= (double)n;
-    mg /= (double)n;
+    const double nd = (double)std::max<size_t>(1, n);
+    w.mean_accel /= nd;
+    w.mean_gyro /= nd;
     double va = 0, vg = 0;
     for (size_t i = 0; i < n; i++) {
-        va += (still_accel_[i] - ma).squaredNorm();
-        vg += (still_gyro_[i] - mg).squaredNorm();
+        va += (still_accel_[i] - w.mean_accel).squaredNorm();
+        vg += (still_gyro_[i] - w.mean_gyro).squaredNorm();
     }
-    return std::sqrt(va / (double)n / 3) < cfg_.still_accel_std_m_s2 &&
-           std::sqrt(vg / (double)n / 3) < cfg_.still_gyro_std_rad_s;
+    w.still = n >= 2 && std::sqrt(va / nd / 3) < cfg_.still_accel_std_m_s2 &&
+              std::sqrt(vg / nd / 3) < cfg_.still_gyro_std_rad_s;
+    return w;
 }
 
 constexpr double kMovingStartMinS = 0.3;   // the shortest baseline of the two fixes of a moving restart
@@ -490,7 +490,8 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     // between the two, its sigma the fixes' noise over the baseline and the platform's acceleration over half of it.
     Vec3 v0 = Vec3::Zero();
     double v0_sigma = -1.0;
-    if (carry_.valid && !still_window()) {
+    const StillWindow sw = still_window();
+    if (carry_.valid && !sw.still) {
         const double dt = have_first_fix_ ? (fix.t_ns - first_fix_.t_ns) * 1e-9 : -1.0;
         if (dt <= 0.0 || dt < kMovingStartMinS) {
             if (dt <= 0.0) {
@@ -510,22 +511,9 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     }
     ekf_ = ekf_create(cfg_.layout(), earth_, cfg_.process_noise());
     Ekf &f = *ekf_;
-    // the still window: mean and spread of specific force and rate
-    Vec3 ma = Vec3::Zero(), mg = Vec3::Zero();
-    for (size_t i = 0; i < still_accel_.size(); i++) {
-        ma += still_accel_[i];
-        mg += still_gyro_[i];
-    }
-    const double n = (double)std::max<size_t>(1, still_accel_.size());
-    ma /= n;
-    mg /= n;
-    double va = 0, vg = 0;
-    for (size_t i = 0; i < still_accel_.size(); i++) {
-        va += (still_accel_[i] - ma).squaredNorm();
-        vg += (still_gyro_[i] - mg).squaredNorm();
-    }
-    const bool still = still_accel_.size() >= 2 && std::sqrt(va / n / 3) < cfg_.still_accel_std_m_s2 &&
-                       std::sqrt(vg / n / 3) < cfg_.still_gyro_std_rad_s;
+    // the still window: mean of specific force and rate, and whether it was still
+    const Vec3 &ma = sw.mean_accel, &mg = sw.mean_gyro;
+    const bool still = sw.still;
 
     // level from the accelerometers (the specific force points up when still)
     double roll = std::atan2(ma.y(), ma.z());
@@ -580,7 +568,7 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     if (still && cfg_.gyro_bias_from_still) {
         const Vec3 w_ie_body = f.x.q_site_from_body.toRotationMatrix().transpose() * earth_.omega_ie_site_rad_s;
         f.x.gyro_bias_rad_s = mg - w_ie_body;
-        const double window_s = n / cfg_.imu_rate_hz;
+        const double window_s = (double)still_accel_.size() / cfg_.imu_rate_hz;  // still: 2 samples at least
         const double arw = cfg_.process_noise().arw_rad_sqrt_s;
         bg = std::min(bg, 2.0 * arw / std::sqrt(window_s) + cfg_.process_noise().gyro_bias_sigma_rad_s);
     }

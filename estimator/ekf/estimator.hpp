@@ -175,7 +175,13 @@ private:
     int64_t t_start_ns_ = INT64_MIN;  // the filter's first instant (a fix before it arriving later: not_started)
     bool have_first_fix_ = false;
     FixInput first_fix_;
-    bool still_window() const;
+    // the levelling window's mean specific force and rate, and whether the rig held still over it (spread of both
+    // under the tuning's still_accel_std_m_s2 / still_gyro_std_rad_s, 2 samples at least)
+    struct StillWindow {
+        Vec3 mean_accel = Vec3::Zero(), mean_gyro = Vec3::Zero();
+        bool still = false;
+    };
+    StillWindow still_window() const;
 };
 
 // The estimator as the service runs it: one Estimator, or, when the first fix gives no usable heading, a bank of
