@@ -6,6 +6,7 @@ from collections.abc import Iterator
 
 import contextlib
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -13,7 +14,10 @@ import sys
 
 INSIDE_ENV = "RIGSYNC_NETNS_INSIDE"
 
-_SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\""
+# what a fresh namespace needs for LCM multicast on loopback: lo up, multicast on, the multicast route to lo
+_MULTICAST_ON_LO = (["ip", "link", "set", "lo", "up"], ["ip", "link", "set", "lo", "multicast", "on"],
+                    ["ip", "route", "add", "224.0.0.0/4", "dev", "lo"])
+_SETUP = " && ".join(shlex.join(c) for c in _MULTICAST_ON_LO) + ' && exec "$@"'
 
 
 def inside() -> bool:
@@ -31,8 +35,6 @@ def available() -> str | None:
 
 
 _CLONE_NEWNET = 0x40000000
-_MULTICAST_ON_LO = (["ip", "link", "set", "lo", "up"], ["ip", "link", "set", "lo", "multicast", "on"],
-                    ["ip", "route", "add", "224.0.0.0/4", "dev", "lo"])
 
 
 @contextlib.contextmanager
