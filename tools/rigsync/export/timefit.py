@@ -506,7 +506,7 @@ class DeviceClockRefit:
     def _windows(self):
         return [w for w in self.WINDOWS if w[0] <= self.window_ns] or [self.WINDOWS[0]]
 
-    def _groups(self, bins, count, span_ns=None):
+    def _groups(self, bins, count, span_ns):
         """Runs of consecutive bins (sorted bin indices) that hold CHECK_SAMPLES samples and span CHECK_SPAN_NS
         each: the floor of a run is its lowest bin's. Over shorter runs the floor is the arrival delays' (a
         0.5 s bin of a USB-held IMU is lifted by hundreds of us as often as not: the p95 of such floors was the
