@@ -29,18 +29,13 @@ TagsFrameResult TagsPipeline::process(const uint8_t *gray, int width, int height
                     std::to_string(rig_->camera.width_px) + "x" + std::to_string(rig_->camera.height_px);
         return r;
     }
-    auto cpu = [] {
-        timespec ts{};
-        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-        return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-    };
-    const double c0 = cpu();
+    const double c0 = tags_thread_cpu_ms();
     auto t0 = clk::now();
     r.regions = regions_->detect(gray, width, height, stride_bytes, t_ns, pose);
     r.detections = std::move(r.regions.detections);
     r.regions.detections.clear();
     auto t1 = clk::now();
-    r.detect_cpu_ms = cpu() - c0 + r.regions.crop_thread_cpu_ms;
+    r.detect_cpu_ms = tags_thread_cpu_ms() - c0 + r.regions.crop_thread_cpu_ms;
     r.tag_poses.resize(r.detections.size());
     if (rig_) {
         r.fix = tags_solve_fix(*cam_, rig_->tags, rig_->camera.q_body_from_cam, rig_->camera.p_cam_in_body_m,

@@ -102,13 +102,6 @@ void sort_dets(std::vector<TagsDetection> &v)
     });
 }
 
-double thread_cpu_ms()
-{
-    timespec ts{};
-    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-}
-
 TagsDetectorOptions full_res(TagsDetectorOptions o, int threads)
 {
     o.quad_decimate = 1.0f;
@@ -125,6 +118,13 @@ float tags_auto_search_decimate(int width, int height, int threads)
         if ((double)width / d * ((double)height / d) / threads <= kTagsSearchPxPerThread)
             return (float)d;
     return 8.0f;
+}
+
+double tags_thread_cpu_ms()
+{
+    timespec ts{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
 }
 
 int tags_auto_threads()
@@ -417,10 +417,10 @@ std::vector<TagsDetection> TagsRegionDetector::detect_regions(TagsDetector &one,
         }
         double cpu_ms = 0.0;
         crop_thread_->start([&] {
-            const double c0 = thread_cpu_ms();
+            const double c0 = tags_thread_cpu_ms();
             for (size_t i : side[1])
                 crop(*second, *second, regions[i], per[i], ncrops[1], px[1]);
-            cpu_ms = thread_cpu_ms() - c0;
+            cpu_ms = tags_thread_cpu_ms() - c0;
         });
         try {
             for (size_t i : side[0])
@@ -608,16 +608,14 @@ TagsRegionResult TagsRegionDetector::detect(const uint8_t *gray, int w, int h, i
 void TagsRegionDetector::refine(const uint8_t *gray, int w, int h, int stride, TagsRegionResult &r)
 {
     if (corner_refine_) {
-        timespec t0{}, t1{};
-        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0);
+        const double c0 = tags_thread_cpu_ms();
         for (auto &d : r.detections) {
             const TagsRefineStats st = tags_refine_corners(gray, w, h, stride, d);
             r.refined += st.refined;
             r.refine_kept += !st.refined;
             r.refine_iterations_max = std::max(r.refine_iterations_max, st.iterations);
         }
-        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1);
-        r.refine_cpu_ms = (t1.tv_sec - t0.tv_sec) * 1e3 + (t1.tv_nsec - t0.tv_nsec) * 1e-6;
+        r.refine_cpu_ms = tags_thread_cpu_ms() - c0;
     }
     sort_dets(r.detections);
 }

@@ -61,6 +61,8 @@ constexpr double kTagsSearchPxPerThread = 700e3;
 float tags_auto_search_decimate(int width, int height, int threads);
 // Detector threads: the CPUs this process may run on (sched_getaffinity), at most 8.
 int tags_auto_threads();
+// The calling thread's CPU time, ms (CLOCK_THREAD_CPUTIME_ID): what a frame's detection costs, thread by thread.
+double tags_thread_cpu_ms();
 
 struct TagsRegionResult {
     std::vector<TagsDetection> detections;  // sorted by id, then centre x
