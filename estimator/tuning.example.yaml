@@ -63,6 +63,9 @@
 #   rate_sigma_rad_s: 0.0               # 0: 1.5 x imu.arw_deg_sqrt_h over the window
 #   rate_hz: 10.0
 #   gate_chi2: 22.46
+#   position_hold: true                 # still (an accepted update): the position is not integrated until the
+#   hold_pos_rw_m_sqrt_s: 0.00005       # next due step or a sample's own statistic above release_threshold;
+#   release_threshold: 250.0            # the held position's noise meanwhile
 # nhc:                                  # trolley: no sideways or vertical body velocity
 #   enabled: false
 #   sigma_m_s: 0.03

@@ -36,6 +36,12 @@ struct ZuptFullConfig : AidingConfigOf<ZuptFullConfig> {
     double rate_sigma_rad_s = 0.0;
     double rate_hz = 10.0;
     double gate_chi2 = 22.46;             // 6 dof, 99.9 %
+    // position hold: after an accepted update the position is not integrated (the velocity estimate's errors are
+    // not motion; integrating them made the stated position walk ~3 mm/sqrt(s) on a still rig, 4x the real error)
+    // until the next due step, or until one sample's own statistic exceeds release_threshold (motion within a step)
+    bool position_hold = true;
+    double hold_pos_rw_m_sqrt_s = 5e-5;  // the held position's noise (creep below the detector; 1.2 mm in 10 min)
+    double release_threshold = 250.0;    // one sample's |a - mean|^2 / sa^2 + |w|^2 / sg^2
 };
 
 // tuning section nhc: non-holonomic constraint, zero lateral and vertical body velocity (aid_nhc.cpp)
@@ -58,6 +64,8 @@ public:
         return stationary();
     }
     double statistic() const { return stat_; }
+    // the newest sample's own term of the statistic against the window's mean specific force
+    double last_sample_statistic() const;
     Vec3 mean_gyro_rad_s() const { return n_ ? Vec3(sum_gyro_ / (double)n_) : Vec3::Zero(); }
 
 private:

@@ -29,6 +29,15 @@ void GlrtDetector::push(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2)
     head_ = (head_ + 1) % window_;
 }
 
+double GlrtDetector::last_sample_statistic() const
+{
+    if (n_ == 0)
+        return 0.0;
+    const int last = (head_ + window_ - 1) % window_;
+    const Vec3 gu = sum_accel_ / (double)n_;
+    return (accel_[last] - gu).squaredNorm() * inv_var_a_ + gyro_[last].squaredNorm() * inv_var_g_;
+}
+
 bool GlrtDetector::stationary()
 {
     if (n_ < window_) {
@@ -96,16 +105,20 @@ public:
     void observe(const Vec3 &gyro_rad_s, const Vec3 &accel_m_s2, bool due, AidNote &note) override
     {
         glrt_.push(gyro_rad_s, accel_m_s2);
+        note.moving = glrt_.last_sample_statistic() > c_.release_threshold;
         note.stationary = due && glrt_.stationary();
         note.mean_gyro_rad_s = glrt_.mean_gyro_rad_s();
     }
     void apply(Ekf &ekf, AidStep &step, std::vector<InnovationRecord> &out) override
     {
+        ekf.x.position_held = false;
         if (!step.note.stationary)
             return;
         step.velocity_held = true;
-        if (zupt_full_apply(ekf, c_, earth_, step.t_ns, step.note.mean_gyro_rad_s, rate_sigma_, out))
+        if (zupt_full_apply(ekf, c_, earth_, step.t_ns, step.note.mean_gyro_rad_s, rate_sigma_, out)) {
             step.zero_velocity_accepted = true;
+            ekf.x.position_held = c_.position_hold;
+        }
     }
 
 private:
@@ -120,7 +133,8 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
     auto &c = static_cast<ZuptFullConfig &>(base);
     yaml_check_keys(n, at,
                     {"enabled", "window", "threshold", "accel_sigma_m_s2", "gyro_sigma_rad_s", "vel_sigma_m_s",
-                     "rate_sigma_rad_s", "rate_hz", "gate_chi2"});
+                     "rate_sigma_rad_s", "rate_hz", "gate_chi2", "position_hold", "hold_pos_rw_m_sqrt_s",
+                     "release_threshold"});
     yaml_opt(n, "enabled", at, c.enabled);
     yaml_opt(n, "window", at, c.window, 2, 10000);
     yaml_opt(n, "threshold", at, c.threshold, 0.0, 1e12);
@@ -130,6 +144,9 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
     yaml_opt(n, "rate_sigma_rad_s", at, c.rate_sigma_rad_s, 0.0, 100.0);
     yaml_opt(n, "rate_hz", at, c.rate_hz, 0.01, 100000.0);
     yaml_opt(n, "gate_chi2", at, c.gate_chi2, 0.0, 1e6);
+    yaml_opt(n, "position_hold", at, c.position_hold);
+    yaml_opt(n, "hold_pos_rw_m_sqrt_s", at, c.hold_pos_rw_m_sqrt_s, 0.0, 10.0);
+    yaml_opt(n, "release_threshold", at, c.release_threshold, 0.0, 1e12);
 }
 
 }  // namespace

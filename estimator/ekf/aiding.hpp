@@ -110,6 +110,7 @@ private:
 // What a rate-driven source noted of the IMU up to a step (kept with the step for re-propagation).
 struct AidNote {
     bool stationary = false;                // a stationary detector fired at this step
+    bool moving = false;                    // this step's sample alone shows motion: a held position is released
     Vec3 mean_gyro_rad_s = Vec3::Zero();    // the detector window's mean rate
 };
 

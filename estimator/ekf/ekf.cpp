@@ -19,6 +19,7 @@ public:
     struct Entry {
         IntervalTerms terms;
         double q_diag[kMaxStateDim] = {};
+        double q_diag_held[kMaxStateDim] = {};  // the same with the position held
         int64_t used = 0;
     };
     IntervalCache(const StateLayout &layout, const EarthModel &earth, const ProcessNoise &noise)
@@ -41,6 +42,7 @@ public:
         if (lru->terms.dt_s != dt_s) {
             lru->terms = interval_terms(earth_, noise_, dt_s);
             process_noise_diagonal(layout_, lru->terms, lru->q_diag);
+            process_noise_diagonal(layout_, lru->terms, lru->q_diag_held, true);
         }
         lru->used = ++clock_;
         last_ = lru;
@@ -83,12 +85,14 @@ public:
         if (!(imu.dt_s > 0.0))
             return;
         const IntervalCache::Entry &interval = intervals_.get(imu.dt_s);
+        const bool held = x.position_held;
         const Transition F = strapdown(x, imu, earth_, interval.terms);
         if (simd_) {
-            finite_p_ = simd_->propagate(pp_.data(), fp_.data(), layout_, F, interval.q_diag);
+            finite_p_ = simd_->propagate(pp_.data(), fp_.data(), layout_, F,
+                                         held ? interval.q_diag_held : interval.q_diag);
         } else {
             auto p = P();
-            propagate_covariance_reference(layout_, F, interval.terms, p);
+            propagate_covariance_reference(layout_, F, interval.terms, p, held);
             finite_p_ = p.allFinite();
         }
     }

@@ -19,6 +19,7 @@ ProcessNoise EstimatorConfig::process_noise() const
     n.accel_bias_sigma_m_s2 = accel_bias_instability_mg * 1e-3 * 9.80665;
     n.accel_bias_tau_s = accel_bias_tau_s;
     n.pos_rw_m_sqrt_s = pos_rw_m_sqrt_s;
+    n.pos_hold_rw_m_sqrt_s = aiding.get<ZuptFullConfig>().hold_pos_rw_m_sqrt_s;
     return n;
 }
 

@@ -16,6 +16,7 @@ IntervalTerms interval_terms(const EarthModel &earth, const ProcessNoise &n, dou
     t.F_accel_bias = std::exp(-dt / n.accel_bias_tau_s);
     t.F_gyro_bias = std::exp(-dt / n.gyro_bias_tau_s);
     t.Q_pos_m2 = n.pos_rw_m_sqrt_s * n.pos_rw_m_sqrt_s * dt;
+    t.Q_pos_held_m2 = n.pos_hold_rw_m_sqrt_s * n.pos_hold_rw_m_sqrt_s * dt;
     t.Q_vel_m2_s2 = n.vrw_m_s_sqrt_s * n.vrw_m_s_sqrt_s * dt;
     t.Q_att_rad2 = n.arw_rad_sqrt_s * n.arw_rad_sqrt_s * dt;
     t.Q_accel_bias_m2_s4 = n.accel_bias_sigma_m_s2 * n.accel_bias_sigma_m_s2 * (1.0 - t.F_accel_bias * t.F_accel_bias);
@@ -41,11 +42,12 @@ Transition strapdown(NominalState &x, const ImuInterval &imu, const EarthModel &
 
     const Vec3 v_old = x.v_m_s;
     x.v_m_s = v_old + dv_site + (g - 2.0 * w.cross(v_old)) * dt;
-    x.p_m += 0.5 * (v_old + x.v_m_s) * dt;
+    if (!x.position_held)
+        x.p_m += 0.5 * (v_old + x.v_m_s) * dt;
     x.q_site_from_body = (terms.q_earth_turn * x.q_site_from_body * quat_exp(dth)).normalized();
 
     Transition F;
-    F.dt_s = dt;
+    F.dt_s = x.position_held ? 0.0 : dt;  // held: the position does not follow the velocity
     F.vel_vel = terms.F_vel_vel;
     F.vel_att = -skew(dv_site);
     F.vel_accel_bias = -dt * C;
@@ -82,14 +84,14 @@ void transition_matrix(const StateLayout &L, const Transition &F, Eigen::Ref<Eig
     }
 }
 
-void process_noise_diagonal(const StateLayout &L, const IntervalTerms &t, double *q_diag)
+void process_noise_diagonal(const StateLayout &L, const IntervalTerms &t, double *q_diag, bool position_held)
 {
     auto set = [&](Block b, double variance) {
         if (L.has(b))
             for (int i = 0; i < 3; i++)
                 q_diag[L.at(b) + i] = variance;
     };
-    set(Block::pos, t.Q_pos_m2);
+    set(Block::pos, position_held ? t.Q_pos_held_m2 : t.Q_pos_m2);
     set(Block::vel, t.Q_vel_m2_s2);
     set(Block::att, t.Q_att_rad2);
     set(Block::accel_bias, t.Q_accel_bias_m2_s4);
@@ -99,19 +101,20 @@ void process_noise_diagonal(const StateLayout &L, const IntervalTerms &t, double
     set(Block::cam_misalign, t.Q_cam_misalign_rad2);
 }
 
-void process_noise_matrix(const StateLayout &L, const IntervalTerms &t, Eigen::Ref<Eigen::MatrixXd> q)
+void process_noise_matrix(const StateLayout &L, const IntervalTerms &t, Eigen::Ref<Eigen::MatrixXd> q,
+                          bool position_held)
 {
     Eigen::VectorXd d(L.dim);
-    process_noise_diagonal(L, t, d.data());
+    process_noise_diagonal(L, t, d.data(), position_held);
     q = d.asDiagonal();
 }
 
 void propagate_covariance_reference(const StateLayout &L, const Transition &F, const IntervalTerms &t,
-                                    Eigen::Ref<Eigen::MatrixXd> p)
+                                    Eigen::Ref<Eigen::MatrixXd> p, bool position_held)
 {
     Eigen::MatrixXd f(L.dim, L.dim), q(L.dim, L.dim);
     transition_matrix(L, F, f);
-    process_noise_matrix(L, t, q);
+    process_noise_matrix(L, t, q, position_held);
     const Eigen::MatrixXd fpf = f * p * f.transpose() + q;
     p = 0.5 * (fpf + fpf.transpose());
 }

@@ -52,6 +52,7 @@ struct ProcessNoise {
     double scale_rw_per_sqrt_s = 1e-7;    // scale factors drift as a slow random walk
     double misalign_rw_rad_sqrt_s = 1e-7;
     double pos_rw_m_sqrt_s = 0.0;         // extra position noise (unmodelled second-order terms)
+    double pos_hold_rw_m_sqrt_s = 0.0;    // the position's noise while held (NominalState::position_held)
 };
 
 // What depends on the interval length alone (nearly every interval has the nominal one: the filter keeps a few).
@@ -64,6 +65,7 @@ struct IntervalTerms {
     double F_gyro_bias = 1.0;
     // Q's blocks, each a variance times I
     double Q_pos_m2 = 0.0, Q_vel_m2_s2 = 0.0, Q_att_rad2 = 0.0;
+    double Q_pos_held_m2 = 0.0;  // Q_pos while the position is held
     double Q_accel_bias_m2_s4 = 0.0, Q_gyro_bias_rad2_s2 = 0.0;
     double Q_scale = 0.0, Q_cam_misalign_rad2 = 0.0;
 };
@@ -79,17 +81,20 @@ struct Transition {
 };
 
 // Moves the nominal state over one IMU interval (terms: interval_terms(earth, noise, imu.dt_s)) and returns the
-// interval's F, linearised about the state at its start.
+// interval's F, linearised about the state at its start. x.position_held: the position stays, F[pos, vel] = 0.
 Transition strapdown(NominalState &x, const ImuInterval &imu, const EarthModel &earth, const IntervalTerms &terms);
 
 // F and Q as dense matrices for a layout (f, q: dim x dim).
 void transition_matrix(const StateLayout &layout, const Transition &F, Eigen::Ref<Eigen::MatrixXd> f);
-void process_noise_matrix(const StateLayout &layout, const IntervalTerms &terms, Eigen::Ref<Eigen::MatrixXd> q);
+// position_held: the position's block is Q_pos_held_m2 (NominalState::position_held).
+void process_noise_matrix(const StateLayout &layout, const IntervalTerms &terms, Eigen::Ref<Eigen::MatrixXd> q,
+                          bool position_held = false);
 // Q's diagonal (q_diag: dim entries).
-void process_noise_diagonal(const StateLayout &layout, const IntervalTerms &terms, double *q_diag);
+void process_noise_diagonal(const StateLayout &layout, const IntervalTerms &terms, double *q_diag,
+                            bool position_held = false);
 
 // The reference covariance propagation, P = F P F' + Q in dense products, made exactly symmetric.
 void propagate_covariance_reference(const StateLayout &layout, const Transition &F, const IntervalTerms &terms,
-                                    Eigen::Ref<Eigen::MatrixXd> p);
+                                    Eigen::Ref<Eigen::MatrixXd> p, bool position_held = false);
 
 }  // namespace rigsync

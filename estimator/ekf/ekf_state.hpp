@@ -47,6 +47,9 @@ struct NominalState {
     Vec3 accel_scale = Vec3::Zero();       // measured = (1 + s) * true + bias
     Vec3 gyro_scale = Vec3::Zero();
     Quat q_body_from_camfix = Quat::Identity();  // misalignment of the camera attitude fix w.r.t. the body
+    // A mode, not an estimate: an accepted full ZUPT found the platform still, so the position is not integrated
+    // (the velocity estimate's small errors are not motion) until the detector sees motion again (aid_zupt_full.cpp)
+    bool position_held = false;
 };
 
 // One IMU interval, as the DMU-11 reports it: increments over (t_ns - dt_s, t_ns].

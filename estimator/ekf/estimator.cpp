@@ -214,6 +214,9 @@ void Estimator::run_step(Step &s, std::vector<InnovationRecord> &innov)
     int64_t t_cur = s.t0_ns;
     const int64_t t_known = s.t0_ns + s.gap_ns;  // (t0, t_known]: samples lost, unknown motion
     ImuInterval rest = s.imu;                    // (t_known, t1]
+    for (size_t k = 0; k < rate_aids_.size(); k++)
+        if (s.notes[k].moving)
+            ekf_->x.position_held = false;  // motion inside the step: the position follows the velocity again
     for (auto &e : s.events) {
         if (t_cur < t_known && e.t_ns > t_cur) {
             const int64_t u = std::min(e.t_ns, t_known);
@@ -263,6 +266,7 @@ void Estimator::propagate_unknown(const ImuInterval &next, double du)
 {
     if (!(du > 0.0))
         return;
+    ekf_->x.position_held = false;  // lost samples: the platform may have moved
     const NominalState &x = ekf_->x;
     const Mat3 c = x.q_site_from_body.toRotationMatrix();
     ImuInterval h;

@@ -3,6 +3,7 @@
 tests/bench/bench_estimator_family.py runs the big Monte Carlo and prints the table."""
 import os
 import re
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
 
 import estfamily as F
@@ -34,6 +35,20 @@ FAULTS = {
     "spike": {**WALK, "imu_spike_s": 15.0},
     "time_step": {**WALK, "time_step_s": 15.0},
 }
+# the position hold (a full ZUPT found the rig still: the position is not integrated): a static table through a 20 s
+# outage (heading unobservable from position-only fixes, so never `reliable`), and a rig that starts walking inside an
+# outage with the hold on and off (a tuning file that turns it off)
+NO_HOLD = os.path.join(tempfile.gettempdir(), f"rs_estfam_no_hold_{os.getpid()}.yaml")
+with open(NO_HOLD, "w") as _f:
+    _f.write("zupt_full:\n  position_hold: false\n")
+STILL_WALK = {"kind": "walk", "duration_s": 20.0, "still_s": 10.0, "outages": ((8.0, 14.0),), "fix_attitude": "good"}
+HOLD = {
+    "static20": {"kind": "static", "duration_s": 40.0, "outages": ((15.0, 35.0),)},
+    "still_walk": STILL_WALK,
+    "still_walk_no_hold": {**STILL_WALK, "config": NO_HOLD},
+}
+CASES.update(HOLD)
+NEVER_RELIABLE = {"static20"}
 FAULT_SEEDS = int(os.environ.get("RIGSYNC_FAMILY_FAULT_SEEDS", "4"))
 CASES.update(FAULTS)
 # the first seed of a case (0 unless said): of the family's first 30 trolley runs with a 10 s gap, seeds 8, 9, 10, 14
@@ -50,7 +65,8 @@ def _run(job):
 def family():
     if not os.path.exists(F.ESTIMATOR):
         pytest.fail(f"{F.ESTIMATOR} not built: run make")
-    jobs = [(n, FIRST_SEED.get(n, 0) + s) for n in CASES for s in range(FAULT_SEEDS if n in FAULTS else SEEDS)]
+    jobs = [(n, FIRST_SEED.get(n, 0) + s) for n in CASES
+            for s in range(FAULT_SEEDS if n in FAULTS or n.startswith("still_walk") else SEEDS)]
     with ProcessPoolExecutor(max_workers=2) as ex:
         res = list(ex.map(_run, jobs))
     out = {}
@@ -80,7 +96,10 @@ def test_no_pose_is_reliable_while_the_error_exceeds_the_tolerance(family, name)
     print(f"{name}: {sum(misses)} reliable poses beyond {F.TOL_M} m ({over} poses beyond it), reliable "
           f"{100 * rel:.0f} % of the time")
     assert sum(misses) == 0, misses
-    assert rel > (0.05 if name in FAULTS else 0.3)   # it does say reliable: one that never does passes the line above
+    if name in NEVER_RELIABLE:   # a still rig with position-only fixes: the heading is never observed
+        assert rel == 0.0
+    else:   # it does say reliable: one that never does passes the line above
+        assert rel > (0.05 if name in FAULTS else 0.3)
 
 
 def test_walk_any_heading_outage_end_error(family):
@@ -97,7 +116,7 @@ def test_trolley_at_0_3_hz_within_tolerance_after_convergence_from_any_heading(f
     assert (worst <= F.TOL_M).all(), worst
 
 
-@pytest.mark.parametrize("name", ["walk15", "trolley03"])
+@pytest.mark.parametrize("name", ["walk15", "trolley03", "static20"])
 def test_nees_within_the_95_percent_bounds(family, name):
     avg, lo, hi = anees(list(family[name].values()), 8.0)
     inside = np.mean((avg >= lo) & (avg <= hi))
@@ -198,3 +217,32 @@ def test_a_moving_restart_with_fixes_far_apart_still_starts():
     after = r["t_s"] >= 55.0
     assert after.sum() > 1000, r["summary"]   # poses again
     assert F.misses(r) == 0
+
+
+def test_a_still_rig_holds_its_position_through_an_outage(family):
+    """A full ZUPT holds the position: through 20 s without fixes the error stays what it was when they stopped, and
+    so does the stated covariance (integrating the velocity estimate's errors made it walk ~3 mm/sqrt(s), an ANEES of
+    0.27 per dof where the position did not move)."""
+    for seed, r in family["static20"].items():
+        before, end = F.error_at(r, 15.0), F.error_at(r, 35.0)
+        i0, i1 = (np.searchsorted(r["t_s"], t) - 1 for t in (15.0, 35.0))
+        s0, s1 = (np.sqrt(np.trace(r["cov_h"][i])) for i in (i0, i1))
+        print(f"static20 seed {seed}: error {1e3 * before:.2f} -> {1e3 * end:.2f} mm, stated {1e3 * s0:.2f} -> "
+              f"{1e3 * s1:.2f} mm")
+        assert abs(end - before) <= 0.5e-3 and end <= 0.01, (seed, before, end)
+        assert s1 <= 1.1 * s0, (seed, s0, s1)
+        assert summary_count(r, "resets") == 0, r["summary"]
+
+
+def test_the_position_hold_lets_go_when_the_rig_starts_moving(family):
+    """Walking off inside an outage after 10 s on a table: the hold lets go as the walk starts, so the position at
+    the outage's end is the one the filter without the hold reaches, to millimetres (a hold that stayed would leave
+    the position metres behind). The walk starts smoothly: a release at the next due ZUPT step instead of at the first
+    moving sample would pass too; test_estimator's abrupt start tells them apart."""
+    for seed, r in family["still_walk"].items():
+        free = family["still_walk_no_hold"][seed]
+        held_end, free_end = F.error_at(r, 14.0), F.error_at(free, 14.0)
+        print(f"still_walk seed {seed}: error at the outage's end {held_end:.4f} m with the hold, {free_end:.4f} m "
+              "without")
+        assert abs(held_end - free_end) <= 0.005, (seed, held_end, free_end)
+        assert held_end <= F.TOL_M, seed

@@ -488,6 +488,63 @@ static void every_simd_width_gives_the_same_bits()
     RS_CHECK(widths >= 1);
 }
 
+// A rig on a table, then an abrupt push (1 m/s^2, no fixes): the full ZUPT held the position while still, and the
+// first moving sample lets it go, so the position follows the motion from that sample on, at every phase of the
+// push against the ZUPT's 10 Hz steps (released only at the next due step, up to 19 samples of motion, 4.5 mm, would
+// be lost). While held, the position's covariance does not follow the velocity's.
+static void a_held_position_lets_go_at_the_first_moving_sample()
+{
+    const EarthModel e = earth_at(45.0, 200.0);
+    const Quat q = quat_from_ypr(0.5, 0.01, -0.02);
+    const Vec3 a(1.0, -0.3, 0.0);
+    double worst = 0.0, worst_free = 0.0;
+    for (int phase = 0; phase < 20; phase++) {
+        for (bool hold : {true, false}) {
+            EstimatorConfig cfg;
+            cfg.aiding.get<ZuptFullConfig>().position_hold = hold;
+            Rig rig = test_rig();
+            Estimator est(cfg, rig);
+            std::vector<PoseRecord> poses;
+            std::vector<InnovationRecord> innov;
+            const int k_push = 800 + phase, k_end = k_push + 100;
+            Mat3 pp_still = Mat3::Zero();
+            for (int k = 0; k <= k_end; k++) {
+                const int64_t t = kT0 + k * 5000000LL;
+                ImuInput in;
+                if (k <= k_push) {
+                    in = perfect_imu(e, q, Vec3::Zero(), t);
+                } else {  // constant acceleration over (t - dt, t]: v at the middle for the Coriolis term
+                    const double tm = (k - k_push - 0.5) * kDt;
+                    const Mat3 c = q.toRotationMatrix();
+                    in.t_ns = t;
+                    in.dtheta_rad = c.transpose() * e.omega_ie_site_rad_s * kDt;
+                    in.dvel_m_s = c.transpose() * (a - e.g_site_m_s2 + 2.0 * e.omega_ie_site_rad_s.cross(a * tm)) * kDt;
+                }
+                est.on_imu(in, poses, innov);
+                if (k % 13 == 2 && k < 700)
+                    est.on_fix(fix_at(t, Vec3::Zero(), q), innov);
+                if (k == 720 && est.ekf())
+                    pp_still = est.ekf()->cov(Block::pos, Block::pos);
+                if (k == 790 && hold && est.ekf()) {  // 0.35 s still without fixes: the covariance held as well
+                    const Mat3 pp = est.ekf()->cov(Block::pos, Block::pos);
+                    RS_CHECK(est.ekf()->x.position_held);
+                    RS_CHECK_MSG(pp(0, 0) <= pp_still(0, 0) * 1.001, "held cov %g -> %g", pp_still(0, 0), pp(0, 0));
+                }
+            }
+            RS_CHECK(est.started() && est.ekf());
+            if (!est.ekf())
+                return;
+            const double tp = (k_end - k_push) * kDt;
+            const Vec3 truth = 0.5 * a * tp * tp;
+            const double err = (est.ekf()->x.p_m - truth).head<2>().norm();
+            double &w = hold ? worst : worst_free;
+            w = std::max(w, err);
+            RS_CHECK(!est.ekf()->x.position_held);
+        }
+    }
+    RS_CHECK_MSG(worst <= 1e-3, "held position %.4f m behind the push (without the hold %.4f m)", worst, worst_free);
+}
+
 int main()
 {
     RS_RUN(earth_model_matches_wgs84_normal_gravity);
@@ -496,6 +553,7 @@ int main()
     RS_RUN(every_simd_width_gives_the_same_bits);
     RS_RUN(generic_update_is_joseph_and_names_blocks);
     RS_RUN(glrt_detects_still_and_motion);
+    RS_RUN(a_held_position_lets_go_at_the_first_moving_sample);
     RS_RUN(late_fix_repropagates_to_the_same_state_as_an_on_time_fix);
     RS_RUN(replay_of_the_same_inputs_is_bit_identical);
     RS_RUN(pose_waits_for_the_first_fix_and_reports_reliability);

@@ -23,6 +23,7 @@ static ProcessNoise test_noise()
     q.gyro_bias_sigma_rad_s = 5e-5;
     q.accel_bias_sigma_m_s2 = 5e-4;
     q.pos_rw_m_sqrt_s = 1e-3;
+    q.pos_hold_rw_m_sqrt_s = 5e-5;
     return q;
 }
 
@@ -163,25 +164,39 @@ static MatrixXd unpadded(const std::vector<double> &s, int n, bool *padding_zero
 }
 
 // Each width's propagation kernel, fed the model's Transition, against propagate_covariance_reference: equal to
-// rounding, exactly symmetric, padding kept zero, the same bits at every width, and a NaN reported.
+// rounding, exactly symmetric, padding kept zero, the same bits at every width, and a NaN reported. Also with the
+// position held (a full ZUPT found the rig still): the position stays, its covariance does not follow the velocity's
+// and grows by the hold's noise alone.
 static void every_kernel_width_propagates_as_the_reference()
 {
     const EarthModel e = earth_at(45.0, 200.0);
     const ProcessNoise q = test_noise();
     int tried = 0;
-    for (int opt = 0; opt < 8; opt++) {
+    for (int opt = 0; opt < 16; opt++) {
         const StateLayout L = StateLayout::make(opt & 1, opt & 2, opt & 4);
+        const bool held = opt & 8;
         const int n = L.dim;
         NominalState x = moving_state();
+        x.position_held = held;
+        const Vec3 p_before = x.p_m;
         const ImuInterval imu = turning_imu();
         const IntervalTerms terms = interval_terms(e, q, imu.dt_s);
         const Transition F = strapdown(x, imu, e, terms);
+        RS_CHECK(held ? x.p_m == p_before : (x.p_m - p_before).norm() > 1e-3);
+        RS_CHECK(F.dt_s == (held ? 0.0 : imu.dt_s));
         std::vector<double> q_diag(n);
-        process_noise_diagonal(L, terms, q_diag.data());
+        process_noise_diagonal(L, terms, q_diag.data(), held);
+        RS_CHECK(q_diag[L.at(Block::pos)] == (held ? terms.Q_pos_held_m2 : terms.Q_pos_m2));
         const MatrixXd p0 = correlated_covariance(n, 1.0 + opt);
         MatrixXd ref = p0;
-        propagate_covariance_reference(L, F, terms, ref);
+        propagate_covariance_reference(L, F, terms, ref, held);
         RS_CHECK((ref - ref.transpose()).cwiseAbs().maxCoeff() == 0.0);
+        if (held) {
+            const MatrixXd grown = ref.block<3, 3>(L.at(Block::pos), L.at(Block::pos)) -
+                                   p0.block<3, 3>(L.at(Block::pos), L.at(Block::pos));
+            RS_CHECK_MSG((grown - Eigen::Matrix3d::Identity() * terms.Q_pos_held_m2).cwiseAbs().maxCoeff() <= 1e-15,
+                         "held position covariance grew by %.3g", grown.cwiseAbs().maxCoeff());
+        }
         std::vector<std::vector<double>> outs;
         for (EkfIsa isa : kWidths) {
             if (!ekf_isa_supported(isa))
@@ -211,7 +226,7 @@ static void every_kernel_width_propagates_as_the_reference()
         for (size_t i = 1; i < outs.size(); i++)
             RS_CHECK(std::memcmp(outs[i].data(), outs[0].data(), sizeof(double) * outs[0].size()) == 0);
     }
-    RS_CHECK(tried >= 8);
+    RS_CHECK(tried >= 16);
     RS_CHECK(cov_kernels(15, EkfIsa::reference) == nullptr && cov_kernels(16, EkfIsa::sse2) == nullptr);
 }
 
