@@ -73,40 +73,55 @@ def count(r, what):
     return int(m.group(1)) if m else 0
 
 
+# the columns after the case's name (bench_estimator_adversarial prints the same)
+HEADER = (f"{'end med':>7s} {'p95':>6s} {'worst':>6s} {'conv.worst':>10s} {'misses':>6s} {'rel %':>5s} "
+          f"{'NEES/dof':>8s} {'in 95%':>6s} {'resets':>6s} {'restarts':>8s} {'x real':>7s}")
+
+
+def row(runs, t_end, t_conv):
+    """One case's columns (HEADER's) over its runs, and its misses."""
+    miss = sum(F.misses(r) for r in runs)
+    rel = 100 * np.mean(np.concatenate([r["reliable"] for r in runs]))
+    if t_end is not None:
+        ends = np.array([F.error_at(r, t_end) for r in runs])
+        end = f"{np.median(ends):7.3f} {np.percentile(ends, 95):6.3f} {ends.max():6.3f}"
+    else:
+        end = f"{'-':>7s} {'-':>6s} {'-':>6s}"
+    conv = max(float(r["h"][r["t_s"] >= t_conv].max()) if (r["t_s"] >= t_conv).any() else np.nan
+               for r in runs)
+    ne, inside = anees(runs, 8.0)
+    speed = np.median([float(re.search(r"([0-9.]+)x real time", r["summary"]).group(1)) for r in runs])
+    return (f"{end} {conv:10.3f} {miss:6d} {rel:5.0f} {ne:8.2f} {100 * inside:5.0f}% "
+            f"{sum(count(r, 'resets') for r in runs):6d} {sum(count(r, 'restarts') for r in runs):8d} "
+            f"{speed:7.0f}"), miss
+
+
+def run_all(job, names, seeds, what):
+    """job((name, seed)) -> (name, seed, run) for every case and seed on 2 workers; the runs by case's name, after
+    a line saying how many took how long."""
+    jobs = [(n, s) for n in names for s in range(seeds)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        res = list(ex.map(job, jobs))
+    by = {}
+    for name, _seed, r in res:
+        by.setdefault(name, []).append(r)
+    print(f"estimator on the {what}: {seeds} seeds per case, {len(jobs)} runs in {time.perf_counter() - t0:.0f} s "
+          f"(load average {os.getloadavg()[0]:.1f})")
+    return by
+
+
 def main():
     if not os.path.exists(F.ESTIMATOR):
         print(f"bench_estimator_family: {F.ESTIMATOR} not built", file=sys.stderr)
         return 1
-    jobs = [(n, s) for n in CASES for s in range(SEEDS)]
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=2) as ex:
-        res = list(ex.map(_run, jobs))
-    wall = time.perf_counter() - t0
-    by = {}
-    for name, seed, r in res:
-        by.setdefault(name, []).append(r)
-    print(f"estimator on the independent family: {SEEDS} seeds per case, {len(jobs)} runs in {wall:.0f} s "
-          f"(load average {os.getloadavg()[0]:.1f})")
-    print(f"{'case':44s} {'end med':>7s} {'p95':>6s} {'worst':>6s} {'conv.worst':>10s} {'misses':>6s} "
-          f"{'rel %':>5s} {'NEES/dof':>8s} {'in 95%':>6s} {'resets':>6s} {'restarts':>8s} {'x real':>7s}")
+    by = run_all(_run, CASES, SEEDS, "independent family")
+    print(f"{'case':44s} {HEADER}")
     total_miss = 0
-    for name, (kw, t_end, t_conv) in CASES.items():
-        runs = by[name]
-        miss = sum(F.misses(r) for r in runs)
+    for name, (_kw, t_end, t_conv) in CASES.items():
+        cols, miss = row(by[name], t_end, t_conv)
         total_miss += miss
-        rel = 100 * np.mean(np.concatenate([r["reliable"] for r in runs]))
-        if t_end is not None:
-            ends = np.array([F.error_at(r, t_end) for r in runs])
-            end = f"{np.median(ends):7.3f} {np.percentile(ends, 95):6.3f} {ends.max():6.3f}"
-        else:
-            end = f"{'-':>7s} {'-':>6s} {'-':>6s}"
-        conv = max(float(r["h"][r["t_s"] >= t_conv].max()) if (r["t_s"] >= t_conv).any() else np.nan
-                   for r in runs)
-        ne, inside = anees(runs, 8.0)
-        speed = np.median([float(re.search(r"([0-9.]+)x real time", r["summary"]).group(1)) for r in runs])
-        print(f"{name:44s} {end} {conv:10.3f} {miss:6d} {rel:5.0f} {ne:8.2f} {100 * inside:5.0f}% "
-              f"{sum(count(r, 'resets') for r in runs):6d} {sum(count(r, 'restarts') for r in runs):8d} "
-              f"{speed:7.0f}")
+        print(f"{name:44s} {cols}")
     print(f"reliable poses beyond 0.25 m over every case: {total_miss}")
     return 0
 

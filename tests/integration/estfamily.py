@@ -179,6 +179,13 @@ def trajectory(case: Case, rng):
         z = 0.9 + zero
     else:
         raise ValueError(case.kind)
+    return kinematics(t, vh, z, yaw, pitch, roll, rng)
+
+
+def kinematics(t, vh, z, yaw, pitch, roll, rng):
+    """The truth from a horizontal velocity, a height and the Euler angles on the fine grid: t, position (from a
+    random origin), velocity, acceleration and R_site_from_body (yaw, then pitch, then roll)."""
+    n = len(t)
     vz = np.gradient(z, 1 / FINE_HZ)
     v = np.column_stack([vh, vz])
     p = np.zeros((n, 3))
@@ -247,14 +254,20 @@ def _hdr(t, t_ns, host_ns, seq):
     return h
 
 
-def simulate(case: Case, seed: int, path: str) -> dict:
+def simulate(case: Case, seed: int, path: str, traj=None, imu_error=None, fix_error=None) -> dict:
+    """Writes the log. Hooks for other families: traj(case, rng) -> (t, p, v, a, R) instead of trajectory();
+    imu_error(imu_t_s, dth, dv) -> (dth, dv) over the measured increments; fix_error(t_s, p, R, noise, R_fix,
+    cov_att) -> (p_body_m, cov_p_m2) for each fix (the truth at its instant, the stated noise drawn, the fix's
+    attitude or None)."""
     import rigsync as t
     from rigsync import logwrite
     t.require_types()
     rng = np.random.default_rng([seed, 1515])
-    tt, p, v, a, R = trajectory(case, rng)
+    tt, p, v, a, R = (traj or trajectory)(case, rng)
     fig, factors = imu_figures(case, rng)
     idx, dth, dv = imu_samples(tt, v, a, R, fig, rng)
+    if imu_error is not None:
+        dth, dv = imu_error(tt[idx], dth, dv)
     imu_t_s = tt[idx]
     stamp = T0_NS + idx.astype(np.int64) * (1_000_000_000 // FINE_HZ)
     arrive = stamp + 500_000 + rng.integers(0, 300_000, len(idx))
@@ -303,18 +316,22 @@ def simulate(case: Case, seed: int, path: str) -> dict:
         lat_s = rng.uniform(*case.latency_s)
         sh = step_ns if (case.time_step_s is not None and tt[j] >= case.time_step_s) else 0
         m.header = _hdr(t, fix_t_ns[i] + sh, fix_t_ns[i] + int(lat_s * 1e9), i)
-        m.p_body_m = (p[j] + rng.standard_normal(3) * sig).tolist()
-        m.cov_p_m2 = np.diag(sig ** 2).reshape(-1).tolist()
+        noise = rng.standard_normal(3) * sig
+        p_fix, cov_fix = p[j] + noise, np.diag(sig ** 2)
         if case.fix_attitude == "none":
+            Ra, cov_att = None, np.zeros((3, 3))
             m.has_attitude = 0
             m.q_site_from_body = [1.0, 0.0, 0.0, 0.0]
-            m.cov_att_rad2 = [0.0] * 9
         else:
             s_att = np.array([0.5, 0.5, 0.5]) * DEG if case.fix_attitude == "good" else np.array([8, 8, 35]) * DEG
-            Ra = exp_so3((rng.standard_normal(3) * s_att)[None, :])[0] @ R[j]
+            Ra, cov_att = exp_so3((rng.standard_normal(3) * s_att)[None, :])[0] @ R[j], np.diag(s_att ** 2)
             m.has_attitude = 1
             m.q_site_from_body = quat_wxyz(Ra[None])[0].tolist()
-            m.cov_att_rad2 = np.diag(s_att ** 2).reshape(-1).tolist()
+        if fix_error is not None:
+            p_fix, cov_fix = fix_error(tt[j], p[j], R[j], noise, Ra, cov_att)
+        m.p_body_m = np.asarray(p_fix, float).tolist()
+        m.cov_p_m2 = np.asarray(cov_fix, float).reshape(-1).tolist()
+        m.cov_att_rad2 = cov_att.reshape(-1).tolist()
         m.reproj_rms_px = 0.4
         m.ntags = 1
         m.tag_ids = [3]
@@ -324,11 +341,13 @@ def simulate(case: Case, seed: int, path: str) -> dict:
     return {"t_ns": stamp, "p": p[idx], "R": R[idx], "shift": shift, "fix_t_ns": fix_t_ns, "factors": factors}
 
 
-def write_rig(path: str, platform: str | None = None) -> None:
+def write_rig(path: str, platform: str | None = None, extra: str = "") -> None:
+    """The rig file: the family's site, `platform:` when given, then extra (more sections, YAML text)."""
     with open(path, "w") as f:
         f.write(f"site: {{origin: {{lat_deg: {SITE[0]}, lon_deg: {SITE[1]}, alt_m: {SITE[2]}}}}}\n")
         if platform:
             f.write(f"platform: {platform}\n")
+        f.write(extra)
 
 
 def read_poses(path: str) -> dict:
@@ -355,22 +374,24 @@ def replay(rig: str, log: str, out: str, config: str | None = None) -> str:
     return r.stderr
 
 
-def run(case: Case, seed: int, workdir: str | None = None) -> dict:
+def run(case: Case, seed: int, workdir: str | None = None, rig_extra: str = "", keep: bool = False,
+        **hooks) -> dict:
     """Simulates, replays and scores one run; returns the per-pose arrays (t_s, horizontal error, reliable, the
-    horizontal covariance) with the replay's summary line."""
+    horizontal covariance) with the replay's summary line. rig_extra: more rig file sections; hooks: simulate()'s;
+    keep: leave the log, the output and the rig file in workdir (their paths in "files")."""
     own = workdir is None
     workdir = workdir or tempfile.mkdtemp(prefix="rs_estfam_")
     log = os.path.join(workdir, f"fam_{os.getpid()}_{seed}.lcm")
     out = log[:-4] + "_out.lcm"
     rig = log[:-4] + "_rig.yaml"
     try:
-        write_rig(rig, case.platform)
-        truth = simulate(case, seed, log)
+        write_rig(rig, case.platform, rig_extra)
+        truth = simulate(case, seed, log, **hooks)
         summary = replay(rig, log, out, case.config)
         est = read_poses(out)
     finally:
         for f in (log, out, rig):
-            if os.path.exists(f):
+            if os.path.exists(f) and not (keep and not own):
                 os.remove(f)
         if own:
             os.rmdir(workdir)
@@ -384,7 +405,8 @@ def run(case: Case, seed: int, workdir: str | None = None) -> dict:
     e = est["p"][match] - truth["p"][j[match]]
     return {"t_s": (truth["t_ns"][j[match]] - T0_NS) * 1e-9, "err": e, "h": np.hypot(e[:, 0], e[:, 1]),
             "reliable": est["reliable"][match], "cov_h": est["cov_p"][match][:, :2, :2], "summary": summary,
-            "unmatched": int((~match).sum()), "factors": truth["factors"], "n_imu": len(truth["t_ns"])}
+            "unmatched": int((~match).sum()), "factors": truth["factors"], "n_imu": len(truth["t_ns"]),
+            "files": (log, out, rig)}
 
 
 def misses(r: dict, tol: float = TOL_M) -> int:
