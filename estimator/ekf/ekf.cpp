@@ -190,6 +190,7 @@ public:
             P() = 0.5 * (p + p.transpose());
             finite_p_ = P().allFinite();
         }
+        reset_rotations(dx);
         inject(dx);
         res.accepted = true;
         return res;
@@ -259,6 +260,30 @@ private:
     Eigen::Block<MatP, N, N> P() { return pp_.template topLeftCorner<N, N>(); }
     Eigen::Block<const MatP, N, N> P() const { return pp_.template topLeftCorner<N, N>(); }
     bool p_finite() const { return simd_ ? simd_->finite(pp_.data()) : P().allFinite(); }
+
+    // The error's reset at the injection (ekf_model.hpp, so3_left_jacobian): P <- G P G', G the identity but for
+    // the rotation blocks, J_l(d) on the attitude and J_l(-d) on the misalignment (a right error). Plain Eigen on
+    // the stored P: the same operations at every width.
+    void reset_rotations(const VecN &dx)
+    {
+        const int a = layout_.at(Block::att);
+        reset_block_rows(a, so3_left_jacobian(dx.template segment<3>(a)));
+        if (layout_.has(Block::cam_misalign)) {
+            const int m = layout_.at(Block::cam_misalign);
+            reset_block_rows(m, so3_left_jacobian(-dx.template segment<3>(m)));
+        }
+    }
+
+    // P <- G P G' for G the identity but g on the block at offset o; exactly symmetric.
+    void reset_block_rows(int o, const Mat3 &g)
+    {
+        auto P = this->P();
+        Eigen::Matrix<double, 3, N> rows = g * P.template middleRows<3>(o);  // G P, the block's rows
+        const Mat3 d = rows.template middleCols<3>(o) * g.transpose();       // g P_oo g'
+        rows.template middleCols<3>(o) = 0.5 * (d + d.transpose());
+        P.template middleRows<3>(o) = rows;
+        P.template middleCols<3>(o) = rows.transpose();
+    }
 
     void inject(const VecN &dx)
     {

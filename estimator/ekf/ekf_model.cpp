@@ -109,6 +109,22 @@ void process_noise_matrix(const StateLayout &L, const IntervalTerms &t, Eigen::R
     q = d.asDiagonal();
 }
 
+Mat3 so3_left_jacobian(const Vec3 &a)
+{
+    const double t2 = a.squaredNorm();
+    double c1, c2;    // (1 - cos t) / t^2, (t - sin t) / t^3
+    if (t2 < 1e-6) {  // the series (nearly every update): the first omitted terms are below 1e-22
+        c1 = 0.5 - t2 * (1.0 / 24 - t2 * (1.0 / 720));
+        c2 = 1.0 / 6 - t2 * (1.0 / 120 - t2 * (1.0 / 5040));
+    } else {
+        const double t = std::sqrt(t2);
+        c1 = (1.0 - std::cos(t)) / t2;
+        c2 = (t - std::sin(t)) / (t2 * t);
+    }
+    const Mat3 k = skew(a);
+    return Mat3::Identity() + c1 * k + c2 * (k * k);
+}
+
 void propagate_covariance_reference(const StateLayout &L, const Transition &F, const IntervalTerms &t,
                                     Eigen::Ref<Eigen::MatrixXd> p, bool position_held)
 {

@@ -93,6 +93,17 @@ void process_noise_matrix(const StateLayout &layout, const IntervalTerms &terms,
 void process_noise_diagonal(const StateLayout &layout, const IntervalTerms &terms, double *q_diag,
                             bool position_held = false);
 
+// The error's reset at an injection (an error-state filter's third step, after the update): the update estimates
+// the error dx and moves the nominal state by it, and what is left of the error is then measured about the new
+// nominal. Additive blocks keep their meaning; the rotations do not. With C_true = exp(phi) C and C <- exp(d) C, the
+// error left over is exp(phi+) = exp(d + e) exp(-d) = exp(J_l(d) e) to first order in the estimation error e, so
+// P <- G P G' with G = J_l(d) on the attitude block; with the misalignment's right error, q_true = q exp(m) and
+// q <- q exp(d), G = J_l(-d). Without it a 15 degree heading correction (a heading hypothesis settling) left the
+// tilt's correlation with the accelerometer bias expressed about the old heading: on the independent family the
+// tilt's NEES was 1.5 to 1.8 per degree of freedom with matched tuning, 1.0 to 1.3 with the reset.
+// J_l(a) = I + (1 - cos t) / t^2 [a]x + (t - sin t) / t^3 [a]x^2, t = |a| (the SO(3) left Jacobian).
+Mat3 so3_left_jacobian(const Vec3 &a);
+
 // The reference covariance propagation, P = F P F' + Q in dense products, made exactly symmetric.
 void propagate_covariance_reference(const StateLayout &layout, const Transition &F, const IntervalTerms &terms,
                                     Eigen::Ref<Eigen::MatrixXd> p, bool position_held = false);

@@ -300,6 +300,74 @@ static void every_kernel_width_filters_as_the_reference()
     printf("  (largest covariance difference from the reference after 200 steps: %.2g of the largest entry)\n", worst);
 }
 
+// After an update the rotation errors are measured about the corrected state (ekf_model.hpp, so3_left_jacobian):
+// a large attitude and misalignment correction (0.3 rad of heading) leaves the covariance G P G' of the Joseph P,
+// G taken here from central differences of the error conventions themselves (exp(phi+) = exp(d + e) exp(-d) for the
+// attitude, exp(m+) = exp(-d) exp(d + e) for the misalignment). Every width and the reference.
+static void an_update_re_expresses_the_rotation_errors()
+{
+    const EarthModel e = earth_at(45.0, 200.0);
+    const StateLayout L = StateLayout::make(false, false, true);
+    const int n = L.dim, ia = L.at(Block::att), im = L.at(Block::cam_misalign);
+    MatrixXd p0 = correlated_covariance(n, 1.3);
+    p0.block(ia, ia, 3, 3) += 0.04 * Mat3::Identity();
+    p0.block(im, im, 3, 3) += 0.01 * Mat3::Identity();
+    Measurement m;
+    m.init(6);
+    const double z[6] = {0.05, -0.08, 0.3, -0.1, 0.15, 0.05};
+    for (int i = 0; i < 6; i++) {
+        m.residual(i) = z[i];
+        m.r(i, i) = 1e-4;
+    }
+    m.jac(Block::att).topRows<3>() = Mat3::Identity();
+    m.jac(Block::cam_misalign).bottomRows<3>() = Mat3::Identity();
+    // the Joseph update, dense
+    MatrixXd h = MatrixXd::Zero(6, n);
+    h.block(0, ia, 3, 3) = Mat3::Identity();
+    h.block(3, im, 3, 3) = Mat3::Identity();
+    const MatrixXd r = m.r;
+    const MatrixXd k = p0 * h.transpose() * (h * p0 * h.transpose() + r).inverse();
+    const VectorXd dx = k * VectorXd(m.residual);
+    const MatrixXd ikh = MatrixXd::Identity(n, n) - k * h;
+    const MatrixXd pj = ikh * p0 * ikh.transpose() + k * r * k.transpose();
+    // G from the conventions
+    const Vec3 da = dx.segment<3>(ia), dm = dx.segment<3>(im);
+    RS_CHECK(da.norm() > 0.25 && dm.norm() > 0.1);
+    MatrixXd g = MatrixXd::Identity(n, n);
+    const double step = 1e-6;
+    for (int j = 0; j < 3; j++) {
+        const Vec3 u = Vec3::Unit(j) * step;
+        const Vec3 ap = quat_log(quat_exp(da + u) * quat_exp(-da)), am = quat_log(quat_exp(da - u) * quat_exp(-da));
+        const Vec3 mp = quat_log(quat_exp(-dm) * quat_exp(dm + u)), mm = quat_log(quat_exp(-dm) * quat_exp(dm - u));
+        g.block(ia, ia + j, 3, 1) = (ap - am) / (2 * step);
+        g.block(im, im + j, 3, 1) = (mp - mm) / (2 * step);
+    }
+    const MatrixXd want = g * pj * g.transpose();
+    const double tol = 1e-8 * want.cwiseAbs().maxCoeff();
+    // the test can fail: the Joseph P alone is far from it
+    RS_CHECK((pj - want).cwiseAbs().maxCoeff() > 1e3 * tol);
+    std::vector<EkfIsa> kinds = {EkfIsa::reference};
+    for (EkfIsa isa : kWidths)
+        if (ekf_isa_supported(isa))
+            kinds.push_back(isa);
+    for (EkfIsa isa : kinds) {
+        auto f = ekf_create(L, e, test_noise(), isa);
+        RS_CHECK(f != nullptr);
+        if (!f)
+            continue;
+        f->x = moving_state();
+        const Quat q0 = f->x.q_site_from_body;
+        f->set_covariance(p0);
+        RS_CHECK(f->update(m).accepted);
+        const MatrixXd got = f->covariance();
+        const double err = (got - want).cwiseAbs().maxCoeff();
+        RS_CHECK_MSG(err <= tol, "%s: covariance %.3g from G P G' (tolerance %.3g)", ekf_isa_name(isa), err, tol);
+        RS_CHECK((got - got.transpose()).cwiseAbs().maxCoeff() == 0.0);
+        RS_CHECK(quat_log(f->x.q_site_from_body * (quat_exp(da) * q0).conjugate()).norm() < 1e-12);
+        RS_CHECK(quat_log(f->x.q_body_from_camfix * quat_exp(dm).conjugate()).norm() < 1e-12);
+    }
+}
+
 // RIGSYNC_EKF_ISA selects the reference or caps the width (ctest runs this test with and without it).
 static void the_environment_selects_the_reference()
 {
@@ -321,6 +389,7 @@ int main()
     RS_RUN(transition_is_the_strapdown_linearised);
     RS_RUN(every_kernel_width_propagates_as_the_reference);
     RS_RUN(every_kernel_width_filters_as_the_reference);
+    RS_RUN(an_update_re_expresses_the_rotation_errors);
     RS_RUN(the_environment_selects_the_reference);
     RS_DONE();
 }
