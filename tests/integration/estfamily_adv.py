@@ -37,6 +37,7 @@ class AdvCase(F.Case):
     sway_mm: tuple = (1.0, 5.0)         # standing: hand sway/tremor amplitude range, mm (log-uniform)
     sway_hz: tuple = (3.0, 10.0)        # its frequency range
     creep_m_s: float = 0.0              # standing: a slow drift (shuffling, leaning), m/s, random direction
+    start_sway: bool = True             # the sway in the still start too (held in the hand, not on a table)
     speed_m_s: tuple | None = None      # the speed's range (None: the kind's)
     vib: tuple = (0.003, 0.01)          # glide: angular-rate (rad/s) and acceleration (m/s^2) vibration amplitudes
     scale_ppm: float = 0.0              # IMU scale-factor errors, per axis +-(0.5-1) x this, gyros and accels
@@ -118,11 +119,12 @@ def trajectory(case: AdvCase, rng):
         else:
             # standing: hand sway/tremor (position and a matching small rotation) and a slow creep
             amp = math.exp(rng.uniform(math.log(case.sway_mm[0]), math.log(case.sway_mm[1]))) * 1e-3
-            d = np.stack([_sines(t, rng, amp, case.sway_hz) for _ in range(3)], 1) * still[:, None]
+            sway = still if case.start_sway else still * (t > case.still_s + case.ramp_s)
+            d = np.stack([_sines(t, rng, amp, case.sway_hz) for _ in range(3)], 1) * sway[:, None]
             vh = vh + np.gradient(d[:, :2], 1 / F.FINE_HZ, axis=0)
             z = z + d[:, 2]
-            yaw = yaw + _sines(t, rng, amp / 0.5, case.sway_hz) * still   # a 0.5 m arm about the wrist
-            pitch = pitch + _sines(t, rng, amp / 0.5, case.sway_hz) * still
+            yaw = yaw + _sines(t, rng, amp / 0.5, case.sway_hz) * sway   # a 0.5 m arm about the wrist
+            pitch = pitch + _sines(t, rng, amp / 0.5, case.sway_hz) * sway
             if case.creep_m_s > 0:
                 c = rng.uniform(-math.pi, math.pi)
                 inside = still * (t > case.still_s + case.ramp_s)
