@@ -42,7 +42,7 @@ class AdvCase(F.Case):
     vib: tuple = (0.003, 0.01)          # glide: angular-rate (rad/s) and acceleration (m/s^2) vibration amplitudes
     scale_ppm: float = 0.0              # IMU scale-factor errors, per axis +-(0.5-1) x this, gyros and accels
     misalign_mrad: float = 0.0          # IMU axis misalignment, each off-diagonal uniform +- this
-    gyro_step: tuple | None = None      # (instant_s, deg/s): a gyro bias step in a random direction
+    gyro_step: tuple | None = None      # (instant_s, deg/s[, ramp_s]): a gyro bias step (or ramp) in a random direction
     outliers: float = 0.0               # share of the fixes that are outliers
     outlier_m: tuple = (0.3, 2.0)       # their offset range (random direction, 3-D)
     noise_factor: float = 1.0           # the fixes' true noise over the stated one
@@ -162,12 +162,14 @@ def imu_error(case: AdvCase, seed: int):
     step = None
     if case.gyro_step:
         u = rng.standard_normal(3)
-        step = (case.gyro_step[0], u / np.linalg.norm(u) * case.gyro_step[1] * DEG)
+        ramp = case.gyro_step[2] if len(case.gyro_step) > 2 else 0.0
+        step = (case.gyro_step[0], u / np.linalg.norm(u) * case.gyro_step[1] * DEG, ramp)
 
     def apply(t_s, dth, dv):
         dth, dv = dth @ mg.T, dv @ ma.T
         if step is not None:
-            dth = dth + np.where((t_s >= step[0])[:, None], step[1][None, :] / F.IMU_HZ, 0.0)
+            k = np.clip((t_s - step[0]) / step[2], 0, 1) if step[2] > 0 else (t_s >= step[0]).astype(float)
+            dth = dth + k[:, None] * step[1][None, :] / F.IMU_HZ
         return dth, dv
 
     return apply
