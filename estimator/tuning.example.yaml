@@ -66,6 +66,8 @@
 #   position_hold: true                 # still (an accepted update): the position is not integrated until the
 #   hold_pos_rw_m_sqrt_s: 0.00005       # next due step or a sample's own statistic above release_threshold;
 #   release_threshold: 250.0            # the held position's noise meanwhile
+#   veto_creep_m_s: 0.3                 # fixes that disagree with a still spell end it (a glide or a creep is
+#   veto_s: 5.0                         # still to the detector): covariance grown, no full ZUPT for veto_s
 # nhc:                                  # trolley: no sideways or vertical body velocity
 #   enabled: false
 #   sigma_m_s: 0.03

@@ -42,6 +42,13 @@ struct ZuptFullConfig : AidingConfigOf<ZuptFullConfig> {
     bool position_hold = true;
     double hold_pos_rw_m_sqrt_s = 5e-5;  // the held position's noise (creep below the detector; 1.2 mm in 10 min)
     double release_threshold = 250.0;    // one sample's |a - mean|^2 / sa^2 + |w|^2 / sg^2
+    // the fixes' veto: a constant velocity (a trolley gliding, a creep, a smooth start) is still to the detector;
+    // when the fixes of a still spell disagree with it (their weighted NIS beyond its 99.99 % bound) the spell ends,
+    // the velocity and position covariance grow by what a creep of veto_creep_m_s could have done over the spell
+    // (at most veto_s of it), and no full ZUPT runs for veto_s (the fixes meanwhile find the velocity the ZUPTs held
+    // at zero: a veto ended by the first moving step let the next ZUPT pin it again)
+    double veto_creep_m_s = 0.3;
+    double veto_s = 5.0;
 };
 
 // tuning section nhc: non-holonomic constraint, zero lateral and vertical body velocity (aid_nhc.cpp)

@@ -111,14 +111,21 @@ public:
     }
     void apply(Ekf &ekf, AidStep &step, std::vector<InnovationRecord> &out) override
     {
-        ekf.x.position_held = false;
-        if (!step.note.stationary)
+        NominalState &x = ekf.x;
+        x.position_held = false;
+        if (!step.note.stationary || step.t_ns < x.zupt_veto_until_ns) {
+            x.still_since_ns = -1;  // moving, or still to the IMU while moving to the fixes
             return;
+        }
         step.velocity_held = true;
         if (zupt_full_apply(ekf, c_, earth_, step.t_ns, step.note.mean_gyro_rad_s, rate_sigma_, out)) {
             step.zero_velocity_accepted = true;
-            ekf.x.position_held = c_.position_hold;
-        }
+            x.position_held = c_.position_hold;
+            if (x.still_since_ns < 0) {
+                x.still_since_ns = step.t_ns;
+                x.still_fix_nis = x.still_fix_dof = 0.0;
+            }
+        }  // a gated update leaves the spell open: its fixes go on counting while the detector says still
     }
 
 private:
@@ -134,7 +141,7 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
     yaml_check_keys(n, at,
                     {"enabled", "window", "threshold", "accel_sigma_m_s2", "gyro_sigma_rad_s", "vel_sigma_m_s",
                      "rate_sigma_rad_s", "rate_hz", "gate_chi2", "position_hold", "hold_pos_rw_m_sqrt_s",
-                     "release_threshold"});
+                     "release_threshold", "veto_creep_m_s", "veto_s"});
     yaml_opt(n, "enabled", at, c.enabled);
     yaml_opt(n, "window", at, c.window, 2, 10000);
     yaml_opt(n, "threshold", at, c.threshold, 0.0, 1e12);
@@ -147,6 +154,8 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
     yaml_opt(n, "position_hold", at, c.position_hold);
     yaml_opt(n, "hold_pos_rw_m_sqrt_s", at, c.hold_pos_rw_m_sqrt_s, 0.0, 10.0);
     yaml_opt(n, "release_threshold", at, c.release_threshold, 0.0, 1e12);
+    yaml_opt(n, "veto_creep_m_s", at, c.veto_creep_m_s, 0.0, 100.0);
+    yaml_opt(n, "veto_s", at, c.veto_s, 0.0, 3600.0);
 }
 
 }  // namespace

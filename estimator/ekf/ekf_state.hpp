@@ -50,6 +50,12 @@ struct NominalState {
     // A mode, not an estimate: an accepted full ZUPT found the platform still, so the position is not integrated
     // (the velocity estimate's small errors are not motion) until the detector sees motion again (aid_zupt_full.cpp)
     bool position_held = false;
+    // The full ZUPT's still spell (modes kept with the state, so that a re-propagation after a late fix repeats
+    // them): its start (-1: none), the fixes' NIS over it (exponentially weighted, with its degrees of freedom), and
+    // until when the fixes' veto stands (they moved while the IMU looked still: a glide, a creep)
+    int64_t still_since_ns = -1;
+    double still_fix_nis = 0.0, still_fix_dof = 0.0;
+    int64_t zupt_veto_until_ns = INT64_MIN;
 };
 
 // One IMU interval, as the DMU-11 reports it: increments over (t_ns - dt_s, t_ns].

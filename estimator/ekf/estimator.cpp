@@ -347,6 +347,8 @@ void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
             if (innov.size() > before)
                 note_fix(innov[before], used);
         }
+        if (innov.size() > before)
+            check_still_against_fix(innov[before], first, innov);
     } else {
         for (auto &a : ins_aids_)
             a->apply(*ekf_, e.ins, innov);
@@ -643,13 +645,47 @@ void Estimator::note_fix(const InnovationRecord &rec, bool used)
     gated_in_a_row_ = used && rec.reason.empty() ? 0 : gated_in_a_row_ + 1;
 }
 
-// chi-square quantile (Wilson-Hilferty), for the NIS window's bound
-static double chi2_q99(double k)
+// chi-square quantile (Wilson-Hilferty) at the standard normal quantile z, for the NIS bounds
+static double chi2_quantile(double k, double z)
 {
-    const double z = 2.3263478740408408;
     const double a = 2.0 / (9.0 * k);
     const double c = 1.0 - a + z * std::sqrt(a);
     return k * c * c * c;
+}
+
+// A fix inside a full ZUPT's still spell: its NIS joins the spell's (weight 0.8 a fix, ~5 fixes); beyond the 99.99 %
+// bound the fixes say the platform moves while the IMU looks still (a glide, a creep: a constant velocity is
+// invisible to the detector) and the spell is vetoed (zupt_full.veto_*). Run on every pass over the fix (a
+// re-propagation repeats it), counted on the first.
+void Estimator::check_still_against_fix(const InnovationRecord &rec, bool first, std::vector<InnovationRecord> &innov)
+{
+    NominalState &x = ekf_->x;
+    if (x.still_since_ns < 0 || rec.dim <= 0 || !std::isfinite(rec.nis))
+        return;
+    constexpr double kDecay = 0.8;
+    x.still_fix_nis = kDecay * x.still_fix_nis + std::min(rec.nis, kNisCap);
+    x.still_fix_dof = kDecay * x.still_fix_dof + rec.dim;
+    if (x.still_fix_nis <= chi2_quantile(x.still_fix_dof, 3.7190164854556804))  // 99.99 %
+        return;
+    const ZuptFullConfig &z = cfg_.aiding.get<ZuptFullConfig>();
+    const double spell_s = std::clamp((rec.t_ns - x.still_since_ns) * 1e-9, 0.0, z.veto_s);
+    x.position_held = false;
+    x.still_since_ns = -1;
+    x.zupt_veto_until_ns = rec.t_ns + (int64_t)std::llround(z.veto_s * 1e9);
+    Eigen::MatrixXd p = ekf_->covariance();
+    const int ip = ekf_->layout().at(Block::pos), iv = ekf_->layout().at(Block::vel);
+    const double c2 = z.veto_creep_m_s * z.veto_creep_m_s;
+    p.block<3, 3>(iv, iv) += Mat3::Identity() * c2;
+    p.block<3, 3>(ip, ip) += Mat3::Identity() * c2 * spell_s * spell_s;
+    ekf_->set_covariance(p);
+    if (first) {
+        n_.zupt_vetoes++;
+        InnovationRecord r;
+        r.t_ns = rec.t_ns;
+        r.source = "zupt_full";
+        r.reason = "veto";
+        innov.push_back(r);
+    }
 }
 
 // The filter's own consistency checks: the recent fixes agree with the stated covariance
@@ -662,7 +698,7 @@ bool Estimator::consistent() const
         double sum = 0.0;
         for (double v : nis_recent_)
             sum += v;
-        if (sum > chi2_q99(3.0 * (double)n))
+        if (sum > chi2_quantile(3.0 * (double)n, 2.3263478740408408))  // 99 %
             return false;
     }
     return true;

@@ -40,13 +40,14 @@ struct EstimatorCounters {
     int64_t repropagated_steps = 0, resets = 0;
     int64_t imu_time_rejected = 0;  // IMU stamps not after the previous one or beyond imu.max_jump_s (in imu_rejected)
     int64_t restarts = 0;           // clean restarts: a gap beyond imu.max_gap_s, a time base that stepped
+    int64_t zupt_vetoes = 0;        // still spells the fixes contradicted (zupt_full.veto_*)
     EstimatorCounters &operator+=(const EstimatorCounters &o)
     {
         imu_samples += o.imu_samples, imu_rejected += o.imu_rejected, imu_gaps += o.imu_gaps;
         fixes += o.fixes, fixes_accepted += o.fixes_accepted, fixes_rejected += o.fixes_rejected;
         fixes_late += o.fixes_late, fixes_stale += o.fixes_stale;
         repropagated_steps += o.repropagated_steps, resets += o.resets;
-        imu_time_rejected += o.imu_time_rejected, restarts += o.restarts;
+        imu_time_rejected += o.imu_time_rejected, restarts += o.restarts, zupt_vetoes += o.zupt_vetoes;
         return *this;
     }
 };
@@ -119,6 +120,7 @@ private:
     static constexpr int kTimeStepPersist = 5;  // samples on a stepped time base before it is believed
     size_t min_start_samples_ = 1;  // IMU samples (levelling) before a fix can start the filter (a restart: the window)
     void note_fix(const InnovationRecord &rec, bool used);
+    void check_still_against_fix(const InnovationRecord &rec, bool first, std::vector<InnovationRecord> &innov);
     bool consistent() const;
     void run_step(Step &s, std::vector<InnovationRecord> &innov);
     void apply_event(Event &e, std::vector<InnovationRecord> &innov);

@@ -162,13 +162,14 @@ int run_replay(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         fprintf(stderr,
                 "rigsync-estimator: replay %s: %lld events, %lld IMU, %lld poses, fixes %lld (accepted %lld, "
                 "rejected %lld, late %lld, stale %lld), resets %lld, IMU gaps %lld, IMU stamps rejected %lld, restarts "
-                "%lld, decode errors %lld, skipped bytes %lld; %.3f s for %.1f s of log "
+                "%lld, ZUPT vetoes %lld, decode errors %lld, skipped bytes %lld; %.3f s for %.1f s of log "
                 "(%.0f IMU samples/s, %.0fx real time; covariance kernel %s)\n",
                 o.replay.c_str(), (long long)events, (long long)imu, (long long)runner.poses_out(), (long long)n.fixes,
                 (long long)n.fixes_accepted, (long long)n.fixes_rejected, (long long)n.fixes_late,
                 (long long)n.fixes_stale, (long long)n.resets, (long long)n.imu_gaps, (long long)n.imu_time_rejected,
-                (long long)n.restarts, (long long)runner.malformed(), (long long)in.skipped_bytes(), wall_s, log_s,
-                imu / std::max(wall_s, 1e-9), log_s / std::max(wall_s, 1e-9), ekf_isa_name(ekf_isa_best()));
+                (long long)n.restarts, (long long)n.zupt_vetoes, (long long)runner.malformed(),
+                (long long)in.skipped_bytes(), wall_s, log_s, imu / std::max(wall_s, 1e-9),
+                log_s / std::max(wall_s, 1e-9), ekf_isa_name(ekf_isa_best()));
     return 0;
 }
 
@@ -222,9 +223,9 @@ int run_live(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
         hm.skipped = n.fixes_stale;
         hm.sync = runner.last_sync();  // no time base of its own: the state of the IMU stamps it fuses
         hm.status = runner.estimator().started() ? "running" : "waiting for the first fix";
-        hm.extra_names = {"fixes",      "fixes_accepted", "fixes_rejected",    "fixes_late",
-                          "resets",     "imu_gaps",       "restarts",          "imu_time_rejected",
-                          "hypotheses", "poses_unsent",   "innovations_unsent"};
+        hm.extra_names = {"fixes",      "fixes_accepted", "fixes_rejected",     "fixes_late",
+                          "resets",     "imu_gaps",       "restarts",           "imu_time_rejected",
+                          "hypotheses", "poses_unsent",   "innovations_unsent", "zupt_vetoes"};
         hm.extra_values = {n.fixes,
                            n.fixes_accepted,
                            n.fixes_rejected,
@@ -235,7 +236,8 @@ int run_live(const EstimatorConfig &cfg, const Rig &rig, const Options &o)
                            n.imu_time_rejected,
                            (int64_t)runner.estimator().hypotheses(),
                            h.unsent_poses,
-                           h.unsent_innovations};
+                           h.unsent_innovations,
+                           n.zupt_vetoes};
     });
     if (!o.quiet)
         fprintf(stderr,

@@ -1,0 +1,61 @@
+"""rigsync-estimator where the full ZUPT's stationary detector is fooled (estfamily_adv.py): a trolley that starts
+so smoothly, and then glides so evenly, that its IMU looks still. A constant velocity is invisible to the detector;
+only the fixes can tell, and they must: the fixes of a still spell that disagree with it veto the spell (the
+velocity and position covariance grow, no full ZUPT for zupt_full.veto_s). tests/bench/bench_estimator_adversarial.py
+runs the whole adversarial table."""
+import os
+import re
+from concurrent.futures import ProcessPoolExecutor
+
+import estfamily as F
+import estfamily_adv as A
+import numpy as np
+import pytest
+
+SEEDS = int(os.environ.get("RIGSYNC_ADV_SEEDS", "4"))
+GLIDE = {"kind": "glide", "platform": "trolley"}
+CASES = {
+    # a 6 s creep start to a glide, position fixes at 15 Hz: the ZUPTs held the velocity at zero while it crept
+    # (before the veto: NEES/dof ~600, 5 resets a run)
+    "creep15": {**GLIDE, "duration_s": 30.0, "ramp_s": 6.0},
+    # the same with a 5 s outage while gliding (before: NEES/dof ~2000, errors of metres)
+    "creep_outage": {**GLIDE, "duration_s": 30.0, "ramp_s": 6.0, "outages": ((20.0, 25.0),)},
+}
+
+
+def _run(job):
+    name, seed = job
+    return name, seed, A.run(A.AdvCase(**CASES[name]), seed)
+
+
+@pytest.fixture(scope="module")
+def adv():
+    if not os.path.exists(F.ESTIMATOR):
+        pytest.fail(f"{F.ESTIMATOR} not built: run make")
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        res = list(ex.map(_run, [(n, s) for n in CASES for s in range(SEEDS)]))
+    out = {}
+    for name, seed, r in res:
+        out.setdefault(name, {})[seed] = r
+    return out
+
+
+def count(r, what):
+    m = re.search(what + r" (\d+)", r["summary"])
+    assert m, r["summary"]
+    return int(m.group(1))
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_fixes_veto_a_still_spell_the_trolley_was_creeping_through(adv, name):
+    runs = list(adv[name].values())
+    ne = np.array([F.nees(r, 8.0).mean() / 2 for r in runs])
+    hi = F.chi2_quantile(0.975, 2 * len(runs)) / len(runs) / 2
+    worst = max(float(r["h"][r["t_s"] >= 8.0].max()) for r in runs)
+    vetoes, resets = [count(r, "ZUPT vetoes") for r in runs], [count(r, "resets") for r in runs]
+    print(f"{name}: NEES/dof per seed {np.round(ne, 2)} (upper bound of their mean {hi:.2f}), worst error after 8 s "
+          f"{worst:.3f} m, vetoes {vetoes}, resets {resets}")
+    assert min(vetoes) >= 1   # the detector was fooled, and the fixes said so
+    assert sum(F.misses(r) for r in runs) == 0
+    assert ne.mean() <= hi, ne   # it was 300-2000x off
+    assert worst <= (0.35 if name == "creep_outage" else 0.1), worst
