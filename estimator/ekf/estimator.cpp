@@ -152,9 +152,11 @@ void Estimator::on_imu(const ImuInput &in, std::vector<PoseRecord> &poses, std::
         const size_t nwin = std::max<size_t>(2, (size_t)std::lround(cfg_.still_window_s * cfg_.imu_rate_hz));
         still_accel_.push_back(accel);
         still_gyro_.push_back(gyro);
+        still_t_ns_.push_back(in.t_ns);
         while (still_accel_.size() > nwin) {
             still_accel_.pop_front();
             still_gyro_.pop_front();
+            still_t_ns_.pop_front();
         }
         // the IMU of the last max_latency_s: the filter starts at its first fix's instant and catches up
         prestart_.push_back(imu);  // (after a gap: its own nominal interval only)
@@ -313,6 +315,7 @@ void Estimator::restart(int64_t t_ns, const char *why, double jump_s, std::vecto
     pending_.clear();
     still_accel_.clear();
     still_gyro_.clear();
+    still_t_ns_.clear();
     prestart_.clear();
     nis_recent_.clear();
     gated_in_a_row_ = 0;
@@ -463,7 +466,7 @@ static double fix_cov_trace_per_axis(const FixInput &f)
     return std::isfinite(t) && t > 0.0 ? t / 3.0 : 0.05 * 0.05;
 }
 
-Estimator::StillWindow Estimator::still_window() const
+Estimator::StillWindow Estimator::still_window(int64_t t_ref_ns) const
 {
     StillWindow w;
     const size_t n = still_accel_.size();
@@ -481,6 +484,43 @@ Estimator::StillWindow Estimator::still_window() const
     }
     w.still = n >= 2 && std::sqrt(va / nd / 3) < cfg_.still_accel_std_m_s2 &&
               std::sqrt(vg / nd / 3) < cfg_.still_gyro_std_rad_s;
+    w.level_accel = w.mean_accel;
+    if (n < 2)
+        return w;
+    // each sample's body relative to the first's (R_0i = R_0(i-1) exp(w_i dt)), then into the body at t_ref (the
+    // last sample not after it): the hand's rotation over the window does not blur the level
+    const double dt = 1.0 / cfg_.imu_rate_hz;
+    std::vector<Quat> q(n);
+    Quat r = Quat::Identity();
+    size_t iref = 0;
+    for (size_t i = 0; i < n; i++) {
+        r = (r * quat_exp(still_gyro_[i] * dt)).normalized();
+        q[i] = r;
+        if (still_t_ns_[i] <= t_ref_ns)
+            iref = i;
+    }
+    const Quat to_ref = q[iref].conjugate();
+    std::vector<Vec3> f(n);
+    Vec3 lev = Vec3::Zero();
+    for (size_t i = 0; i < n; i++)
+        lev += f[i] = to_ref * (q[i] * still_accel_[i]);
+    lev /= nd;
+    w.level_accel = lev;
+    // The mean's error as a level is the velocity change over the window over its length (a sway at the window's
+    // ends does not average out). The increments' deviations from the mean, integrated, give the velocity swing
+    // less its trend (a bridge, zero at both ends); its rms across the level, per axis, bounds the change at
+    // 2 sigma_v at 1 sigma (a sinusoid of random phase: the change's rms is at most twice the swing's): 2 sigma_v / T.
+    // A trend (a slow acceleration over the whole window) looks like tilt to any window: start() keeps a floor.
+    const Vec3 up = lev.normalized();
+    Vec3 v = Vec3::Zero();
+    double s2 = 0.0;
+    for (size_t i = 0; i < n; i++) {
+        v += (f[i] - lev) * dt;
+        const Vec3 across = v - up * up.dot(v);
+        s2 += across.squaredNorm();
+    }
+    const double sigma_v = std::sqrt(s2 / nd / 2.0);
+    w.level_sigma_m_s2 = 2.0 * sigma_v / (nd * dt);
     return w;
 }
 
@@ -496,7 +536,12 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     // between the two, its sigma the fixes' noise over the baseline and the platform's acceleration over half of it.
     Vec3 v0 = Vec3::Zero();
     double v0_sigma = -1.0;
-    const StillWindow sw = still_window();
+    // the filter starts at the fix's instant when the IMU kept from before reaches back to it, else at the oldest
+    const int64_t t_from = prestart_.empty()
+                               ? t_last_imu_ns_
+                               : std::max(fix.t_ns,
+                                          prestart_.front().t_ns - (int64_t)std::llround(prestart_.front().dt_s * 1e9));
+    const StillWindow sw = still_window(t_from);
     if (carry_.valid && !sw.still) {
         const double dt = have_first_fix_ ? (fix.t_ns - first_fix_.t_ns) * 1e-9 : -1.0;
         if (dt <= 0.0 || dt < kMovingStartMinS) {
@@ -525,12 +570,35 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     double roll = std::atan2(ma.y(), ma.z());
     double pitch = std::atan2(-ma.x(), std::sqrt(ma.y() * ma.y() + ma.z() * ma.z()));
     double tilt_sigma = cfg_.init_tilt_sigma_deg * d;
-    if (!still && fix.has_attitude) {
-        const Mat3 c = fix.q_site_from_body.toRotationMatrix();
-        pitch = std::asin(std::max(-1.0, std::min(1.0, -c(2, 0))));
-        roll = std::atan2(c(2, 1), c(2, 2));
-    } else if (!still) {
-        tilt_sigma *= 3.0;
+    if (!still) {
+        // held in a swaying hand (or a restart while moving): the window's specific force, rotated to the start's
+        // body, still levels (the sway averages out over it) with a sigma from what did not average out and the
+        // accelerometer bias, never below the still one (a trend over the window is not seen by it; a restart
+        // while moving: 3x, a walk's or a trolley's speed changes are trends); a fix's attitude is a second,
+        // independent level, weighed by its own stated covariance. (An ambiguous single-tag attitude is ~8 deg
+        // 1-sigma on roll and pitch: taken at the still sigma it left the tilt 16 deg off at a stated 2 deg, and
+        // the heading bank then settled 90-150 deg off, reliable. On the adversarial bench's hand-held starts,
+        // 1-5 mm of sway at 3-10 Hz, the window's level was within 2 deg, its sigma 0.7-3.6 deg.)
+        const Vec3 &la = sw.level_accel;
+        roll = std::atan2(la.y(), la.z());
+        pitch = std::atan2(-la.x(), std::sqrt(la.y() * la.y() + la.z() * la.z()));
+        const double ba_sigma = cfg_.accel_bias_turn_on_mg * 1e-3 * 9.80665;
+        const double g = std::max(la.norm(), 1.0);
+        tilt_sigma = std::max(carry_.valid ? 3.0 * tilt_sigma : tilt_sigma,
+                              std::sqrt(sw.level_sigma_m_s2 * sw.level_sigma_m_s2 + ba_sigma * ba_sigma) / g);
+        // the fix's tilt variance: the larger eigenvalue of its roll-pitch block (0 when it states none)
+        const Mat3 &ca = fix.cov_att_rad2;
+        const double a = ca(0, 0), b = 0.5 * (ca(0, 1) + ca(1, 0)), e = ca(1, 1);
+        const double fix_tilt_var = std::isfinite(a + b + e) ? 0.5 * (a + e) + std::hypot(0.5 * (a - e), b) : 0.0;
+        if (fix.has_attitude && fix_tilt_var > 0.0) {
+            const Mat3 c = fix.q_site_from_body.toRotationMatrix();
+            const double fpitch = std::asin(std::max(-1.0, std::min(1.0, -c(2, 0))));
+            const double froll = std::atan2(c(2, 1), c(2, 2));
+            const double wv = tilt_sigma * tilt_sigma, k = wv / (wv + fix_tilt_var);
+            roll = wrap_pi(roll + k * wrap_pi(froll - roll));
+            pitch += k * (fpitch - pitch);
+            tilt_sigma = std::sqrt(wv * fix_tilt_var / (wv + fix_tilt_var));
+        }
     }
     double yaw = 0.0, yaw_sigma = cfg_.init_heading_sigma_unknown_deg * d;
     if (fix.has_attitude) {
@@ -554,11 +622,6 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     f.x.p_m = fix.p_body_m;
     f.x.v_m_s = v0;
     const double vs = v0_sigma > 0.0 ? v0_sigma : still ? 0.02 : cfg_.init_vel_sigma_m_s;
-    // the filter starts at the fix's instant when the IMU kept from before reaches back to it, else at the oldest
-    const int64_t t_from = prestart_.empty()
-                               ? t_last_imu_ns_
-                               : std::max(fix.t_ns,
-                                          prestart_.front().t_ns - (int64_t)std::llround(prestart_.front().dt_s * 1e9));
     t_start_ns_ = t_from;
     const double lag_s = std::max(0.0, (t_from - fix.t_ns) * 1e-9);
     Mat3 pc = 0.5 * (fix.cov_p_m2 + fix.cov_p_m2.transpose());
@@ -759,6 +822,7 @@ void EstimatorBank::rebuild(const ImuInput &first)
     mp_.assign(m_.size(), {});
     mi_.assign(m_.size(), {});
     best_ = 0;
+    moved_ = have_ref_ = false;
 }
 
 EstimatorCounters EstimatorBank::counters() const
@@ -835,6 +899,42 @@ void EstimatorBank::on_fix(const FixInput &fix, std::vector<InnovationRecord> &i
 {
     each([&](Estimator &e, std::vector<PoseRecord> &, std::vector<InnovationRecord> &i) { e.on_fix(fix, i); }, nullptr,
          innov);
+    if (m_.size() > 1 && !moved_ && m_[best_]->started()) {
+        for (const InnovationRecord &r : mi_[best_])
+            if (r.source == "camera" && r.accepted && r.t_ns == fix.t_ns) {
+                note_motion(fix);
+                break;
+            }
+        if (moved_)
+            settle();
+    }
+}
+
+constexpr double kBankMovedChi2 = 18.42;  // 99.99 % of chi-square with 2 dof: a horizontal displacement, not noise
+
+// An accepted fix: the first is the reference; a later one whose horizontal offset from it is beyond the 99.99 %
+// bound of both fixes' stated covariances says the platform moved.
+void EstimatorBank::note_motion(const FixInput &fix)
+{
+    auto horiz_cov = [](const Mat3 &c) {
+        Eigen::Matrix2d h = 0.5 * (c.topLeftCorner<2, 2>() + c.topLeftCorner<2, 2>().transpose());
+        if (!h.allFinite() || h.trace() <= 0.0)
+            h = Eigen::Matrix2d::Identity() * 0.05 * 0.05;  // a fix that states none: 5 cm (as the start takes it)
+        return h;
+    };
+    if (!have_ref_) {
+        ref_p_m_ = fix.p_body_m;
+        ref_cov_m2_ = fix.cov_p_m2;
+        have_ref_ = true;
+        return;
+    }
+    const Eigen::Vector2d d = (fix.p_body_m - ref_p_m_).head<2>();
+    const Eigen::Matrix2d s = horiz_cov(ref_cov_m2_) + horiz_cov(fix.cov_p_m2);
+    const double det = s(0, 0) * s(1, 1) - s(0, 1) * s(1, 0);
+    if (!(det > 0.0))
+        return;
+    const double m2 = (s(1, 1) * d.x() * d.x() - 2.0 * s(0, 1) * d.x() * d.y() + s(0, 0) * d.y() * d.y()) / det;
+    moved_ = m2 > kBankMovedChi2;
 }
 
 void EstimatorBank::on_ins(const InsInput &ins, std::vector<InnovationRecord> &innov)
@@ -865,7 +965,7 @@ void EstimatorBank::settle()
     double top = -INFINITY;
     for (const auto &e : m_)
         top = std::max(top, e->log_likelihood());
-    for (size_t i = m_.size(); i-- > 0;)
+    for (size_t i = m_.size(); moved_ && i-- > 0;)  // (not before the fixes show motion: note_motion)
         if (m_.size() > 1 && m_[i]->log_likelihood() < top - kBankPruneLogLik)
             drop(i);
     // two hypotheses that came to the same heading and position: the less likely one goes

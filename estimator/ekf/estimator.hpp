@@ -154,6 +154,7 @@ private:
     static void sort_events(std::vector<Event> &ev);
     std::vector<Event> pending_;      // aiding ahead of the newest IMU sample
     std::deque<Vec3> still_accel_, still_gyro_;
+    std::deque<int64_t> still_t_ns_;
     int64_t t_last_imu_ns_ = 0;
     bool have_imu_ = false;
     int64_t step_index_ = 0;
@@ -178,12 +179,17 @@ private:
     bool have_first_fix_ = false;
     FixInput first_fix_;
     // the levelling window's mean specific force and rate, and whether the rig held still over it (spread of both
-    // under the tuning's still_accel_std_m_s2 / still_gyro_std_rad_s, 2 samples at least)
+    // under the tuning's still_accel_std_m_s2 / still_gyro_std_rad_s, 2 samples at least). level_accel: the window's specific force, each sample rotated by the gyros
+    // into the body frame at t_ref (the start's instant), averaged; level_sigma_m_s2: the 1-sigma, per axis across
+    // it, of that mean as a level reference: a swaying window's mean carries the velocity change over the window
+    // divided by its length, bounded from the swing the window's own increments show.
     struct StillWindow {
         Vec3 mean_accel = Vec3::Zero(), mean_gyro = Vec3::Zero();
+        Vec3 level_accel = Vec3::Zero();
+        double level_sigma_m_s2 = 0.0;
         bool still = false;
     };
-    StillWindow still_window() const;
+    StillWindow still_window(int64_t t_ref_ns) const;
 };
 
 // The estimator as the service runs it: one Estimator, or, when the first fix gives no usable heading, a bank of
@@ -208,6 +214,15 @@ private:
     template <class F> void each(F &&f, std::vector<PoseRecord> *poses, std::vector<InnovationRecord> &innov);
 
     void rebuild(const ImuInput &first);
+    void note_motion(const FixInput &fix);
+
+    // whether the fixes have shown the platform move since the bank's first accepted fix: before that no position
+    // fix can tell one start heading from another, and the hypotheses' likelihoods differ only by what the model
+    // got wrong (a start tilt 16 deg off at a stated 2 deg once pruned the true heading while the rig stood still:
+    // the bank settled 88 deg off, reliable). Until then the bank only merges hypotheses, it does not prune.
+    bool moved_ = false, have_ref_ = false;
+    Vec3 ref_p_m_ = Vec3::Zero();
+    Mat3 ref_cov_m2_ = Mat3::Zero();
 
     EstimatorConfig cfg_;
     Rig rig_;

@@ -59,3 +59,51 @@ def test_fixes_veto_a_still_spell_the_trolley_was_creeping_through(adv, name):
     assert sum(F.misses(r) for r in runs) == 0
     assert ne.mean() <= hi, ne   # it was 300-2000x off
     assert worst <= (0.35 if name == "creep_outage" else 0.1), worst
+
+
+# The start held in a swaying hand (1-5 mm at 3-10 Hz: the levelling window is not still) with ambiguous single-tag
+# attitudes (8 deg 1-sigma on roll and pitch, 35 on yaw, stated): the start once took the fix's tilt at the still
+# window's 2 deg and the heading bank then settled on a wrong heading (15 s runs, 20 seeds: 6 ended metres off, up
+# to 41 m, NEES/dof 64 and 26). It levels from the window's specific force (rotated to the start's body, its sigma
+# from the swing left in the window and the accelerometer bias), weighs the fix's tilt by its stated covariance,
+# and the bank prunes no heading before the fixes show the rig moved.
+START_SEEDS = int(os.environ.get("RIGSYNC_ADV_START_SEEDS", "20"))
+START_CASES = {
+    "sway_ambiguous": {"kind": "stopgo", "duration_s": 15.0, "fix_attitude": "ambiguous"},
+    "sway_ambiguous_late": {"kind": "stopgo", "duration_s": 15.0, "fix_attitude": "ambiguous",
+                            "latency_s": (0.05, 0.3)},
+}
+
+
+def _run_start(job):
+    name, seed = job
+    return name, seed, A.run(A.AdvCase(**START_CASES[name]), seed)
+
+
+@pytest.fixture(scope="module")
+def adv_start():
+    if not os.path.exists(F.ESTIMATOR):
+        pytest.fail(f"{F.ESTIMATOR} not built: run make")
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        res = list(ex.map(_run_start, [(n, s) for n in START_CASES for s in range(START_SEEDS)]))
+    out = {}
+    for name, seed, r in res:
+        out.setdefault(name, {})[seed] = r
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(START_CASES))
+def test_a_swaying_hand_held_start_with_ambiguous_attitude_levels_honestly(adv_start, name):
+    runs = adv_start[name]
+    worst = {s: float(r["h"][r["t_s"] >= 8.0].max()) for s, r in runs.items()}
+    ne = np.array([F.nees(r, 8.0).mean() / 2 for r in runs.values()])
+    hi = F.chi2_quantile(0.975, 2 * len(runs)) / len(runs) / 2
+    rel = np.mean(np.concatenate([r["reliable"][r["t_s"] >= 8.0] for r in runs.values()]))
+    off = sorted(s for s, w in worst.items() if w > 0.25)
+    print(f"{name}: worst error after 8 s {max(worst.values()):.3f} m, seeds beyond 0.25 m {off}, NEES/dof "
+          f"{ne.mean():.2f} (bound {hi:.2f}), reliable {100 * rel:.0f} % after 8 s")
+    assert sum(F.misses(r) for r in runs.values()) == 0
+    assert not off, off                      # none diverges (before: 4-6 of 20 metres off, up to 41 m)
+    assert max(worst.values()) <= 0.1, worst
+    assert ne.mean() <= hi, ne               # it was 26-64
+    assert rel >= 0.5, rel                   # honest by being right, not by never being reliable
