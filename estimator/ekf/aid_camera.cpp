@@ -1,4 +1,23 @@
-// Camera fix fusion: p_cam = p + C l (lever arm), Joseph update through the generic EKF update, gating and reset.
+// Camera fix fusion: the fix's body origin (the lever move's second-order error modelled), Joseph update through the
+// generic EKF update, gating and reset.
+//
+// The fix is the IMU origin: rigsync-tags solved the camera centre p_c and attitude, moved the centre to the body
+// with its own attitude (p_body = p_c - R_fix l, camera_fix_t) and stated cov_p_m2 = Jb C6 Jb', Jb = [[R_fix l]x, I]
+// over the solve's [attitude, centre] covariance C6: the lever times the attitude's uncertainty, correlated with the
+// centre's error as the corners made it (a lone tag's centre and attitude errors are one rotation about the tag).
+// The message carries neither that correlation nor the centre's own covariance, so the centre cannot be rebuilt
+// with an honest covariance: the filter takes the body origin with cov_p_m2 (exact to first order whatever the
+// correlation). It used to add R_fix l back and weigh that centre with cov_p_m2, whose lever term the rebuild had
+// cancelled: with an ambiguous single-tag attitude (35 deg of yaw through a 0.3 m lever, 0.16 m across the lever)
+// that discarded the centre's information along an axis that jumped with the fix's noisy attitude, and with
+// rigsync-tags' correlated C6 the rebuilt centre's real error can exceed cov_p_m2 (over simulated lone-tag solves,
+// 1-6 m, 0.05-0.3 m levers: by 2x or more in some direction in 15 % of them); subtracting the lever term instead is
+// exact only for a centre error independent of the attitude's (not positive definite in 9 % of those solves).
+// What the first order misses is the move's curvature: with R_fix = exp([e]x) R (e the fix's attitude error, site
+// frame), p_body - p = dp_c + [v]x e + 1/2 [e]x^2 v + O(e^3), v = R_fix l. The second-order term has the mean
+// 1/2 (E - tr(E) I) v (E = cov_att_rad2) and, e Gaussian, the covariance 2 tr(M_a E M_b E) (q_a = e' M_a e); it is
+// uncorrelated with the first-order terms (odd moments). At 35 deg it is 5 cm along the lever, where cov_p_m2 says
+// 1.5 cm: fusing p_body_m as it stands, the walk through a 0.3 m lever had 3600 reliable poses beyond 0.25 m.
 #include "aid_camera.hpp"
 
 #include <algorithm>
@@ -12,17 +31,63 @@ CameraAid::CameraAid(const CameraAidConfig &c, double reset_vel_sigma_m_s, const
 {
 }
 
-// the fix's covariance scaled by sigma_scale^2 (the fix noise scale: a tag front-end that under- or overstates its
-// errors), then floored per axis
-static Mat3 fix_cov(const Mat3 &c_in, double sigma_scale, double floor_m)
+// the fix's covariance plus the lever move's second-order term, scaled by sigma_scale^2 (the fix noise scale: a tag
+// front-end that under- or overstates its errors), then floored per axis
+static Mat3 fix_cov(const Mat3 &c_in, const Mat3 &lever_term, double sigma_scale, double floor_m)
 {
     Mat3 c = 0.5 * (c_in + c_in.transpose());
     if (!c.allFinite() || c.trace() <= 0.0)
         c = Mat3::Identity() * 0.05 * 0.05;  // a fix without covariance: 5 cm per axis
+    c += lever_term;
     c *= sigma_scale * sigma_scale;
     for (int i = 0; i < 3; i++)
         c(i, i) = std::max(c(i, i), floor_m * floor_m);
     return c;
+}
+
+void CameraAid::lever_move(const FixInput &fix, Vec3 &mean_m, Mat3 &cov_m2) const
+{
+    mean_m.setZero();
+    cov_m2.setZero();
+    if (!cfg_.lever_arm || !fix.has_attitude || lever_m_.squaredNorm() <= 0.0)
+        return;
+    const Mat3 e = 0.5 * (fix.cov_att_rad2 + fix.cov_att_rad2.transpose());
+    if (!e.allFinite() || e.trace() <= 0.0)
+        return;
+    const Vec3 v = fix.q_site_from_body.toRotationMatrix() * lever_m_;
+    // q_a = 1/2 (e_a (e . v) - |e|^2 v_a) = e' M_a e
+    Mat3 m[3];
+    for (int a = 0; a < 3; a++) {
+        const Vec3 u = Vec3::Unit(a);
+        m[a] = 0.25 * (u * v.transpose() + v * u.transpose()) - 0.5 * v(a) * Mat3::Identity();
+        mean_m(a) = (m[a] * e).trace();
+    }
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b <= a; b++)
+            cov_m2(a, b) = cov_m2(b, a) = 2.0 * (m[a] * e * m[b] * e).trace();
+}
+
+void CameraAid::body_fix(const FixInput &fix, Vec3 &p_m, Mat3 &cov_m2) const
+{
+    Vec3 mean;
+    Mat3 cov;
+    lever_move(fix, mean, cov);
+    p_m = fix.p_body_m - mean;
+    cov_m2 = fix_cov(fix.cov_p_m2, cov, cfg_.pos_sigma_scale, cfg_.pos_sigma_floor_m);
+}
+
+void CameraAid::correct_start(Ekf &ekf, const FixInput &fix) const
+{
+    Vec3 mean;
+    Mat3 cov;
+    lever_move(fix, mean, cov);
+    if (mean.squaredNorm() <= 0.0 && cov.trace() <= 0.0)
+        return;
+    ekf.x.p_m -= mean;
+    Eigen::MatrixXd p = ekf.covariance();
+    const int at = ekf.layout().at(Block::pos);
+    p.block<3, 3>(at, at) += cov;
+    ekf.set_covariance(p);
 }
 
 bool CameraAid::median_ok(const FixInput &fix)
@@ -47,23 +112,15 @@ bool CameraAid::median_ok(const FixInput &fix)
 
 bool CameraAid::apply(Ekf &ekf, const FixInput &fix, std::vector<InnovationRecord> &out)
 {
-    const Mat3 c = ekf.x.q_site_from_body.toRotationMatrix();
     Measurement m;
     m.init(3);
-    m.r = fix_cov(fix.cov_p_m2, cfg_.pos_sigma_scale, cfg_.pos_sigma_floor_m);
+    Vec3 p_fix;
+    Mat3 r_fix;
+    body_fix(fix, p_fix, r_fix);
+    m.r = r_fix;
     m.gate_chi2 = cfg_.gate_chi2;
-    const bool lever = cfg_.lever_arm && fix.has_attitude && lever_m_.squaredNorm() > 0.0;
-    if (lever) {
-        // the camera centre is what the tags measured; the fix moved it to the IMU with the camera's own attitude
-        const Vec3 p_cam_meas = fix.p_body_m + fix.q_site_from_body.toRotationMatrix() * lever_m_;
-        const Vec3 l_site = c * lever_m_;
-        m.residual = p_cam_meas - (ekf.x.p_m + l_site);
-        m.jac(Block::pos) = Mat3::Identity();
-        m.jac(Block::att) = -skew(l_site);
-    } else {
-        m.residual = fix.p_body_m - ekf.x.p_m;
-        m.jac(Block::pos) = Mat3::Identity();
-    }
+    m.residual = p_fix - ekf.x.p_m;
+    m.jac(Block::pos) = Mat3::Identity();
     UpdateResult r = ekf.update(m);
     InnovationRecord rec = innovation_record(fix.t_ns, "camera", m, r);
     bool used = r.accepted;
@@ -76,7 +133,7 @@ bool CameraAid::apply(Ekf &ekf, const FixInput &fix, std::vector<InnovationRecor
         // persistent disagreement: the filter, not the camera, is wrong; restart position and velocity
         if (cfg_.reset_after_rejections > 0 && consecutive_rejected_ >= cfg_.reset_after_rejections &&
             (fix.t_ns - first_rejected_ns_) * 1e-9 >= cfg_.reset_min_s) {
-            ekf.x.p_m = fix.p_body_m;
+            ekf.x.p_m = p_fix;
             ekf.reset_block(Block::pos, m.r);
             ekf.reset_block(Block::vel, Mat3::Identity() * reset_vel_sigma_m_s_ * reset_vel_sigma_m_s_);
             rec.accepted = true;

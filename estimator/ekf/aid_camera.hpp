@@ -1,4 +1,4 @@
-// Camera fix aiding: position (with the lever arm), optional attitude, chi-square gate, median window, reset.
+// Camera fix aiding: the body-origin position (the lever move's second-order error modelled), optional attitude, chi-square gate, median window, reset.
 #pragma once
 
 #include <deque>
@@ -12,7 +12,7 @@ namespace rigsync {
 struct CameraAidConfig : AidingConfigOf<CameraAidConfig> {
     bool enabled = true;
     bool use_attitude = false;         // full pose when the fix has one
-    bool lever_arm = true;             // model the camera position with the rig's lever arm
+    bool lever_arm = true;             // model the front-end's lever move (its second-order attitude error)
     double pos_sigma_scale = 1.0;      // each fix's stated position sigma times this (rigsync tune sets it)
     double pos_sigma_floor_m = 0.003;
     double att_sigma_deg = 1.0;        // when the fix carries no attitude covariance
@@ -34,8 +34,15 @@ public:
     bool apply(Ekf &ekf, const FixInput &fix, std::vector<InnovationRecord> &out);
     // The median-window check runs once per fix, on arrival (not again on re-propagation).
     bool median_ok(const FixInput &fix);
+    // The body origin the fix measures and that measurement's covariance (scaled and floored as the update takes
+    // it): p_body_m less the mean of the lever move's second-order error, cov_p_m2 plus that error's covariance.
+    void body_fix(const FixInput &fix, Vec3 &p_m, Mat3 &cov_m2) const;
+    // A filter started at the fix's p_body_m with cov_p_m2 (Estimator::start): the same correction.
+    void correct_start(Ekf &ekf, const FixInput &fix) const;
 
 private:
+    // the mean and covariance of the second-order error of the front-end's lever move (zero without one)
+    void lever_move(const FixInput &fix, Vec3 &mean_m, Mat3 &cov_m2) const;
     const CameraAidConfig &cfg_;
     double reset_vel_sigma_m_s_;
     Vec3 lever_m_;                 // camera centre in the body frame

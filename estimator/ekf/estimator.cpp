@@ -332,8 +332,9 @@ void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
     const bool first = !e.published;
     if (e.is_fix) {
         if (!first && e.did_reset) {
-            ekf_->x.p_m = e.fix.p_body_m;  // repeat the reset this fix caused the first time
-            ekf_->reset_block(Block::pos, e.fix.cov_p_m2);
+            Mat3 cov;
+            camera_.body_fix(e.fix, ekf_->x.p_m, cov);  // repeat the reset this fix caused the first time
+            ekf_->reset_block(Block::pos, cov);
             return;
         }
         const size_t before = innov.size();
@@ -661,6 +662,7 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     f.reset_block(Block::gyro_scale, Mat3::Identity() * sc * sc);
     const double mis = cfg_.cam_misalign_sigma_deg * d;
     f.reset_block(Block::cam_misalign, Mat3::Identity() * mis * mis);
+    camera_.correct_start(f, fix);  // the lever move's second-order error
     last_fix_accept_ns_ = fix.t_ns;
     n_.fixes_accepted++;
     innov.push_back(camera_record(fix.t_ns, "start", 3, true));
