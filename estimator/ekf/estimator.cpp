@@ -585,7 +585,10 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
         pitch = std::atan2(-la.x(), std::sqrt(la.y() * la.y() + la.z() * la.z()));
         const double ba_sigma = cfg_.accel_bias_turn_on_mg * 1e-3 * 9.80665;
         const double g = std::max(la.norm(), 1.0);
-        tilt_sigma = std::max(carry_.valid ? 3.0 * tilt_sigma : tilt_sigma,
+        // (a window shorter than still_window_s: 3x too, a sway slower than the window is in its mean, not in
+        // its spread)
+        const bool full = still_accel_.size() >= (size_t)std::lround(cfg_.still_window_s * cfg_.imu_rate_hz);
+        tilt_sigma = std::max(carry_.valid || !full ? 3.0 * tilt_sigma : tilt_sigma,
                               std::sqrt(sw.level_sigma_m_s2 * sw.level_sigma_m_s2 + ba_sigma * ba_sigma) / g);
         // the fix's tilt variance: the larger eigenvalue of its roll-pitch block (0 when it states none)
         const Mat3 &ca = fix.cov_att_rad2;

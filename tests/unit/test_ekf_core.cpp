@@ -545,6 +545,92 @@ static void a_held_position_lets_go_at_the_first_moving_sample()
     RS_CHECK_MSG(worst <= 1e-3, "held position %.4f m behind the push (without the hold %.4f m)", worst, worst_free);
 }
 
+// IMU increments for a body at attitude q (no rotation) accelerating at a_site (site frame).
+static ImuInput accel_imu(const EarthModel &e, const Quat &q, const Vec3 &a_site, int64_t t_ns)
+{
+    ImuInput in = perfect_imu(e, q, Vec3::Zero(), t_ns);
+    in.dvel_m_s += q.toRotationMatrix().transpose() * a_site * kDt;
+    return in;
+}
+
+// A hand's sway: 3 mm at 6 Hz east and 4 mm at 7.8 Hz north (the window is not still: ~4 m/s^2 peaks); its
+// displacement and (its second derivative) its acceleration.
+static Vec3 sway(double s, bool accel)
+{
+    const double w1 = 2 * M_PI * 6.0, w2 = 2 * M_PI * 7.8;
+    const Vec3 x(0.003 * std::sin(w1 * s + 0.4), 0.004 * std::sin(w2 * s + 1.1), 0.0);
+    return accel ? Vec3(-w1 * w1 * x.x(), -w2 * w2 * x.y(), 0.0) : x;
+}
+
+// A hand-held start: the window sways, the rig at roll 4 deg, pitch -3 deg; the first fix's attitude is 15 deg off
+// in tilt with a stated 8 deg 1-sigma (an ambiguous single tag). The start levels from the window with a sigma
+// that covers its error, the fix's tilt weighed by its own covariance (before: the fix's tilt at the still
+// window's 2 deg, 15 deg off).
+static void a_swaying_start_levels_from_the_window_not_an_ambiguous_fix_tilt()
+{
+    const double d = M_PI / 180.0;
+    EstimatorConfig cfg;
+    Estimator est(cfg, test_rig());
+    const EarthModel e = earth_at(45.0, 200.0);
+    const double roll = 4 * d, pitch = -3 * d;
+    const Quat q = quat_from_ypr(1.0, pitch, roll);
+    std::vector<PoseRecord> poses;
+    std::vector<InnovationRecord> innov;
+    int k = 0;
+    for (; k < 400; k++)  // a swaying window levels over its full still_window_s (2 s)
+        est.on_imu(accel_imu(e, q, sway(k * kDt, true), kT0 + k * 5000000LL), poses, innov);
+    FixInput f = fix_at(kT0 + (k - 1) * 5000000LL - 1000000LL, sway((k - 1) * kDt, false),
+                        quat_from_ypr(1.0, pitch + 12 * d, roll - 9 * d));
+    f.cov_att_rad2 = Vec3(8 * d * 8 * d, 8 * d * 8 * d, 35 * d * 35 * d).asDiagonal();
+    est.on_fix(f, innov);
+    RS_CHECK(est.started() && est.ekf());
+    if (!est.ekf())
+        return;
+    const Mat3 c = est.ekf()->x.q_site_from_body.toRotationMatrix();
+    const double er = std::abs(std::atan2(c(2, 1), c(2, 2)) - roll) / d, ep = std::abs(std::asin(-c(2, 0)) - pitch) / d;
+    const Mat3 pa = est.ekf()->cov(Block::att, Block::att);
+    const double sigma = std::sqrt(std::max(pa(0, 0), pa(1, 1))) / d;
+    RS_CHECK_MSG(std::max(er, ep) <= 3.0 * sigma && std::max(er, ep) < 3.0,
+                 "tilt %.2f, %.2f deg off at a sigma of %.2f", er, ep, sigma);
+    RS_CHECK_MSG(sigma > 1.0 && sigma < 8.0, "tilt sigma %.2f deg", sigma);  // the fix weighed in, not taken
+}
+
+// The heading bank, no attitude on the fixes: while the rig stands (swaying) no fix tells one heading from another,
+// so no hypothesis is pruned; once it accelerates, the fixes settle it on the true heading.
+static void the_heading_bank_prunes_only_once_the_fixes_show_motion()
+{
+    EstimatorConfig cfg;
+    EstimatorBank bank(cfg, test_rig());
+    const EarthModel e = earth_at(45.0, 200.0);
+    const double yaw = 2.2;
+    const Quat q = quat_from_ypr(yaw, 0.0, 0.0);
+    std::vector<PoseRecord> poses;
+    std::vector<InnovationRecord> innov;
+    Vec3 p = Vec3::Zero(), v = Vec3::Zero();
+    const Vec3 fwd = q.toRotationMatrix().col(0);
+    size_t standing = 0;
+    for (int k = 0; k < 1600; k++) {
+        const double s = k * kDt;
+        const Vec3 a = s < 3.0 ? Vec3::Zero() : s < 5.0 ? Vec3(fwd * 1.0) : Vec3(-fwd * 0.5);  // walk off, then slow
+        v += a * kDt;
+        p += v * kDt;
+        bank.on_imu(accel_imu(e, q, a + sway(s, true), kT0 + k * 5000000LL), poses, innov);
+        if (k % 13 == 5) {
+            FixInput f = fix_at(kT0 + k * 5000000LL, p + sway(s, false), Quat::Identity());
+            f.has_attitude = false;
+            bank.on_fix(f, innov);
+        }
+        if (k == 590)
+            standing = bank.hypotheses();
+    }
+    RS_CHECK_MSG(standing == (size_t)cfg.heading_hypotheses, "%zu hypotheses left while standing", standing);
+    RS_CHECK_MSG(bank.hypotheses() == 1, "%zu hypotheses left after 5 s of motion", bank.hypotheses());
+    if (bank.ekf()) {
+        const double err = std::abs(wrap_pi(yaw_of(bank.ekf()->x.q_site_from_body) - yaw));
+        RS_CHECK_MSG(err < 5.0 * M_PI / 180.0, "settled %.1f deg off", err * 180.0 / M_PI);
+    }
+}
+
 int main()
 {
     RS_RUN(earth_model_matches_wgs84_normal_gravity);
@@ -561,5 +647,7 @@ int main()
     RS_RUN(implausible_imu_increments_are_rejected_and_the_state_stays_sane);
     RS_RUN(tuning_file_errors_name_the_key);
     RS_RUN(platform_presets_sit_under_the_tuning_file);
+    RS_RUN(a_swaying_start_levels_from_the_window_not_an_ambiguous_fix_tilt);
+    RS_RUN(the_heading_bank_prunes_only_once_the_fixes_show_motion);
     RS_DONE();
 }
