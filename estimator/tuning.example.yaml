@@ -37,7 +37,7 @@
 # camera:
 #   enabled: true
 #   use_attitude: false                 # full pose fixes
-#   lever_arm: true
+#   lever_arm: true                     # the front-end's lever move's second-order error (README)
 #   pos_sigma_scale: 1.0                # each fix's stated position sigma times this
 #   pos_sigma_floor_m: 0.003
 #   att_sigma_deg: 1.0

@@ -10,7 +10,9 @@ its hooks with what that family does not model:
 - IMU errors: scale factors (ppm) and axis misalignment (mrad), per sensor triad, and a gyro bias step;
 - fixes: outliers (a share of the fixes 0.3-2 m wrong), a true noise larger than the stated one, and the camera's
   lever arm (the rig file states `camera: p_cam_in_body_m`; the fix is the camera centre plus its noise, moved to
-  the IMU origin with the fix's own attitude as rigsync-tags does, its covariance widened by that attitude's).
+  the IMU origin with the fix's own attitude as rigsync-tags does, its covariance widened by that attitude's). The
+  centre's noise here is independent of the attitude's; rigsync-tags' PnP correlates them (its cov_p_m2 is the
+  full propagation of the solve's covariance), so a filter may not rely on that independence (aid_camera.cpp).
 
 Each error model draws from its own random stream, so a case without it gives estfamily's log bit for bit.
 """
