@@ -68,6 +68,9 @@
 #   release_threshold: 250.0            # the held position's noise meanwhile
 #   veto_creep_m_s: 0.3                 # fixes that disagree with a still spell end it (a glide or a creep is
 #   veto_s: 5.0                         # still to the detector): covariance grown, no full ZUPT for veto_s
+#   max_vel_sigma_m_s: 0.1              # after a reset or veto: no full ZUPT until the fixes know the velocity
+#   drift_accel_m_s2: 0.05              # a smooth acceleration (the window's mean specific force drifting from
+#                                       # where the still run began) is motion
 # nhc:                                  # trolley: no sideways or vertical body velocity
 #   enabled: false
 #   sigma_m_s: 0.03

@@ -48,6 +48,11 @@ struct ZuptFullConfig : AidingConfigOf<ZuptFullConfig> {
     // (at most veto_s of it), and no full ZUPT runs for veto_s (the fixes meanwhile find the velocity the ZUPTs held
     // at zero: a veto ended by the first moving step let the next ZUPT pin it again)
     double veto_creep_m_s = 0.3;
+    double max_vel_sigma_m_s = 0.1;  // after a reset or veto, no full ZUPT until the velocity's 1-sigma is below
+    // a smooth acceleration is still to the detector too (it compares each sample with its 0.1 s window's mean):
+    // while the detector says still, the window's mean specific force is compared with the one where the still run
+    // began, and a drift beyond this (a tilt of the specific force without rotation) is motion
+    double drift_accel_m_s2 = 0.05;
     double veto_s = 5.0;
 };
 
@@ -74,6 +79,7 @@ public:
     // the newest sample's own term of the statistic against the window's mean specific force
     double last_sample_statistic() const;
     Vec3 mean_gyro_rad_s() const { return n_ ? Vec3(sum_gyro_ / (double)n_) : Vec3::Zero(); }
+    Vec3 mean_accel_m_s2() const { return n_ ? Vec3(sum_accel_ / (double)n_) : Vec3::Zero(); }
 
 private:
     int window_;

@@ -108,6 +108,17 @@ public:
         note.moving = glrt_.last_sample_statistic() > c_.release_threshold;
         note.stationary = due && glrt_.stationary();
         note.mean_gyro_rad_s = glrt_.mean_gyro_rad_s();
+        if (!due)
+            return;
+        // the still run's reference specific force, from the IMU alone (a re-propagation reuses the notes)
+        if (!note.stationary) {
+            run_ = false;
+        } else if (!run_) {
+            run_ = true;
+            f_ref_ = glrt_.mean_accel_m_s2();
+        } else if ((glrt_.mean_accel_m_s2() - f_ref_).norm() > c_.drift_accel_m_s2) {
+            note.stationary = false;  // accelerating smoothly: the reference stays until the detector sees motion
+        }
     }
     void apply(Ekf &ekf, AidStep &step, std::vector<InnovationRecord> &out) override
     {
@@ -116,6 +127,15 @@ public:
         if (!step.note.stationary || step.t_ns < x.zupt_veto_until_ns) {
             x.still_since_ns = -1;  // moving, or still to the IMU while moving to the fixes
             return;
+        }
+        // after a reset the filter does not know its velocity and cannot tell a stop from a glide (a constant
+        // velocity is still to the detector): the ZUPT would pin whatever the platform does; it waits until the
+        // fixes know the velocity again
+        if (x.velocity_reset) {
+            const Mat3 pv = ekf.cov(Block::vel, Block::vel);
+            if (!(std::sqrt(std::max(pv(0, 0), pv(1, 1))) <= c_.max_vel_sigma_m_s))
+                return;
+            x.velocity_reset = false;
         }
         step.velocity_held = true;
         if (zupt_full_apply(ekf, c_, earth_, step.t_ns, step.note.mean_gyro_rad_s, rate_sigma_, out)) {
@@ -133,6 +153,8 @@ private:
     const EarthModel &earth_;
     GlrtDetector glrt_;
     double rate_sigma_;
+    bool run_ = false;  // the detector has said still at every due step since f_ref_ was taken
+    Vec3 f_ref_ = Vec3::Zero();
 };
 
 void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
@@ -141,7 +163,7 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
     yaml_check_keys(n, at,
                     {"enabled", "window", "threshold", "accel_sigma_m_s2", "gyro_sigma_rad_s", "vel_sigma_m_s",
                      "rate_sigma_rad_s", "rate_hz", "gate_chi2", "position_hold", "hold_pos_rw_m_sqrt_s",
-                     "release_threshold", "veto_creep_m_s", "veto_s"});
+                     "release_threshold", "veto_creep_m_s", "veto_s", "max_vel_sigma_m_s", "drift_accel_m_s2"});
     yaml_opt(n, "enabled", at, c.enabled);
     yaml_opt(n, "window", at, c.window, 2, 10000);
     yaml_opt(n, "threshold", at, c.threshold, 0.0, 1e12);
@@ -156,6 +178,8 @@ void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
     yaml_opt(n, "release_threshold", at, c.release_threshold, 0.0, 1e12);
     yaml_opt(n, "veto_creep_m_s", at, c.veto_creep_m_s, 0.0, 100.0);
     yaml_opt(n, "veto_s", at, c.veto_s, 0.0, 3600.0);
+    yaml_opt(n, "max_vel_sigma_m_s", at, c.max_vel_sigma_m_s, 0.0, 1000.0);
+    yaml_opt(n, "drift_accel_m_s2", at, c.drift_accel_m_s2, 0.0, 1000.0);
 }
 
 }  // namespace

@@ -56,6 +56,7 @@ struct NominalState {
     int64_t still_since_ns = -1;
     double still_fix_nis = 0.0, still_fix_dof = 0.0;
     int64_t zupt_veto_until_ns = INT64_MIN;
+    bool velocity_reset = false;  // a reset (fixes gated in a row) or a veto made the velocity unknown
 };
 
 // One IMU interval, as the DMU-11 reports it: increments over (t_ns - dt_s, t_ns].

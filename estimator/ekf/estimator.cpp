@@ -335,6 +335,7 @@ void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
             Mat3 cov;
             camera_.body_fix(e.fix, ekf_->x.p_m, cov);  // repeat the reset this fix caused the first time
             ekf_->reset_block(Block::pos, cov);
+            ekf_->x.velocity_reset = true;
             return;
         }
         const size_t before = innov.size();
@@ -351,6 +352,8 @@ void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
             if (innov.size() > before)
                 note_fix(innov[before], used);
         }
+        if (innov.size() > before && innov[before].reason == "reset")
+            ekf_->x.velocity_reset = true;
         if (innov.size() > before)
             check_still_against_fix(innov[before], first, innov);
     } else {
@@ -738,6 +741,7 @@ void Estimator::check_still_against_fix(const InnovationRecord &rec, bool first,
     const ZuptFullConfig &z = cfg_.aiding.get<ZuptFullConfig>();
     const double spell_s = std::clamp((rec.t_ns - x.still_since_ns) * 1e-9, 0.0, z.veto_s);
     x.position_held = false;
+    x.velocity_reset = true;
     x.still_since_ns = -1;
     x.zupt_veto_until_ns = rec.t_ns + (int64_t)std::llround(z.veto_s * 1e9);
     Eigen::MatrixXd p = ekf_->covariance();

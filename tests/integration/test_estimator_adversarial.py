@@ -5,6 +5,7 @@ velocity and position covariance grow, no full ZUPT for zupt_full.veto_s). tests
 runs the whole adversarial table."""
 import os
 import re
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
 
 import estfamily as F
@@ -14,12 +15,19 @@ import pytest
 
 SEEDS = int(os.environ.get("RIGSYNC_ADV_SEEDS", "4"))
 GLIDE = {"kind": "glide", "platform": "trolley"}
+# the veto on its own: the specific-force drift check (which now ends these still spells first) turned off
+VETO_ONLY = os.path.join(tempfile.gettempdir(), f"rs_estadv_veto_only_{os.getpid()}.yaml")
+with open(VETO_ONLY, "w") as _f:
+    _f.write("zupt_full:\n  drift_accel_m_s2: 1000.0\n")
 CASES = {
     # a 6 s creep start to a glide, position fixes at 15 Hz: the ZUPTs held the velocity at zero while it crept
     # (before the veto: NEES/dof ~600, 5 resets a run)
-    "creep15": {**GLIDE, "duration_s": 30.0, "ramp_s": 6.0},
+    "creep15": {**GLIDE, "duration_s": 30.0, "ramp_s": 6.0, "config": VETO_ONLY},
     # the same with a 5 s outage while gliding (before: NEES/dof ~2000, errors of metres)
-    "creep_outage": {**GLIDE, "duration_s": 30.0, "ramp_s": 6.0, "outages": ((20.0, 25.0),)},
+    "creep_outage": {**GLIDE, "duration_s": 30.0, "ramp_s": 6.0, "outages": ((20.0, 25.0),), "config": VETO_ONLY},
+    # the creep start with fixes 3.3 s apart: the ZUPTs through the smooth start taught the filter a false
+    # accelerometer bias before any fix could object, and 8 of the first 12 seeds diverged for good (40-77 m)
+    "creep03": {**GLIDE, "duration_s": 60.0, "ramp_s": 6.0, "fix_rate_hz": 0.3},
 }
 
 
@@ -46,7 +54,7 @@ def count(r, what):
     return int(m.group(1))
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("name", ["creep15", "creep_outage"])
 def test_fixes_veto_a_still_spell_the_trolley_was_creeping_through(adv, name):
     runs = list(adv[name].values())
     ne = np.array([F.nees(r, 8.0).mean() / 2 for r in runs])
@@ -107,3 +115,30 @@ def test_a_swaying_hand_held_start_with_ambiguous_attitude_levels_honestly(adv_s
     assert max(worst.values()) <= 0.1, worst
     assert ne.mean() <= hi, ne               # it was 26-64
     assert rel >= 0.5, rel                   # honest by being right, not by never being reliable
+
+
+def test_a_smooth_start_is_motion_to_the_detector(adv):
+    """While the detector says still, its window's mean specific force is compared with the one where the still run
+    began: a smooth acceleration tilts it without any rotation, and ends the still spell before the ZUPTs pin the
+    velocity and turn the acceleration into a bias. Fixes every 3.3 s: none diverges, the NEES stays honest."""
+    runs = list(adv["creep03"].values())
+    worst = [float(r["h"][r["t_s"] >= 20.0].max()) for r in runs]
+    ne = np.array([F.nees(r, 8.0).mean() / 2 for r in runs])
+    hi = F.chi2_quantile(0.975, 2 * len(runs)) / len(runs) / 2
+    print(f"creep03: worst error after 20 s per seed {np.round(worst, 3)}, NEES/dof {np.round(ne, 2)}")
+    assert max(worst) <= 0.5, worst
+    assert ne.mean() <= hi, ne
+    assert sum(F.misses(r) for r in runs) == 0
+
+
+def test_after_a_reset_the_zupt_waits_for_the_fixes_to_know_the_velocity():
+    """A trolley gliding on a smooth floor with fixes every 3.3 s (seed 27 of the bench's case): fixes gated in a
+    row reset the position and leave the velocity unknown, and the detector calls the glide still. A ZUPT then pinned
+    the velocity at zero for good (NEES/dof 182, 2DRMS 0.05 m at 4.6 m off); it now waits until the fixes know the
+    velocity (1-sigma below zupt_full.max_vel_sigma_m_s)."""
+    r = A.run(A.AdvCase(**GLIDE, duration_s=60.0, fix_rate_hz=0.3), 27)
+    ne = F.nees(r, 8.0).mean() / 2
+    print(f"glide 0.3 Hz seed 27: NEES/dof {ne:.2f}, resets {count(r, 'resets')}, worst {r['h'].max():.3f} m")
+    assert count(r, "resets") >= 1   # the case still resets: what follows is under test
+    assert ne <= 30.0, ne
+    assert F.misses(r) == 0
