@@ -409,6 +409,27 @@ def run(case: Case, seed: int, workdir: str | None = None, rig_extra: str = "", 
             "files": (log, out, rig)}
 
 
+
+def _case_job(job):
+    runner, case_cls, kwargs, name, seed = job
+    return name, seed, runner(case_cls(**kwargs), seed)
+
+
+def run_cases(cases: dict, jobs, runner=None, case_cls=None, workers: int = 2) -> dict:
+    """runner(case_cls(**cases[name]), seed) for each (name, seed) of jobs, in worker processes: {name: {seed: result}}
+    (runner: run, case_cls: Case unless given; both module-level, so that the workers can take them)."""
+    if not os.path.exists(ESTIMATOR):
+        raise FileNotFoundError(f"{ESTIMATOR} not built: run make")
+    from concurrent.futures import ProcessPoolExecutor
+    work = [(runner or run, case_cls or Case, cases[n], n, s) for n, s in jobs]
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        res = list(ex.map(_case_job, work))
+    out: dict = {}
+    for name, seed, r in res:
+        out.setdefault(name, {})[seed] = r
+    return out
+
+
 def misses(r: dict, tol: float = TOL_M) -> int:
     """Poses flagged reliable while the true horizontal error exceeds the tolerance."""
     return int(((r["h"] > tol) & r["reliable"]).sum())

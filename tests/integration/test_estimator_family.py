@@ -4,7 +4,6 @@ tests/bench/bench_estimator_family.py runs the big Monte Carlo and prints the ta
 import os
 import re
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 
 import estfamily as F
 import numpy as np
@@ -56,23 +55,11 @@ CASES.update(FAULTS)
 FIRST_SEED = {"trolley_gap10": 8}
 
 
-def _run(job):
-    name, seed = job
-    return name, seed, F.run(F.Case(**CASES[name]), seed)
-
-
 @pytest.fixture(scope="module")
 def family():
-    if not os.path.exists(F.ESTIMATOR):
-        pytest.fail(f"{F.ESTIMATOR} not built: run make")
     jobs = [(n, FIRST_SEED.get(n, 0) + s) for n in CASES
             for s in range(FAULT_SEEDS if n in FAULTS or n.startswith("still_walk") else SEEDS)]
-    with ProcessPoolExecutor(max_workers=2) as ex:
-        res = list(ex.map(_run, jobs))
-    out = {}
-    for name, seed, r in res:
-        out.setdefault(name, {})[seed] = r
-    return out
+    return F.run_cases(CASES, jobs)
 
 
 def anees(runs, t_from):

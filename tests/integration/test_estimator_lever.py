@@ -8,8 +8,6 @@ camera centre (cancelling the lever term) and weigh it with the body origin's co
 and 28 of the adversarial bench's "walk lever 0.3 m, ambiguous att., 1 Hz" had 452 poses flagged reliable beyond
 0.25 m (up to 0.41 m at a stated 2DRMS of 0.17 m). Taking p_body_m as it stands, the second-order error unmodelled,
 gives thousands on that case."""
-import os
-from concurrent.futures import ProcessPoolExecutor
 
 import estfamily as F
 import estfamily_adv as A
@@ -21,16 +19,9 @@ LEVER = {"kind": "walk", "duration_s": 30.0, "lever_m": (0.25, 0.05, 0.15), "fix
 SEEDS = (14, 15, 18, 28, 3, 20)   # the four with misses before, and two whose heading bank settles late
 
 
-def _run(seed):
-    return seed, A.run(A.AdvCase(**LEVER), seed)
-
-
 @pytest.fixture(scope="module")
 def runs():
-    if not os.path.exists(F.ESTIMATOR):
-        pytest.fail(f"{F.ESTIMATOR} not built: run make")
-    with ProcessPoolExecutor(max_workers=2) as ex:
-        return dict(ex.map(_run, SEEDS))
+    return F.run_cases({"lever": LEVER}, [("lever", s) for s in SEEDS], A.run, A.AdvCase)["lever"]
 
 
 def test_ambiguous_fixes_through_a_lever_are_never_reliable_beyond_the_tolerance(runs):
