@@ -115,9 +115,13 @@ public:
             run_ = false;
         } else if (!run_) {
             run_ = true;
-            f_ref_ = glrt_.mean_accel_m_s2();
-        } else if ((glrt_.mean_accel_m_s2() - f_ref_).norm() > c_.drift_accel_m_s2) {
+            f_sum_ = glrt_.mean_accel_m_s2();
+            n_ref_ = 1;
+        } else if ((glrt_.mean_accel_m_s2() - f_sum_ / (double)n_ref_).norm() > c_.drift_accel_m_s2) {
             note.stationary = false;  // accelerating smoothly: the reference stays until the detector sees motion
+        } else {
+            f_sum_ += glrt_.mean_accel_m_s2();  // the reference: the mean over the run's still steps
+            n_ref_++;
         }
     }
     void apply(Ekf &ekf, AidStep &step, std::vector<InnovationRecord> &out) override
@@ -153,8 +157,9 @@ private:
     const EarthModel &earth_;
     GlrtDetector glrt_;
     double rate_sigma_;
-    bool run_ = false;  // the detector has said still at every due step since f_ref_ was taken
-    Vec3 f_ref_ = Vec3::Zero();
+    bool run_ = false;           // the detector has said still at every due step since the run began
+    Vec3 f_sum_ = Vec3::Zero();  // the window means of the run's still steps, and their count
+    int64_t n_ref_ = 0;
 };
 
 void parse(const YAML::Node &n, const YamlAt &at, AidingConfig &base)
