@@ -152,6 +152,13 @@ public:
         }  // a gated update leaves the spell open: its fixes go on counting while the detector says still
     }
 
+    void restart() override
+    {
+        run_ = false;  // a new still run, a new reference
+        f_sum_.setZero();
+        n_ref_ = 0;
+    }
+
 private:
     const ZuptFullConfig &c_;
     const EarthModel &earth_;

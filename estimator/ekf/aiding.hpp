@@ -144,6 +144,9 @@ public:
     }
     // At a due step, after the propagation to its end.
     virtual void apply(Ekf &ekf, AidStep &step, std::vector<InnovationRecord> &out) = 0;
+    // A clean restart (Estimator::restart): forget what observe() kept of the IMU before it (a still run's
+    // reference: the rig may have been moved over the gap, and the source is not due while the filter waits)
+    virtual void restart() {}
 };
 
 // A source on INS events: applied at the event's instant (inside an IMU interval, or by re-propagation).

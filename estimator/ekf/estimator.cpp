@@ -316,6 +316,8 @@ void Estimator::restart(int64_t t_ns, const char *why, double jump_s, std::vecto
     still_accel_.clear();
     still_gyro_.clear();
     still_t_ns_.clear();
+    for (RateSlot &r : rate_aids_)
+        r.aid->restart();
     prestart_.clear();
     nis_recent_.clear();
     gated_in_a_row_ = 0;

@@ -631,6 +631,44 @@ static void the_heading_bank_prunes_only_once_the_fixes_show_motion()
     }
 }
 
+// A still rig, an IMU gap beyond imu.max_gap_s (a clean restart) over which it was set down 1 deg steeper, then
+// still again: the restarted filter's full ZUPTs run. The detector's drift check compares the window's mean
+// specific force with the one its still run began with; a reference kept from before the restart (the run never
+// ended: the detector is not due while the filter waits for its fixes) was 0.17 m/s^2 off and held every ZUPT of
+// the new still run off as "accelerating".
+static void a_restart_begins_the_full_zupts_drift_reference_anew()
+{
+    const double d = M_PI / 180.0;
+    const EarthModel e = earth_at(45.0, 200.0);
+    const Quat q1 = quat_from_ypr(0.5, 0.0, 0.0), q2 = quat_from_ypr(0.5, 1.0 * d, 0.0);
+    EstimatorConfig cfg;
+    Estimator est(cfg, test_rig());
+    std::vector<PoseRecord> poses;
+    std::vector<InnovationRecord> innov;
+    const int k_gap = 1000, k_end = 3000;
+    size_t before = 0;
+    for (int k = 0; k < k_end; k++) {
+        if (k > k_gap && k < k_gap + 200)
+            continue;  // 1 s of IMU lost
+        const Quat &q = k < k_gap ? q1 : q2;
+        const int64_t t = kT0 + k * 5000000LL;
+        est.on_imu(perfect_imu(e, q, Vec3::Zero(), t), poses, innov);
+        if (k % 13 == 2)
+            est.on_fix(fix_at(t, Vec3::Zero(), q), innov);
+        if (k == k_gap)
+            before = innov.size();
+    }
+    RS_CHECK(est.counters().restarts == 1 && est.started());
+    int accepted_before = 0, accepted_after = 0;
+    for (size_t i = 0; i < innov.size(); i++)
+        if (innov[i].source == "zupt_full" && innov[i].accepted)
+            (i < before ? accepted_before : accepted_after)++;
+    RS_CHECK(accepted_before > 20);
+    // after the restart: 2 s of levelling, then ~4 s still at 10 Hz
+    RS_CHECK_MSG(accepted_after > 20, "%d full ZUPTs accepted after the restart (%d before)", accepted_after,
+                 accepted_before);
+}
+
 int main()
 {
     RS_RUN(earth_model_matches_wgs84_normal_gravity);
@@ -649,5 +687,6 @@ int main()
     RS_RUN(platform_presets_sit_under_the_tuning_file);
     RS_RUN(a_swaying_start_levels_from_the_window_not_an_ambiguous_fix_tilt);
     RS_RUN(the_heading_bank_prunes_only_once_the_fixes_show_motion);
+    RS_RUN(a_restart_begins_the_full_zupts_drift_reference_anew);
     RS_DONE();
 }
