@@ -336,7 +336,8 @@ void Estimator::apply_event(Event &e, std::vector<InnovationRecord> &innov)
         if (!first && e.did_reset) {
             Mat3 cov;
             camera_.body_fix(e.fix, ekf_->x.p_m, cov);  // repeat the reset this fix caused the first time
-            ekf_->reset_block(Block::pos, cov);
+            ekf_->reset_block(Block::pos, cov);         // (CameraAid::apply: the position and the velocity)
+            ekf_->reset_block(Block::vel, Mat3::Identity() * cfg_.init_vel_sigma_m_s * cfg_.init_vel_sigma_m_s);
             ekf_->x.velocity_reset = true;
             return;
         }

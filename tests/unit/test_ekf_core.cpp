@@ -669,6 +669,54 @@ static void a_restart_begins_the_full_zupts_drift_reference_anew()
                  accepted_before);
 }
 
+// A still rig whose fixes jump 20 m (the filter, not the camera, is wrong: a reset to the fixes after 1.5 s of them
+// gated), and a fix inside the reset fix's IMU interval that arrives 150 ms late: the re-propagation repeats the
+// reset as the first pass made it, the velocity's covariance too (no full ZUPT until the fixes know the velocity
+// again: a replay that kept the velocity's covariance let the ZUPTs back in at once), to the same state as the fix
+// on time.
+static Estimator run_reset_scene(int extra_delay, int64_t t_extra, int64_t *t_reset)
+{
+    const EarthModel e = earth_at(45.0, 200.0);
+    const Quat q = quat_from_ypr(0.5, 0.0, 0.0);
+    EstimatorConfig cfg;
+    Estimator est(cfg, test_rig());
+    std::vector<PoseRecord> poses;
+    std::vector<InnovationRecord> innov;
+    for (int k = 0; k < 1800; k++) {
+        const int64_t t = kT0 + k * 5000000LL;
+        if (k % 13 == 2) {
+            FixInput f = fix_at(t - 2000000, Vec3(k < 800 ? 0.0 : 20.0, 0.0, 0.0), q);
+            est.on_fix(f, innov);
+        }
+        if (t_extra > 0 && t_extra > t - 5000000 && t_extra <= t && extra_delay == 0)
+            est.on_fix(fix_at(t_extra, Vec3(20.0, 0.0, 0.0), q, 100.0), innov);
+        const int64_t resets = est.counters().resets;
+        est.on_imu(perfect_imu(e, q, Vec3::Zero(), t), poses, innov);  // (the fix of this interval applied here)
+        if (t_reset && *t_reset < 0 && est.counters().resets > resets)
+            *t_reset = t - 2000000;
+        if (t_extra > 0 && extra_delay > 0 && t == t_extra + 1000000 + extra_delay * 5000000LL)
+            est.on_fix(fix_at(t_extra, Vec3(20.0, 0.0, 0.0), q, 100.0), innov);
+    }
+    return est;
+}
+
+static void a_late_fix_repeats_a_reset_to_the_same_state()
+{
+    int64_t t_reset = -1;
+    run_reset_scene(0, -1, &t_reset);
+    RS_CHECK(t_reset > 0);
+    if (t_reset <= 0)
+        return;
+    Estimator a = run_reset_scene(0, t_reset + 1000000, nullptr);
+    Estimator b = run_reset_scene(30, t_reset + 1000000, nullptr);
+    RS_CHECK(a.counters().resets == 1 && b.counters().resets == 1);
+    RS_CHECK(b.counters().fixes_late == 1 && a.counters().fixes_late == 0);
+    const Vec3 pa = a.ekf()->x.p_m, pb = b.ekf()->x.p_m;
+    RS_CHECK_MSG((pa - pb).norm() < 1e-9, "on time %.6f %.6f, late %.6f %.6f", pa.x(), pa.y(), pb.x(), pb.y());
+    const double va = a.ekf()->cov(Block::vel, Block::vel)(0, 0), vb = b.ekf()->cov(Block::vel, Block::vel)(0, 0);
+    RS_CHECK_MSG(std::abs(va - vb) <= 1e-12 + 1e-9 * va, "velocity variance on time %.6g, late %.6g", va, vb);
+}
+
 int main()
 {
     RS_RUN(earth_model_matches_wgs84_normal_gravity);
@@ -688,5 +736,6 @@ int main()
     RS_RUN(a_swaying_start_levels_from_the_window_not_an_ambiguous_fix_tilt);
     RS_RUN(the_heading_bank_prunes_only_once_the_fixes_show_motion);
     RS_RUN(a_restart_begins_the_full_zupts_drift_reference_anew);
+    RS_RUN(a_late_fix_repeats_a_reset_to_the_same_state);
     RS_DONE();
 }
