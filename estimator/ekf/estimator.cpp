@@ -903,8 +903,12 @@ void EstimatorBank::on_imu(const ImuInput &imu, std::vector<PoseRecord> &poses, 
     const int64_t restarts = m_[0]->counters().restarts;
     each([&](Estimator &e, std::vector<PoseRecord> &p, std::vector<InnovationRecord> &i) { e.on_imu(imu, p, i); },
          &poses, innov);
-    if (was && m_.size() < (size_t)std::max(1, cfg_.heading_hypotheses) && m_[0]->counters().restarts > restarts)
-        rebuild(imu);
+    if (m_[0]->counters().restarts > restarts) {
+        if (was && m_.size() < (size_t)std::max(1, cfg_.heading_hypotheses))
+            rebuild(imu);
+        else
+            moved_ = have_ref_ = false;  // each member restarted: the fixes before it show no motion after it
+    }
 }
 
 void EstimatorBank::on_fix(const FixInput &fix, std::vector<InnovationRecord> &innov)

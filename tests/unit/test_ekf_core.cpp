@@ -717,6 +717,36 @@ static void a_late_fix_repeats_a_reset_to_the_same_state()
     RS_CHECK_MSG(std::abs(va - vb) <= 1e-12 + 1e-9 * va, "velocity variance on time %.6g, late %.6g", va, vb);
 }
 
+// The heading bank over a clean restart while it stands unsettled (all hypotheses, no fix has shown motion yet): the
+// rig is carried 1 m over a 1 s IMU gap and stands (swaying) again. The fixes after the restart show no motion of
+// their own; the reference from before it must not make their first one look like motion.
+static void the_heading_bank_forgets_its_motion_reference_over_a_restart()
+{
+    EstimatorConfig cfg;
+    EstimatorBank bank(cfg, test_rig());
+    const EarthModel e = earth_at(45.0, 200.0);
+    const Quat q = quat_from_ypr(2.2, 0.0, 0.0);
+    std::vector<PoseRecord> poses;
+    std::vector<InnovationRecord> innov;
+    size_t after = 0;
+    for (int k = 0; k < 2600; k++) {
+        if (k > 800 && k < 1000)
+            continue;  // 1 s lost: a restart; the rig carried 1 m north meanwhile
+        const double s = k * kDt;
+        const Vec3 p(0.0, k < 800 ? 0.0 : 1.0, 0.0);
+        bank.on_imu(accel_imu(e, q, sway(s, true), kT0 + k * 5000000LL), poses, innov);
+        if (k % 13 == 5) {
+            FixInput f = fix_at(kT0 + k * 5000000LL, p + sway(s, false), Quat::Identity());
+            f.has_attitude = false;
+            bank.on_fix(f, innov);
+        }
+        if (k == 2599)
+            after = bank.hypotheses();
+    }
+    RS_CHECK(bank.counters().restarts >= 1);
+    RS_CHECK_MSG(after == (size_t)cfg.heading_hypotheses, "%zu hypotheses left standing after the restart", after);
+}
+
 int main()
 {
     RS_RUN(earth_model_matches_wgs84_normal_gravity);
@@ -737,5 +767,6 @@ int main()
     RS_RUN(the_heading_bank_prunes_only_once_the_fixes_show_motion);
     RS_RUN(a_restart_begins_the_full_zupts_drift_reference_anew);
     RS_RUN(a_late_fix_repeats_a_reset_to_the_same_state);
+    RS_RUN(the_heading_bank_forgets_its_motion_reference_over_a_restart);
     RS_DONE();
 }
