@@ -577,7 +577,24 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     double roll = std::atan2(ma.y(), ma.z());
     double pitch = std::atan2(-ma.x(), std::sqrt(ma.y() * ma.y() + ma.z() * ma.z()));
     double tilt_sigma = cfg_.init_tilt_sigma_deg * d;
-    if (!still) {
+    const Vec3 &la = sw.level_accel;
+    const double g_site = earth_.g_site_m_s2.norm();
+    // a window of one or two samples (a fix at the IMU's first instant), or one whose mean is not gravity's size,
+    // cannot level: the fix's attitude does, at its stated covariance (3x the still sigma at least), else the mean
+    // at 3x as before
+    const bool level_ok = still_accel_.size() >= 2 && std::abs(la.norm() - g_site) < 0.2 * g_site;
+    if (!still && !level_ok) {
+        tilt_sigma *= 3.0;
+        const Mat3 &ca = fix.cov_att_rad2;
+        const double a = ca(0, 0), b = 0.5 * (ca(0, 1) + ca(1, 0)), e = ca(1, 1);
+        const double fix_tilt_var = std::isfinite(a + b + e) ? 0.5 * (a + e) + std::hypot(0.5 * (a - e), b) : 0.0;
+        if (fix.has_attitude) {
+            const Mat3 c = fix.q_site_from_body.toRotationMatrix();
+            pitch = std::asin(std::max(-1.0, std::min(1.0, -c(2, 0))));
+            roll = std::atan2(c(2, 1), c(2, 2));
+            tilt_sigma = std::max(tilt_sigma, std::sqrt(std::max(0.0, fix_tilt_var)));
+        }
+    } else if (!still) {
         // held in a swaying hand (or a restart while moving): the window's specific force, rotated to the start's
         // body, still levels (the sway averages out over it) with a sigma from what did not average out and the
         // accelerometer bias, never below the still one (a trend over the window is not seen by it; a restart
@@ -586,7 +603,6 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
         // 1-sigma on roll and pitch: taken at the still sigma it left the tilt 16 deg off at a stated 2 deg, and
         // the heading bank then settled 90-150 deg off, reliable. On the adversarial bench's hand-held starts,
         // 1-5 mm of sway at 3-10 Hz, the window's level was within 2 deg, its sigma 0.7-3.6 deg.)
-        const Vec3 &la = sw.level_accel;
         roll = std::atan2(la.y(), la.z());
         pitch = std::atan2(-la.x(), std::sqrt(la.y() * la.y() + la.z() * la.z()));
         const double ba_sigma = cfg_.accel_bias_turn_on_mg * 1e-3 * 9.80665;

@@ -747,6 +747,32 @@ static void the_heading_bank_forgets_its_motion_reference_over_a_restart()
     RS_CHECK_MSG(after == (size_t)cfg.heading_hypotheses, "%zu hypotheses left standing after the restart", after);
 }
 
+// A fix at the IMU's first sample (one sample in the levelling window, its increments zero as a first DMU-11 message's
+// can be): the window cannot level, the fix's attitude does (a level from that one sample left the whole-rig
+// simulation 8 deg off in tilt and metres off in position).
+static void a_start_on_the_first_imu_sample_levels_from_the_fix()
+{
+    const double d = M_PI / 180.0;
+    const EarthModel e = earth_at(45.0, 200.0);
+    const Quat q = quat_from_ypr(0.5, 3.0 * d, -5.0 * d);
+    EstimatorConfig cfg;
+    Estimator est(cfg, test_rig());
+    std::vector<PoseRecord> poses;
+    std::vector<InnovationRecord> innov;
+    ImuInput first = perfect_imu(e, q, Vec3::Zero(), kT0);
+    first.dvel_m_s.setZero();
+    est.on_imu(first, poses, innov);
+    FixInput f = fix_at(kT0, Vec3::Zero(), q);
+    f.cov_att_rad2 = Mat3::Identity() * (8.0 * d) * (8.0 * d);  // a single tag: the fix weighs little against a level
+    est.on_fix(f, innov);
+    est.on_imu(perfect_imu(e, q, Vec3::Zero(), kT0 + 5000000LL), poses, innov);
+    RS_CHECK(est.started() && est.ekf());
+    if (!est.ekf())
+        return;
+    const double err = quat_log(est.ekf()->x.q_site_from_body * q.conjugate()).head<2>().norm() / d;
+    RS_CHECK_MSG(err < 0.5, "tilt %.2f deg off after a start on the first IMU sample", err);
+}
+
 int main()
 {
     RS_RUN(earth_model_matches_wgs84_normal_gravity);
@@ -768,5 +794,6 @@ int main()
     RS_RUN(a_restart_begins_the_full_zupts_drift_reference_anew);
     RS_RUN(a_late_fix_repeats_a_reset_to_the_same_state);
     RS_RUN(the_heading_bank_forgets_its_motion_reference_over_a_restart);
+    RS_RUN(a_start_on_the_first_imu_sample_levels_from_the_fix);
     RS_DONE();
 }
