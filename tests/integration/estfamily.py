@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import subprocess
 import tempfile
 
@@ -428,6 +429,13 @@ def run_cases(cases: dict, jobs, runner=None, case_cls=None, workers: int = 2) -
     for name, seed, r in res:
         out.setdefault(name, {})[seed] = r
     return out
+
+
+def summary_count(r: dict, what: str) -> int:
+    """A counter of the replay's summary line ("resets 3", "ZUPT vetoes 1", ...); fails when the line lacks it."""
+    m = re.search(what + r" (\d+)", r["summary"])
+    assert m, r["summary"]
+    return int(m.group(1))
 
 
 def misses(r: dict, tol: float = TOL_M) -> int:

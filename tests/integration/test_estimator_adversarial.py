@@ -4,7 +4,6 @@ only the fixes can tell, and they must: the fixes of a still spell that disagree
 velocity and position covariance grow, no full ZUPT for zupt_full.veto_s). tests/bench/bench_estimator_adversarial.py
 runs the whole adversarial table."""
 import os
-import re
 import tempfile
 
 import estfamily as F
@@ -35,19 +34,13 @@ def adv():
     return F.run_cases(CASES, [(n, s) for n in CASES for s in range(SEEDS)], A.run, A.AdvCase)
 
 
-def count(r, what):
-    m = re.search(what + r" (\d+)", r["summary"])
-    assert m, r["summary"]
-    return int(m.group(1))
-
-
 @pytest.mark.parametrize("name", ["creep15", "creep_outage"])
 def test_fixes_veto_a_still_spell_the_trolley_was_creeping_through(adv, name):
     runs = list(adv[name].values())
     ne = np.array([F.nees(r, 8.0).mean() / 2 for r in runs])
     hi = F.chi2_quantile(0.975, 2 * len(runs)) / len(runs) / 2
     worst = max(float(r["h"][r["t_s"] >= 8.0].max()) for r in runs)
-    vetoes, resets = [count(r, "ZUPT vetoes") for r in runs], [count(r, "resets") for r in runs]
+    vetoes, resets = [F.summary_count(r, "ZUPT vetoes") for r in runs], [F.summary_count(r, "resets") for r in runs]
     print(f"{name}: NEES/dof per seed {np.round(ne, 2)} (upper bound of their mean {hi:.2f}), worst error after 8 s "
           f"{worst:.3f} m, vetoes {vetoes}, resets {resets}")
     assert sum(vetoes) >= 2   # the detector was fooled, and the fixes said so (not on every seed)
@@ -113,7 +106,7 @@ def test_after_a_reset_the_zupt_waits_for_the_fixes_to_know_the_velocity():
     velocity (1-sigma below zupt_full.max_vel_sigma_m_s)."""
     r = A.run(A.AdvCase(**GLIDE, duration_s=60.0, fix_rate_hz=0.3), 27)
     ne = F.nees(r, 8.0).mean() / 2
-    print(f"glide 0.3 Hz seed 27: NEES/dof {ne:.2f}, resets {count(r, 'resets')}, worst {r['h'].max():.3f} m")
-    assert count(r, "resets") >= 1   # the case still resets: what follows is under test
+    print(f"glide 0.3 Hz seed 27: NEES/dof {ne:.2f}, resets {F.summary_count(r, 'resets')}, worst {r['h'].max():.3f} m")
+    assert F.summary_count(r, "resets") >= 1   # the case still resets: what follows is under test
     assert ne <= 30.0, ne
     assert F.misses(r) == 0

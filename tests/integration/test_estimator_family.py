@@ -119,16 +119,10 @@ def test_the_second_fix_of_a_run_is_not_stale(family):
             assert m and int(m.group(1)) == 0, (name, seed, r["summary"])
 
 
-def summary_count(r, what):
-    m = re.search(what + r" (\d+)", r["summary"])
-    assert m, r["summary"]
-    return int(m.group(1))
-
-
 @pytest.mark.parametrize("name", ["gap0.2", "gap0.5"])
 def test_a_short_imu_gap_is_unknown_motion_recovered_on_the_next_fixes(family, name):
     for seed, r in family[name].items():
-        assert summary_count(r, "IMU gaps") == 1 and summary_count(r, "restarts") == 0, r["summary"]
+        assert F.summary_count(r, "IMU gaps") == 1 and F.summary_count(r, "restarts") == 0, r["summary"]
         after = r["t_s"] > 15.0 + float(name[3:]) + 2.0
         assert r["h"][after].max() <= 0.05, (seed, r["h"][after].max())   # back on the fixes
         assert r["h"].max() <= F.TOL_M, (seed, r["h"].max())               # never far off in the gap either
@@ -137,34 +131,34 @@ def test_a_short_imu_gap_is_unknown_motion_recovered_on_the_next_fixes(family, n
 @pytest.mark.parametrize("name", ["gap2", "gap10", "trolley_gap10"])
 def test_a_long_imu_gap_restarts_the_filter_cleanly(family, name):
     for seed, r in family[name].items():
-        assert summary_count(r, "restarts") == 1, r["summary"]
+        assert F.summary_count(r, "restarts") == 1, r["summary"]
         assert "gap beyond imu.max_gap_s" in r["summary"]
         assert r["h"][r["t_s"] >= r["t_s"][-1] - 5.0].max() <= F.TOL_M, seed   # converged again by the end
 
 
 def test_stalls_lose_nothing_and_reset_nothing(family):
     for seed, r in family["stalls"].items():
-        assert summary_count(r, "resets") == 0 and summary_count(r, "IMU stamps rejected") == 0, r["summary"]
-        assert summary_count(r, "IMU gaps") == 0 and summary_count(r, "restarts") == 0, r["summary"]
+        assert F.summary_count(r, "resets") == 0 and F.summary_count(r, "IMU stamps rejected") == 0, r["summary"]
+        assert F.summary_count(r, "IMU gaps") == 0 and F.summary_count(r, "restarts") == 0, r["summary"]
         assert r["h"][r["t_s"] > 8.0].max() <= 0.1, seed
 
 
 def test_one_imu_stamp_an_hour_off_is_rejected_and_counted(family):
     for seed, r in family["spike"].items():
-        assert summary_count(r, "IMU stamps rejected") == 1 and summary_count(r, "restarts") == 0, r["summary"]
+        assert F.summary_count(r, "IMU stamps rejected") == 1 and F.summary_count(r, "restarts") == 0, r["summary"]
         assert r["h"][r["t_s"] > 8.0].max() <= 0.1, seed
 
 
 def test_a_persistent_time_step_restarts_with_a_message_and_never_integrates_it(family):
     for seed, r in family["time_step"].items():
-        assert summary_count(r, "restarts") == 1, r["summary"]
+        assert F.summary_count(r, "restarts") == 1, r["summary"]
         assert "time base stepped" in r["summary"], r["summary"]
         assert r["unmatched"] == 0 and r["h"].max() < 1.0, (seed, r["h"].max())
 
 
 def test_a_trolley_gap_within_its_platform_limit_is_unknown_motion(family):
     for seed, r in family["trolley_gap0.4"].items():
-        assert summary_count(r, "IMU gaps") == 1 and summary_count(r, "restarts") == 0, r["summary"]
+        assert F.summary_count(r, "IMU gaps") == 1 and F.summary_count(r, "restarts") == 0, r["summary"]
         back = (r["t_s"] >= 20.0) & ((r["t_s"] < 30.0) | (r["t_s"] >= 40.0))   # recovered three fixes after it
         assert r["h"][back].max() <= F.TOL_M, (seed, r["h"][back].max())
 
@@ -179,7 +173,7 @@ def test_a_trolley_restarted_while_moving_reconverges(family):
         late = r["t_s"] >= 65.0
         print(f"trolley_gap10 seed {seed}: worst error after the restart {r['h'][after].max():.3f} m, from 65 s "
               f"{r['h'][late].max():.3f} m, reliable {100 * r['reliable'][after].mean():.0f} % of it")
-        assert summary_count(r, "resets") == 0, r["summary"]
+        assert F.summary_count(r, "resets") == 0, r["summary"]
         assert r["h"][late].max() <= F.TOL_M, seed
 
 
@@ -200,7 +194,7 @@ def test_a_moving_restart_with_fixes_far_apart_still_starts():
     starts from a zero velocity with its wide sigma instead of waiting for two fixes close enough (for ever)."""
     case = F.Case(kind="trolley", duration_s=70.0, fix_rate_hz=0.08, imu_gaps=((20.0, 10.0),), platform="trolley")
     r = F.run(case, 1)
-    assert summary_count(r, "restarts") == 1, r["summary"]
+    assert F.summary_count(r, "restarts") == 1, r["summary"]
     after = r["t_s"] >= 55.0
     assert after.sum() > 1000, r["summary"]   # poses again
     assert F.misses(r) == 0
@@ -218,7 +212,7 @@ def test_a_still_rig_holds_its_position_through_an_outage(family):
               f"{1e3 * s1:.2f} mm")
         assert abs(end - before) <= 0.5e-3 and end <= 0.01, (seed, before, end)
         assert s1 <= 1.1 * s0, (seed, s0, s1)
-        assert summary_count(r, "resets") == 0, r["summary"]
+        assert F.summary_count(r, "resets") == 0, r["summary"]
 
 
 def test_the_position_hold_lets_go_when_the_rig_starts_moving(family):
