@@ -583,15 +583,24 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
     // cannot level: the fix's attitude does, at its stated covariance (3x the still sigma at least), else the mean
     // at 3x as before
     const bool level_ok = still_accel_.size() >= 2 && std::abs(la.norm() - g_site) < 0.2 * g_site;
+    // the fix's tilt (when it has an attitude) and its variance: the larger eigenvalue of its roll-pitch block (0
+    // when it states none)
+    const Mat3 &ca = fix.cov_att_rad2;
+    const double ca_a = ca(0, 0), ca_b = 0.5 * (ca(0, 1) + ca(1, 0)), ca_e = ca(1, 1);
+    const double fix_tilt_var = std::isfinite(ca_a + ca_b + ca_e)
+                                    ? 0.5 * (ca_a + ca_e) + std::hypot(0.5 * (ca_a - ca_e), ca_b)
+                                    : 0.0;
+    double froll = 0.0, fpitch = 0.0;
+    if (fix.has_attitude) {
+        const Mat3 c = fix.q_site_from_body.toRotationMatrix();
+        fpitch = std::asin(std::max(-1.0, std::min(1.0, -c(2, 0))));
+        froll = std::atan2(c(2, 1), c(2, 2));
+    }
     if (!still && !level_ok) {
         tilt_sigma *= 3.0;
-        const Mat3 &ca = fix.cov_att_rad2;
-        const double a = ca(0, 0), b = 0.5 * (ca(0, 1) + ca(1, 0)), e = ca(1, 1);
-        const double fix_tilt_var = std::isfinite(a + b + e) ? 0.5 * (a + e) + std::hypot(0.5 * (a - e), b) : 0.0;
         if (fix.has_attitude) {
-            const Mat3 c = fix.q_site_from_body.toRotationMatrix();
-            pitch = std::asin(std::max(-1.0, std::min(1.0, -c(2, 0))));
-            roll = std::atan2(c(2, 1), c(2, 2));
+            pitch = fpitch;
+            roll = froll;
             tilt_sigma = std::max(tilt_sigma, std::sqrt(std::max(0.0, fix_tilt_var)));
         }
     } else if (!still) {
@@ -612,14 +621,7 @@ void Estimator::start(const FixInput &fix, std::vector<InnovationRecord> &innov)
         const bool full = still_accel_.size() >= (size_t)std::lround(cfg_.still_window_s * cfg_.imu_rate_hz);
         tilt_sigma = std::max(carry_.valid || !full ? 3.0 * tilt_sigma : tilt_sigma,
                               std::sqrt(sw.level_sigma_m_s2 * sw.level_sigma_m_s2 + ba_sigma * ba_sigma) / g);
-        // the fix's tilt variance: the larger eigenvalue of its roll-pitch block (0 when it states none)
-        const Mat3 &ca = fix.cov_att_rad2;
-        const double a = ca(0, 0), b = 0.5 * (ca(0, 1) + ca(1, 0)), e = ca(1, 1);
-        const double fix_tilt_var = std::isfinite(a + b + e) ? 0.5 * (a + e) + std::hypot(0.5 * (a - e), b) : 0.0;
         if (fix.has_attitude && fix_tilt_var > 0.0) {
-            const Mat3 c = fix.q_site_from_body.toRotationMatrix();
-            const double fpitch = std::asin(std::max(-1.0, std::min(1.0, -c(2, 0))));
-            const double froll = std::atan2(c(2, 1), c(2, 2));
             const double wv = tilt_sigma * tilt_sigma, k = wv / (wv + fix_tilt_var);
             roll = wrap_pi(roll + k * wrap_pi(froll - roll));
             pitch += k * (fpitch - pitch);
